@@ -1,0 +1,152 @@
+//! The saturating cost c(x) = 1 − exp(−½ (x−z)ᵀ W (x−z)) (the original's lossSat).
+//!
+//! The paper's EMG cost is this cost with W = diag(0, 0, T_v)/σ_c²: zero weight on the
+//! joint angle and velocity, so only muscle effort is penalized.
+
+use super::{Cost, ExpectedCost};
+use crate::error::{Error, Result, check_dim};
+use crate::linalg::put_sym_row;
+use crate::scalar::{Scalar, c};
+use nalgebra::{DMatrix, DVector};
+use serde::{Deserialize, Serialize};
+
+/// Saturating cost with weight `w` and target `z`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct SaturatingCost {
+    /// Weight matrix W = Q / width² (D×D, symmetric PSD).
+    pub w: DMatrix<f64>,
+    /// Target state z (D).
+    pub z: DVector<f64>,
+}
+
+impl SaturatingCost {
+    /// From a weight matrix Q and a width: W = Q / width².
+    pub fn new(q: DMatrix<f64>, width: f64, z: DVector<f64>) -> Result<Self> {
+        check_dim("saturating cost: target length", q.nrows(), z.len())?;
+        check_dim("saturating cost: weight columns", q.nrows(), q.ncols())?;
+        if !(width > 0.0 && width.is_finite()) {
+            return Err(Error::Invalid { what: "saturating cost: width".into(), reason: format!("must be positive, got {width}") });
+        }
+        Ok(Self { w: q / (width * width), z })
+    }
+}
+
+/// Mean, variance and input–output covariance of the saturating cost under N(m, s).
+#[derive(Clone, Debug)]
+pub struct CostMoments<T = f64> {
+    /// E[c].
+    pub mean: T,
+    /// Var[c].
+    pub var: T,
+    /// s⁻¹ cov(x, c) (D).
+    pub cross: DVector<T>,
+}
+
+/// Generic forward code for the saturating cost moments.
+pub fn saturating_moments<T: Scalar>(w: &DMatrix<T>, z: &DVector<T>, m: &DVector<T>, s: &DMatrix<T>) -> Option<CostMoments<T>> {
+    let d = m.len();
+    let eye = DMatrix::<T>::identity(d, d);
+    let u = m - z;
+    let b1 = &eye + s * w;
+    let b2 = &eye + s * w * c::<T>(2.0);
+    let isw = w * b1.clone().try_inverse()?;
+    let i2sw = w * b2.clone().try_inverse()?;
+    let e1 = ((u.transpose() * &isw * &u)[(0, 0)] * c::<T>(-0.5)).exp() / b1.determinant().sqrt();
+    let e2 = (-(u.transpose() * &i2sw * &u)[(0, 0)]).exp() / b2.determinant().sqrt();
+    let mut var = e2 - e1 * e1;
+    if var.value() < 1e-12 {
+        var = T::zero();
+    }
+    Some(CostMoments { mean: T::one() - e1, var, cross: &isw * &u * e1 })
+}
+
+/// Analytic derivatives of the saturating cost moments.
+#[derive(Clone, Debug)]
+pub struct CostMomentJacobians {
+    pub mean_m: DVector<f64>,
+    /// d mean / ds_kl (D×D).
+    pub mean_s: DMatrix<f64>,
+    pub var_m: DVector<f64>,
+    pub var_s: DMatrix<f64>,
+    /// d cross / dm (D×D).
+    pub cross_m: DMatrix<f64>,
+    /// d cross / ds (D×D², symmetrized columns).
+    pub cross_s: DMatrix<f64>,
+}
+
+impl SaturatingCost {
+    fn factors(&self, m: &DVector<f64>, s: &DMatrix<f64>) -> (DVector<f64>, DMatrix<f64>, f64) {
+        let d = m.len();
+        let u = m - &self.z;
+        let b1 = DMatrix::identity(d, d) + s * &self.w;
+        // W(I + sW)⁻¹ is symmetric; symmetrize against rounding.
+        let isw = &self.w * b1.clone().try_inverse().unwrap_or_else(|| DMatrix::identity(d, d));
+        let isw = (&isw + isw.transpose()) * 0.5;
+        let e1 = (-0.5 * (u.transpose() * &isw * &u)[(0, 0)]).exp() / b1.determinant().sqrt();
+        (u, isw, e1)
+    }
+
+    /// Mean, variance and cross-covariance of the cost with analytic derivatives.
+    pub fn moments_jac(&self, m: &DVector<f64>, s: &DMatrix<f64>) -> (CostMoments, CostMomentJacobians) {
+        let d = m.len();
+        let (u, isw, e1) = self.factors(m, s);
+        let g = &isw * &u;
+        // mean = 1 − e1
+        let mean_m = &g * e1;
+        let mean_s = (&g * g.transpose() - &isw) * (-0.5 * e1);
+        // second moment of exp(−½ uᵀWu): W → 2W
+        let b2 = DMatrix::identity(d, d) + s * &self.w * 2.0;
+        let i2sw = &self.w * b2.clone().try_inverse().unwrap_or_else(|| DMatrix::identity(d, d));
+        let i2sw = (&i2sw + i2sw.transpose()) * 0.5;
+        let e2 = (-(u.transpose() * &i2sw * &u)[(0, 0)]).exp() / b2.determinant().sqrt();
+        let g2 = &i2sw * &u;
+        let mut var = e2 - e1 * e1;
+        let de1_dm = -&mean_m;
+        let de1_ds = -&mean_s;
+        let mut var_m = &g2 * (-2.0 * e2) - &de1_dm * (2.0 * e1);
+        let mut var_s = (&g2 * g2.transpose() * 2.0 - &i2sw) * e2 - &de1_ds * (2.0 * e1);
+        if var < 1e-12 {
+            var = 0.0;
+            var_m.fill(0.0);
+            var_s.fill(0.0);
+        }
+        // cross = e1 · g; d cross/dm = e1 (W(I+sW)⁻¹ − g gᵀ)... with de1/dm = −e1 g
+        let cross = &g * e1;
+        let cross_m = (&isw - &g * g.transpose()) * e1;
+        let mut cross_s = DMatrix::zeros(d, d * d);
+        for r in 0..d {
+            let mut gr = DMatrix::zeros(d, d);
+            for l in 0..d {
+                for k in 0..d {
+                    gr[(k, l)] = de1_ds[(k, l)] * g[r] - e1 * isw[(r, k)] * g[l];
+                }
+            }
+            put_sym_row(&mut cross_s, r, &gr);
+        }
+        (
+            CostMoments { mean: 1.0 - e1, var, cross },
+            CostMomentJacobians { mean_m, mean_s, var_m, var_s, cross_m, cross_s },
+        )
+    }
+}
+
+impl Cost for SaturatingCost {
+    fn state_dim(&self) -> usize {
+        self.z.len()
+    }
+
+    fn expected(&self, m: &DVector<f64>, s: &DMatrix<f64>) -> ExpectedCost {
+        let (u, isw, e1) = self.factors(m, s);
+        let g = &isw * &u;
+        ExpectedCost {
+            value: 1.0 - e1,
+            d_m: &g * e1,
+            d_s: (&g * g.transpose() - &isw) * (-0.5 * e1),
+        }
+    }
+
+    fn instant(&self, x: &DVector<f64>) -> f64 {
+        let u = x - &self.z;
+        1.0 - (-0.5 * (u.transpose() * &self.w * &u)[(0, 0)]).exp()
+    }
+}

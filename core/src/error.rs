@@ -1,0 +1,51 @@
+//! The error type of `mtpilco-core`.
+
+/// What can go wrong in the numerics; every variant names the thing that failed.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// A kernel matrix stayed indefinite after adding the largest jitter.
+    #[error("{model}: the covariance of GP output {output} is not positive definite, even with jitter {jitter:e}")]
+    NotPositiveDefinite {
+        model: String,
+        output: usize,
+        jitter: f64,
+    },
+    /// A small matrix (an input covariance, a moment-matching system) could not be inverted.
+    #[error("{what}: the matrix is singular")]
+    Singular { what: String },
+    /// Two things that must agree in size do not.
+    #[error("{what}: expected {expected}, got {got}")]
+    Dimension {
+        what: String,
+        expected: usize,
+        got: usize,
+    },
+    /// A value that must be finite is NaN or infinite.
+    #[error("{what} is not finite")]
+    NotFinite { what: String },
+    /// An input that is out of its allowed range.
+    #[error("{what}: {reason}")]
+    Invalid { what: String, reason: String },
+    /// A predicted covariance has a clearly negative eigenvalue.
+    #[error("{what}: the predicted covariance is not positive semi-definite (smallest eigenvalue {min_eig:e})")]
+    NotPsd { what: String, min_eig: f64 },
+    /// The optimizer failed.
+    #[error("optimizer: {0}")]
+    Optimizer(String),
+}
+
+/// `Result` with the core error type.
+pub type Result<T> = std::result::Result<T, Error>;
+
+/// Fails with [`Error::Dimension`] when `got != expected`.
+pub fn check_dim(what: &str, expected: usize, got: usize) -> Result<()> {
+    if expected == got {
+        Ok(())
+    } else {
+        Err(Error::Dimension {
+            what: what.to_string(),
+            expected,
+            got,
+        })
+    }
+}

@@ -1,0 +1,14 @@
+//! Gaussian-process regression with the SE-ARD kernel, several outputs sharing one input set,
+//! one log-hyperparameter column per output; moment matching at uncertain inputs.
+
+mod kernel;
+mod nlml;
+mod train;
+mod uncertain;
+mod uncertain_jac;
+
+pub use kernel::{SeHyper, se_kernel};
+pub use nlml::{Curb, nlml, nlml_generic, nlml_with_curb};
+pub use train::{GpModel, TrainOptions, train_output};
+pub use uncertain::{MEAN_ONLY_JITTER, Variant, uncertain_moments};
+pub use uncertain_jac::GpPosterior;

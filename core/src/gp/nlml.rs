@@ -1,0 +1,96 @@
+//! The GP training objective: negative log marginal likelihood of one output, plus the
+//! original PILCO's penalty (hypCurb) on extreme length scales and signal-to-noise ratios.
+
+use super::kernel::se_kernel;
+use crate::error::Result;
+use crate::linalg::cholesky_jitter;
+use crate::scalar::{Scalar, c};
+use nalgebra::{DMatrix, DVector};
+
+/// The penalty that keeps hyperparameters in a sensible range:
+/// Σ_d ((log ℓ_d − log std_d)/log ls)^p + ((log sf − log sn)/log snr)^p with p = 30.
+#[derive(Clone, Debug)]
+pub struct Curb {
+    /// Largest typical signal-to-noise ratio (PILCO: 1000 in training, 500 by default).
+    pub snr: f64,
+    /// Largest typical ratio of a length scale to the input's spread (PILCO: 100).
+    pub ls: f64,
+    /// Spread of each input dimension (sample std, n−1 normalization).
+    pub std: DVector<f64>,
+}
+
+const CURB_POWER: i32 = 30;
+
+/// Generic forward code: NLML of targets `y` at inputs `x` with log-hyperparameters
+/// `[log ℓ_1..D, log sf, log sn]`, plus the curb penalty when given.
+pub fn nlml_generic<T: Scalar>(x: &DMatrix<T>, y: &DVector<T>, loghyp: &DVector<T>, curb: Option<&Curb>) -> Result<T> {
+    let (n, d) = x.shape();
+    let inv_ell2 = DVector::from_fn(d, |k, _| (loghyp[k] * c::<T>(-2.0)).exp());
+    let sf2 = (loghyp[d] * c::<T>(2.0)).exp();
+    let sn2 = (loghyp[d + 1] * c::<T>(2.0)).exp();
+    let mut k = se_kernel(x, x, &inv_ell2, sf2);
+    for i in 0..n {
+        k[(i, i)] += sn2;
+    }
+    let ch = cholesky_jitter(&k, "GP training", 0)?;
+    let alpha = ch.solve(y);
+    let logdet: T = (0..n).map(|i| ch.l_dirty()[(i, i)].ln()).fold(T::zero(), |a, b| a + b);
+    let mut f = y.dot(&alpha) * c::<T>(0.5) + logdet + c::<T>(0.5 * n as f64 * (2.0 * std::f64::consts::PI).ln());
+    if let Some(cb) = curb {
+        for k in 0..d {
+            f += ((loghyp[k] - c::<T>(cb.std[k].ln())) / c::<T>(cb.ls.ln())).powi(CURB_POWER);
+        }
+        f += ((loghyp[d] - loghyp[d + 1]) / c::<T>(cb.snr.ln())).powi(CURB_POWER);
+    }
+    Ok(f)
+}
+
+/// NLML and its analytic gradient w.r.t. the log-hyperparameters.
+pub fn nlml(x: &DMatrix<f64>, y: &DVector<f64>, loghyp: &DVector<f64>) -> Result<(f64, DVector<f64>)> {
+    let (n, d) = x.shape();
+    let inv_ell2 = DVector::from_fn(d, |k, _| (-2.0 * loghyp[k]).exp());
+    let sf2 = (2.0 * loghyp[d]).exp();
+    let sn2 = (2.0 * loghyp[d + 1]).exp();
+    let kse = se_kernel(x, x, &inv_ell2, sf2);
+    let mut k = kse.clone();
+    for i in 0..n {
+        k[(i, i)] += sn2;
+    }
+    let ch = cholesky_jitter(&k, "GP training", 0)?;
+    let alpha = ch.solve(y);
+    let logdet: f64 = (0..n).map(|i| ch.l_dirty()[(i, i)].ln()).sum();
+    let f = 0.5 * y.dot(&alpha) + logdet + 0.5 * n as f64 * (2.0 * std::f64::consts::PI).ln();
+    // dF/dθ = ½ tr((K⁻¹ − ααᵀ) dK/dθ)
+    let w = ch.inverse() - &alpha * alpha.transpose();
+    let wk = w.component_mul(&kse);
+    let mut g = DVector::zeros(d + 2);
+    for kk in 0..d {
+        let xd = x.column(kk);
+        // Σ_ij W_ij K_ij (x_i − x_j)² / ℓ²
+        let r = DVector::from_fn(n, |i, _| wk.row(i).sum());
+        let quad: f64 = 2.0 * (0..n).map(|i| xd[i] * xd[i] * r[i]).sum::<f64>() - 2.0 * xd.dot(&(&wk * xd));
+        g[kk] = 0.5 * quad * inv_ell2[kk];
+    }
+    g[d] = wk.sum();
+    g[d + 1] = sn2 * w.trace();
+    Ok((f, g))
+}
+
+/// NLML plus the curb penalty, with gradient.
+pub fn nlml_with_curb(x: &DMatrix<f64>, y: &DVector<f64>, loghyp: &DVector<f64>, curb: &Curb) -> Result<(f64, DVector<f64>)> {
+    let d = x.ncols();
+    let (mut f, mut g) = nlml(x, y, loghyp)?;
+    let p = CURB_POWER as f64;
+    let lls = curb.ls.ln();
+    for k in 0..d {
+        let t = (loghyp[k] - curb.std[k].ln()) / lls;
+        f += t.powi(CURB_POWER);
+        g[k] += p * t.powi(CURB_POWER - 1) / lls;
+    }
+    let lsnr = curb.snr.ln();
+    let t = (loghyp[d] - loghyp[d + 1]) / lsnr;
+    f += t.powi(CURB_POWER);
+    g[d] += p * t.powi(CURB_POWER - 1) / lsnr;
+    g[d + 1] -= p * t.powi(CURB_POWER - 1) / lsnr;
+    Ok((f, g))
+}

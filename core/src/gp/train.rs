@@ -1,0 +1,87 @@
+//! Training a multi-output GP dynamics model: one SE-ARD hyperparameter set per output,
+//! maximizing the marginal likelihood with the original's penalty (hypCurb), by L-BFGS.
+
+use super::nlml::{Curb, nlml_with_curb};
+use super::uncertain::Variant;
+use super::uncertain_jac::GpPosterior;
+use crate::error::{Error, Result, check_dim};
+use crate::optim::minimize_lbfgs;
+use nalgebra::{DMatrix, DVector};
+
+/// Settings of GP training.
+#[derive(Clone, Debug)]
+pub struct TrainOptions {
+    /// L-BFGS iterations per output.
+    pub max_iters: u64,
+    /// Curb penalty: largest signal-to-noise ratio.
+    pub snr: f64,
+    /// Curb penalty: largest length scale relative to the input's spread.
+    pub ls: f64,
+    /// Smallest noise standard deviation allowed after training.
+    pub noise_floor: f64,
+}
+
+impl Default for TrainOptions {
+    fn default() -> Self {
+        Self { max_iters: 150, snr: 1000.0, ls: 100.0, noise_floor: 1e-4 }
+    }
+}
+
+/// A trained GP dynamics model (moment matching with model uncertainty).
+#[derive(Clone, Debug)]
+pub struct GpModel {
+    pub posterior: GpPosterior,
+}
+
+fn sample_std(v: impl Iterator<Item = f64> + Clone) -> f64 {
+    let n = v.clone().count() as f64;
+    let mean = v.clone().sum::<f64>() / n;
+    (v.map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0)).sqrt()
+}
+
+/// Trains the hyperparameters of one output, starting from `init` (D+2 logs).
+pub fn train_output(x: &DMatrix<f64>, y: &DVector<f64>, init: DVector<f64>, opts: &TrainOptions) -> Result<DVector<f64>> {
+    let d = x.ncols();
+    let std = DVector::from_fn(d, |k, _| sample_std(x.column(k).iter().copied()).max(1e-12));
+    let curb = Curb { snr: opts.snr, ls: opts.ls, std };
+    let f = |h: &[f64]| {
+        let (v, g) = nlml_with_curb(x, y, &DVector::from_column_slice(h), &curb)?;
+        Ok((v, g.as_slice().to_vec()))
+    };
+    let best = minimize_lbfgs(&f, init.as_slice().to_vec(), opts.max_iters)?;
+    let mut h = DVector::from_vec(best.x);
+    h[d + 1] = h[d + 1].max(opts.noise_floor.ln());
+    Ok(h)
+}
+
+impl GpModel {
+    /// Fits one GP per column of `targets` to `inputs`. `name` names the model in errors.
+    pub fn fit(inputs: DMatrix<f64>, targets: &DMatrix<f64>, opts: &TrainOptions, name: &str) -> Result<Self> {
+        let (n, d) = inputs.shape();
+        check_dim(&format!("{name}: training targets rows"), n, targets.nrows())?;
+        if n < 2 {
+            return Err(Error::Invalid { what: format!("{name}: training set"), reason: format!("needs at least 2 points, has {n}") });
+        }
+        if let Some(i) = inputs.iter().chain(targets.iter()).position(|v| !v.is_finite()) {
+            return Err(Error::NotFinite { what: format!("{name}: training data entry {i}") });
+        }
+        let e = targets.ncols();
+        let mut loghyp = DMatrix::zeros(d + 2, e);
+        for a in 0..e {
+            let y = targets.column(a).into_owned();
+            let sy = sample_std(y.iter().copied()).max(1e-6);
+            let mut init = DVector::zeros(d + 2);
+            for k in 0..d {
+                init[k] = sample_std(inputs.column(k).iter().copied()).max(1e-6).ln();
+            }
+            init[d] = sy.ln();
+            init[d + 1] = (sy / 10.0).ln();
+            let h = train_output(&inputs, &y, init, opts).map_err(|err| match err {
+                Error::Optimizer(m) => Error::Optimizer(format!("{name}: output {a}: {m}")),
+                other => other,
+            })?;
+            loghyp.set_column(a, &h);
+        }
+        Ok(Self { posterior: GpPosterior::new(inputs, targets, loghyp, Variant::Full, name)? })
+    }
+}

@@ -1,0 +1,26 @@
+//! # mtpilco-core
+//!
+//! The numerics of multi-task PILCO: Gaussian-process dynamics models with exact moment
+//! matching, RBF and linear policies with sine squashing, saturating and quadratic costs,
+//! propagation of the state distribution over a horizon, and the long-term cost averaged over
+//! tasks with its analytic gradient.
+//!
+//! Forward code is generic over [`Scalar`] so that dual numbers check the analytic
+//! derivatives; the f64 paths compute values and derivatives together.
+
+pub mod cost;
+pub mod dynamics;
+pub mod error;
+pub mod gp;
+pub mod linalg;
+pub mod moments;
+pub mod objective;
+pub mod optim;
+pub mod policy;
+pub mod propagate;
+pub mod reference;
+pub mod scalar;
+pub mod trig;
+
+pub use error::{Error, Result};
+pub use scalar::Scalar;

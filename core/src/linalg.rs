@@ -1,0 +1,78 @@
+//! Small linear-algebra helpers shared by the numeric modules.
+
+use crate::error::{Error, Result};
+use crate::scalar::{Scalar, c};
+use nalgebra::{Cholesky, DMatrix, Dyn};
+
+/// Jitters tried, in order, when a kernel matrix is not numerically positive definite.
+pub const JITTERS: [f64; 6] = [0.0, 1e-10, 1e-8, 1e-6, 1e-4, 1e-2];
+
+/// Cholesky factor of `k`, adding escalating jitter (relative to the mean diagonal) when the
+/// plain factorization fails. The error names `model` and `output`.
+pub fn cholesky_jitter<T: Scalar>(
+    k: &DMatrix<T>,
+    model: &str,
+    output: usize,
+) -> Result<Cholesky<T, Dyn>> {
+    let n = k.nrows();
+    let scale = (0..n).map(|i| k[(i, i)].value().abs()).sum::<f64>() / n.max(1) as f64;
+    for &j in &JITTERS {
+        let mut kj = k.clone();
+        if j > 0.0 {
+            for i in 0..n {
+                kj[(i, i)] += c::<T>(j * scale.max(1e-300));
+            }
+        }
+        if let Some(ch) = kj.cholesky() {
+            return Ok(ch);
+        }
+    }
+    Err(Error::NotPositiveDefinite {
+        model: model.to_string(),
+        output,
+        jitter: JITTERS[JITTERS.len() - 1] * scale,
+    })
+}
+
+/// Inverse of a small square matrix, or an error naming `what`.
+pub fn inverse<T: Scalar>(a: &DMatrix<T>, what: &str) -> Result<DMatrix<T>> {
+    a.clone().try_inverse().ok_or_else(|| Error::Singular {
+        what: what.to_string(),
+    })
+}
+
+/// `(a + aᵀ)/2`.
+pub fn symmetrize<T: Scalar>(a: &DMatrix<T>) -> DMatrix<T> {
+    (a + a.transpose()) * c::<T>(0.5)
+}
+
+/// Column-major position of entry `(r, col)` of a matrix with `rows` rows.
+pub fn vec_index(r: usize, col: usize, rows: usize) -> usize {
+    r + rows * col
+}
+
+/// Writes the symmetric D×D derivative matrix `g` (entry (k,l) = d/ds_kl) as a row of a
+/// Jacobian over vec(s), symmetrized so that J·vec(ds) is right for symmetric ds.
+pub fn put_sym_row(jac: &mut DMatrix<f64>, row: usize, g: &DMatrix<f64>) {
+    let d = g.nrows();
+    for l in 0..d {
+        for k in 0..d {
+            jac[(row, k + d * l)] = 0.5 * (g[(k, l)] + g[(l, k)]);
+        }
+    }
+}
+
+/// Symmetrizes the s-columns of a Jacobian over vec(s) of a D×D matrix, in place.
+pub fn symmetrize_columns(jac: &mut DMatrix<f64>, d: usize, offset: usize) {
+    for r in 0..jac.nrows() {
+        for l in 0..d {
+            for k in (l + 1)..d {
+                let a = offset + k + d * l;
+                let b = offset + l + d * k;
+                let mean = 0.5 * (jac[(r, a)] + jac[(r, b)]);
+                jac[(r, a)] = mean;
+                jac[(r, b)] = mean;
+            }
+        }
+    }
+}

@@ -1,0 +1,84 @@
+//! Linear policy u = A x + b (unsquashed), θ = [vec(A); b].
+
+use super::Policy;
+use crate::error::{Result, check_dim};
+use crate::moments::{InputJacobians, Moments, MomentsWithJacobians, ParamJacobians};
+use nalgebra::{DMatrix, DVector};
+use serde::{Deserialize, Serialize};
+
+/// Linear policy u = A x + b.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct LinearPolicy {
+    /// Gain (F×d).
+    pub a: DMatrix<f64>,
+    /// Offset (F).
+    pub b: DVector<f64>,
+}
+
+impl Policy for LinearPolicy {
+    fn input_dim(&self) -> usize {
+        self.a.ncols()
+    }
+
+    fn control_dim(&self) -> usize {
+        self.a.nrows()
+    }
+
+    fn num_params(&self) -> usize {
+        self.a.len() + self.b.len()
+    }
+
+    fn params(&self) -> DVector<f64> {
+        DVector::from_iterator(self.num_params(), self.a.iter().chain(self.b.iter()).copied())
+    }
+
+    fn set_params(&mut self, theta: &DVector<f64>) -> Result<()> {
+        check_dim("linear policy: parameter vector", self.num_params(), theta.len())?;
+        let na = self.a.len();
+        self.a.copy_from_slice(&theta.as_slice()[..na]);
+        self.b.copy_from_slice(&theta.as_slice()[na..]);
+        Ok(())
+    }
+
+    fn act(&self, x: &DVector<f64>) -> DVector<f64> {
+        &self.a * x + &self.b
+    }
+
+    /// Mean A m + b, covariance A s Aᵀ, s⁻¹cov(x, u) = Aᵀ.
+    fn moments(&self, m: &DVector<f64>, s: &DMatrix<f64>) -> Result<MomentsWithJacobians> {
+        let (f, d) = self.a.shape();
+        check_dim("linear policy: input mean", d, m.len())?;
+        let a = &self.a;
+        let moments = Moments { mean: a * m + &self.b, cov: a * s * a.transpose(), cross: a.transpose() };
+        let mut jac = InputJacobians::zeros(d, f);
+        jac.mean_m.copy_from(a);
+        for i in 0..f {
+            for j in 0..f {
+                for k in 0..d {
+                    for l in 0..d {
+                        jac.cov_s[(i + f * j, k + d * l)] = 0.5 * (a[(i, k)] * a[(j, l)] + a[(i, l)] * a[(j, k)]);
+                    }
+                }
+            }
+        }
+        let np = self.num_params();
+        let mut pj = ParamJacobians::zeros(d, f, np);
+        let sa = s * a.transpose(); // d×F
+        for k in 0..d {
+            for i in 0..f {
+                let col = i + f * k; // dA_ik
+                pj.mean_p[(i, col)] = m[k];
+                for j in 0..f {
+                    // d(A s Aᵀ)_ij/dA_ik' = s_k'· A_j· ; symmetric counterpart
+                    pj.cov_p[(i + f * j, col)] += sa[(k, j)];
+                    pj.cov_p[(j + f * i, col)] += sa[(k, j)];
+                }
+                pj.cross_p[(k + d * i, col)] = 1.0;
+            }
+        }
+        for i in 0..f {
+            pj.mean_p[(i, f * d + i)] = 1.0;
+        }
+        Ok(MomentsWithJacobians { moments, input: jac, params: Some(pj) })
+    }
+}

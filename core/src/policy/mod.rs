@@ -1,0 +1,34 @@
+//! Policies: deterministic controls for real trials, and control moments under a Gaussian
+//! state (with derivatives) for policy evaluation.
+
+mod linear;
+mod rbf;
+mod squash;
+mod task;
+
+pub use linear::LinearPolicy;
+pub use rbf::{RbfPolicy, RbfPolicyData};
+pub use squash::squash_sin;
+pub use task::{EtaScaling, TaskParametrization};
+
+use crate::error::Result;
+use crate::moments::MomentsWithJacobians;
+use nalgebra::{DMatrix, DVector};
+
+/// A parametrized policy u = π(x, θ) with a flat parameter vector θ.
+pub trait Policy: Send + Sync {
+    /// Dimension of the policy input.
+    fn input_dim(&self) -> usize;
+    /// Dimension of the control.
+    fn control_dim(&self) -> usize;
+    /// Number of parameters P.
+    fn num_params(&self) -> usize;
+    /// The parameters θ.
+    fn params(&self) -> DVector<f64>;
+    /// Replaces the parameters; fails if the length is wrong or the policy cannot be built.
+    fn set_params(&mut self, theta: &DVector<f64>) -> Result<()>;
+    /// The control at a deterministic input.
+    fn act(&self, x: &DVector<f64>) -> DVector<f64>;
+    /// The control moments at x ~ N(m, s), with Jacobians w.r.t. m, s and θ.
+    fn moments(&self, m: &DVector<f64>, s: &DMatrix<f64>) -> Result<MomentsWithJacobians>;
+}

@@ -1,0 +1,155 @@
+//! The RBF policy of PILCO: the posterior mean of a GP with N pseudo-training points
+//! (centers and targets are parameters), squashed by u = u_max·sin(·) (the original's
+//! conCat(congp, gSin)).
+//!
+//! Parameters θ = [vec(log ℓ) (d×F); vec(centers) (N×d); vec(targets) (N×F)], column-major.
+//! The GP's signal and noise are fixed (sf = 1, sn = 0.01) as in the original; its layout kept
+//! them in θ with zero gradient, this one leaves them out.
+
+use super::{Policy, squash_sin};
+use crate::error::{Error, Result, check_dim};
+use crate::gp::{GpPosterior, Variant};
+use crate::moments::{MomentsWithJacobians, ParamJacobians};
+use nalgebra::{DMatrix, DVector};
+use serde::{Deserialize, Serialize};
+
+/// Fixed log signal standard deviation of the policy GP.
+pub const LOG_SF: f64 = 0.0;
+/// Fixed log noise standard deviation of the policy GP (sn = 0.01).
+pub const LOG_SN: f64 = -4.605_170_185_988_091;
+
+/// RBF policy with sine squashing.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(try_from = "RbfPolicyData", into = "RbfPolicyData")]
+pub struct RbfPolicy {
+    data: RbfPolicyData,
+    posterior: GpPosterior,
+}
+
+/// The serializable content of an [`RbfPolicy`].
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct RbfPolicyData {
+    /// Log length scales (d×F).
+    pub log_ell: DMatrix<f64>,
+    /// Basis-function centers (N×d).
+    pub centers: DMatrix<f64>,
+    /// Pseudo targets (N×F).
+    pub targets: DMatrix<f64>,
+    /// Control amplitude u_max (F).
+    pub u_max: DVector<f64>,
+}
+
+impl TryFrom<RbfPolicyData> for RbfPolicy {
+    type Error = Error;
+    fn try_from(data: RbfPolicyData) -> Result<Self> {
+        let (n, d) = data.centers.shape();
+        let f = data.u_max.len();
+        check_dim("RBF policy: log_ell rows (input dimension)", d, data.log_ell.nrows())?;
+        check_dim("RBF policy: log_ell columns (controls)", f, data.log_ell.ncols())?;
+        check_dim("RBF policy: targets rows (basis functions)", n, data.targets.nrows())?;
+        check_dim("RBF policy: targets columns (controls)", f, data.targets.ncols())?;
+        let posterior = Self::posterior(&data)?;
+        Ok(Self { data, posterior })
+    }
+}
+
+impl From<RbfPolicy> for RbfPolicyData {
+    fn from(p: RbfPolicy) -> Self {
+        p.data
+    }
+}
+
+impl RbfPolicy {
+    /// Builds the policy; fails when the shapes disagree or the basis Gram matrix is singular.
+    pub fn new(data: RbfPolicyData) -> Result<Self> {
+        Self::try_from(data)
+    }
+
+    /// The policy's content.
+    pub fn data(&self) -> &RbfPolicyData {
+        &self.data
+    }
+
+    /// The full GP log-hyperparameter matrix ((d+2)×F) with the fixed sf and sn rows.
+    pub fn gp_loghyp(log_ell: &DMatrix<f64>) -> DMatrix<f64> {
+        let (d, f) = log_ell.shape();
+        DMatrix::from_fn(d + 2, f, |r, a| if r < d { log_ell[(r, a)] } else if r == d { LOG_SF } else { LOG_SN })
+    }
+
+    fn posterior(data: &RbfPolicyData) -> Result<GpPosterior> {
+        GpPosterior::new(data.centers.clone(), &data.targets, Self::gp_loghyp(&data.log_ell), Variant::MeanOnly, "RBF policy")
+    }
+
+    /// Moments of the unsquashed control ũ with Jacobians in this policy's θ layout.
+    pub fn unsquashed_moments(&self, m: &DVector<f64>, s: &DMatrix<f64>) -> Result<MomentsWithJacobians> {
+        let mut out = self.posterior.moments(m, s, true)?;
+        let (n, d) = self.data.centers.shape();
+        let f = self.data.u_max.len();
+        let gp = out.params.take().expect("parameter Jacobians were requested");
+        // GP layout: [vec(inputs) (n·d); vec(targets) (n·f); vec(loghyp) ((d+2)·f)].
+        let map = |jac: &DMatrix<f64>| {
+            let mut o = DMatrix::zeros(jac.nrows(), self.num_params());
+            for a in 0..f {
+                for k in 0..d {
+                    o.set_column(k + d * a, &jac.column(n * d + n * f + k + (d + 2) * a));
+                }
+            }
+            for c in 0..n * d + n * f {
+                o.set_column(d * f + c, &jac.column(c));
+            }
+            o
+        };
+        out.params = Some(ParamJacobians { mean_p: map(&gp.mean_p), cov_p: map(&gp.cov_p), cross_p: map(&gp.cross_p) });
+        Ok(out)
+    }
+}
+
+impl Policy for RbfPolicy {
+    fn input_dim(&self) -> usize {
+        self.data.centers.ncols()
+    }
+
+    fn control_dim(&self) -> usize {
+        self.data.u_max.len()
+    }
+
+    fn num_params(&self) -> usize {
+        let (n, d) = self.data.centers.shape();
+        let f = self.control_dim();
+        d * f + n * d + n * f
+    }
+
+    fn params(&self) -> DVector<f64> {
+        let mut v = Vec::with_capacity(self.num_params());
+        v.extend_from_slice(self.data.log_ell.as_slice());
+        v.extend_from_slice(self.data.centers.as_slice());
+        v.extend_from_slice(self.data.targets.as_slice());
+        DVector::from_vec(v)
+    }
+
+    fn set_params(&mut self, theta: &DVector<f64>) -> Result<()> {
+        check_dim("RBF policy: parameter vector", self.num_params(), theta.len())?;
+        if let Some(i) = theta.iter().position(|x| !x.is_finite()) {
+            return Err(Error::NotFinite { what: format!("RBF policy parameter {i}") });
+        }
+        let (n, d) = self.data.centers.shape();
+        let f = self.control_dim();
+        let t = theta.as_slice();
+        let mut data = self.data.clone();
+        data.log_ell.copy_from_slice(&t[..d * f]);
+        data.centers.copy_from_slice(&t[d * f..d * f + n * d]);
+        data.targets.copy_from_slice(&t[d * f + n * d..]);
+        self.posterior = Self::posterior(&data)?;
+        self.data = data;
+        Ok(())
+    }
+
+    fn act(&self, x: &DVector<f64>) -> DVector<f64> {
+        let (mean, _) = self.posterior.predict(x);
+        mean.zip_map(&self.data.u_max, |v, um| um * v.sin())
+    }
+
+    fn moments(&self, m: &DVector<f64>, s: &DMatrix<f64>) -> Result<MomentsWithJacobians> {
+        Ok(squash_sin(&self.unsquashed_moments(m, s)?, &self.data.u_max))
+    }
+}

@@ -1,0 +1,45 @@
+//! How a task parameter η enters the policy.
+
+use super::Policy;
+use crate::error::Result;
+use crate::moments::MomentsWithJacobians;
+use nalgebra::{DMatrix, DVector};
+
+/// Maps a base policy and a task parameter η to the task's controls and control moments.
+pub trait TaskParametrization: Send + Sync {
+    /// The control at a deterministic state for task parameter `eta`.
+    fn act(&self, policy: &dyn Policy, eta: &DVector<f64>, x: &DVector<f64>) -> DVector<f64>;
+    /// The control moments at N(m, s) for task parameter `eta`, with Jacobians w.r.t. m, s, θ.
+    fn moments(&self, policy: &dyn Policy, eta: &DVector<f64>, m: &DVector<f64>, s: &DMatrix<f64>) -> Result<MomentsWithJacobians>;
+}
+
+/// The paper's task parametrization: u = η · π̄(x, θ) with a scalar η.
+#[derive(Clone, Copy, Debug, Default, serde::Serialize, serde::Deserialize)]
+pub struct EtaScaling;
+
+impl TaskParametrization for EtaScaling {
+    fn act(&self, policy: &dyn Policy, eta: &DVector<f64>, x: &DVector<f64>) -> DVector<f64> {
+        policy.act(x) * eta[0]
+    }
+
+    fn moments(&self, policy: &dyn Policy, eta: &DVector<f64>, m: &DVector<f64>, s: &DMatrix<f64>) -> Result<MomentsWithJacobians> {
+        let mut out = policy.moments(m, s)?;
+        let (e1, e2) = (eta[0], eta[0] * eta[0]);
+        out.moments.mean *= e1;
+        out.moments.cov *= e2;
+        out.moments.cross *= e1;
+        let j = &mut out.input;
+        j.mean_m *= e1;
+        j.mean_s *= e1;
+        j.cov_m *= e2;
+        j.cov_s *= e2;
+        j.cross_m *= e1;
+        j.cross_s *= e1;
+        if let Some(p) = out.params.as_mut() {
+            p.mean_p *= e1;
+            p.cov_p *= e2;
+            p.cross_p *= e1;
+        }
+        Ok(out)
+    }
+}

@@ -1,0 +1,128 @@
+//! Generic forward code of the whole chain (policy, one propagation step, the long-term cost)
+//! on raw data, for any [`Scalar`]. It is the specification the analytic f64 code is checked
+//! against: evaluated with dual numbers it gives exact directional derivatives.
+
+use crate::cost::saturating_moments;
+use crate::error::{Error, Result};
+use crate::gp::{Variant, uncertain_moments};
+use crate::moments::Moments;
+use crate::propagate::StateLayout;
+use crate::scalar::{Scalar, c};
+use crate::trig::{angle_outputs, sin_outputs, trig_moments};
+use nalgebra::{DMatrix, DVector};
+
+/// A GP given by its training set and log-hyperparameters.
+#[derive(Clone, Debug)]
+pub struct RawGp<T> {
+    pub inputs: DMatrix<T>,
+    pub targets: DMatrix<T>,
+    pub loghyp: DMatrix<T>,
+}
+
+/// The RBF policy with sine squashing and η-scaling: u = η·u_max·sin(GP mean).
+#[derive(Clone, Debug)]
+pub struct RawPolicy<T> {
+    pub gp: RawGp<T>,
+    pub u_max: Vec<f64>,
+    pub eta: f64,
+}
+
+/// Control moments of the squashed, η-scaled RBF policy.
+pub fn policy_moments<T: Scalar>(p: &RawPolicy<T>, m: &DVector<T>, s: &DMatrix<T>) -> Result<Moments<T>> {
+    let inner = uncertain_moments(&p.gp.inputs, &p.gp.targets, &p.gp.loghyp, m, s, Variant::MeanOnly)?;
+    let f = p.u_max.len();
+    let idx: Vec<usize> = (0..f).collect();
+    let scales: Vec<f64> = p.u_max.iter().map(|u| u * p.eta).collect();
+    let sq = trig_moments(&inner.mean, &inner.cov, &sin_outputs(&idx, &scales));
+    Ok(Moments { mean: sq.mean, cov: sq.cov, cross: &inner.cross * &sq.cross })
+}
+
+fn append<T: Scalar>(mj: &mut DVector<T>, sj: &mut DMatrix<T>, len: &mut usize, cross_idx: &[usize], out: &Moments<T>) {
+    let k0 = *len;
+    let e = out.mean.len();
+    for a in 0..e {
+        mj[k0 + a] = out.mean[a];
+        for b in 0..e {
+            sj[(k0 + a, k0 + b)] = out.cov[(a, b)];
+        }
+    }
+    for j in 0..k0 {
+        for a in 0..e {
+            let mut v = T::zero();
+            for (l, &il) in cross_idx.iter().enumerate() {
+                v += sj[(j, il)] * out.cross[(l, a)];
+            }
+            sj[(j, k0 + a)] = v;
+            sj[(k0 + a, j)] = v;
+        }
+    }
+    *len += e;
+}
+
+fn sub<T: Scalar>(m: &DVector<T>, s: &DMatrix<T>, idx: &[usize]) -> (DVector<T>, DMatrix<T>) {
+    (
+        DVector::from_iterator(idx.len(), idx.iter().map(|&i| m[i])),
+        DMatrix::from_fn(idx.len(), idx.len(), |a, b| s[(idx[a], idx[b])]),
+    )
+}
+
+/// One step x_t ~ N(m, s) → x_{t+1}, as [`crate::propagate::propagate_step`] computes it.
+pub fn step<T: Scalar>(layout: &StateLayout, dynamics: &RawGp<T>, policy: &RawPolicy<T>, m: &DVector<T>, s: &DMatrix<T>) -> Result<(DVector<T>, DMatrix<T>)> {
+    let d0 = m.len();
+    let na = layout.angles.len();
+    let d1 = d0 + 2 * na;
+    let f = policy.u_max.len();
+    let d2 = d1 + f;
+    let d3 = d2 + d0;
+    let trig = angle_outputs(&layout.angles);
+    let state_idx: Vec<usize> = (0..d0).collect();
+
+    let mut mj = DVector::zeros(d3);
+    let mut sj = DMatrix::zeros(d3, d3);
+    mj.rows_mut(0, d0).copy_from(m);
+    sj.view_mut((0, 0), (d0, d0)).copy_from(s);
+    let mut len = d0;
+    if na > 0 {
+        let t = trig_moments(m, s, &trig);
+        append(&mut mj, &mut sj, &mut len, &state_idx, &t);
+    }
+    let (pm, ps) = sub(&mj, &sj, &layout.policy_inputs);
+    let u = policy_moments(policy, &pm, &ps)?;
+    append(&mut mj, &mut sj, &mut len, &layout.policy_inputs, &u);
+    let dyn_idx: Vec<usize> = layout.dynamics_inputs.iter().copied().chain(d1..d2).collect();
+    let (dm, ds) = sub(&mj, &sj, &dyn_idx);
+    let delta = uncertain_moments(&dynamics.inputs, &dynamics.targets, &dynamics.loghyp, &dm, &ds, Variant::Full)?;
+    append(&mut mj, &mut sj, &mut len, &dyn_idx, &delta);
+
+    let mut pmat = DMatrix::<T>::zeros(d0, d3);
+    for i in 0..d0 {
+        pmat[(i, d2 + i)] = T::one();
+        if layout.differences.contains(&i) {
+            pmat[(i, i)] = T::one();
+        }
+    }
+    let next_s = &pmat * &sj * pmat.transpose();
+    Ok((&pmat * &mj, (&next_s + next_s.transpose()) * c::<T>(0.5)))
+}
+
+/// Σ_{t=1..H} E[c(x_t)] with the saturating cost (W, z), from x_0 ~ N(m0, s0).
+#[allow(clippy::too_many_arguments)]
+pub fn value<T: Scalar>(
+    layout: &StateLayout,
+    dynamics: &RawGp<T>,
+    policy: &RawPolicy<T>,
+    w: &DMatrix<T>,
+    z: &DVector<T>,
+    m0: &DVector<T>,
+    s0: &DMatrix<T>,
+    horizon: usize,
+) -> Result<T> {
+    let (mut m, mut s) = (m0.clone(), s0.clone());
+    let mut j = T::zero();
+    for _ in 0..horizon {
+        (m, s) = step(layout, dynamics, policy, &m, &s)?;
+        let cm = saturating_moments(w, z, &m, &s).ok_or_else(|| Error::Singular { what: "saturating cost".into() })?;
+        j += cm.mean;
+    }
+    Ok(j)
+}
