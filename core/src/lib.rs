@@ -21,6 +21,7 @@ pub mod propagate;
 pub mod reference;
 pub mod scalar;
 pub mod trig;
+pub mod vexp;
 
 pub use error::{Error, Result};
 pub use scalar::Scalar;

@@ -76,3 +76,56 @@ pub fn symmetrize_columns(jac: &mut DMatrix<f64>, d: usize, offset: usize) {
         }
     }
 }
+
+/// `a · b` for column-major f64 matrices. The moment-matching products are thin (inner or
+/// outer size D ≤ 5), where nalgebra falls back to a slow generic loop; contiguous column
+/// axpys are vectorized by the compiler.
+pub fn matmul(a: &DMatrix<f64>, b: &DMatrix<f64>) -> DMatrix<f64> {
+    let (n, k) = a.shape();
+    assert_eq!(k, b.nrows(), "matmul: inner dimensions");
+    let m = b.ncols();
+    let mut c = DMatrix::zeros(n, m);
+    let asl = a.as_slice();
+    for (j, cj) in c.as_mut_slice().chunks_exact_mut(n.max(1)).enumerate().take(m) {
+        for l in 0..k {
+            let blj = b[(l, j)];
+            if blj != 0.0 {
+                for (ci, ai) in cj.iter_mut().zip(&asl[l * n..(l + 1) * n]) {
+                    *ci += ai * blj;
+                }
+            }
+        }
+    }
+    c
+}
+
+/// `aᵀ · b` (columns of both are contiguous, so every entry is one dot product).
+pub fn matmul_tn(a: &DMatrix<f64>, b: &DMatrix<f64>) -> DMatrix<f64> {
+    let (n, k) = a.shape();
+    assert_eq!(n, b.nrows(), "matmul_tn: inner dimensions");
+    let m = b.ncols();
+    let (asl, bsl) = (a.as_slice(), b.as_slice());
+    DMatrix::from_fn(k, m, |p, j| {
+        asl[p * n..(p + 1) * n].iter().zip(&bsl[j * n..(j + 1) * n]).map(|(x, y)| x * y).sum()
+    })
+}
+
+/// `a · bᵀ`.
+pub fn matmul_nt(a: &DMatrix<f64>, b: &DMatrix<f64>) -> DMatrix<f64> {
+    let (n, k) = a.shape();
+    assert_eq!(k, b.ncols(), "matmul_nt: inner dimensions");
+    let m = b.nrows();
+    let mut c = DMatrix::zeros(n, m);
+    let asl = a.as_slice();
+    for (j, cj) in c.as_mut_slice().chunks_exact_mut(n.max(1)).enumerate().take(m) {
+        for l in 0..k {
+            let bjl = b[(j, l)];
+            if bjl != 0.0 {
+                for (ci, ai) in cj.iter_mut().zip(&asl[l * n..(l + 1) * n]) {
+                    *ci += ai * bjl;
+                }
+            }
+        }
+    }
+    c
+}

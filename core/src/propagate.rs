@@ -9,6 +9,7 @@
 
 use crate::dynamics::DynamicsModel;
 use crate::error::{Error, Result, check_dim};
+use crate::linalg::matmul_nt;
 use crate::moments::MomentsWithJacobians;
 use crate::trig::{angle_outputs, trig_moments_jac};
 use nalgebra::{DMatrix, DVector};
@@ -111,9 +112,9 @@ impl Joint {
         let tin_m = &input.tmean;
         let tin_s = &input.tcov;
         let j = &out.input;
-        let mut tm_out = tin_m * j.mean_m.transpose() + tin_s * j.mean_s.transpose();
-        let mut ts_out = tin_m * j.cov_m.transpose() + tin_s * j.cov_s.transpose();
-        let mut tc_out = tin_m * j.cross_m.transpose() + tin_s * j.cross_s.transpose();
+        let mut tm_out = matmul_nt(tin_m, &j.mean_m) + matmul_nt(tin_s, &j.mean_s);
+        let mut ts_out = matmul_nt(tin_m, &j.cov_m) + matmul_nt(tin_s, &j.cov_s);
+        let mut tc_out = matmul_nt(tin_m, &j.cross_m) + matmul_nt(tin_s, &j.cross_s);
         if let Some(p) = &out.params {
             let np = p.mean_p.ncols();
             let off = k - np;

@@ -7,9 +7,11 @@
 use super::kernel::{SeHyper, se_kernel};
 use super::uncertain::{MEAN_ONLY_JITTER, Variant};
 use crate::error::{Result, check_dim};
-use crate::linalg::{cholesky_jitter, inverse, put_sym_row};
+use crate::linalg::{cholesky_jitter, inverse, matmul, matmul_nt, matmul_tn, put_sym_row};
 use crate::moments::{InputJacobians, Moments, MomentsWithJacobians, ParamJacobians};
 use nalgebra::{DMatrix, DVector};
+use rayon::prelude::*;
+use crate::vexp::exp_in_place;
 
 /// A GP posterior ready for repeated moment matching: the training solve is done once.
 #[derive(Clone, Debug)]
@@ -129,16 +131,12 @@ impl GpPosterior {
             let b = s * &lam + &eye;
             let a_mat = &lam * inverse(&b, "GP moment matching: I + s Λ⁻¹")?;
             let cst = h.sf2 / b.determinant().sqrt();
-            let u = &nu * &a_mat;
+            let u = matmul(&nu, &a_mat);
             let q = DVector::from_fn(n, |i, _| cst * (-0.5 * nu.row(i).dot(&u.row(i))).exp());
             let w = q.component_mul(&self.beta.column(a));
             let mean = w.sum();
-            let v = u.transpose() * &w;
-            let mut nmat = DMatrix::zeros(d, d);
-            for i in 0..n {
-                let ui = u.row(i);
-                nmat += ui.transpose() * ui * w[i];
-            }
+            let v = matmul_tn(&u, &DMatrix::from_column_slice(n, 1, w.as_slice())).column(0).into_owned();
+            let nmat = matmul_tn(&scale_rows(&u, &w), &u);
             let dv_dm = &nmat - &a_mat * mean;
             mom.mean[a] = mean;
             mom.cross.set_column(a, &v);
@@ -208,10 +206,11 @@ impl GpPosterior {
             dmean_ds.push(dmds);
         }
 
-        // Output pairs.
-        for a in 0..e {
-            for b in 0..=a {
-                let pt = self.pair_terms(a, b, s, &nu)?;
+        // Output pairs, independent work.
+        let pairs: Vec<(usize, usize)> = (0..e).flat_map(|a| (0..=a).map(move |b| (a, b))).collect();
+        let terms: Vec<PairTerms> = pairs.par_iter().map(|&(a, b)| self.pair_terms(a, b, s, &nu)).collect::<Result<_>>()?;
+        for (&(a, b), pt) in pairs.iter().zip(&terms) {
+            {
                 let mut v = pt.t - mom.mean[a] * mom.mean[b];
                 if a == b {
                     v += match self.variant {
@@ -229,7 +228,7 @@ impl GpPosterior {
                     put_sym_row(&mut jac.cov_s, row, &ds);
                 }
                 if let Some(pj) = pj.as_mut() {
-                    let row = self.pair_param_row(a, b, &pt, &nu, &mom, &qs, &us, &a_mats, np, off_t, off_h);
+                    let row = self.pair_param_row(a, b, pt, &nu, &mom, &qs, &us, &a_mats, np, off_t, off_h);
                     pj.cov_p.set_row(a + e * b, &row.transpose());
                     pj.cov_p.set_row(b + e * a, &row.transpose());
                 }
@@ -252,41 +251,68 @@ impl GpPosterior {
         let det_r = r.determinant();
         let ya = scale_cols(nu, &ha.inv_ell2);
         let yb = scale_cols(nu, &hb.inv_ell2);
-        let za = &ya * &psi;
+        let za = matmul(&ya, &psi);
         let ea = DVector::from_fn(n, |i, _| {
             ha.sf2.ln() - 0.5 * nu.row(i).dot(&ya.row(i)) + 0.5 * ya.row(i).dot(&za.row(i))
         });
         let eb = if a == b {
             ea.clone()
         } else {
-            let zb = &yb * &psi;
+            let zb = matmul(&yb, &psi);
             DVector::from_fn(n, |j, _| {
                 hb.sf2.ln() - 0.5 * nu.row(j).dot(&yb.row(j)) + 0.5 * yb.row(j).dot(&zb.row(j))
             })
         };
-        let mut q = &za * yb.transpose();
-        let inv_sqrt_det = 1.0 / det_r.sqrt();
-        for j in 0..n {
-            for i in 0..n {
-                q[(i, j)] = (ea[i] + eb[j] + q[(i, j)]).exp() * inv_sqrt_det;
-            }
-        }
+        // Q_ij = exp(ea_i + eb_j + za_i·yb_j) / √det R, and W̃ = (β_a β_bᵀ [− K⁻¹]) ∘ Q, in one
+        // pass over the column-major storage (Q is symmetric when a = b: half the exps).
+        let mut q = matmul_nt(&za, &yb);
+        let log_inv_sqrt_det = -0.5 * det_r.ln();
         let ba = self.beta.column(a);
         let bb = self.beta.column(b);
-        let mut wq = DMatrix::from_fn(n, n, |i, j| ba[i] * bb[j]);
-        if self.variant == Variant::Full && a == b {
-            wq -= &self.kinv[a];
+        let kinv = (self.variant == Variant::Full && a == b).then(|| self.kinv[a].as_slice());
+        let mut wq = DMatrix::zeros(n, n);
+        let mut rs = DVector::zeros(n);
+        let mut cs = DVector::zeros(n);
+        {
+            let qs = q.as_mut_slice();
+            let ws = wq.as_mut_slice();
+            let bav = ba.as_slice();
+            let bbv = bb.as_slice();
+            for j in 0..n {
+                let top = if a == b { j + 1 } else { n };
+                let (eb_j, bb_j) = (eb[j], bbv[j]);
+                let qcol = &mut qs[n * j..n * j + top];
+                for (i, qv) in qcol.iter_mut().enumerate() {
+                    *qv += ea[i] + eb_j + log_inv_sqrt_det;
+                }
+                exp_in_place(qcol);
+                let mut csum = 0.0;
+                for i in 0..top {
+                    let idx = i + n * j;
+                    let wv = (bav[i] * bb_j - kinv.map_or(0.0, |k| k[idx])) * qs[idx];
+                    ws[idx] = wv;
+                    rs[i] += wv;
+                    csum += wv;
+                }
+                cs[j] += csum;
+            }
+            if a == b {
+                // Mirror the strict upper triangle into the lower one.
+                for j in 0..n {
+                    for i in 0..j {
+                        let (up, lo) = (i + n * j, j + n * i);
+                        qs[lo] = qs[up];
+                        ws[lo] = ws[up];
+                        rs[j] += ws[up];
+                        cs[i] += ws[up];
+                    }
+                }
+            }
         }
-        wq.component_mul_assign(&q);
-        let t = wq.sum();
-        let rs = row_sums(&wq);
-        let cs = col_sums(&wq);
-        let dt_dm = ri.transpose() * (ya.transpose() * &rs + yb.transpose() * &cs);
-        let h = ya.transpose() * &wq * &yb;
-        let g = ya.transpose() * DMatrix::from_diagonal(&rs) * &ya
-            + yb.transpose() * DMatrix::from_diagonal(&cs) * &yb
-            + &h
-            + h.transpose();
+        let t = rs.sum();
+        let dt_dm = ri.transpose() * (matmul_tn(&ya, &col(&rs)) + matmul_tn(&yb, &col(&cs))).column(0);
+        let h = matmul_tn(&ya, &matmul(&wq, &yb));
+        let g = matmul_tn(&scale_rows(&ya, &rs), &ya) + matmul_tn(&scale_rows(&yb, &cs), &yb) + &h + h.transpose();
         let dt_ds = ri.transpose() * g * &ri * 0.5 - ri.transpose() * DMatrix::from_diagonal(&lab) * (0.5 * t);
         Ok(PairTerms { t, dt_dm, dt_ds, q, wq, psi })
     }
@@ -313,9 +339,15 @@ impl GpPosterior {
         let k = &self.kse[a];
         let lam = &self.hyp[a].inv_ell2;
         // Γ = (hβᵀ + βhᵀ) ∘ K
-        let gamma = DMatrix::from_fn(n, n, |i, j| (h[i] * beta[j] + beta[i] * h[j]) * k[(i, j)]);
+        let mut gamma = k.clone();
+        for (j, mut col) in gamma.column_iter_mut().enumerate() {
+            let (hj, bj) = (h[j], beta[j]);
+            for (i, g) in col.iter_mut().enumerate() {
+                *g *= h[i] * bj + beta[i] * hj;
+            }
+        }
         let g1 = row_sums(&gamma);
-        let gx = &gamma * &self.inputs;
+        let gx = matmul(&gamma, &self.inputs);
         for kk in 0..d {
             for i in 0..n {
                 let via = lam[kk] * (g1[i] * self.inputs[(i, kk)] - gx[(i, kk)]);
@@ -328,7 +360,7 @@ impl GpPosterior {
         let hrow = off_h + (d + 2) * a;
         for kk in 0..d {
             let xd = self.inputs.column(kk);
-            let quad: f64 = (0..n).map(|i| xd[i] * xd[i] * g1[i]).sum::<f64>() - xd.dot(&(&gamma * xd));
+            let quad: f64 = (0..n).map(|i| xd[i] * xd[i] * g1[i]).sum::<f64>() - xd.dot(&gx.column(kk));
             jac[(row, hrow + kk)] += dh[kk] - lam[kk] * quad;
         }
         let kb = k * beta;
@@ -356,19 +388,19 @@ impl GpPosterior {
         let (ha, hb) = (&self.hyp[a], &self.hyp[b]);
         let ya = scale_cols(nu, &ha.inv_ell2);
         let yb = scale_cols(nu, &hb.inv_ell2);
-        let za = &ya * &pt.psi;
-        let zb = &yb * &pt.psi;
+        let za = matmul(&ya, &pt.psi);
+        let zb = matmul(&yb, &pt.psi);
         let wq = &pt.wq;
         let rs = row_sums(wq);
         let cs = col_sums(wq);
-        let wzb = wq * &zb;
-        let wtza = wq.transpose() * &za;
-        let wyb = wq * &yb;
-        let wtya = wq.transpose() * &ya;
+        let wzb = matmul(wq, &zb);
+        let wtza = matmul_tn(wq, &za);
+        let wyb = matmul(wq, &yb);
+        let wtya = matmul_tn(wq, &ya);
         // Direct derivative of T w.r.t. the inputs (both roles).
         let mut dx = DMatrix::zeros(n, d);
-        let ta = DMatrix::from_fn(n, d, |i, k| rs[i] * ya[(i, k)] + wyb[(i, k)]) * &pt.psi;
-        let tb = DMatrix::from_fn(n, d, |j, k| cs[j] * yb[(j, k)] + wtya[(j, k)]) * &pt.psi;
+        let ta = matmul(&(scale_rows(&ya, &rs) + wyb), &pt.psi);
+        let tb = matmul(&(scale_rows(&yb, &cs) + wtya), &pt.psi);
         for k in 0..d {
             for i in 0..n {
                 dx[(i, k)] = -(rs[i] * nu[(i, k)] - ta[(i, k)]) * ha.inv_ell2[k]
@@ -451,10 +483,22 @@ fn scale_cols(x: &DMatrix<f64>, f: &DVector<f64>) -> DMatrix<f64> {
     DMatrix::from_fn(x.nrows(), x.ncols(), |i, k| x[(i, k)] * f[k])
 }
 
+fn col(v: &DVector<f64>) -> DMatrix<f64> {
+    DMatrix::from_column_slice(v.len(), 1, v.as_slice())
+}
+
+fn scale_rows(x: &DMatrix<f64>, f: &DVector<f64>) -> DMatrix<f64> {
+    DMatrix::from_fn(x.nrows(), x.ncols(), |i, k| x[(i, k)] * f[i])
+}
+
 fn row_sums(x: &DMatrix<f64>) -> DVector<f64> {
-    DVector::from_fn(x.nrows(), |i, _| x.row(i).sum())
+    let mut r = DVector::zeros(x.nrows());
+    for col in x.column_iter() {
+        r += col;
+    }
+    r
 }
 
 fn col_sums(x: &DMatrix<f64>) -> DVector<f64> {
-    DVector::from_fn(x.ncols(), |j, _| x.column(j).sum())
+    DVector::from_iterator(x.ncols(), x.column_iter().map(|c| c.sum()))
 }
