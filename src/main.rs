@@ -3,11 +3,15 @@
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use mtpilco::golden::load_objective_cases;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 #[derive(Parser)]
-#[command(name = "mtpilco", version, about = "Multi-task model-based reinforcement learning (PILCO family)")]
+#[command(
+    name = "mtpilco",
+    version,
+    about = "Multi-task model-based reinforcement learning (PILCO family)"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -41,7 +45,7 @@ fn rel_norm_err(got: &[f64], want: &[f64]) -> f64 {
     num / den.max(1e-300)
 }
 
-fn bench_objective(file: &PathBuf, runs: usize) -> Result<()> {
+fn bench_objective(file: &Path, runs: usize) -> Result<()> {
     let runs = runs.max(1);
     let cases = load_objective_cases(file).with_context(|| format!("loading {}", file.display()))?;
     for case in &cases {
@@ -54,7 +58,11 @@ fn bench_objective(file: &PathBuf, runs: usize) -> Result<()> {
             std::hint::black_box(out);
         }
         times.sort_by(f64::total_cmp);
-        let median = if runs % 2 == 1 { times[runs / 2] } else { 0.5 * (times[runs / 2 - 1] + times[runs / 2]) };
+        let median = if runs % 2 == 1 {
+            times[runs / 2]
+        } else {
+            0.5 * (times[runs / 2 - 1] + times[runs / 2])
+        };
         let line = serde_json::json!({
             "file": file.display().to_string(),
             "case": case.name,
@@ -74,6 +82,8 @@ fn bench_objective(file: &PathBuf, runs: usize) -> Result<()> {
 fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
-        Command::Bench { what: Bench::Objective { file, runs } } => bench_objective(&file, runs),
+        Command::Bench {
+            what: Bench::Objective { file, runs },
+        } => bench_objective(&file, runs),
     }
 }

@@ -5,21 +5,13 @@
 pub enum Error {
     /// A kernel matrix stayed indefinite after adding the largest jitter.
     #[error("{model}: the covariance of GP output {output} is not positive definite, even with jitter {jitter:e}")]
-    NotPositiveDefinite {
-        model: String,
-        output: usize,
-        jitter: f64,
-    },
+    NotPositiveDefinite { model: String, output: usize, jitter: f64 },
     /// A small matrix (an input covariance, a moment-matching system) could not be inverted.
     #[error("{what}: the matrix is singular")]
     Singular { what: String },
     /// Two things that must agree in size do not.
     #[error("{what}: expected {expected}, got {got}")]
-    Dimension {
-        what: String,
-        expected: usize,
-        got: usize,
-    },
+    Dimension { what: String, expected: usize, got: usize },
     /// A value that must be finite is NaN or infinite.
     #[error("{what} is not finite")]
     NotFinite { what: String },

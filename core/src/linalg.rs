@@ -9,11 +9,7 @@ pub const JITTERS: [f64; 6] = [0.0, 1e-10, 1e-8, 1e-6, 1e-4, 1e-2];
 
 /// Cholesky factor of `k`, adding escalating jitter (relative to the mean diagonal) when the
 /// plain factorization fails. The error names `model` and `output`.
-pub fn cholesky_jitter<T: Scalar>(
-    k: &DMatrix<T>,
-    model: &str,
-    output: usize,
-) -> Result<Cholesky<T, Dyn>> {
+pub fn cholesky_jitter<T: Scalar>(k: &DMatrix<T>, model: &str, output: usize) -> Result<Cholesky<T, Dyn>> {
     let n = k.nrows();
     let scale = (0..n).map(|i| k[(i, i)].value().abs()).sum::<f64>() / n.max(1) as f64;
     for &j in &JITTERS {
@@ -36,9 +32,9 @@ pub fn cholesky_jitter<T: Scalar>(
 
 /// Inverse of a small square matrix, or an error naming `what`.
 pub fn inverse<T: Scalar>(a: &DMatrix<T>, what: &str) -> Result<DMatrix<T>> {
-    a.clone().try_inverse().ok_or_else(|| Error::Singular {
-        what: what.to_string(),
-    })
+    a.clone()
+        .try_inverse()
+        .ok_or_else(|| Error::Singular { what: what.to_string() })
 }
 
 /// `(a + aᵀ)/2`.
@@ -106,7 +102,11 @@ pub fn matmul_tn(a: &DMatrix<f64>, b: &DMatrix<f64>) -> DMatrix<f64> {
     let m = b.ncols();
     let (asl, bsl) = (a.as_slice(), b.as_slice());
     DMatrix::from_fn(k, m, |p, j| {
-        asl[p * n..(p + 1) * n].iter().zip(&bsl[j * n..(j + 1) * n]).map(|(x, y)| x * y).sum()
+        asl[p * n..(p + 1) * n]
+            .iter()
+            .zip(&bsl[j * n..(j + 1) * n])
+            .map(|(x, y)| x * y)
+            .sum()
     })
 }
 

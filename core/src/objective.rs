@@ -53,8 +53,16 @@ pub struct TaskValue {
 /// J_m(θ) and dJ_m/dθ for one task.
 pub fn task_value(setting: &Setting, task: &TaskModel, policy: &dyn Policy, gradient: bool) -> Result<TaskValue> {
     let d = setting.m0.len();
-    check_dim(&format!("task {}: initial state covariance", task.name), d, setting.s0.nrows())?;
-    check_dim(&format!("task {}: cost state dimension", task.name), d, setting.cost.state_dim())?;
+    check_dim(
+        &format!("task {}: initial state covariance", task.name),
+        d,
+        setting.s0.nrows(),
+    )?;
+    check_dim(
+        &format!("task {}: cost state dimension", task.name),
+        d,
+        setting.cost.state_dim(),
+    )?;
     let p = if gradient { policy.num_params() } else { 0 };
     let control = |m: &DVector<f64>, s: &DMatrix<f64>| {
         let mut out = setting.parametrization.moments(policy, &task.eta, m, s)?;
@@ -66,14 +74,22 @@ pub fn task_value(setting: &Setting, task: &TaskModel, policy: &dyn Policy, grad
     let mut x = GaussianState::fixed(setting.m0.clone(), setting.s0.clone(), p);
     let mut value = 0.0;
     let mut grad = DVector::zeros(p);
-    let mut pred = Prediction { means: Vec::new(), covs: Vec::new(), costs: Vec::new() };
+    let mut pred = Prediction {
+        means: Vec::new(),
+        covs: Vec::new(),
+        costs: Vec::new(),
+    };
     for t in 0..setting.horizon {
         x = propagate_step(&x, setting.layout, task.dynamics, &control).map_err(|e| match e {
-            Error::Singular { what } => Error::Singular { what: format!("task {}, step {}: {what}", task.name, t + 1) },
+            Error::Singular { what } => Error::Singular {
+                what: format!("task {}, step {}: {what}", task.name, t + 1),
+            },
             other => other,
         })?;
         if let Some(i) = x.mean.iter().chain(x.cov.iter()).position(|v| !v.is_finite()) {
-            return Err(Error::NotFinite { what: format!("task {}: predicted state moment {i} at step {}", task.name, t + 1) });
+            return Err(Error::NotFinite {
+                what: format!("task {}: predicted state moment {i} at step {}", task.name, t + 1),
+            });
         }
         let c = setting.cost.expected(&x.mean, &x.cov);
         value += c.value;
@@ -84,15 +100,30 @@ pub fn task_value(setting: &Setting, task: &TaskModel, policy: &dyn Policy, grad
         pred.covs.push(x.cov.clone());
         pred.costs.push(c.value);
     }
-    Ok(TaskValue { value, gradient: grad, prediction: pred })
+    Ok(TaskValue {
+        value,
+        gradient: grad,
+        prediction: pred,
+    })
 }
 
 /// The multi-task objective: mean value and gradient over tasks, evaluated in parallel.
-pub fn multitask_value(setting: &Setting, tasks: &[TaskModel], policy: &dyn Policy, gradient: bool) -> Result<(f64, DVector<f64>, Vec<TaskValue>)> {
+pub fn multitask_value(
+    setting: &Setting,
+    tasks: &[TaskModel],
+    policy: &dyn Policy,
+    gradient: bool,
+) -> Result<(f64, DVector<f64>, Vec<TaskValue>)> {
     if tasks.is_empty() {
-        return Err(Error::Invalid { what: "multi-task objective".into(), reason: "needs at least one task".into() });
+        return Err(Error::Invalid {
+            what: "multi-task objective".into(),
+            reason: "needs at least one task".into(),
+        });
     }
-    let per: Vec<TaskValue> = tasks.par_iter().map(|t| task_value(setting, t, policy, gradient)).collect::<Result<_>>()?;
+    let per: Vec<TaskValue> = tasks
+        .par_iter()
+        .map(|t| task_value(setting, t, policy, gradient))
+        .collect::<Result<_>>()?;
     let m = per.len() as f64;
     let value = per.iter().map(|t| t.value).sum::<f64>() / m;
     let mut grad = DVector::zeros(per[0].gradient.len());

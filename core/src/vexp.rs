@@ -3,9 +3,9 @@
 //! (within 2 ulp, tested), written without branches so that the compiler vectorizes it.
 
 const LOG2E: f64 = std::f64::consts::LOG2_E;
-/// ln 2 split so that k·LN2_HI is exact for |k| < 2¹¹ (Cody–Waite).
-const LN2_HI: f64 = 6.931_471_803_691_238_2e-1;
-const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
+/// ln 2 split so that k·LN2_HI is exact for |k| < 2¹¹ (Cody–Waite): the classic fdlibm pair.
+const LN2_HI: f64 = f64::from_bits(0x3FE6_2E42_FEE0_0000);
+const LN2_LO: f64 = f64::from_bits(0x3DEA_39EF_3579_3C76);
 /// Adding and subtracting 1.5·2⁵² rounds to the nearest integer in plain arithmetic.
 const ROUND: f64 = 6_755_399_441_055_744.0;
 /// 1/k! for k = 0..=13: the Taylor series of exp on |r| ≤ ln2/2 to below 1 ulp.
@@ -13,14 +13,14 @@ const INV_FACT: [f64; 14] = [
     1.0,
     1.0,
     0.5,
-    1.666_666_666_666_666_6e-1,
-    4.166_666_666_666_666_4e-2,
-    8.333_333_333_333_333e-3,
-    1.388_888_888_888_888_9e-3,
-    1.984_126_984_126_984e-4,
+    0.166_666_666_666_666_66,
+    0.041_666_666_666_666_664,
+    0.008_333_333_333_333_333,
+    0.001_388_888_888_888_889,
+    0.000_198_412_698_412_698_4,
     2.480_158_730_158_73e-5,
-    2.755_731_922_398_589e-6,
-    2.755_731_922_398_589_3e-7,
+    2.755_731_922_398_589_3e-6,
+    2.755_731_922_398_589e-7,
     2.505_210_838_544_172e-8,
     2.087_675_698_786_81e-9,
     1.605_904_383_682_161_3e-10,

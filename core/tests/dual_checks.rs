@@ -3,7 +3,7 @@
 //! analytic Jacobian times v to 1e-8 relative, at random inputs and random directions.
 
 use mtpilco_core::cost::{Cost, QuadraticCost, SaturatingCost, saturating_moments};
-use mtpilco_core::gp::{GpPosterior, Variant, nlml, nlml_generic, nlml_with_curb, Curb, uncertain_moments};
+use mtpilco_core::gp::{Curb, GpPosterior, Variant, nlml, nlml_generic, nlml_with_curb, uncertain_moments};
 use mtpilco_core::moments::Moments;
 use mtpilco_core::objective::{Setting, TaskModel, multitask_value};
 use mtpilco_core::policy::{EtaScaling, LinearPolicy, Policy, RbfPolicy, RbfPolicyData, TaskParametrization};
@@ -56,8 +56,17 @@ fn eps_v(x: &DVector<Dual64>) -> Vec<f64> {
 fn assert_close(what: &str, analytic: &[f64], dual: &[f64]) {
     assert_eq!(analytic.len(), dual.len(), "{what}: lengths");
     let scale = dual.iter().map(|x| x * x).sum::<f64>().sqrt().max(1e-12);
-    let err = analytic.iter().zip(dual).map(|(a, b)| (a - b).powi(2)).sum::<f64>().sqrt() / scale;
-    assert!(err <= TOL, "{what}: analytic vs dual relative error {err:.3e} (scale {scale:.3e})\n analytic {analytic:?}\n dual     {dual:?}");
+    let err = analytic
+        .iter()
+        .zip(dual)
+        .map(|(a, b)| (a - b).powi(2))
+        .sum::<f64>()
+        .sqrt()
+        / scale;
+    assert!(
+        err <= TOL,
+        "{what}: analytic vs dual relative error {err:.3e} (scale {scale:.3e})\n analytic {analytic:?}\n dual     {dual:?}"
+    );
 }
 
 fn jv(j: &DMatrix<f64>, v: &[f64]) -> Vec<f64> {
@@ -84,9 +93,25 @@ struct GpCase {
 
 fn gp_case(rng: &mut StdRng, n: usize, d: usize, e: usize) -> GpCase {
     let x = rmat(rng, n, d, 1.0);
-    let y = DMatrix::from_fn(n, e, |i, a| (x[(i, 0)] * (a as f64 + 1.0)).sin() + 0.3 * x[(i, d - 1)] + 0.05 * rng.random::<f64>());
-    let h = DMatrix::from_fn(d + 2, e, |r, _| if r < d { 0.5 * rng.random::<f64>() - 0.2 } else if r == d { 0.3 * rng.random::<f64>() } else { -2.5 - rng.random::<f64>() });
-    GpCase { x, y, h, m: rvec(rng, d, 0.5), s: rcov(rng, d, 0.1) }
+    let y = DMatrix::from_fn(n, e, |i, a| {
+        (x[(i, 0)] * (a as f64 + 1.0)).sin() + 0.3 * x[(i, d - 1)] + 0.05 * rng.random::<f64>()
+    });
+    let h = DMatrix::from_fn(d + 2, e, |r, _| {
+        if r < d {
+            0.5 * rng.random::<f64>() - 0.2
+        } else if r == d {
+            0.3 * rng.random::<f64>()
+        } else {
+            -2.5 - rng.random::<f64>()
+        }
+    });
+    GpCase {
+        x,
+        y,
+        h,
+        m: rvec(rng, d, 0.5),
+        s: rcov(rng, d, 0.1),
+    }
 }
 
 #[test]
@@ -99,7 +124,15 @@ fn gp_moment_matching_input_derivatives() {
         for _ in 0..3 {
             let dm = rvec(&mut rng, 3, 1.0);
             let ds = rsym(&mut rng, 3, 1.0);
-            let dual = uncertain_moments(&c.x.map(Dual64::from), &c.y.map(Dual64::from), &c.h.map(Dual64::from), &dual_v(&c.m, &dm), &dual_m(&c.s, &ds), variant).unwrap();
+            let dual = uncertain_moments(
+                &c.x.map(Dual64::from),
+                &c.y.map(Dual64::from),
+                &c.h.map(Dual64::from),
+                &dual_v(&c.m, &dm),
+                &dual_m(&c.s, &ds),
+                variant,
+            )
+            .unwrap();
             let j = &out.input;
             let (vm, vs) = (dm.as_slice(), ds.as_slice());
             check_moments(
@@ -128,8 +161,22 @@ fn gp_mean_only_training_set_and_hyperparameter_derivatives() {
             let mut v = dx.as_slice().to_vec();
             v.extend_from_slice(dy.as_slice());
             v.extend_from_slice(dh.as_slice());
-            let dual = uncertain_moments(&dual_m(&c.x, &dx), &dual_m(&c.y, &dy), &dual_m(&c.h, &dh), &c.m.map(Dual64::from), &c.s.map(Dual64::from), Variant::MeanOnly).unwrap();
-            check_moments(&format!("GP mean-only params E={e}"), &dual, jv(&p.mean_p, &v), jv(&p.cov_p, &v), jv(&p.cross_p, &v));
+            let dual = uncertain_moments(
+                &dual_m(&c.x, &dx),
+                &dual_m(&c.y, &dy),
+                &dual_m(&c.h, &dh),
+                &c.m.map(Dual64::from),
+                &c.s.map(Dual64::from),
+                Variant::MeanOnly,
+            )
+            .unwrap();
+            check_moments(
+                &format!("GP mean-only params E={e}"),
+                &dual,
+                jv(&p.mean_p, &v),
+                jv(&p.cov_p, &v),
+                jv(&p.cross_p, &v),
+            );
         }
     }
 }
@@ -137,7 +184,13 @@ fn gp_mean_only_training_set_and_hyperparameter_derivatives() {
 #[test]
 fn trig_moments_derivatives() {
     let mut rng = StdRng::seed_from_u64(3);
-    let outs = [TrigOutput::sin(0, 0.7), TrigOutput::cos(0, 0.7), TrigOutput::sin(2, 1.3), TrigOutput::cos(1, 2.0), TrigOutput::sin(2, 0.4)];
+    let outs = [
+        TrigOutput::sin(0, 0.7),
+        TrigOutput::cos(0, 0.7),
+        TrigOutput::sin(2, 1.3),
+        TrigOutput::cos(1, 2.0),
+        TrigOutput::sin(2, 0.4),
+    ];
     for _ in 0..4 {
         let m = rvec(&mut rng, 3, 2.0);
         let s = rcov(&mut rng, 3, 0.5);
@@ -147,7 +200,13 @@ fn trig_moments_derivatives() {
         let dual = trig_moments(&dual_v(&m, &dm), &dual_m(&s, &ds), &outs);
         let j = &out.input;
         let (vm, vs) = (dm.as_slice(), ds.as_slice());
-        check_moments("trig", &dual, add(jv(&j.mean_m, vm), jv(&j.mean_s, vs)), add(jv(&j.cov_m, vm), jv(&j.cov_s, vs)), add(jv(&j.cross_m, vm), jv(&j.cross_s, vs)));
+        check_moments(
+            "trig",
+            &dual,
+            add(jv(&j.mean_m, vm), jv(&j.mean_s, vs)),
+            add(jv(&j.cov_m, vm), jv(&j.cov_s, vs)),
+            add(jv(&j.cross_m, vm), jv(&j.cross_s, vs)),
+        );
     }
 }
 
@@ -163,21 +222,50 @@ fn saturating_and_quadratic_cost_derivatives() {
         let ds = rsym(&mut rng, 4, 1.0);
         let (_, cj) = cost.moments_jac(&m, &s);
         let e = cost.expected(&m, &s);
-        let dual = saturating_moments(&cost.w.map(Dual64::from), &cost.z.map(Dual64::from), &dual_v(&m, &dm), &dual_m(&s, &ds)).unwrap();
+        let dual = saturating_moments(
+            &cost.w.map(Dual64::from),
+            &cost.z.map(Dual64::from),
+            &dual_v(&m, &dm),
+            &dual_m(&s, &ds),
+        )
+        .unwrap();
         let dot = |a: &DVector<f64>, b: &DVector<f64>| a.dot(b);
         let fro = |a: &DMatrix<f64>, b: &DMatrix<f64>| a.component_mul(b).sum();
-        assert_close("saturating mean", &[dot(&cj.mean_m, &dm) + fro(&cj.mean_s, &ds)], &[dual.mean.eps]);
-        assert_close("saturating expected()", &[dot(&e.d_m, &dm) + fro(&e.d_s, &ds)], &[dual.mean.eps]);
-        assert_close("saturating variance", &[dot(&cj.var_m, &dm) + fro(&cj.var_s, &ds)], &[dual.var.eps]);
-        assert_close("saturating cross", &add(jv(&cj.cross_m, dm.as_slice()), jv(&cj.cross_s, ds.as_slice())), &eps_v(&dual.cross));
+        assert_close(
+            "saturating mean",
+            &[dot(&cj.mean_m, &dm) + fro(&cj.mean_s, &ds)],
+            &[dual.mean.eps],
+        );
+        assert_close(
+            "saturating expected()",
+            &[dot(&e.d_m, &dm) + fro(&e.d_s, &ds)],
+            &[dual.mean.eps],
+        );
+        assert_close(
+            "saturating variance",
+            &[dot(&cj.var_m, &dm) + fro(&cj.var_s, &ds)],
+            &[dual.var.eps],
+        );
+        assert_close(
+            "saturating cross",
+            &add(jv(&cj.cross_m, dm.as_slice()), jv(&cj.cross_s, ds.as_slice())),
+            &eps_v(&dual.cross),
+        );
 
-        let quad = QuadraticCost { w: rcov(&mut rng, 4, 1.0), z: rvec(&mut rng, 4, 0.3) };
+        let quad = QuadraticCost {
+            w: rcov(&mut rng, 4, 1.0),
+            z: rvec(&mut rng, 4, 0.3),
+        };
         let qe = quad.expected(&m, &s);
         let (md, sd) = (dual_v(&m, &dm), dual_m(&s, &ds));
         let (w, z) = (quad.w.map(Dual64::from), quad.z.map(Dual64::from));
         let u = &md - &z;
         let qd = (&w * &sd).trace() + u.dot(&(&w * &u));
-        assert_close("quadratic expected", &[dot(&qe.d_m, &dm) + fro(&qe.d_s, &ds)], &[qd.eps]);
+        assert_close(
+            "quadratic expected",
+            &[dot(&qe.d_m, &dm) + fro(&qe.d_s, &ds)],
+            &[qd.eps],
+        );
     }
 }
 
@@ -225,7 +313,8 @@ fn rbf_policy_and_eta_scaling_derivatives() {
             let dm = rvec(&mut rng, 3, 1.0);
             let ds = rsym(&mut rng, 3, 1.0);
             let dth = rvec(&mut rng, theta.len(), 1.0);
-            let dual = policy_moments(&raw_policy(&pol, &theta, &dth, eta), &dual_v(&m, &dm), &dual_m(&s, &ds)).unwrap();
+            let dual =
+                policy_moments(&raw_policy(&pol, &theta, &dth, eta), &dual_v(&m, &dm), &dual_m(&s, &ds)).unwrap();
             let j = &out.input;
             let (vm, vs, vp) = (dm.as_slice(), ds.as_slice(), dth.as_slice());
             check_moments(
@@ -240,9 +329,19 @@ fn rbf_policy_and_eta_scaling_derivatives() {
         let x = rvec(&mut rng, 3, 0.5);
         let u = EtaScaling.act(&pol, &eta_v, &x);
         let zero = Dual64::from(0.0);
-        let det = policy_moments(&raw_policy(&pol, &theta, &DVector::zeros(theta.len()), eta), &x.map(Dual64::from), &DMatrix::from_element(3, 3, zero)).unwrap();
+        let det = policy_moments(
+            &raw_policy(&pol, &theta, &DVector::zeros(theta.len()), eta),
+            &x.map(Dual64::from),
+            &DMatrix::from_element(3, 3, zero),
+        )
+        .unwrap();
         for a in 0..f {
-            assert!((u[a] - det.mean[a].re).abs() < 1e-4 * (1.0 + u[a].abs()), "act vs zero-variance moments: {} vs {}", u[a], det.mean[a].re);
+            assert!(
+                (u[a] - det.mean[a].re).abs() < 1e-4 * (1.0 + u[a].abs()),
+                "act vs zero-variance moments: {} vs {}",
+                u[a],
+                det.mean[a].re
+            );
         }
     }
 }
@@ -250,7 +349,10 @@ fn rbf_policy_and_eta_scaling_derivatives() {
 #[test]
 fn linear_policy_derivatives() {
     let mut rng = StdRng::seed_from_u64(6);
-    let mut pol = LinearPolicy { a: rmat(&mut rng, 2, 3, 1.0), b: rvec(&mut rng, 2, 1.0) };
+    let mut pol = LinearPolicy {
+        a: rmat(&mut rng, 2, 3, 1.0),
+        b: rvec(&mut rng, 2, 1.0),
+    };
     let theta = rvec(&mut rng, 8, 1.0);
     pol.set_params(&theta).unwrap();
     let m = rvec(&mut rng, 3, 0.5);
@@ -262,7 +364,11 @@ fn linear_policy_derivatives() {
     let a = DMatrix::from_fn(2, 3, |i, k| t[i + 2 * k]);
     let b = DVector::from_fn(2, |i, _| t[6 + i]);
     let (md, sd) = (dual_v(&m, &dm), dual_m(&s, &ds));
-    let dual = Moments { mean: &a * &md + &b, cov: &a * &sd * a.transpose(), cross: a.transpose() };
+    let dual = Moments {
+        mean: &a * &md + &b,
+        cov: &a * &sd * a.transpose(),
+        cross: a.transpose(),
+    };
     let j = &out.input;
     let (vm, vs, vp) = (dm.as_slice(), ds.as_slice(), dth.as_slice());
     check_moments(
@@ -286,17 +392,38 @@ struct StepCase {
 fn step_case(rng: &mut StdRng, angles: bool) -> StepCase {
     let d0 = 3;
     let layout = if angles {
-        StateLayout { angles: vec![1], policy_inputs: vec![0, 2, 3, 4], dynamics_inputs: vec![0, 1, 2, 3, 4], differences: vec![0, 1] }
+        StateLayout {
+            angles: vec![1],
+            policy_inputs: vec![0, 2, 3, 4],
+            dynamics_inputs: vec![0, 1, 2, 3, 4],
+            differences: vec![0, 1],
+        }
     } else {
-        StateLayout { angles: vec![], policy_inputs: vec![0, 1, 2], dynamics_inputs: vec![0, 1, 2], differences: vec![0, 2] }
+        StateLayout {
+            angles: vec![],
+            policy_inputs: vec![0, 1, 2],
+            dynamics_inputs: vec![0, 1, 2],
+            differences: vec![0, 2],
+        }
     };
     let f = 1;
     let din = layout.dynamics_inputs.len() + f;
     let c = gp_case(rng, 14, din, d0);
-    let raw_dyn = RawGp { inputs: c.x.clone(), targets: c.y.clone() * 0.3, loghyp: c.h.clone() };
+    let raw_dyn = RawGp {
+        inputs: c.x.clone(),
+        targets: c.y.clone() * 0.3,
+        loghyp: c.h.clone(),
+    };
     let dynamics = GpPosterior::new(c.x, &raw_dyn.targets, c.h, Variant::Full, "dynamics").unwrap();
     let policy = rbf_case(rng, 7, layout.policy_inputs.len(), f);
-    StepCase { layout, dynamics, raw_dyn, policy, m: rvec(rng, d0, 0.4), s: rcov(rng, d0, 0.05) }
+    StepCase {
+        layout,
+        dynamics,
+        raw_dyn,
+        policy,
+        m: rvec(rng, d0, 0.4),
+        s: rcov(rng, d0, 0.05),
+    }
 }
 
 #[test]
@@ -322,8 +449,19 @@ fn propagation_step_derivatives() {
             let dm = rvec(&mut rng, d, 1.0);
             let ds = rsym(&mut rng, d, 1.0);
             let dth = rvec(&mut rng, np, 1.0);
-            let raw_dyn = RawGp { inputs: c.raw_dyn.inputs.map(Dual64::from), targets: c.raw_dyn.targets.map(Dual64::from), loghyp: c.raw_dyn.loghyp.map(Dual64::from) };
-            let (mn, sn) = step(&c.layout, &raw_dyn, &raw_policy(&c.policy, &theta, &dth, 1.3), &dual_v(&c.m, &dm), &dual_m(&c.s, &ds)).unwrap();
+            let raw_dyn = RawGp {
+                inputs: c.raw_dyn.inputs.map(Dual64::from),
+                targets: c.raw_dyn.targets.map(Dual64::from),
+                loghyp: c.raw_dyn.loghyp.map(Dual64::from),
+            };
+            let (mn, sn) = step(
+                &c.layout,
+                &raw_dyn,
+                &raw_policy(&c.policy, &theta, &dth, 1.3),
+                &dual_v(&c.m, &dm),
+                &dual_m(&c.s, &ds),
+            )
+            .unwrap();
             let mut v = dm.as_slice().to_vec();
             v.extend_from_slice(ds.as_slice());
             v.extend_from_slice(dth.as_slice());
@@ -346,12 +484,32 @@ fn long_term_cost_and_multitask_gradient() {
         let c = step_case(&mut rng, angles);
         let c2 = step_case(&mut rng, angles);
         let d = c.m.len();
-        let cost = SaturatingCost::new(DMatrix::from_diagonal(&DVector::from_vec(vec![0.5, 1.0, 2.0])), 0.7, rvec(&mut rng, d, 0.2)).unwrap();
+        let cost = SaturatingCost::new(
+            DMatrix::from_diagonal(&DVector::from_vec(vec![0.5, 1.0, 2.0])),
+            0.7,
+            rvec(&mut rng, d, 0.2),
+        )
+        .unwrap();
         let theta = c.policy.params();
-        let setting = Setting { layout: &c.layout, cost: &cost, parametrization: &EtaScaling, m0: c.m.clone(), s0: c.s.clone(), horizon: 4 };
+        let setting = Setting {
+            layout: &c.layout,
+            cost: &cost,
+            parametrization: &EtaScaling,
+            m0: c.m.clone(),
+            s0: c.s.clone(),
+            horizon: 4,
+        };
         let tasks = [
-            TaskModel { name: "a".into(), dynamics: &c.dynamics, eta: DVector::from_element(1, 1.0) },
-            TaskModel { name: "b".into(), dynamics: &c2.dynamics, eta: DVector::from_element(1, 1.6) },
+            TaskModel {
+                name: "a".into(),
+                dynamics: &c.dynamics,
+                eta: DVector::from_element(1, 1.0),
+            },
+            TaskModel {
+                name: "b".into(),
+                dynamics: &c2.dynamics,
+                eta: DVector::from_element(1, 1.6),
+            },
         ];
         let (j, g, per) = multitask_value(&setting, &tasks, &c.policy, true).unwrap();
         for _ in 0..3 {
@@ -362,14 +520,39 @@ fn long_term_cost_and_multitask_gradient() {
             let s0 = c.s.map(Dual64::from);
             let mut total = Dual64::from(0.0);
             for (k, (sc, eta)) in [(&c, 1.0), (&c2, 1.6)].into_iter().enumerate() {
-                let raw_dyn = RawGp { inputs: sc.raw_dyn.inputs.map(Dual64::from), targets: sc.raw_dyn.targets.map(Dual64::from), loghyp: sc.raw_dyn.loghyp.map(Dual64::from) };
-                let jk = value(&c.layout, &raw_dyn, &raw_policy(&c.policy, &theta, &dth, eta), &w, &z, &m0, &s0, 4).unwrap();
-                assert!((jk.re - per[k].value).abs() < 1e-11 * jk.re.abs(), "task value vs reference");
-                assert_close(&format!("task {k} dJ/dθ (angles {angles})"), &[per[k].gradient.dot(&dth)], &[jk.eps]);
+                let raw_dyn = RawGp {
+                    inputs: sc.raw_dyn.inputs.map(Dual64::from),
+                    targets: sc.raw_dyn.targets.map(Dual64::from),
+                    loghyp: sc.raw_dyn.loghyp.map(Dual64::from),
+                };
+                let jk = value(
+                    &c.layout,
+                    &raw_dyn,
+                    &raw_policy(&c.policy, &theta, &dth, eta),
+                    &w,
+                    &z,
+                    &m0,
+                    &s0,
+                    4,
+                )
+                .unwrap();
+                assert!(
+                    (jk.re - per[k].value).abs() < 1e-11 * jk.re.abs(),
+                    "task value vs reference"
+                );
+                assert_close(
+                    &format!("task {k} dJ/dθ (angles {angles})"),
+                    &[per[k].gradient.dot(&dth)],
+                    &[jk.eps],
+                );
                 total += jk * 0.5;
             }
             assert!((total.re - j).abs() < 1e-11 * j.abs());
-            assert_close(&format!("multi-task dJ/dθ (angles {angles})"), &[g.dot(&dth)], &[total.eps]);
+            assert_close(
+                &format!("multi-task dJ/dθ (angles {angles})"),
+                &[g.dot(&dth)],
+                &[total.eps],
+            );
         }
     }
 }
@@ -380,8 +563,16 @@ fn nlml_gradient_with_and_without_curb() {
     for active in [false, true] {
         let c = gp_case(&mut rng, 15, 3, 1);
         let y = c.y.column(0).into_owned();
-        let h = if active { DVector::from_vec(vec![3.0, -2.5, 0.1, 2.0, -6.0]) } else { c.h.column(0).into_owned() };
-        let curb = Curb { snr: 500.0, ls: 100.0, std: DVector::from_vec(vec![0.6, 0.5, 0.7]) };
+        let h = if active {
+            DVector::from_vec(vec![3.0, -2.5, 0.1, 2.0, -6.0])
+        } else {
+            c.h.column(0).into_owned()
+        };
+        let curb = Curb {
+            snr: 500.0,
+            ls: 100.0,
+            std: DVector::from_vec(vec![0.6, 0.5, 0.7]),
+        };
         let (_, g) = nlml(&c.x, &y, &h).unwrap();
         let (_, gc) = nlml_with_curb(&c.x, &y, &h, &curb).unwrap();
         for _ in 0..3 {
@@ -391,7 +582,11 @@ fn nlml_gradient_with_and_without_curb() {
             let f = nlml_generic(&xd, &yd, &dual_v(&h, &dh), None).unwrap();
             let fc = nlml_generic(&xd, &yd, &dual_v(&h, &dh), Some(&curb)).unwrap();
             assert_close("nlml gradient", &[g.dot(&dh)], &[f.eps]);
-            assert_close(&format!("nlml + curb gradient (active {active})"), &[gc.dot(&dh)], &[fc.eps]);
+            assert_close(
+                &format!("nlml + curb gradient (active {active})"),
+                &[gc.dot(&dh)],
+                &[fc.eps],
+            );
         }
     }
 }

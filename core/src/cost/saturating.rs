@@ -25,9 +25,15 @@ impl SaturatingCost {
         check_dim("saturating cost: target length", q.nrows(), z.len())?;
         check_dim("saturating cost: weight columns", q.nrows(), q.ncols())?;
         if !(width > 0.0 && width.is_finite()) {
-            return Err(Error::Invalid { what: "saturating cost: width".into(), reason: format!("must be positive, got {width}") });
+            return Err(Error::Invalid {
+                what: "saturating cost: width".into(),
+                reason: format!("must be positive, got {width}"),
+            });
         }
-        Ok(Self { w: q / (width * width), z })
+        Ok(Self {
+            w: q / (width * width),
+            z,
+        })
     }
 }
 
@@ -43,7 +49,12 @@ pub struct CostMoments<T = f64> {
 }
 
 /// Generic forward code for the saturating cost moments.
-pub fn saturating_moments<T: Scalar>(w: &DMatrix<T>, z: &DVector<T>, m: &DVector<T>, s: &DMatrix<T>) -> Option<CostMoments<T>> {
+pub fn saturating_moments<T: Scalar>(
+    w: &DMatrix<T>,
+    z: &DVector<T>,
+    m: &DVector<T>,
+    s: &DMatrix<T>,
+) -> Option<CostMoments<T>> {
     let d = m.len();
     let eye = DMatrix::<T>::identity(d, d);
     let u = m - z;
@@ -57,7 +68,11 @@ pub fn saturating_moments<T: Scalar>(w: &DMatrix<T>, z: &DVector<T>, m: &DVector
     if var.value() < 1e-12 {
         var = T::zero();
     }
-    Some(CostMoments { mean: T::one() - e1, var, cross: &isw * &u * e1 })
+    Some(CostMoments {
+        mean: T::one() - e1,
+        var,
+        cross: &isw * &u * e1,
+    })
 }
 
 /// Analytic derivatives of the saturating cost moments.
@@ -124,8 +139,19 @@ impl SaturatingCost {
             put_sym_row(&mut cross_s, r, &gr);
         }
         (
-            CostMoments { mean: 1.0 - e1, var, cross },
-            CostMomentJacobians { mean_m, mean_s, var_m, var_s, cross_m, cross_s },
+            CostMoments {
+                mean: 1.0 - e1,
+                var,
+                cross,
+            },
+            CostMomentJacobians {
+                mean_m,
+                mean_s,
+                var_m,
+                var_s,
+                cross_m,
+                cross_s,
+            },
         )
     }
 }

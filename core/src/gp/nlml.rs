@@ -77,7 +77,12 @@ pub fn nlml(x: &DMatrix<f64>, y: &DVector<f64>, loghyp: &DVector<f64>) -> Result
 }
 
 /// NLML plus the curb penalty, with gradient.
-pub fn nlml_with_curb(x: &DMatrix<f64>, y: &DVector<f64>, loghyp: &DVector<f64>, curb: &Curb) -> Result<(f64, DVector<f64>)> {
+pub fn nlml_with_curb(
+    x: &DMatrix<f64>,
+    y: &DVector<f64>,
+    loghyp: &DVector<f64>,
+    curb: &Curb,
+) -> Result<(f64, DVector<f64>)> {
     let d = x.ncols();
     let (mut f, mut g) = nlml(x, y, loghyp)?;
     let p = CURB_POWER as f64;

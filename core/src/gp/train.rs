@@ -23,7 +23,12 @@ pub struct TrainOptions {
 
 impl Default for TrainOptions {
     fn default() -> Self {
-        Self { max_iters: 150, snr: 1000.0, ls: 100.0, noise_floor: 1e-4 }
+        Self {
+            max_iters: 150,
+            snr: 1000.0,
+            ls: 100.0,
+            noise_floor: 1e-4,
+        }
     }
 }
 
@@ -40,10 +45,19 @@ fn sample_std(v: impl Iterator<Item = f64> + Clone) -> f64 {
 }
 
 /// Trains the hyperparameters of one output, starting from `init` (D+2 logs).
-pub fn train_output(x: &DMatrix<f64>, y: &DVector<f64>, init: DVector<f64>, opts: &TrainOptions) -> Result<DVector<f64>> {
+pub fn train_output(
+    x: &DMatrix<f64>,
+    y: &DVector<f64>,
+    init: DVector<f64>,
+    opts: &TrainOptions,
+) -> Result<DVector<f64>> {
     let d = x.ncols();
     let std = DVector::from_fn(d, |k, _| sample_std(x.column(k).iter().copied()).max(1e-12));
-    let curb = Curb { snr: opts.snr, ls: opts.ls, std };
+    let curb = Curb {
+        snr: opts.snr,
+        ls: opts.ls,
+        std,
+    };
     let f = |h: &[f64]| {
         let (v, g) = nlml_with_curb(x, y, &DVector::from_column_slice(h), &curb)?;
         Ok((v, g.as_slice().to_vec()))
@@ -60,10 +74,15 @@ impl GpModel {
         let (n, d) = inputs.shape();
         check_dim(&format!("{name}: training targets rows"), n, targets.nrows())?;
         if n < 2 {
-            return Err(Error::Invalid { what: format!("{name}: training set"), reason: format!("needs at least 2 points, has {n}") });
+            return Err(Error::Invalid {
+                what: format!("{name}: training set"),
+                reason: format!("needs at least 2 points, has {n}"),
+            });
         }
         if let Some(i) = inputs.iter().chain(targets.iter()).position(|v| !v.is_finite()) {
-            return Err(Error::NotFinite { what: format!("{name}: training data entry {i}") });
+            return Err(Error::NotFinite {
+                what: format!("{name}: training data entry {i}"),
+            });
         }
         let e = targets.ncols();
         let mut loghyp = DMatrix::zeros(d + 2, e);
@@ -82,6 +101,8 @@ impl GpModel {
             })?;
             loghyp.set_column(a, &h);
         }
-        Ok(Self { posterior: GpPosterior::new(inputs, targets, loghyp, Variant::Full, name)? })
+        Ok(Self {
+            posterior: GpPosterior::new(inputs, targets, loghyp, Variant::Full, name)?,
+        })
     }
 }

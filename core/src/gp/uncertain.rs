@@ -90,8 +90,7 @@ pub fn uncertain_moments<T: Scalar>(
                     let zb = nuj.component_mul(&hb.inv_ell2);
                     let kb = hb.sf2.ln() - (nuj.dot(&zb)) * c::<T>(0.5);
                     let z = &za + &zb;
-                    let qij = (ka + kb + (z.transpose() * &psi * &z)[(0, 0)] * c::<T>(0.5)).exp()
-                        / det_r.sqrt();
+                    let qij = (ka + kb + (z.transpose() * &psi * &z)[(0, 0)] * c::<T>(0.5)).exp() / det_r.sqrt();
                     let mut w = beta[(i, a)] * beta[(j, b)];
                     if variant == Variant::Full && a == b {
                         w -= kinv[a][(i, j)];

@@ -9,9 +9,9 @@ use super::uncertain::{MEAN_ONLY_JITTER, Variant};
 use crate::error::{Result, check_dim};
 use crate::linalg::{cholesky_jitter, inverse, matmul, matmul_nt, matmul_tn, put_sym_row};
 use crate::moments::{InputJacobians, Moments, MomentsWithJacobians, ParamJacobians};
+use crate::vexp::exp_in_place;
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
-use crate::vexp::exp_in_place;
 
 /// A GP posterior ready for repeated moment matching: the training solve is done once.
 #[derive(Clone, Debug)]
@@ -53,7 +53,11 @@ impl GpPosterior {
         let (n, d) = inputs.shape();
         check_dim(&format!("{name}: training targets rows"), n, targets.nrows())?;
         check_dim(&format!("{name}: hyperparameter rows (D+2)"), d + 2, loghyp.nrows())?;
-        check_dim(&format!("{name}: hyperparameter columns (outputs)"), targets.ncols(), loghyp.ncols())?;
+        check_dim(
+            &format!("{name}: hyperparameter columns (outputs)"),
+            targets.ncols(),
+            loghyp.ncols(),
+        )?;
         let e = targets.ncols();
         let hyp: Vec<SeHyper<f64>> = (0..e).map(|a| SeHyper::from_log(&loghyp, a)).collect();
         let mut beta = DMatrix::zeros(n, e);
@@ -70,7 +74,15 @@ impl GpPosterior {
             kinv.push(ch.inverse());
             kse.push(k);
         }
-        Ok(Self { inputs, beta, loghyp, hyp, kinv, kse, variant })
+        Ok(Self {
+            inputs,
+            beta,
+            loghyp,
+            hyp,
+            kinv,
+            kse,
+            variant,
+        })
     }
 
     /// Input dimension D.
@@ -95,7 +107,12 @@ impl GpPosterior {
         let mut mean = DVector::zeros(e);
         let mut var = DVector::zeros(e);
         for (a, h) in self.hyp.iter().enumerate() {
-            let ks = se_kernel(&self.inputs, &DMatrix::from_row_slice(1, x.len(), xr.as_slice()), &h.inv_ell2, h.sf2);
+            let ks = se_kernel(
+                &self.inputs,
+                &DMatrix::from_row_slice(1, x.len(), xr.as_slice()),
+                &h.inv_ell2,
+                h.sf2,
+            );
             let ks = ks.column(0);
             mean[a] = ks.dot(&self.beta.column(a));
             var[a] = (h.sf2 - (ks.transpose() * &self.kinv[a] * ks)[(0, 0)]).max(0.0);
@@ -114,7 +131,11 @@ impl GpPosterior {
         let nu = DMatrix::from_fn(n, d, |i, k| x[(i, k)] - m[k]);
         let eye = DMatrix::<f64>::identity(d, d);
 
-        let mut mom = Moments { mean: DVector::zeros(e), cov: DMatrix::zeros(e, e), cross: DMatrix::zeros(d, e) };
+        let mut mom = Moments {
+            mean: DVector::zeros(e),
+            cov: DMatrix::zeros(e, e),
+            cross: DMatrix::zeros(d, e),
+        };
         let mut jac = InputJacobians::zeros(d, e);
         let np = n * d + n * e + (d + 2) * e;
         let mut pj = params.then(|| ParamJacobians::zeros(d, e, np));
@@ -135,7 +156,9 @@ impl GpPosterior {
             let q = DVector::from_fn(n, |i, _| cst * (-0.5 * nu.row(i).dot(&u.row(i))).exp());
             let w = q.component_mul(&self.beta.column(a));
             let mean = w.sum();
-            let v = matmul_tn(&u, &DMatrix::from_column_slice(n, 1, w.as_slice())).column(0).into_owned();
+            let v = matmul_tn(&u, &DMatrix::from_column_slice(n, 1, w.as_slice()))
+                .column(0)
+                .into_owned();
             let nmat = matmul_tn(&scale_rows(&u, &w), &u);
             let dv_dm = &nmat - &a_mat * mean;
             mom.mean[a] = mean;
@@ -168,7 +191,9 @@ impl GpPosterior {
             }
             if let Some(pj) = pj.as_mut() {
                 let ell2 = h.inv_ell2.map(|x| 1.0 / x);
-                let dlq = DMatrix::from_fn(n, d, |i, k| -(ell2[k] * a_mat[(k, k)] - 1.0) + ell2[k] * u[(i, k)].powi(2));
+                let dlq = DMatrix::from_fn(n, d, |i, k| {
+                    -(ell2[k] * a_mat[(k, k)] - 1.0) + ell2[k] * u[(i, k)].powi(2)
+                });
                 // Mean M_a.
                 let mut dx = DMatrix::zeros(n, d);
                 for i in 0..n {
@@ -208,7 +233,10 @@ impl GpPosterior {
 
         // Output pairs, independent work.
         let pairs: Vec<(usize, usize)> = (0..e).flat_map(|a| (0..=a).map(move |b| (a, b))).collect();
-        let terms: Vec<PairTerms> = pairs.par_iter().map(|&(a, b)| self.pair_terms(a, b, s, &nu)).collect::<Result<_>>()?;
+        let terms: Vec<PairTerms> = pairs
+            .par_iter()
+            .map(|&(a, b)| self.pair_terms(a, b, s, &nu))
+            .collect::<Result<_>>()?;
         for (&(a, b), pt) in pairs.iter().zip(&terms) {
             {
                 let mut v = pt.t - mom.mean[a] * mom.mean[b];
@@ -234,7 +262,11 @@ impl GpPosterior {
                 }
             }
         }
-        Ok(MomentsWithJacobians { moments: mom, input: jac, params: pj })
+        Ok(MomentsWithJacobians {
+            moments: mom,
+            input: jac,
+            params: pj,
+        })
     }
 
     /// Σ_ij W_ij Q_ij for the output pair (a, b) and its derivatives w.r.t. m and s.
@@ -314,7 +346,14 @@ impl GpPosterior {
         let h = matmul_tn(&ya, &matmul(&wq, &yb));
         let g = matmul_tn(&scale_rows(&ya, &rs), &ya) + matmul_tn(&scale_rows(&yb, &cs), &yb) + &h + h.transpose();
         let dt_ds = ri.transpose() * g * &ri * 0.5 - ri.transpose() * DMatrix::from_diagonal(&lab) * (0.5 * t);
-        Ok(PairTerms { t, dt_dm, dt_ds, q, wq, psi })
+        Ok(PairTerms {
+            t,
+            dt_dm,
+            dt_ds,
+            q,
+            wq,
+            psi,
+        })
     }
 
     /// Adds to row `row` of `jac` the derivative of an output whose partial derivatives are:

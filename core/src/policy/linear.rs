@@ -49,7 +49,11 @@ impl Policy for LinearPolicy {
         let (f, d) = self.a.shape();
         check_dim("linear policy: input mean", d, m.len())?;
         let a = &self.a;
-        let moments = Moments { mean: a * m + &self.b, cov: a * s * a.transpose(), cross: a.transpose() };
+        let moments = Moments {
+            mean: a * m + &self.b,
+            cov: a * s * a.transpose(),
+            cross: a.transpose(),
+        };
         let mut jac = InputJacobians::zeros(d, f);
         jac.mean_m.copy_from(a);
         for i in 0..f {
@@ -79,6 +83,10 @@ impl Policy for LinearPolicy {
         for i in 0..f {
             pj.mean_p[(i, f * d + i)] = 1.0;
         }
-        Ok(MomentsWithJacobians { moments, input: jac, params: Some(pj) })
+        Ok(MomentsWithJacobians {
+            moments,
+            input: jac,
+            params: Some(pj),
+        })
     }
 }

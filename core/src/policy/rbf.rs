@@ -73,11 +73,25 @@ impl RbfPolicy {
     /// The full GP log-hyperparameter matrix ((d+2)×F) with the fixed sf and sn rows.
     pub fn gp_loghyp(log_ell: &DMatrix<f64>) -> DMatrix<f64> {
         let (d, f) = log_ell.shape();
-        DMatrix::from_fn(d + 2, f, |r, a| if r < d { log_ell[(r, a)] } else if r == d { LOG_SF } else { LOG_SN })
+        DMatrix::from_fn(d + 2, f, |r, a| {
+            if r < d {
+                log_ell[(r, a)]
+            } else if r == d {
+                LOG_SF
+            } else {
+                LOG_SN
+            }
+        })
     }
 
     fn posterior(data: &RbfPolicyData) -> Result<GpPosterior> {
-        GpPosterior::new(data.centers.clone(), &data.targets, Self::gp_loghyp(&data.log_ell), Variant::MeanOnly, "RBF policy")
+        GpPosterior::new(
+            data.centers.clone(),
+            &data.targets,
+            Self::gp_loghyp(&data.log_ell),
+            Variant::MeanOnly,
+            "RBF policy",
+        )
     }
 
     /// Moments of the unsquashed control ũ with Jacobians in this policy's θ layout.
@@ -99,7 +113,11 @@ impl RbfPolicy {
             }
             o
         };
-        out.params = Some(ParamJacobians { mean_p: map(&gp.mean_p), cov_p: map(&gp.cov_p), cross_p: map(&gp.cross_p) });
+        out.params = Some(ParamJacobians {
+            mean_p: map(&gp.mean_p),
+            cov_p: map(&gp.cov_p),
+            cross_p: map(&gp.cross_p),
+        });
         Ok(out)
     }
 }
@@ -130,7 +148,9 @@ impl Policy for RbfPolicy {
     fn set_params(&mut self, theta: &DVector<f64>) -> Result<()> {
         check_dim("RBF policy: parameter vector", self.num_params(), theta.len())?;
         if let Some(i) = theta.iter().position(|x| !x.is_finite()) {
-            return Err(Error::NotFinite { what: format!("RBF policy parameter {i}") });
+            return Err(Error::NotFinite {
+                what: format!("RBF policy parameter {i}"),
+            });
         }
         let (n, d) = self.data.centers.shape();
         let f = self.control_dim();

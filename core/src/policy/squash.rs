@@ -11,7 +11,11 @@ pub fn squash_sin(inner: &MomentsWithJacobians, u_max: &DVector<f64>) -> Moments
     let f = inner.moments.mean.len();
     let d = inner.moments.cross.nrows();
     let idx: Vec<usize> = (0..f).collect();
-    let sq = trig_moments_jac(&inner.moments.mean, &inner.moments.cov, &sin_outputs(&idx, u_max.as_slice()));
+    let sq = trig_moments_jac(
+        &inner.moments.mean,
+        &inner.moments.cov,
+        &sin_outputs(&idx, u_max.as_slice()),
+    );
     let sj = &sq.input;
     let ct = &inner.moments.cross; // d×F
     let cs = &sq.moments.cross; // F×F
@@ -49,7 +53,14 @@ pub fn squash_sin(inner: &MomentsWithJacobians, u_max: &DVector<f64>) -> Moments
     });
     MomentsWithJacobians {
         moments: Moments { mean, cov, cross },
-        input: InputJacobians { mean_m, mean_s, cov_m, cov_s, cross_m, cross_s },
+        input: InputJacobians {
+            mean_m,
+            mean_s,
+            cov_m,
+            cov_s,
+            cross_m,
+            cross_s,
+        },
         params,
     }
 }

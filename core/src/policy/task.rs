@@ -10,7 +10,13 @@ pub trait TaskParametrization: Send + Sync {
     /// The control at a deterministic state for task parameter `eta`.
     fn act(&self, policy: &dyn Policy, eta: &DVector<f64>, x: &DVector<f64>) -> DVector<f64>;
     /// The control moments at N(m, s) for task parameter `eta`, with Jacobians w.r.t. m, s, θ.
-    fn moments(&self, policy: &dyn Policy, eta: &DVector<f64>, m: &DVector<f64>, s: &DMatrix<f64>) -> Result<MomentsWithJacobians>;
+    fn moments(
+        &self,
+        policy: &dyn Policy,
+        eta: &DVector<f64>,
+        m: &DVector<f64>,
+        s: &DMatrix<f64>,
+    ) -> Result<MomentsWithJacobians>;
 }
 
 /// The paper's task parametrization: u = η · π̄(x, θ) with a scalar η.
@@ -22,7 +28,13 @@ impl TaskParametrization for EtaScaling {
         policy.act(x) * eta[0]
     }
 
-    fn moments(&self, policy: &dyn Policy, eta: &DVector<f64>, m: &DVector<f64>, s: &DMatrix<f64>) -> Result<MomentsWithJacobians> {
+    fn moments(
+        &self,
+        policy: &dyn Policy,
+        eta: &DVector<f64>,
+        m: &DVector<f64>,
+        s: &DMatrix<f64>,
+    ) -> Result<MomentsWithJacobians> {
         let mut out = policy.moments(m, s)?;
         let (e1, e2) = (eta[0], eta[0] * eta[0]);
         out.moments.mean *= e1;

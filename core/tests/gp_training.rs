@@ -1,0 +1,100 @@
+//! GP training: the marginal likelihood is maximized, predictions follow the data, and bad
+//! training data is refused with an error naming what is wrong.
+
+use mtpilco_core::Error;
+use mtpilco_core::gp::{Curb, GpModel, TrainOptions, nlml_with_curb};
+use nalgebra::{DMatrix, DVector};
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+
+fn data(n: usize, noise: f64, seed: u64) -> (DMatrix<f64>, DMatrix<f64>) {
+    let mut rng = StdRng::seed_from_u64(seed);
+    let x = DMatrix::from_fn(n, 2, |_, _| 4.0 * rng.random::<f64>() - 2.0);
+    let y = DMatrix::from_fn(n, 2, |i, a| {
+        let f = if a == 0 {
+            (1.5 * x[(i, 0)]).sin() + 0.2 * x[(i, 1)]
+        } else {
+            0.5 * x[(i, 0)] * x[(i, 1)]
+        };
+        f + noise * (2.0 * rng.random::<f64>() - 1.0)
+    });
+    (x, y)
+}
+
+#[test]
+fn training_lowers_the_objective_and_predicts_held_out_points() {
+    let (x, y) = data(60, 0.02, 11);
+    let opts = TrainOptions::default();
+    let model = GpModel::fit(x.clone(), &y, &opts, "test model").unwrap();
+    let h = &model.posterior.loghyp;
+    for a in 0..2 {
+        let std = DVector::from_fn(2, |k, _| {
+            let c = x.column(k);
+            let m = c.mean();
+            (c.iter().map(|v| (v - m).powi(2)).sum::<f64>() / 59.0).sqrt()
+        });
+        let curb = Curb {
+            snr: opts.snr,
+            ls: opts.ls,
+            std: std.clone(),
+        };
+        let yc = y.column(a).into_owned();
+        let sy = (yc.iter().map(|v| (v - yc.mean()).powi(2)).sum::<f64>() / 59.0).sqrt();
+        let init = DVector::from_vec(vec![std[0].ln(), std[1].ln(), sy.ln(), (sy / 10.0).ln()]);
+        let (f0, _) = nlml_with_curb(&x, &yc, &init, &curb).unwrap();
+        let (f1, g1) = nlml_with_curb(&x, &yc, &h.column(a).into_owned(), &curb).unwrap();
+        assert!(f1 < f0 - 1.0, "output {a}: objective {f1} not below the initial {f0}");
+        assert!(
+            g1.norm() < 1e-2 * (1.0 + f1.abs()),
+            "output {a}: gradient norm {} at the optimum",
+            g1.norm()
+        );
+    }
+    let (xt, yt) = data(40, 0.0, 12);
+    let mut worst = 0.0f64;
+    for i in 0..40 {
+        let (mean, var) = model.posterior.predict(&xt.row(i).transpose());
+        for a in 0..2 {
+            worst = worst.max((mean[a] - yt[(i, a)]).abs());
+            assert!(var[a] >= 0.0);
+        }
+    }
+    assert!(worst < 0.15, "held-out error {worst}");
+}
+
+#[test]
+fn bad_training_data_is_refused_with_a_named_error() {
+    let (mut x, y) = data(10, 0.01, 13);
+    x[(3, 1)] = f64::NAN;
+    let err = GpModel::fit(x, &y, &TrainOptions::default(), "task heavy").unwrap_err();
+    assert!(matches!(err, Error::NotFinite { .. }), "{err}");
+    assert!(err.to_string().contains("task heavy"), "{err}");
+
+    let (x, y) = data(10, 0.01, 13);
+    let err = GpModel::fit(x, &y.rows(0, 9).into_owned(), &TrainOptions::default(), "task light").unwrap_err();
+    assert!(
+        err.to_string().contains("task light") && err.to_string().contains("rows"),
+        "{err}"
+    );
+}
+
+#[test]
+fn jitter_rescues_duplicate_inputs_and_a_hopeless_matrix_names_the_model_and_output() {
+    use mtpilco_core::gp::{GpPosterior, Variant};
+    // Duplicate inputs with almost no noise: singular to rounding; the escalating jitter rescues it.
+    let x = DMatrix::from_row_slice(3, 1, &[0.0, 0.0, 1.0]);
+    let y = DMatrix::from_row_slice(3, 1, &[1.0, 1.0, 0.0]);
+    let h = DMatrix::from_column_slice(3, 1, &[0.0, 0.0, -40.0]);
+    let gp = GpPosterior::new(x, &y, h, Variant::Full, "duplicate inputs").unwrap();
+    assert!(gp.beta.iter().all(|b| b.is_finite()));
+    // A NaN hyperparameter cannot be factorized at any jitter.
+    let x = DMatrix::from_row_slice(2, 1, &[0.0, 1.0]);
+    let y = DMatrix::from_row_slice(2, 1, &[1.0, 0.0]);
+    let h = DMatrix::from_column_slice(3, 1, &[f64::NAN, 0.0, -2.0]);
+    let err = GpPosterior::new(x, &y, h, Variant::Full, "broken model").unwrap_err();
+    let msg = err.to_string();
+    assert!(
+        msg.contains("broken model") && msg.contains("output 0") && msg.contains("jitter"),
+        "{msg}"
+    );
+}
