@@ -357,7 +357,7 @@ fn run_concat(r: &mut FileReport, name: &str, i: &Value, o: &Value) -> Result<()
     let s = mat(i, "s")?;
     let d = m.len();
     let f = policy.control_dim();
-    let out = squash_sin(&policy.unsquashed_moments(&m, &s)?, &policy.data().u_max);
+    let out = squash_sin(&policy.unsquashed_moments(&m, &s, true)?, &policy.data().u_max);
     r.cmp(
         name,
         "M",
@@ -477,7 +477,7 @@ fn run_propagated(r: &mut FileReport, name: &str, i: &Value, o: &Value) -> Resul
         x.tcov[(d + a, a)] = 1.0;
     }
     let eta = DVector::from_element(1, 1.0);
-    let control = |m: &DVector<f64>, s: &DMatrix<f64>| EtaScaling.moments(&policy, &eta, m, s);
+    let control = |m: &DVector<f64>, s: &DMatrix<f64>| EtaScaling.moments(&policy, &eta, m, s, true);
     let next = propagate_step(&x, &lay, &dynamics, &control)?;
     let vtol = if paper { PAPER_VALUE } else { COMPONENT };
     r.cmp(name, "Mnext", next.mean.as_slice(), vecf(o, "Mnext")?.as_slice(), vtol);

@@ -5,9 +5,11 @@ use crate::cost::Cost;
 use crate::dynamics::DynamicsModel;
 use crate::error::{Error, Result, check_dim};
 use crate::policy::{Policy, TaskParametrization};
+use crate::moments::{Moments, ParamJacobians};
 use crate::propagate::{GaussianState, StateLayout, propagate_step};
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
+use std::cell::RefCell;
 
 /// One training task as the objective sees it: its dynamics model and task parameter.
 pub struct TaskModel<'a> {
@@ -51,60 +53,97 @@ pub struct TaskValue {
 }
 
 /// J_m(θ) and dJ_m/dθ for one task.
+///
+/// The gradient is computed backward over the horizon (adjoint): the forward pass carries
+/// tangents only w.r.t. the step's input moments and the policy's output moments (a few dozen
+/// columns, whatever the number of policy parameters); the backward pass pulls the cost's
+/// adjoint through each step and hands the policy one adjoint product per step.
 pub fn task_value(setting: &Setting, task: &TaskModel, policy: &dyn Policy, gradient: bool) -> Result<TaskValue> {
     let d = setting.m0.len();
-    check_dim(
-        &format!("task {}: initial state covariance", task.name),
-        d,
-        setting.s0.nrows(),
-    )?;
-    check_dim(
-        &format!("task {}: cost state dimension", task.name),
-        d,
-        setting.cost.state_dim(),
-    )?;
-    let p = if gradient { policy.num_params() } else { 0 };
-    let control = |m: &DVector<f64>, s: &DMatrix<f64>| {
-        let mut out = setting.parametrization.moments(policy, &task.eta, m, s)?;
-        if !gradient {
-            out.params = None;
+    check_dim(&format!("task {}: initial state covariance", task.name), d, setting.s0.nrows())?;
+    check_dim(&format!("task {}: cost state dimension", task.name), d, setting.cost.state_dim())?;
+    let dp = setting.layout.policy_inputs.len();
+    let f = policy.control_dim();
+    // Tangent columns: [m (D); vec(s) (D²); policy outputs: mean (F), vec(cov) (F²), vec(cross) (dF)].
+    let nu = f + f * f + dp * f;
+    let k = if gradient { d + d * d + nu } else { 0 };
+    let seeds = gradient.then(|| {
+        let mut p = ParamJacobians::zeros(dp, f, nu);
+        for i in 0..f {
+            p.mean_p[(i, i)] = 1.0;
         }
+        for i in 0..f * f {
+            p.cov_p[(i, f + i)] = 1.0;
+        }
+        for i in 0..dp * f {
+            p.cross_p[(i, f + f * f + i)] = 1.0;
+        }
+        p
+    });
+    let policy_input = RefCell::new(None);
+    let control = |m: &DVector<f64>, s: &DMatrix<f64>| {
+        let mut out = setting.parametrization.moments(policy, &task.eta, m, s, false)?;
+        out.params = seeds.clone();
+        *policy_input.borrow_mut() = Some((m.clone(), s.clone()));
         Ok(out)
     };
-    let mut x = GaussianState::fixed(setting.m0.clone(), setting.s0.clone(), p);
+    let mut mean = setting.m0.clone();
+    let mut cov = setting.s0.clone();
     let mut value = 0.0;
-    let mut grad = DVector::zeros(p);
-    let mut pred = Prediction {
-        means: Vec::new(),
-        covs: Vec::new(),
-        costs: Vec::new(),
-    };
+    let mut pred = Prediction { means: Vec::new(), covs: Vec::new(), costs: Vec::new() };
+    // Per step: the tangents of x_{t+1} (K×D, K×D²), the cost adjoint, the policy input.
+    let mut tape = Vec::with_capacity(if gradient { setting.horizon } else { 0 });
     for t in 0..setting.horizon {
-        x = propagate_step(&x, setting.layout, task.dynamics, &control).map_err(|e| match e {
-            Error::Singular { what } => Error::Singular {
-                what: format!("task {}, step {}: {what}", task.name, t + 1),
-            },
+        let mut x = GaussianState::fixed(mean, cov, k);
+        if gradient {
+            for a in 0..d {
+                x.tmean[(a, a)] = 1.0;
+            }
+            for a in 0..d * d {
+                x.tcov[(d + a, a)] = 1.0;
+            }
+        }
+        let next = propagate_step(&x, setting.layout, task.dynamics, &control).map_err(|e| match e {
+            Error::Singular { what } => Error::Singular { what: format!("task {}, step {}: {what}", task.name, t + 1) },
             other => other,
         })?;
-        if let Some(i) = x.mean.iter().chain(x.cov.iter()).position(|v| !v.is_finite()) {
-            return Err(Error::NotFinite {
-                what: format!("task {}: predicted state moment {i} at step {}", task.name, t + 1),
-            });
+        if let Some(i) = next.mean.iter().chain(next.cov.iter()).position(|v| !v.is_finite()) {
+            return Err(Error::NotFinite { what: format!("task {}: predicted state moment {i} at step {}", task.name, t + 1) });
         }
-        let c = setting.cost.expected(&x.mean, &x.cov);
+        let c = setting.cost.expected(&next.mean, &next.cov);
         value += c.value;
-        if gradient {
-            grad += &x.tmean * &c.d_m + &x.tcov * DVector::from_column_slice(c.d_s.as_slice());
-        }
-        pred.means.push(x.mean.clone());
-        pred.covs.push(x.cov.clone());
+        pred.means.push(next.mean.clone());
+        pred.covs.push(next.cov.clone());
         pred.costs.push(c.value);
+        if gradient {
+            let input = policy_input.borrow_mut().take().expect("the policy was evaluated");
+            tape.push((next.tmean, next.tcov, c, input));
+        }
+        mean = next.mean;
+        cov = next.cov;
     }
-    Ok(TaskValue {
-        value,
-        gradient: grad,
-        prediction: pred,
-    })
+    let mut grad = DVector::zeros(if gradient { policy.num_params() } else { 0 });
+    if gradient {
+        // Adjoint of (mean, vec(cov)) of x_{t+1}, pulled back one step at a time.
+        let mut lam_m = DVector::zeros(d);
+        let mut lam_s = DVector::zeros(d * d);
+        for (tm, ts, c, (pm, ps)) in tape.iter().rev() {
+            lam_m += &c.d_m;
+            lam_s += DVector::from_column_slice(c.d_s.as_slice());
+            // d(λ·x_{t+1}) w.r.t. every tangent column.
+            let adj = tm * &lam_m + ts * &lam_s;
+            let o = d + d * d;
+            let bar = Moments {
+                mean: adj.rows(o, f).into_owned(),
+                cov: DMatrix::from_column_slice(f, f, adj.rows(o + f, f * f).as_slice()),
+                cross: DMatrix::from_column_slice(dp, f, adj.rows(o + f + f * f, dp * f).as_slice()),
+            };
+            grad += setting.parametrization.param_vjp(policy, &task.eta, pm, ps, &bar)?;
+            lam_m = adj.rows(0, d).into_owned();
+            lam_s = adj.rows(d, d * d).into_owned();
+        }
+    }
+    Ok(TaskValue { value, gradient: grad, prediction: pred })
 }
 
 /// The multi-task objective: mean value and gradient over tasks, evaluated in parallel.

@@ -307,7 +307,7 @@ fn rbf_policy_and_eta_scaling_derivatives() {
         let m = rvec(&mut rng, 3, 0.5);
         let s = rcov(&mut rng, 3, 0.1);
         let eta_v = DVector::from_element(1, eta);
-        let out = EtaScaling.moments(&pol, &eta_v, &m, &s).unwrap();
+        let out = EtaScaling.moments(&pol, &eta_v, &m, &s, true).unwrap();
         let p = out.params.as_ref().unwrap();
         for _ in 0..3 {
             let dm = rvec(&mut rng, 3, 1.0);
@@ -357,7 +357,7 @@ fn linear_policy_derivatives() {
     pol.set_params(&theta).unwrap();
     let m = rvec(&mut rng, 3, 0.5);
     let s = rcov(&mut rng, 3, 0.1);
-    let out = pol.moments(&m, &s).unwrap();
+    let out = pol.moments(&m, &s, true).unwrap();
     let p = out.params.as_ref().unwrap();
     let (dm, ds, dth) = (rvec(&mut rng, 3, 1.0), rsym(&mut rng, 3, 1.0), rvec(&mut rng, 8, 1.0));
     let t = dual_v(&theta, &dth);
@@ -443,7 +443,7 @@ fn propagation_step_derivatives() {
             x.tcov[(d + a, a)] = 1.0;
         }
         let eta = DVector::from_element(1, 1.3);
-        let control = |m: &DVector<f64>, s: &DMatrix<f64>| EtaScaling.moments(&c.policy, &eta, m, s);
+        let control = |m: &DVector<f64>, s: &DMatrix<f64>| EtaScaling.moments(&c.policy, &eta, m, s, true);
         let next = propagate_step(&x, &c.layout, &c.dynamics, &control).unwrap();
         for _ in 0..3 {
             let dm = rvec(&mut rng, d, 1.0);

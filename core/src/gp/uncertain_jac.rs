@@ -15,6 +15,7 @@ use super::uncertain::{MEAN_ONLY_JITTER, Variant};
 use crate::error::{Result, check_dim};
 use crate::linalg::{cholesky_jitter, inverse, matmul, matmul_nt, matmul_tn, put_sym_row};
 use crate::moments::{InputJacobians, Moments, MomentsWithJacobians, ParamJacobians};
+use crate::vexp::exp_weights as kernel_exp_weights;
 use crate::vexp::exp_in_place;
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
@@ -356,55 +357,26 @@ impl GpPosterior {
         let ea = log_k(ha, &ya, &za);
         let eb = if a == b { ea.clone() } else { log_k(hb, &yb, &zb) };
         // Q_ij = exp(ea_i + eb_j + za_i·yb_j) / √det R and W̃ = (β_a β_bᵀ [− K⁻¹]) ∘ Q in one pass
-        // over the column-major storage; Q is symmetric when a = b (half the exps).
-        let mut q = matmul_nt(&za, &yb);
-        let ba = self.beta.column(a);
-        let bb = self.beta.column(b);
+        // over the column-major storage (Q is symmetric when a = b, but mirroring a triangle
+        // costs more than the exponentials it saves).
+        let mut wq = matmul_nt(&za, &yb);
         let kinv = (self.variant == Variant::Full && a == b).then(|| self.kinv[a].as_slice());
-        let mut wq = DMatrix::zeros(n, n);
+        let mut q = keep_q.then(|| DMatrix::zeros(n, n));
         let mut rs = DVector::zeros(n);
         let mut cs = DVector::zeros(n);
+        let (ea_s, eb_s) = (ea.as_slice(), eb.as_slice());
+        let (ba_s, bb_s) = (self.beta.column(a).into_owned(), self.beta.column(b).into_owned());
+        let (ba_s, bb_s) = (ba_s.as_slice(), bb_s.as_slice());
         {
-            let qs = q.as_mut_slice();
-            let ws = wq.as_mut_slice();
-            for j in 0..n {
-                let top = if a == b { j + 1 } else { n };
-                let (eb_j, bb_j) = (eb[j] + log_inv_sqrt_det, bb[j]);
-                let qcol = &mut qs[n * j..n * j + top];
-                for (qv, ea_i) in qcol.iter_mut().zip(ea.iter()) {
-                    *qv += ea_i + eb_j;
-                }
-                exp_in_place(qcol);
-                let wcol = &mut ws[n * j..n * j + top];
-                match kinv {
-                    Some(k) => {
-                        for (i, (wv, qv)) in wcol.iter_mut().zip(qcol.iter()).enumerate() {
-                            *wv = (ba[i] * bb_j - k[i + n * j]) * qv;
-                        }
-                    }
-                    None => {
-                        for (i, (wv, qv)) in wcol.iter_mut().zip(qcol.iter()).enumerate() {
-                            *wv = ba[i] * bb_j * qv;
-                        }
-                    }
-                }
-                let mut csum = 0.0;
-                for (rv, wv) in rs.iter_mut().zip(wcol.iter()) {
+            let rsl = rs.as_mut_slice();
+            let csl = cs.as_mut_slice();
+            for (j, col) in wq.as_mut_slice().chunks_exact_mut(n).enumerate() {
+                let qj = q.as_mut().map(|q| &mut q.as_mut_slice()[n * j..n * (j + 1)]);
+                let kj = kinv.map(|k| &k[n * j..n * (j + 1)]);
+                kernel_exp_weights(col, ea_s, eb_s[j] + log_inv_sqrt_det, qj, ba_s, bb_s[j], kj);
+                csl[j] = col.iter().sum();
+                for (rv, wv) in rsl.iter_mut().zip(col.iter()) {
                     *rv += wv;
-                    csum += wv;
-                }
-                cs[j] += csum;
-            }
-            if a == b {
-                // Mirror the strict upper triangle into the lower one.
-                for j in 0..n {
-                    for i in 0..j {
-                        let (up, lo) = (i + n * j, j + n * i);
-                        qs[lo] = qs[up];
-                        ws[lo] = ws[up];
-                        rs[j] += ws[up];
-                        cs[i] += ws[up];
-                    }
                 }
             }
         }
@@ -413,7 +385,7 @@ impl GpPosterior {
         let h = matmul_tn(&ya, &matmul(&wq, &yb));
         let g = matmul_tn(&scale_rows(&ya, &rs), &ya) + matmul_tn(&scale_rows(&yb, &cs), &yb) + &h + h.transpose();
         let dt_ds = ri.transpose() * g * &ri * 0.5 - ri.transpose() * DMatrix::from_diagonal(&lab) * (0.5 * t);
-        Ok(PairTerms { t, dt_dm, dt_ds, q: keep_q.then_some(q), wq, rs, cs, psi })
+        Ok(PairTerms { t, dt_dm, dt_ds, q, wq, rs, cs, psi })
     }
 
     /// Partials of cov(a, b) = T_ab − M_a M_b (+ const): for output a and, when b ≠ a, for b

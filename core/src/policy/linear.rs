@@ -45,7 +45,7 @@ impl Policy for LinearPolicy {
     }
 
     /// Mean A m + b, covariance A s Aᵀ, s⁻¹cov(x, u) = Aᵀ.
-    fn moments(&self, m: &DVector<f64>, s: &DMatrix<f64>) -> Result<MomentsWithJacobians> {
+    fn moments(&self, m: &DVector<f64>, s: &DMatrix<f64>, params: bool) -> Result<MomentsWithJacobians> {
         let (f, d) = self.a.shape();
         check_dim("linear policy: input mean", d, m.len())?;
         let a = &self.a;
@@ -86,7 +86,7 @@ impl Policy for LinearPolicy {
         Ok(MomentsWithJacobians {
             moments,
             input: jac,
-            params: Some(pj),
+            params: params.then_some(pj),
         })
     }
 }

@@ -8,11 +8,11 @@ mod task;
 
 pub use linear::LinearPolicy;
 pub use rbf::{RbfPolicy, RbfPolicyData};
-pub use squash::squash_sin;
+pub use squash::{squash_sin, squash_sin_adjoint};
 pub use task::{EtaScaling, TaskParametrization};
 
 use crate::error::Result;
-use crate::moments::MomentsWithJacobians;
+use crate::moments::{Moments, MomentsWithJacobians};
 use nalgebra::{DMatrix, DVector};
 
 /// A parametrized policy u = π(x, θ) with a flat parameter vector θ.
@@ -29,6 +29,18 @@ pub trait Policy: Send + Sync {
     fn set_params(&mut self, theta: &DVector<f64>) -> Result<()>;
     /// The control at a deterministic input.
     fn act(&self, x: &DVector<f64>) -> DVector<f64>;
-    /// The control moments at x ~ N(m, s), with Jacobians w.r.t. m, s and θ.
-    fn moments(&self, m: &DVector<f64>, s: &DMatrix<f64>) -> Result<MomentsWithJacobians>;
+    /// The control moments at x ~ N(m, s), with Jacobians w.r.t. m and s, and w.r.t. θ when
+    /// `params` is set.
+    fn moments(&self, m: &DVector<f64>, s: &DMatrix<f64>, params: bool) -> Result<MomentsWithJacobians>;
+
+    /// The adjoint product Σ bar · ∂(control moments)/∂θ at N(m, s), where `bar` holds the
+    /// adjoints of the control mean, covariance and input–output covariance. This is all a
+    /// policy gradient needs; the default forms the whole parameter Jacobian.
+    fn param_vjp(&self, m: &DVector<f64>, s: &DMatrix<f64>, bar: &Moments) -> Result<DVector<f64>> {
+        let out = self.moments(m, s, true)?;
+        let p = out.params.expect("moments(.., true) returns parameter Jacobians");
+        Ok(p.mean_p.tr_mul(&bar.mean)
+            + p.cov_p.tr_mul(&DVector::from_column_slice(bar.cov.as_slice()))
+            + p.cross_p.tr_mul(&DVector::from_column_slice(bar.cross.as_slice())))
+    }
 }

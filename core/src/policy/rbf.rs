@@ -6,10 +6,10 @@
 //! The GP's signal and noise are fixed (sf = 1, sn = 0.01) as in the original; its layout kept
 //! them in θ with zero gradient, this one leaves them out.
 
-use super::{Policy, squash_sin};
+use super::{Policy, squash_sin, squash_sin_adjoint};
 use crate::error::{Error, Result, check_dim};
 use crate::gp::{GpPosterior, Variant};
-use crate::moments::{MomentsWithJacobians, ParamJacobians};
+use crate::moments::{Moments, MomentsWithJacobians, ParamJacobians};
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
@@ -94,31 +94,33 @@ impl RbfPolicy {
         )
     }
 
-    /// Moments of the unsquashed control ũ with Jacobians in this policy's θ layout.
-    pub fn unsquashed_moments(&self, m: &DVector<f64>, s: &DMatrix<f64>) -> Result<MomentsWithJacobians> {
-        let mut out = self.posterior.moments(m, s, true)?;
-        let (n, d) = self.data.centers.shape();
-        let f = self.data.u_max.len();
-        let gp = out.params.take().expect("parameter Jacobians were requested");
-        // GP layout: [vec(inputs) (n·d); vec(targets) (n·f); vec(loghyp) ((d+2)·f)].
-        let map = |jac: &DMatrix<f64>| {
-            let mut o = DMatrix::zeros(jac.nrows(), self.num_params());
-            for a in 0..f {
-                for k in 0..d {
-                    o.set_column(k + d * a, &jac.column(n * d + n * f + k + (d + 2) * a));
-                }
-            }
-            for c in 0..n * d + n * f {
-                o.set_column(d * f + c, &jac.column(c));
-            }
-            o
-        };
-        out.params = Some(ParamJacobians {
-            mean_p: map(&gp.mean_p),
-            cov_p: map(&gp.cov_p),
-            cross_p: map(&gp.cross_p),
+    /// Moments of the unsquashed control ũ with Jacobians w.r.t. m, s and (with `params`) θ.
+    pub fn unsquashed_moments(&self, m: &DVector<f64>, s: &DMatrix<f64>, params: bool) -> Result<MomentsWithJacobians> {
+        let mut out = self.posterior.moments(m, s, params)?;
+        out.params = out.params.map(|gp| ParamJacobians {
+            mean_p: self.from_gp_layout(&gp.mean_p),
+            cov_p: self.from_gp_layout(&gp.cov_p),
+            cross_p: self.from_gp_layout(&gp.cross_p),
         });
         Ok(out)
+    }
+
+    /// Reorders the columns of a Jacobian over the GP's parameters [vec(inputs) (N·d);
+    /// vec(targets) (N·F); vec(loghyp) ((d+2)·F)] into this policy's θ layout, dropping the
+    /// fixed sf and sn.
+    fn from_gp_layout(&self, jac: &DMatrix<f64>) -> DMatrix<f64> {
+        let (n, d) = self.data.centers.shape();
+        let f = self.control_dim();
+        let mut o = DMatrix::zeros(jac.nrows(), self.num_params());
+        for a in 0..f {
+            for k in 0..d {
+                o.set_column(k + d * a, &jac.column(n * d + n * f + k + (d + 2) * a));
+            }
+        }
+        for c in 0..n * d + n * f {
+            o.set_column(d * f + c, &jac.column(c));
+        }
+        o
     }
 }
 
@@ -169,7 +171,16 @@ impl Policy for RbfPolicy {
         mean.zip_map(&self.data.u_max, |v, um| um * v.sin())
     }
 
-    fn moments(&self, m: &DVector<f64>, s: &DMatrix<f64>) -> Result<MomentsWithJacobians> {
-        Ok(squash_sin(&self.unsquashed_moments(m, s)?, &self.data.u_max))
+    fn moments(&self, m: &DVector<f64>, s: &DMatrix<f64>, params: bool) -> Result<MomentsWithJacobians> {
+        Ok(squash_sin(&self.unsquashed_moments(m, s, params)?, &self.data.u_max))
+    }
+
+    /// Reverse through the squashing, then one adjoint product through the GP.
+    fn param_vjp(&self, m: &DVector<f64>, s: &DMatrix<f64>, bar: &Moments) -> Result<DVector<f64>> {
+        let inner = self.posterior.moments(m, s, false)?.moments;
+        let bar_inner = squash_sin_adjoint(&inner, &self.data.u_max, bar);
+        let g = self.posterior.param_vjp(m, s, &bar_inner)?;
+        let row = self.from_gp_layout(&DMatrix::from_row_slice(1, g.len(), g.as_slice()));
+        Ok(DVector::from_row_slice(row.as_slice()))
     }
 }

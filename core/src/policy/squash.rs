@@ -64,3 +64,20 @@ pub fn squash_sin(inner: &MomentsWithJacobians, u_max: &DVector<f64>) -> Moments
         params,
     }
 }
+
+/// Pulls the adjoints of the squashed moments (u) back to the adjoints of the moments of ũ,
+/// given the moments of ũ: the reverse of [`squash_sin`].
+pub fn squash_sin_adjoint(inner: &Moments, u_max: &DVector<f64>, bar: &Moments) -> Moments {
+    let f = inner.mean.len();
+    let idx: Vec<usize> = (0..f).collect();
+    let sq = trig_moments_jac(&inner.mean, &inner.cov, &sin_outputs(&idx, u_max.as_slice()));
+    let sj = &sq.input;
+    // cross = C̃ · Cs: adjoints of C̃ and of Cs.
+    let cross = &bar.cross * sq.moments.cross.transpose();
+    let bar_cs = inner.cross.transpose() * &bar.cross;
+    let vm = DVector::from_column_slice(bar.cov.as_slice());
+    let vc = DVector::from_column_slice(bar_cs.as_slice());
+    let mean = sj.mean_m.tr_mul(&bar.mean) + sj.cov_m.tr_mul(&vm) + sj.cross_m.tr_mul(&vc);
+    let cov = sj.mean_s.tr_mul(&bar.mean) + sj.cov_s.tr_mul(&vm) + sj.cross_s.tr_mul(&vc);
+    Moments { mean, cov: DMatrix::from_column_slice(f, f, cov.as_slice()), cross }
+}

@@ -2,21 +2,32 @@
 
 use super::Policy;
 use crate::error::Result;
-use crate::moments::MomentsWithJacobians;
+use crate::moments::{Moments, MomentsWithJacobians};
 use nalgebra::{DMatrix, DVector};
 
 /// Maps a base policy and a task parameter η to the task's controls and control moments.
 pub trait TaskParametrization: Send + Sync {
     /// The control at a deterministic state for task parameter `eta`.
     fn act(&self, policy: &dyn Policy, eta: &DVector<f64>, x: &DVector<f64>) -> DVector<f64>;
-    /// The control moments at N(m, s) for task parameter `eta`, with Jacobians w.r.t. m, s, θ.
+    /// The control moments at N(m, s) for task parameter `eta`, with Jacobians w.r.t. m and s,
+    /// and w.r.t. θ when `params` is set.
     fn moments(
         &self,
         policy: &dyn Policy,
         eta: &DVector<f64>,
         m: &DVector<f64>,
         s: &DMatrix<f64>,
+        params: bool,
     ) -> Result<MomentsWithJacobians>;
+    /// The adjoint product Σ bar · ∂(task control moments)/∂θ (see [`Policy::param_vjp`]).
+    fn param_vjp(
+        &self,
+        policy: &dyn Policy,
+        eta: &DVector<f64>,
+        m: &DVector<f64>,
+        s: &DMatrix<f64>,
+        bar: &Moments,
+    ) -> Result<DVector<f64>>;
 }
 
 /// The paper's task parametrization: u = η · π̄(x, θ) with a scalar η.
@@ -28,14 +39,28 @@ impl TaskParametrization for EtaScaling {
         policy.act(x) * eta[0]
     }
 
+    fn param_vjp(
+        &self,
+        policy: &dyn Policy,
+        eta: &DVector<f64>,
+        m: &DVector<f64>,
+        s: &DMatrix<f64>,
+        bar: &Moments,
+    ) -> Result<DVector<f64>> {
+        let e = eta[0];
+        let scaled = Moments { mean: &bar.mean * e, cov: &bar.cov * (e * e), cross: &bar.cross * e };
+        policy.param_vjp(m, s, &scaled)
+    }
+
     fn moments(
         &self,
         policy: &dyn Policy,
         eta: &DVector<f64>,
         m: &DVector<f64>,
         s: &DMatrix<f64>,
+        params: bool,
     ) -> Result<MomentsWithJacobians> {
-        let mut out = policy.moments(m, s)?;
+        let mut out = policy.moments(m, s, params)?;
         let (e1, e2) = (eta[0], eta[0] * eta[0]);
         out.moments.mean *= e1;
         out.moments.cov *= e2;
