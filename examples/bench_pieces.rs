@@ -35,14 +35,33 @@ fn main() -> Result<()> {
     let m = DVector::from_vec(vec![0.1, 0.2, 0.3, 0.1, 0.05]);
     let s = DMatrix::from_fn(5, 5, |i, j| if i == j { 0.02 } else { 0.001 });
     let (m4, s4) = (m.rows(0, 4).into_owned(), s.view((0, 0), (4, 4)).into_owned());
-    let bar = Moments { mean: DVector::from_element(1, 1.0), cov: DMatrix::from_element(1, 1, 0.5), cross: DMatrix::from_element(4, 1, 0.2) };
+    let bar = Moments {
+        mean: DVector::from_element(1, 1.0),
+        cov: DMatrix::from_element(1, 1, 0.5),
+        cross: DMatrix::from_element(4, 1, 0.2),
+    };
     let runs = 200;
     let rows = [
-        ("dynamics moments + Jacobians (E=4, n=100, D=5)", median_ms(runs, || drop(DynamicsModel::moments(gp, &m, &s).unwrap()))),
-        ("policy moments + input Jacobians (N=100, d=4)", median_ms(runs, || drop(case.policy.moments(&m4, &s4, false).unwrap()))),
-        ("policy adjoint product over θ (P=504)", median_ms(runs, || drop(case.policy.param_vjp(&m4, &s4, &bar).unwrap()))),
-        ("policy moments + full θ Jacobian (P=504)", median_ms(runs / 4, || drop(case.policy.moments(&m4, &s4, true).unwrap()))),
-        ("J + dJ/dθ, one task, H=10", median_ms(runs / 4, || drop(case.evaluate().unwrap()))),
+        (
+            "dynamics moments + Jacobians (E=4, n=100, D=5)",
+            median_ms(runs, || drop(DynamicsModel::moments(gp, &m, &s).unwrap())),
+        ),
+        (
+            "policy moments + input Jacobians (N=100, d=4)",
+            median_ms(runs, || drop(case.policy.moments(&m4, &s4, false).unwrap())),
+        ),
+        (
+            "policy adjoint product over θ (P=504)",
+            median_ms(runs, || drop(case.policy.param_vjp(&m4, &s4, &bar).unwrap())),
+        ),
+        (
+            "policy moments + full θ Jacobian (P=504)",
+            median_ms(runs / 4, || drop(case.policy.moments(&m4, &s4, true).unwrap())),
+        ),
+        (
+            "J + dJ/dθ, one task, H=10",
+            median_ms(runs / 4, || drop(case.evaluate().unwrap())),
+        ),
     ];
     let x = gp.inputs.clone();
     let y = DMatrix::from_fn(100, 4, |i, a| (x[(i, a)] * 1.3).sin() + 0.1 * x[(i, 4)]);
@@ -51,6 +70,9 @@ fn main() -> Result<()> {
     for (name, ms) in rows {
         println!("{name:<52} median {ms:>9.3} ms");
     }
-    println!("{:<52} median {train:>9.3} ms", "GP training, 4 outputs, n=100, D=5 (150 iterations)");
+    println!(
+        "{:<52} median {train:>9.3} ms",
+        "GP training, 4 outputs, n=100, D=5 (150 iterations)"
+    );
     Ok(())
 }

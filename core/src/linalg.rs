@@ -147,9 +147,39 @@ fn dot_columns(c: &mut DMatrix<f64>, a: &DMatrix<f64>, b: &DMatrix<f64>) {
     let (asl, bsl) = (a.as_slice(), b.as_slice());
     for j in 0..c.ncols() {
         for p in 0..c.nrows() {
-            c[(p, j)] = asl[p * n..(p + 1) * n].iter().zip(&bsl[j * n..(j + 1) * n]).map(|(x, y)| x * y).sum();
+            c[(p, j)] = dot(&asl[p * n..(p + 1) * n], &bsl[j * n..(j + 1) * n]);
         }
     }
+}
+
+/// Dot product with eight independent partial sums, so that it vectorizes (a plain `sum()`
+/// of f64 is one sequential chain of additions).
+#[inline(always)]
+pub fn dot(x: &[f64], y: &[f64]) -> f64 {
+    let mut acc = [0.0; 8];
+    let (xc, yc) = (x.chunks_exact(8), y.chunks_exact(8));
+    let (xr, yr) = (xc.remainder(), yc.remainder());
+    for (a, b) in xc.zip(yc) {
+        for k in 0..8 {
+            acc[k] += a[k] * b[k];
+        }
+    }
+    let tail: f64 = xr.iter().zip(yr).map(|(a, b)| a * b).sum();
+    acc.iter().sum::<f64>() + tail
+}
+
+/// Sum with eight independent partial sums (see [`dot`]).
+#[inline(always)]
+pub fn sum(x: &[f64]) -> f64 {
+    let mut acc = [0.0; 8];
+    let xc = x.chunks_exact(8);
+    let tail: f64 = xc.remainder().iter().sum();
+    for a in xc {
+        for k in 0..8 {
+            acc[k] += a[k];
+        }
+    }
+    acc.iter().sum::<f64>() + tail
 }
 
 #[allow(unsafe_code)]

@@ -4,8 +4,8 @@
 use crate::cost::Cost;
 use crate::dynamics::DynamicsModel;
 use crate::error::{Error, Result, check_dim};
-use crate::policy::{Policy, TaskParametrization};
 use crate::moments::{Moments, ParamJacobians};
+use crate::policy::{Policy, TaskParametrization};
 use crate::propagate::{GaussianState, StateLayout, propagate_step};
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
@@ -60,8 +60,16 @@ pub struct TaskValue {
 /// adjoint through each step and hands the policy one adjoint product per step.
 pub fn task_value(setting: &Setting, task: &TaskModel, policy: &dyn Policy, gradient: bool) -> Result<TaskValue> {
     let d = setting.m0.len();
-    check_dim(&format!("task {}: initial state covariance", task.name), d, setting.s0.nrows())?;
-    check_dim(&format!("task {}: cost state dimension", task.name), d, setting.cost.state_dim())?;
+    check_dim(
+        &format!("task {}: initial state covariance", task.name),
+        d,
+        setting.s0.nrows(),
+    )?;
+    check_dim(
+        &format!("task {}: cost state dimension", task.name),
+        d,
+        setting.cost.state_dim(),
+    )?;
     let dp = setting.layout.policy_inputs.len();
     let f = policy.control_dim();
     // Tangent columns: [m (D); vec(s) (D²); policy outputs: mean (F), vec(cov) (F²), vec(cross) (dF)].
@@ -90,7 +98,11 @@ pub fn task_value(setting: &Setting, task: &TaskModel, policy: &dyn Policy, grad
     let mut mean = setting.m0.clone();
     let mut cov = setting.s0.clone();
     let mut value = 0.0;
-    let mut pred = Prediction { means: Vec::new(), covs: Vec::new(), costs: Vec::new() };
+    let mut pred = Prediction {
+        means: Vec::new(),
+        covs: Vec::new(),
+        costs: Vec::new(),
+    };
     // Per step: the tangents of x_{t+1} (K×D, K×D²), the cost adjoint, the policy input.
     let mut tape = Vec::with_capacity(if gradient { setting.horizon } else { 0 });
     for t in 0..setting.horizon {
@@ -104,11 +116,15 @@ pub fn task_value(setting: &Setting, task: &TaskModel, policy: &dyn Policy, grad
             }
         }
         let next = propagate_step(&x, setting.layout, task.dynamics, &control).map_err(|e| match e {
-            Error::Singular { what } => Error::Singular { what: format!("task {}, step {}: {what}", task.name, t + 1) },
+            Error::Singular { what } => Error::Singular {
+                what: format!("task {}, step {}: {what}", task.name, t + 1),
+            },
             other => other,
         })?;
         if let Some(i) = next.mean.iter().chain(next.cov.iter()).position(|v| !v.is_finite()) {
-            return Err(Error::NotFinite { what: format!("task {}: predicted state moment {i} at step {}", task.name, t + 1) });
+            return Err(Error::NotFinite {
+                what: format!("task {}: predicted state moment {i} at step {}", task.name, t + 1),
+            });
         }
         let c = setting.cost.expected(&next.mean, &next.cov);
         value += c.value;
@@ -143,7 +159,11 @@ pub fn task_value(setting: &Setting, task: &TaskModel, policy: &dyn Policy, grad
             lam_s = adj.rows(d, d * d).into_owned();
         }
     }
-    Ok(TaskValue { value, gradient: grad, prediction: pred })
+    Ok(TaskValue {
+        value,
+        gradient: grad,
+        prediction: pred,
+    })
 }
 
 /// The multi-task objective: mean value and gradient over tasks, evaluated in parallel.

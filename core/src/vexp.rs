@@ -3,28 +3,56 @@
 //! `exp` is most of the work (n² per output pair per step). Same accuracy as the C library
 //! (within 2 ulp, tested), written without branches so that the compiler vectorizes it.
 
-const LOG2E: f64 = std::f64::consts::LOG2_E;
-/// ln 2 split so that k·LN2_HI is exact for |k| < 2¹¹ (Cody–Waite): the classic fdlibm pair.
-const LN2_HI: f64 = f64::from_bits(0x3FE6_2E42_FEE0_0000);
-const LN2_LO: f64 = f64::from_bits(0x3DEA_39EF_3579_3C76);
-/// Adding and subtracting 1.5·2⁵² rounds to the nearest integer in plain arithmetic.
+/// 32/ln 2: x = (k/32)·ln 2 + r with |r| ≤ ln2/64.
+const INV_LN2_32: f64 = 46.166_241_308_446_83;
+/// ln2/32 split so that k·LN2_32_HI is exact for the k that occur (Cody–Waite).
+const LN2_32_HI: f64 = f64::from_bits(0x3F96_2E42_FE00_0000);
+const LN2_32_LO: f64 = f64::from_bits(0x3DCF_473D_E6AF_278F);
+/// Adding and subtracting 1.5·2⁵² rounds to the nearest integer in plain arithmetic; the low
+/// mantissa bits of the sum then hold that integer.
 const ROUND: f64 = 6_755_399_441_055_744.0;
-/// 1/k! for k = 0..=13: the Taylor series of exp on |r| ≤ ln2/2 to below 1 ulp.
-const INV_FACT: [f64; 14] = [
+/// 2^(j/32), j = 0..32.
+const POW2_32: [f64; 32] = [
     1.0,
-    1.0,
+    1.021_897_148_654_116_6,
+    1.044_273_782_427_413_8,
+    1.067_140_400_676_823_7,
+    1.090_507_732_665_257_7,
+    1.114_386_742_595_892_4,
+    1.138_788_634_756_691_6,
+    1.163_724_858_777_577_5,
+    1.189_207_115_002_721,
+    1.215_247_359_980_469,
+    1.241_857_812_073_484,
+    1.269_050_957_191_733_2,
+    1.296_839_554_651_009_6,
+    1.325_236_643_159_741_3,
+    1.354_255_546_936_892_7,
+    1.383_909_881_963_832,
+    std::f64::consts::SQRT_2,
+    1.445_180_806_977_046_7,
+    1.476_826_145_939_499_3,
+    1.509_164_427_593_422_8,
+    1.542_210_825_407_940_7,
+    1.575_980_845_107_886_5,
+    1.610_490_331_949_254_3,
+    1.645_755_478_153_965,
+    1.681_792_830_507_429,
+    1.718_619_298_122_478,
+    1.756_252_160_373_299_5,
+    1.794_709_075_003_107_2,
+    1.834_008_086_409_342_4,
+    1.874_167_634_110_3,
+    1.915_206_561_397_147_4,
+    1.957_144_124_175_400_2,
+];
+/// 1/k! for k = 2..=6: exp(r) = 1 + r + Σ r^k/k!, below half an ulp for |r| ≤ ln2/64.
+const INV_FACT: [f64; 5] = [
     0.5,
     0.166_666_666_666_666_66,
     0.041_666_666_666_666_664,
     0.008_333_333_333_333_333,
     0.001_388_888_888_888_889,
-    0.000_198_412_698_412_698_4,
-    2.480_158_730_158_73e-5,
-    2.755_731_922_398_589_3e-6,
-    2.755_731_922_398_589e-7,
-    2.505_210_838_544_172e-8,
-    2.087_675_698_786_81e-9,
-    1.605_904_383_682_161_3e-10,
 ];
 
 /// exp(x) for one value; arguments are clamped to [−700, 700].
@@ -36,17 +64,22 @@ pub fn exp(x: f64) -> f64 {
 /// `FMA` selects fused multiply-adds (only where the CPU has them: in software they are slow).
 #[inline(always)]
 fn exp_impl<const FMA: bool>(x: f64) -> f64 {
+    let fma = |a: f64, b: f64, c: f64| if FMA { a.mul_add(b, c) } else { a * b + c };
     let x = x.clamp(-700.0, 700.0);
-    let t = x * LOG2E + ROUND;
+    let t = fma(x, INV_LN2_32, ROUND);
     let k = t - ROUND;
-    let r = (x - k * LN2_HI) - k * LN2_LO;
-    let mut p = INV_FACT[13];
-    for c in INV_FACT[..13].iter().rev() {
-        p = if FMA { p.mul_add(r, *c) } else { p * r + c };
+    let r = fma(-k, LN2_32_LO, fma(-k, LN2_32_HI, x));
+    let mut p = INV_FACT[4];
+    for c in INV_FACT[..4].iter().rev() {
+        p = fma(p, r, *c);
     }
-    // 2^k from the low bits of t, which hold k (two's complement) after the rounding trick.
-    let scale = f64::from_bits(t.to_bits().wrapping_add(1023) << 52);
-    p * scale
+    let p = fma(fma(p, r, 1.0), r, 1.0);
+    // t's low bits hold k = 32e + j; 2^(k/32) = 2^e · 2^(j/32). Adding 1023·32 first keeps the
+    // shift logical: ((bits + 32736) >> 5) mod 2¹² = e + 1023 for every k ≥ −32736.
+    let bits = t.to_bits();
+    let j = (bits & 31) as usize;
+    let scale = f64::from_bits((bits.wrapping_add(1023 << 5) >> 5) << 52);
+    p * POW2_32[j] * scale
 }
 
 /// Replaces every entry of `x` by its exponential.
@@ -62,7 +95,15 @@ pub fn exp_in_place(x: &mut [f64]) {
 /// The kernel-expectation column of moment matching, in place: with a = `col` + `ea` + `eb`,
 /// Q = exp(a) (written to `q` when given) and `col` becomes (β_a β_b − K⁻¹) ∘ Q (without the
 /// K⁻¹ term when `kinv` is `None`).
-pub fn exp_weights(col: &mut [f64], ea: &[f64], eb: f64, q: Option<&mut [f64]>, ba: &[f64], bb: f64, kinv: Option<&[f64]>) {
+pub fn exp_weights(
+    col: &mut [f64],
+    ea: &[f64],
+    eb: f64,
+    q: Option<&mut [f64]>,
+    ba: &[f64],
+    bb: f64,
+    kinv: Option<&[f64]>,
+) {
     #[cfg(target_arch = "x86_64")]
     if has_avx2_fma() {
         // SAFETY: the running CPU supports AVX2 and FMA (checked at run time just above).
@@ -81,7 +122,15 @@ fn exp_in_place_portable(x: &mut [f64]) {
     exp_in_place_impl::<false>(x);
 }
 
-fn exp_weights_portable(col: &mut [f64], ea: &[f64], eb: f64, q: Option<&mut [f64]>, ba: &[f64], bb: f64, kinv: Option<&[f64]>) {
+fn exp_weights_portable(
+    col: &mut [f64],
+    ea: &[f64],
+    eb: f64,
+    q: Option<&mut [f64]>,
+    ba: &[f64],
+    bb: f64,
+    kinv: Option<&[f64]>,
+) {
     exp_weights_impl::<false>(col, ea, eb, q, ba, bb, kinv);
 }
 
@@ -93,7 +142,15 @@ fn exp_in_place_impl<const FMA: bool>(x: &mut [f64]) {
 }
 
 #[inline(always)]
-fn exp_weights_impl<const FMA: bool>(col: &mut [f64], ea: &[f64], eb: f64, q: Option<&mut [f64]>, ba: &[f64], bb: f64, kinv: Option<&[f64]>) {
+fn exp_weights_impl<const FMA: bool>(
+    col: &mut [f64],
+    ea: &[f64],
+    eb: f64,
+    q: Option<&mut [f64]>,
+    ba: &[f64],
+    bb: f64,
+    kinv: Option<&[f64]>,
+) {
     let n = col.len();
     let (ea, ba) = (&ea[..n], &ba[..n]);
     for (c, e) in col.iter_mut().zip(ea) {
@@ -125,7 +182,15 @@ fn exp_in_place_avx2(x: &mut [f64]) {
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-fn exp_weights_avx2(col: &mut [f64], ea: &[f64], eb: f64, q: Option<&mut [f64]>, ba: &[f64], bb: f64, kinv: Option<&[f64]>) {
+fn exp_weights_avx2(
+    col: &mut [f64],
+    ea: &[f64],
+    eb: f64,
+    q: Option<&mut [f64]>,
+    ba: &[f64],
+    bb: f64,
+    kinv: Option<&[f64]>,
+) {
     exp_weights_impl::<true>(col, ea, eb, q, ba, bb, kinv);
 }
 
@@ -153,13 +218,16 @@ mod tests {
 
     #[test]
     fn dispatched_kernels_agree_with_the_portable_ones() {
-        let n = 37;
-        let x: Vec<f64> = (0..n).map(|i| -30.0 + 1.7 * i as f64).collect();
-        let mut a = x.clone();
+        let grid: Vec<f64> = (0..400_001).map(|i| -700.0 + 1400.0 * i as f64 / 400_000.0).collect();
+        let mut a = grid.clone();
         exp_in_place(&mut a);
-        for (v, x) in a.iter().zip(&x) {
-            assert!(((v - x.exp()) / x.exp()).abs() < 4.5e-16);
-        }
+        let worst = a
+            .iter()
+            .zip(&grid)
+            .map(|(v, x)| ((v - x.exp()) / x.exp()).abs())
+            .fold(0.0, f64::max);
+        assert!(worst < 4.5e-16, "dispatched exp: worst relative error {worst:e}");
+        let n = 37;
         let ea: Vec<f64> = (0..n).map(|i| 0.01 * i as f64).collect();
         let ba: Vec<f64> = (0..n).map(|i| 1.0 - 0.05 * i as f64).collect();
         let k: Vec<f64> = (0..n).map(|i| 0.3 * i as f64).collect();

@@ -3,6 +3,7 @@
 
 mod kernel;
 mod nlml;
+mod pair_kernel;
 mod train;
 mod uncertain;
 mod uncertain_jac;

@@ -11,11 +11,11 @@
 //! (outputs weighted and summed first, one solve per GP output).
 
 use super::kernel::{SeHyper, se_kernel};
+use super::pair_kernel::{PairInputs, pair_sums};
 use super::uncertain::{MEAN_ONLY_JITTER, Variant};
 use crate::error::{Result, check_dim};
-use crate::linalg::{cholesky_jitter, inverse, matmul, matmul_nt, matmul_tn, put_sym_row};
+use crate::linalg::{cholesky_jitter, inverse, matmul, matmul_tn, put_sym_row, sum};
 use crate::moments::{InputJacobians, Moments, MomentsWithJacobians, ParamJacobians};
-use crate::vexp::exp_weights as kernel_exp_weights;
 use crate::vexp::exp_in_place;
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
@@ -61,8 +61,9 @@ struct PairTerms {
     dt_ds: DMatrix<f64>,
     /// Q (kept for the mean-only variant, whose parameter derivatives need it).
     q: Option<DMatrix<f64>>,
-    /// W̃ = weights ∘ Q, its row and column sums.
-    wq: DMatrix<f64>,
+    /// W̃ = weights ∘ Q (kept with Q), W̃·yb, and the row and column sums of W̃.
+    wq: Option<DMatrix<f64>>,
+    wyb: DMatrix<f64>,
     rs: DVector<f64>,
     cs: DVector<f64>,
     psi: DMatrix<f64>,
@@ -82,7 +83,11 @@ struct Partials {
 
 impl Partials {
     fn zeros(n: usize, d: usize) -> Self {
-        Self { g: DVector::zeros(n), dx: DMatrix::zeros(n, d), dh: DVector::zeros(d + 2) }
+        Self {
+            g: DVector::zeros(n),
+            dx: DMatrix::zeros(n, d),
+            dh: DVector::zeros(d + 2),
+        }
     }
 
     fn axpy(&mut self, w: f64, o: &Partials) {
@@ -104,7 +109,11 @@ impl GpPosterior {
         let (n, d) = inputs.shape();
         check_dim(&format!("{name}: training targets rows"), n, targets.nrows())?;
         check_dim(&format!("{name}: hyperparameter rows (D+2)"), d + 2, loghyp.nrows())?;
-        check_dim(&format!("{name}: hyperparameter columns (outputs)"), targets.ncols(), loghyp.ncols())?;
+        check_dim(
+            &format!("{name}: hyperparameter columns (outputs)"),
+            targets.ncols(),
+            loghyp.ncols(),
+        )?;
         let e = targets.ncols();
         let hyp: Vec<SeHyper<f64>> = (0..e).map(|a| SeHyper::from_log(&loghyp, a)).collect();
         let mut beta = DMatrix::zeros(n, e);
@@ -121,7 +130,15 @@ impl GpPosterior {
             kinv.push(ch.inverse());
             kse.push(k);
         }
-        Ok(Self { inputs, beta, loghyp, hyp, kinv, kse, variant })
+        Ok(Self {
+            inputs,
+            beta,
+            loghyp,
+            hyp,
+            kinv,
+            kse,
+            variant,
+        })
     }
 
     /// Input dimension D.
@@ -169,13 +186,23 @@ impl GpPosterior {
         let a_mat = &lam * inverse(&b, "GP moment matching: I + s Λ⁻¹")?;
         let log_c = h.sf2.ln() - 0.5 * b.determinant().ln();
         let u = matmul(nu, &a_mat);
-        let mut q = DVector::from_fn(n, |i, _| log_c - 0.5 * (0..d).map(|k| nu[(i, k)] * u[(i, k)]).sum::<f64>());
+        let mut q = DVector::from_fn(n, |i, _| {
+            log_c - 0.5 * (0..d).map(|k| nu[(i, k)] * u[(i, k)]).sum::<f64>()
+        });
         exp_in_place(q.as_mut_slice());
         let w = q.component_mul(&self.beta.column(a));
         let mean = w.sum();
         let v = matmul_tn(&u, &col(&w)).column(0).into_owned();
         let dmean_ds = (matmul_tn(&scale_rows(&u, &w), &u) - &a_mat * mean) * 0.5;
-        Ok(OutputTerms { a_mat, q, u, w, mean, v, dmean_ds })
+        Ok(OutputTerms {
+            a_mat,
+            q,
+            u,
+            w,
+            mean,
+            v,
+            dmean_ds,
+        })
     }
 
     fn var_offset(&self, a: usize) -> f64 {
@@ -191,7 +218,11 @@ impl GpPosterior {
         let (n, d) = self.inputs.shape();
         let e = self.output_dim();
         let nu = self.centered(m, s)?;
-        let mut mom = Moments { mean: DVector::zeros(e), cov: DMatrix::zeros(e, e), cross: DMatrix::zeros(d, e) };
+        let mut mom = Moments {
+            mean: DVector::zeros(e),
+            cov: DMatrix::zeros(e, e),
+            cross: DMatrix::zeros(d, e),
+        };
         let mut jac = InputJacobians::zeros(d, e);
         let mut pj = params.then(|| ParamJacobians::zeros(d, e, self.num_params()));
 
@@ -229,8 +260,10 @@ impl GpPosterior {
 
         let pairs: Vec<(usize, usize)> = (0..e).flat_map(|a| (0..=a).map(move |b| (a, b))).collect();
         let keep_q = params;
-        let terms: Vec<PairTerms> =
-            pairs.par_iter().map(|&(a, b)| self.pair_terms(a, b, s, &nu, keep_q)).collect::<Result<_>>()?;
+        let terms: Vec<PairTerms> = pairs
+            .par_iter()
+            .map(|&(a, b)| self.pair_terms(a, b, s, &nu, keep_q))
+            .collect::<Result<_>>()?;
         for (&(a, b), pt) in pairs.iter().zip(&terms) {
             let (oa, ob) = (&outs[a], &outs[b]);
             let mut v = pt.t - oa.mean * ob.mean;
@@ -256,7 +289,11 @@ impl GpPosterior {
                 pj.cov_p.set_row(b + e * a, &copy);
             }
         }
-        Ok(MomentsWithJacobians { moments: mom, input: jac, params: pj })
+        Ok(MomentsWithJacobians {
+            moments: mom,
+            input: jac,
+            params: pj,
+        })
     }
 
     /// Number of entries of [vec(inputs); vec(targets); vec(loghyp)].
@@ -282,7 +319,11 @@ impl GpPosterior {
         }
         for a in 0..e {
             for b in 0..=a {
-                let weight = if a == b { bar.cov[(a, a)] } else { bar.cov[(a, b)] + bar.cov[(b, a)] };
+                let weight = if a == b {
+                    bar.cov[(a, a)]
+                } else {
+                    bar.cov[(a, b)] + bar.cov[(b, a)]
+                };
                 if weight == 0.0 {
                     continue;
                 }
@@ -305,7 +346,11 @@ impl GpPosterior {
     fn mean_partials(&self, a: usize, o: &OutputTerms) -> Partials {
         let (n, d) = self.inputs.shape();
         let ell2 = self.hyp[a].inv_ell2.map(|x| 1.0 / x);
-        let mut p = Partials { g: o.q.clone(), dx: -scale_rows(&o.u, &o.w), dh: DVector::zeros(d + 2) };
+        let mut p = Partials {
+            g: o.q.clone(),
+            dx: -scale_rows(&o.u, &o.w),
+            dh: DVector::zeros(d + 2),
+        };
         for k in 0..d {
             let base = -(ell2[k] * o.a_mat[(k, k)] - 1.0);
             p.dh[k] = (0..n).map(|i| o.w[i] * (base + ell2[k] * o.u[(i, k)].powi(2))).sum();
@@ -320,14 +365,20 @@ impl GpPosterior {
         let ell2 = self.hyp[a].inv_ell2.map(|x| 1.0 / x);
         let uv = matmul(&o.u, &col(vbar)).column(0).into_owned(); // (u V̄)_i
         let av = &o.a_mat * vbar;
-        let mut p = Partials { g: o.q.component_mul(&uv), dx: DMatrix::zeros(n, d), dh: DVector::zeros(d + 2) };
+        let mut p = Partials {
+            g: o.q.component_mul(&uv),
+            dx: DMatrix::zeros(n, d),
+            dh: DVector::zeros(d + 2),
+        };
         for k in 0..d {
             for i in 0..n {
                 p.dx[(i, k)] = o.w[i] * (av[k] - uv[i] * o.u[(i, k)]);
             }
             let base = -(ell2[k] * o.a_mat[(k, k)] - 1.0);
             p.dh[k] = -2.0 * ell2[k] * av[k] * o.v[k]
-                + (0..n).map(|i| o.w[i] * uv[i] * (base + ell2[k] * o.u[(i, k)].powi(2))).sum::<f64>();
+                + (0..n)
+                    .map(|i| o.w[i] * uv[i] * (base + ell2[k] * o.u[(i, k)].powi(2)))
+                    .sum::<f64>();
         }
         p.dh[d] = 2.0 * vbar.dot(&o.v);
         p
@@ -351,41 +402,48 @@ impl GpPosterior {
         let zb = matmul(&yb, &psi);
         let log_k = |h: &SeHyper<f64>, y: &DMatrix<f64>, z: &DMatrix<f64>| {
             DVector::from_fn(n, |i, _| {
-                h.sf2.ln() + (0..d).map(|k| y[(i, k)] * (0.5 * z[(i, k)] - 0.5 * nu[(i, k)])).sum::<f64>()
+                h.sf2.ln()
+                    + (0..d)
+                        .map(|k| y[(i, k)] * (0.5 * z[(i, k)] - 0.5 * nu[(i, k)]))
+                        .sum::<f64>()
             })
         };
         let ea = log_k(ha, &ya, &za);
         let eb = if a == b { ea.clone() } else { log_k(hb, &yb, &zb) };
-        // Q_ij = exp(ea_i + eb_j + za_i·yb_j) / √det R and W̃ = (β_a β_bᵀ [− K⁻¹]) ∘ Q in one pass
-        // over the column-major storage (Q is symmetric when a = b, but mirroring a triangle
-        // costs more than the exponentials it saves).
-        let mut wq = matmul_nt(&za, &yb);
-        let kinv = (self.variant == Variant::Full && a == b).then(|| self.kinv[a].as_slice());
-        let mut q = keep_q.then(|| DMatrix::zeros(n, n));
-        let mut rs = DVector::zeros(n);
-        let mut cs = DVector::zeros(n);
-        let (ea_s, eb_s) = (ea.as_slice(), eb.as_slice());
-        let (ba_s, bb_s) = (self.beta.column(a).into_owned(), self.beta.column(b).into_owned());
-        let (ba_s, bb_s) = (ba_s.as_slice(), bb_s.as_slice());
-        {
-            let rsl = rs.as_mut_slice();
-            let csl = cs.as_mut_slice();
-            for (j, col) in wq.as_mut_slice().chunks_exact_mut(n).enumerate() {
-                let qj = q.as_mut().map(|q| &mut q.as_mut_slice()[n * j..n * (j + 1)]);
-                let kj = kinv.map(|k| &k[n * j..n * (j + 1)]);
-                kernel_exp_weights(col, ea_s, eb_s[j] + log_inv_sqrt_det, qj, ba_s, bb_s[j], kj);
-                csl[j] = col.iter().sum();
-                for (rv, wv) in rsl.iter_mut().zip(col.iter()) {
-                    *rv += wv;
-                }
-            }
-        }
-        let t = rs.sum();
+        // Q_ij = exp(ea_i + eb_j + za_i·yb_j) / √det R and W̃ = (β_a β_bᵀ [− K⁻¹]) ∘ Q, reduced
+        // column by column (Q is symmetric when a = b, but skipping a triangle does not pay).
+        let eb_det: Vec<f64> = eb.iter().map(|e| e + log_inv_sqrt_det).collect();
+        let (ba, bb) = (self.beta.column(a).into_owned(), self.beta.column(b).into_owned());
+        let sums = pair_sums(
+            &PairInputs {
+                za: &za,
+                yb: &yb,
+                ea: ea.as_slice(),
+                eb: &eb_det,
+                ba: ba.as_slice(),
+                bb: bb.as_slice(),
+                kinv: (self.variant == Variant::Full && a == b).then(|| &self.kinv[a]),
+            },
+            keep_q,
+        );
+        let (rs, cs) = (sums.rs, sums.cs);
+        let t = sum(rs.as_slice());
         let dt_dm = ri.transpose() * (matmul_tn(&ya, &col(&rs)) + matmul_tn(&yb, &col(&cs))).column(0);
-        let h = matmul_tn(&ya, &matmul(&wq, &yb));
+        let h = matmul_tn(&ya, &sums.wyb);
         let g = matmul_tn(&scale_rows(&ya, &rs), &ya) + matmul_tn(&scale_rows(&yb, &cs), &yb) + &h + h.transpose();
         let dt_ds = ri.transpose() * g * &ri * 0.5 - ri.transpose() * DMatrix::from_diagonal(&lab) * (0.5 * t);
-        Ok(PairTerms { t, dt_dm, dt_ds, q, wq, rs, cs, psi })
+        let (q, wq) = sums.full.map_or((None, None), |(q, w)| (Some(q), Some(w)));
+        Ok(PairTerms {
+            t,
+            dt_dm,
+            dt_ds,
+            q,
+            wq,
+            wyb: sums.wyb,
+            rs,
+            cs,
+            psi,
+        })
     }
 
     /// Partials of cov(a, b) = T_ab − M_a M_b (+ const): for output a and, when b ≠ a, for b
@@ -405,10 +463,11 @@ impl GpPosterior {
         let yb = scale_cols(nu, &hb.inv_ell2);
         let za = matmul(&ya, &pt.psi);
         let zb = matmul(&yb, &pt.psi);
-        let (wq, rs, cs) = (&pt.wq, &pt.rs, &pt.cs);
+        let wq = pt.wq.as_ref().expect("pair terms kept W̃ for parameter derivatives");
+        let (rs, cs) = (&pt.rs, &pt.cs);
         let wzb = matmul(wq, &zb);
         let wtza = matmul_tn(wq, &za);
-        let wyb = matmul(wq, &yb);
+        let wyb = pt.wyb.clone();
         let wtya = matmul_tn(wq, &ya);
         // Direct derivative of T w.r.t. the inputs, as the a-point and as the b-point.
         let ta = matmul(&(scale_rows(&ya, rs) + wyb), &pt.psi);
@@ -437,7 +496,11 @@ impl GpPosterior {
         let ma_p = self.mean_partials(a, oa);
         if a == b {
             // T_aa − M_a²: both roles belong to output a.
-            let mut p = Partials { g: q * self.beta.column(a) * 2.0, dx: dx_t, dh: DVector::zeros(d + 2) };
+            let mut p = Partials {
+                g: q * self.beta.column(a) * 2.0,
+                dx: dx_t,
+                dh: DVector::zeros(d + 2),
+            };
             for k in 0..d {
                 p.dh[k] = dla[k] + dlb[k];
             }
@@ -446,8 +509,16 @@ impl GpPosterior {
             (p, None)
         } else {
             let mb_p = self.mean_partials(b, ob);
-            let mut pa = Partials { g: q * self.beta.column(b), dx: dx_t, dh: DVector::zeros(d + 2) };
-            let mut pb = Partials { g: q.transpose() * self.beta.column(a), dx: DMatrix::zeros(n, d), dh: DVector::zeros(d + 2) };
+            let mut pa = Partials {
+                g: q * self.beta.column(b),
+                dx: dx_t,
+                dh: DVector::zeros(d + 2),
+            };
+            let mut pb = Partials {
+                g: q.transpose() * self.beta.column(a),
+                dx: DMatrix::zeros(n, d),
+                dh: DVector::zeros(d + 2),
+            };
             for k in 0..d {
                 pa.dh[k] = dla[k];
                 pb.dh[k] = dlb[k];

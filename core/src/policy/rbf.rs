@@ -98,9 +98,9 @@ impl RbfPolicy {
     pub fn unsquashed_moments(&self, m: &DVector<f64>, s: &DMatrix<f64>, params: bool) -> Result<MomentsWithJacobians> {
         let mut out = self.posterior.moments(m, s, params)?;
         out.params = out.params.map(|gp| ParamJacobians {
-            mean_p: self.from_gp_layout(&gp.mean_p),
-            cov_p: self.from_gp_layout(&gp.cov_p),
-            cross_p: self.from_gp_layout(&gp.cross_p),
+            mean_p: self.reorder_gp_columns(&gp.mean_p),
+            cov_p: self.reorder_gp_columns(&gp.cov_p),
+            cross_p: self.reorder_gp_columns(&gp.cross_p),
         });
         Ok(out)
     }
@@ -108,7 +108,7 @@ impl RbfPolicy {
     /// Reorders the columns of a Jacobian over the GP's parameters [vec(inputs) (N·d);
     /// vec(targets) (N·F); vec(loghyp) ((d+2)·F)] into this policy's θ layout, dropping the
     /// fixed sf and sn.
-    fn from_gp_layout(&self, jac: &DMatrix<f64>) -> DMatrix<f64> {
+    fn reorder_gp_columns(&self, jac: &DMatrix<f64>) -> DMatrix<f64> {
         let (n, d) = self.data.centers.shape();
         let f = self.control_dim();
         let mut o = DMatrix::zeros(jac.nrows(), self.num_params());
@@ -180,7 +180,7 @@ impl Policy for RbfPolicy {
         let inner = self.posterior.moments(m, s, false)?.moments;
         let bar_inner = squash_sin_adjoint(&inner, &self.data.u_max, bar);
         let g = self.posterior.param_vjp(m, s, &bar_inner)?;
-        let row = self.from_gp_layout(&DMatrix::from_row_slice(1, g.len(), g.as_slice()));
+        let row = self.reorder_gp_columns(&DMatrix::from_row_slice(1, g.len(), g.as_slice()));
         Ok(DVector::from_row_slice(row.as_slice()))
     }
 }

@@ -79,5 +79,9 @@ pub fn squash_sin_adjoint(inner: &Moments, u_max: &DVector<f64>, bar: &Moments) 
     let vc = DVector::from_column_slice(bar_cs.as_slice());
     let mean = sj.mean_m.tr_mul(&bar.mean) + sj.cov_m.tr_mul(&vm) + sj.cross_m.tr_mul(&vc);
     let cov = sj.mean_s.tr_mul(&bar.mean) + sj.cov_s.tr_mul(&vm) + sj.cross_s.tr_mul(&vc);
-    Moments { mean, cov: DMatrix::from_column_slice(f, f, cov.as_slice()), cross }
+    Moments {
+        mean,
+        cov: DMatrix::from_column_slice(f, f, cov.as_slice()),
+        cross,
+    }
 }

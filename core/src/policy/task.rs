@@ -48,7 +48,11 @@ impl TaskParametrization for EtaScaling {
         bar: &Moments,
     ) -> Result<DVector<f64>> {
         let e = eta[0];
-        let scaled = Moments { mean: &bar.mean * e, cov: &bar.cov * (e * e), cross: &bar.cross * e };
+        let scaled = Moments {
+            mean: &bar.mean * e,
+            cov: &bar.cov * (e * e),
+            cross: &bar.cross * e,
+        };
         policy.param_vjp(m, s, &scaled)
     }
 

@@ -1,0 +1,99 @@
+//! The inner loop of moment matching through a GP, for one output pair (a, b): one column of
+//! the n×n kernel-expectation matrix at a time, kept in L1 cache, reduced to the sums the
+//! derivatives need. The full matrices are stored only when asked for (the RBF policy's
+//! parameter derivatives need them).
+#![allow(unsafe_code)]
+
+use crate::vexp::exp_weights;
+use nalgebra::{DMatrix, DVector};
+
+/// What the pair's derivatives need from W̃ = weights ∘ Q.
+pub(super) struct PairSums {
+    /// Row sums W̃·1.
+    pub rs: DVector<f64>,
+    /// Column sums W̃ᵀ·1.
+    pub cs: DVector<f64>,
+    /// W̃ · yb (n×D).
+    pub wyb: DMatrix<f64>,
+    /// Q and W̃ themselves, when requested.
+    pub full: Option<(DMatrix<f64>, DMatrix<f64>)>,
+}
+
+/// Column j of Q: exp(ea_i + eb_j + za_i·yb_j); of W̃: (β_a,i β_b,j − K⁻¹_ij) Q_ij.
+/// `eb` already holds the −½ log det R term.
+pub(super) struct PairInputs<'a> {
+    pub za: &'a DMatrix<f64>,
+    pub yb: &'a DMatrix<f64>,
+    pub ea: &'a [f64],
+    pub eb: &'a [f64],
+    pub ba: &'a [f64],
+    pub bb: &'a [f64],
+    pub kinv: Option<&'a DMatrix<f64>>,
+}
+
+pub(super) fn pair_sums(p: &PairInputs, keep: bool) -> PairSums {
+    #[cfg(target_arch = "x86_64")]
+    if crate::vexp::has_avx2_fma() {
+        // SAFETY: the running CPU supports AVX2 and FMA (checked at run time just above).
+        return unsafe { pair_sums_avx2(p, keep) };
+    }
+    pair_sums_impl(p, keep)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn pair_sums_avx2(p: &PairInputs, keep: bool) -> PairSums {
+    pair_sums_impl(p, keep)
+}
+
+#[inline(always)]
+fn pair_sums_impl(p: &PairInputs, keep: bool) -> PairSums {
+    let (n, d) = p.za.shape();
+    let za = p.za.as_slice();
+    let mut rs = vec![0.0; n];
+    let mut cs = vec![0.0; n];
+    let mut wyb = DMatrix::zeros(n, d);
+    let mut full = keep.then(|| (DMatrix::zeros(n, n), DMatrix::zeros(n, n)));
+    let mut col = vec![0.0; n];
+    let mut qcol = vec![0.0; n];
+    for (j, csj) in cs.iter_mut().enumerate() {
+        col.fill(0.0);
+        for k in 0..d {
+            let y = p.yb[(j, k)];
+            for (c, z) in col.iter_mut().zip(&za[k * n..(k + 1) * n]) {
+                *c += z * y;
+            }
+        }
+        let kj = p.kinv.map(|k| &k.as_slice()[n * j..n * (j + 1)]);
+        exp_weights(
+            &mut col,
+            p.ea,
+            p.eb[j],
+            keep.then_some(&mut qcol[..]),
+            p.ba,
+            p.bb[j],
+            kj,
+        );
+        *csj = crate::linalg::sum(&col);
+        for (r, c) in rs.iter_mut().zip(&col) {
+            *r += c;
+        }
+        let w = wyb.as_mut_slice();
+        for k in 0..d {
+            let y = p.yb[(j, k)];
+            for (o, c) in w[k * n..(k + 1) * n].iter_mut().zip(&col) {
+                *o += c * y;
+            }
+        }
+        if let Some((q, wq)) = full.as_mut() {
+            q.column_mut(j).copy_from_slice(&qcol);
+            wq.column_mut(j).copy_from_slice(&col);
+        }
+    }
+    PairSums {
+        rs: DVector::from_vec(rs),
+        cs: DVector::from_vec(cs),
+        wyb,
+        full,
+    }
+}
