@@ -81,3 +81,13 @@ pub struct MomentsWithJacobians {
     pub input: InputJacobians,
     pub params: Option<ParamJacobians>,
 }
+
+/// A Gaussian input N(m, s) with the adjoints of a map's output moments there: one term of a
+/// sum of adjoint products Σ_k bar_k · ∂moments(m_k, s_k)/∂θ (a gradient over a horizon).
+#[derive(Clone, Debug)]
+pub struct VjpPoint {
+    pub m: DVector<f64>,
+    pub s: DMatrix<f64>,
+    /// Adjoints of the output mean, covariance and input–output covariance.
+    pub bar: Moments,
+}

@@ -4,7 +4,7 @@
 use crate::cost::Cost;
 use crate::dynamics::DynamicsModel;
 use crate::error::{Error, Result, check_dim};
-use crate::moments::{Moments, ParamJacobians};
+use crate::moments::{Moments, ParamJacobians, VjpPoint};
 use crate::policy::{Policy, TaskParametrization};
 use crate::propagate::{GaussianState, StateLayout, propagate_step};
 use nalgebra::{DMatrix, DVector};
@@ -138,26 +138,29 @@ pub fn task_value(setting: &Setting, task: &TaskModel, policy: &dyn Policy, grad
         mean = next.mean;
         cov = next.cov;
     }
-    let mut grad = DVector::zeros(if gradient { policy.num_params() } else { 0 });
+    let mut grad = DVector::zeros(0);
     if gradient {
-        // Adjoint of (mean, vec(cov)) of x_{t+1}, pulled back one step at a time.
+        // Adjoint of (mean, vec(cov)) of x_{t+1}, pulled back one step at a time; each step
+        // leaves the adjoints of its control moments, contracted with the policy at the end.
         let mut lam_m = DVector::zeros(d);
         let mut lam_s = DVector::zeros(d * d);
-        for (tm, ts, c, (pm, ps)) in tape.iter().rev() {
+        let mut points = Vec::with_capacity(tape.len());
+        for (tm, ts, c, (pm, ps)) in tape.into_iter().rev() {
             lam_m += &c.d_m;
             lam_s += DVector::from_column_slice(c.d_s.as_slice());
             // d(λ·x_{t+1}) w.r.t. every tangent column.
-            let adj = tm * &lam_m + ts * &lam_s;
+            let adj = &tm * &lam_m + &ts * &lam_s;
             let o = d + d * d;
             let bar = Moments {
                 mean: adj.rows(o, f).into_owned(),
                 cov: DMatrix::from_column_slice(f, f, adj.rows(o + f, f * f).as_slice()),
                 cross: DMatrix::from_column_slice(dp, f, adj.rows(o + f + f * f, dp * f).as_slice()),
             };
-            grad += setting.parametrization.param_vjp(policy, &task.eta, pm, ps, &bar)?;
+            points.push(setting.parametrization.base_point(&task.eta, VjpPoint { m: pm, s: ps, bar }));
             lam_m = adj.rows(0, d).into_owned();
             lam_s = adj.rows(d, d * d).into_owned();
         }
+        grad = policy.param_vjp_sum(&points)?;
     }
     Ok(TaskValue {
         value,

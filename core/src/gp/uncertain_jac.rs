@@ -15,7 +15,7 @@ use super::pair_kernel::{PairInputs, pair_sums};
 use super::uncertain::{MEAN_ONLY_JITTER, Variant};
 use crate::error::{Result, check_dim};
 use crate::linalg::{cholesky_jitter, inverse, matmul, matmul_tn, put_sym_row, sum};
-use crate::moments::{InputJacobians, Moments, MomentsWithJacobians, ParamJacobians};
+use crate::moments::{InputJacobians, Moments, MomentsWithJacobians, ParamJacobians, VjpPoint};
 use crate::vexp::exp_in_place;
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
@@ -305,12 +305,40 @@ impl GpPosterior {
 
     /// The adjoint product Σ bar · ∂moments/∂[vec(inputs); vec(targets); vec(loghyp)] at
     /// N(m, s), where `bar` holds the adjoints of the mean, the covariance and the
-    /// input–output covariance. One solve with (K + sn²I) per GP output, whatever the number
-    /// of moments.
+    /// input–output covariance.
     pub fn param_vjp(&self, m: &DVector<f64>, s: &DMatrix<f64>, bar: &Moments) -> Result<DVector<f64>> {
+        self.param_vjp_sum(&[VjpPoint { m: m.clone(), s: s.clone(), bar: bar.clone() }])
+    }
+
+    /// Σ_k of the adjoint products at several points (the steps of a horizon). The points are
+    /// independent work; the part through β = (K + sn²I)⁻¹y is done once per GP output for
+    /// the whole sum.
+    pub fn param_vjp_sum(&self, points: &[VjpPoint]) -> Result<DVector<f64>> {
         let (n, d) = self.inputs.shape();
         let e = self.output_dim();
-        let nu = self.centered(m, s)?;
+        let zero = || (0..e).map(|_| Partials::zeros(n, d)).collect::<Vec<_>>();
+        let acc = points
+            .par_iter()
+            .map(|p| self.weighted_partials(p))
+            .try_reduce(zero, |mut x, y| {
+                for (a, b) in x.iter_mut().zip(&y) {
+                    a.axpy(1.0, b);
+                }
+                Ok(x)
+            })?;
+        let mut row = DMatrix::zeros(1, self.num_params());
+        for (a, p) in acc.iter().enumerate() {
+            self.add_partials(&mut row, 0, a, p);
+        }
+        Ok(DVector::from_row_slice(row.as_slice()))
+    }
+
+    /// The partials of bar · moments at one point, summed per GP output.
+    fn weighted_partials(&self, p: &VjpPoint) -> Result<Vec<Partials>> {
+        let (n, d) = self.inputs.shape();
+        let e = self.output_dim();
+        let (bar, s) = (&p.bar, &p.s);
+        let nu = self.centered(&p.m, s)?;
         let outs: Vec<OutputTerms> = (0..e).map(|a| self.output_terms(a, s, &nu)).collect::<Result<_>>()?;
         let mut acc: Vec<Partials> = (0..e).map(|_| Partials::zeros(n, d)).collect();
         for (a, o) in outs.iter().enumerate() {
@@ -319,11 +347,7 @@ impl GpPosterior {
         }
         for a in 0..e {
             for b in 0..=a {
-                let weight = if a == b {
-                    bar.cov[(a, a)]
-                } else {
-                    bar.cov[(a, b)] + bar.cov[(b, a)]
-                };
+                let weight = if a == b { bar.cov[(a, a)] } else { bar.cov[(a, b)] + bar.cov[(b, a)] };
                 if weight == 0.0 {
                     continue;
                 }
@@ -335,11 +359,7 @@ impl GpPosterior {
                 }
             }
         }
-        let mut row = DMatrix::zeros(1, self.num_params());
-        for (a, p) in acc.iter().enumerate() {
-            self.add_partials(&mut row, 0, a, p);
-        }
-        Ok(DVector::from_row_slice(row.as_slice()))
+        Ok(acc)
     }
 
     /// Partials of the mean M_a.

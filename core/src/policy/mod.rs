@@ -12,7 +12,7 @@ pub use squash::{squash_sin, squash_sin_adjoint};
 pub use task::{EtaScaling, TaskParametrization};
 
 use crate::error::Result;
-use crate::moments::{Moments, MomentsWithJacobians};
+use crate::moments::{Moments, MomentsWithJacobians, VjpPoint};
 use nalgebra::{DMatrix, DVector};
 
 /// A parametrized policy u = π(x, θ) with a flat parameter vector θ.
@@ -42,5 +42,15 @@ pub trait Policy: Send + Sync {
         Ok(p.mean_p.tr_mul(&bar.mean)
             + p.cov_p.tr_mul(&DVector::from_column_slice(bar.cov.as_slice()))
             + p.cross_p.tr_mul(&DVector::from_column_slice(bar.cross.as_slice())))
+    }
+
+    /// Σ_k of the adjoint products at several points (the steps of a horizon), which a
+    /// policy may compute in one go; by default one [`Policy::param_vjp`] per point.
+    fn param_vjp_sum(&self, points: &[VjpPoint]) -> Result<DVector<f64>> {
+        let mut g = DVector::zeros(self.num_params());
+        for p in points {
+            g += self.param_vjp(&p.m, &p.s, &p.bar)?;
+        }
+        Ok(g)
     }
 }

@@ -9,7 +9,8 @@
 use super::{Policy, squash_sin, squash_sin_adjoint};
 use crate::error::{Error, Result, check_dim};
 use crate::gp::{GpPosterior, Variant};
-use crate::moments::{Moments, MomentsWithJacobians, ParamJacobians};
+use crate::moments::{Moments, MomentsWithJacobians, ParamJacobians, VjpPoint};
+use rayon::prelude::*;
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
@@ -177,9 +178,21 @@ impl Policy for RbfPolicy {
 
     /// Reverse through the squashing, then one adjoint product through the GP.
     fn param_vjp(&self, m: &DVector<f64>, s: &DMatrix<f64>, bar: &Moments) -> Result<DVector<f64>> {
-        let inner = self.posterior.moments(m, s, false)?.moments;
-        let bar_inner = squash_sin_adjoint(&inner, &self.data.u_max, bar);
-        let g = self.posterior.param_vjp(m, s, &bar_inner)?;
+        self.param_vjp_sum(&[VjpPoint { m: m.clone(), s: s.clone(), bar: bar.clone() }])
+    }
+
+    /// Every point reversed through the squashing (in parallel), then one sum of adjoint
+    /// products through the GP.
+    fn param_vjp_sum(&self, points: &[VjpPoint]) -> Result<DVector<f64>> {
+        let inner: Vec<VjpPoint> = points
+            .par_iter()
+            .map(|p| {
+                let u = self.posterior.moments(&p.m, &p.s, false)?.moments;
+                let bar = squash_sin_adjoint(&u, &self.data.u_max, &p.bar);
+                Ok(VjpPoint { m: p.m.clone(), s: p.s.clone(), bar })
+            })
+            .collect::<Result<_>>()?;
+        let g = self.posterior.param_vjp_sum(&inner)?;
         let row = self.reorder_gp_columns(&DMatrix::from_row_slice(1, g.len(), g.as_slice()));
         Ok(DVector::from_row_slice(row.as_slice()))
     }

@@ -2,7 +2,7 @@
 
 use super::Policy;
 use crate::error::Result;
-use crate::moments::{Moments, MomentsWithJacobians};
+use crate::moments::{MomentsWithJacobians, VjpPoint};
 use nalgebra::{DMatrix, DVector};
 
 /// Maps a base policy and a task parameter η to the task's controls and control moments.
@@ -19,15 +19,10 @@ pub trait TaskParametrization: Send + Sync {
         s: &DMatrix<f64>,
         params: bool,
     ) -> Result<MomentsWithJacobians>;
-    /// The adjoint product Σ bar · ∂(task control moments)/∂θ (see [`Policy::param_vjp`]).
-    fn param_vjp(
-        &self,
-        policy: &dyn Policy,
-        eta: &DVector<f64>,
-        m: &DVector<f64>,
-        s: &DMatrix<f64>,
-        bar: &Moments,
-    ) -> Result<DVector<f64>>;
+    /// Maps a point of the task's control moments (input moments and output adjoints) to
+    /// the corresponding point of the base policy, so that gradients w.r.t. θ go through
+    /// [`Policy::param_vjp_sum`].
+    fn base_point(&self, eta: &DVector<f64>, point: VjpPoint) -> VjpPoint;
 }
 
 /// The paper's task parametrization: u = η · π̄(x, θ) with a scalar η.
@@ -39,21 +34,13 @@ impl TaskParametrization for EtaScaling {
         policy.act(x) * eta[0]
     }
 
-    fn param_vjp(
-        &self,
-        policy: &dyn Policy,
-        eta: &DVector<f64>,
-        m: &DVector<f64>,
-        s: &DMatrix<f64>,
-        bar: &Moments,
-    ) -> Result<DVector<f64>> {
+    /// u = η·π̄: the adjoints of π̄'s moments are those of u scaled by η (mean, cross) and η².
+    fn base_point(&self, eta: &DVector<f64>, mut point: VjpPoint) -> VjpPoint {
         let e = eta[0];
-        let scaled = Moments {
-            mean: &bar.mean * e,
-            cov: &bar.cov * (e * e),
-            cross: &bar.cross * e,
-        };
-        policy.param_vjp(m, s, &scaled)
+        point.bar.mean *= e;
+        point.bar.cov *= e * e;
+        point.bar.cross *= e;
+        point
     }
 
     fn moments(
