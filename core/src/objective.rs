@@ -156,7 +156,11 @@ pub fn task_value(setting: &Setting, task: &TaskModel, policy: &dyn Policy, grad
                 cov: DMatrix::from_column_slice(f, f, adj.rows(o + f, f * f).as_slice()),
                 cross: DMatrix::from_column_slice(dp, f, adj.rows(o + f + f * f, dp * f).as_slice()),
             };
-            points.push(setting.parametrization.base_point(&task.eta, VjpPoint { m: pm, s: ps, bar }));
+            points.push(
+                setting
+                    .parametrization
+                    .base_point(&task.eta, VjpPoint { m: pm, s: ps, bar }),
+            );
             lam_m = adj.rows(0, d).into_owned();
             lam_s = adj.rows(d, d * d).into_owned();
         }

@@ -63,7 +63,7 @@ pub fn exp(x: f64) -> f64 {
 
 /// `FMA` selects fused multiply-adds (only where the CPU has them: in software they are slow).
 #[inline(always)]
-fn exp_impl<const FMA: bool>(x: f64) -> f64 {
+pub(crate) fn exp_impl<const FMA: bool>(x: f64) -> f64 {
     let fma = |a: f64, b: f64, c: f64| if FMA { a.mul_add(b, c) } else { a * b + c };
     let x = x.clamp(-700.0, 700.0);
     let t = fma(x, INV_LN2_32, ROUND);

@@ -307,7 +307,11 @@ impl GpPosterior {
     /// N(m, s), where `bar` holds the adjoints of the mean, the covariance and the
     /// input–output covariance.
     pub fn param_vjp(&self, m: &DVector<f64>, s: &DMatrix<f64>, bar: &Moments) -> Result<DVector<f64>> {
-        self.param_vjp_sum(&[VjpPoint { m: m.clone(), s: s.clone(), bar: bar.clone() }])
+        self.param_vjp_sum(&[VjpPoint {
+            m: m.clone(),
+            s: s.clone(),
+            bar: bar.clone(),
+        }])
     }
 
     /// Σ_k of the adjoint products at several points (the steps of a horizon). The points are
@@ -347,7 +351,11 @@ impl GpPosterior {
         }
         for a in 0..e {
             for b in 0..=a {
-                let weight = if a == b { bar.cov[(a, a)] } else { bar.cov[(a, b)] + bar.cov[(b, a)] };
+                let weight = if a == b {
+                    bar.cov[(a, a)]
+                } else {
+                    bar.cov[(a, b)] + bar.cov[(b, a)]
+                };
                 if weight == 0.0 {
                     continue;
                 }

@@ -10,8 +10,8 @@ use super::{Policy, squash_sin, squash_sin_adjoint};
 use crate::error::{Error, Result, check_dim};
 use crate::gp::{GpPosterior, Variant};
 use crate::moments::{Moments, MomentsWithJacobians, ParamJacobians, VjpPoint};
-use rayon::prelude::*;
 use nalgebra::{DMatrix, DVector};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// Fixed log signal standard deviation of the policy GP.
@@ -178,7 +178,11 @@ impl Policy for RbfPolicy {
 
     /// Reverse through the squashing, then one adjoint product through the GP.
     fn param_vjp(&self, m: &DVector<f64>, s: &DMatrix<f64>, bar: &Moments) -> Result<DVector<f64>> {
-        self.param_vjp_sum(&[VjpPoint { m: m.clone(), s: s.clone(), bar: bar.clone() }])
+        self.param_vjp_sum(&[VjpPoint {
+            m: m.clone(),
+            s: s.clone(),
+            bar: bar.clone(),
+        }])
     }
 
     /// Every point reversed through the squashing (in parallel), then one sum of adjoint
@@ -189,7 +193,11 @@ impl Policy for RbfPolicy {
             .map(|p| {
                 let u = self.posterior.moments(&p.m, &p.s, false)?.moments;
                 let bar = squash_sin_adjoint(&u, &self.data.u_max, &p.bar);
-                Ok(VjpPoint { m: p.m.clone(), s: p.s.clone(), bar })
+                Ok(VjpPoint {
+                    m: p.m.clone(),
+                    s: p.s.clone(),
+                    bar,
+                })
             })
             .collect::<Result<_>>()?;
         let g = self.posterior.param_vjp_sum(&inner)?;
