@@ -318,12 +318,25 @@ impl GpPosterior {
     /// independent work; the part through β = (K + sn²I)⁻¹y is done once per GP output for
     /// the whole sum.
     pub fn param_vjp_sum(&self, points: &[VjpPoint]) -> Result<DVector<f64>> {
+        let inputs: Vec<(DVector<f64>, DMatrix<f64>)> = points.iter().map(|p| (p.m.clone(), p.s.clone())).collect();
+        self.param_vjp_sum_with(&inputs, &|k, _| points[k].bar.clone())
+    }
+
+    /// Like [`Self::param_vjp_sum`], with the adjoints at point k computed by `adjoint(k,
+    /// moments)` from this GP's output moments there (so that a caller who chains a map after
+    /// the GP, like the policy's squashing, needs no second pass through the GP).
+    pub fn param_vjp_sum_with(
+        &self,
+        inputs: &[(DVector<f64>, DMatrix<f64>)],
+        adjoint: &(dyn Fn(usize, &Moments) -> Moments + Sync),
+    ) -> Result<DVector<f64>> {
         let (n, d) = self.inputs.shape();
         let e = self.output_dim();
         let zero = || (0..e).map(|_| Partials::zeros(n, d)).collect::<Vec<_>>();
-        let acc = points
+        let acc = inputs
             .par_iter()
-            .map(|p| self.weighted_partials(p))
+            .enumerate()
+            .map(|(k, (m, s))| self.weighted_partials(m, s, &|mom| adjoint(k, mom)))
             .try_reduce(zero, |mut x, y| {
                 for (a, b) in x.iter_mut().zip(&y) {
                     a.axpy(1.0, b);
@@ -337,30 +350,55 @@ impl GpPosterior {
         Ok(DVector::from_row_slice(row.as_slice()))
     }
 
-    /// The partials of bar · moments at one point, summed per GP output.
-    fn weighted_partials(&self, p: &VjpPoint) -> Result<Vec<Partials>> {
+    /// The partials of bar · moments at one point, summed per GP output; `adjoint` gives bar
+    /// from the moments.
+    fn weighted_partials(
+        &self,
+        m: &DVector<f64>,
+        s: &DMatrix<f64>,
+        adjoint: &dyn Fn(&Moments) -> Moments,
+    ) -> Result<Vec<Partials>> {
         let (n, d) = self.inputs.shape();
         let e = self.output_dim();
-        let (bar, s) = (&p.bar, &p.s);
-        let nu = self.centered(&p.m, s)?;
+        let nu = self.centered(m, s)?;
         let outs: Vec<OutputTerms> = (0..e).map(|a| self.output_terms(a, s, &nu)).collect::<Result<_>>()?;
+        let mut pairs = Vec::with_capacity(e * (e + 1) / 2);
+        let mut mom = Moments {
+            mean: DVector::zeros(e),
+            cov: DMatrix::zeros(e, e),
+            cross: DMatrix::zeros(d, e),
+        };
+        for (a, o) in outs.iter().enumerate() {
+            mom.mean[a] = o.mean;
+            mom.cross.set_column(a, &o.v);
+        }
+        for a in 0..e {
+            for b in 0..=a {
+                let pt = self.pair_terms(a, b, s, &nu, true)?;
+                let mut v = pt.t - outs[a].mean * outs[b].mean;
+                if a == b {
+                    v += self.var_offset(a);
+                }
+                mom.cov[(a, b)] = v;
+                mom.cov[(b, a)] = v;
+                pairs.push((a, b, pt));
+            }
+        }
+        let bar = adjoint(&mom);
         let mut acc: Vec<Partials> = (0..e).map(|_| Partials::zeros(n, d)).collect();
         for (a, o) in outs.iter().enumerate() {
             acc[a].axpy(bar.mean[a], &self.mean_partials(a, o));
             acc[a].axpy(1.0, &self.cross_partials(a, o, &bar.cross.column(a).into_owned()));
         }
-        for a in 0..e {
-            for b in 0..=a {
-                let weight = if a == b {
-                    bar.cov[(a, a)]
-                } else {
-                    bar.cov[(a, b)] + bar.cov[(b, a)]
-                };
-                if weight == 0.0 {
-                    continue;
-                }
-                let pt = self.pair_terms(a, b, s, &nu, true)?;
-                let (pa, pb) = self.pair_partials(a, b, &pt, &nu, &outs);
+        for (a, b, pt) in &pairs {
+            let (a, b) = (*a, *b);
+            let weight = if a == b {
+                bar.cov[(a, a)]
+            } else {
+                bar.cov[(a, b)] + bar.cov[(b, a)]
+            };
+            if weight != 0.0 {
+                let (pa, pb) = self.pair_partials(a, b, pt, &nu, &outs);
                 acc[a].axpy(weight, &pa);
                 if let Some(pb) = pb {
                     acc[b].axpy(weight, &pb);

@@ -11,7 +11,6 @@ use crate::error::{Error, Result, check_dim};
 use crate::gp::{GpPosterior, Variant};
 use crate::moments::{Moments, MomentsWithJacobians, ParamJacobians, VjpPoint};
 use nalgebra::{DMatrix, DVector};
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// Fixed log signal standard deviation of the policy GP.
@@ -185,22 +184,12 @@ impl Policy for RbfPolicy {
         }])
     }
 
-    /// Every point reversed through the squashing (in parallel), then one sum of adjoint
-    /// products through the GP.
+    /// One pass through the GP per point (in parallel), reversing the squashing there, and one
+    /// solve per control for the whole sum.
     fn param_vjp_sum(&self, points: &[VjpPoint]) -> Result<DVector<f64>> {
-        let inner: Vec<VjpPoint> = points
-            .par_iter()
-            .map(|p| {
-                let u = self.posterior.moments(&p.m, &p.s, false)?.moments;
-                let bar = squash_sin_adjoint(&u, &self.data.u_max, &p.bar);
-                Ok(VjpPoint {
-                    m: p.m.clone(),
-                    s: p.s.clone(),
-                    bar,
-                })
-            })
-            .collect::<Result<_>>()?;
-        let g = self.posterior.param_vjp_sum(&inner)?;
+        let inputs: Vec<(DVector<f64>, DMatrix<f64>)> = points.iter().map(|p| (p.m.clone(), p.s.clone())).collect();
+        let adjoint = |k: usize, inner: &Moments| squash_sin_adjoint(inner, &self.data.u_max, &points[k].bar);
+        let g = self.posterior.param_vjp_sum_with(&inputs, &adjoint)?;
         let row = self.reorder_gp_columns(&DMatrix::from_row_slice(1, g.len(), g.as_slice()));
         Ok(DVector::from_row_slice(row.as_slice()))
     }
