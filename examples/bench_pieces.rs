@@ -58,10 +58,7 @@ fn main() -> Result<()> {
             "policy moments + full θ Jacobian (P=504)",
             median_ms(runs / 4, || drop(case.policy.moments(&m4, &s4, true).unwrap())),
         ),
-        (
-            "J + dJ/dθ, one task, H=10",
-            median_ms(runs / 4, || drop(case.evaluate().unwrap())),
-        ),
+        ("J + dJ/dθ, one task, H=10", median_ms(runs / 4, || drop(case.evaluate().unwrap()))),
     ];
     let x = gp.inputs.clone();
     let y = DMatrix::from_fn(100, 4, |i, a| (x[(i, a)] * 1.3).sin() + 0.1 * x[(i, 4)]);
@@ -70,9 +67,6 @@ fn main() -> Result<()> {
     for (name, ms) in rows {
         println!("{name:<52} median {ms:>9.3} ms");
     }
-    println!(
-        "{:<52} median {train:>9.3} ms",
-        "GP training, 4 outputs, n=100, D=5 (150 iterations)"
-    );
+    println!("{:<52} median {train:>9.3} ms", "GP training, 4 outputs, n=100, D=5 (150 iterations)");
     Ok(())
 }

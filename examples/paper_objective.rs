@@ -18,10 +18,7 @@ use std::time::Instant;
 fn main() -> Result<()> {
     let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/golden/value_multitask.json");
     let cases = load_objective_cases(&file)?;
-    let case = cases
-        .iter()
-        .find(|c| c.name.starts_with("paper"))
-        .expect("the paper-size case");
+    let case = cases.iter().find(|c| c.name.starts_with("paper")).expect("the paper-size case");
 
     // ANCHOR: objective
     let setting = Setting {
@@ -47,12 +44,7 @@ fn main() -> Result<()> {
     let elapsed = t0.elapsed();
     // ANCHOR_END: objective
 
-    println!(
-        "tasks: {}, policy parameters: {}, horizon: {}",
-        tasks.len(),
-        policy.num_params(),
-        case.horizon
-    );
+    println!("tasks: {}, policy parameters: {}, horizon: {}", tasks.len(), policy.num_params(), case.horizon);
     for (t, v) in tasks.iter().zip(&per_task) {
         println!("  task {:>8}: J = {:.6}", t.name, v.value);
     }

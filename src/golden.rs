@@ -47,11 +47,7 @@ impl FileReport {
     /// Elementwise: rel err = |a−b| / max(|b|, atol/rtol), must be ≤ rtol.
     fn cmp(&mut self, case: &str, what: &str, got: &[f64], want: &[f64], tol: Tol) {
         if got.len() != want.len() {
-            self.failures.push(format!(
-                "{case}: {what}: length {} vs expected {}",
-                got.len(),
-                want.len()
-            ));
+            self.failures.push(format!("{case}: {what}: length {} vs expected {}", got.len(), want.len()));
             return;
         }
         let floor = tol.atol / tol.rtol;
@@ -76,11 +72,7 @@ impl FileReport {
     /// Norm-wise: ‖a−b‖/‖b‖ ≤ rtol.
     fn cmp_norm(&mut self, case: &str, what: &str, got: &[f64], want: &[f64], rtol: f64) {
         if got.len() != want.len() {
-            self.failures.push(format!(
-                "{case}: {what}: length {} vs expected {}",
-                got.len(),
-                want.len()
-            ));
+            self.failures.push(format!("{case}: {what}: length {} vs expected {}", got.len(), want.len()));
             return;
         }
         let num: f64 = got.iter().zip(want).map(|(a, b)| (a - b).powi(2)).sum::<f64>().sqrt();
@@ -88,8 +80,7 @@ impl FileReport {
         let e = num / den;
         self.max_rel_err = self.max_rel_err.max(if e.is_finite() { e } else { f64::INFINITY });
         if e.is_nan() || e > rtol {
-            self.failures
-                .push(format!("{case}: {what}: norm rel err {e:.3e} > {rtol:.0e}"));
+            self.failures.push(format!("{case}: {what}: norm rel err {e:.3e} > {rtol:.0e}"));
         }
     }
 
@@ -110,9 +101,7 @@ fn field<'a>(v: &'a Value, key: &str) -> Result<&'a Value> {
 }
 
 fn num(v: &Value, key: &str) -> Result<f64> {
-    field(v, key)?
-        .as_f64()
-        .ok_or_else(|| anyhow!("field `{key}` is not a number"))
+    field(v, key)?.as_f64().ok_or_else(|| anyhow!("field `{key}` is not a number"))
 }
 
 /// A vector: a flat list, or a bare number for length one.
@@ -141,9 +130,7 @@ fn mat(v: &Value, key: &str) -> Result<DMatrix<f64>> {
     if let Some(f) = x.as_f64() {
         return Ok(DMatrix::from_element(1, 1, f));
     }
-    let rows = x
-        .as_array()
-        .ok_or_else(|| anyhow!("field `{key}` is not a list of rows"))?;
+    let rows = x.as_array().ok_or_else(|| anyhow!("field `{key}` is not a list of rows"))?;
     if rows.is_empty() {
         return Ok(DMatrix::zeros(0, 0));
     }
@@ -151,10 +138,9 @@ fn mat(v: &Value, key: &str) -> Result<DMatrix<f64>> {
         .iter()
         .enumerate()
         .map(|(r, row)| match (row.as_array(), row.as_f64()) {
-            (Some(cols), _) => cols
-                .iter()
-                .map(|c| c.as_f64().ok_or_else(|| anyhow!("`{key}`[{r}] has a non-number")))
-                .collect(),
+            (Some(cols), _) => {
+                cols.iter().map(|c| c.as_f64().ok_or_else(|| anyhow!("`{key}`[{r}] has a non-number"))).collect()
+            }
             (None, Some(f)) => Ok(vec![f]),
             _ => Err(anyhow!("`{key}`[{r}] is not a row")),
         })
@@ -245,23 +231,13 @@ fn run_nlml(r: &mut FileReport, name: &str, i: &Value, o: &Value) -> Result<()> 
     let y = vecf(i, "y")?;
     let h = vecf(i, "loghyp")?;
     let cb = field(i, "curb")?;
-    let curb = Curb {
-        snr: num(cb, "snr")?,
-        ls: num(cb, "ls")?,
-        std: vecf(cb, "std")?,
-    };
+    let curb = Curb { snr: num(cb, "snr")?, ls: num(cb, "ls")?, std: vecf(cb, "std")? };
     let (f, g) = nlml(&x, &y, &h)?;
     let (fc, gc) = nlml_with_curb(&x, &y, &h, &curb)?;
     r.cmp(name, "nlml", &[f], &[num(o, "nlml")?], COMPONENT);
     r.cmp(name, "dnlml", g.as_slice(), vecf(o, "dnlml")?.as_slice(), COMPONENT);
     r.cmp(name, "nlml_curb", &[fc], &[num(o, "nlml_curb")?], COMPONENT);
-    r.cmp(
-        name,
-        "dnlml_curb",
-        gc.as_slice(),
-        vecf(o, "dnlml_curb")?.as_slice(),
-        COMPONENT,
-    );
+    r.cmp(name, "dnlml_curb", gc.as_slice(), vecf(o, "dnlml_curb")?.as_slice(), COMPONENT);
     Ok(())
 }
 
@@ -294,13 +270,7 @@ fn run_gp(r: &mut FileReport, name: &str, i: &Value, o: &Value, variant: Variant
         for (x, got) in [("M", &p.mean_p), ("S", &p.cov_p), ("V", &p.cross_p)] {
             for (b, start, len) in blocks {
                 let key = format!("d{x}d{b}");
-                r.cmp(
-                    name,
-                    &key,
-                    &flat(&got.columns(start, len).into_owned()),
-                    &flat(&mat(o, &key)?),
-                    COMPONENT,
-                );
+                r.cmp(name, &key, &flat(&got.columns(start, len).into_owned()), &flat(&mat(o, &key)?), COMPONENT);
             }
         }
     }
@@ -325,13 +295,7 @@ fn run_trig(r: &mut FileReport, name: &str, i: &Value, o: &Value, cosines: bool)
         .collect();
     let out = trig_moments_jac(&m, &v, &outs);
     let d = m.len();
-    r.cmp(
-        name,
-        "M",
-        out.moments.mean.as_slice(),
-        vecf(o, "M")?.as_slice(),
-        COMPONENT,
-    );
+    r.cmp(name, "M", out.moments.mean.as_slice(), vecf(o, "M")?.as_slice(), COMPONENT);
     r.cmp(name, "V", &flat(&out.moments.cov), &flat(&mat(o, "V")?), COMPONENT);
     r.cmp(name, "C", &flat(&out.moments.cross), &flat(&mat(o, "C")?), COMPONENT);
     let j = &out.input;
@@ -358,13 +322,7 @@ fn run_concat(r: &mut FileReport, name: &str, i: &Value, o: &Value) -> Result<()
     let d = m.len();
     let f = policy.control_dim();
     let out = squash_sin(&policy.unsquashed_moments(&m, &s, true)?, &policy.data().u_max);
-    r.cmp(
-        name,
-        "M",
-        out.moments.mean.as_slice(),
-        vecf(o, "M")?.as_slice(),
-        COMPONENT,
-    );
+    r.cmp(name, "M", out.moments.mean.as_slice(), vecf(o, "M")?.as_slice(), COMPONENT);
     r.cmp(name, "S", &flat(&out.moments.cov), &flat(&mat(o, "S")?), COMPONENT);
     r.cmp(name, "C", &flat(&out.moments.cross), &flat(&mat(o, "C")?), COMPONENT);
     let j = &out.input;
@@ -391,10 +349,7 @@ fn run_concat(r: &mut FileReport, name: &str, i: &Value, o: &Value) -> Result<()
 }
 
 fn run_losssat(r: &mut FileReport, name: &str, i: &Value, o: &Value) -> Result<()> {
-    let cost = SaturatingCost {
-        w: mat(i, "W")?,
-        z: vecf(i, "z")?,
-    };
+    let cost = SaturatingCost { w: mat(i, "W")?, z: vecf(i, "z")? };
     let from_q = SaturatingCost::new(mat(i, "Q")?, num(i, "width")?, vecf(i, "z")?)?;
     r.cmp(name, "W = Q/width²", &flat(&from_q.w), &flat(&cost.w), COMPONENT);
     let m = vecf(i, "m")?;
@@ -404,58 +359,16 @@ fn run_losssat(r: &mut FileReport, name: &str, i: &Value, o: &Value) -> Result<(
     let e = cost.expected(&m, &s);
     r.cmp(name, "L", &[cm.mean], &[num(o, "L")?], COMPONENT);
     r.cmp(name, "L (expected)", &[e.value], &[num(o, "L")?], COMPONENT);
-    r.cmp(
-        name,
-        "dLdm",
-        cj.mean_m.as_slice(),
-        vecf(o, "dLdm")?.as_slice(),
-        COMPONENT,
-    );
-    r.cmp(
-        name,
-        "dLdm (expected)",
-        e.d_m.as_slice(),
-        vecf(o, "dLdm")?.as_slice(),
-        COMPONENT,
-    );
-    r.cmp(
-        name,
-        "dLds",
-        &flat(&cj.mean_s),
-        &flat(&sym(&mat(o, "dLds")?)),
-        COMPONENT,
-    );
-    r.cmp(
-        name,
-        "dLds (expected)",
-        &flat(&e.d_s),
-        &flat(&sym(&mat(o, "dLds")?)),
-        COMPONENT,
-    );
+    r.cmp(name, "dLdm", cj.mean_m.as_slice(), vecf(o, "dLdm")?.as_slice(), COMPONENT);
+    r.cmp(name, "dLdm (expected)", e.d_m.as_slice(), vecf(o, "dLdm")?.as_slice(), COMPONENT);
+    r.cmp(name, "dLds", &flat(&cj.mean_s), &flat(&sym(&mat(o, "dLds")?)), COMPONENT);
+    r.cmp(name, "dLds (expected)", &flat(&e.d_s), &flat(&sym(&mat(o, "dLds")?)), COMPONENT);
     r.cmp(name, "S", &[cm.var], &[num(o, "S")?], COMPONENT);
-    r.cmp(
-        name,
-        "dSdm",
-        cj.var_m.as_slice(),
-        vecf(o, "dSdm")?.as_slice(),
-        COMPONENT,
-    );
-    r.cmp(
-        name,
-        "dSds",
-        &flat(&sym(&cj.var_s)),
-        &flat(&sym(&mat(o, "dSds")?)),
-        COMPONENT,
-    );
+    r.cmp(name, "dSdm", cj.var_m.as_slice(), vecf(o, "dSdm")?.as_slice(), COMPONENT);
+    r.cmp(name, "dSds", &flat(&sym(&cj.var_s)), &flat(&sym(&mat(o, "dSds")?)), COMPONENT);
     r.cmp(name, "C", cm.cross.as_slice(), vecf(o, "C")?.as_slice(), COMPONENT);
     r.cmp(name, "dCdm", &flat(&cj.cross_m), &flat(&mat(o, "dCdm")?), COMPONENT);
-    r.cmp(
-        name,
-        "dCds",
-        &flat(&cj.cross_s),
-        &flat(&sym_cols(mat(o, "dCds")?, d, 0)),
-        COMPONENT,
-    );
+    r.cmp(name, "dCds", &flat(&cj.cross_s), &flat(&sym_cols(mat(o, "dCds")?, d, 0)), COMPONENT);
     Ok(())
 }
 
@@ -570,38 +483,22 @@ fn objective_case(name: &str, c: &Value, multitask: bool) -> Result<ObjectiveCas
     if gamma != 1.0 {
         bail!("discount gamma = {gamma} is not supported (the project's objective is undiscounted)");
     }
-    let cost = SaturatingCost {
-        w: mat(cv, "W")?,
-        z: vecf(cv, "z")?,
-    };
+    let cost = SaturatingCost { w: mat(cv, "W")?, z: vecf(cv, "z")? };
     let pv = field(i, "policy")?;
     let horizon = num(i, "H")? as usize;
     let (u_max, tasks, expected_j, expected_grad) = if multitask {
         let base = vecf(i, "base_maxU")?;
-        let tv = field(c, "tasks")?
-            .as_array()
-            .ok_or_else(|| anyhow!("`tasks` is not a list"))?;
+        let tv = field(c, "tasks")?.as_array().ok_or_else(|| anyhow!("`tasks` is not a list"))?;
         let mut tasks = Vec::new();
         for (k, t) in tv.iter().enumerate() {
             let gp = gp_posterior(field(t, "dynmodel")?, Variant::Full, &format!("task {k} dynamics"))?;
-            tasks.push((
-                gp,
-                num(t, "eta")?,
-                num(t, "J")?,
-                vecf(t, "dJdtheta")?,
-                field(t, "trajectory")?.clone(),
-            ));
+            tasks.push((gp, num(t, "eta")?, num(t, "J")?, vecf(t, "dJdtheta")?, field(t, "trajectory")?.clone()));
         }
         (base, tasks, num(o, "J_mean")?, vecf(o, "dJdtheta_mean")?)
     } else {
         let gp = gp_posterior(field(i, "dynmodel")?, Variant::Full, "dynamics")?;
         let (j, g) = (num(o, "J")?, vecf(o, "dJdtheta")?);
-        (
-            vecf(pv, "maxU")?,
-            vec![(gp, 1.0, j, g.clone(), field(o, "trajectory")?.clone())],
-            j,
-            g,
-        )
+        (vecf(pv, "maxU")?, vec![(gp, 1.0, j, g.clone(), field(o, "trajectory")?.clone())], j, g)
     };
     Ok(ObjectiveCase {
         name: name.to_string(),
@@ -627,13 +524,7 @@ fn run_value(r: &mut FileReport, name: &str, c: &Value, multitask: bool) -> Resu
         let mut v = flat(&mat(split, "hyp")?);
         v.extend(flat(&mat(split, "inputs")?));
         v.extend(flat(&mat(split, "targets")?));
-        r.cmp(
-            name,
-            "dJdp (split) vs dJdtheta",
-            &v,
-            case.expected_grad.as_slice(),
-            COMPONENT,
-        );
+        r.cmp(name, "dJdp (split) vs dJdtheta", &v, case.expected_grad.as_slice(), COMPONENT);
     }
     let (j, g, per) = case.evaluate()?;
     let vtol = if paper { PAPER_VALUE } else { COMPONENT };
@@ -645,18 +536,12 @@ fn run_value(r: &mut FileReport, name: &str, c: &Value, multitask: bool) -> Resu
         let tname = format!("{name} task {k}");
         if multitask {
             r.cmp(&tname, "J", &[tv.value], &[*jk], vtol);
-            let gt = to_pilco_theta(
-                &DMatrix::from_column_slice(1, tv.gradient.len(), tv.gradient.as_slice()),
-                d,
-                f,
-            );
+            let gt = to_pilco_theta(&DMatrix::from_column_slice(1, tv.gradient.len(), tv.gradient.as_slice()), d, f);
             r.cmp_deriv(&tname, "dJdtheta", gt.as_slice(), gk.as_slice(), paper);
         }
         let means = mat(traj, "m")?;
         let costs = vecf(traj, "L")?;
-        let covs = field(traj, "S")?
-            .as_array()
-            .ok_or_else(|| anyhow!("trajectory `S` is not a list"))?;
+        let covs = field(traj, "S")?.as_array().ok_or_else(|| anyhow!("trajectory `S` is not a list"))?;
         if covs.len() != case.horizon || means.nrows() != case.horizon {
             bail!("{tname}: the trajectory does not have H = {} steps", case.horizon);
         }
@@ -669,13 +554,7 @@ fn run_value(r: &mut FileReport, name: &str, c: &Value, multitask: bool) -> Resu
                 vtol,
             );
             let want = mat(&serde_json::json!({ "S": cov }), "S")?;
-            r.cmp(
-                &tname,
-                &format!("trajectory S[{t}]"),
-                &flat(&tv.prediction.covs[t]),
-                &flat(&want),
-                vtol,
-            );
+            r.cmp(&tname, &format!("trajectory S[{t}]"), &flat(&tv.prediction.covs[t]), &flat(&want), vtol);
         }
         r.cmp(&tname, "trajectory L", &tv.prediction.costs, costs.as_slice(), vtol);
     }
@@ -700,19 +579,10 @@ pub const KNOWN_FILES: [&str; 10] = [
 pub fn run_file(path: &Path) -> Result<FileReport> {
     let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
     let doc: Value = serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
-    let file = path
-        .file_name()
-        .and_then(|f| f.to_str())
-        .unwrap_or_default()
-        .to_string();
+    let file = path.file_name().and_then(|f| f.to_str()).unwrap_or_default().to_string();
     let function = field(&doc, "function")?.as_str().unwrap_or_default().to_string();
-    let cases = field(&doc, "cases")?
-        .as_array()
-        .ok_or_else(|| anyhow!("{file}: `cases` is not a list"))?;
-    let mut r = FileReport {
-        function,
-        ..Default::default()
-    };
+    let cases = field(&doc, "cases")?.as_array().ok_or_else(|| anyhow!("{file}: `cases` is not a list"))?;
+    let mut r = FileReport { function, ..Default::default() };
     for c in cases {
         let name = field(c, "name")?.as_str().unwrap_or("?").to_string();
         let mut run = || -> Result<()> {
@@ -756,9 +626,7 @@ pub fn load_objective_cases(path: &Path) -> Result<Vec<ObjectiveCase>> {
             }
         }
     };
-    let cases = field(&doc, "cases")?
-        .as_array()
-        .ok_or_else(|| anyhow!("`cases` is not a list"))?;
+    let cases = field(&doc, "cases")?.as_array().ok_or_else(|| anyhow!("`cases` is not a list"))?;
     cases
         .iter()
         .map(|c| {

@@ -7,11 +7,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 #[derive(Parser)]
-#[command(
-    name = "mtpilco",
-    version,
-    about = "Multi-task model-based reinforcement learning (PILCO family)"
-)]
+#[command(name = "mtpilco", version, about = "Multi-task model-based reinforcement learning (PILCO family)")]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -58,11 +54,7 @@ fn bench_objective(file: &Path, runs: usize) -> Result<()> {
             std::hint::black_box(out);
         }
         times.sort_by(f64::total_cmp);
-        let median = if runs % 2 == 1 {
-            times[runs / 2]
-        } else {
-            0.5 * (times[runs / 2 - 1] + times[runs / 2])
-        };
+        let median = if runs % 2 == 1 { times[runs / 2] } else { 0.5 * (times[runs / 2 - 1] + times[runs / 2]) };
         let line = serde_json::json!({
             "file": file.display().to_string(),
             "case": case.name,
@@ -82,8 +74,6 @@ fn bench_objective(file: &Path, runs: usize) -> Result<()> {
 fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
-        Command::Bench {
-            what: Bench::Objective { file, runs },
-        } => bench_objective(&file, runs),
+        Command::Bench { what: Bench::Objective { file, runs } } => bench_objective(&file, runs),
     }
 }

@@ -23,18 +23,10 @@ fn golden_vectors_agree_with_the_original() {
             .filter(|p| p.extension().is_some_and(|x| x == "json"))
             .collect();
         entries.sort();
-        assert!(
-            !entries.is_empty(),
-            "golden folder {} holds no JSON file",
-            dir.display()
-        );
+        assert!(!entries.is_empty(), "golden folder {} holds no JSON file", dir.display());
         for path in entries {
             files += 1;
-            let shown = path
-                .strip_prefix(env!("CARGO_MANIFEST_DIR"))
-                .unwrap_or(&path)
-                .display()
-                .to_string();
+            let shown = path.strip_prefix(env!("CARGO_MANIFEST_DIR")).unwrap_or(&path).display().to_string();
             match run_file(&path) {
                 Ok(r) => {
                     println!("golden {shown}: {} cases, max rel err {:.3e}", r.cases, r.max_rel_err);
@@ -45,10 +37,5 @@ fn golden_vectors_agree_with_the_original() {
         }
     }
     assert!(files >= 10, "expected the 10 golden files, found {files}");
-    assert!(
-        failures.is_empty(),
-        "{} golden mismatches:\n{}",
-        failures.len(),
-        failures.join("\n")
-    );
+    assert!(failures.is_empty(), "{} golden mismatches:\n{}", failures.len(), failures.join("\n"));
 }

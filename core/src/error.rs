@@ -31,13 +31,5 @@ pub type Result<T> = std::result::Result<T, Error>;
 
 /// Fails with [`Error::Dimension`] when `got != expected`.
 pub fn check_dim(what: &str, expected: usize, got: usize) -> Result<()> {
-    if expected == got {
-        Ok(())
-    } else {
-        Err(Error::Dimension {
-            what: what.to_string(),
-            expected,
-            got,
-        })
-    }
+    if expected == got { Ok(()) } else { Err(Error::Dimension { what: what.to_string(), expected, got }) }
 }

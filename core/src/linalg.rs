@@ -23,28 +23,12 @@ pub fn cholesky_jitter<T: Scalar>(k: &DMatrix<T>, model: &str, output: usize) ->
             return Ok(ch);
         }
     }
-    Err(Error::NotPositiveDefinite {
-        model: model.to_string(),
-        output,
-        jitter: JITTERS[JITTERS.len() - 1] * scale,
-    })
+    Err(Error::NotPositiveDefinite { model: model.to_string(), output, jitter: JITTERS[JITTERS.len() - 1] * scale })
 }
 
 /// Inverse of a small square matrix, or an error naming `what`.
 pub fn inverse<T: Scalar>(a: &DMatrix<T>, what: &str) -> Result<DMatrix<T>> {
-    a.clone()
-        .try_inverse()
-        .ok_or_else(|| Error::Singular { what: what.to_string() })
-}
-
-/// `(a + aᵀ)/2`.
-pub fn symmetrize<T: Scalar>(a: &DMatrix<T>) -> DMatrix<T> {
-    (a + a.transpose()) * c::<T>(0.5)
-}
-
-/// Column-major position of entry `(r, col)` of a matrix with `rows` rows.
-pub fn vec_index(r: usize, col: usize, rows: usize) -> usize {
-    r + rows * col
+    a.clone().try_inverse().ok_or_else(|| Error::Singular { what: what.to_string() })
 }
 
 /// Writes the symmetric D×D derivative matrix `g` (entry (k,l) = d/ds_kl) as a row of a

@@ -65,11 +65,7 @@ pub struct ParamJacobians {
 impl ParamJacobians {
     /// All-zero Jacobians for input dimension `d`, output dimension `e` and `p` parameters.
     pub fn zeros(d: usize, e: usize, p: usize) -> Self {
-        Self {
-            mean_p: DMatrix::zeros(e, p),
-            cov_p: DMatrix::zeros(e * e, p),
-            cross_p: DMatrix::zeros(d * e, p),
-        }
+        Self { mean_p: DMatrix::zeros(e, p), cov_p: DMatrix::zeros(e * e, p), cross_p: DMatrix::zeros(d * e, p) }
     }
 }
 

@@ -60,16 +60,8 @@ pub struct TaskValue {
 /// adjoint through each step and hands the policy one adjoint product per step.
 pub fn task_value(setting: &Setting, task: &TaskModel, policy: &dyn Policy, gradient: bool) -> Result<TaskValue> {
     let d = setting.m0.len();
-    check_dim(
-        &format!("task {}: initial state covariance", task.name),
-        d,
-        setting.s0.nrows(),
-    )?;
-    check_dim(
-        &format!("task {}: cost state dimension", task.name),
-        d,
-        setting.cost.state_dim(),
-    )?;
+    check_dim(&format!("task {}: initial state covariance", task.name), d, setting.s0.nrows())?;
+    check_dim(&format!("task {}: cost state dimension", task.name), d, setting.cost.state_dim())?;
     let dp = setting.layout.policy_inputs.len();
     let f = policy.control_dim();
     // Tangent columns: [m (D); vec(s) (D²); policy outputs: mean (F), vec(cov) (F²), vec(cross) (dF)].
@@ -98,11 +90,7 @@ pub fn task_value(setting: &Setting, task: &TaskModel, policy: &dyn Policy, grad
     let mut mean = setting.m0.clone();
     let mut cov = setting.s0.clone();
     let mut value = 0.0;
-    let mut pred = Prediction {
-        means: Vec::new(),
-        covs: Vec::new(),
-        costs: Vec::new(),
-    };
+    let mut pred = Prediction { means: Vec::new(), covs: Vec::new(), costs: Vec::new() };
     // Per step: the tangents of x_{t+1} (K×D, K×D²), the cost adjoint, the policy input.
     let mut tape = Vec::with_capacity(if gradient { setting.horizon } else { 0 });
     for t in 0..setting.horizon {
@@ -116,9 +104,7 @@ pub fn task_value(setting: &Setting, task: &TaskModel, policy: &dyn Policy, grad
             }
         }
         let next = propagate_step(&x, setting.layout, task.dynamics, &control).map_err(|e| match e {
-            Error::Singular { what } => Error::Singular {
-                what: format!("task {}, step {}: {what}", task.name, t + 1),
-            },
+            Error::Singular { what } => Error::Singular { what: format!("task {}, step {}: {what}", task.name, t + 1) },
             other => other,
         })?;
         if let Some(i) = next.mean.iter().chain(next.cov.iter()).position(|v| !v.is_finite()) {
@@ -156,21 +142,13 @@ pub fn task_value(setting: &Setting, task: &TaskModel, policy: &dyn Policy, grad
                 cov: DMatrix::from_column_slice(f, f, adj.rows(o + f, f * f).as_slice()),
                 cross: DMatrix::from_column_slice(dp, f, adj.rows(o + f + f * f, dp * f).as_slice()),
             };
-            points.push(
-                setting
-                    .parametrization
-                    .base_point(&task.eta, VjpPoint { m: pm, s: ps, bar }),
-            );
+            points.push(setting.parametrization.base_point(&task.eta, VjpPoint { m: pm, s: ps, bar }));
             lam_m = adj.rows(0, d).into_owned();
             lam_s = adj.rows(d, d * d).into_owned();
         }
         grad = policy.param_vjp_sum(&points)?;
     }
-    Ok(TaskValue {
-        value,
-        gradient: grad,
-        prediction: pred,
-    })
+    Ok(TaskValue { value, gradient: grad, prediction: pred })
 }
 
 /// The multi-task objective: mean value and gradient over tasks, evaluated in parallel.
@@ -181,15 +159,10 @@ pub fn multitask_value(
     gradient: bool,
 ) -> Result<(f64, DVector<f64>, Vec<TaskValue>)> {
     if tasks.is_empty() {
-        return Err(Error::Invalid {
-            what: "multi-task objective".into(),
-            reason: "needs at least one task".into(),
-        });
+        return Err(Error::Invalid { what: "multi-task objective".into(), reason: "needs at least one task".into() });
     }
-    let per: Vec<TaskValue> = tasks
-        .par_iter()
-        .map(|t| task_value(setting, t, policy, gradient))
-        .collect::<Result<_>>()?;
+    let per: Vec<TaskValue> =
+        tasks.par_iter().map(|t| task_value(setting, t, policy, gradient)).collect::<Result<_>>()?;
     let m = per.len() as f64;
     let value = per.iter().map(|t| t.value).sum::<f64>() / m;
     let mut grad = DVector::zeros(per[0].gradient.len());

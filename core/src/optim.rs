@@ -37,11 +37,8 @@ impl<F: Fn(&[f64]) -> Result<(f64, Vec<f64>)>> Problem<'_, F> {
         }
         let (v, g) = (self.f)(x).map_err(|e| argmin::core::Error::msg(e.to_string()))?;
         *self.evaluations.borrow_mut() += 1;
-        let (v, g) = if v.is_finite() && g.iter().all(|x| x.is_finite()) {
-            (v, g)
-        } else {
-            (f64::INFINITY, vec![0.0; x.len()])
-        };
+        let (v, g) =
+            if v.is_finite() && g.iter().all(|x| x.is_finite()) { (v, g) } else { (f64::INFINITY, vec![0.0; x.len()]) };
         let better = self.best.borrow().as_ref().is_none_or(|(_, b)| v < *b);
         if better {
             *self.best.borrow_mut() = Some((x.to_vec(), v));
@@ -92,35 +89,21 @@ pub fn minimize_lbfgs<F>(f: &F, x0: Vec<f64>, max_iters: u64) -> Result<Minimum>
 where
     F: Fn(&[f64]) -> Result<(f64, Vec<f64>)>,
 {
-    let problem = Problem {
-        f,
-        cache: RefCell::new(None),
-        best: RefCell::new(None),
-        evaluations: RefCell::new(0),
-    };
+    let problem = Problem { f, cache: RefCell::new(None), best: RefCell::new(None), evaluations: RefCell::new(0) };
     let first = problem.eval(&x0).map_err(|e| Error::Optimizer(e.to_string()))?;
     if !first.0.is_finite() {
-        return Err(Error::Optimizer(
-            "the objective is not finite at the starting point".into(),
-        ));
+        return Err(Error::Optimizer("the objective is not finite at the starting point".into()));
     }
     let solver = LBFGS::new(MoreThuenteLineSearch::new(), 7)
         .with_tolerance_grad(1e-10)
         .and_then(|s| s.with_tolerance_cost(1e-12))
         .map_err(|e| Error::Optimizer(e.to_string()))?;
-    let run = Executor::new(ProblemRef(&problem), solver)
-        .configure(|s| s.param(x0).max_iters(max_iters))
-        .run();
+    let run = Executor::new(ProblemRef(&problem), solver).configure(|s| s.param(x0).max_iters(max_iters)).run();
     let status = match &run {
         Ok(r) => format!("{}", r.state().get_termination_status()),
         Err(e) => format!("stopped: {e}"),
     };
     let evaluations = *problem.evaluations.borrow();
     let (x, value) = problem.best.into_inner().expect("the starting point was evaluated");
-    Ok(Minimum {
-        x,
-        value,
-        evaluations,
-        status,
-    })
+    Ok(Minimum { x, value, evaluations, status })
 }

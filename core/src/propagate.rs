@@ -43,12 +43,7 @@ impl GaussianState {
     /// A state whose moments do not depend on any of the K variables.
     pub fn fixed(mean: DVector<f64>, cov: DMatrix<f64>, k: usize) -> Self {
         let d = mean.len();
-        Self {
-            mean,
-            cov,
-            tmean: DMatrix::zeros(k, d),
-            tcov: DMatrix::zeros(k, d * d),
-        }
+        Self { mean, cov, tmean: DMatrix::zeros(k, d), tcov: DMatrix::zeros(k, d * d) }
     }
 }
 
@@ -175,22 +170,15 @@ pub fn propagate_step(
     let d0 = x.mean.len();
     let na = layout.angles.len();
     let d1 = d0 + 2 * na;
-    check_dim(
-        "propagation: dynamics outputs (state dimension)",
-        d0,
-        dynamics.output_dim(),
-    )?;
+    check_dim("propagation: dynamics outputs (state dimension)", d0, dynamics.output_dim())?;
     let trig = angle_outputs(&layout.angles);
     let state_idx: Vec<usize> = (0..d0).collect();
 
-    let f = dynamics
-        .input_dim()
-        .checked_sub(layout.dynamics_inputs.len())
-        .ok_or_else(|| Error::Dimension {
-            what: "propagation: dynamics model inputs (selected state entries + controls)".into(),
-            expected: layout.dynamics_inputs.len() + 1,
-            got: dynamics.input_dim(),
-        })?;
+    let f = dynamics.input_dim().checked_sub(layout.dynamics_inputs.len()).ok_or_else(|| Error::Dimension {
+        what: "propagation: dynamics model inputs (selected state entries + controls)".into(),
+        expected: layout.dynamics_inputs.len() + 1,
+        got: dynamics.input_dim(),
+    })?;
     let d2 = d1 + f;
     check_index("propagation: policy input", &layout.policy_inputs, d1)?;
     check_index("propagation: dynamics input", &layout.dynamics_inputs, d1)?;
@@ -202,11 +190,7 @@ pub fn propagate_step(
     // The policy sees the (augmented) state distribution itself, as the original does.
     let policy_in = joint.subset(&layout.policy_inputs);
     let u = control(&policy_in.mean, &policy_in.cov)?;
-    check_dim(
-        "propagation: policy controls (dynamics inputs beyond the state entries)",
-        f,
-        u.moments.mean.len(),
-    )?;
+    check_dim("propagation: policy controls (dynamics inputs beyond the state entries)", f, u.moments.mean.len())?;
     joint.append(&policy_in, &layout.policy_inputs, &u);
     let dyn_idx: Vec<usize> = layout.dynamics_inputs.iter().copied().chain(d1..d2).collect();
     let dyn_in = joint.subset(&dyn_idx);
@@ -215,15 +199,8 @@ pub fn propagate_step(
     joint.append(&dyn_in, &dyn_idx, &delta);
 
     // x_{t+1}[i] = Δ[i] (+ x_t[i] where differences are predicted).
-    let sources: Vec<Vec<usize>> = (0..d0)
-        .map(|i| {
-            if layout.differences.contains(&i) {
-                vec![i, d2 + i]
-            } else {
-                vec![d2 + i]
-            }
-        })
-        .collect();
+    let sources: Vec<Vec<usize>> =
+        (0..d0).map(|i| if layout.differences.contains(&i) { vec![i, d2 + i] } else { vec![d2 + i] }).collect();
     let k = x.tmean.nrows();
     let cap = joint.cap;
     let mut next = GaussianState::fixed(DVector::zeros(d0), DMatrix::zeros(d0, d0), k);
@@ -252,10 +229,9 @@ pub fn propagate_step(
 
 fn check_index(what: &str, idx: &[usize], len: usize) -> Result<()> {
     match idx.iter().find(|&&i| i >= len) {
-        Some(&i) => Err(Error::Invalid {
-            what: what.to_string(),
-            reason: format!("index {i} is out of range (0..{len})"),
-        }),
+        Some(&i) => {
+            Err(Error::Invalid { what: what.to_string(), reason: format!("index {i} is out of range (0..{len})") })
+        }
         None => Ok(()),
     }
 }

@@ -34,11 +34,7 @@ pub fn policy_moments<T: Scalar>(p: &RawPolicy<T>, m: &DVector<T>, s: &DMatrix<T
     let idx: Vec<usize> = (0..f).collect();
     let scales: Vec<f64> = p.u_max.iter().map(|u| u * p.eta).collect();
     let sq = trig_moments(&inner.mean, &inner.cov, &sin_outputs(&idx, &scales));
-    Ok(Moments {
-        mean: sq.mean,
-        cov: sq.cov,
-        cross: &inner.cross * &sq.cross,
-    })
+    Ok(Moments { mean: sq.mean, cov: sq.cov, cross: &inner.cross * &sq.cross })
 }
 
 fn append<T: Scalar>(mj: &mut DVector<T>, sj: &mut DMatrix<T>, len: &mut usize, cross_idx: &[usize], out: &Moments<T>) {
@@ -101,14 +97,7 @@ pub fn step<T: Scalar>(
     append(&mut mj, &mut sj, &mut len, &layout.policy_inputs, &u);
     let dyn_idx: Vec<usize> = layout.dynamics_inputs.iter().copied().chain(d1..d2).collect();
     let (dm, ds) = sub(&mj, &sj, &dyn_idx);
-    let delta = uncertain_moments(
-        &dynamics.inputs,
-        &dynamics.targets,
-        &dynamics.loghyp,
-        &dm,
-        &ds,
-        Variant::Full,
-    )?;
+    let delta = uncertain_moments(&dynamics.inputs, &dynamics.targets, &dynamics.loghyp, &dm, &ds, Variant::Full)?;
     append(&mut mj, &mut sj, &mut len, &dyn_idx, &delta);
 
     let mut pmat = DMatrix::<T>::zeros(d0, d3);
@@ -138,9 +127,7 @@ pub fn value<T: Scalar>(
     let mut j = T::zero();
     for _ in 0..horizon {
         (m, s) = step(layout, dynamics, policy, &m, &s)?;
-        let cm = saturating_moments(w, z, &m, &s).ok_or_else(|| Error::Singular {
-            what: "saturating cost".into(),
-        })?;
+        let cm = saturating_moments(w, z, &m, &s).ok_or_else(|| Error::Singular { what: "saturating cost".into() })?;
         j += cm.mean;
     }
     Ok(j)

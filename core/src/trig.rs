@@ -21,37 +21,22 @@ pub struct TrigOutput {
 impl TrigOutput {
     /// `scale · sin(x[index])`.
     pub fn sin(index: usize, scale: f64) -> Self {
-        Self {
-            index,
-            scale,
-            phase: FRAC_PI_2,
-        }
+        Self { index, scale, phase: FRAC_PI_2 }
     }
     /// `scale · cos(x[index])`.
     pub fn cos(index: usize, scale: f64) -> Self {
-        Self {
-            index,
-            scale,
-            phase: 0.0,
-        }
+        Self { index, scale, phase: 0.0 }
     }
 }
 
 /// Sine squashing of the inputs `indices` with amplitudes `scales` (gSin).
 pub fn sin_outputs(indices: &[usize], scales: &[f64]) -> Vec<TrigOutput> {
-    indices
-        .iter()
-        .zip(scales)
-        .map(|(&i, &e)| TrigOutput::sin(i, e))
-        .collect()
+    indices.iter().zip(scales).map(|(&i, &e)| TrigOutput::sin(i, e)).collect()
 }
 
 /// `[sin x_i, cos x_i]` for each angle index, interleaved (gTrig), with unit scale.
 pub fn angle_outputs(indices: &[usize]) -> Vec<TrigOutput> {
-    indices
-        .iter()
-        .flat_map(|&i| [TrigOutput::sin(i, 1.0), TrigOutput::cos(i, 1.0)])
-        .collect()
+    indices.iter().flat_map(|&i| [TrigOutput::sin(i, 1.0), TrigOutput::cos(i, 1.0)]).collect()
 }
 
 /// Generic forward code: the moments of the outputs under x ~ N(m, s).
@@ -127,9 +112,5 @@ pub fn trig_moments_jac(m: &DVector<f64>, s: &DMatrix<f64>, outs: &[TrigOutput])
             put_sym_row(&mut jac.cov_s, row, &g);
         }
     }
-    MomentsWithJacobians {
-        moments: mom,
-        input: jac,
-        params: None,
-    }
+    MomentsWithJacobians { moments: mom, input: jac, params: None }
 }

@@ -47,13 +47,8 @@ const POW2_32: [f64; 32] = [
     1.957_144_124_175_400_2,
 ];
 /// 1/k! for k = 2..=6: exp(r) = 1 + r + Σ r^k/k!, below half an ulp for |r| ≤ ln2/64.
-const INV_FACT: [f64; 5] = [
-    0.5,
-    0.166_666_666_666_666_66,
-    0.041_666_666_666_666_664,
-    0.008_333_333_333_333_333,
-    0.001_388_888_888_888_889,
-];
+const INV_FACT: [f64; 5] =
+    [0.5, 0.166_666_666_666_666_66, 0.041_666_666_666_666_664, 0.008_333_333_333_333_333, 0.001_388_888_888_888_889];
 
 /// exp(x) for one value; arguments are clamped to [−700, 700].
 #[inline(always)]
@@ -89,7 +84,7 @@ pub fn exp_in_place(x: &mut [f64]) {
         // SAFETY: the running CPU supports AVX2 and FMA (checked at run time just above).
         return unsafe { exp_in_place_avx2(x) };
     }
-    exp_in_place_portable(x);
+    exp_in_place_impl::<false>(x);
 }
 
 /// The kernel-expectation column of moment matching, in place: with a = `col` + `ea` + `eb`,
@@ -109,29 +104,13 @@ pub fn exp_weights(
         // SAFETY: the running CPU supports AVX2 and FMA (checked at run time just above).
         return unsafe { exp_weights_avx2(col, ea, eb, q, ba, bb, kinv) };
     }
-    exp_weights_portable(col, ea, eb, q, ba, bb, kinv);
+    exp_weights_impl::<false>(col, ea, eb, q, ba, bb, kinv);
 }
 
 /// Whether the running CPU has AVX2 and FMA (cached by the standard library).
 #[cfg(target_arch = "x86_64")]
 pub(crate) fn has_avx2_fma() -> bool {
     std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
-}
-
-fn exp_in_place_portable(x: &mut [f64]) {
-    exp_in_place_impl::<false>(x);
-}
-
-fn exp_weights_portable(
-    col: &mut [f64],
-    ea: &[f64],
-    eb: f64,
-    q: Option<&mut [f64]>,
-    ba: &[f64],
-    bb: f64,
-    kinv: Option<&[f64]>,
-) {
-    exp_weights_impl::<false>(col, ea, eb, q, ba, bb, kinv);
 }
 
 #[inline(always)]
@@ -221,11 +200,7 @@ mod tests {
         let grid: Vec<f64> = (0..400_001).map(|i| -700.0 + 1400.0 * i as f64 / 400_000.0).collect();
         let mut a = grid.clone();
         exp_in_place(&mut a);
-        let worst = a
-            .iter()
-            .zip(&grid)
-            .map(|(v, x)| ((v - x.exp()) / x.exp()).abs())
-            .fold(0.0, f64::max);
+        let worst = a.iter().zip(&grid).map(|(v, x)| ((v - x.exp()) / x.exp()).abs()).fold(0.0, f64::max);
         assert!(worst < 4.5e-16, "dispatched exp: worst relative error {worst:e}");
         let n = 37;
         let ea: Vec<f64> = (0..n).map(|i| 0.01 * i as f64).collect();
@@ -235,7 +210,7 @@ mod tests {
         let (mut c1, mut c2) = (base.clone(), base.clone());
         let mut q = vec![0.0; n];
         exp_weights(&mut c1, &ea, 0.2, Some(&mut q), &ba, 0.7, Some(&k));
-        exp_weights_portable(&mut c2, &ea, 0.2, None, &ba, 0.7, Some(&k));
+        exp_weights_impl::<false>(&mut c2, &ea, 0.2, None, &ba, 0.7, Some(&k));
         for i in 0..n {
             let qi = (base[i] + ea[i] + 0.2).exp();
             assert!(((q[i] - qi) / qi).abs() < 1e-15);

@@ -56,13 +56,7 @@ fn eps_v(x: &DVector<Dual64>) -> Vec<f64> {
 fn assert_close(what: &str, analytic: &[f64], dual: &[f64]) {
     assert_eq!(analytic.len(), dual.len(), "{what}: lengths");
     let scale = dual.iter().map(|x| x * x).sum::<f64>().sqrt().max(1e-12);
-    let err = analytic
-        .iter()
-        .zip(dual)
-        .map(|(a, b)| (a - b).powi(2))
-        .sum::<f64>()
-        .sqrt()
-        / scale;
+    let err = analytic.iter().zip(dual).map(|(a, b)| (a - b).powi(2)).sum::<f64>().sqrt() / scale;
     assert!(
         err <= TOL,
         "{what}: analytic vs dual relative error {err:.3e} (scale {scale:.3e})\n analytic {analytic:?}\n dual     {dual:?}"
@@ -105,13 +99,7 @@ fn gp_case(rng: &mut StdRng, n: usize, d: usize, e: usize) -> GpCase {
             -2.5 - rng.random::<f64>()
         }
     });
-    GpCase {
-        x,
-        y,
-        h,
-        m: rvec(rng, d, 0.5),
-        s: rcov(rng, d, 0.1),
-    }
+    GpCase { x, y, h, m: rvec(rng, d, 0.5), s: rcov(rng, d, 0.1) }
 }
 
 #[test]
@@ -231,41 +219,22 @@ fn saturating_and_quadratic_cost_derivatives() {
         .unwrap();
         let dot = |a: &DVector<f64>, b: &DVector<f64>| a.dot(b);
         let fro = |a: &DMatrix<f64>, b: &DMatrix<f64>| a.component_mul(b).sum();
-        assert_close(
-            "saturating mean",
-            &[dot(&cj.mean_m, &dm) + fro(&cj.mean_s, &ds)],
-            &[dual.mean.eps],
-        );
-        assert_close(
-            "saturating expected()",
-            &[dot(&e.d_m, &dm) + fro(&e.d_s, &ds)],
-            &[dual.mean.eps],
-        );
-        assert_close(
-            "saturating variance",
-            &[dot(&cj.var_m, &dm) + fro(&cj.var_s, &ds)],
-            &[dual.var.eps],
-        );
+        assert_close("saturating mean", &[dot(&cj.mean_m, &dm) + fro(&cj.mean_s, &ds)], &[dual.mean.eps]);
+        assert_close("saturating expected()", &[dot(&e.d_m, &dm) + fro(&e.d_s, &ds)], &[dual.mean.eps]);
+        assert_close("saturating variance", &[dot(&cj.var_m, &dm) + fro(&cj.var_s, &ds)], &[dual.var.eps]);
         assert_close(
             "saturating cross",
             &add(jv(&cj.cross_m, dm.as_slice()), jv(&cj.cross_s, ds.as_slice())),
             &eps_v(&dual.cross),
         );
 
-        let quad = QuadraticCost {
-            w: rcov(&mut rng, 4, 1.0),
-            z: rvec(&mut rng, 4, 0.3),
-        };
+        let quad = QuadraticCost { w: rcov(&mut rng, 4, 1.0), z: rvec(&mut rng, 4, 0.3) };
         let qe = quad.expected(&m, &s);
         let (md, sd) = (dual_v(&m, &dm), dual_m(&s, &ds));
         let (w, z) = (quad.w.map(Dual64::from), quad.z.map(Dual64::from));
         let u = &md - &z;
         let qd = (&w * &sd).trace() + u.dot(&(&w * &u));
-        assert_close(
-            "quadratic expected",
-            &[dot(&qe.d_m, &dm) + fro(&qe.d_s, &ds)],
-            &[qd.eps],
-        );
+        assert_close("quadratic expected", &[dot(&qe.d_m, &dm) + fro(&qe.d_s, &ds)], &[qd.eps]);
     }
 }
 
@@ -349,10 +318,7 @@ fn rbf_policy_and_eta_scaling_derivatives() {
 #[test]
 fn linear_policy_derivatives() {
     let mut rng = StdRng::seed_from_u64(6);
-    let mut pol = LinearPolicy {
-        a: rmat(&mut rng, 2, 3, 1.0),
-        b: rvec(&mut rng, 2, 1.0),
-    };
+    let mut pol = LinearPolicy { a: rmat(&mut rng, 2, 3, 1.0), b: rvec(&mut rng, 2, 1.0) };
     let theta = rvec(&mut rng, 8, 1.0);
     pol.set_params(&theta).unwrap();
     let m = rvec(&mut rng, 3, 0.5);
@@ -364,11 +330,7 @@ fn linear_policy_derivatives() {
     let a = DMatrix::from_fn(2, 3, |i, k| t[i + 2 * k]);
     let b = DVector::from_fn(2, |i, _| t[6 + i]);
     let (md, sd) = (dual_v(&m, &dm), dual_m(&s, &ds));
-    let dual = Moments {
-        mean: &a * &md + &b,
-        cov: &a * &sd * a.transpose(),
-        cross: a.transpose(),
-    };
+    let dual = Moments { mean: &a * &md + &b, cov: &a * &sd * a.transpose(), cross: a.transpose() };
     let j = &out.input;
     let (vm, vs, vp) = (dm.as_slice(), ds.as_slice(), dth.as_slice());
     check_moments(
@@ -409,21 +371,10 @@ fn step_case(rng: &mut StdRng, angles: bool) -> StepCase {
     let f = 1;
     let din = layout.dynamics_inputs.len() + f;
     let c = gp_case(rng, 14, din, d0);
-    let raw_dyn = RawGp {
-        inputs: c.x.clone(),
-        targets: c.y.clone() * 0.3,
-        loghyp: c.h.clone(),
-    };
+    let raw_dyn = RawGp { inputs: c.x.clone(), targets: c.y.clone() * 0.3, loghyp: c.h.clone() };
     let dynamics = GpPosterior::new(c.x, &raw_dyn.targets, c.h, Variant::Full, "dynamics").unwrap();
     let policy = rbf_case(rng, 7, layout.policy_inputs.len(), f);
-    StepCase {
-        layout,
-        dynamics,
-        raw_dyn,
-        policy,
-        m: rvec(rng, d0, 0.4),
-        s: rcov(rng, d0, 0.05),
-    }
+    StepCase { layout, dynamics, raw_dyn, policy, m: rvec(rng, d0, 0.4), s: rcov(rng, d0, 0.05) }
 }
 
 #[test]
@@ -500,16 +451,8 @@ fn long_term_cost_and_multitask_gradient() {
             horizon: 4,
         };
         let tasks = [
-            TaskModel {
-                name: "a".into(),
-                dynamics: &c.dynamics,
-                eta: DVector::from_element(1, 1.0),
-            },
-            TaskModel {
-                name: "b".into(),
-                dynamics: &c2.dynamics,
-                eta: DVector::from_element(1, 1.6),
-            },
+            TaskModel { name: "a".into(), dynamics: &c.dynamics, eta: DVector::from_element(1, 1.0) },
+            TaskModel { name: "b".into(), dynamics: &c2.dynamics, eta: DVector::from_element(1, 1.6) },
         ];
         let (j, g, per) = multitask_value(&setting, &tasks, &c.policy, true).unwrap();
         for _ in 0..3 {
@@ -525,34 +468,14 @@ fn long_term_cost_and_multitask_gradient() {
                     targets: sc.raw_dyn.targets.map(Dual64::from),
                     loghyp: sc.raw_dyn.loghyp.map(Dual64::from),
                 };
-                let jk = value(
-                    &c.layout,
-                    &raw_dyn,
-                    &raw_policy(&c.policy, &theta, &dth, eta),
-                    &w,
-                    &z,
-                    &m0,
-                    &s0,
-                    4,
-                )
-                .unwrap();
-                assert!(
-                    (jk.re - per[k].value).abs() < 1e-11 * jk.re.abs(),
-                    "task value vs reference"
-                );
-                assert_close(
-                    &format!("task {k} dJ/dθ (angles {angles})"),
-                    &[per[k].gradient.dot(&dth)],
-                    &[jk.eps],
-                );
+                let jk =
+                    value(&c.layout, &raw_dyn, &raw_policy(&c.policy, &theta, &dth, eta), &w, &z, &m0, &s0, 4).unwrap();
+                assert!((jk.re - per[k].value).abs() < 1e-11 * jk.re.abs(), "task value vs reference");
+                assert_close(&format!("task {k} dJ/dθ (angles {angles})"), &[per[k].gradient.dot(&dth)], &[jk.eps]);
                 total += jk * 0.5;
             }
             assert!((total.re - j).abs() < 1e-11 * j.abs());
-            assert_close(
-                &format!("multi-task dJ/dθ (angles {angles})"),
-                &[g.dot(&dth)],
-                &[total.eps],
-            );
+            assert_close(&format!("multi-task dJ/dθ (angles {angles})"), &[g.dot(&dth)], &[total.eps]);
         }
     }
 }
@@ -563,16 +486,8 @@ fn nlml_gradient_with_and_without_curb() {
     for active in [false, true] {
         let c = gp_case(&mut rng, 15, 3, 1);
         let y = c.y.column(0).into_owned();
-        let h = if active {
-            DVector::from_vec(vec![3.0, -2.5, 0.1, 2.0, -6.0])
-        } else {
-            c.h.column(0).into_owned()
-        };
-        let curb = Curb {
-            snr: 500.0,
-            ls: 100.0,
-            std: DVector::from_vec(vec![0.6, 0.5, 0.7]),
-        };
+        let h = if active { DVector::from_vec(vec![3.0, -2.5, 0.1, 2.0, -6.0]) } else { c.h.column(0).into_owned() };
+        let curb = Curb { snr: 500.0, ls: 100.0, std: DVector::from_vec(vec![0.6, 0.5, 0.7]) };
         let (_, g) = nlml(&c.x, &y, &h).unwrap();
         let (_, gc) = nlml_with_curb(&c.x, &y, &h, &curb).unwrap();
         for _ in 0..3 {
@@ -582,11 +497,7 @@ fn nlml_gradient_with_and_without_curb() {
             let f = nlml_generic(&xd, &yd, &dual_v(&h, &dh), None).unwrap();
             let fc = nlml_generic(&xd, &yd, &dual_v(&h, &dh), Some(&curb)).unwrap();
             assert_close("nlml gradient", &[g.dot(&dh)], &[f.eps]);
-            assert_close(
-                &format!("nlml + curb gradient (active {active})"),
-                &[gc.dot(&dh)],
-                &[fc.eps],
-            );
+            assert_close(&format!("nlml + curb gradient (active {active})"), &[gc.dot(&dh)], &[fc.eps]);
         }
     }
 }

@@ -11,11 +11,7 @@ fn data(n: usize, noise: f64, seed: u64) -> (DMatrix<f64>, DMatrix<f64>) {
     let mut rng = StdRng::seed_from_u64(seed);
     let x = DMatrix::from_fn(n, 2, |_, _| 4.0 * rng.random::<f64>() - 2.0);
     let y = DMatrix::from_fn(n, 2, |i, a| {
-        let f = if a == 0 {
-            (1.5 * x[(i, 0)]).sin() + 0.2 * x[(i, 1)]
-        } else {
-            0.5 * x[(i, 0)] * x[(i, 1)]
-        };
+        let f = if a == 0 { (1.5 * x[(i, 0)]).sin() + 0.2 * x[(i, 1)] } else { 0.5 * x[(i, 0)] * x[(i, 1)] };
         f + noise * (2.0 * rng.random::<f64>() - 1.0)
     });
     (x, y)
@@ -33,22 +29,14 @@ fn training_lowers_the_objective_and_predicts_held_out_points() {
             let m = c.mean();
             (c.iter().map(|v| (v - m).powi(2)).sum::<f64>() / 59.0).sqrt()
         });
-        let curb = Curb {
-            snr: opts.snr,
-            ls: opts.ls,
-            std: std.clone(),
-        };
+        let curb = Curb { snr: opts.snr, ls: opts.ls, std: std.clone() };
         let yc = y.column(a).into_owned();
         let sy = (yc.iter().map(|v| (v - yc.mean()).powi(2)).sum::<f64>() / 59.0).sqrt();
         let init = DVector::from_vec(vec![std[0].ln(), std[1].ln(), sy.ln(), (sy / 10.0).ln()]);
         let (f0, _) = nlml_with_curb(&x, &yc, &init, &curb).unwrap();
         let (f1, g1) = nlml_with_curb(&x, &yc, &h.column(a).into_owned(), &curb).unwrap();
         assert!(f1 < f0 - 1.0, "output {a}: objective {f1} not below the initial {f0}");
-        assert!(
-            g1.norm() < 1e-2 * (1.0 + f1.abs()),
-            "output {a}: gradient norm {} at the optimum",
-            g1.norm()
-        );
+        assert!(g1.norm() < 1e-2 * (1.0 + f1.abs()), "output {a}: gradient norm {} at the optimum", g1.norm());
     }
     let (xt, yt) = data(40, 0.0, 12);
     let mut worst = 0.0f64;
@@ -72,10 +60,7 @@ fn bad_training_data_is_refused_with_a_named_error() {
 
     let (x, y) = data(10, 0.01, 13);
     let err = GpModel::fit(x, &y.rows(0, 9).into_owned(), &TrainOptions::default(), "task light").unwrap_err();
-    assert!(
-        err.to_string().contains("task light") && err.to_string().contains("rows"),
-        "{err}"
-    );
+    assert!(err.to_string().contains("task light") && err.to_string().contains("rows"), "{err}");
 }
 
 #[test]
@@ -93,8 +78,5 @@ fn jitter_rescues_duplicate_inputs_and_a_hopeless_matrix_names_the_model_and_out
     let h = DMatrix::from_column_slice(3, 1, &[f64::NAN, 0.0, -2.0]);
     let err = GpPosterior::new(x, &y, h, Variant::Full, "broken model").unwrap_err();
     let msg = err.to_string();
-    assert!(
-        msg.contains("broken model") && msg.contains("output 0") && msg.contains("jitter"),
-        "{msg}"
-    );
+    assert!(msg.contains("broken model") && msg.contains("output 0") && msg.contains("jitter"), "{msg}");
 }

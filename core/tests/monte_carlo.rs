@@ -22,11 +22,7 @@ fn gp_moment_matching_agrees_with_monte_carlo() {
     let mut rng = StdRng::seed_from_u64(21);
     let (n, d, e) = (30, 2, 2);
     let x = DMatrix::from_fn(n, d, |_, _| 3.0 * rng.random::<f64>() - 1.5);
-    let y = DMatrix::from_fn(
-        n,
-        e,
-        |i, a| if a == 0 { x[(i, 0)].sin() } else { x[(i, 0)] * x[(i, 1)] },
-    );
+    let y = DMatrix::from_fn(n, e, |i, a| if a == 0 { x[(i, 0)].sin() } else { x[(i, 0)] * x[(i, 1)] });
     let h = DMatrix::from_column_slice(d + 2, e, &[-0.2, 0.1, 0.0, -3.0, 0.2, -0.1, 0.3, -2.5]);
     let gp = GpPosterior::new(x, &y, h, Variant::Full, "mc").unwrap();
     let m = DVector::from_vec(vec![0.3, -0.2]);
@@ -95,16 +91,8 @@ fn saturating_cost_expectation_agrees_with_monte_carlo() {
     let mean = vals.iter().sum::<f64>() / k as f64;
     let var = vals.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (k as f64 - 1.0);
     let se = (var / k as f64).sqrt();
-    assert!(
-        (mean - cm.mean).abs() < 3.0 * se,
-        "E[c]: MC {mean} vs exact {} (se {se:e})",
-        cm.mean
-    );
+    assert!((mean - cm.mean).abs() < 3.0 * se, "E[c]: MC {mean} vs exact {} (se {se:e})", cm.mean);
     let m4 = vals.iter().map(|v| (v - mean).powi(4)).sum::<f64>() / k as f64;
     let se_var = ((m4 - var * var) / k as f64).sqrt();
-    assert!(
-        (var - cm.var).abs() < 3.0 * se_var,
-        "Var[c]: MC {var} vs exact {} (se {se_var:e})",
-        cm.var
-    );
+    assert!((var - cm.var).abs() < 3.0 * se_var, "Var[c]: MC {var} vs exact {} (se {se_var:e})", cm.var);
 }

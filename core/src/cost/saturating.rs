@@ -30,10 +30,7 @@ impl SaturatingCost {
                 reason: format!("must be positive, got {width}"),
             });
         }
-        Ok(Self {
-            w: q / (width * width),
-            z,
-        })
+        Ok(Self { w: q / (width * width), z })
     }
 }
 
@@ -68,11 +65,7 @@ pub fn saturating_moments<T: Scalar>(
     if var.value() < 1e-12 {
         var = T::zero();
     }
-    Some(CostMoments {
-        mean: T::one() - e1,
-        var,
-        cross: &isw * &u * e1,
-    })
+    Some(CostMoments { mean: T::one() - e1, var, cross: &isw * &u * e1 })
 }
 
 /// Analytic derivatives of the saturating cost moments.
@@ -139,19 +132,8 @@ impl SaturatingCost {
             put_sym_row(&mut cross_s, r, &gr);
         }
         (
-            CostMoments {
-                mean: 1.0 - e1,
-                var,
-                cross,
-            },
-            CostMomentJacobians {
-                mean_m,
-                mean_s,
-                var_m,
-                var_s,
-                cross_m,
-                cross_s,
-            },
+            CostMoments { mean: 1.0 - e1, var, cross },
+            CostMomentJacobians { mean_m, mean_s, var_m, var_s, cross_m, cross_s },
         )
     }
 }
@@ -164,11 +146,7 @@ impl Cost for SaturatingCost {
     fn expected(&self, m: &DVector<f64>, s: &DMatrix<f64>) -> ExpectedCost {
         let (u, isw, e1) = self.factors(m, s);
         let g = &isw * &u;
-        ExpectedCost {
-            value: 1.0 - e1,
-            d_m: &g * e1,
-            d_s: (&g * g.transpose() - &isw) * (-0.5 * e1),
-        }
+        ExpectedCost { value: 1.0 - e1, d_m: &g * e1, d_s: (&g * g.transpose() - &isw) * (-0.5 * e1) }
     }
 
     fn instant(&self, x: &DVector<f64>) -> f64 {

@@ -65,15 +65,7 @@ fn pair_sums_impl(p: &PairInputs, keep: bool) -> PairSums {
             }
         }
         let kj = p.kinv.map(|k| &k.as_slice()[n * j..n * (j + 1)]);
-        exp_weights(
-            &mut col,
-            p.ea,
-            p.eb[j],
-            keep.then_some(&mut qcol[..]),
-            p.ba,
-            p.bb[j],
-            kj,
-        );
+        exp_weights(&mut col, p.ea, p.eb[j], keep.then_some(&mut qcol[..]), p.ba, p.bb[j], kj);
         *csj = crate::linalg::sum(&col);
         for (r, c) in rs.iter_mut().zip(&col) {
             *r += c;
@@ -90,10 +82,5 @@ fn pair_sums_impl(p: &PairInputs, keep: bool) -> PairSums {
             wq.column_mut(j).copy_from_slice(&col);
         }
     }
-    PairSums {
-        rs: DVector::from_vec(rs),
-        cs: DVector::from_vec(cs),
-        wyb,
-        full,
-    }
+    PairSums { rs: DVector::from_vec(rs), cs: DVector::from_vec(cs), wyb, full }
 }

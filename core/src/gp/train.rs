@@ -23,12 +23,7 @@ pub struct TrainOptions {
 
 impl Default for TrainOptions {
     fn default() -> Self {
-        Self {
-            max_iters: 150,
-            snr: 1000.0,
-            ls: 100.0,
-            noise_floor: 1e-4,
-        }
+        Self { max_iters: 150, snr: 1000.0, ls: 100.0, noise_floor: 1e-4 }
     }
 }
 
@@ -53,11 +48,7 @@ pub fn train_output(
 ) -> Result<DVector<f64>> {
     let d = x.ncols();
     let std = DVector::from_fn(d, |k, _| sample_std(x.column(k).iter().copied()).max(1e-12));
-    let curb = Curb {
-        snr: opts.snr,
-        ls: opts.ls,
-        std,
-    };
+    let curb = Curb { snr: opts.snr, ls: opts.ls, std };
     let f = |h: &[f64]| {
         let (v, g) = nlml_with_curb(x, y, &DVector::from_column_slice(h), &curb)?;
         Ok((v, g.as_slice().to_vec()))
@@ -80,9 +71,7 @@ impl GpModel {
             });
         }
         if let Some(i) = inputs.iter().chain(targets.iter()).position(|v| !v.is_finite()) {
-            return Err(Error::NotFinite {
-                what: format!("{name}: training data entry {i}"),
-            });
+            return Err(Error::NotFinite { what: format!("{name}: training data entry {i}") });
         }
         let e = targets.ncols();
         let mut loghyp = DMatrix::zeros(d + 2, e);
@@ -101,8 +90,6 @@ impl GpModel {
             })?;
             loghyp.set_column(a, &h);
         }
-        Ok(Self {
-            posterior: GpPosterior::new(inputs, targets, loghyp, Variant::Full, name)?,
-        })
+        Ok(Self { posterior: GpPosterior::new(inputs, targets, loghyp, Variant::Full, name)? })
     }
 }

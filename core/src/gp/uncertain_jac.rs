@@ -83,11 +83,7 @@ struct Partials {
 
 impl Partials {
     fn zeros(n: usize, d: usize) -> Self {
-        Self {
-            g: DVector::zeros(n),
-            dx: DMatrix::zeros(n, d),
-            dh: DVector::zeros(d + 2),
-        }
+        Self { g: DVector::zeros(n), dx: DMatrix::zeros(n, d), dh: DVector::zeros(d + 2) }
     }
 
     fn axpy(&mut self, w: f64, o: &Partials) {
@@ -109,11 +105,7 @@ impl GpPosterior {
         let (n, d) = inputs.shape();
         check_dim(&format!("{name}: training targets rows"), n, targets.nrows())?;
         check_dim(&format!("{name}: hyperparameter rows (D+2)"), d + 2, loghyp.nrows())?;
-        check_dim(
-            &format!("{name}: hyperparameter columns (outputs)"),
-            targets.ncols(),
-            loghyp.ncols(),
-        )?;
+        check_dim(&format!("{name}: hyperparameter columns (outputs)"), targets.ncols(), loghyp.ncols())?;
         let e = targets.ncols();
         let hyp: Vec<SeHyper<f64>> = (0..e).map(|a| SeHyper::from_log(&loghyp, a)).collect();
         let mut beta = DMatrix::zeros(n, e);
@@ -130,15 +122,7 @@ impl GpPosterior {
             kinv.push(ch.inverse());
             kse.push(k);
         }
-        Ok(Self {
-            inputs,
-            beta,
-            loghyp,
-            hyp,
-            kinv,
-            kse,
-            variant,
-        })
+        Ok(Self { inputs, beta, loghyp, hyp, kinv, kse, variant })
     }
 
     /// Input dimension D.
@@ -186,23 +170,13 @@ impl GpPosterior {
         let a_mat = &lam * inverse(&b, "GP moment matching: I + s Λ⁻¹")?;
         let log_c = h.sf2.ln() - 0.5 * b.determinant().ln();
         let u = matmul(nu, &a_mat);
-        let mut q = DVector::from_fn(n, |i, _| {
-            log_c - 0.5 * (0..d).map(|k| nu[(i, k)] * u[(i, k)]).sum::<f64>()
-        });
+        let mut q = DVector::from_fn(n, |i, _| log_c - 0.5 * (0..d).map(|k| nu[(i, k)] * u[(i, k)]).sum::<f64>());
         exp_in_place(q.as_mut_slice());
         let w = q.component_mul(&self.beta.column(a));
         let mean = w.sum();
         let v = matmul_tn(&u, &col(&w)).column(0).into_owned();
         let dmean_ds = (matmul_tn(&scale_rows(&u, &w), &u) - &a_mat * mean) * 0.5;
-        Ok(OutputTerms {
-            a_mat,
-            q,
-            u,
-            w,
-            mean,
-            v,
-            dmean_ds,
-        })
+        Ok(OutputTerms { a_mat, q, u, w, mean, v, dmean_ds })
     }
 
     fn var_offset(&self, a: usize) -> f64 {
@@ -218,11 +192,7 @@ impl GpPosterior {
         let (n, d) = self.inputs.shape();
         let e = self.output_dim();
         let nu = self.centered(m, s)?;
-        let mut mom = Moments {
-            mean: DVector::zeros(e),
-            cov: DMatrix::zeros(e, e),
-            cross: DMatrix::zeros(d, e),
-        };
+        let mut mom = Moments { mean: DVector::zeros(e), cov: DMatrix::zeros(e, e), cross: DMatrix::zeros(d, e) };
         let mut jac = InputJacobians::zeros(d, e);
         let mut pj = params.then(|| ParamJacobians::zeros(d, e, self.num_params()));
 
@@ -260,10 +230,8 @@ impl GpPosterior {
 
         let pairs: Vec<(usize, usize)> = (0..e).flat_map(|a| (0..=a).map(move |b| (a, b))).collect();
         let keep_q = params;
-        let terms: Vec<PairTerms> = pairs
-            .par_iter()
-            .map(|&(a, b)| self.pair_terms(a, b, s, &nu, keep_q))
-            .collect::<Result<_>>()?;
+        let terms: Vec<PairTerms> =
+            pairs.par_iter().map(|&(a, b)| self.pair_terms(a, b, s, &nu, keep_q)).collect::<Result<_>>()?;
         for (&(a, b), pt) in pairs.iter().zip(&terms) {
             let (oa, ob) = (&outs[a], &outs[b]);
             let mut v = pt.t - oa.mean * ob.mean;
@@ -289,11 +257,7 @@ impl GpPosterior {
                 pj.cov_p.set_row(b + e * a, &copy);
             }
         }
-        Ok(MomentsWithJacobians {
-            moments: mom,
-            input: jac,
-            params: pj,
-        })
+        Ok(MomentsWithJacobians { moments: mom, input: jac, params: pj })
     }
 
     /// Number of entries of [vec(inputs); vec(targets); vec(loghyp)].
@@ -307,11 +271,7 @@ impl GpPosterior {
     /// N(m, s), where `bar` holds the adjoints of the mean, the covariance and the
     /// input–output covariance.
     pub fn param_vjp(&self, m: &DVector<f64>, s: &DMatrix<f64>, bar: &Moments) -> Result<DVector<f64>> {
-        self.param_vjp_sum(&[VjpPoint {
-            m: m.clone(),
-            s: s.clone(),
-            bar: bar.clone(),
-        }])
+        self.param_vjp_sum(&[VjpPoint { m: m.clone(), s: s.clone(), bar: bar.clone() }])
     }
 
     /// Σ_k of the adjoint products at several points (the steps of a horizon). The points are
@@ -363,11 +323,7 @@ impl GpPosterior {
         let nu = self.centered(m, s)?;
         let outs: Vec<OutputTerms> = (0..e).map(|a| self.output_terms(a, s, &nu)).collect::<Result<_>>()?;
         let mut pairs = Vec::with_capacity(e * (e + 1) / 2);
-        let mut mom = Moments {
-            mean: DVector::zeros(e),
-            cov: DMatrix::zeros(e, e),
-            cross: DMatrix::zeros(d, e),
-        };
+        let mut mom = Moments { mean: DVector::zeros(e), cov: DMatrix::zeros(e, e), cross: DMatrix::zeros(d, e) };
         for (a, o) in outs.iter().enumerate() {
             mom.mean[a] = o.mean;
             mom.cross.set_column(a, &o.v);
@@ -392,11 +348,7 @@ impl GpPosterior {
         }
         for (a, b, pt) in &pairs {
             let (a, b) = (*a, *b);
-            let weight = if a == b {
-                bar.cov[(a, a)]
-            } else {
-                bar.cov[(a, b)] + bar.cov[(b, a)]
-            };
+            let weight = if a == b { bar.cov[(a, a)] } else { bar.cov[(a, b)] + bar.cov[(b, a)] };
             if weight != 0.0 {
                 let (pa, pb) = self.pair_partials(a, b, pt, &nu, &outs);
                 acc[a].axpy(weight, &pa);
@@ -412,11 +364,7 @@ impl GpPosterior {
     fn mean_partials(&self, a: usize, o: &OutputTerms) -> Partials {
         let (n, d) = self.inputs.shape();
         let ell2 = self.hyp[a].inv_ell2.map(|x| 1.0 / x);
-        let mut p = Partials {
-            g: o.q.clone(),
-            dx: -scale_rows(&o.u, &o.w),
-            dh: DVector::zeros(d + 2),
-        };
+        let mut p = Partials { g: o.q.clone(), dx: -scale_rows(&o.u, &o.w), dh: DVector::zeros(d + 2) };
         for k in 0..d {
             let base = -(ell2[k] * o.a_mat[(k, k)] - 1.0);
             p.dh[k] = (0..n).map(|i| o.w[i] * (base + ell2[k] * o.u[(i, k)].powi(2))).sum();
@@ -431,20 +379,14 @@ impl GpPosterior {
         let ell2 = self.hyp[a].inv_ell2.map(|x| 1.0 / x);
         let uv = matmul(&o.u, &col(vbar)).column(0).into_owned(); // (u V̄)_i
         let av = &o.a_mat * vbar;
-        let mut p = Partials {
-            g: o.q.component_mul(&uv),
-            dx: DMatrix::zeros(n, d),
-            dh: DVector::zeros(d + 2),
-        };
+        let mut p = Partials { g: o.q.component_mul(&uv), dx: DMatrix::zeros(n, d), dh: DVector::zeros(d + 2) };
         for k in 0..d {
             for i in 0..n {
                 p.dx[(i, k)] = o.w[i] * (av[k] - uv[i] * o.u[(i, k)]);
             }
             let base = -(ell2[k] * o.a_mat[(k, k)] - 1.0);
             p.dh[k] = -2.0 * ell2[k] * av[k] * o.v[k]
-                + (0..n)
-                    .map(|i| o.w[i] * uv[i] * (base + ell2[k] * o.u[(i, k)].powi(2)))
-                    .sum::<f64>();
+                + (0..n).map(|i| o.w[i] * uv[i] * (base + ell2[k] * o.u[(i, k)].powi(2))).sum::<f64>();
         }
         p.dh[d] = 2.0 * vbar.dot(&o.v);
         p
@@ -468,10 +410,7 @@ impl GpPosterior {
         let zb = matmul(&yb, &psi);
         let log_k = |h: &SeHyper<f64>, y: &DMatrix<f64>, z: &DMatrix<f64>| {
             DVector::from_fn(n, |i, _| {
-                h.sf2.ln()
-                    + (0..d)
-                        .map(|k| y[(i, k)] * (0.5 * z[(i, k)] - 0.5 * nu[(i, k)]))
-                        .sum::<f64>()
+                h.sf2.ln() + (0..d).map(|k| y[(i, k)] * (0.5 * z[(i, k)] - 0.5 * nu[(i, k)])).sum::<f64>()
             })
         };
         let ea = log_k(ha, &ya, &za);
@@ -499,17 +438,7 @@ impl GpPosterior {
         let g = matmul_tn(&scale_rows(&ya, &rs), &ya) + matmul_tn(&scale_rows(&yb, &cs), &yb) + &h + h.transpose();
         let dt_ds = ri.transpose() * g * &ri * 0.5 - ri.transpose() * DMatrix::from_diagonal(&lab) * (0.5 * t);
         let (q, wq) = sums.full.map_or((None, None), |(q, w)| (Some(q), Some(w)));
-        Ok(PairTerms {
-            t,
-            dt_dm,
-            dt_ds,
-            q,
-            wq,
-            wyb: sums.wyb,
-            rs,
-            cs,
-            psi,
-        })
+        Ok(PairTerms { t, dt_dm, dt_ds, q, wq, wyb: sums.wyb, rs, cs, psi })
     }
 
     /// Partials of cov(a, b) = T_ab − M_a M_b (+ const): for output a and, when b ≠ a, for b
@@ -562,11 +491,7 @@ impl GpPosterior {
         let ma_p = self.mean_partials(a, oa);
         if a == b {
             // T_aa − M_a²: both roles belong to output a.
-            let mut p = Partials {
-                g: q * self.beta.column(a) * 2.0,
-                dx: dx_t,
-                dh: DVector::zeros(d + 2),
-            };
+            let mut p = Partials { g: q * self.beta.column(a) * 2.0, dx: dx_t, dh: DVector::zeros(d + 2) };
             for k in 0..d {
                 p.dh[k] = dla[k] + dlb[k];
             }
@@ -575,11 +500,7 @@ impl GpPosterior {
             (p, None)
         } else {
             let mb_p = self.mean_partials(b, ob);
-            let mut pa = Partials {
-                g: q * self.beta.column(b),
-                dx: dx_t,
-                dh: DVector::zeros(d + 2),
-            };
+            let mut pa = Partials { g: q * self.beta.column(b), dx: dx_t, dh: DVector::zeros(d + 2) };
             let mut pb = Partials {
                 g: q.transpose() * self.beta.column(a),
                 dx: DMatrix::zeros(n, d),

@@ -49,11 +49,7 @@ impl Policy for LinearPolicy {
         let (f, d) = self.a.shape();
         check_dim("linear policy: input mean", d, m.len())?;
         let a = &self.a;
-        let moments = Moments {
-            mean: a * m + &self.b,
-            cov: a * s * a.transpose(),
-            cross: a.transpose(),
-        };
+        let moments = Moments { mean: a * m + &self.b, cov: a * s * a.transpose(), cross: a.transpose() };
         let mut jac = InputJacobians::zeros(d, f);
         jac.mean_m.copy_from(a);
         for i in 0..f {
@@ -83,10 +79,6 @@ impl Policy for LinearPolicy {
         for i in 0..f {
             pj.mean_p[(i, f * d + i)] = 1.0;
         }
-        Ok(MomentsWithJacobians {
-            moments,
-            input: jac,
-            params: params.then_some(pj),
-        })
+        Ok(MomentsWithJacobians { moments, input: jac, params: params.then_some(pj) })
     }
 }

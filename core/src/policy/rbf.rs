@@ -150,9 +150,7 @@ impl Policy for RbfPolicy {
     fn set_params(&mut self, theta: &DVector<f64>) -> Result<()> {
         check_dim("RBF policy: parameter vector", self.num_params(), theta.len())?;
         if let Some(i) = theta.iter().position(|x| !x.is_finite()) {
-            return Err(Error::NotFinite {
-                what: format!("RBF policy parameter {i}"),
-            });
+            return Err(Error::NotFinite { what: format!("RBF policy parameter {i}") });
         }
         let (n, d) = self.data.centers.shape();
         let f = self.control_dim();
@@ -177,11 +175,7 @@ impl Policy for RbfPolicy {
 
     /// Reverse through the squashing, then one adjoint product through the GP.
     fn param_vjp(&self, m: &DVector<f64>, s: &DMatrix<f64>, bar: &Moments) -> Result<DVector<f64>> {
-        self.param_vjp_sum(&[VjpPoint {
-            m: m.clone(),
-            s: s.clone(),
-            bar: bar.clone(),
-        }])
+        self.param_vjp_sum(&[VjpPoint { m: m.clone(), s: s.clone(), bar: bar.clone() }])
     }
 
     /// One pass through the GP per point (in parallel), reversing the squashing there, and one

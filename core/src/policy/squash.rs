@@ -11,11 +11,7 @@ pub fn squash_sin(inner: &MomentsWithJacobians, u_max: &DVector<f64>) -> Moments
     let f = inner.moments.mean.len();
     let d = inner.moments.cross.nrows();
     let idx: Vec<usize> = (0..f).collect();
-    let sq = trig_moments_jac(
-        &inner.moments.mean,
-        &inner.moments.cov,
-        &sin_outputs(&idx, u_max.as_slice()),
-    );
+    let sq = trig_moments_jac(&inner.moments.mean, &inner.moments.cov, &sin_outputs(&idx, u_max.as_slice()));
     let sj = &sq.input;
     let ct = &inner.moments.cross; // d×F
     let cs = &sq.moments.cross; // F×F
@@ -53,14 +49,7 @@ pub fn squash_sin(inner: &MomentsWithJacobians, u_max: &DVector<f64>) -> Moments
     });
     MomentsWithJacobians {
         moments: Moments { mean, cov, cross },
-        input: InputJacobians {
-            mean_m,
-            mean_s,
-            cov_m,
-            cov_s,
-            cross_m,
-            cross_s,
-        },
+        input: InputJacobians { mean_m, mean_s, cov_m, cov_s, cross_m, cross_s },
         params,
     }
 }
@@ -79,9 +68,5 @@ pub fn squash_sin_adjoint(inner: &Moments, u_max: &DVector<f64>, bar: &Moments) 
     let vc = DVector::from_column_slice(bar_cs.as_slice());
     let mean = sj.mean_m.tr_mul(&bar.mean) + sj.cov_m.tr_mul(&vm) + sj.cross_m.tr_mul(&vc);
     let cov = sj.mean_s.tr_mul(&bar.mean) + sj.cov_s.tr_mul(&vm) + sj.cross_s.tr_mul(&vc);
-    Moments {
-        mean,
-        cov: DMatrix::from_column_slice(f, f, cov.as_slice()),
-        cross,
-    }
+    Moments { mean, cov: DMatrix::from_column_slice(f, f, cov.as_slice()), cross }
 }
