@@ -20,6 +20,10 @@ use crate::vexp::exp_in_place;
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 
+/// Below this many training points, the output pairs of one moment-matching step are done on
+/// the calling thread (waking another costs more than the work).
+const PARALLEL_MIN_POINTS: usize = 64;
+
 /// A GP posterior ready for repeated moment matching: the training solve is done once.
 #[derive(Clone, Debug)]
 pub struct GpPosterior {
@@ -230,8 +234,12 @@ impl GpPosterior {
 
         let pairs: Vec<(usize, usize)> = (0..e).flat_map(|a| (0..=a).map(move |b| (a, b))).collect();
         let keep_q = params;
-        let terms: Vec<PairTerms> =
-            pairs.par_iter().map(|&(a, b)| self.pair_terms(a, b, s, &nu, keep_q)).collect::<Result<_>>()?;
+        let pair = |&(a, b): &(usize, usize)| self.pair_terms(a, b, s, &nu, keep_q);
+        let terms: Vec<PairTerms> = if self.parallel_worth_it() {
+            pairs.par_iter().map(pair).collect::<Result<_>>()?
+        } else {
+            pairs.iter().map(pair).collect::<Result<_>>()?
+        };
         for (&(a, b), pt) in pairs.iter().zip(&terms) {
             let (oa, ob) = (&outs[a], &outs[b]);
             let mut v = pt.t - oa.mean * ob.mean;
@@ -258,6 +266,11 @@ impl GpPosterior {
             }
         }
         Ok(MomentsWithJacobians { moments: mom, input: jac, params: pj })
+    }
+
+    /// Whether a step's n×n work is large enough to pay for handing it to other threads.
+    fn parallel_worth_it(&self) -> bool {
+        self.inputs.nrows() >= PARALLEL_MIN_POINTS
     }
 
     /// Number of entries of [vec(inputs); vec(targets); vec(loghyp)].
@@ -293,16 +306,19 @@ impl GpPosterior {
         let (n, d) = self.inputs.shape();
         let e = self.output_dim();
         let zero = || (0..e).map(|_| Partials::zeros(n, d)).collect::<Vec<_>>();
-        let acc = inputs
-            .par_iter()
-            .enumerate()
-            .map(|(k, (m, s))| self.weighted_partials(m, s, &|mom| adjoint(k, mom)))
-            .try_reduce(zero, |mut x, y| {
-                for (a, b) in x.iter_mut().zip(&y) {
-                    a.axpy(1.0, b);
-                }
-                Ok(x)
-            })?;
+        let point =
+            |(k, (m, s)): (usize, &(DVector<f64>, DMatrix<f64>))| self.weighted_partials(m, s, &|mom| adjoint(k, mom));
+        let add = |mut x: Vec<Partials>, y: Vec<Partials>| {
+            for (a, b) in x.iter_mut().zip(&y) {
+                a.axpy(1.0, b);
+            }
+            Ok(x)
+        };
+        let acc = if self.parallel_worth_it() {
+            inputs.par_iter().enumerate().map(point).try_reduce(zero, add)?
+        } else {
+            inputs.iter().enumerate().map(point).try_fold(zero(), |x, y| add(x, y?))?
+        };
         let mut row = DMatrix::zeros(1, self.num_params());
         for (a, p) in acc.iter().enumerate() {
             self.add_partials(&mut row, 0, a, p);
