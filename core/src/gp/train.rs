@@ -7,6 +7,7 @@ use super::uncertain_jac::GpPosterior;
 use crate::error::{Error, Result, check_dim};
 use crate::optim::minimize_lbfgs;
 use nalgebra::{DMatrix, DVector};
+use rayon::prelude::*;
 
 /// Settings of GP training.
 #[derive(Clone, Debug)]
@@ -75,20 +76,26 @@ impl GpModel {
         }
         let e = targets.ncols();
         let mut loghyp = DMatrix::zeros(d + 2, e);
-        for a in 0..e {
-            let y = targets.column(a).into_owned();
-            let sy = sample_std(y.iter().copied()).max(1e-6);
-            let mut init = DVector::zeros(d + 2);
-            for k in 0..d {
-                init[k] = sample_std(inputs.column(k).iter().copied()).max(1e-6).ln();
-            }
-            init[d] = sy.ln();
-            init[d + 1] = (sy / 10.0).ln();
-            let h = train_output(&inputs, &y, init, opts).map_err(|err| match err {
-                Error::Optimizer(m) => Error::Optimizer(format!("{name}: output {a}: {m}")),
-                other => other,
-            })?;
-            loghyp.set_column(a, &h);
+        // The outputs are independent problems.
+        let columns: Vec<DVector<f64>> = (0..e)
+            .into_par_iter()
+            .map(|a| {
+                let y = targets.column(a).into_owned();
+                let sy = sample_std(y.iter().copied()).max(1e-6);
+                let mut init = DVector::zeros(d + 2);
+                for k in 0..d {
+                    init[k] = sample_std(inputs.column(k).iter().copied()).max(1e-6).ln();
+                }
+                init[d] = sy.ln();
+                init[d + 1] = (sy / 10.0).ln();
+                train_output(&inputs, &y, init, opts).map_err(|err| match err {
+                    Error::Optimizer(m) => Error::Optimizer(format!("{name}: output {a}: {m}")),
+                    other => other,
+                })
+            })
+            .collect::<Result<_>>()?;
+        for (a, h) in columns.iter().enumerate() {
+            loghyp.set_column(a, h);
         }
         Ok(Self { posterior: GpPosterior::new(inputs, targets, loghyp, Variant::Full, name)? })
     }
