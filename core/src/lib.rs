@@ -9,6 +9,7 @@
 //! derivatives; the f64 paths compute values and derivatives together.
 
 pub mod cost;
+pub mod data;
 pub mod dynamics;
 pub mod error;
 pub mod gp;
@@ -20,6 +21,8 @@ pub mod policy;
 pub mod propagate;
 pub mod reference;
 pub mod scalar;
+pub mod session;
+pub mod system;
 pub mod trig;
 pub mod vexp;
 

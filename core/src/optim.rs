@@ -25,6 +25,7 @@ struct Problem<'a, F> {
     f: &'a F,
     cache: RefCell<Option<Evaluation>>,
     best: RefCell<Option<(Vec<f64>, f64)>>,
+    best_gradient: RefCell<Option<Vec<f64>>>,
     evaluations: RefCell<usize>,
 }
 
@@ -35,16 +36,37 @@ impl<F: Fn(&[f64]) -> Result<(f64, Vec<f64>)>> Problem<'_, F> {
         {
             return Ok((*v, g.clone()));
         }
-        let (v, g) = (self.f)(x).map_err(|e| argmin::core::Error::msg(e.to_string()))?;
+        let result = (self.f)(x);
         *self.evaluations.borrow_mut() += 1;
-        let (v, g) =
-            if v.is_finite() && g.iter().all(|x| x.is_finite()) { (v, g) } else { (f64::INFINITY, vec![0.0; x.len()]) };
+        let (v, g) = match result {
+            Ok((v, g)) if v.is_finite() && g.iter().all(|x| x.is_finite()) => (v, g),
+            failed => {
+                // A probe where the objective cannot be evaluated (a policy far from anything
+                // the model knows): report a value well above the best seen, with the best
+                // point's gradient, so that the line search backs off instead of stopping.
+                let Some((best_v, best_g)) = self.best_value_and_gradient() else {
+                    return Err(argmin::core::Error::msg(match failed {
+                        Err(e) => e.to_string(),
+                        Ok(_) => "the objective is not finite at the starting point".into(),
+                    }));
+                };
+                (best_v + 10.0 * (1.0 + best_v.abs()), best_g)
+            }
+        };
         let better = self.best.borrow().as_ref().is_none_or(|(_, b)| v < *b);
         if better {
             *self.best.borrow_mut() = Some((x.to_vec(), v));
         }
+        if better {
+            *self.best_gradient.borrow_mut() = Some(g.clone());
+        }
         *self.cache.borrow_mut() = Some((x.to_vec(), v, g.clone()));
         Ok((v, g))
+    }
+
+    fn best_value_and_gradient(&self) -> Option<(f64, Vec<f64>)> {
+        let v = self.best.borrow().as_ref().map(|(_, v)| *v)?;
+        Some((v, self.best_gradient.borrow().clone()?))
     }
 }
 
@@ -89,20 +111,48 @@ pub fn minimize_lbfgs<F>(f: &F, x0: Vec<f64>, max_iters: u64) -> Result<Minimum>
 where
     F: Fn(&[f64]) -> Result<(f64, Vec<f64>)>,
 {
-    let problem = Problem { f, cache: RefCell::new(None), best: RefCell::new(None), evaluations: RefCell::new(0) };
+    let problem = Problem {
+        f,
+        cache: RefCell::new(None),
+        best: RefCell::new(None),
+        best_gradient: RefCell::new(None),
+        evaluations: RefCell::new(0),
+    };
     let first = problem.eval(&x0).map_err(|e| Error::Optimizer(e.to_string()))?;
     if !first.0.is_finite() {
         return Err(Error::Optimizer("the objective is not finite at the starting point".into()));
     }
-    let solver = LBFGS::new(MoreThuenteLineSearch::new(), 7)
-        .with_tolerance_grad(1e-10)
-        .and_then(|s| s.with_tolerance_cost(1e-12))
-        .map_err(|e| Error::Optimizer(e.to_string()))?;
-    let run = Executor::new(ProblemRef(&problem), solver).configure(|s| s.param(x0).max_iters(max_iters)).run();
-    let status = match &run {
-        Ok(r) => format!("{}", r.state().get_termination_status()),
-        Err(e) => format!("stopped: {e}"),
-    };
+    // A failed evaluation (e.g. a line-search probe far from the data where the prediction
+    // breaks down) stops argmin's run; start again from the best point with a fresh memory,
+    // within the same iteration budget, as long as that makes progress.
+    let mut used = 0u64;
+    let mut start = x0;
+    let mut status;
+    loop {
+        let before = problem.best.borrow().as_ref().map(|(_, v)| *v).unwrap_or(f64::INFINITY);
+        let solver = LBFGS::new(MoreThuenteLineSearch::new(), 7)
+            .with_tolerance_grad(1e-10)
+            .and_then(|s| s.with_tolerance_cost(1e-12))
+            .map_err(|e| Error::Optimizer(e.to_string()))?;
+        let budget = max_iters - used;
+        let run =
+            Executor::new(ProblemRef(&problem), solver).configure(|s| s.param(start.clone()).max_iters(budget)).run();
+        match run {
+            Ok(r) => {
+                status = format!("{}", r.state().get_termination_status());
+                break;
+            }
+            Err(e) => {
+                status = format!("stopped: {e}");
+                used += 1 + (*problem.evaluations.borrow() as u64).min(budget) / 4;
+                let (best_x, best_v) = problem.best.borrow().clone().expect("the starting point was evaluated");
+                if used >= max_iters || best_v >= before - 1e-12 * before.abs() {
+                    break;
+                }
+                start = best_x;
+            }
+        }
+    }
     let evaluations = *problem.evaluations.borrow();
     let (x, value) = problem.best.into_inner().expect("the starting point was evaluated");
     Ok(Minimum { x, value, evaluations, status })

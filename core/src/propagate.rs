@@ -156,6 +156,20 @@ impl Joint {
     }
 }
 
+/// The Gaussian of [x; sin x_a1; cos x_a1; …] for the given angles, with tangents carried
+/// from those of x (exact trigonometric moment matching).
+pub fn augment_gaussian(x: &GaussianState, angles: &[usize]) -> Result<GaussianState> {
+    let d = x.mean.len();
+    check_index("augmentation: angle", angles, d)?;
+    let mut joint = Joint::new(x, d + 2 * angles.len());
+    if !angles.is_empty() {
+        let idx: Vec<usize> = (0..d).collect();
+        joint.append(x, &idx, &trig_moments_jac(&x.mean, &x.cov, &angle_outputs(angles)));
+    }
+    let all: Vec<usize> = (0..joint.cap).collect();
+    Ok(joint.subset(&all))
+}
+
 /// The control moments at the policy input N(m, s), with Jacobians w.r.t. m, s and θ.
 pub type ControlMoments<'a> = dyn Fn(&DVector<f64>, &DMatrix<f64>) -> Result<MomentsWithJacobians> + 'a;
 

@@ -132,3 +132,26 @@ pub fn value<T: Scalar>(
     }
     Ok(j)
 }
+
+/// E[c] of the saturating cost (W, z) on the state augmented with sin/cos of `angles`.
+pub fn augmented_cost<T: Scalar>(
+    angles: &[usize],
+    w: &DMatrix<T>,
+    z: &DVector<T>,
+    m: &DVector<T>,
+    s: &DMatrix<T>,
+) -> Result<T> {
+    let d = m.len();
+    let n = d + 2 * angles.len();
+    let mut mj = DVector::zeros(n);
+    let mut sj = DMatrix::zeros(n, n);
+    mj.rows_mut(0, d).copy_from(m);
+    sj.view_mut((0, 0), (d, d)).copy_from(s);
+    let mut len = d;
+    if !angles.is_empty() {
+        let idx: Vec<usize> = (0..d).collect();
+        append(&mut mj, &mut sj, &mut len, &idx, &trig_moments(m, s, &angle_outputs(angles)));
+    }
+    let cm = saturating_moments(w, z, &mj, &sj).ok_or_else(|| Error::Singular { what: "saturating cost".into() })?;
+    Ok(cm.mean)
+}

@@ -2,13 +2,13 @@
 //! with `Dual64` gives the exact directional derivative J·v, which must agree with the
 //! analytic Jacobian times v to 1e-8 relative, at random inputs and random directions.
 
-use mtpilco_core::cost::{Cost, QuadraticCost, SaturatingCost, saturating_moments};
+use mtpilco_core::cost::{AugmentedSaturatingCost, Cost, QuadraticCost, SaturatingCost, saturating_moments};
 use mtpilco_core::gp::{Curb, GpPosterior, Variant, nlml, nlml_generic, nlml_with_curb, uncertain_moments};
 use mtpilco_core::moments::Moments;
 use mtpilco_core::objective::{Setting, TaskModel, multitask_value};
 use mtpilco_core::policy::{EtaScaling, LinearPolicy, Policy, RbfPolicy, RbfPolicyData, TaskParametrization};
 use mtpilco_core::propagate::{GaussianState, StateLayout, propagate_step};
-use mtpilco_core::reference::{RawGp, RawPolicy, policy_moments, step, value};
+use mtpilco_core::reference::{RawGp, RawPolicy, augmented_cost, policy_moments, step, value};
 use mtpilco_core::trig::{TrigOutput, trig_moments, trig_moments_jac};
 use nalgebra::{DMatrix, DVector};
 use num_dual::Dual64;
@@ -500,4 +500,39 @@ fn nlml_gradient_with_and_without_curb() {
             assert_close(&format!("nlml + curb gradient (active {active})"), &[gc.dot(&dh)], &[fc.eps]);
         }
     }
+}
+
+#[test]
+fn augmented_saturating_cost_derivatives() {
+    let mut rng = StdRng::seed_from_u64(10);
+    // cart-pole tip: z = [x, ẋ, θ̇, θ, sin θ, cos θ]; tip = (x + l sin θ, −l cos θ), target (0, l)
+    let l = 0.5;
+    let c = DMatrix::from_row_slice(2, 6, &[1.0, 0.0, 0.0, 0.0, l, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -l]);
+    let target = DVector::from_vec(vec![0.0, 0.0, 0.0, 0.0, 0.0, -1.0]);
+    let cost = AugmentedSaturatingCost {
+        angles: vec![3],
+        inner: SaturatingCost::new(c.transpose() * &c, 0.25, target).unwrap(),
+    };
+    assert_eq!(cost.state_dim(), 4);
+    for _ in 0..4 {
+        let m = rvec(&mut rng, 4, 1.5);
+        let s = rcov(&mut rng, 4, 0.1);
+        let e = cost.expected(&m, &s);
+        let dm = rvec(&mut rng, 4, 1.0);
+        let ds = rsym(&mut rng, 4, 1.0);
+        let dual = augmented_cost(
+            &[3],
+            &cost.inner.w.map(Dual64::from),
+            &cost.inner.z.map(Dual64::from),
+            &dual_v(&m, &dm),
+            &dual_m(&s, &ds),
+        )
+        .unwrap();
+        assert!((dual.re - e.value).abs() < 1e-12);
+        assert_close("augmented cost", &[e.d_m.dot(&dm) + e.d_s.component_mul(&ds).sum()], &[dual.eps]);
+    }
+    // upright with no spread costs nothing; hanging down costs almost 1
+    let up = DVector::from_vec(vec![0.0, 0.0, 0.0, std::f64::consts::PI]);
+    assert!(cost.instant(&up) < 1e-12);
+    assert!(cost.instant(&DVector::zeros(4)) > 0.99);
 }

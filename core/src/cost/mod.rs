@@ -1,9 +1,11 @@
 //! State costs: their expectation under a Gaussian state, with derivatives, and their value
 //! at a deterministic state for real trials.
 
+mod augmented;
 mod quadratic;
 mod saturating;
 
+pub use augmented::AugmentedSaturatingCost;
 pub use quadratic::QuadraticCost;
 pub use saturating::{CostMoments, SaturatingCost, saturating_moments};
 

@@ -1,0 +1,65 @@
+//! Training sets for the dynamics model, built from trials with the same state layout that
+//! propagation uses.
+
+use crate::error::{Error, Result, check_dim};
+use crate::propagate::StateLayout;
+use crate::system::Trajectory;
+use nalgebra::{DMatrix, DVector};
+
+/// x augmented with [sin x_a, cos x_a] for every angle a (the deterministic counterpart of
+/// the trigonometric augmentation in propagation).
+pub fn augment(layout: &StateLayout, x: &DVector<f64>) -> DVector<f64> {
+    let d = x.len();
+    let mut v = Vec::with_capacity(d + 2 * layout.angles.len());
+    v.extend_from_slice(x.as_slice());
+    for &a in &layout.angles {
+        v.push(x[a].sin());
+        v.push(x[a].cos());
+    }
+    DVector::from_vec(v)
+}
+
+/// The entries of the augmented state that the policy sees.
+pub fn policy_input(layout: &StateLayout, x: &DVector<f64>) -> DVector<f64> {
+    let z = augment(layout, x);
+    DVector::from_iterator(layout.policy_inputs.len(), layout.policy_inputs.iter().map(|&i| z[i]))
+}
+
+/// GP inputs [augmented state (dynamics entries); u] and targets (x_{t+1} − x_t on the
+/// difference entries, x_{t+1} elsewhere) of every transition of `trials`. A trial with a
+/// non-finite value or the wrong dimensions is refused, naming the trial.
+pub fn training_set(layout: &StateLayout, trials: &[Trajectory]) -> Result<(DMatrix<f64>, DMatrix<f64>)> {
+    let Some(first) = trials.first() else {
+        return Err(Error::Invalid { what: "training set".into(), reason: "no trials".into() });
+    };
+    let d = first.states.first().map_or(0, |s| s.len());
+    let f = first.controls.first().map_or(0, |u| u.len());
+    let din = layout.dynamics_inputs.len() + f;
+    let rows: usize = trials.iter().map(|t| t.steps()).sum();
+    let mut inputs = DMatrix::zeros(rows, din);
+    let mut targets = DMatrix::zeros(rows, d);
+    let mut r = 0;
+    for (k, trial) in trials.iter().enumerate() {
+        check_dim(&format!("trial {k}: number of states (steps + 1)"), trial.steps() + 1, trial.states.len())?;
+        for t in 0..trial.steps() {
+            check_dim(&format!("trial {k}, step {t}: state dimension"), d, trial.states[t].len())?;
+            check_dim(&format!("trial {k}, step {t}: control dimension"), f, trial.controls[t].len())?;
+            let (x, u, next) = (trial.state(t), trial.control(t), trial.state(t + 1));
+            if x.iter().chain(u.iter()).chain(next.iter()).any(|v| !v.is_finite()) {
+                return Err(Error::NotFinite { what: format!("trial {k}, step {t}: state or control") });
+            }
+            let z = augment(layout, &x);
+            for (c, &i) in layout.dynamics_inputs.iter().enumerate() {
+                inputs[(r, c)] = z[i];
+            }
+            for c in 0..f {
+                inputs[(r, layout.dynamics_inputs.len() + c)] = u[c];
+            }
+            for i in 0..d {
+                targets[(r, i)] = if layout.differences.contains(&i) { next[i] - x[i] } else { next[i] };
+            }
+            r += 1;
+        }
+    }
+    Ok((inputs, targets))
+}

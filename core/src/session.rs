@@ -1,0 +1,294 @@
+//! The learning session of multi-task PILCO (single-task PILCO is one task): initial trials
+//! with exploratory controls, then iterations of fitting one dynamics model per task,
+//! optimizing the policy on the average long-term cost, and one trial per task with it.
+//! Then evaluation of the learned policy on any task parameters without further learning.
+
+use crate::cost::Cost;
+use crate::data::{policy_input, training_set};
+use crate::error::{Error, Result};
+use crate::gp::{GpModel, TrainOptions};
+use crate::objective::{Setting, TaskModel, multitask_value};
+use crate::optim::minimize_lbfgs;
+use crate::policy::{Policy, TaskParametrization};
+use crate::propagate::StateLayout;
+use crate::system::{Controller, System, Trajectory, UniformRandomControls, standard_normal};
+use nalgebra::{DMatrix, DVector};
+use rand::rngs::StdRng;
+use rand::{RngCore, SeedableRng};
+
+/// Budgets and seeds of a session.
+#[derive(Clone, Debug)]
+pub struct LearningSettings {
+    /// Trials per task with random controls before learning.
+    pub initial_trials: usize,
+    /// Learning iterations (each: fit, optimize, one trial per task).
+    pub iterations: usize,
+    /// Control steps of a real trial.
+    pub trial_steps: usize,
+    /// Prediction horizon of the objective (steps).
+    pub horizon: usize,
+    /// Policy optimizations per iteration: one from the current θ, the others from θ
+    /// perturbed; the best predicted cost wins.
+    pub restarts: usize,
+    /// L-BFGS iterations per optimization.
+    pub optimizer_iterations: u64,
+    /// Standard deviation of the restart perturbation of θ.
+    pub restart_noise: f64,
+    /// GP training settings.
+    pub gp: TrainOptions,
+    /// Seed of every random choice of the session.
+    pub seed: u64,
+}
+
+impl Default for LearningSettings {
+    fn default() -> Self {
+        Self {
+            initial_trials: 1,
+            iterations: 10,
+            trial_steps: 40,
+            horizon: 40,
+            restarts: 1,
+            optimizer_iterations: 100,
+            restart_noise: 0.1,
+            gp: TrainOptions::default(),
+            seed: 1,
+        }
+    }
+}
+
+/// A training task: its parameter η, the system that runs its trials, its data and model.
+pub struct LearningTask {
+    pub name: String,
+    pub eta: DVector<f64>,
+    pub system: Box<dyn System>,
+    pub trials: Vec<Trajectory>,
+    pub model: Option<GpModel>,
+}
+
+/// Hooks into a session, all no-ops by default: progress bars, logs and files are observers.
+pub trait Observer {
+    /// A trial of `task` ended (the `index`-th of that task). Returning an error stops the
+    /// session: use it to refuse to go on when a trial cannot be stored.
+    fn trial_done(&mut self, _task: &str, _index: usize, _trial: &Trajectory) -> Result<()> {
+        Ok(())
+    }
+    /// The dynamics model of `task` was fitted.
+    fn model_fitted(&mut self, _task: &str, _model: &GpModel) {}
+    /// A policy optimization ended with this predicted cost.
+    fn optimized(&mut self, _iteration: usize, _restart: usize, _value: f64, _evaluations: usize) {}
+}
+
+/// The observer that does nothing.
+pub struct Silent;
+impl Observer for Silent {}
+
+/// What one learning iteration did.
+#[derive(Clone, Debug)]
+pub struct IterationReport {
+    /// Predicted average long-term cost of the chosen policy.
+    pub predicted_cost: f64,
+    /// Real cost (sum of instantaneous costs) of the new trial of each task.
+    pub trial_costs: Vec<f64>,
+    /// Objective evaluations spent by the optimizer.
+    pub evaluations: usize,
+}
+
+/// A multi-task PILCO learner.
+pub struct Learner<'a, P: Policy + Clone> {
+    pub settings: LearningSettings,
+    pub layout: StateLayout,
+    pub cost: &'a dyn Cost,
+    pub parametrization: &'a dyn TaskParametrization,
+    pub policy: P,
+    pub tasks: Vec<LearningTask>,
+    /// Initial state distribution of the predictions.
+    pub m0: DVector<f64>,
+    pub s0: DMatrix<f64>,
+    rng: StdRng,
+}
+
+impl<'a, P: Policy + Clone> Learner<'a, P> {
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        settings: LearningSettings,
+        layout: StateLayout,
+        cost: &'a dyn Cost,
+        parametrization: &'a dyn TaskParametrization,
+        policy: P,
+        tasks: Vec<LearningTask>,
+        m0: DVector<f64>,
+        s0: DMatrix<f64>,
+    ) -> Result<Self> {
+        if tasks.is_empty() {
+            return Err(Error::Invalid {
+                what: "learning session: tasks".into(),
+                reason: "needs at least one task".into(),
+            });
+        }
+        let rng = StdRng::seed_from_u64(settings.seed);
+        Ok(Self { settings, layout, cost, parametrization, policy, tasks, m0, s0, rng })
+    }
+
+    /// Seconds of interaction used so far, over all tasks.
+    pub fn interaction_seconds(&self) -> f64 {
+        self.tasks.iter().flat_map(|t| t.trials.iter()).map(|t| t.duration()).sum()
+    }
+
+    /// Runs the initial trials of every task with uniformly random controls in [−u_max, u_max].
+    pub fn initial_trials(&mut self, u_max: &DVector<f64>, observer: &mut dyn Observer) -> Result<()> {
+        for k in 0..self.tasks.len() {
+            for _ in 0..self.settings.initial_trials {
+                let mut ctrl =
+                    UniformRandomControls { u_max: u_max.clone(), rng: StdRng::seed_from_u64(self.rng.next_u64()) };
+                self.record_trial(k, &mut ctrl, observer)?;
+            }
+        }
+        Ok(())
+    }
+
+    fn record_trial(&mut self, k: usize, controller: &mut dyn Controller, observer: &mut dyn Observer) -> Result<f64> {
+        let steps = self.settings.trial_steps;
+        let task = &mut self.tasks[k];
+        let trial = task.system.run_trial(controller, steps, &mut self.rng)?;
+        let cost = trial.states[1..].iter().map(|x| self.cost.instant(&DVector::from_column_slice(x))).sum();
+        task.trials.push(trial);
+        let index = task.trials.len() - 1;
+        observer.trial_done(&task.name, index, &task.trials[index])?;
+        Ok(cost)
+    }
+
+    /// Fits the dynamics model of every task to all its trials.
+    pub fn fit_models(&mut self, observer: &mut dyn Observer) -> Result<()> {
+        for task in &mut self.tasks {
+            let (x, y) = training_set(&self.layout, &task.trials)?;
+            let model = GpModel::fit(x, &y, &self.settings.gp, &format!("task {} dynamics", task.name))?;
+            observer.model_fitted(&task.name, &model);
+            task.model = Some(model);
+        }
+        Ok(())
+    }
+
+    /// The predicted average long-term cost J(θ) and its gradient with the current models.
+    pub fn objective(&self, policy: &P) -> Result<(f64, DVector<f64>)> {
+        let setting = self.setting();
+        let models = self.task_models()?;
+        let (j, g, _) = multitask_value(&setting, &models, policy, true)?;
+        Ok((j, g))
+    }
+
+    fn setting(&self) -> Setting<'_> {
+        Setting {
+            layout: &self.layout,
+            cost: self.cost,
+            parametrization: self.parametrization,
+            m0: self.m0.clone(),
+            s0: self.s0.clone(),
+            horizon: self.settings.horizon,
+        }
+    }
+
+    fn task_models(&self) -> Result<Vec<TaskModel<'_>>> {
+        self.tasks
+            .iter()
+            .map(|t| {
+                let model = t.model.as_ref().ok_or_else(|| Error::Invalid {
+                    what: format!("task {}", t.name),
+                    reason: "has no dynamics model yet (fit_models first)".into(),
+                })?;
+                Ok(TaskModel { name: t.name.clone(), dynamics: model, eta: t.eta.clone() })
+            })
+            .collect()
+    }
+
+    /// Optimizes θ on the average long-term cost (with restarts); returns the best predicted
+    /// cost and the evaluations spent.
+    pub fn optimize_policy(&mut self, iteration: usize, observer: &mut dyn Observer) -> Result<(f64, usize)> {
+        let theta0 = self.policy.params();
+        let noise = self.settings.restart_noise;
+        let starts: Vec<Vec<f64>> = (0..self.settings.restarts.max(1))
+            .map(|r| {
+                if r == 0 {
+                    theta0.as_slice().to_vec()
+                } else {
+                    theta0.iter().map(|v| v + noise * standard_normal(&mut self.rng)).collect()
+                }
+            })
+            .collect();
+        let setting = self.setting();
+        let models = self.task_models()?;
+        let base = self.policy.clone();
+        let objective = |theta: &[f64]| {
+            let mut p = base.clone();
+            p.set_params(&DVector::from_column_slice(theta))?;
+            let (v, g, _) = multitask_value(&setting, &models, &p, true)?;
+            Ok((v, g.as_slice().to_vec()))
+        };
+        let mut best: Option<(Vec<f64>, f64)> = None;
+        let mut evaluations = 0;
+        for (r, start) in starts.into_iter().enumerate() {
+            match minimize_lbfgs(&objective, start, self.settings.optimizer_iterations) {
+                Ok(m) => {
+                    evaluations += m.evaluations;
+                    observer.optimized(iteration, r, m.value, m.evaluations);
+                    if best.as_ref().is_none_or(|(_, b)| m.value < *b) {
+                        best = Some((m.x, m.value));
+                    }
+                }
+                // A restart that cannot even start (non-finite objective) is skipped; the
+                // first one failing is an error.
+                Err(e) if r == 0 => return Err(e),
+                Err(_) => {}
+            }
+        }
+        let (x, value) = best.expect("the first optimization succeeded");
+        self.policy.set_params(&DVector::from_vec(x))?;
+        Ok((value, evaluations))
+    }
+
+    /// One trial of task k with the current policy; returns its real cost.
+    pub fn policy_trial(&mut self, k: usize, observer: &mut dyn Observer) -> Result<f64> {
+        let policy = self.policy.clone();
+        let (layout, eta, par) = (self.layout.clone(), self.tasks[k].eta.clone(), self.parametrization);
+        let mut ctrl = |_: usize, x: &DVector<f64>| par.act(&policy, &eta, &policy_input(&layout, x));
+        self.record_trial(k, &mut ctrl, observer)
+    }
+
+    /// One learning iteration: fit, optimize, one trial per task.
+    pub fn iterate(&mut self, iteration: usize, observer: &mut dyn Observer) -> Result<IterationReport> {
+        self.fit_models(observer)?;
+        let (predicted_cost, evaluations) = self.optimize_policy(iteration, observer)?;
+        let trial_costs = (0..self.tasks.len()).map(|k| self.policy_trial(k, observer)).collect::<Result<_>>()?;
+        Ok(IterationReport { predicted_cost, trial_costs, evaluations })
+    }
+
+    /// Runs a trial of `system` with the learned policy and task parameter `eta` (no learning,
+    /// nothing recorded in the session).
+    pub fn evaluate(&mut self, system: &mut dyn System, eta: &DVector<f64>) -> Result<Trajectory> {
+        let (policy, layout, par) = (&self.policy, &self.layout, self.parametrization);
+        let mut ctrl = |_: usize, x: &DVector<f64>| par.act(policy, eta, &policy_input(layout, x));
+        system.run_trial(&mut ctrl, self.settings.trial_steps, &mut self.rng)
+    }
+}
+
+/// An observer that writes every trial to `<dir>/<task>-<index>.json` the moment it ends
+/// (written to a temporary file, then renamed, so that a crash never leaves half a trial).
+pub struct TrialWriter {
+    pub dir: std::path::PathBuf,
+}
+
+impl Observer for TrialWriter {
+    fn trial_done(&mut self, task: &str, index: usize, trial: &Trajectory) -> Result<()> {
+        let io = |e: std::io::Error| Error::Invalid {
+            what: format!("trial {index} of task {task}"),
+            reason: format!("could not be stored: {e}"),
+        };
+        std::fs::create_dir_all(&self.dir).map_err(io)?;
+        let path = self.dir.join(format!("{task}-{index:04}.json"));
+        let tmp = path.with_extension("json.tmp");
+        let text = serde_json::to_string(trial)
+            .map_err(|e| Error::Invalid { what: format!("trial {index} of task {task}"), reason: e.to_string() })?;
+        std::fs::write(&tmp, text).map_err(io)?;
+        std::fs::rename(&tmp, &path).map_err(io)?;
+        Ok(())
+    }
+}

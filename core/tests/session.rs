@@ -1,0 +1,133 @@
+//! The learning session on a small linear system: trials are recorded (and written to disk as
+//! they end), models fitted, the policy improved, and bad set-ups refused.
+
+use mtpilco_core::cost::SaturatingCost;
+use mtpilco_core::gp::TrainOptions;
+use mtpilco_core::policy::{EtaScaling, RbfPolicy, RbfPolicyData};
+use mtpilco_core::propagate::StateLayout;
+use mtpilco_core::session::{Learner, LearningSettings, LearningTask, Silent, TrialWriter};
+use mtpilco_core::system::{Controller, System, Trajectory};
+use mtpilco_core::{Error, Result};
+use nalgebra::{DMatrix, DVector};
+use rand::rngs::StdRng;
+
+/// A cart on a line: [position, velocity], force input, dt 0.1 s; starts at 0.
+struct Cart;
+
+impl System for Cart {
+    fn state_dim(&self) -> usize {
+        2
+    }
+    fn control_dim(&self) -> usize {
+        1
+    }
+    fn dt(&self) -> f64 {
+        0.1
+    }
+    fn run_trial(&mut self, controller: &mut dyn Controller, steps: usize, _rng: &mut StdRng) -> Result<Trajectory> {
+        let mut x = DVector::from_vec(vec![0.0, 0.0]);
+        let mut states = vec![x.as_slice().to_vec()];
+        let mut controls = Vec::new();
+        for t in 0..steps {
+            let u = controller.control(t, &x);
+            let a = u[0] - 0.5 * x[1];
+            x = DVector::from_vec(vec![x[0] + 0.1 * x[1] + 0.005 * a, x[1] + 0.1 * a]);
+            controls.push(u.as_slice().to_vec());
+            states.push(x.as_slice().to_vec());
+        }
+        Ok(Trajectory { states, controls, dt: 0.1 })
+    }
+}
+
+fn learner<'a>(cost: &'a SaturatingCost, tasks: Vec<LearningTask>) -> Result<Learner<'a, RbfPolicy>> {
+    let layout =
+        StateLayout { angles: vec![], policy_inputs: vec![0, 1], dynamics_inputs: vec![0, 1], differences: vec![0, 1] };
+    let policy = RbfPolicy::new(RbfPolicyData {
+        log_ell: DMatrix::from_element(2, 1, 0.0),
+        centers: DMatrix::from_fn(5, 2, |i, k| 0.1 * (i as f64 - 2.0) * (k as f64 + 1.0)),
+        targets: DMatrix::from_fn(5, 1, |i, _| 0.01 * i as f64),
+        u_max: DVector::from_element(1, 2.0),
+    })?;
+    let settings = LearningSettings {
+        initial_trials: 2,
+        iterations: 2,
+        trial_steps: 20,
+        horizon: 20,
+        optimizer_iterations: 30,
+        gp: TrainOptions { max_iters: 60, ..Default::default() },
+        seed: 3,
+        ..Default::default()
+    };
+    Learner::new(
+        settings,
+        layout,
+        cost,
+        &EtaScaling,
+        policy,
+        tasks,
+        DVector::zeros(2),
+        DMatrix::from_diagonal_element(2, 2, 1e-4),
+    )
+}
+
+fn task(name: &str) -> LearningTask {
+    LearningTask {
+        name: name.into(),
+        eta: DVector::from_element(1, 1.0),
+        system: Box::new(Cart),
+        trials: vec![],
+        model: None,
+    }
+}
+
+#[test]
+fn a_session_records_trials_fits_models_and_improves_the_policy() {
+    let cost = SaturatingCost::new(
+        DMatrix::from_diagonal(&DVector::from_vec(vec![1.0, 0.1])),
+        0.5,
+        DVector::from_vec(vec![1.0, 0.0]),
+    )
+    .unwrap();
+    let mut l = learner(&cost, vec![task("cart")]).unwrap();
+    let dir = std::env::temp_dir().join(format!("mtpilco-session-test-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let mut writer = TrialWriter { dir: dir.clone() };
+    l.initial_trials(&DVector::from_element(1, 2.0), &mut writer).unwrap();
+    assert_eq!(l.tasks[0].trials.len(), 2);
+    let mut predicted = Vec::new();
+    let mut real = Vec::new();
+    for it in 0..3 {
+        let rep = l.iterate(it, &mut writer).unwrap();
+        predicted.push(rep.predicted_cost);
+        real.push(rep.trial_costs[0]);
+    }
+    assert_eq!(l.tasks[0].trials.len(), 5);
+    assert!((l.interaction_seconds() - 5.0 * 2.0).abs() < 1e-12);
+    // Every trial is on disk, exactly as recorded.
+    for (i, t) in l.tasks[0].trials.iter().enumerate() {
+        let text = std::fs::read_to_string(dir.join(format!("cart-{i:04}.json"))).unwrap();
+        let back: Trajectory = serde_json::from_str(&text).unwrap();
+        assert_eq!(&back, t);
+    }
+    // Starting at rest 1 m from the target, a learned policy gets there: the real cost of the
+    // last trial is well below that of standing still (20 steps at c ≈ 0.86).
+    let standing_still = 20.0 * cost_at_rest(&cost);
+    assert!(real[2] < 0.7 * standing_still, "real costs {real:?} vs standing still {standing_still}");
+    assert!(predicted[2] < 0.7 * standing_still, "predicted costs {predicted:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+fn cost_at_rest(cost: &SaturatingCost) -> f64 {
+    use mtpilco_core::cost::Cost;
+    cost.instant(&DVector::zeros(2))
+}
+
+#[test]
+fn a_session_without_tasks_or_models_is_refused() {
+    let cost = SaturatingCost::new(DMatrix::identity(2, 2), 1.0, DVector::zeros(2)).unwrap();
+    let err = learner(&cost, vec![]).err().expect("no tasks");
+    assert!(err.to_string().contains("tasks"), "{err}");
+    let mut l = learner(&cost, vec![task("light")]).unwrap();
+    let err = l.optimize_policy(0, &mut Silent).unwrap_err();
+    assert!(matches!(err, Error::Invalid { .. }) && err.to_string().contains("task light"), "{err}");
+}

@@ -1,0 +1,89 @@
+//! The original PILCO's cart-pole swing-up scenario as a learning problem: state layout,
+//! tip-distance cost, RBF policy initialization, settings, and the success test of a real
+//! trial.
+
+use crate::cartpole::{CartPole, CartPoleParams};
+use mtpilco_core::Result;
+use mtpilco_core::cost::{AugmentedSaturatingCost, SaturatingCost};
+use mtpilco_core::policy::{RbfPolicy, RbfPolicyData};
+use mtpilco_core::propagate::StateLayout;
+use mtpilco_core::session::LearningSettings;
+use mtpilco_core::system::{Trajectory, standard_normal};
+use nalgebra::{DMatrix, DVector};
+use rand::SeedableRng;
+use rand::rngs::StdRng;
+
+/// Everything a cart-pole learning session needs.
+pub struct CartPoleScenario {
+    pub system: CartPole,
+    pub layout: StateLayout,
+    pub cost: AugmentedSaturatingCost,
+    pub policy: RbfPolicy,
+    pub settings: LearningSettings,
+    pub m0: DVector<f64>,
+    pub s0: DMatrix<f64>,
+    /// Cart target position (m).
+    pub target_x: f64,
+}
+
+/// Number of RBF basis functions of the original's cart-pole policy.
+pub const BASIS_FUNCTIONS: usize = 10;
+
+impl CartPoleScenario {
+    /// The original's settings: dt 0.1 s, horizon 4 s, 10 basis functions, |u| ≤ 10 N, cost
+    /// width 0.25 on the tip distance to the upright target above `target_x`, sin/cos of θ.
+    pub fn new(seed: u64, target_x: f64) -> Result<Self> {
+        let params = CartPoleParams::default();
+        let l = params.length;
+        // State [x, ẋ, θ̇, θ]; augmented [x, ẋ, θ̇, θ, sin θ, cos θ].
+        let layout = StateLayout {
+            angles: vec![3],
+            policy_inputs: vec![0, 1, 2, 4, 5],
+            dynamics_inputs: vec![0, 1, 2, 4, 5],
+            differences: vec![0, 1, 2, 3],
+        };
+        // tip − target = C z − (target_x, l) = C (z − z*) with z* = (target_x, 0, 0, 0, 0, −1)
+        let c = DMatrix::from_row_slice(2, 6, &[1.0, 0.0, 0.0, 0.0, l, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -l]);
+        let z_star = DVector::from_vec(vec![target_x, 0.0, 0.0, 0.0, 0.0, -1.0]);
+        let cost =
+            AugmentedSaturatingCost { angles: vec![3], inner: SaturatingCost::new(c.transpose() * &c, 0.25, z_star)? };
+        let m0 = DVector::zeros(4);
+        let s0 = DMatrix::from_diagonal_element(4, 4, 0.01);
+        // Centers drawn from the start distribution (augmented), small random targets.
+        let mut rng = StdRng::seed_from_u64(seed ^ 0x5eed_cafe);
+        let centers = DMatrix::from_fn(BASIS_FUNCTIONS, 5, |_, _| 0.0);
+        let mut centers = centers;
+        for i in 0..BASIS_FUNCTIONS {
+            let x: Vec<f64> = (0..4).map(|k| m0[k] + 0.1 * standard_normal(&mut rng)).collect();
+            let row = [x[0], x[1], x[2], x[3].sin(), x[3].cos()];
+            for (k, v) in row.iter().enumerate() {
+                centers[(i, k)] = *v;
+            }
+        }
+        let targets = DMatrix::from_fn(BASIS_FUNCTIONS, 1, |_, _| 0.1 * standard_normal(&mut rng));
+        let log_ell = DMatrix::from_column_slice(5, 1, &[1.0f64, 1.0, 1.0, 0.7, 0.7].map(f64::ln));
+        let policy =
+            RbfPolicy::new(RbfPolicyData { log_ell, centers, targets, u_max: DVector::from_element(1, params.u_max) })?;
+        let settings = LearningSettings {
+            initial_trials: 1,
+            iterations: 15,
+            trial_steps: 40,
+            horizon: 40,
+            seed,
+            ..Default::default()
+        };
+        Ok(Self { system: CartPole { params }, layout, cost, policy, settings, m0, s0, target_x })
+    }
+
+    /// Swing-up success: during the whole last 1.5 s of the trial the pole stays within
+    /// 0.175 rad (10°) of upright and the cart within 0.25 m of its target.
+    pub fn success(&self, trial: &Trajectory) -> bool {
+        let last = (1.5 / trial.dt).round() as usize;
+        let n = trial.states.len();
+        trial.states[n.saturating_sub(last)..].iter().all(|x| {
+            let up = (x[3] - std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI);
+            let dev = up.min(2.0 * std::f64::consts::PI - up);
+            dev <= 0.175 && (x[0] - self.target_x).abs() <= 0.25
+        })
+    }
+}
