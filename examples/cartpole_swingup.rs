@@ -2,9 +2,10 @@
 //! iterations; prints the predicted and real cost of each iteration and whether the real
 //! trial swung the pole up.
 //!
-//! Run: `cargo run --release --example cartpole_swingup -- [seed] [iterations]`
+//! Run: `cargo run --release --example cartpole_swingup -- [seed] [iterations] [optimizer iterations] [restarts]`
 
 use anyhow::Result;
+use mtpilco::core::optim::{Lbfgs, OptimizerChoice};
 use mtpilco::core::policy::EtaScaling;
 use mtpilco::core::session::{Learner, LearningTask, Silent};
 use mtpilco_classic::CartPoleScenario;
@@ -15,7 +16,13 @@ fn main() -> Result<()> {
     let args: Vec<String> = std::env::args().collect();
     let seed: u64 = args.get(1).map_or(Ok(1), |s| s.parse())?;
     let iterations: usize = args.get(2).map_or(Ok(8), |s| s.parse())?;
-    let sc = CartPoleScenario::new(seed, 0.0)?;
+    let mut sc = CartPoleScenario::new(seed, 0.0)?;
+    if let Some(v) = args.get(3) {
+        sc.settings.optimizer = OptimizerChoice::Lbfgs(Lbfgs { max_iters: v.parse()?, ..Default::default() });
+    }
+    if let Some(v) = args.get(4) {
+        sc.settings.restarts = v.parse()?;
+    }
     let u_max = DVector::from_element(1, sc.system.params.u_max);
     let task = LearningTask {
         name: "cartpole".into(),

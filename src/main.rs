@@ -2,7 +2,12 @@
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
+use mtpilco::core::optim::{Lbfgs, OptimizerChoice};
+use mtpilco::core::policy::EtaScaling;
+use mtpilco::core::session::{Learner, LearningTask, Silent};
 use mtpilco::golden::load_objective_cases;
+use mtpilco_classic::CartPoleScenario;
+use nalgebra::DVector;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -24,6 +29,25 @@ enum Command {
 
 #[derive(Subcommand)]
 enum Bench {
+    /// Cart-pole swing-up from scratch with the original PILCO's settings, over several seeds:
+    /// per seed, whether a real trial swung up and how much interaction it took.
+    Cartpole {
+        /// Number of seeds.
+        #[arg(long, default_value_t = 10)]
+        seeds: u64,
+        /// First seed (seeds S, S+1, …).
+        #[arg(long, default_value_t = 1)]
+        first_seed: u64,
+        /// Learning iterations per seed (the budget: 4 s of interaction each).
+        #[arg(long, default_value_t = 15)]
+        iterations: usize,
+        /// L-BFGS iterations per policy optimization.
+        #[arg(long, default_value_t = 300)]
+        optimizer_iterations: u64,
+        /// One JSON line instead of the table.
+        #[arg(long)]
+        json: bool,
+    },
     /// Times J(θ) + dJ/dθ on every case of a golden `value.json` or `value_multitask.json`
     /// file and prints one JSON line per case, with the errors against the file's outputs.
     Objective {
@@ -71,9 +95,94 @@ fn bench_objective(file: &Path, runs: usize) -> Result<()> {
     Ok(())
 }
 
+/// Learns the swing-up for one seed; stops at the first real trial that succeeds. Returns
+/// (success, seconds of interaction used).
+fn cartpole_seed(seed: u64, iterations: usize, optimizer_iterations: u64) -> Result<(bool, f64)> {
+    let mut sc = CartPoleScenario::new(seed, 0.0)?;
+    sc.settings.optimizer = OptimizerChoice::Lbfgs(Lbfgs { max_iters: optimizer_iterations, ..Default::default() });
+    let u_max = DVector::from_element(1, sc.system.params.u_max);
+    let task = LearningTask {
+        name: "cartpole".into(),
+        eta: DVector::from_element(1, 1.0),
+        system: Box::new(sc.system.clone()),
+        trials: vec![],
+        model: None,
+    };
+    let mut learner = Learner::new(
+        sc.settings.clone(),
+        sc.layout.clone(),
+        &sc.cost,
+        &EtaScaling,
+        sc.policy.clone(),
+        vec![task],
+        sc.m0.clone(),
+        sc.s0.clone(),
+    )?;
+    learner.initial_trials(&u_max, &mut Silent)?;
+    for it in 0..iterations {
+        learner.iterate(it, &mut Silent)?;
+        let trial = learner.tasks[0].trials.last().expect("a trial was just run");
+        if sc.success(trial) {
+            return Ok((true, learner.interaction_seconds()));
+        }
+    }
+    Ok((false, learner.interaction_seconds()))
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n == 0 {
+        f64::NAN
+    } else if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+fn bench_cartpole(first_seed: u64, seeds: u64, iterations: usize, optimizer_iterations: u64, json: bool) -> Result<()> {
+    let t0 = Instant::now();
+    let mut runs = Vec::new();
+    for seed in first_seed..first_seed + seeds {
+        let ts = Instant::now();
+        let (success, interaction) = cartpole_seed(seed, iterations, optimizer_iterations)?;
+        if !json {
+            println!(
+                "seed {seed:>3}: {} after {interaction:.1} s of interaction ({:.0} s wall)",
+                if success { "swung up" } else { "failed  " },
+                ts.elapsed().as_secs_f64()
+            );
+        }
+        runs.push(serde_json::json!({"seed": seed, "success": success, "interaction_s": interaction}));
+    }
+    let mut inter: Vec<f64> = runs.iter().map(|r| r["interaction_s"].as_f64().unwrap_or(f64::NAN)).collect();
+    let successes = runs.iter().filter(|r| r["success"].as_bool() == Some(true)).count();
+    let summary = serde_json::json!({
+        "seeds": seeds,
+        "successes": successes,
+        "median_interaction_s": median(&mut inter),
+        "wall_s": t0.elapsed().as_secs_f64(),
+        "runs": runs,
+    });
+    if json {
+        println!("{summary}");
+    } else {
+        println!(
+            "{successes}/{seeds} seeds swung up; median interaction {:.1} s; wall {:.0} s",
+            summary["median_interaction_s"].as_f64().unwrap_or(f64::NAN),
+            summary["wall_s"].as_f64().unwrap_or(f64::NAN)
+        );
+    }
+    Ok(())
+}
+
 fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Bench { what: Bench::Objective { file, runs } } => bench_objective(&file, runs),
+        Command::Bench { what: Bench::Cartpole { seeds, first_seed, iterations, optimizer_iterations, json } } => {
+            bench_cartpole(first_seed, seeds, iterations, optimizer_iterations, json)
+        }
     }
 }

@@ -1,11 +1,82 @@
-//! Quasi-Newton minimization through argmin (L-BFGS with More–Thuente line search) on
-//! `Vec<f64>` parameters, for objectives that compute value and gradient together.
+//! Gradient-based minimization through argmin on `Vec<f64>` parameters, for objectives that
+//! compute value and gradient together: L-BFGS (default) and nonlinear conjugate gradients,
+//! both with More–Thuente line search, budgets on iterations and evaluations, and the best
+//! point seen returned whatever stopped the solver.
 
 use crate::error::{Error, Result};
 use argmin::core::{CostFunction, Executor, Gradient, State};
+use argmin::solver::conjugategradient::NonlinearConjugateGradient;
+use argmin::solver::conjugategradient::beta::PolakRibierePlus;
 use argmin::solver::linesearch::MoreThuenteLineSearch;
 use argmin::solver::quasinewton::LBFGS;
+use serde::{Deserialize, Serialize};
 use std::cell::RefCell;
+
+/// An objective: value and gradient at θ.
+pub type Objective<'a> = dyn Fn(&[f64]) -> Result<(f64, Vec<f64>)> + 'a;
+
+/// Minimizes a value-and-gradient objective.
+pub trait Optimizer: Send + Sync {
+    /// The best point found from `x0`.
+    fn minimize(&self, f: &Objective, x0: Vec<f64>) -> Result<Minimum>;
+}
+
+/// L-BFGS with More–Thuente line search.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Lbfgs {
+    /// Iterations (line searches) at most.
+    pub max_iters: u64,
+    /// Objective evaluations at most.
+    pub max_evaluations: usize,
+    /// Number of correction pairs kept.
+    pub memory: usize,
+}
+
+impl Default for Lbfgs {
+    fn default() -> Self {
+        Self { max_iters: 150, max_evaluations: 1000, memory: 7 }
+    }
+}
+
+impl Optimizer for Lbfgs {
+    fn minimize(&self, f: &Objective, x0: Vec<f64>) -> Result<Minimum> {
+        let memory = self.memory.max(1);
+        minimize_with(f, x0, self.max_iters, self.max_evaluations, &|problem, start, budget| {
+            let solver = LBFGS::new(MoreThuenteLineSearch::new(), memory)
+                .with_tolerance_grad(1e-10)?
+                .with_tolerance_cost(1e-12)?;
+            let r = Executor::new(problem, solver).configure(|s| s.param(start).max_iters(budget)).run()?;
+            Ok(format!("{}", r.state().get_termination_status()))
+        })
+    }
+}
+
+/// Nonlinear conjugate gradients (Polak–Ribière+, restarted every `restart_iters`).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct ConjugateGradient {
+    pub max_iters: u64,
+    pub max_evaluations: usize,
+    pub restart_iters: u64,
+}
+
+impl Default for ConjugateGradient {
+    fn default() -> Self {
+        Self { max_iters: 150, max_evaluations: 1000, restart_iters: 50 }
+    }
+}
+
+impl Optimizer for ConjugateGradient {
+    fn minimize(&self, f: &Objective, x0: Vec<f64>) -> Result<Minimum> {
+        let restart = self.restart_iters.max(1);
+        minimize_with(f, x0, self.max_iters, self.max_evaluations, &|problem, start, budget| {
+            let solver = NonlinearConjugateGradient::new(MoreThuenteLineSearch::new(), PolakRibierePlus::new())
+                .restart_iters(restart)
+                .restart_orthogonality(0.1);
+            let r = Executor::new(problem, solver).configure(|s| s.param(start).max_iters(budget)).run()?;
+            Ok(format!("{}", r.state().get_termination_status()))
+        })
+    }
+}
 
 /// Outcome of a minimization: the best parameters seen (even if the line search failed).
 #[derive(Clone, Debug)]
@@ -21,20 +92,24 @@ pub struct Minimum {
 /// The last point evaluated with its value and gradient (argmin asks for them separately).
 type Evaluation = (Vec<f64>, f64, Vec<f64>);
 
-struct Problem<'a, F> {
-    f: &'a F,
+struct Problem<'a> {
+    f: &'a Objective<'a>,
     cache: RefCell<Option<Evaluation>>,
     best: RefCell<Option<(Vec<f64>, f64)>>,
     best_gradient: RefCell<Option<Vec<f64>>>,
     evaluations: RefCell<usize>,
+    max_evaluations: usize,
 }
 
-impl<F: Fn(&[f64]) -> Result<(f64, Vec<f64>)>> Problem<'_, F> {
+impl Problem<'_> {
     fn eval(&self, x: &[f64]) -> std::result::Result<(f64, Vec<f64>), argmin::core::Error> {
         if let Some((cx, v, g)) = self.cache.borrow().as_ref()
             && cx.as_slice() == x
         {
             return Ok((*v, g.clone()));
+        }
+        if *self.evaluations.borrow() >= self.max_evaluations {
+            return Err(argmin::core::Error::msg("evaluation budget used up"));
         }
         let result = (self.f)(x);
         *self.evaluations.borrow_mut() += 1;
@@ -70,7 +145,7 @@ impl<F: Fn(&[f64]) -> Result<(f64, Vec<f64>)>> Problem<'_, F> {
     }
 }
 
-impl<F: Fn(&[f64]) -> Result<(f64, Vec<f64>)>> CostFunction for Problem<'_, F> {
+impl CostFunction for Problem<'_> {
     type Param = Vec<f64>;
     type Output = f64;
     fn cost(&self, x: &Vec<f64>) -> std::result::Result<f64, argmin::core::Error> {
@@ -78,7 +153,7 @@ impl<F: Fn(&[f64]) -> Result<(f64, Vec<f64>)>> CostFunction for Problem<'_, F> {
     }
 }
 
-impl<F: Fn(&[f64]) -> Result<(f64, Vec<f64>)>> Gradient for Problem<'_, F> {
+impl Gradient for Problem<'_> {
     type Param = Vec<f64>;
     type Gradient = Vec<f64>;
     fn gradient(&self, x: &Vec<f64>) -> std::result::Result<Vec<f64>, argmin::core::Error> {
@@ -87,9 +162,9 @@ impl<F: Fn(&[f64]) -> Result<(f64, Vec<f64>)>> Gradient for Problem<'_, F> {
 }
 
 /// argmin takes the problem by value; the reference keeps the cache and the best point here.
-struct ProblemRef<'a, 'b, F>(&'a Problem<'b, F>);
+struct ProblemRef<'a, 'b>(&'a Problem<'b>);
 
-impl<F: Fn(&[f64]) -> Result<(f64, Vec<f64>)>> CostFunction for ProblemRef<'_, '_, F> {
+impl CostFunction for ProblemRef<'_, '_> {
     type Param = Vec<f64>;
     type Output = f64;
     fn cost(&self, x: &Vec<f64>) -> std::result::Result<f64, argmin::core::Error> {
@@ -97,7 +172,7 @@ impl<F: Fn(&[f64]) -> Result<(f64, Vec<f64>)>> CostFunction for ProblemRef<'_, '
     }
 }
 
-impl<F: Fn(&[f64]) -> Result<(f64, Vec<f64>)>> Gradient for ProblemRef<'_, '_, F> {
+impl Gradient for ProblemRef<'_, '_> {
     type Param = Vec<f64>;
     type Gradient = Vec<f64>;
     fn gradient(&self, x: &Vec<f64>) -> std::result::Result<Vec<f64>, argmin::core::Error> {
@@ -107,46 +182,49 @@ impl<F: Fn(&[f64]) -> Result<(f64, Vec<f64>)>> Gradient for ProblemRef<'_, '_, F
 
 /// Minimizes `f` (value and gradient) from `x0` with L-BFGS for at most `max_iters`
 /// iterations. Returns the best point evaluated, whatever stopped the solver.
-pub fn minimize_lbfgs<F>(f: &F, x0: Vec<f64>, max_iters: u64) -> Result<Minimum>
-where
-    F: Fn(&[f64]) -> Result<(f64, Vec<f64>)>,
-{
+pub fn minimize_lbfgs(f: &Objective, x0: Vec<f64>, max_iters: u64) -> Result<Minimum> {
+    Lbfgs { max_iters, max_evaluations: usize::MAX, ..Default::default() }.minimize(f, x0)
+}
+
+/// One argmin run from `start` for at most `budget` iterations; its termination status.
+type Run<'a> = dyn Fn(ProblemRef<'_, '_>, Vec<f64>, u64) -> std::result::Result<String, argmin::core::Error> + 'a;
+
+/// The budgets, the best point and the restarts after a failed run, around any argmin solver.
+fn minimize_with(f: &Objective, x0: Vec<f64>, max_iters: u64, max_evaluations: usize, run: &Run) -> Result<Minimum> {
     let problem = Problem {
         f,
         cache: RefCell::new(None),
         best: RefCell::new(None),
         best_gradient: RefCell::new(None),
         evaluations: RefCell::new(0),
+        max_evaluations,
     };
     let first = problem.eval(&x0).map_err(|e| Error::Optimizer(e.to_string()))?;
     if !first.0.is_finite() {
         return Err(Error::Optimizer("the objective is not finite at the starting point".into()));
     }
-    // A failed evaluation (e.g. a line-search probe far from the data where the prediction
-    // breaks down) stops argmin's run; start again from the best point with a fresh memory,
-    // within the same iteration budget, as long as that makes progress.
+    // A run that stops on an error (a line search that cannot go on, the evaluation budget)
+    // is started again from the best point with a fresh memory, within the same iteration
+    // budget, as long as that makes progress.
     let mut used = 0u64;
     let mut start = x0;
     let mut status;
     loop {
         let before = problem.best.borrow().as_ref().map(|(_, v)| *v).unwrap_or(f64::INFINITY);
-        let solver = LBFGS::new(MoreThuenteLineSearch::new(), 7)
-            .with_tolerance_grad(1e-10)
-            .and_then(|s| s.with_tolerance_cost(1e-12))
-            .map_err(|e| Error::Optimizer(e.to_string()))?;
-        let budget = max_iters - used;
-        let run =
-            Executor::new(ProblemRef(&problem), solver).configure(|s| s.param(start.clone()).max_iters(budget)).run();
-        match run {
-            Ok(r) => {
-                status = format!("{}", r.state().get_termination_status());
+        let budget = max_iters.saturating_sub(used).max(1);
+        match run(ProblemRef(&problem), start.clone(), budget) {
+            Ok(s) => {
+                status = s;
                 break;
             }
             Err(e) => {
                 status = format!("stopped: {e}");
                 used += 1 + (*problem.evaluations.borrow() as u64).min(budget) / 4;
                 let (best_x, best_v) = problem.best.borrow().clone().expect("the starting point was evaluated");
-                if used >= max_iters || best_v >= before - 1e-12 * before.abs() {
+                if used >= max_iters
+                    || *problem.evaluations.borrow() >= max_evaluations
+                    || best_v >= before - 1e-12 * before.abs()
+                {
                     break;
                 }
                 start = best_x;
@@ -156,4 +234,85 @@ where
     let evaluations = *problem.evaluations.borrow();
     let (x, value) = problem.best.into_inner().expect("the starting point was evaluated");
     Ok(Minimum { x, value, evaluations, status })
+}
+
+/// The optimizers a session can be configured with.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "kebab-case")]
+pub enum OptimizerChoice {
+    Lbfgs(Lbfgs),
+    ConjugateGradient(ConjugateGradient),
+}
+
+impl Default for OptimizerChoice {
+    fn default() -> Self {
+        Self::Lbfgs(Lbfgs::default())
+    }
+}
+
+impl Optimizer for OptimizerChoice {
+    fn minimize(&self, f: &Objective, x0: Vec<f64>) -> Result<Minimum> {
+        match self {
+            Self::Lbfgs(o) => o.minimize(f, x0),
+            Self::ConjugateGradient(o) => o.minimize(f, x0),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Rosenbrock in 6 dimensions, minimum 0 at (1, …, 1).
+    fn rosenbrock(x: &[f64]) -> Result<(f64, Vec<f64>)> {
+        let n = x.len();
+        let mut f = 0.0;
+        let mut g = vec![0.0; n];
+        for i in 0..n - 1 {
+            let (a, b) = (x[i], x[i + 1]);
+            f += 100.0 * (b - a * a).powi(2) + (1.0 - a).powi(2);
+            g[i] += -400.0 * a * (b - a * a) - 2.0 * (1.0 - a);
+            g[i + 1] += 200.0 * (b - a * a);
+        }
+        Ok((f, g))
+    }
+
+    #[test]
+    fn both_optimizers_find_the_rosenbrock_minimum() {
+        let x0 = vec![-1.2, 1.0, -1.2, 1.0, -1.2, 1.0];
+        for opt in [
+            OptimizerChoice::default(),
+            OptimizerChoice::ConjugateGradient(ConjugateGradient {
+                max_iters: 2000,
+                max_evaluations: 20000,
+                restart_iters: 20,
+            }),
+        ] {
+            let m = opt.minimize(&rosenbrock, x0.clone()).unwrap();
+            assert!(m.value < 1e-8, "{opt:?}: value {} ({})", m.value, m.status);
+        }
+    }
+
+    #[test]
+    fn the_evaluation_budget_is_kept_and_the_best_point_returned() {
+        let opt = Lbfgs { max_iters: 1000, max_evaluations: 15, memory: 7 };
+        let m = opt.minimize(&rosenbrock, vec![-1.2, 1.0]).unwrap();
+        assert!(m.evaluations <= 15, "{} evaluations", m.evaluations);
+        let (f0, _) = rosenbrock(&[-1.2, 1.0]).unwrap();
+        assert!(m.value < f0);
+        assert_eq!(rosenbrock(&m.x).unwrap().0, m.value);
+    }
+
+    #[test]
+    fn failed_probes_make_the_line_search_back_off() {
+        // Undefined for |x| > 3; the first probe from 2.5 along −∇f = −300 lands far outside.
+        let f = |x: &[f64]| -> Result<(f64, Vec<f64>)> {
+            if x[0].abs() > 3.0 {
+                return Err(Error::NotFinite { what: "test objective".into() });
+            }
+            Ok((100.0 * (x[0] - 1.0).powi(2), vec![200.0 * (x[0] - 1.0)]))
+        };
+        let m = Lbfgs::default().minimize(&f, vec![2.5]).unwrap();
+        assert!((m.x[0] - 1.0).abs() < 1e-6, "x {}, status {}", m.x[0], m.status);
+    }
 }

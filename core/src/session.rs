@@ -8,7 +8,7 @@ use crate::data::{policy_input, training_set};
 use crate::error::{Error, Result};
 use crate::gp::{GpModel, TrainOptions};
 use crate::objective::{Setting, TaskModel, multitask_value};
-use crate::optim::minimize_lbfgs;
+use crate::optim::{Optimizer, OptimizerChoice};
 use crate::policy::{Policy, TaskParametrization};
 use crate::propagate::StateLayout;
 use crate::system::{Controller, System, Trajectory, UniformRandomControls, standard_normal};
@@ -30,8 +30,8 @@ pub struct LearningSettings {
     /// Policy optimizations per iteration: one from the current θ, the others from θ
     /// perturbed; the best predicted cost wins.
     pub restarts: usize,
-    /// L-BFGS iterations per optimization.
-    pub optimizer_iterations: u64,
+    /// The policy optimizer and its budgets.
+    pub optimizer: OptimizerChoice,
     /// Standard deviation of the restart perturbation of θ.
     pub restart_noise: f64,
     /// GP training settings.
@@ -48,7 +48,7 @@ impl Default for LearningSettings {
             trial_steps: 40,
             horizon: 40,
             restarts: 1,
-            optimizer_iterations: 100,
+            optimizer: OptimizerChoice::default(),
             restart_noise: 0.1,
             gp: TrainOptions::default(),
             seed: 1,
@@ -226,7 +226,7 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
         let mut best: Option<(Vec<f64>, f64)> = None;
         let mut evaluations = 0;
         for (r, start) in starts.into_iter().enumerate() {
-            match minimize_lbfgs(&objective, start, self.settings.optimizer_iterations) {
+            match self.settings.optimizer.minimize(&objective, start) {
                 Ok(m) => {
                     evaluations += m.evaluations;
                     observer.optimized(iteration, r, m.value, m.evaluations);

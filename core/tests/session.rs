@@ -3,6 +3,7 @@
 
 use mtpilco_core::cost::SaturatingCost;
 use mtpilco_core::gp::TrainOptions;
+use mtpilco_core::optim::{Lbfgs, OptimizerChoice};
 use mtpilco_core::policy::{EtaScaling, RbfPolicy, RbfPolicyData};
 use mtpilco_core::propagate::StateLayout;
 use mtpilco_core::session::{Learner, LearningSettings, LearningTask, Silent, TrialWriter};
@@ -53,7 +54,7 @@ fn learner<'a>(cost: &'a SaturatingCost, tasks: Vec<LearningTask>) -> Result<Lea
         iterations: 2,
         trial_steps: 20,
         horizon: 20,
-        optimizer_iterations: 30,
+        optimizer: OptimizerChoice::Lbfgs(Lbfgs { max_iters: 30, ..Default::default() }),
         gp: TrainOptions { max_iters: 60, ..Default::default() },
         seed: 3,
         ..Default::default()
