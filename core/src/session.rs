@@ -161,7 +161,8 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
     pub fn fit_models(&mut self, observer: &mut dyn Observer) -> Result<()> {
         for task in &mut self.tasks {
             let (x, y) = training_set(&self.layout, &task.trials)?;
-            let model = GpModel::fit(x, &y, &self.settings.gp, &format!("task {} dynamics", task.name))?;
+            let previous = task.model.as_ref().map(|m| &m.posterior.loghyp);
+            let model = GpModel::fit_from(x, &y, &self.settings.gp, &format!("task {} dynamics", task.name), previous)?;
             observer.model_fitted(&task.name, &model);
             task.model = Some(model);
         }

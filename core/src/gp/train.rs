@@ -63,6 +63,19 @@ pub fn train_output(
 impl GpModel {
     /// Fits one GP per column of `targets` to `inputs`. `name` names the model in errors.
     pub fn fit(inputs: DMatrix<f64>, targets: &DMatrix<f64>, opts: &TrainOptions, name: &str) -> Result<Self> {
+        Self::fit_from(inputs, targets, opts, name, None)
+    }
+
+    /// Like [`GpModel::fit`], starting the training from `init` ((D+2)×E log-hyperparameters,
+    /// e.g. the previous model's, as the original does between trials) instead of the data's
+    /// spreads.
+    pub fn fit_from(
+        inputs: DMatrix<f64>,
+        targets: &DMatrix<f64>,
+        opts: &TrainOptions,
+        name: &str,
+        init: Option<&DMatrix<f64>>,
+    ) -> Result<Self> {
         let (n, d) = inputs.shape();
         check_dim(&format!("{name}: training targets rows"), n, targets.nrows())?;
         if n < 2 {
@@ -82,13 +95,19 @@ impl GpModel {
             .map(|a| {
                 let y = targets.column(a).into_owned();
                 let sy = sample_std(y.iter().copied()).max(1e-6);
-                let mut init = DVector::zeros(d + 2);
-                for k in 0..d {
-                    init[k] = sample_std(inputs.column(k).iter().copied()).max(1e-6).ln();
-                }
-                init[d] = sy.ln();
-                init[d + 1] = (sy / 10.0).ln();
-                train_output(&inputs, &y, init, opts).map_err(|err| match err {
+                let start = match init {
+                    Some(h) if h.shape() == (d + 2, e) => h.column(a).into_owned(),
+                    _ => {
+                        let mut h = DVector::zeros(d + 2);
+                        for k in 0..d {
+                            h[k] = sample_std(inputs.column(k).iter().copied()).max(1e-6).ln();
+                        }
+                        h[d] = sy.ln();
+                        h[d + 1] = (sy / 10.0).ln();
+                        h
+                    }
+                };
+                train_output(&inputs, &y, start, opts).map_err(|err| match err {
                     Error::Optimizer(m) => Error::Optimizer(format!("{name}: output {a}: {m}")),
                     other => other,
                 })
