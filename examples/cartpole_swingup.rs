@@ -2,7 +2,7 @@
 //! iterations; prints the predicted and real cost of each iteration and whether the real
 //! trial swung the pole up.
 //!
-//! Run: `cargo run --release --example cartpole_swingup -- [seed] [iterations] [optimizer iterations] [restarts]`
+//! Run: `cargo run --release --example cartpole_swingup -- [seed] [iterations] [optimizer iterations] [restarts] [restart noise]`
 
 use anyhow::Result;
 use mtpilco::core::optim::{Lbfgs, OptimizerChoice};
@@ -22,6 +22,9 @@ fn main() -> Result<()> {
     }
     if let Some(v) = args.get(4) {
         sc.settings.restarts = v.parse()?;
+    }
+    if let Some(v) = args.get(5) {
+        sc.settings.restart_noise = v.parse()?;
     }
     let u_max = DVector::from_element(1, sc.system.params.u_max);
     let task = LearningTask {

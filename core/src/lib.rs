@@ -12,6 +12,7 @@ pub mod cost;
 pub mod data;
 pub mod dynamics;
 pub mod error;
+pub mod export;
 pub mod gp;
 pub mod linalg;
 pub mod moments;

@@ -272,9 +272,11 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
 }
 
 /// An observer that writes every trial to `<dir>/<task>-<index>.json` the moment it ends
-/// (written to a temporary file, then renamed, so that a crash never leaves half a trial).
+/// (written to a temporary file, then renamed, so that a crash never leaves half a trial),
+/// and with `export`, also as `.npy` arrays and CSV for other tools.
 pub struct TrialWriter {
     pub dir: std::path::PathBuf,
+    pub export: bool,
 }
 
 impl Observer for TrialWriter {
@@ -290,6 +292,11 @@ impl Observer for TrialWriter {
             .map_err(|e| Error::Invalid { what: format!("trial {index} of task {task}"), reason: e.to_string() })?;
         std::fs::write(&tmp, text).map_err(io)?;
         std::fs::rename(&tmp, &path).map_err(io)?;
+        if self.export {
+            let stem = format!("{task}-{index:04}");
+            crate::export::write_trial_npy(&self.dir, &stem, trial)?;
+            crate::export::write_trial_csv(&self.dir, &stem, trial)?;
+        }
         Ok(())
     }
 }

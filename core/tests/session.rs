@@ -92,7 +92,7 @@ fn a_session_records_trials_fits_models_and_improves_the_policy() {
     let mut l = learner(&cost, vec![task("cart")]).unwrap();
     let dir = std::env::temp_dir().join(format!("mtpilco-session-test-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let mut writer = TrialWriter { dir: dir.clone() };
+    let mut writer = TrialWriter { dir: dir.clone(), export: true };
     l.initial_trials(&DVector::from_element(1, 2.0), &mut writer).unwrap();
     assert_eq!(l.tasks[0].trials.len(), 2);
     let mut predicted = Vec::new();
@@ -109,6 +109,7 @@ fn a_session_records_trials_fits_models_and_improves_the_policy() {
         let text = std::fs::read_to_string(dir.join(format!("cart-{i:04}.json"))).unwrap();
         let back: Trajectory = serde_json::from_str(&text).unwrap();
         assert_eq!(&back, t);
+        assert!(dir.join(format!("cart-{i:04}_states.npy")).exists() && dir.join(format!("cart-{i:04}.csv")).exists());
     }
     // Starting at rest 1 m from the target, a learned policy gets there: the real cost of the
     // last trial is well below that of standing still (20 steps at c ≈ 0.86).
