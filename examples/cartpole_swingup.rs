@@ -6,8 +6,7 @@
 
 use anyhow::Result;
 use mtpilco::core::optim::{Lbfgs, OptimizerChoice};
-use mtpilco::core::policy::EtaScaling;
-use mtpilco::core::session::{Learner, LearningTask, Silent};
+use mtpilco::core::session::Silent;
 use mtpilco_classic::CartPoleScenario;
 use nalgebra::DVector;
 use std::time::Instant;
@@ -27,23 +26,7 @@ fn main() -> Result<()> {
         sc.settings.restart_noise = v.parse()?;
     }
     let u_max = DVector::from_element(1, sc.system.params.u_max);
-    let task = LearningTask {
-        name: "cartpole".into(),
-        eta: DVector::from_element(1, 1.0),
-        system: Box::new(sc.system.clone()),
-        trials: vec![],
-        model: None,
-    };
-    let mut learner = Learner::new(
-        sc.settings.clone(),
-        sc.layout.clone(),
-        &sc.cost,
-        &EtaScaling,
-        sc.policy.clone(),
-        vec![task],
-        sc.m0.clone(),
-        sc.s0.clone(),
-    )?;
+    let mut learner = sc.learner()?;
     let t0 = Instant::now();
     learner.initial_trials(&u_max, &mut Silent)?;
     for it in 0..iterations {

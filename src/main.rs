@@ -3,8 +3,7 @@
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use mtpilco::core::optim::{Lbfgs, OptimizerChoice};
-use mtpilco::core::policy::EtaScaling;
-use mtpilco::core::session::{Learner, LearningTask, Silent};
+use mtpilco::core::session::Silent;
 use mtpilco::golden::load_objective_cases;
 use mtpilco_classic::CartPoleScenario;
 use nalgebra::DVector;
@@ -101,23 +100,7 @@ fn cartpole_seed(seed: u64, iterations: usize, optimizer_iterations: u64) -> Res
     let mut sc = CartPoleScenario::new(seed, 0.0)?;
     sc.settings.optimizer = OptimizerChoice::Lbfgs(Lbfgs { max_iters: optimizer_iterations, ..Default::default() });
     let u_max = DVector::from_element(1, sc.system.params.u_max);
-    let task = LearningTask {
-        name: "cartpole".into(),
-        eta: DVector::from_element(1, 1.0),
-        system: Box::new(sc.system.clone()),
-        trials: vec![],
-        model: None,
-    };
-    let mut learner = Learner::new(
-        sc.settings.clone(),
-        sc.layout.clone(),
-        &sc.cost,
-        &EtaScaling,
-        sc.policy.clone(),
-        vec![task],
-        sc.m0.clone(),
-        sc.s0.clone(),
-    )?;
+    let mut learner = sc.learner()?;
     learner.initial_trials(&u_max, &mut Silent)?;
     for it in 0..iterations {
         learner.iterate(it, &mut Silent)?;

@@ -1,9 +1,9 @@
 //! Cart-pole swing-up (the original PILCO's `dynamics_cp`): state [x, ẋ, θ̇, θ], θ = 0 with the
 //! pole hanging down, θ = π upright; the control is the force on the cart.
 
-use crate::integrate::{Ode, rk4_hold};
+use crate::integrate::{Ode, TrialSpec, simulate};
 use mtpilco_core::Result;
-use mtpilco_core::system::{Controller, System, Trajectory, standard_normal};
+use mtpilco_core::system::{Controller, System, Trajectory};
 use nalgebra::DVector;
 use rand::rngs::StdRng;
 use serde::{Deserialize, Serialize};
@@ -93,26 +93,22 @@ impl System for CartPole {
 
     fn run_trial(&mut self, controller: &mut dyn Controller, steps: usize, rng: &mut StdRng) -> Result<Trajectory> {
         let p = &self.params;
-        let mut x = DVector::from_fn(4, |i, _| p.start_mean[i] + p.start_std[i] * standard_normal(rng));
-        let observe = |x: &DVector<f64>, rng: &mut StdRng| -> Vec<f64> {
-            x.iter().map(|v| v + p.noise_std * standard_normal(rng)).collect()
+        let spec = TrialSpec {
+            start_mean: &p.start_mean,
+            start_std: &p.start_std,
+            noise_std: p.noise_std,
+            dt: p.dt,
+            substeps: p.substeps,
+            u_max: p.u_max,
         };
-        let mut states = vec![observe(&x, rng)];
-        let mut controls = Vec::with_capacity(steps);
-        for t in 0..steps {
-            let y = DVector::from_column_slice(&states[t]);
-            let u = controller.control(t, &y).map(|v| v.clamp(-p.u_max, p.u_max));
-            x = rk4_hold(p, &x, &u, p.dt, p.substeps);
-            controls.push(u.as_slice().to_vec());
-            states.push(observe(&x, rng));
-        }
-        Ok(Trajectory { states, controls, dt: p.dt })
+        Ok(simulate(p, &spec, controller, steps, rng))
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::integrate::rk4_hold;
 
     #[test]
     fn frictionless_cart_pole_conserves_energy() {

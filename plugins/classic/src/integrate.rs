@@ -1,6 +1,9 @@
-//! Fixed-step RK4 over one control period with the control held constant.
+//! Fixed-step RK4 over one control period with the control held constant, and the trial
+//! loop every simulated system shares.
 
+use mtpilco_core::system::{Controller, Trajectory, standard_normal};
 use nalgebra::DVector;
+use rand::rngs::StdRng;
 
 /// An ODE ẋ = f(x, u).
 pub trait Ode {
@@ -19,4 +22,42 @@ pub fn rk4_hold(ode: &dyn Ode, x: &DVector<f64>, u: &DVector<f64>, period: f64, 
         x += (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0);
     }
     x
+}
+
+/// How a simulated trial runs: start distribution, noise, timing, control limit.
+pub struct TrialSpec<'a> {
+    pub start_mean: &'a [f64],
+    pub start_std: &'a [f64],
+    /// Standard deviation of the noise on every recorded state.
+    pub noise_std: f64,
+    pub dt: f64,
+    pub substeps: usize,
+    /// Commands are clipped to [−u_max, u_max].
+    pub u_max: f64,
+}
+
+/// Runs `steps` control periods of `ode` from a start state drawn from the spec; the
+/// controller sees the noisy measurements, the recorded trajectory holds them.
+pub fn simulate(
+    ode: &dyn Ode,
+    spec: &TrialSpec,
+    controller: &mut dyn Controller,
+    steps: usize,
+    rng: &mut StdRng,
+) -> Trajectory {
+    let d = spec.start_mean.len();
+    let mut x = DVector::from_fn(d, |i, _| spec.start_mean[i] + spec.start_std[i] * standard_normal(rng));
+    let observe = |x: &DVector<f64>, rng: &mut StdRng| -> Vec<f64> {
+        x.iter().map(|v| v + spec.noise_std * standard_normal(rng)).collect()
+    };
+    let mut states = vec![observe(&x, rng)];
+    let mut controls = Vec::with_capacity(steps);
+    for t in 0..steps {
+        let y = DVector::from_column_slice(&states[t]);
+        let u = controller.control(t, &y).map(|v| v.clamp(-spec.u_max, spec.u_max));
+        x = rk4_hold(ode, &x, &u, spec.dt, spec.substeps);
+        controls.push(u.as_slice().to_vec());
+        states.push(observe(&x, rng));
+    }
+    Trajectory { states, controls, dt: spec.dt }
 }

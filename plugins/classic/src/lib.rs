@@ -10,6 +10,6 @@ mod pendulum;
 mod scenario;
 
 pub use cartpole::{CartPole, CartPoleParams};
-pub use integrate::{Ode, rk4_hold};
+pub use integrate::{Ode, TrialSpec, rk4_hold, simulate};
 pub use pendulum::{Pendulum, PendulumParams};
 pub use scenario::{BASIS_FUNCTIONS, CartPoleScenario};

@@ -5,9 +5,10 @@
 use crate::cartpole::{CartPole, CartPoleParams};
 use mtpilco_core::Result;
 use mtpilco_core::cost::{AugmentedSaturatingCost, SaturatingCost};
+use mtpilco_core::policy::EtaScaling;
 use mtpilco_core::policy::{RbfPolicy, RbfPolicyData};
 use mtpilco_core::propagate::StateLayout;
-use mtpilco_core::session::LearningSettings;
+use mtpilco_core::session::{Learner, LearningSettings, LearningTask};
 use mtpilco_core::system::{Trajectory, standard_normal};
 use nalgebra::{DMatrix, DVector};
 use rand::SeedableRng;
@@ -73,6 +74,27 @@ impl CartPoleScenario {
             ..Default::default()
         };
         Ok(Self { system: CartPole { params }, layout, cost, policy, settings, m0, s0, target_x })
+    }
+
+    /// A single-task learner for this scenario (η = 1), borrowing the scenario's cost.
+    pub fn learner(&self) -> Result<Learner<'_, RbfPolicy>> {
+        let task = LearningTask {
+            name: "cartpole".into(),
+            eta: DVector::from_element(1, 1.0),
+            system: Box::new(self.system.clone()),
+            trials: vec![],
+            model: None,
+        };
+        Learner::new(
+            self.settings.clone(),
+            self.layout.clone(),
+            &self.cost,
+            &EtaScaling,
+            self.policy.clone(),
+            vec![task],
+            self.m0.clone(),
+            self.s0.clone(),
+        )
     }
 
     /// Swing-up success: during the whole last 1.5 s of the trial the pole stays within
