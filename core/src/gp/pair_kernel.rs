@@ -1,7 +1,7 @@
 //! The inner loop of moment matching through a GP, for one output pair (a, b): one column of
 //! the n×n kernel-expectation matrix at a time, kept in L1 cache, reduced to the sums the
-//! derivatives need. The full matrices are stored only when asked for (the RBF policy's
-//! parameter derivatives need them).
+//! derivatives need; with `extra`, also the further contractions the RBF policy's parameter
+//! derivatives need. No n×n matrix is ever stored.
 #![allow(unsafe_code)]
 
 use crate::vexp::exp_weights;
@@ -15,8 +15,17 @@ pub(super) struct PairSums {
     pub cs: DVector<f64>,
     /// W̃ · yb (n×D).
     pub wyb: DMatrix<f64>,
-    /// Q and W̃ themselves, when requested.
-    pub full: Option<(DMatrix<f64>, DMatrix<f64>)>,
+    /// The contractions for parameter derivatives, when requested.
+    pub extra: Option<PairExtra>,
+}
+
+/// Q·β_b, Qᵀ·β_a, W̃·zb, W̃ᵀ·za and W̃ᵀ·ya.
+pub(super) struct PairExtra {
+    pub q_bb: DVector<f64>,
+    pub qt_ba: DVector<f64>,
+    pub wzb: DMatrix<f64>,
+    pub wtza: DMatrix<f64>,
+    pub wtya: DMatrix<f64>,
 }
 
 /// Column j of Q: exp(ea_i + eb_j + za_i·yb_j); of W̃: (β_a,i β_b,j − K⁻¹_ij) Q_ij.
@@ -24,6 +33,9 @@ pub(super) struct PairSums {
 pub(super) struct PairInputs<'a> {
     pub za: &'a DMatrix<f64>,
     pub yb: &'a DMatrix<f64>,
+    /// Needed for the extra contractions only.
+    pub ya: &'a DMatrix<f64>,
+    pub zb: &'a DMatrix<f64>,
     pub ea: &'a [f64],
     pub eb: &'a [f64],
     pub ba: &'a [f64],
@@ -53,7 +65,13 @@ fn pair_sums_impl(p: &PairInputs, keep: bool) -> PairSums {
     let mut rs = vec![0.0; n];
     let mut cs = vec![0.0; n];
     let mut wyb = DMatrix::zeros(n, d);
-    let mut full = keep.then(|| (DMatrix::zeros(n, n), DMatrix::zeros(n, n)));
+    let mut extra = keep.then(|| PairExtra {
+        q_bb: DVector::zeros(n),
+        qt_ba: DVector::zeros(n),
+        wzb: DMatrix::zeros(n, d),
+        wtza: DMatrix::zeros(n, d),
+        wtya: DMatrix::zeros(n, d),
+    });
     let mut col = vec![0.0; n];
     let mut qcol = vec![0.0; n];
     for (j, csj) in cs.iter_mut().enumerate() {
@@ -77,10 +95,23 @@ fn pair_sums_impl(p: &PairInputs, keep: bool) -> PairSums {
                 *o += c * y;
             }
         }
-        if let Some((q, wq)) = full.as_mut() {
-            q.column_mut(j).copy_from_slice(&qcol);
-            wq.column_mut(j).copy_from_slice(&col);
+        if let Some(x) = extra.as_mut() {
+            let (bb, ba) = (p.bb[j], p.ba);
+            for (o, q) in x.q_bb.iter_mut().zip(&qcol) {
+                *o += q * bb;
+            }
+            x.qt_ba[j] = crate::linalg::dot(&qcol, &ba[..n]);
+            let (ya, zb) = (p.ya.as_slice(), p.zb);
+            let wz = x.wzb.as_mut_slice();
+            for k in 0..d {
+                let z = zb[(j, k)];
+                for (o, c) in wz[k * n..(k + 1) * n].iter_mut().zip(&col) {
+                    *o += c * z;
+                }
+                x.wtza[(j, k)] = crate::linalg::dot(&col, &za[k * n..(k + 1) * n]);
+                x.wtya[(j, k)] = crate::linalg::dot(&col, &ya[k * n..(k + 1) * n]);
+            }
         }
     }
-    PairSums { rs: DVector::from_vec(rs), cs: DVector::from_vec(cs), wyb, full }
+    PairSums { rs: DVector::from_vec(rs), cs: DVector::from_vec(cs), wyb, extra }
 }

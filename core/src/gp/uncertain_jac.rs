@@ -11,7 +11,7 @@
 //! (outputs weighted and summed first, one solve per GP output).
 
 use super::kernel::{SeHyper, se_kernel};
-use super::pair_kernel::{PairInputs, pair_sums};
+use super::pair_kernel::{PairExtra, PairInputs, pair_sums};
 use super::uncertain::{MEAN_ONLY_JITTER, Variant};
 use crate::error::{Result, check_dim};
 use crate::linalg::{cholesky_jitter, inverse, matmul, matmul_tn, put_sym_row, sum};
@@ -63,10 +63,9 @@ struct PairTerms {
     t: f64,
     dt_dm: DVector<f64>,
     dt_ds: DMatrix<f64>,
-    /// Q (kept for the mean-only variant, whose parameter derivatives need it).
-    q: Option<DMatrix<f64>>,
-    /// W̃ = weights ∘ Q (kept with Q), W̃·yb, and the row and column sums of W̃.
-    wq: Option<DMatrix<f64>>,
+    /// Contractions of Q and W̃ for parameter derivatives (when asked for).
+    extra: Option<PairExtra>,
+    /// W̃·yb and the row and column sums of W̃ = weights ∘ Q.
     wyb: DMatrix<f64>,
     rs: DVector<f64>,
     cs: DVector<f64>,
@@ -439,6 +438,8 @@ impl GpPosterior {
             &PairInputs {
                 za: &za,
                 yb: &yb,
+                ya: &ya,
+                zb: &zb,
                 ea: ea.as_slice(),
                 eb: &eb_det,
                 ba: ba.as_slice(),
@@ -453,8 +454,7 @@ impl GpPosterior {
         let h = matmul_tn(&ya, &sums.wyb);
         let g = matmul_tn(&scale_rows(&ya, &rs), &ya) + matmul_tn(&scale_rows(&yb, &cs), &yb) + &h + h.transpose();
         let dt_ds = ri.transpose() * g * &ri * 0.5 - ri.transpose() * DMatrix::from_diagonal(&lab) * (0.5 * t);
-        let (q, wq) = sums.full.map_or((None, None), |(q, w)| (Some(q), Some(w)));
-        Ok(PairTerms { t, dt_dm, dt_ds, q, wq, wyb: sums.wyb, rs, cs, psi })
+        Ok(PairTerms { t, dt_dm, dt_ds, extra: sums.extra, wyb: sums.wyb, rs, cs, psi })
     }
 
     /// Partials of cov(a, b) = T_ab − M_a M_b (+ const): for output a and, when b ≠ a, for b
@@ -469,17 +469,14 @@ impl GpPosterior {
     ) -> (Partials, Option<Partials>) {
         let (n, d) = nu.shape();
         let (ha, hb) = (&self.hyp[a], &self.hyp[b]);
-        let q = pt.q.as_ref().expect("pair terms kept Q for parameter derivatives");
+        let x = pt.extra.as_ref().expect("pair terms kept the contractions for parameter derivatives");
         let ya = scale_cols(nu, &ha.inv_ell2);
         let yb = scale_cols(nu, &hb.inv_ell2);
         let za = matmul(&ya, &pt.psi);
         let zb = matmul(&yb, &pt.psi);
-        let wq = pt.wq.as_ref().expect("pair terms kept W̃ for parameter derivatives");
         let (rs, cs) = (&pt.rs, &pt.cs);
-        let wzb = matmul(wq, &zb);
-        let wtza = matmul_tn(wq, &za);
+        let (wzb, wtza, wtya) = (&x.wzb, &x.wtza, &x.wtya);
         let wyb = pt.wyb.clone();
-        let wtya = matmul_tn(wq, &ya);
         // Direct derivative of T w.r.t. the inputs, as the a-point and as the b-point.
         let ta = matmul(&(scale_rows(&ya, rs) + wyb), &pt.psi);
         let tb = matmul(&(scale_rows(&yb, cs) + wtya), &pt.psi);
@@ -507,7 +504,7 @@ impl GpPosterior {
         let ma_p = self.mean_partials(a, oa);
         if a == b {
             // T_aa − M_a²: both roles belong to output a.
-            let mut p = Partials { g: q * self.beta.column(a) * 2.0, dx: dx_t, dh: DVector::zeros(d + 2) };
+            let mut p = Partials { g: &x.q_bb * 2.0, dx: dx_t, dh: DVector::zeros(d + 2) };
             for k in 0..d {
                 p.dh[k] = dla[k] + dlb[k];
             }
@@ -516,12 +513,8 @@ impl GpPosterior {
             (p, None)
         } else {
             let mb_p = self.mean_partials(b, ob);
-            let mut pa = Partials { g: q * self.beta.column(b), dx: dx_t, dh: DVector::zeros(d + 2) };
-            let mut pb = Partials {
-                g: q.transpose() * self.beta.column(a),
-                dx: DMatrix::zeros(n, d),
-                dh: DVector::zeros(d + 2),
-            };
+            let mut pa = Partials { g: x.q_bb.clone(), dx: dx_t, dh: DVector::zeros(d + 2) };
+            let mut pb = Partials { g: x.qt_ba.clone(), dx: DMatrix::zeros(n, d), dh: DVector::zeros(d + 2) };
             for k in 0..d {
                 pa.dh[k] = dla[k];
                 pb.dh[k] = dlb[k];
