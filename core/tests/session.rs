@@ -133,3 +133,30 @@ fn a_session_without_tasks_or_models_is_refused() {
     let err = l.optimize_policy(0, &mut Silent).unwrap_err();
     assert!(matches!(err, Error::Invalid { .. }) && err.to_string().contains("task light"), "{err}");
 }
+
+#[test]
+fn the_same_seed_gives_the_same_session_bit_for_bit() {
+    use mtpilco_core::policy::Policy;
+    let cost = SaturatingCost::new(
+        DMatrix::from_diagonal(&DVector::from_vec(vec![1.0, 0.1])),
+        0.5,
+        DVector::from_vec(vec![1.0, 0.0]),
+    )
+    .unwrap();
+    let run = || {
+        let mut l = learner(&cost, vec![task("a"), task("b")]).unwrap();
+        l.tasks[1].eta = DVector::from_element(1, 1.5);
+        l.initial_trials(&DVector::from_element(1, 2.0), &mut Silent).unwrap();
+        for it in 0..2 {
+            l.iterate(it, &mut Silent).unwrap();
+        }
+        (l.policy.params(), l.tasks.iter().map(|t| t.trials.clone()).collect::<Vec<_>>())
+    };
+    let (p1, t1) = run();
+    let (p2, t2) = run();
+    assert_eq!(t1, t2);
+    assert!(
+        p1.iter().zip(p2.iter()).all(|(a, b)| a.to_bits() == b.to_bits()),
+        "policy parameters differ between identical runs"
+    );
+}

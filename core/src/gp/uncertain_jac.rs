@@ -304,20 +304,21 @@ impl GpPosterior {
     ) -> Result<DVector<f64>> {
         let (n, d) = self.inputs.shape();
         let e = self.output_dim();
-        let zero = || (0..e).map(|_| Partials::zeros(n, d)).collect::<Vec<_>>();
         let point =
             |(k, (m, s)): (usize, &(DVector<f64>, DMatrix<f64>))| self.weighted_partials(m, s, &|mom| adjoint(k, mom));
-        let add = |mut x: Vec<Partials>, y: Vec<Partials>| {
-            for (a, b) in x.iter_mut().zip(&y) {
+        let per_point: Vec<Vec<Partials>> = if self.parallel_worth_it() {
+            inputs.par_iter().enumerate().map(point).collect::<Result<_>>()?
+        } else {
+            inputs.iter().enumerate().map(point).collect::<Result<_>>()?
+        };
+        // Summed in point order, so that the result does not depend on how threads split the
+        // work (a session must replay bit for bit).
+        let mut acc: Vec<Partials> = (0..e).map(|_| Partials::zeros(n, d)).collect();
+        for p in &per_point {
+            for (a, b) in acc.iter_mut().zip(p) {
                 a.axpy(1.0, b);
             }
-            Ok(x)
-        };
-        let acc = if self.parallel_worth_it() {
-            inputs.par_iter().enumerate().map(point).try_reduce(zero, add)?
-        } else {
-            inputs.iter().enumerate().map(point).try_fold(zero(), |x, y| add(x, y?))?
-        };
+        }
         let mut row = DMatrix::zeros(1, self.num_params());
         for (a, p) in acc.iter().enumerate() {
             self.add_partials(&mut row, 0, a, p);
