@@ -33,18 +33,3 @@ impl DynamicsModel for GpPosterior {
         GpPosterior::moments(self, m, s, false)
     }
 }
-
-impl DynamicsModel for crate::gp::GpModel {
-    fn input_dim(&self) -> usize {
-        self.posterior.input_dim()
-    }
-    fn output_dim(&self) -> usize {
-        self.posterior.output_dim()
-    }
-    fn noise_variances(&self) -> DVector<f64> {
-        self.posterior.noise_variances()
-    }
-    fn moments(&self, m: &DVector<f64>, s: &DMatrix<f64>) -> Result<MomentsWithJacobians> {
-        self.posterior.moments(m, s, false)
-    }
-}

@@ -6,7 +6,7 @@
 use crate::cost::Cost;
 use crate::data::{policy_input, training_set};
 use crate::error::{Error, Result};
-use crate::gp::{GpModel, TrainOptions};
+use crate::gp::{GpModel, GpPosterior, SparseGpModel, SparseOptions, TrainOptions};
 use crate::objective::{Setting, TaskModel, multitask_value};
 use crate::optim::{Optimizer, OptimizerChoice};
 use crate::policy::{Policy, TaskParametrization};
@@ -36,6 +36,10 @@ pub struct LearningSettings {
     pub restart_noise: f64,
     /// GP training settings.
     pub gp: TrainOptions,
+    /// A task whose data hold more points than this gets a sparse (FITC) model with
+    /// `inducing` inducing inputs (the original switches at 300).
+    pub sparse_above: usize,
+    pub inducing: usize,
     /// Seed of every random choice of the session.
     pub seed: u64,
 }
@@ -51,6 +55,8 @@ impl Default for LearningSettings {
             optimizer: OptimizerChoice::default(),
             restart_noise: 0.1,
             gp: TrainOptions::default(),
+            sparse_above: 300,
+            inducing: 300,
             seed: 1,
         }
     }
@@ -62,7 +68,8 @@ pub struct LearningTask {
     pub eta: DVector<f64>,
     pub system: Box<dyn System>,
     pub trials: Vec<Trajectory>,
-    pub model: Option<GpModel>,
+    /// The fitted dynamics (full GP or sparse).
+    pub model: Option<GpPosterior>,
 }
 
 /// Hooks into a session, all no-ops by default: progress bars, logs and files are observers.
@@ -73,7 +80,7 @@ pub trait Observer {
         Ok(())
     }
     /// The dynamics model of `task` was fitted.
-    fn model_fitted(&mut self, _task: &str, _model: &GpModel) {}
+    fn model_fitted(&mut self, _task: &str, _model: &GpPosterior) {}
     /// A policy optimization ended with this predicted cost.
     fn optimized(&mut self, _iteration: usize, _restart: usize, _value: f64, _evaluations: usize) {}
 }
@@ -161,8 +168,14 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
     pub fn fit_models(&mut self, observer: &mut dyn Observer) -> Result<()> {
         for task in &mut self.tasks {
             let (x, y) = training_set(&self.layout, &task.trials)?;
-            let previous = task.model.as_ref().map(|m| &m.posterior.loghyp);
-            let model = GpModel::fit_from(x, &y, &self.settings.gp, &format!("task {} dynamics", task.name), previous)?;
+            let previous = task.model.as_ref().map(|m| &m.loghyp);
+            let name = format!("task {} dynamics", task.name);
+            let model = if x.nrows() > self.settings.sparse_above {
+                let opts = SparseOptions { inducing: self.settings.inducing, train: self.settings.gp.clone() };
+                SparseGpModel::fit(x, &y, &opts, &name, previous)?.posterior
+            } else {
+                GpModel::fit_from(x, &y, &self.settings.gp, &name, previous)?.posterior
+            };
             observer.model_fitted(&task.name, &model);
             task.model = Some(model);
         }

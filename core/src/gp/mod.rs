@@ -4,12 +4,14 @@
 mod kernel;
 mod nlml;
 mod pair_kernel;
+mod sparse;
 mod train;
 mod uncertain;
 mod uncertain_jac;
 
 pub use kernel::{SeHyper, se_kernel};
 pub use nlml::{Curb, nlml, nlml_generic, nlml_with_curb};
+pub use sparse::{SparseGpModel, SparseOptions, farthest_points};
 pub use train::{GpModel, TrainOptions, train_output};
 pub use uncertain::{MEAN_ONLY_JITTER, Variant, uncertain_moments};
 pub use uncertain_jac::GpPosterior;

@@ -128,6 +128,26 @@ impl GpPosterior {
         Ok(Self { inputs, beta, loghyp, hyp, kinv, kse, variant })
     }
 
+    /// A latent-function posterior given by its support points, β and the matrix that
+    /// replaces (K + sn²I)⁻¹ in the predictive variance: how a sparse approximation (FITC:
+    /// inducing inputs, β = Σ K_uf Λ⁻¹ y and K_uu⁻¹ − Σ) plugs into the same moment matching.
+    pub fn from_solution(
+        inputs: DMatrix<f64>,
+        beta: DMatrix<f64>,
+        loghyp: DMatrix<f64>,
+        kinv: Vec<DMatrix<f64>>,
+    ) -> Result<Self> {
+        let (n, d) = inputs.shape();
+        let e = beta.ncols();
+        check_dim("GP posterior: β rows (support points)", n, beta.nrows())?;
+        check_dim("GP posterior: hyperparameter rows (D+2)", d + 2, loghyp.nrows())?;
+        check_dim("GP posterior: hyperparameter columns (outputs)", e, loghyp.ncols())?;
+        check_dim("GP posterior: variance matrices (outputs)", e, kinv.len())?;
+        let hyp: Vec<SeHyper<f64>> = (0..e).map(|a| SeHyper::from_log(&loghyp, a)).collect();
+        let kse = hyp.iter().map(|h| se_kernel(&inputs, &inputs, &h.inv_ell2, h.sf2)).collect();
+        Ok(Self { inputs, beta, loghyp, hyp, kinv, kse, variant: Variant::Full })
+    }
+
     /// Input dimension D.
     pub fn input_dim(&self) -> usize {
         self.inputs.ncols()

@@ -30,7 +30,8 @@ fn check(
 ) {
     let eta = DVector::from_element(1, 1.0);
     let control = |mm: &DVector<f64>, ss: &DMatrix<f64>| EtaScaling.moments(policy, &eta, mm, ss, false);
-    let next = propagate_step(&GaussianState::fixed(m.clone(), s.clone(), 0), layout, model, &control).unwrap();
+    let next =
+        propagate_step(&GaussianState::fixed(m.clone(), s.clone(), 0), layout, &model.posterior, &control).unwrap();
     let d = m.len();
     let chol = s.clone().cholesky().unwrap().l();
     let mut rng = StdRng::seed_from_u64(77);

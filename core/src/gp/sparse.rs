@@ -1,0 +1,123 @@
+//! A sparse GP dynamics model (FITC) for tasks whose data outgrow the full GP: the posterior
+//! is carried by m inducing inputs, so moment matching costs O(m²) per output pair whatever
+//! the number n of training points. The same moment-matching code serves it: FITC's
+//! predictive distribution has the full GP's form with the inducing inputs as support points,
+//! β = Σ K_uf Λ⁻¹ y and K_uu⁻¹ − Σ in place of (K + sn²I)⁻¹, where
+//! Σ = (K_uu + K_uf Λ⁻¹ K_fu)⁻¹ and Λ = diag(k_ff − Q_ff) + sn²I.
+
+use super::kernel::{SeHyper, se_kernel};
+use super::train::{GpModel, TrainOptions};
+use super::uncertain_jac::GpPosterior;
+use crate::error::{Error, Result, check_dim};
+use crate::linalg::cholesky_jitter;
+use nalgebra::{DMatrix, DVector};
+
+/// Settings of the sparse model.
+#[derive(Clone, Debug)]
+pub struct SparseOptions {
+    /// Number of inducing inputs m.
+    pub inducing: usize,
+    /// Training of the hyperparameters (on the inducing subset of the data).
+    pub train: TrainOptions,
+}
+
+impl Default for SparseOptions {
+    fn default() -> Self {
+        Self { inducing: 300, train: TrainOptions::default() }
+    }
+}
+
+/// A FITC sparse GP with one hyperparameter set per output.
+#[derive(Clone, Debug)]
+pub struct SparseGpModel {
+    pub posterior: GpPosterior,
+}
+
+/// `m` rows of `x` spread over its range: greedy farthest-point selection (deterministic),
+/// starting from the row nearest the mean, in the metric of the inputs' spreads.
+pub fn farthest_points(x: &DMatrix<f64>, m: usize) -> Vec<usize> {
+    let (n, d) = x.shape();
+    let m = m.min(n);
+    if m == 0 {
+        return vec![];
+    }
+    let mean = DVector::from_fn(d, |k, _| x.column(k).mean());
+    let scale = DVector::from_fn(d, |k, _| {
+        let c = x.column(k);
+        let v = c.iter().map(|v| (v - mean[k]).powi(2)).sum::<f64>() / n as f64;
+        if v > 0.0 { 1.0 / v } else { 1.0 }
+    });
+    let dist = |i: usize, z: &DVector<f64>| (0..d).map(|k| (x[(i, k)] - z[k]).powi(2) * scale[k]).sum::<f64>();
+    let first = (0..n).min_by(|&a, &b| dist(a, &mean).total_cmp(&dist(b, &mean))).expect("n > 0");
+    let mut chosen = vec![first];
+    let row = |i: usize| DVector::from_fn(d, |k, _| x[(i, k)]);
+    let mut nearest: Vec<f64> = (0..n).map(|i| dist(i, &row(first))).collect();
+    while chosen.len() < m {
+        let next = (0..n).max_by(|&a, &b| nearest[a].total_cmp(&nearest[b])).expect("n > 0");
+        chosen.push(next);
+        let r = row(next);
+        for (i, v) in nearest.iter_mut().enumerate() {
+            *v = v.min(dist(i, &r));
+        }
+    }
+    chosen
+}
+
+impl SparseGpModel {
+    /// Chooses the inducing inputs among the training inputs, trains the hyperparameters on
+    /// that subset (a full GP there), then solves FITC with all the data.
+    pub fn fit(
+        inputs: DMatrix<f64>,
+        targets: &DMatrix<f64>,
+        opts: &SparseOptions,
+        name: &str,
+        init: Option<&DMatrix<f64>>,
+    ) -> Result<Self> {
+        let idx = farthest_points(&inputs, opts.inducing);
+        let pick = |m: &DMatrix<f64>| DMatrix::from_fn(idx.len(), m.ncols(), |r, c| m[(idx[r], c)]);
+        let (xu, yu) = (pick(&inputs), pick(targets));
+        let hyp = GpModel::fit_from(xu.clone(), &yu, &opts.train, name, init)?.posterior.loghyp;
+        Self::with_hyper(&inputs, targets, xu, hyp, name)
+    }
+
+    /// FITC with given inducing inputs `xu` (m×D) and log-hyperparameters ((D+2)×E).
+    pub fn with_hyper(
+        inputs: &DMatrix<f64>,
+        targets: &DMatrix<f64>,
+        xu: DMatrix<f64>,
+        loghyp: DMatrix<f64>,
+        name: &str,
+    ) -> Result<Self> {
+        let (n, d) = inputs.shape();
+        let m = xu.nrows();
+        check_dim(&format!("{name}: training targets rows"), n, targets.nrows())?;
+        check_dim(&format!("{name}: inducing input dimension"), d, xu.ncols())?;
+        if let Some(i) = inputs.iter().chain(targets.iter()).position(|v| !v.is_finite()) {
+            return Err(Error::NotFinite { what: format!("{name}: training data entry {i}") });
+        }
+        let e = targets.ncols();
+        let mut beta = DMatrix::zeros(m, e);
+        let mut kinv = Vec::with_capacity(e);
+        for a in 0..e {
+            let h = SeHyper::from_log(&loghyp, a);
+            let mut kuu = se_kernel(&xu, &xu, &h.inv_ell2, h.sf2);
+            for i in 0..m {
+                kuu[(i, i)] += 1e-8 * h.sf2;
+            }
+            let luu = cholesky_jitter(&kuu, name, a)?;
+            let kuf = se_kernel(&xu, inputs, &h.inv_ell2, h.sf2);
+            let v = luu
+                .l()
+                .solve_lower_triangular(&kuf)
+                .ok_or_else(|| Error::Singular { what: format!("{name}: output {a}: K_uu") })?;
+            // Λ = diag(k_ff − Q_ff) + sn²
+            let lam = DVector::from_fn(n, |i, _| (h.sf2 - v.column(i).norm_squared()).max(0.0) + h.sn2);
+            let kuf_l = DMatrix::from_fn(m, n, |r, i| kuf[(r, i)] / lam[i]);
+            let a_mat = &kuu + &kuf_l * kuf.transpose();
+            let la = cholesky_jitter(&a_mat, name, a)?;
+            beta.set_column(a, &la.solve(&(&kuf_l * targets.column(a))));
+            kinv.push(luu.inverse() - la.inverse());
+        }
+        Ok(Self { posterior: GpPosterior::from_solution(xu, beta, loghyp, kinv)? })
+    }
+}
