@@ -1,7 +1,7 @@
 //! The sparse (FITC) dynamics model: identical to the full GP when the inducing inputs are the
 //! training inputs, close to it with fewer, and its moment matching agrees with Monte Carlo.
 
-use mtpilco_core::gp::{GpModel, GpPosterior, SparseGpModel, SparseOptions, TrainOptions, Variant, farthest_points};
+use mtpilco_core::gp::{GpPosterior, SparseGpModel, SparseOptions, TrainOptions, Variant, farthest_points};
 use nalgebra::{DMatrix, DVector};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
