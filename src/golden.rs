@@ -581,7 +581,13 @@ pub fn run_file(path: &Path) -> Result<FileReport> {
     let doc: Value = serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
     let file = path.file_name().and_then(|f| f.to_str()).unwrap_or_default().to_string();
     let function = field(&doc, "function")?.as_str().unwrap_or_default().to_string();
+    if !KNOWN_FILES.contains(&file.as_str()) {
+        bail!("unknown golden file `{file}` (known: {})", KNOWN_FILES.join(", "));
+    }
     let cases = field(&doc, "cases")?.as_array().ok_or_else(|| anyhow!("{file}: `cases` is not a list"))?;
+    if cases.is_empty() {
+        bail!("{file}: no cases");
+    }
     let mut r = FileReport { function, ..Default::default() };
     for c in cases {
         let name = field(c, "name")?.as_str().unwrap_or("?").to_string();
