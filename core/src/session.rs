@@ -275,6 +275,12 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
         Ok(IterationReport { predicted_cost, trial_costs, evaluations })
     }
 
+    /// The whole session: the initial trials, then `settings.iterations` iterations.
+    pub fn run(&mut self, u_max: &DVector<f64>, observer: &mut dyn Observer) -> Result<Vec<IterationReport>> {
+        self.initial_trials(u_max, observer)?;
+        (0..self.settings.iterations).map(|it| self.iterate(it, observer)).collect()
+    }
+
     /// Runs a trial of `system` with the learned policy and task parameter `eta` (no learning,
     /// nothing recorded in the session).
     pub fn evaluate(&mut self, system: &mut dyn System, eta: &DVector<f64>) -> Result<Trajectory> {

@@ -146,10 +146,8 @@ fn the_same_seed_gives_the_same_session_bit_for_bit() {
     let run = || {
         let mut l = learner(&cost, vec![task("a"), task("b")]).unwrap();
         l.tasks[1].eta = DVector::from_element(1, 1.5);
-        l.initial_trials(&DVector::from_element(1, 2.0), &mut Silent).unwrap();
-        for it in 0..2 {
-            l.iterate(it, &mut Silent).unwrap();
-        }
+        let reports = l.run(&DVector::from_element(1, 2.0), &mut Silent).unwrap();
+        assert_eq!(reports.len(), l.settings.iterations);
         (l.policy.params(), l.tasks.iter().map(|t| t.trials.clone()).collect::<Vec<_>>())
     };
     let (p1, t1) = run();
