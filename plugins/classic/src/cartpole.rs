@@ -1,7 +1,8 @@
 //! Cart-pole swing-up (the original PILCO's `dynamics_cp`): state [x, ẋ, θ̇, θ], θ = 0 with the
 //! pole hanging down, θ = π upright; the control is the force on the cart.
 
-use crate::integrate::{Ode, TrialSpec, simulate};
+use crate::integrate::{Ode, simulate};
+use crate::trial_spec;
 use mtpilco_core::Result;
 use mtpilco_core::system::{Controller, System, Trajectory};
 use nalgebra::DVector;
@@ -92,16 +93,7 @@ impl System for CartPole {
     }
 
     fn run_trial(&mut self, controller: &mut dyn Controller, steps: usize, rng: &mut StdRng) -> Result<Trajectory> {
-        let p = &self.params;
-        let spec = TrialSpec {
-            start_mean: &p.start_mean,
-            start_std: &p.start_std,
-            noise_std: p.noise_std,
-            dt: p.dt,
-            substeps: p.substeps,
-            u_max: p.u_max,
-        };
-        Ok(simulate(p, &spec, controller, steps, rng))
+        Ok(simulate(&self.params, &trial_spec!(self.params), controller, steps, rng))
     }
 }
 

@@ -24,6 +24,22 @@ pub fn rk4_hold(ode: &dyn Ode, x: &DVector<f64>, u: &DVector<f64>, period: f64, 
     x
 }
 
+/// The [`TrialSpec`] of a parameter struct with the fields `start_mean`, `start_std`,
+/// `noise_std`, `dt`, `substeps` and `u_max` (every simulator's parameters have them).
+#[macro_export]
+macro_rules! trial_spec {
+    ($p:expr) => {
+        $crate::TrialSpec {
+            start_mean: &$p.start_mean,
+            start_std: &$p.start_std,
+            noise_std: $p.noise_std,
+            dt: $p.dt,
+            substeps: $p.substeps,
+            u_max: $p.u_max,
+        }
+    };
+}
+
 /// How a simulated trial runs: start distribution, noise, timing, control limit.
 pub struct TrialSpec<'a> {
     pub start_mean: &'a [f64],
