@@ -7,10 +7,7 @@ use nalgebra::{DMatrix, DVector};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 
-fn normal(rng: &mut StdRng) -> f64 {
-    let (u1, u2): (f64, f64) = (rng.random::<f64>().max(1e-300), rng.random());
-    (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
-}
+use mtpilco_core::system::standard_normal as normal;
 
 fn sample(rng: &mut StdRng, m: &DVector<f64>, chol: &DMatrix<f64>) -> DVector<f64> {
     let z = DVector::from_fn(m.len(), |_, _| normal(rng));

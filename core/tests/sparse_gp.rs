@@ -2,6 +2,7 @@
 //! training inputs, close to it with fewer, and its moment matching agrees with Monte Carlo.
 
 use mtpilco_core::gp::{GpPosterior, SparseGpModel, SparseOptions, TrainOptions, Variant, farthest_points};
+use mtpilco_core::system::standard_normal;
 use nalgebra::{DMatrix, DVector};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
@@ -80,10 +81,7 @@ fn sparse_moment_matching_agrees_with_monte_carlo() {
     let chol = s.clone().cholesky().unwrap().l();
     let mut rng = StdRng::seed_from_u64(4);
     let k = 100_000;
-    let normal = |rng: &mut StdRng| {
-        let (u1, u2): (f64, f64) = (rng.random::<f64>().max(1e-300), rng.random());
-        (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
-    };
+    let normal = standard_normal;
     // f(x) = μ(x) + ε, ε ~ N(0, σ²(x)): sample both.
     let (mut sum, mut sum2) = (DVector::zeros(2), DMatrix::zeros(2, 2));
     let mut samples = Vec::with_capacity(k);

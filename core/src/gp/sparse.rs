@@ -6,7 +6,7 @@
 //! Σ = (K_uu + K_uf Λ⁻¹ K_fu)⁻¹ and Λ = diag(k_ff − Q_ff) + sn²I.
 
 use super::kernel::{SeHyper, se_kernel};
-use super::train::{GpModel, TrainOptions};
+use super::train::{GpModel, TrainOptions, check_training_data};
 use super::uncertain_jac::GpPosterior;
 use crate::error::{Error, Result, check_dim};
 use crate::linalg::cholesky_jitter;
@@ -88,13 +88,10 @@ impl SparseGpModel {
         loghyp: DMatrix<f64>,
         name: &str,
     ) -> Result<Self> {
+        check_training_data(inputs, targets, name)?;
         let (n, d) = inputs.shape();
         let m = xu.nrows();
-        check_dim(&format!("{name}: training targets rows"), n, targets.nrows())?;
         check_dim(&format!("{name}: inducing input dimension"), d, xu.ncols())?;
-        if let Some(i) = inputs.iter().chain(targets.iter()).position(|v| !v.is_finite()) {
-            return Err(Error::NotFinite { what: format!("{name}: training data entry {i}") });
-        }
         let e = targets.ncols();
         let mut beta = DMatrix::zeros(m, e);
         let mut kinv = Vec::with_capacity(e);

@@ -40,6 +40,23 @@ fn sample_std(v: impl Iterator<Item = f64> + Clone) -> f64 {
     (v.map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0)).sqrt()
 }
 
+/// Refuses a training set whose targets do not match its inputs, that has fewer than two
+/// points, or that holds a non-finite value, naming the model.
+pub(super) fn check_training_data(inputs: &DMatrix<f64>, targets: &DMatrix<f64>, name: &str) -> Result<()> {
+    let n = inputs.nrows();
+    check_dim(&format!("{name}: training targets rows"), n, targets.nrows())?;
+    if n < 2 {
+        return Err(Error::Invalid {
+            what: format!("{name}: training set"),
+            reason: format!("needs at least 2 points, has {n}"),
+        });
+    }
+    if let Some(i) = inputs.iter().chain(targets.iter()).position(|v| !v.is_finite()) {
+        return Err(Error::NotFinite { what: format!("{name}: training data entry {i}") });
+    }
+    Ok(())
+}
+
 /// Trains the hyperparameters of one output, starting from `init` (D+2 logs).
 pub fn train_output(
     x: &DMatrix<f64>,
@@ -76,17 +93,8 @@ impl GpModel {
         name: &str,
         init: Option<&DMatrix<f64>>,
     ) -> Result<Self> {
-        let (n, d) = inputs.shape();
-        check_dim(&format!("{name}: training targets rows"), n, targets.nrows())?;
-        if n < 2 {
-            return Err(Error::Invalid {
-                what: format!("{name}: training set"),
-                reason: format!("needs at least 2 points, has {n}"),
-            });
-        }
-        if let Some(i) = inputs.iter().chain(targets.iter()).position(|v| !v.is_finite()) {
-            return Err(Error::NotFinite { what: format!("{name}: training data entry {i}") });
-        }
+        check_training_data(&inputs, targets, name)?;
+        let d = inputs.ncols();
         let e = targets.ncols();
         let mut loghyp = DMatrix::zeros(d + 2, e);
         // The outputs are independent problems.

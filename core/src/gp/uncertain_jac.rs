@@ -497,9 +497,8 @@ impl GpPosterior {
         let zb = matmul(&yb, &pt.psi);
         let (rs, cs) = (&pt.rs, &pt.cs);
         let (wzb, wtza, wtya) = (&x.wzb, &x.wtza, &x.wtya);
-        let wyb = pt.wyb.clone();
         // Direct derivative of T w.r.t. the inputs, as the a-point and as the b-point.
-        let ta = matmul(&(scale_rows(&ya, rs) + wyb), &pt.psi);
+        let ta = matmul(&(scale_rows(&ya, rs) + &pt.wyb), &pt.psi);
         let tb = matmul(&(scale_rows(&yb, cs) + wtya), &pt.psi);
         let dx_t = DMatrix::from_fn(n, d, |i, k| {
             -(rs[i] * nu[(i, k)] - ta[(i, k)]) * ha.inv_ell2[k] - (cs[i] * nu[(i, k)] - tb[(i, k)]) * hb.inv_ell2[k]
