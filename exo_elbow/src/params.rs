@@ -1,0 +1,394 @@
+//! Parameters of the simulated user and exoskeleton (values and sources:
+//! `exo-sim-model.md` §9 of the design notes), user presets, and their validation.
+//!
+//! Angle convention: q is the elbow flexion angle of the exoskeleton joint in rad, 0 = forearm
+//! hanging (full extension), gravity acting with the upper arm vertical. The reference on the
+//! monitor rises from `reference.start_rad` by `display_gain · A` and returns (A = the
+//! paper's amplitude). The paper's largest amplitude, 11π/12 rad, exceeds the anatomical range
+//! (≈ 2.5 rad), so the display maps the task's amplitude to the joint with gain 0.8 by default:
+//! every paper amplitude (7π/12 … 11π/12) then stays within [q_min, q_max] = [0, 2.5] rad.
+//! Tracking errors are reported relative to the excursion actually shown, so they are the same
+//! percentages whatever the gain.
+
+use mtpilco_core::{Error, Result};
+use serde::{Deserialize, Serialize};
+
+/// Everything the simulator needs, grouped as in the model notes.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ExoParams {
+    /// Integration step (s); at most 1 ms.
+    pub dt_sim: f64,
+    pub body: Body,
+    pub exo: Exo,
+    pub muscles: Muscles,
+    pub controller: UserController,
+    pub emg: EmgNoise,
+    pub pam: Pam,
+    pub safety: Safety,
+    pub reference: Reference,
+}
+
+/// The user's forearm and elbow joint.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Body {
+    pub forearm_mass_kg: f64,
+    pub forearm_com_m: f64,
+    /// Forearm + hand inertia about the elbow (kg·m²).
+    pub forearm_inertia: f64,
+    /// Viscous joint damping (N·m·s/rad).
+    pub damping: f64,
+    /// Range of motion (rad); outside it a stiff spring-damper pushes back.
+    pub q_min: f64,
+    pub q_max: f64,
+    pub limit_stiffness: f64,
+    pub limit_damping: f64,
+    /// Distance of the hand-held load from the elbow (m).
+    pub load_radius_m: f64,
+}
+
+/// The exoskeleton link (the paper: 0.4 m, 1.7 kg).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Exo {
+    pub mass_kg: f64,
+    pub com_m: f64,
+    pub inertia: f64,
+    /// Bearing Coulomb friction (N·m).
+    pub coulomb: f64,
+}
+
+/// The two lumped muscle groups (flexors, extensors).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Muscles {
+    /// Peak isometric torques (N·m).
+    pub flexor_max_torque: f64,
+    pub extensor_max_torque: f64,
+    /// Per-subject strength factor (1 = average adult male).
+    pub strength: f64,
+    /// Maximum shortening velocity of the joint (rad/s) in the force–velocity curve.
+    pub omega_max: f64,
+    /// Activation and deactivation time constants (s).
+    pub tau_act: f64,
+    pub tau_deact: f64,
+    /// Electromechanical delay between EMG and force (s).
+    pub em_delay: f64,
+    /// Short-range stiffness per N·m of muscle force (1/rad).
+    pub intrinsic_stiffness: f64,
+    /// Shape factor A of the EMG–activation curve (−3 < A < 0; Lloyd & Besier).
+    pub emg_shape: f64,
+}
+
+/// The user's tracking controller and its trial-to-trial adaptation.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct UserController {
+    /// Visual feedback gains (N·m/rad, N·m·s/rad) and delay (s).
+    pub kp: f64,
+    pub kd: f64,
+    pub visual_delay: f64,
+    /// How far ahead the feedforward command is planned (s): the neuromechanical delay the
+    /// internal model compensates.
+    pub anticipation: f64,
+    /// Reflex feedback gains and delay (s).
+    pub reflex_kp: f64,
+    pub reflex_kd: f64,
+    pub reflex_delay: f64,
+    /// Baseline co-contraction (fraction of maximal excitation).
+    pub cocontraction: f64,
+    /// Extra co-contraction per N·m of assistance the user did not expect (per extensor
+    /// peak torque): unpredictable assistance costs effort.
+    pub surprise_cocontraction: f64,
+    /// Extra co-contraction per rad of RMS tracking error in the previous trial.
+    pub error_cocontraction: f64,
+    /// Forgetting factor f of the assistance estimate: τ̂ ← f·τ̂ + (1−f)·τ_observed.
+    pub assist_forgetting: f64,
+    /// Coefficient of variation of the motor noise on the excitations.
+    pub motor_noise: f64,
+}
+
+/// Surface-EMG generation noise.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EmgNoise {
+    /// Amplifier noise floor (fraction of the MVC amplitude).
+    pub floor: f64,
+    /// Relative amplitude drift (electrodes, fatigue) and its time constant (s).
+    pub drift: f64,
+    pub drift_tau: f64,
+}
+
+/// The pneumatic artificial muscle (Tondu–Lopez static model, DMSP-20-like).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Pam {
+    pub radius_m: f64,
+    pub braid_angle_deg: f64,
+    pub k: f64,
+    /// Pressure below which the bladder does not pull (MPa).
+    pub dead_pressure: f64,
+    pub rest_length_m: f64,
+    pub pulley_radius_m: f64,
+    /// Contraction at full extension.
+    pub pre_contraction: f64,
+    /// Pressure time constants when filling and exhausting (s) and the valve delay (s).
+    pub tau_fill: f64,
+    pub tau_exhaust: f64,
+    pub valve_delay: f64,
+    /// Braid friction as a fraction of the static force.
+    pub friction: f64,
+}
+
+/// Limits that no command can exceed (the supervisor applies them).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Safety {
+    /// Pressure limit (MPa); the paper's 0.8.
+    pub pressure_limit: f64,
+    /// Largest change of the commanded pressure per second (MPa/s).
+    pub slew_limit: f64,
+}
+
+/// The reference shown on the monitor.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Reference {
+    /// Joint angle at the start and end of a trial (rad).
+    pub start_rad: f64,
+    /// Joint excursion per rad of task amplitude.
+    pub display_gain: f64,
+    /// Rise time of the min-jerk excursion (s); the return takes as long.
+    pub rise_s: f64,
+}
+
+impl Default for ExoParams {
+    fn default() -> Self {
+        Self {
+            dt_sim: 0.001,
+            body: Body::default(),
+            exo: Exo::default(),
+            muscles: Muscles::default(),
+            controller: UserController::default(),
+            emg: EmgNoise::default(),
+            pam: Pam::default(),
+            safety: Safety::default(),
+            reference: Reference::default(),
+        }
+    }
+}
+
+impl Default for Body {
+    fn default() -> Self {
+        Self {
+            forearm_mass_kg: 1.55,
+            forearm_com_m: 0.18,
+            forearm_inertia: 0.070,
+            damping: 0.2,
+            q_min: 0.0,
+            q_max: 2.5,
+            limit_stiffness: 50.0,
+            limit_damping: 1.0,
+            load_radius_m: 0.32,
+        }
+    }
+}
+
+impl Default for Exo {
+    fn default() -> Self {
+        Self { mass_kg: 1.7, com_m: 0.2, inertia: 0.091, coulomb: 0.1 }
+    }
+}
+
+impl Default for Muscles {
+    fn default() -> Self {
+        Self {
+            flexor_max_torque: 60.0,
+            extensor_max_torque: 40.0,
+            strength: 1.0,
+            omega_max: 12.0,
+            tau_act: 0.015,
+            tau_deact: 0.050,
+            em_delay: 0.04,
+            intrinsic_stiffness: 4.0,
+            emg_shape: -1.5,
+        }
+    }
+}
+
+impl Default for UserController {
+    fn default() -> Self {
+        Self {
+            kp: 10.0,
+            kd: 1.0,
+            visual_delay: 0.13,
+            anticipation: 0.06,
+            reflex_kp: 15.0,
+            reflex_kd: 1.0,
+            reflex_delay: 0.04,
+            cocontraction: 0.04,
+            surprise_cocontraction: 0.5,
+            error_cocontraction: 0.2,
+            assist_forgetting: 0.5,
+            motor_noise: 0.05,
+        }
+    }
+}
+
+impl Default for EmgNoise {
+    fn default() -> Self {
+        Self { floor: 0.015, drift: 0.1, drift_tau: 1.0 }
+    }
+}
+
+impl Default for Pam {
+    fn default() -> Self {
+        Self {
+            radius_m: 0.010,
+            braid_angle_deg: 25.3,
+            k: 1.45,
+            dead_pressure: 0.03,
+            rest_length_m: 0.35,
+            pulley_radius_m: 0.03,
+            pre_contraction: 0.01,
+            tau_fill: 0.10,
+            tau_exhaust: 0.13,
+            valve_delay: 0.02,
+            friction: 0.04,
+        }
+    }
+}
+
+impl Default for Safety {
+    fn default() -> Self {
+        Self { pressure_limit: 0.8, slew_limit: 8.0 }
+    }
+}
+
+impl Default for Reference {
+    fn default() -> Self {
+        Self { start_rad: 0.1, display_gain: 0.8, rise_s: 1.0 }
+    }
+}
+
+/// The bundled simulated users.
+pub const PRESETS: [&str; 4] = ["default", "weak", "strong", "slow-feedback"];
+
+impl ExoParams {
+    /// A bundled user: `default` (average adult male), `weak` (0.6× strength), `strong`
+    /// (1.3×), `slow-feedback` (visual delay 0.2 s, lower gains).
+    pub fn preset(name: &str) -> Result<Self> {
+        let mut p = Self::default();
+        match name {
+            "default" => {}
+            "weak" => p.muscles.strength = 0.6,
+            "strong" => p.muscles.strength = 1.3,
+            "slow-feedback" => {
+                p.controller.visual_delay = 0.2;
+                p.controller.kp = 14.0;
+                p.controller.kd = 1.0;
+            }
+            other => {
+                return Err(Error::Invalid {
+                    what: "user preset".into(),
+                    reason: format!("unknown preset `{other}`; known: {}", PRESETS.join(", ")),
+                });
+            }
+        }
+        Ok(p)
+    }
+
+    /// A user from a TOML file's text (fields absent from it keep their defaults), validated.
+    pub fn from_toml(text: &str, origin: &str) -> Result<Self> {
+        let p: Self =
+            toml::from_str(text).map_err(|e| Error::Invalid { what: format!("user file {origin}"), reason: e.to_string() })?;
+        p.validate()?;
+        Ok(p)
+    }
+
+    /// Refuses out-of-range values, naming the field.
+    pub fn validate(&self) -> Result<()> {
+        let b = &self.body;
+        let m = &self.muscles;
+        let c = &self.controller;
+        let p = &self.pam;
+        let checks: [(&str, f64, f64, f64); 41] = [
+            ("dt_sim", self.dt_sim, 1e-5, 1e-3),
+            ("body.forearm_mass_kg", b.forearm_mass_kg, 0.1, 10.0),
+            ("body.forearm_com_m", b.forearm_com_m, 0.01, 0.5),
+            ("body.forearm_inertia", b.forearm_inertia, 1e-3, 1.0),
+            ("body.damping", b.damping, 0.0, 10.0),
+            ("body.q_min", b.q_min, -0.5, 1.0),
+            ("body.q_max", b.q_max, 1.0, 3.2),
+            ("body.limit_stiffness", b.limit_stiffness, 0.0, 1e4),
+            ("body.limit_damping", b.limit_damping, 0.0, 100.0),
+            ("body.load_radius_m", b.load_radius_m, 0.0, 0.6),
+            ("exo.mass_kg", self.exo.mass_kg, 0.0, 20.0),
+            ("exo.com_m", self.exo.com_m, 0.0, 1.0),
+            ("exo.inertia", self.exo.inertia, 0.0, 5.0),
+            ("exo.coulomb", self.exo.coulomb, 0.0, 5.0),
+            ("muscles.flexor_max_torque", m.flexor_max_torque, 1.0, 300.0),
+            ("muscles.extensor_max_torque", m.extensor_max_torque, 1.0, 300.0),
+            ("muscles.strength", m.strength, 0.1, 3.0),
+            ("muscles.omega_max", m.omega_max, 1.0, 50.0),
+            ("muscles.tau_act", m.tau_act, 1e-3, 0.2),
+            ("muscles.tau_deact", m.tau_deact, 1e-3, 0.5),
+            ("muscles.em_delay", m.em_delay, 0.0, 0.2),
+            ("muscles.emg_shape", m.emg_shape, -3.0, -1e-3),
+            ("controller.kp", c.kp, 0.0, 500.0),
+            ("controller.kd", c.kd, 0.0, 50.0),
+            ("controller.visual_delay", c.visual_delay, 0.0, 0.5),
+            ("controller.reflex_kp", c.reflex_kp, 0.0, 500.0),
+            ("controller.reflex_kd", c.reflex_kd, 0.0, 50.0),
+            ("controller.reflex_delay", c.reflex_delay, 0.0, 0.2),
+            ("controller.cocontraction", c.cocontraction, 0.0, 0.5),
+            ("controller.assist_forgetting", c.assist_forgetting, 0.0, 1.0),
+            ("controller.motor_noise", c.motor_noise, 0.0, 0.5),
+            ("emg.floor", self.emg.floor, 0.0, 0.5),
+            ("emg.drift", self.emg.drift, 0.0, 0.5),
+            ("emg.drift_tau", self.emg.drift_tau, 0.01, 100.0),
+            ("pam.radius_m", p.radius_m, 1e-3, 0.05),
+            ("pam.braid_angle_deg", p.braid_angle_deg, 5.0, 54.0),
+            ("pam.rest_length_m", p.rest_length_m, 0.05, 2.0),
+            ("pam.pulley_radius_m", p.pulley_radius_m, 1e-3, 0.2),
+            ("pam.tau_fill", p.tau_fill, 1e-3, 1.0),
+            ("safety.pressure_limit", self.safety.pressure_limit, 0.0, 0.8),
+            ("reference.display_gain", self.reference.display_gain, 0.1, 1.0),
+        ];
+        for (field, value, lo, hi) in checks {
+            in_range(field, value, lo, hi)?;
+        }
+        in_range("muscles.intrinsic_stiffness", m.intrinsic_stiffness, 0.0, 20.0)?;
+        in_range("controller.anticipation", c.anticipation, 0.0, 0.3)?;
+        in_range("pam.tau_exhaust", p.tau_exhaust, 1e-3, 1.0)?;
+        in_range("pam.valve_delay", p.valve_delay, 0.0, 0.2)?;
+        in_range("pam.k", p.k, 0.5, 3.0)?;
+        in_range("pam.dead_pressure", p.dead_pressure, 0.0, 0.2)?;
+        in_range("pam.pre_contraction", p.pre_contraction, 0.0, 0.2)?;
+        in_range("pam.friction", p.friction, 0.0, 0.5)?;
+        in_range("safety.slew_limit", self.safety.slew_limit, 0.01, 1e3)?;
+        in_range("reference.rise_s", self.reference.rise_s, 0.2, 5.0)?;
+        in_range("reference.start_rad", self.reference.start_rad, b.q_min, b.q_max)?;
+        in_range("controller.surprise_cocontraction", c.surprise_cocontraction, 0.0, 5.0)?;
+        in_range("controller.error_cocontraction", c.error_cocontraction, 0.0, 5.0)?;
+        if b.q_max <= b.q_min {
+            return Err(invalid("body.q_max", format!("must exceed body.q_min ({})", b.q_min)));
+        }
+        Ok(())
+    }
+}
+
+/// The error for a field that is out of range.
+pub fn invalid(field: &str, reason: String) -> Error {
+    Error::Invalid { what: field.to_string(), reason }
+}
+
+/// Refuses a value outside [lo, hi] (or not finite), naming the field.
+pub fn in_range(field: &str, value: f64, lo: f64, hi: f64) -> Result<()> {
+    if value.is_finite() && value >= lo && value <= hi {
+        Ok(())
+    } else {
+        Err(invalid(field, format!("must be within [{lo}, {hi}], got {value}")))
+    }
+}
