@@ -23,6 +23,7 @@ pub trait Optimizer: Send + Sync {
 
 /// L-BFGS with More–Thuente line search.
 #[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct Lbfgs {
     /// Iterations (line searches) at most.
     pub max_iters: u64,
@@ -53,6 +54,7 @@ impl Optimizer for Lbfgs {
 
 /// Nonlinear conjugate gradients (Polak–Ribière+, restarted every `restart_iters`).
 #[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct ConjugateGradient {
     pub max_iters: u64,
     pub max_evaluations: usize,

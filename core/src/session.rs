@@ -143,11 +143,20 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
 
     /// Runs the initial trials of every task with uniformly random controls in [−u_max, u_max].
     pub fn initial_trials(&mut self, u_max: &DVector<f64>, observer: &mut dyn Observer) -> Result<()> {
+        self.initial_trials_with(&mut |_, rng| Box::new(UniformRandomControls { u_max: u_max.clone(), rng }), observer)
+    }
+
+    /// Runs the initial trials of every task with the exploratory controller that `explore`
+    /// makes for task k from a generator seeded by the session.
+    pub fn initial_trials_with(
+        &mut self,
+        explore: &mut dyn FnMut(usize, StdRng) -> Box<dyn Controller>,
+        observer: &mut dyn Observer,
+    ) -> Result<()> {
         for k in 0..self.tasks.len() {
             for _ in 0..self.settings.initial_trials {
-                let mut ctrl =
-                    UniformRandomControls { u_max: u_max.clone(), rng: StdRng::seed_from_u64(self.rng.next_u64()) };
-                self.record_trial(k, &mut ctrl, observer)?;
+                let mut ctrl = explore(k, StdRng::seed_from_u64(self.rng.next_u64()));
+                self.record_trial(k, ctrl.as_mut(), observer)?;
             }
         }
         Ok(())
@@ -188,6 +197,13 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
         let models = self.task_models()?;
         let (j, g, _) = multitask_value(&setting, &models, policy, true)?;
         Ok((j, g))
+    }
+
+    /// The predicted state distribution of every task over the horizon under `policy`
+    /// (for plots of the prediction against real trials).
+    pub fn predictions(&self, policy: &P) -> Result<Vec<crate::objective::Prediction>> {
+        let (_, _, per) = multitask_value(&self.setting(), &self.task_models()?, policy, false)?;
+        Ok(per.into_iter().map(|t| t.prediction).collect())
     }
 
     fn setting(&self) -> Setting<'_> {

@@ -14,3 +14,10 @@ pub mod sim;
 
 pub use params::ExoParams;
 pub use sim::{CONTROL_PERIOD, ExoSim, ExoTask, TrialLog};
+pub mod experiment;
+pub mod report;
+pub mod scenario;
+
+pub use experiment::{Strategy, emg_cost, exo_layout};
+pub use report::{Results, reproduce};
+pub use scenario::{Method, ScenarioConfig};

@@ -211,7 +211,7 @@ impl Default for Muscles {
             tau_act: 0.015,
             tau_deact: 0.050,
             em_delay: 0.04,
-            intrinsic_stiffness: 4.0,
+            intrinsic_stiffness: 2.0,
             emg_shape: -1.5,
         }
     }
@@ -224,13 +224,13 @@ impl Default for UserController {
             kd: 1.0,
             visual_delay: 0.13,
             anticipation: 0.06,
-            reflex_kp: 15.0,
-            reflex_kd: 1.0,
+            reflex_kp: 20.0,
+            reflex_kd: 3.0,
             reflex_delay: 0.04,
             cocontraction: 0.04,
-            surprise_cocontraction: 0.5,
+            surprise_cocontraction: 0.1,
             error_cocontraction: 0.2,
-            assist_forgetting: 0.5,
+            assist_forgetting: 0.3,
             motor_noise: 0.05,
         }
     }
@@ -252,9 +252,9 @@ impl Default for Pam {
             rest_length_m: 0.35,
             pulley_radius_m: 0.03,
             pre_contraction: 0.01,
-            tau_fill: 0.10,
-            tau_exhaust: 0.13,
-            valve_delay: 0.02,
+            tau_fill: 0.05,
+            tau_exhaust: 0.065,
+            valve_delay: 0.01,
             friction: 0.04,
         }
     }

@@ -1,0 +1,318 @@
+//! Running a scenario: learning sessions of each method on the simulated user (every trial
+//! written to disk as it ends), the choice of the best session, and the test repetitions of
+//! every strategy on every task.
+
+use crate::scenario::{Method, ScenarioConfig, TaskSpec};
+use crate::sim::{CONTROL_PERIOD, ExoSim};
+use mtpilco_core::cost::SaturatingCost;
+use mtpilco_core::policy::{EtaScaling, Policy, RbfPolicy, RbfPolicyData, TaskParametrization};
+use mtpilco_core::propagate::StateLayout;
+use mtpilco_core::session::{Learner, LearningSettings, LearningTask, Observer, Silent, TrialWriter};
+use mtpilco_core::system::{Controller, System, Trajectory, standard_normal};
+use mtpilco_core::{Error, Result};
+use nalgebra::{DMatrix, DVector};
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// The paper's EMG cost: c = 1 − exp(−(2E_b² + 4E_t²)/(2·0.5²)) on x = [q, q̇, E_b, E_t].
+pub fn emg_cost() -> SaturatingCost {
+    let t = DMatrix::from_diagonal(&DVector::from_vec(vec![0.0, 0.0, 2.0, 4.0]));
+    SaturatingCost::new(t, 0.5, DVector::zeros(4)).expect("a valid constant cost")
+}
+
+/// Every state dimension is a policy and dynamics input and is predicted as a difference.
+pub fn exo_layout() -> StateLayout {
+    StateLayout { angles: vec![], policy_inputs: vec![0, 1, 2, 3], dynamics_inputs: vec![0, 1, 2, 3], differences: vec![0, 1, 2, 3] }
+}
+
+/// The paper's exploratory pressures: u_t ~ N(η·A·sin(0.5π t), sd²) at t = step·dt.
+pub struct InitialPressures {
+    pub amplitude: f64,
+    pub sd: f64,
+    pub rng: StdRng,
+}
+
+impl Controller for InitialPressures {
+    fn control(&mut self, step: usize, _x: &DVector<f64>) -> DVector<f64> {
+        let t = step as f64 * CONTROL_PERIOD;
+        let mean = self.amplitude * (0.5 * std::f64::consts::PI * t).sin();
+        DVector::from_element(1, mean + self.sd * standard_normal(&mut self.rng))
+    }
+}
+
+/// A learned strategy: the base policy (None for no assistance) and how it was learned.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Strategy {
+    pub method: String,
+    pub policy: Option<RbfPolicy>,
+    /// Sum of the real costs of the learning trials of the chosen session.
+    pub accumulated_cost: f64,
+    /// Seconds of interaction the chosen session used.
+    pub interaction_s: f64,
+    /// Accumulated cost of every session, in order.
+    pub session_costs: Vec<f64>,
+    pub chosen_session: usize,
+}
+
+impl Strategy {
+    /// The pressure command for task parameter `eta` at state `x`.
+    pub fn act(&self, eta: f64, x: &DVector<f64>) -> f64 {
+        match &self.policy {
+            Some(p) => EtaScaling.act(p, &DVector::from_element(1, eta), x)[0],
+            None => 0.0,
+        }
+    }
+}
+
+/// Centers at states seen in the initial trials, length scales from their spread, small
+/// random targets: a strategy that starts near zero assistance where the data are.
+fn initial_policy(tasks: &[LearningTask], n: usize, u_max: f64, rng: &mut StdRng) -> Result<RbfPolicy> {
+    let states: Vec<&Vec<f64>> = tasks.iter().flat_map(|t| t.trials.iter().flat_map(|tr| tr.states.iter())).collect();
+    let d = 4;
+    let mean: Vec<f64> = (0..d).map(|k| states.iter().map(|x| x[k]).sum::<f64>() / states.len() as f64).collect();
+    let sd: Vec<f64> = (0..d)
+        .map(|k| (states.iter().map(|x| (x[k] - mean[k]).powi(2)).sum::<f64>() / states.len() as f64).sqrt().max(1e-3))
+        .collect();
+    let mut centers = DMatrix::zeros(n, d);
+    for i in 0..n {
+        let x = states[rng.random_range(0..states.len())];
+        for k in 0..d {
+            centers[(i, k)] = x[k] + 0.05 * sd[k] * standard_normal(rng);
+        }
+    }
+    let targets = DMatrix::from_fn(n, 1, |_, _| 0.1 * standard_normal(rng));
+    let log_ell = DMatrix::from_fn(d, 1, |k, _| sd[k].ln());
+    RbfPolicy::new(RbfPolicyData { log_ell, centers, targets, u_max: DVector::from_element(1, u_max) })
+}
+
+/// Mean and covariance of the start states of the initial trials.
+fn start_distribution(tasks: &[LearningTask]) -> (DVector<f64>, DMatrix<f64>) {
+    let x0: Vec<DVector<f64>> = tasks.iter().flat_map(|t| t.trials.iter().map(|tr| tr.state(0))).collect();
+    let n = x0.len() as f64;
+    let m = x0.iter().fold(DVector::zeros(4), |a, x| a + x) / n;
+    let s = x0.iter().fold(DMatrix::zeros(4, 4), |a, x| a + (x - &m) * (x - &m).transpose()) / n;
+    (m, s + DMatrix::identity(4, 4) * 1e-6)
+}
+
+/// A seed for (method, session) derived from the scenario's seed.
+fn derived_seed(seed: u64, tag: u64, index: u64) -> u64 {
+    let mut z = seed ^ tag.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ index.wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z ^ (z >> 31)
+}
+
+fn method_tag(method: &Method) -> u64 {
+    match method {
+        Method::MultiTask => 1,
+        Method::SingleTask(k) => 2 + *k as u64,
+        Method::NoAssistance => 1000,
+    }
+}
+
+/// The simulator of a task for the scenario's user (the same MVC calibration everywhere).
+pub fn task_sim(config: &ScenarioConfig, task: &TaskSpec) -> Result<ExoSim> {
+    ExoSim::new(config.user_params()?, task.exo_task(), config.seed)
+}
+
+/// One learning session of a method; trials go to `dir` as they end. Returns the learned
+/// policy, the accumulated real cost of the learning trials and the interaction seconds.
+pub fn learn_session(
+    config: &ScenarioConfig,
+    method: &Method,
+    session: usize,
+    dir: Option<&Path>,
+    observer: &mut dyn Observer,
+) -> Result<(RbfPolicy, f64, f64)> {
+    let seed = derived_seed(config.seed, method_tag(method), session as u64);
+    let train = method.training_tasks(config);
+    let tasks = train
+        .iter()
+        .map(|&k| {
+            let spec = &config.train[k];
+            Ok(LearningTask {
+                name: spec.name.replace(' ', "_"),
+                eta: DVector::from_element(1, method.eta(spec)),
+                system: Box::new(task_sim(config, spec)?) as Box<dyn System>,
+                trials: vec![],
+                model: None,
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let settings = LearningSettings {
+        initial_trials: config.initial_trials,
+        iterations: config.learning_trials,
+        trial_steps: config.horizon_steps,
+        horizon: config.horizon_steps,
+        restarts: config.restarts,
+        optimizer: config.optimizer.clone(),
+        seed,
+        ..Default::default()
+    };
+    let cost = emg_cost();
+    let mut rng = StdRng::seed_from_u64(seed ^ 0x706f_6c69_6379);
+    // A placeholder policy until the initial trials give the data to place the basis functions.
+    let placeholder = RbfPolicy::new(RbfPolicyData {
+        log_ell: DMatrix::zeros(4, 1),
+        centers: DMatrix::zeros(1, 4),
+        targets: DMatrix::zeros(1, 1),
+        u_max: DVector::from_element(1, config.u_max),
+    })?;
+    let mut learner = Learner::new(
+        settings,
+        exo_layout(),
+        &cost,
+        &EtaScaling,
+        placeholder,
+        tasks,
+        DVector::zeros(4),
+        DMatrix::identity(4, 4),
+    )?;
+    let mut writer = dir.map(|d| TrialWriter { dir: d.to_path_buf(), export: false });
+    let mut both = Both { first: observer, second: writer.as_mut().map(|w| w as &mut dyn Observer) };
+    let exploration: Vec<f64> = train.iter().map(|&k| config.train[k].eta * config.exploration.amplitude).collect();
+    let sd = config.exploration.sd;
+    learner.initial_trials_with(
+        &mut |k, rng| Box::new(InitialPressures { amplitude: exploration[k], sd, rng }),
+        &mut both,
+    )?;
+    learner.policy = initial_policy(&learner.tasks, config.basis_functions, config.u_max, &mut rng)?;
+    let (m0, s0) = start_distribution(&learner.tasks);
+    learner.m0 = m0;
+    learner.s0 = s0;
+    let mut accumulated = 0.0;
+    for it in 0..config.learning_trials {
+        let report = learner.iterate(it, &mut both)?;
+        accumulated += report.trial_costs.iter().sum::<f64>();
+    }
+    Ok((learner.policy.clone(), accumulated, learner.interaction_seconds()))
+}
+
+/// Passes every event to two observers.
+struct Both<'a> {
+    first: &'a mut dyn Observer,
+    second: Option<&'a mut dyn Observer>,
+}
+
+impl Observer for Both<'_> {
+    fn trial_done(&mut self, task: &str, index: usize, trial: &Trajectory) -> Result<()> {
+        if let Some(s) = self.second.as_mut() {
+            s.trial_done(task, index, trial)?;
+        }
+        self.first.trial_done(task, index, trial)
+    }
+    fn model_fitted(&mut self, task: &str, model: &mtpilco_core::gp::GpPosterior) {
+        self.first.model_fitted(task, model);
+    }
+    fn optimized(&mut self, iteration: usize, restart: usize, value: f64, evaluations: usize) {
+        self.first.optimized(iteration, restart, value, evaluations);
+    }
+}
+
+/// Learns a method's strategy: `config.sessions` sessions (in parallel), keeping the one with
+/// the lowest accumulated cost. Trials are written under `out/<method>/session-<s>/`.
+pub fn learn_strategy(config: &ScenarioConfig, method: &Method, out: Option<&Path>) -> Result<Strategy> {
+    use rayon::prelude::*;
+    let name = method.name(config);
+    if *method == Method::NoAssistance {
+        return Ok(Strategy {
+            method: name,
+            policy: None,
+            accumulated_cost: 0.0,
+            interaction_s: 0.0,
+            session_costs: vec![],
+            chosen_session: 0,
+        });
+    }
+    let folder = |s: usize| -> Option<PathBuf> { out.map(|o| o.join(name.replace(' ', "_")).join(format!("session-{s}"))) };
+    let sessions: Vec<(RbfPolicy, f64, f64)> = (0..config.sessions)
+        .into_par_iter()
+        .map(|s| learn_session(config, method, s, folder(s).as_deref(), &mut Silent))
+        .collect::<Result<_>>()?;
+    let costs: Vec<f64> = sessions.iter().map(|s| s.1).collect();
+    let chosen = (0..costs.len()).min_by(|&a, &b| costs[a].total_cmp(&costs[b])).expect("at least one session");
+    let (policy, accumulated_cost, interaction_s) = sessions[chosen].clone();
+    Ok(Strategy { method: name, policy: Some(policy), accumulated_cost, interaction_s, session_costs: costs, chosen_session: chosen })
+}
+
+/// The test of one strategy on one task.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct TaskTest {
+    /// Mean %MVC of each repetition (over the states after each control).
+    pub biceps_pct: Vec<f64>,
+    pub triceps_pct: Vec<f64>,
+    /// Largest tracking error over the repetitions (% of the shown excursion).
+    pub max_tracking_error_pct: f64,
+    /// Real cost of each repetition.
+    pub costs: Vec<f64>,
+    /// The repetitions' trajectories and fine logs (for plots).
+    pub trials: Vec<Trajectory>,
+    pub logs: Vec<crate::sim::TrialLog>,
+}
+
+/// Runs `familiarization` unrecorded trials and then `repetitions` test trials of a strategy
+/// with task parameter `eta` on `sim` (the noise from `seed`).
+pub fn test_strategy(
+    strategy: &Strategy,
+    eta: f64,
+    sim: &mut ExoSim,
+    steps: usize,
+    familiarization: usize,
+    repetitions: usize,
+    seed: u64,
+) -> Result<TaskTest> {
+    let cost = emg_cost();
+    let mut rng = StdRng::seed_from_u64(seed);
+    let mut ctrl = |_: usize, x: &DVector<f64>| DVector::from_element(1, strategy.act(eta, x));
+    for _ in 0..familiarization {
+        sim.run_trial(&mut ctrl, steps, &mut rng)?;
+    }
+    let mut t = TaskTest {
+        biceps_pct: vec![],
+        triceps_pct: vec![],
+        max_tracking_error_pct: 0.0,
+        costs: vec![],
+        trials: vec![],
+        logs: vec![],
+    };
+    for _ in 0..repetitions {
+        let trial = sim.run_trial(&mut ctrl, steps, &mut rng)?;
+        let after = &trial.states[1..];
+        let n = after.len().max(1) as f64;
+        t.biceps_pct.push(100.0 * after.iter().map(|x| x[2]).sum::<f64>() / n);
+        t.triceps_pct.push(100.0 * after.iter().map(|x| x[3]).sum::<f64>() / n);
+        t.costs.push(after.iter().map(|x| mtpilco_core::cost::Cost::instant(&cost, &DVector::from_column_slice(x))).sum());
+        let log = sim.last_log.clone().ok_or_else(|| Error::Invalid {
+            what: "exo simulator".into(),
+            reason: "ran a trial without a log".into(),
+        })?;
+        t.max_tracking_error_pct = t.max_tracking_error_pct.max(log.max_tracking_error_pct(sim.excursion()));
+        t.trials.push(trial);
+        t.logs.push(log);
+    }
+    Ok(t)
+}
+
+/// The seed of the test noise of task `index`: the same for every method, so that the
+/// strategies meet the same noise (common random numbers).
+pub fn test_seed(config: &ScenarioConfig, index: usize) -> u64 {
+    derived_seed(config.seed, 7777, index as u64)
+}
+
+/// Checks that a learned strategy's policy expects the exoskeleton's state.
+pub fn check_strategy(strategy: &Strategy) -> Result<()> {
+    if let Some(p) = &strategy.policy
+        && (p.input_dim() != 4 || p.control_dim() != 1)
+    {
+        return Err(Error::Invalid {
+            what: format!("strategy {}", strategy.method),
+            reason: format!(
+                "its policy takes {} inputs and gives {} controls; the exoskeleton needs 4 and 1",
+                p.input_dim(),
+                p.control_dim()
+            ),
+        });
+    }
+    Ok(())
+}

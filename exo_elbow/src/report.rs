@@ -1,0 +1,265 @@
+//! The results of a scenario: the %MVC table per method × task × muscle, tracking errors,
+//! interaction and wall time, as JSON, CSV, a printed table and grouped bar charts (SVG).
+
+use crate::experiment::{TaskTest, learn_strategy, task_sim, test_seed, test_strategy};
+use crate::scenario::{ScenarioConfig, TaskVariable};
+use mtpilco_core::{Error, Result};
+use serde::{Deserialize, Serialize};
+use std::fmt::Write as _;
+use std::path::Path;
+
+/// Mean and sample standard deviation.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Stat {
+    pub mean: f64,
+    pub sd: f64,
+}
+
+impl Stat {
+    pub fn of(v: &[f64]) -> Self {
+        let n = v.len().max(1) as f64;
+        let mean = v.iter().sum::<f64>() / n;
+        let var = if v.len() > 1 { v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0) } else { 0.0 };
+        Self { mean, sd: var.sqrt() }
+    }
+}
+
+/// One strategy on one task.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct TaskResult {
+    pub name: String,
+    pub eta: f64,
+    pub load_kg: Option<f64>,
+    pub amplitude_rad: Option<f64>,
+    /// Whether the method learned on this task.
+    pub training: bool,
+    /// %MVC (percent) over the test repetitions.
+    pub biceps_mvc: Stat,
+    pub triceps_mvc: Stat,
+    pub max_tracking_error_pct: f64,
+    /// Mean real cost of a repetition.
+    pub mean_cost: f64,
+}
+
+/// One method.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct MethodResult {
+    pub name: String,
+    pub interaction_s: f64,
+    pub accumulated_cost: f64,
+    pub session_costs: Vec<f64>,
+    pub chosen_session: usize,
+    pub tasks: Vec<TaskResult>,
+}
+
+/// The whole scenario (the `results.json` of `mtpilco exo reproduce`).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Results {
+    pub scenario: String,
+    pub seed: u64,
+    pub user: String,
+    pub wall_s: f64,
+    pub methods: Vec<MethodResult>,
+}
+
+/// Learns every method's strategy and tests it on every task; trials, strategies, results
+/// and charts go to `out`. `progress` hears one line per finished step.
+pub fn reproduce(config: &ScenarioConfig, out: &Path, progress: &mut dyn FnMut(&str)) -> Result<Results> {
+    let t0 = std::time::Instant::now();
+    let io = |what: &str, e: std::io::Error| Error::Invalid { what: what.to_string(), reason: e.to_string() };
+    std::fs::create_dir_all(out).map_err(|e| io(&out.display().to_string(), e))?;
+    let config_text = toml::to_string(config).map_err(|e| Error::Invalid { what: "config".into(), reason: e.to_string() })?;
+    std::fs::write(out.join("config.toml"), config_text).map_err(|e| io("config.toml", e))?;
+    let mut methods = vec![];
+    for method in config.methods() {
+        let strategy = learn_strategy(config, &method, Some(out))?;
+        let name = strategy.method.clone();
+        write_json(&out.join(format!("{}.strategy.json", name.replace(' ', "_"))), &strategy)?;
+        progress(&format!(
+            "{name}: learned with {:.0} s of interaction (session costs {:?}, chose {})",
+            strategy.interaction_s, strategy.session_costs, strategy.chosen_session
+        ));
+        let training = method.training_tasks(config);
+        let mut tasks = vec![];
+        for (index, (spec, is_train)) in config.all_tasks().into_iter().enumerate() {
+            let mut sim = task_sim(config, &spec)?;
+            let eta = method.eta(&spec);
+            let test = test_strategy(
+                &strategy,
+                eta,
+                &mut sim,
+                config.horizon_steps,
+                config.familiarization_trials,
+                config.test_repetitions,
+                test_seed(config, index),
+            )?;
+            let learned_here = is_train && training.iter().any(|&k| config.train[k].name == spec.name);
+            tasks.push(task_result(config, &spec, eta, learned_here, &test));
+            write_json(&out.join("tests").join(format!("{}--{}.json", name.replace(' ', "_"), spec.name.replace(' ', "_"))), &test)?;
+        }
+        methods.push(MethodResult {
+            name,
+            interaction_s: strategy.interaction_s,
+            accumulated_cost: strategy.accumulated_cost,
+            session_costs: strategy.session_costs.clone(),
+            chosen_session: strategy.chosen_session,
+            tasks,
+        });
+    }
+    let results = Results {
+        scenario: config.name.clone(),
+        seed: config.seed,
+        user: config.user.clone(),
+        wall_s: t0.elapsed().as_secs_f64(),
+        methods,
+    };
+    write_outputs(&results, out)?;
+    Ok(results)
+}
+
+fn task_result(config: &ScenarioConfig, spec: &crate::scenario::TaskSpec, eta: f64, training: bool, t: &TaskTest) -> TaskResult {
+    TaskResult {
+        name: spec.name.clone(),
+        eta,
+        load_kg: (config.task_variable == TaskVariable::Load).then_some(spec.load_kg),
+        amplitude_rad: (config.task_variable == TaskVariable::Amplitude).then_some(spec.amplitude_rad),
+        training,
+        biceps_mvc: Stat::of(&t.biceps_pct),
+        triceps_mvc: Stat::of(&t.triceps_pct),
+        max_tracking_error_pct: t.max_tracking_error_pct,
+        mean_cost: t.costs.iter().sum::<f64>() / t.costs.len().max(1) as f64,
+    }
+}
+
+/// Writes `value` as pretty JSON (temporary file, then rename).
+pub fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<()> {
+    let err = |e: String| Error::Invalid { what: path.display().to_string(), reason: e };
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).map_err(|e| err(e.to_string()))?;
+    }
+    let text = serde_json::to_string_pretty(value).map_err(|e| err(e.to_string()))?;
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, text).map_err(|e| err(e.to_string()))?;
+    std::fs::rename(&tmp, path).map_err(|e| err(e.to_string()))
+}
+
+/// results.json, results.csv, table.txt and the bar charts.
+pub fn write_outputs(results: &Results, out: &Path) -> Result<()> {
+    let err = |e: std::io::Error| Error::Invalid { what: out.display().to_string(), reason: e.to_string() };
+    write_json(&out.join("results.json"), results)?;
+    std::fs::write(out.join("results.csv"), csv(results)).map_err(err)?;
+    std::fs::write(out.join("table.txt"), table(results)).map_err(err)?;
+    std::fs::write(out.join("mvc_bars.svg"), bar_chart_svg(results)).map_err(err)?;
+    Ok(())
+}
+
+/// One row per method × task × muscle.
+pub fn csv(r: &Results) -> String {
+    let mut s = String::from("method,task,eta,training,muscle,mvc_mean_pct,mvc_sd_pct,max_tracking_error_pct,interaction_s\n");
+    for m in &r.methods {
+        for t in &m.tasks {
+            for (muscle, st) in [("biceps", t.biceps_mvc), ("triceps", t.triceps_mvc)] {
+                let _ = writeln!(
+                    s,
+                    "{},{},{},{},{},{:.4},{:.4},{:.3},{}",
+                    m.name, t.name, t.eta, t.training, muscle, st.mean, st.sd, t.max_tracking_error_pct, m.interaction_s
+                );
+            }
+        }
+    }
+    s
+}
+
+/// The printed table: mean ± sd %MVC per method (rows) and task (columns), both muscles.
+pub fn table(r: &Results) -> String {
+    let mut s = format!("scenario {} (seed {}, user {}), wall {:.1} s\n", r.scenario, r.seed, r.user, r.wall_s);
+    let Some(first) = r.methods.first() else { return s };
+    for muscle in ["biceps", "triceps"] {
+        let _ = write!(s, "\n{muscle} %MVC{:>16}", "");
+        for t in &first.tasks {
+            let _ = write!(s, "{:>16}", format!("{}{}", t.name, if t.training { "" } else { "*" }));
+        }
+        s.push('\n');
+        for m in &r.methods {
+            let _ = write!(s, "{:<28}", m.name);
+            for t in &m.tasks {
+                let st = if muscle == "biceps" { t.biceps_mvc } else { t.triceps_mvc };
+                let _ = write!(s, "{:>16}", format!("{:.1} ± {:.1}", st.mean, st.sd));
+            }
+            s.push('\n');
+        }
+    }
+    s.push_str("\nmax tracking error (% of amplitude), interaction (s)\n");
+    for m in &r.methods {
+        let worst = m.tasks.iter().map(|t| t.max_tracking_error_pct).fold(0.0, f64::max);
+        let _ = writeln!(s, "{:<28}{:>8.1}{:>8.0}", m.name, worst, m.interaction_s);
+    }
+    s.push_str("(* = unseen by every learned strategy)\n");
+    s
+}
+
+const COLORS: [&str; 5] = ["#1f77b4", "#2ca02c", "#ff7f0e", "#7f7f7f", "#9467bd"];
+
+/// Grouped bars like the paper's Fig. 5/6: one panel per muscle, one group per task, one bar
+/// per method, with ±1 sd whiskers.
+pub fn bar_chart_svg(r: &Results) -> String {
+    let Some(first) = r.methods.first() else { return String::new() };
+    let (w, panel_h, left, top) = (900.0, 300.0, 60.0, 40.0);
+    let tasks = first.tasks.len().max(1);
+    let methods = r.methods.len().max(1);
+    let ymax = r
+        .methods
+        .iter()
+        .flat_map(|m| m.tasks.iter().flat_map(|t| [t.biceps_mvc.mean + t.biceps_mvc.sd, t.triceps_mvc.mean + t.triceps_mvc.sd]))
+        .fold(1.0, f64::max)
+        * 1.1;
+    let plot_w = w - left - 20.0;
+    let group_w = plot_w / tasks as f64;
+    let bar_w = group_w * 0.8 / methods as f64;
+    let h = top + 2.0 * (panel_h + 50.0) + 30.0 * methods as f64;
+    let mut s = format!(
+        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" font-family=\"sans-serif\" font-size=\"12\">\n<rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n<text x=\"{left}\" y=\"20\" font-size=\"15\">Mean %MVC, scenario {} (± 1 sd over the test repetitions)</text>\n",
+        r.scenario
+    );
+    for (p, muscle) in ["biceps", "triceps"].iter().enumerate() {
+        let y0 = top + p as f64 * (panel_h + 50.0);
+        let base = y0 + panel_h;
+        let _ = writeln!(s, "<text x=\"{left}\" y=\"{}\" font-weight=\"bold\">{muscle}</text>", y0 + 12.0);
+        let _ = writeln!(s, "<line x1=\"{left}\" y1=\"{base}\" x2=\"{}\" y2=\"{base}\" stroke=\"black\"/>", w - 20.0);
+        let _ = writeln!(s, "<line x1=\"{left}\" y1=\"{y0}\" x2=\"{left}\" y2=\"{base}\" stroke=\"black\"/>");
+        for k in 0..=4 {
+            let v = ymax * k as f64 / 4.0;
+            let y = base - panel_h * v / ymax;
+            let _ = writeln!(s, "<text x=\"{}\" y=\"{}\" text-anchor=\"end\">{v:.0}</text>", left - 5.0, y + 4.0);
+            let _ = writeln!(s, "<line x1=\"{left}\" y1=\"{y}\" x2=\"{}\" y2=\"{y}\" stroke=\"#ddd\"/>", w - 20.0);
+        }
+        for (ti, task) in first.tasks.iter().enumerate() {
+            let gx = left + ti as f64 * group_w + group_w * 0.1;
+            let label = format!("{}{}", task.name, if task.training { " (train)" } else { "" });
+            let _ = writeln!(s, "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">{label}</text>", gx + group_w * 0.4, base + 16.0);
+            for (mi, m) in r.methods.iter().enumerate() {
+                let st = if *muscle == "biceps" { m.tasks[ti].biceps_mvc } else { m.tasks[ti].triceps_mvc };
+                let x = gx + mi as f64 * bar_w;
+                let bh = panel_h * st.mean.max(0.0) / ymax;
+                let _ = writeln!(
+                    s,
+                    "<rect x=\"{x:.1}\" y=\"{:.1}\" width=\"{:.1}\" height=\"{bh:.1}\" fill=\"{}\"/>",
+                    base - bh,
+                    bar_w * 0.9,
+                    COLORS[mi % COLORS.len()]
+                );
+                let cx = x + bar_w * 0.45;
+                let (ya, yb) = (base - panel_h * (st.mean + st.sd) / ymax, base - panel_h * (st.mean - st.sd).max(0.0) / ymax);
+                let _ = writeln!(s, "<line x1=\"{cx:.1}\" y1=\"{ya:.1}\" x2=\"{cx:.1}\" y2=\"{yb:.1}\" stroke=\"black\"/>");
+            }
+        }
+    }
+    let ly = top + 2.0 * (panel_h + 50.0);
+    for (mi, m) in r.methods.iter().enumerate() {
+        let y = ly + 22.0 * mi as f64;
+        let _ = writeln!(s, "<rect x=\"{left}\" y=\"{}\" width=\"14\" height=\"14\" fill=\"{}\"/>", y - 11.0, COLORS[mi % COLORS.len()]);
+        let _ = writeln!(s, "<text x=\"{}\" y=\"{y}\">{}</text>", left + 20.0, m.name);
+    }
+    s.push_str("</svg>\n");
+    s
+}

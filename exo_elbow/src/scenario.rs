@@ -1,0 +1,225 @@
+//! The paper's experiments as validated configs: training and test tasks with their task
+//! parameters, the learning budgets, and the methods compared (multi-task, single-task on
+//! each training task, no assistance).
+
+use crate::params::{ExoParams, in_range, invalid};
+use crate::sim::ExoTask;
+use mtpilco_core::optim::{Lbfgs, OptimizerChoice};
+use mtpilco_core::{Error, Result};
+use serde::{Deserialize, Serialize};
+
+/// Which task setting the task parameter η stands for (it decides which of `load_kg` and
+/// `amplitude_rad` the results report).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TaskVariable {
+    Load,
+    Amplitude,
+}
+
+/// One task of a scenario.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TaskSpec {
+    pub name: String,
+    pub load_kg: f64,
+    pub amplitude_rad: f64,
+    /// The task parameter η given to the strategy.
+    pub eta: f64,
+}
+
+impl TaskSpec {
+    pub fn exo_task(&self) -> ExoTask {
+        ExoTask { load_kg: self.load_kg, amplitude_rad: self.amplitude_rad }
+    }
+}
+
+/// The exploratory pressures of the initial trials: u ~ N(η·A·sin(0.5π t), sd²).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Exploration {
+    /// A (MPa).
+    pub amplitude: f64,
+    /// Standard deviation (MPa).
+    pub sd: f64,
+}
+
+/// A whole experiment.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScenarioConfig {
+    pub name: String,
+    pub task_variable: TaskVariable,
+    /// The simulated user: a preset name (see [`crate::params::PRESETS`]).
+    #[serde(default = "default_user")]
+    pub user: String,
+    /// Parameters replacing the preset entirely (a `[user_params]` table; absent fields keep
+    /// their defaults).
+    #[serde(default)]
+    pub user_params: Option<ExoParams>,
+    /// u_max of π̄ = u_max·sin(·) (MPa).
+    pub u_max: f64,
+    pub exploration: Exploration,
+    pub seed: u64,
+    /// Learning sessions per method; the one with the lowest accumulated cost is tested.
+    pub sessions: usize,
+    pub initial_trials: usize,
+    pub learning_trials: usize,
+    /// Steps of every trial and of the prediction horizon (0.2 s each).
+    pub horizon_steps: usize,
+    pub basis_functions: usize,
+    /// Unrecorded trials with a strategy before its test repetitions.
+    pub familiarization_trials: usize,
+    pub test_repetitions: usize,
+    #[serde(default = "default_optimizer")]
+    pub optimizer: OptimizerChoice,
+    #[serde(default = "one")]
+    pub restarts: usize,
+    pub train: Vec<TaskSpec>,
+    pub test: Vec<TaskSpec>,
+}
+
+fn default_user() -> String {
+    "default".into()
+}
+
+fn one() -> usize {
+    1
+}
+
+fn default_optimizer() -> OptimizerChoice {
+    OptimizerChoice::Lbfgs(Lbfgs { max_iters: 100, max_evaluations: 150, memory: 7 })
+}
+
+/// The bundled scenarios, by name.
+pub const BUNDLED: [(&str, &str); 2] =
+    [("weights", include_str!("../scenarios/weights.toml")), ("trajectories", include_str!("../scenarios/trajectories.toml"))];
+
+impl ScenarioConfig {
+    /// A bundled scenario (`weights` or `trajectories`).
+    pub fn bundled(name: &str) -> Result<Self> {
+        let (_, text) = BUNDLED.iter().find(|(n, _)| *n == name).ok_or_else(|| Error::Invalid {
+            what: "scenario".into(),
+            reason: format!("unknown scenario `{name}`; bundled: weights, trajectories"),
+        })?;
+        Self::from_toml(text, &format!("bundled scenario {name}"))
+    }
+
+    /// Parses and validates a config; errors name the field.
+    pub fn from_toml(text: &str, origin: &str) -> Result<Self> {
+        let c: Self = toml::from_str(text).map_err(|e| Error::Invalid { what: origin.to_string(), reason: e.to_string() })?;
+        c.validate()?;
+        Ok(c)
+    }
+
+    /// The simulated user's parameters.
+    pub fn user_params(&self) -> Result<ExoParams> {
+        match &self.user_params {
+            Some(p) => Ok(p.clone()),
+            None => ExoParams::preset(&self.user),
+        }
+    }
+
+    /// Refuses out-of-range values and tasks the simulated user cannot do.
+    pub fn validate(&self) -> Result<()> {
+        let params = self.user_params()?;
+        params.validate()?;
+        in_range("u_max", self.u_max, 1e-3, 0.8)?;
+        in_range("exploration.amplitude", self.exploration.amplitude, 0.0, 0.8)?;
+        in_range("exploration.sd", self.exploration.sd, 0.0, 0.8)?;
+        let counts = [
+            ("sessions", self.sessions, 1, 20),
+            ("initial_trials", self.initial_trials, 1, 50),
+            ("learning_trials", self.learning_trials, 0, 50),
+            ("horizon_steps", self.horizon_steps, 1, 100),
+            ("basis_functions", self.basis_functions, 1, 1000),
+            ("familiarization_trials", self.familiarization_trials, 0, 20),
+            ("test_repetitions", self.test_repetitions, 1, 100),
+            ("restarts", self.restarts, 1, 20),
+        ];
+        for (field, v, lo, hi) in counts {
+            if v < lo || v > hi {
+                return Err(invalid(field, format!("must be within [{lo}, {hi}], got {v}")));
+            }
+        }
+        if self.train.is_empty() {
+            return Err(invalid("train", "needs at least one training task".into()));
+        }
+        for (list, tasks) in [("train", &self.train), ("test", &self.test)] {
+            for (i, t) in tasks.iter().enumerate() {
+                let what = format!("{list}[{i}] ({})", t.name);
+                in_range(&format!("{what}.eta"), t.eta, 0.0, 10.0)?;
+                t.exo_task().validate(&params, &what)?;
+                if t.eta * self.u_max > params.safety.pressure_limit {
+                    return Err(invalid(
+                        &format!("{what}.eta"),
+                        format!(
+                            "η·u_max = {} MPa exceeds the pressure limit {} MPa",
+                            t.eta * self.u_max,
+                            params.safety.pressure_limit
+                        ),
+                    ));
+                }
+            }
+        }
+        let mut names: Vec<&str> = self.train.iter().chain(&self.test).map(|t| t.name.as_str()).collect();
+        names.sort_unstable();
+        if let Some(w) = names.windows(2).find(|w| w[0] == w[1]) {
+            return Err(invalid("test", format!("task name `{}` is used twice", w[0])));
+        }
+        Ok(())
+    }
+
+    /// Every task the strategies are tested on: the training tasks, then the test tasks.
+    pub fn all_tasks(&self) -> Vec<(TaskSpec, bool)> {
+        self.train.iter().map(|t| (t.clone(), true)).chain(self.test.iter().map(|t| (t.clone(), false))).collect()
+    }
+
+    /// The methods compared: multi-task, single-task on each training task, no assistance.
+    pub fn methods(&self) -> Vec<Method> {
+        let mut m = vec![Method::MultiTask];
+        m.extend((0..self.train.len()).map(Method::SingleTask));
+        m.push(Method::NoAssistance);
+        m
+    }
+}
+
+/// A way to obtain an assistive strategy.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Method {
+    /// One strategy learned on all training tasks with their η (the paper's method).
+    MultiTask,
+    /// A strategy learned on training task k alone; it ignores η (η = 1) except in the
+    /// exploratory pressures, as in the paper.
+    SingleTask(usize),
+    /// u = 0 (the baseline the paper lacks).
+    NoAssistance,
+}
+
+impl Method {
+    /// The name in reports: "multi-task", "single-task <task>", "no-assistance".
+    pub fn name(&self, config: &ScenarioConfig) -> String {
+        match self {
+            Method::MultiTask => "multi-task".into(),
+            Method::SingleTask(k) => format!("single-task {}", config.train[*k].name),
+            Method::NoAssistance => "no-assistance".into(),
+        }
+    }
+
+    /// The training tasks it learns on.
+    pub fn training_tasks(&self, config: &ScenarioConfig) -> Vec<usize> {
+        match self {
+            Method::MultiTask => (0..config.train.len()).collect(),
+            Method::SingleTask(k) => vec![*k],
+            Method::NoAssistance => vec![],
+        }
+    }
+
+    /// The task parameter the strategy is given on a task.
+    pub fn eta(&self, task: &TaskSpec) -> f64 {
+        match self {
+            Method::MultiTask => task.eta,
+            Method::SingleTask(_) | Method::NoAssistance => 1.0,
+        }
+    }
+}
