@@ -17,8 +17,15 @@ struct Cli {
     command: Command,
 }
 
+mod exo_cli;
+
 #[derive(Subcommand)]
 enum Command {
+    /// The elbow-exoskeleton experiments (simulated user).
+    Exo {
+        #[command(subcommand)]
+        what: exo_cli::Exo,
+    },
     /// Benchmarks.
     Bench {
         #[command(subcommand)]
@@ -163,6 +170,7 @@ fn bench_cartpole(first_seed: u64, seeds: u64, iterations: usize, optimizer_iter
 fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
+        Command::Exo { what } => exo_cli::run(what),
         Command::Bench { what: Bench::Objective { file, runs } } => bench_objective(&file, runs),
         Command::Bench { what: Bench::Cartpole { seeds, first_seed, iterations, optimizer_iterations, json } } => {
             bench_cartpole(first_seed, seeds, iterations, optimizer_iterations, json)

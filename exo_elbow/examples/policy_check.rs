@@ -1,6 +1,6 @@
+use mtpilco_core::cost::Cost;
 use mtpilco_core::system::System;
 use mtpilco_exo_elbow::{ExoParams, ExoSim, ExoTask, emg_cost};
-use mtpilco_core::cost::Cost;
 use nalgebra::DVector;
 use rand::SeedableRng;
 use rand::rngs::StdRng;
@@ -24,7 +24,10 @@ fn main() {
                 let mut c = |_: usize, x: &DVector<f64>| DVector::from_element(1, eta * f(x));
                 let tr = sim.run_trial(&mut c, 10, &mut rng).unwrap();
                 let j0: f64 = tr.states[1..].iter().map(|x| cost.instant(&DVector::from_column_slice(x))).sum();
-                if trial == 0 { print!("[first {j0:.3}] "); continue; }
+                if trial == 0 {
+                    print!("[first {j0:.3}] ");
+                    continue;
+                }
                 let j: f64 = tr.states[1..].iter().map(|x| cost.instant(&DVector::from_column_slice(x))).sum();
                 let eb: f64 = tr.states[1..].iter().map(|x| x[2]).sum::<f64>() * 10.0;
                 let et: f64 = tr.states[1..].iter().map(|x| x[3]).sum::<f64>() * 10.0;

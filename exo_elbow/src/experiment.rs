@@ -24,7 +24,12 @@ pub fn emg_cost() -> SaturatingCost {
 
 /// Every state dimension is a policy and dynamics input and is predicted as a difference.
 pub fn exo_layout() -> StateLayout {
-    StateLayout { angles: vec![], policy_inputs: vec![0, 1, 2, 3], dynamics_inputs: vec![0, 1, 2, 3], differences: vec![0, 1, 2, 3] }
+    StateLayout {
+        angles: vec![],
+        policy_inputs: vec![0, 1, 2, 3],
+        dynamics_inputs: vec![0, 1, 2, 3],
+        differences: vec![0, 1, 2, 3],
+    }
 }
 
 /// The paper's exploratory pressures: u_t ~ N(η·A·sin(0.5π t), sd²) at t = step·dt.
@@ -225,7 +230,8 @@ pub fn learn_strategy(config: &ScenarioConfig, method: &Method, out: Option<&Pat
             chosen_session: 0,
         });
     }
-    let folder = |s: usize| -> Option<PathBuf> { out.map(|o| o.join(name.replace(' ', "_")).join(format!("session-{s}"))) };
+    let folder =
+        |s: usize| -> Option<PathBuf> { out.map(|o| o.join(name.replace(' ', "_")).join(format!("session-{s}"))) };
     let sessions: Vec<(RbfPolicy, f64, f64)> = (0..config.sessions)
         .into_par_iter()
         .map(|s| learn_session(config, method, s, folder(s).as_deref(), &mut Silent))
@@ -233,7 +239,14 @@ pub fn learn_strategy(config: &ScenarioConfig, method: &Method, out: Option<&Pat
     let costs: Vec<f64> = sessions.iter().map(|s| s.1).collect();
     let chosen = (0..costs.len()).min_by(|&a, &b| costs[a].total_cmp(&costs[b])).expect("at least one session");
     let (policy, accumulated_cost, interaction_s) = sessions[chosen].clone();
-    Ok(Strategy { method: name, policy: Some(policy), accumulated_cost, interaction_s, session_costs: costs, chosen_session: chosen })
+    Ok(Strategy {
+        method: name,
+        policy: Some(policy),
+        accumulated_cost,
+        interaction_s,
+        session_costs: costs,
+        chosen_session: chosen,
+    })
 }
 
 /// The test of one strategy on one task.
@@ -282,7 +295,8 @@ pub fn test_strategy(
         let n = after.len().max(1) as f64;
         t.biceps_pct.push(100.0 * after.iter().map(|x| x[2]).sum::<f64>() / n);
         t.triceps_pct.push(100.0 * after.iter().map(|x| x[3]).sum::<f64>() / n);
-        t.costs.push(after.iter().map(|x| mtpilco_core::cost::Cost::instant(&cost, &DVector::from_column_slice(x))).sum());
+        t.costs
+            .push(after.iter().map(|x| mtpilco_core::cost::Cost::instant(&cost, &DVector::from_column_slice(x))).sum());
         let log = sim.last_log.clone().ok_or_else(|| Error::Invalid {
             what: "exo simulator".into(),
             reason: "ran a trial without a log".into(),

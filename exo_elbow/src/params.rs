@@ -301,8 +301,8 @@ impl ExoParams {
 
     /// A user from a TOML file's text (fields absent from it keep their defaults), validated.
     pub fn from_toml(text: &str, origin: &str) -> Result<Self> {
-        let p: Self =
-            toml::from_str(text).map_err(|e| Error::Invalid { what: format!("user file {origin}"), reason: e.to_string() })?;
+        let p: Self = toml::from_str(text)
+            .map_err(|e| Error::Invalid { what: format!("user file {origin}"), reason: e.to_string() })?;
         p.validate()?;
         Ok(p)
     }

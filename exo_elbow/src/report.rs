@@ -68,7 +68,8 @@ pub fn reproduce(config: &ScenarioConfig, out: &Path, progress: &mut dyn FnMut(&
     let t0 = std::time::Instant::now();
     let io = |what: &str, e: std::io::Error| Error::Invalid { what: what.to_string(), reason: e.to_string() };
     std::fs::create_dir_all(out).map_err(|e| io(&out.display().to_string(), e))?;
-    let config_text = toml::to_string(config).map_err(|e| Error::Invalid { what: "config".into(), reason: e.to_string() })?;
+    let config_text =
+        toml::to_string(config).map_err(|e| Error::Invalid { what: "config".into(), reason: e.to_string() })?;
     std::fs::write(out.join("config.toml"), config_text).map_err(|e| io("config.toml", e))?;
     let mut methods = vec![];
     for method in config.methods() {
@@ -95,7 +96,10 @@ pub fn reproduce(config: &ScenarioConfig, out: &Path, progress: &mut dyn FnMut(&
             )?;
             let learned_here = is_train && training.iter().any(|&k| config.train[k].name == spec.name);
             tasks.push(task_result(config, &spec, eta, learned_here, &test));
-            write_json(&out.join("tests").join(format!("{}--{}.json", name.replace(' ', "_"), spec.name.replace(' ', "_"))), &test)?;
+            write_json(
+                &out.join("tests").join(format!("{}--{}.json", name.replace(' ', "_"), spec.name.replace(' ', "_"))),
+                &test,
+            )?;
         }
         methods.push(MethodResult {
             name,
@@ -117,7 +121,13 @@ pub fn reproduce(config: &ScenarioConfig, out: &Path, progress: &mut dyn FnMut(&
     Ok(results)
 }
 
-fn task_result(config: &ScenarioConfig, spec: &crate::scenario::TaskSpec, eta: f64, training: bool, t: &TaskTest) -> TaskResult {
+fn task_result(
+    config: &ScenarioConfig,
+    spec: &crate::scenario::TaskSpec,
+    eta: f64,
+    training: bool,
+    t: &TaskTest,
+) -> TaskResult {
     TaskResult {
         name: spec.name.clone(),
         eta,
@@ -155,14 +165,23 @@ pub fn write_outputs(results: &Results, out: &Path) -> Result<()> {
 
 /// One row per method × task × muscle.
 pub fn csv(r: &Results) -> String {
-    let mut s = String::from("method,task,eta,training,muscle,mvc_mean_pct,mvc_sd_pct,max_tracking_error_pct,interaction_s\n");
+    let mut s =
+        String::from("method,task,eta,training,muscle,mvc_mean_pct,mvc_sd_pct,max_tracking_error_pct,interaction_s\n");
     for m in &r.methods {
         for t in &m.tasks {
             for (muscle, st) in [("biceps", t.biceps_mvc), ("triceps", t.triceps_mvc)] {
                 let _ = writeln!(
                     s,
                     "{},{},{},{},{},{:.4},{:.4},{:.3},{}",
-                    m.name, t.name, t.eta, t.training, muscle, st.mean, st.sd, t.max_tracking_error_pct, m.interaction_s
+                    m.name,
+                    t.name,
+                    t.eta,
+                    t.training,
+                    muscle,
+                    st.mean,
+                    st.sd,
+                    t.max_tracking_error_pct,
+                    m.interaction_s
                 );
             }
         }
@@ -210,7 +229,9 @@ pub fn bar_chart_svg(r: &Results) -> String {
     let ymax = r
         .methods
         .iter()
-        .flat_map(|m| m.tasks.iter().flat_map(|t| [t.biceps_mvc.mean + t.biceps_mvc.sd, t.triceps_mvc.mean + t.triceps_mvc.sd]))
+        .flat_map(|m| {
+            m.tasks.iter().flat_map(|t| [t.biceps_mvc.mean + t.biceps_mvc.sd, t.triceps_mvc.mean + t.triceps_mvc.sd])
+        })
         .fold(1.0, f64::max)
         * 1.1;
     let plot_w = w - left - 20.0;
@@ -236,7 +257,12 @@ pub fn bar_chart_svg(r: &Results) -> String {
         for (ti, task) in first.tasks.iter().enumerate() {
             let gx = left + ti as f64 * group_w + group_w * 0.1;
             let label = format!("{}{}", task.name, if task.training { " (train)" } else { "" });
-            let _ = writeln!(s, "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">{label}</text>", gx + group_w * 0.4, base + 16.0);
+            let _ = writeln!(
+                s,
+                "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">{label}</text>",
+                gx + group_w * 0.4,
+                base + 16.0
+            );
             for (mi, m) in r.methods.iter().enumerate() {
                 let st = if *muscle == "biceps" { m.tasks[ti].biceps_mvc } else { m.tasks[ti].triceps_mvc };
                 let x = gx + mi as f64 * bar_w;
@@ -249,17 +275,74 @@ pub fn bar_chart_svg(r: &Results) -> String {
                     COLORS[mi % COLORS.len()]
                 );
                 let cx = x + bar_w * 0.45;
-                let (ya, yb) = (base - panel_h * (st.mean + st.sd) / ymax, base - panel_h * (st.mean - st.sd).max(0.0) / ymax);
-                let _ = writeln!(s, "<line x1=\"{cx:.1}\" y1=\"{ya:.1}\" x2=\"{cx:.1}\" y2=\"{yb:.1}\" stroke=\"black\"/>");
+                let (ya, yb) =
+                    (base - panel_h * (st.mean + st.sd) / ymax, base - panel_h * (st.mean - st.sd).max(0.0) / ymax);
+                let _ =
+                    writeln!(s, "<line x1=\"{cx:.1}\" y1=\"{ya:.1}\" x2=\"{cx:.1}\" y2=\"{yb:.1}\" stroke=\"black\"/>");
             }
         }
     }
     let ly = top + 2.0 * (panel_h + 50.0);
     for (mi, m) in r.methods.iter().enumerate() {
         let y = ly + 22.0 * mi as f64;
-        let _ = writeln!(s, "<rect x=\"{left}\" y=\"{}\" width=\"14\" height=\"14\" fill=\"{}\"/>", y - 11.0, COLORS[mi % COLORS.len()]);
+        let _ = writeln!(
+            s,
+            "<rect x=\"{left}\" y=\"{}\" width=\"14\" height=\"14\" fill=\"{}\"/>",
+            y - 11.0,
+            COLORS[mi % COLORS.len()]
+        );
         let _ = writeln!(s, "<text x=\"{}\" y=\"{y}\">{}</text>", left + 20.0, m.name);
     }
     s.push_str("</svg>\n");
     s
+}
+
+/// Tests a learned strategy on one task with task parameter `eta` and the simulated user
+/// `params` (any preset or a user's own parameter file), with the budgets of `config`.
+pub fn evaluate(
+    config: &ScenarioConfig,
+    strategy: &crate::experiment::Strategy,
+    task: &crate::scenario::TaskSpec,
+    params: crate::ExoParams,
+    user: &str,
+) -> Result<Results> {
+    let t0 = std::time::Instant::now();
+    crate::experiment::check_strategy(strategy)?;
+    params.validate()?;
+    task.exo_task().validate(&params, "task")?;
+    let mut sim = crate::ExoSim::new(params, task.exo_task(), config.seed)?;
+    let test = test_strategy(
+        strategy,
+        task.eta,
+        &mut sim,
+        config.horizon_steps,
+        config.familiarization_trials,
+        config.test_repetitions,
+        test_seed(config, 0),
+    )?;
+    let training = config.train.iter().any(|t| t.name == task.name);
+    Ok(Results {
+        scenario: config.name.clone(),
+        seed: config.seed,
+        user: user.to_string(),
+        wall_s: t0.elapsed().as_secs_f64(),
+        methods: vec![MethodResult {
+            name: strategy.method.clone(),
+            interaction_s: strategy.interaction_s,
+            accumulated_cost: strategy.accumulated_cost,
+            session_costs: strategy.session_costs.clone(),
+            chosen_session: strategy.chosen_session,
+            tasks: vec![TaskResult {
+                name: task.name.clone(),
+                eta: task.eta,
+                load_kg: Some(task.load_kg),
+                amplitude_rad: Some(task.amplitude_rad),
+                training,
+                biceps_mvc: Stat::of(&test.biceps_pct),
+                triceps_mvc: Stat::of(&test.triceps_pct),
+                max_tracking_error_pct: test.max_tracking_error_pct,
+                mean_cost: test.costs.iter().sum::<f64>() / test.costs.len().max(1) as f64,
+            }],
+        }],
+    })
 }

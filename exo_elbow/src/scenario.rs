@@ -92,8 +92,10 @@ fn default_optimizer() -> OptimizerChoice {
 }
 
 /// The bundled scenarios, by name.
-pub const BUNDLED: [(&str, &str); 2] =
-    [("weights", include_str!("../scenarios/weights.toml")), ("trajectories", include_str!("../scenarios/trajectories.toml"))];
+pub const BUNDLED: [(&str, &str); 2] = [
+    ("weights", include_str!("../scenarios/weights.toml")),
+    ("trajectories", include_str!("../scenarios/trajectories.toml")),
+];
 
 impl ScenarioConfig {
     /// A bundled scenario (`weights` or `trajectories`).
@@ -107,7 +109,8 @@ impl ScenarioConfig {
 
     /// Parses and validates a config; errors name the field.
     pub fn from_toml(text: &str, origin: &str) -> Result<Self> {
-        let c: Self = toml::from_str(text).map_err(|e| Error::Invalid { what: origin.to_string(), reason: e.to_string() })?;
+        let c: Self =
+            toml::from_str(text).map_err(|e| Error::Invalid { what: origin.to_string(), reason: e.to_string() })?;
         c.validate()?;
         Ok(c)
     }

@@ -1,0 +1,89 @@
+//! Scenario configs: the bundled ones are valid, errors name the field, a small scenario
+//! reproduces from its seed and puts every trial on disk.
+
+use mtpilco_exo_elbow::{ScenarioConfig, reproduce};
+
+#[test]
+fn bundled_scenarios_are_the_papers() {
+    let w = ScenarioConfig::bundled("weights").unwrap();
+    assert_eq!(w.train.iter().map(|t| t.eta).collect::<Vec<_>>(), [1.0, 1.5]);
+    assert_eq!(w.test.iter().map(|t| t.eta).collect::<Vec<_>>(), [0.5, 1.2, 2.0]);
+    assert_eq!((w.u_max, w.initial_trials, w.learning_trials, w.basis_functions), (0.3, 5, 5, 100));
+    let t = ScenarioConfig::bundled("trajectories").unwrap();
+    assert_eq!(t.train.iter().map(|t| t.eta).collect::<Vec<_>>(), [0.8, 1.0]);
+    assert_eq!(t.u_max, 0.2);
+    assert!(ScenarioConfig::bundled("stairs").unwrap_err().to_string().contains("stairs"));
+}
+
+fn weights_text() -> String {
+    mtpilco_exo_elbow::scenario::BUNDLED[0].1.to_string()
+}
+
+#[test]
+fn config_errors_name_the_field() {
+    let bad = weights_text().replace("eta = 1.5", "eta = 3.0");
+    let e = ScenarioConfig::from_toml(&bad, "w.toml").unwrap_err().to_string();
+    assert!(e.contains("train[1] (3.75 kg).eta") && e.contains("pressure limit"), "{e}");
+    let bad = weights_text().replace("sessions = 3", "sessions = 3\nsesions = 2");
+    let e = ScenarioConfig::from_toml(&bad, "w.toml").unwrap_err().to_string();
+    assert!(e.contains("w.toml") && e.contains("sesions"), "{e}");
+    let bad = weights_text().replace("u_max = 0.3", "u_max = \"high\"");
+    let e = ScenarioConfig::from_toml(&bad, "w.toml").unwrap_err().to_string();
+    assert!(e.contains("u_max"), "{e}");
+    let bad = weights_text().replace("load_kg = 5.0", "load_kg = 50.0");
+    let e = ScenarioConfig::from_toml(&bad, "w.toml").unwrap_err().to_string();
+    assert!(e.contains("test[2] (5.0 kg).load_kg"), "{e}");
+    let bad = weights_text().replace("max_evaluations = 150", "max_evaluations = 150\nstep = 1");
+    let e = ScenarioConfig::from_toml(&bad, "w.toml").unwrap_err().to_string();
+    assert!(e.contains("step"), "{e}");
+}
+
+fn small() -> ScenarioConfig {
+    let mut c = ScenarioConfig::bundled("weights").unwrap();
+    c.sessions = 1;
+    c.initial_trials = 2;
+    c.learning_trials = 1;
+    c.basis_functions = 10;
+    c.test_repetitions = 2;
+    c.test.truncate(1);
+    c.optimizer = mtpilco_core::optim::OptimizerChoice::Lbfgs(mtpilco_core::optim::Lbfgs {
+        max_iters: 10,
+        max_evaluations: 15,
+        memory: 5,
+    });
+    c
+}
+
+#[test]
+fn a_scenario_reproduces_from_its_seed_with_every_trial_on_disk() {
+    let dir = std::env::temp_dir().join(format!("mtpilco-exo-test-{}", std::process::id()));
+    let run = |sub: &str| {
+        let out = dir.join(sub);
+        let r = reproduce(&small(), &out, &mut |_| {}).unwrap();
+        (r, out)
+    };
+    let (a, out_a) = run("a");
+    let (b, _) = run("b");
+    let strip = |r: &mtpilco_exo_elbow::Results| {
+        let mut r = r.clone();
+        r.wall_s = 0.0;
+        serde_json::to_string(&r).unwrap()
+    };
+    assert_eq!(strip(&a), strip(&b), "the same seed must give the same table");
+    // Multi-task: 2 tasks × (2 initial + 1 learned) trials; single-task: 3 trials each.
+    let count = |sub: &str| std::fs::read_dir(out_a.join(sub).join("session-0")).unwrap().count();
+    assert_eq!(count("multi-task"), 6);
+    assert_eq!(count("single-task_2.5_kg"), 3);
+    for f in ["results.json", "results.csv", "table.txt", "mvc_bars.svg", "config.toml"] {
+        assert!(out_a.join(f).exists(), "{f} missing");
+    }
+    let names: Vec<&str> = a.methods.iter().map(|m| m.name.as_str()).collect();
+    assert_eq!(names, ["multi-task", "single-task 2.5 kg", "single-task 3.75 kg", "no-assistance"]);
+    assert_eq!(a.methods[0].interaction_s, 12.0);
+    assert_eq!(a.methods[1].interaction_s, 6.0);
+    // The config written back is the one that ran.
+    let back = std::fs::read_to_string(out_a.join("config.toml")).unwrap();
+    let back = ScenarioConfig::from_toml(&back, "written config").unwrap();
+    assert_eq!(toml::to_string(&back).unwrap(), toml::to_string(&small()).unwrap());
+    std::fs::remove_dir_all(&dir).ok();
+}

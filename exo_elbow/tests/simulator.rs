@@ -1,0 +1,110 @@
+//! The simulated user behaves like a person (model notes, validation targets), the supervisor
+//! holds every command within the limits, and bad parameters are refused by field.
+
+use mtpilco_core::system::System;
+use mtpilco_exo_elbow::{ExoParams, ExoSim, ExoTask};
+use nalgebra::DVector;
+use rand::SeedableRng;
+use rand::rngs::StdRng;
+
+const AMPLITUDE: f64 = 2.0943951023931953;
+
+/// Mean %MVC of biceps and triceps over trials 2..=4 (after the user adapted) with a
+/// controller `u(x)`, and the worst tracking error.
+fn effort(load: f64, u: impl Fn(&DVector<f64>) -> f64) -> (f64, f64, f64) {
+    let mut sim = ExoSim::new(ExoParams::default(), ExoTask { load_kg: load, amplitude_rad: AMPLITUDE }, 1).unwrap();
+    let mut rng = StdRng::seed_from_u64(5);
+    let (mut b, mut t, mut err) = (0.0, 0.0, 0.0f64);
+    for trial in 0..4 {
+        let mut c = |_: usize, x: &DVector<f64>| DVector::from_element(1, u(x));
+        let tr = sim.run_trial(&mut c, 10, &mut rng).unwrap();
+        assert_eq!(tr.states.len(), 11);
+        if trial == 0 {
+            continue;
+        }
+        b += tr.states[1..].iter().map(|x| x[2]).sum::<f64>() * 10.0 / 3.0;
+        t += tr.states[1..].iter().map(|x| x[3]).sum::<f64>() * 10.0 / 3.0;
+        err = err.max(sim.last_log.as_ref().unwrap().max_tracking_error_pct(sim.excursion()));
+    }
+    (b, t, err)
+}
+
+#[test]
+fn unassisted_biceps_effort_rises_with_the_load_and_tracking_is_accurate() {
+    let loads = [1.25, 2.5, 3.75, 5.0];
+    let e: Vec<(f64, f64, f64)> = loads.iter().map(|&l| effort(l, |_| 0.0)).collect();
+    for w in e.windows(2) {
+        assert!(w[1].0 > w[0].0 + 2.0, "biceps %MVC must rise with the load: {e:?}");
+    }
+    for (b, t, err) in &e {
+        assert!((8.0..50.0).contains(b), "biceps {b}");
+        assert!(*t < 10.0, "triceps without assistance {t}");
+        assert!(*err < 8.0, "tracking error {err}%");
+    }
+}
+
+#[test]
+fn helpful_assistance_lowers_biceps_and_over_assistance_raises_triceps() {
+    let (b0, t0, _) = effort(2.5, |_| 0.0);
+    let (b1, _, _) = effort(2.5, |_| 0.15);
+    assert!(b1 < 0.8 * b0, "0.15 MPa should help with 2.5 kg: {b1} vs {b0}");
+    // A heavy-load pressure on the light load: the triceps works against the exoskeleton.
+    let (_, t_over, err) = effort(1.25, |_| 0.45);
+    assert!(t_over > 2.0 * t0, "over-assistance: triceps {t_over} vs {t0}");
+    assert!(err < 15.0, "the user still tracks: {err}%");
+}
+
+#[test]
+fn no_policy_output_leaves_the_safety_limits() {
+    let mut sim = ExoSim::new(ExoParams::default(), ExoTask { load_kg: 2.5, amplitude_rad: AMPLITUDE }, 1).unwrap();
+    let mut rng = StdRng::seed_from_u64(1);
+    let wild = [1e9, f64::NAN, -5.0, f64::INFINITY, 0.79, 3.0, -1e9, 0.8, 2.0, 0.0];
+    let mut c = |k: usize, _: &DVector<f64>| DVector::from_element(1, wild[k % wild.len()]);
+    sim.run_trial(&mut c, 10, &mut rng).unwrap();
+    let log = sim.last_log.as_ref().unwrap();
+    let max = log.pressure.iter().cloned().fold(0.0, f64::max);
+    assert!(max <= 0.8 + 1e-12 && log.pressure.iter().all(|p| *p >= 0.0), "pressure reached {max}");
+    assert!(max > 0.7, "the supervisor still passes commands within the limits: {max}");
+}
+
+#[test]
+fn the_same_seed_gives_the_same_trial() {
+    let run = || {
+        let mut sim = ExoSim::new(ExoParams::default(), ExoTask { load_kg: 3.0, amplitude_rad: AMPLITUDE }, 9).unwrap();
+        let mut rng = StdRng::seed_from_u64(4);
+        let mut c = |_: usize, x: &DVector<f64>| DVector::from_element(1, 0.1 + 0.05 * x[0]);
+        sim.run_trial(&mut c, 10, &mut rng).unwrap()
+    };
+    assert_eq!(run(), run());
+}
+
+#[test]
+fn every_paper_amplitude_is_trackable_and_larger_ones_are_refused() {
+    let p = ExoParams::default();
+    for a in [7.0, 8.0, 9.0, 10.0, 11.0].map(|k| k * std::f64::consts::PI / 12.0) {
+        ExoTask { load_kg: 2.5, amplitude_rad: a }.validate(&p, "task").unwrap();
+        let (_, _, err) = {
+            let mut sim = ExoSim::new(p.clone(), ExoTask { load_kg: 2.5, amplitude_rad: a }, 1).unwrap();
+            let mut rng = StdRng::seed_from_u64(2);
+            let mut c = |_: usize, _: &DVector<f64>| DVector::from_element(1, 0.0);
+            sim.run_trial(&mut c, 10, &mut rng).unwrap();
+            (0, 0, sim.last_log.as_ref().unwrap().max_tracking_error_pct(sim.excursion()))
+        };
+        assert!(err < 8.0, "amplitude {a}: tracking error {err}%");
+    }
+    let e = ExoTask { load_kg: 2.5, amplitude_rad: 3.2 }.validate(&p, "test[2]").unwrap_err().to_string();
+    assert!(e.contains("test[2].amplitude_rad"), "{e}");
+}
+
+#[test]
+fn bad_user_parameters_are_refused_by_field() {
+    let e = ExoParams::from_toml("[muscles]\nstrength = -1.0\n", "u.toml").unwrap_err().to_string();
+    assert!(e.contains("muscles.strength"), "{e}");
+    let e = ExoParams::from_toml("[pam]\nradius = 0.01\n", "u.toml").unwrap_err().to_string();
+    assert!(e.contains("u.toml") && e.contains("radius"), "{e}");
+    let e = ExoParams::from_toml("[safety]\npressure_limit = 0.9\n", "u.toml").unwrap_err().to_string();
+    assert!(e.contains("safety.pressure_limit"), "{e}");
+    let weak = ExoParams::from_toml("[muscles]\nstrength = 0.6\n", "u.toml").unwrap();
+    assert_eq!(weak, ExoParams::preset("weak").unwrap());
+    assert!(ExoParams::preset("sprinter").unwrap_err().to_string().contains("sprinter"));
+}

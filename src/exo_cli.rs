@@ -1,0 +1,137 @@
+//! `mtpilco exo …`: the elbow-exoskeleton experiments on the simulated user.
+
+use anyhow::{Context, Result, bail};
+use clap::Subcommand;
+use mtpilco_exo_elbow::experiment::Strategy;
+use mtpilco_exo_elbow::report::{self, write_outputs};
+use mtpilco_exo_elbow::scenario::TaskSpec;
+use mtpilco_exo_elbow::{ExoParams, ScenarioConfig};
+use std::path::{Path, PathBuf};
+
+#[derive(Subcommand)]
+pub enum Exo {
+    /// Reproduces one of the paper's scenarios on the simulated user: learns the multi-task,
+    /// single-task and no-assistance strategies, tests them on every task, and writes the
+    /// %MVC table (results.json, results.csv, table.txt), the bar chart (mvc_bars.svg) and
+    /// every trial to the output folder.
+    Reproduce {
+        /// A bundled scenario: weights or trajectories.
+        #[arg(long, default_value = "weights")]
+        scenario: String,
+        /// A scenario TOML file instead of a bundled one.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Output folder.
+        #[arg(long, default_value = "results")]
+        out: PathBuf,
+        /// No progress lines.
+        #[arg(long)]
+        quiet: bool,
+        /// Print results.json to standard output instead of the table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Runs a learned strategy (from a `reproduce` output folder) on any task and any
+    /// simulated user, without learning.
+    Evaluate {
+        /// The output folder of `mtpilco exo reproduce`.
+        session: PathBuf,
+        /// The strategy: multi-task, "single-task <task>" or no-assistance.
+        #[arg(long, default_value = "multi-task")]
+        method: String,
+        /// Task parameter η given to the strategy.
+        #[arg(long)]
+        eta: f64,
+        /// Load in the hand (kg).
+        #[arg(long, default_value_t = 2.5)]
+        load: f64,
+        /// Amplitude of the reference (rad).
+        #[arg(long, default_value_t = 2.0943951023931953)]
+        amplitude: f64,
+        /// A user preset (default, weak, strong, slow-feedback) or a user TOML file.
+        #[arg(long, default_value = "default")]
+        user: String,
+        /// Output folder (results.json, table.txt, mvc_bars.svg).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+fn load_user(user: &str) -> Result<ExoParams> {
+    if mtpilco_exo_elbow::params::PRESETS.contains(&user) {
+        return Ok(ExoParams::preset(user)?);
+    }
+    let path = Path::new(user);
+    if !path.exists() {
+        bail!("--user {user}: neither a preset ({}) nor a file", mtpilco_exo_elbow::params::PRESETS.join(", "));
+    }
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    Ok(ExoParams::from_toml(&text, &path.display().to_string())?)
+}
+
+pub fn run(cmd: Exo) -> Result<()> {
+    match cmd {
+        Exo::Reproduce { scenario, config, out, quiet, json } => {
+            let config = match config {
+                Some(path) => {
+                    let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+                    ScenarioConfig::from_toml(&text, &path.display().to_string())?
+                }
+                None => ScenarioConfig::bundled(&scenario)?,
+            };
+            let bar = indicatif::ProgressBar::new(config.methods().len() as u64);
+            if quiet || json {
+                bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+            }
+            bar.set_style(
+                indicatif::ProgressStyle::with_template("{elapsed:>4} [{bar:30}] {pos}/{len} methods  {msg}")
+                    .expect("a valid template")
+                    .progress_chars("=> "),
+            );
+            bar.set_message(format!("learning {} sessions per method", config.sessions));
+            let results = report::reproduce(&config, &out, &mut |line| {
+                bar.inc(1);
+                bar.println(line);
+            })?;
+            bar.finish_and_clear();
+            if json {
+                println!("{}", serde_json::to_string(&results)?);
+            } else {
+                print!("{}", report::table(&results));
+                println!("written to {}", out.display());
+            }
+            Ok(())
+        }
+        Exo::Evaluate { session, method, eta, load, amplitude, user, out, json } => {
+            let text = std::fs::read_to_string(session.join("config.toml"))
+                .with_context(|| format!("{}: not the output folder of `mtpilco exo reproduce`", session.display()))?;
+            let config = ScenarioConfig::from_toml(&text, &session.join("config.toml").display().to_string())?;
+            let file = session.join(format!("{}.strategy.json", method.replace(' ', "_")));
+            let strategy: Strategy = serde_json::from_str(
+                &std::fs::read_to_string(&file)
+                    .with_context(|| format!("strategy {method}: reading {}", file.display()))?,
+            )
+            .with_context(|| format!("strategy {method}: {}", file.display()))?;
+            let params = load_user(&user)?;
+            let task = TaskSpec {
+                name: format!("{load} kg, {amplitude:.3} rad"),
+                load_kg: load,
+                amplitude_rad: amplitude,
+                eta,
+            };
+            let results = report::evaluate(&config, &strategy, &task, params, &user)?;
+            if let Some(out) = &out {
+                std::fs::create_dir_all(out)?;
+                write_outputs(&results, out)?;
+            }
+            if json {
+                println!("{}", serde_json::to_string(&results)?);
+            } else {
+                print!("{}", report::table(&results));
+            }
+            Ok(())
+        }
+    }
+}
