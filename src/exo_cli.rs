@@ -2,6 +2,7 @@
 
 use anyhow::{Context, Result, bail};
 use clap::Subcommand;
+use mtpilco_core::session::file_safe;
 use mtpilco_exo_elbow::experiment::Strategy;
 use mtpilco_exo_elbow::report::{self, write_outputs};
 use mtpilco_exo_elbow::scenario::TaskSpec;
@@ -108,7 +109,7 @@ pub fn run(cmd: Exo) -> Result<()> {
             let text = std::fs::read_to_string(session.join("config.toml"))
                 .with_context(|| format!("{}: not the output folder of `mtpilco exo reproduce`", session.display()))?;
             let config = ScenarioConfig::from_toml(&text, &session.join("config.toml").display().to_string())?;
-            let file = session.join(format!("{}.strategy.json", method.replace(' ', "_")));
+            let file = session.join(format!("{}.strategy.json", file_safe(&method)));
             let strategy: Strategy = serde_json::from_str(
                 &std::fs::read_to_string(&file)
                     .with_context(|| format!("strategy {method}: reading {}", file.display()))?,

@@ -306,6 +306,12 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
     }
 }
 
+/// `name` with every character that is not safe in a file name (anything but letters,
+/// digits, `-`, `_` and `.`) replaced by `_`: task names such as "2pi/3 rad" become paths.
+pub fn file_safe(name: &str) -> String {
+    name.chars().map(|c| if c.is_ascii_alphanumeric() || "-_.".contains(c) { c } else { '_' }).collect()
+}
+
 /// An observer that writes every trial to `<dir>/<task>-<index>.json` the moment it ends
 /// (written to a temporary file, then renamed, so that a crash never leaves half a trial),
 /// and with `export`, also as `.npy` arrays and CSV for other tools.
@@ -321,14 +327,14 @@ impl Observer for TrialWriter {
             reason: format!("could not be stored: {e}"),
         };
         std::fs::create_dir_all(&self.dir).map_err(io)?;
-        let path = self.dir.join(format!("{task}-{index:04}.json"));
+        let stem = format!("{}-{index:04}", file_safe(task));
+        let path = self.dir.join(format!("{stem}.json"));
         let tmp = path.with_extension("json.tmp");
         let text = serde_json::to_string(trial)
             .map_err(|e| Error::Invalid { what: format!("trial {index} of task {task}"), reason: e.to_string() })?;
         std::fs::write(&tmp, text).map_err(io)?;
         std::fs::rename(&tmp, &path).map_err(io)?;
         if self.export {
-            let stem = format!("{task}-{index:04}");
             crate::export::write_trial_npy(&self.dir, &stem, trial)?;
             crate::export::write_trial_csv(&self.dir, &stem, trial)?;
         }

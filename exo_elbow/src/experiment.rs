@@ -7,7 +7,7 @@ use crate::sim::{CONTROL_PERIOD, ExoSim};
 use mtpilco_core::cost::SaturatingCost;
 use mtpilco_core::policy::{EtaScaling, Policy, RbfPolicy, RbfPolicyData, TaskParametrization};
 use mtpilco_core::propagate::StateLayout;
-use mtpilco_core::session::{Learner, LearningSettings, LearningTask, Observer, Silent, TrialWriter};
+use mtpilco_core::session::{Learner, LearningSettings, LearningTask, Observer, Silent, TrialWriter, file_safe};
 use mtpilco_core::system::{Controller, System, Trajectory, standard_normal};
 use mtpilco_core::{Error, Result};
 use nalgebra::{DMatrix, DVector};
@@ -137,7 +137,7 @@ pub fn learn_session(
         .map(|&k| {
             let spec = &config.train[k];
             Ok(LearningTask {
-                name: spec.name.replace(' ', "_"),
+                name: spec.name.clone(),
                 eta: DVector::from_element(1, method.eta(spec)),
                 system: Box::new(task_sim(config, spec)?) as Box<dyn System>,
                 trials: vec![],
@@ -230,8 +230,7 @@ pub fn learn_strategy(config: &ScenarioConfig, method: &Method, out: Option<&Pat
             chosen_session: 0,
         });
     }
-    let folder =
-        |s: usize| -> Option<PathBuf> { out.map(|o| o.join(name.replace(' ', "_")).join(format!("session-{s}"))) };
+    let folder = |s: usize| -> Option<PathBuf> { out.map(|o| o.join(file_safe(&name)).join(format!("session-{s}"))) };
     let sessions: Vec<(RbfPolicy, f64, f64)> = (0..config.sessions)
         .into_par_iter()
         .map(|s| learn_session(config, method, s, folder(s).as_deref(), &mut Silent))

@@ -3,6 +3,7 @@
 
 use crate::experiment::{TaskTest, learn_strategy, task_sim, test_seed, test_strategy};
 use crate::scenario::{ScenarioConfig, TaskVariable};
+use mtpilco_core::session::file_safe;
 use mtpilco_core::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
@@ -75,7 +76,7 @@ pub fn reproduce(config: &ScenarioConfig, out: &Path, progress: &mut dyn FnMut(&
     for method in config.methods() {
         let strategy = learn_strategy(config, &method, Some(out))?;
         let name = strategy.method.clone();
-        write_json(&out.join(format!("{}.strategy.json", name.replace(' ', "_"))), &strategy)?;
+        write_json(&out.join(format!("{}.strategy.json", file_safe(&name))), &strategy)?;
         progress(&format!(
             "{name}: learned with {:.0} s of interaction (session costs {:?}, chose {})",
             strategy.interaction_s, strategy.session_costs, strategy.chosen_session
@@ -97,7 +98,7 @@ pub fn reproduce(config: &ScenarioConfig, out: &Path, progress: &mut dyn FnMut(&
             let learned_here = is_train && training.iter().any(|&k| config.train[k].name == spec.name);
             tasks.push(task_result(config, &spec, eta, learned_here, &test));
             write_json(
-                &out.join("tests").join(format!("{}--{}.json", name.replace(' ', "_"), spec.name.replace(' ', "_"))),
+                &out.join("tests").join(format!("{}--{}.json", file_safe(&name), file_safe(&spec.name))),
                 &test,
             )?;
         }

@@ -88,7 +88,7 @@ fn one() -> usize {
 }
 
 fn default_optimizer() -> OptimizerChoice {
-    OptimizerChoice::Lbfgs(Lbfgs { max_iters: 100, max_evaluations: 150, memory: 7 })
+    OptimizerChoice::Lbfgs(Lbfgs { max_iters: 200, max_evaluations: 300, memory: 7 })
 }
 
 /// The bundled scenarios, by name.

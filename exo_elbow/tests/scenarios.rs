@@ -33,7 +33,7 @@ fn config_errors_name_the_field() {
     let bad = weights_text().replace("load_kg = 5.0", "load_kg = 50.0");
     let e = ScenarioConfig::from_toml(&bad, "w.toml").unwrap_err().to_string();
     assert!(e.contains("test[2] (5.0 kg).load_kg"), "{e}");
-    let bad = weights_text().replace("max_evaluations = 150", "max_evaluations = 150\nstep = 1");
+    let bad = weights_text().replace("max_evaluations = 300", "max_evaluations = 300\nstep = 1");
     let e = ScenarioConfig::from_toml(&bad, "w.toml").unwrap_err().to_string();
     assert!(e.contains("step"), "{e}");
 }
@@ -46,6 +46,8 @@ fn small() -> ScenarioConfig {
     c.basis_functions = 10;
     c.test_repetitions = 2;
     c.test.truncate(1);
+    // A name that is not a file name: trials and test files must still be stored.
+    c.test[0].name = "1.25 kg/light".into();
     c.optimizer = mtpilco_core::optim::OptimizerChoice::Lbfgs(mtpilco_core::optim::Lbfgs {
         max_iters: 10,
         max_evaluations: 15,
@@ -74,6 +76,7 @@ fn a_scenario_reproduces_from_its_seed_with_every_trial_on_disk() {
     let count = |sub: &str| std::fs::read_dir(out_a.join(sub).join("session-0")).unwrap().count();
     assert_eq!(count("multi-task"), 6);
     assert_eq!(count("single-task_2.5_kg"), 3);
+    assert!(out_a.join("tests").join("multi-task--1.25_kg_light.json").exists());
     for f in ["results.json", "results.csv", "table.txt", "mvc_bars.svg", "config.toml"] {
         assert!(out_a.join(f).exists(), "{f} missing");
     }
