@@ -313,7 +313,7 @@ impl ExoParams {
         let m = &self.muscles;
         let c = &self.controller;
         let p = &self.pam;
-        let checks: [(&str, f64, f64, f64); 41] = [
+        let checks = [
             ("dt_sim", self.dt_sim, 1e-5, 1e-3),
             ("body.forearm_mass_kg", b.forearm_mass_kg, 0.1, 10.0),
             ("body.forearm_com_m", b.forearm_com_m, 0.01, 0.5),
@@ -355,23 +355,23 @@ impl ExoParams {
             ("pam.tau_fill", p.tau_fill, 1e-3, 1.0),
             ("safety.pressure_limit", self.safety.pressure_limit, 0.0, 0.8),
             ("reference.display_gain", self.reference.display_gain, 0.1, 1.0),
+            ("muscles.intrinsic_stiffness", m.intrinsic_stiffness, 0.0, 20.0),
+            ("controller.anticipation", c.anticipation, 0.0, 0.3),
+            ("pam.tau_exhaust", p.tau_exhaust, 1e-3, 1.0),
+            ("pam.valve_delay", p.valve_delay, 0.0, 0.2),
+            ("pam.k", p.k, 0.5, 3.0),
+            ("pam.dead_pressure", p.dead_pressure, 0.0, 0.2),
+            ("pam.pre_contraction", p.pre_contraction, 0.0, 0.2),
+            ("pam.friction", p.friction, 0.0, 0.5),
+            ("safety.slew_limit", self.safety.slew_limit, 0.01, 1e3),
+            ("reference.rise_s", self.reference.rise_s, 0.2, 5.0),
+            ("reference.start_rad", self.reference.start_rad, b.q_min, b.q_max),
+            ("controller.surprise_cocontraction", c.surprise_cocontraction, 0.0, 5.0),
+            ("controller.error_cocontraction", c.error_cocontraction, 0.0, 5.0),
         ];
         for (field, value, lo, hi) in checks {
             in_range(field, value, lo, hi)?;
         }
-        in_range("muscles.intrinsic_stiffness", m.intrinsic_stiffness, 0.0, 20.0)?;
-        in_range("controller.anticipation", c.anticipation, 0.0, 0.3)?;
-        in_range("pam.tau_exhaust", p.tau_exhaust, 1e-3, 1.0)?;
-        in_range("pam.valve_delay", p.valve_delay, 0.0, 0.2)?;
-        in_range("pam.k", p.k, 0.5, 3.0)?;
-        in_range("pam.dead_pressure", p.dead_pressure, 0.0, 0.2)?;
-        in_range("pam.pre_contraction", p.pre_contraction, 0.0, 0.2)?;
-        in_range("pam.friction", p.friction, 0.0, 0.5)?;
-        in_range("safety.slew_limit", self.safety.slew_limit, 0.01, 1e3)?;
-        in_range("reference.rise_s", self.reference.rise_s, 0.2, 5.0)?;
-        in_range("reference.start_rad", self.reference.start_rad, b.q_min, b.q_max)?;
-        in_range("controller.surprise_cocontraction", c.surprise_cocontraction, 0.0, 5.0)?;
-        in_range("controller.error_cocontraction", c.error_cocontraction, 0.0, 5.0)?;
         if b.q_max <= b.q_min {
             return Err(invalid("body.q_max", format!("must exceed body.q_min ({})", b.q_min)));
         }
