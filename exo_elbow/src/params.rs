@@ -57,6 +57,8 @@ pub struct Exo {
     pub inertia: f64,
     /// Bearing Coulomb friction (N·m).
     pub coulomb: f64,
+    /// Cut-off of the low-pass filter on the encoder velocity that the state reports (Hz).
+    pub velocity_cutoff_hz: f64,
 }
 
 /// The two lumped muscle groups (flexors, extensors).
@@ -197,7 +199,7 @@ impl Default for Body {
 
 impl Default for Exo {
     fn default() -> Self {
-        Self { mass_kg: 1.7, com_m: 0.2, inertia: 0.091, coulomb: 0.1 }
+        Self { mass_kg: 1.7, com_m: 0.2, inertia: 0.091, coulomb: 0.1, velocity_cutoff_hz: 5.0 }
     }
 }
 
@@ -211,7 +213,7 @@ impl Default for Muscles {
             tau_act: 0.015,
             tau_deact: 0.050,
             em_delay: 0.04,
-            intrinsic_stiffness: 2.0,
+            intrinsic_stiffness: 2.5,
             emg_shape: -1.5,
         }
     }
@@ -328,6 +330,7 @@ impl ExoParams {
             ("exo.com_m", self.exo.com_m, 0.0, 1.0),
             ("exo.inertia", self.exo.inertia, 0.0, 5.0),
             ("exo.coulomb", self.exo.coulomb, 0.0, 5.0),
+            ("exo.velocity_cutoff_hz", self.exo.velocity_cutoff_hz, 0.5, 200.0),
             ("muscles.flexor_max_torque", m.flexor_max_torque, 1.0, 300.0),
             ("muscles.extensor_max_torque", m.extensor_max_torque, 1.0, 300.0),
             ("muscles.strength", m.strength, 0.1, 3.0),

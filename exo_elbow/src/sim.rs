@@ -4,7 +4,7 @@
 //! that adapts from trial to trial, one PAM behind the safety supervisor, and surface EMG
 //! through the paper's processing chain. State every control period: x = [q, q̇, E_b, E_t].
 
-use crate::emg::{EMG_RATE_HZ, EmgPipeline, mvc_from_recording};
+use crate::emg::{Butterworth2, EMG_RATE_HZ, EmgPipeline, mvc_from_recording};
 use crate::pam::{self, PamState};
 use crate::params::{ExoParams, in_range};
 use crate::physiology::{activation_step, capacities, emg_amplitude, passive_torque};
@@ -214,6 +214,10 @@ impl System for ExoSim {
         let mut pipe = EmgPipeline::new(EMG_RATE_HZ, window, self.mvc.to_vec())?;
         let rest_level = [emg_amplitude(&p.muscles, c0) * 0.798, emg_amplitude(&p.muscles, c0) * 0.798];
         pipe.settle(&rest_level);
+        // The device's velocity estimate: the encoder's velocity through a low-pass filter.
+        let mut velocity_filter = Butterworth2::low_pass(p.exo.velocity_cutoff_hz, 1.0 / dt);
+        velocity_filter.settle(0.0);
+        let mut qd_measured = 0.0;
         let mut drift = [standard_normal(rng), standard_normal(rng)];
         let mut noise = [0.0; 2];
 
@@ -231,7 +235,7 @@ impl System for ExoSim {
             if in_trial && k % per_period == 0 {
                 if k == 0 {
                     // The pre-roll's last window is the EMG of x_0.
-                    states.push(vec![q, qd, emg_state[0], emg_state[1]]);
+                    states.push(vec![q, qd_measured, emg_state[0], emg_state[1]]);
                 }
                 let x = DVector::from_column_slice(states.last().expect("x_t was recorded"));
                 let u = controller.control(k / per_period, &x);
@@ -299,6 +303,7 @@ impl System for ExoSim {
             qd += qdd * dt;
             q += qd * dt;
             hist.push([q, qd, qr, qdr, tau_pam]);
+            qd_measured = velocity_filter.step(qd);
             if in_trial {
                 observed_assist[k] = tau_pam;
                 sq_err += (q - qr).powi(2);
@@ -314,7 +319,7 @@ impl System for ExoSim {
                 if let Some(e) = pipe.push(&raw) {
                     emg_state = e;
                     if in_trial {
-                        states.push(vec![q, qd, emg_state[0], emg_state[1]]);
+                        states.push(vec![q, qd_measured, emg_state[0], emg_state[1]]);
                     }
                 }
                 if in_trial {
