@@ -121,15 +121,15 @@ pub fn task_sim(config: &ScenarioConfig, task: &TaskSpec) -> Result<ExoSim> {
     ExoSim::new(config.user_params()?, task.exo_task(), config.seed)
 }
 
-/// One learning session of a method; trials go to `dir` as they end. Returns the learned
-/// policy, the accumulated real cost of the learning trials and the interaction seconds.
-pub fn learn_session(
+/// A learner of `method` after its initial trials (basis functions placed on the data, start
+/// distribution from the trials), with trials going to `observer`.
+pub fn prepared_learner<'a>(
     config: &ScenarioConfig,
     method: &Method,
     session: usize,
-    dir: Option<&Path>,
+    cost: &'a SaturatingCost,
     observer: &mut dyn Observer,
-) -> Result<(RbfPolicy, f64, f64)> {
+) -> Result<Learner<'a, RbfPolicy>> {
     let seed = derived_seed(config.seed, method_tag(method), session as u64);
     let train = method.training_tasks(config);
     let tasks = train
@@ -155,7 +155,6 @@ pub fn learn_session(
         seed,
         ..Default::default()
     };
-    let cost = emg_cost();
     let mut rng = StdRng::seed_from_u64(seed ^ 0x706f_6c69_6379);
     // A placeholder policy until the initial trials give the data to place the basis functions.
     let placeholder = RbfPolicy::new(RbfPolicyData {
@@ -167,25 +166,39 @@ pub fn learn_session(
     let mut learner = Learner::new(
         settings,
         exo_layout(),
-        &cost,
+        cost,
         &EtaScaling,
         placeholder,
         tasks,
         DVector::zeros(4),
         DMatrix::identity(4, 4),
     )?;
-    let mut writer = dir.map(|d| TrialWriter { dir: d.to_path_buf(), export: false });
-    let mut both = Both { first: observer, second: writer.as_mut().map(|w| w as &mut dyn Observer) };
     let exploration: Vec<f64> = train.iter().map(|&k| config.train[k].eta * config.exploration.amplitude).collect();
     let sd = config.exploration.sd;
     learner.initial_trials_with(
         &mut |k, rng| Box::new(InitialPressures { amplitude: exploration[k], sd, rng }),
-        &mut both,
+        observer,
     )?;
     learner.policy = initial_policy(&learner.tasks, config.basis_functions, config.u_max, &mut rng)?;
     let (m0, s0) = start_distribution(&learner.tasks);
     learner.m0 = m0;
     learner.s0 = s0;
+    Ok(learner)
+}
+
+/// One learning session of a method; trials go to `dir` as they end. Returns the learned
+/// policy, the accumulated real cost of the learning trials and the interaction seconds.
+pub fn learn_session(
+    config: &ScenarioConfig,
+    method: &Method,
+    session: usize,
+    dir: Option<&Path>,
+    observer: &mut dyn Observer,
+) -> Result<(RbfPolicy, f64, f64)> {
+    let cost = emg_cost();
+    let mut writer = dir.map(|d| TrialWriter { dir: d.to_path_buf(), export: false });
+    let mut both = Both { first: observer, second: writer.as_mut().map(|w| w as &mut dyn Observer) };
+    let mut learner = prepared_learner(config, method, session, &cost, &mut both)?;
     let mut accumulated = 0.0;
     for it in 0..config.learning_trials {
         let report = learner.iterate(it, &mut both)?;
