@@ -8,6 +8,7 @@ pub mod emg;
 pub mod pam;
 pub mod params;
 pub mod physiology;
+pub mod plots;
 pub mod reference;
 pub mod safety;
 pub mod sim;

@@ -97,9 +97,13 @@ pub fn reproduce(config: &ScenarioConfig, out: &Path, progress: &mut dyn FnMut(&
             )?;
             let learned_here = is_train && training.iter().any(|&k| config.train[k].name == spec.name);
             tasks.push(task_result(config, &spec, eta, learned_here, &test));
-            write_json(
-                &out.join("tests").join(format!("{}--{}.json", file_safe(&name), file_safe(&spec.name))),
-                &test,
+            let stem = format!("{}--{}", file_safe(&name), file_safe(&spec.name));
+            write_json(&out.join("tests").join(format!("{stem}.json")), &test)?;
+            let title = format!("{name} on {} (η = {eta})", spec.name);
+            crate::plots::svg_and_png(
+                &out.join("plots").join(stem),
+                (900, 900),
+                &crate::plots::Chart::Trials(&title, &test),
             )?;
         }
         methods.push(MethodResult {
@@ -154,14 +158,13 @@ pub fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<()> {
     std::fs::rename(&tmp, path).map_err(|e| err(e.to_string()))
 }
 
-/// results.json, results.csv, table.txt and the bar charts.
+/// results.json, results.csv, table.txt and the bar chart (mvc_bars.svg and .png).
 pub fn write_outputs(results: &Results, out: &Path) -> Result<()> {
     let err = |e: std::io::Error| Error::Invalid { what: out.display().to_string(), reason: e.to_string() };
     write_json(&out.join("results.json"), results)?;
     std::fs::write(out.join("results.csv"), csv(results)).map_err(err)?;
     std::fs::write(out.join("table.txt"), table(results)).map_err(err)?;
-    std::fs::write(out.join("mvc_bars.svg"), bar_chart_svg(results)).map_err(err)?;
-    Ok(())
+    crate::plots::svg_and_png(&out.join("mvc_bars"), (1100, 850), &crate::plots::Chart::MvcBars(results))
 }
 
 /// One row per method × task × muscle.
@@ -215,86 +218,6 @@ pub fn table(r: &Results) -> String {
         let _ = writeln!(s, "{:<28}{:>8.1}{:>8.0}", m.name, worst, m.interaction_s);
     }
     s.push_str("(* = unseen by every learned strategy)\n");
-    s
-}
-
-const COLORS: [&str; 5] = ["#1f77b4", "#2ca02c", "#ff7f0e", "#7f7f7f", "#9467bd"];
-
-/// Grouped bars like the paper's Fig. 5/6: one panel per muscle, one group per task, one bar
-/// per method, with ±1 sd whiskers.
-pub fn bar_chart_svg(r: &Results) -> String {
-    let Some(first) = r.methods.first() else { return String::new() };
-    let (w, panel_h, left, top) = (900.0, 300.0, 60.0, 40.0);
-    let tasks = first.tasks.len().max(1);
-    let methods = r.methods.len().max(1);
-    let ymax = r
-        .methods
-        .iter()
-        .flat_map(|m| {
-            m.tasks.iter().flat_map(|t| [t.biceps_mvc.mean + t.biceps_mvc.sd, t.triceps_mvc.mean + t.triceps_mvc.sd])
-        })
-        .fold(1.0, f64::max)
-        * 1.1;
-    let plot_w = w - left - 20.0;
-    let group_w = plot_w / tasks as f64;
-    let bar_w = group_w * 0.8 / methods as f64;
-    let h = top + 2.0 * (panel_h + 50.0) + 30.0 * methods as f64;
-    let mut s = format!(
-        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" font-family=\"sans-serif\" font-size=\"12\">\n<rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n<text x=\"{left}\" y=\"20\" font-size=\"15\">Mean %MVC, scenario {} (± 1 sd over the test repetitions)</text>\n",
-        r.scenario
-    );
-    for (p, muscle) in ["biceps", "triceps"].iter().enumerate() {
-        let y0 = top + p as f64 * (panel_h + 50.0);
-        let base = y0 + panel_h;
-        let _ = writeln!(s, "<text x=\"{left}\" y=\"{}\" font-weight=\"bold\">{muscle}</text>", y0 + 12.0);
-        let _ = writeln!(s, "<line x1=\"{left}\" y1=\"{base}\" x2=\"{}\" y2=\"{base}\" stroke=\"black\"/>", w - 20.0);
-        let _ = writeln!(s, "<line x1=\"{left}\" y1=\"{y0}\" x2=\"{left}\" y2=\"{base}\" stroke=\"black\"/>");
-        for k in 0..=4 {
-            let v = ymax * k as f64 / 4.0;
-            let y = base - panel_h * v / ymax;
-            let _ = writeln!(s, "<text x=\"{}\" y=\"{}\" text-anchor=\"end\">{v:.0}</text>", left - 5.0, y + 4.0);
-            let _ = writeln!(s, "<line x1=\"{left}\" y1=\"{y}\" x2=\"{}\" y2=\"{y}\" stroke=\"#ddd\"/>", w - 20.0);
-        }
-        for (ti, task) in first.tasks.iter().enumerate() {
-            let gx = left + ti as f64 * group_w + group_w * 0.1;
-            let label = format!("{}{}", task.name, if task.training { " (train)" } else { "" });
-            let _ = writeln!(
-                s,
-                "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">{label}</text>",
-                gx + group_w * 0.4,
-                base + 16.0
-            );
-            for (mi, m) in r.methods.iter().enumerate() {
-                let st = if *muscle == "biceps" { m.tasks[ti].biceps_mvc } else { m.tasks[ti].triceps_mvc };
-                let x = gx + mi as f64 * bar_w;
-                let bh = panel_h * st.mean.max(0.0) / ymax;
-                let _ = writeln!(
-                    s,
-                    "<rect x=\"{x:.1}\" y=\"{:.1}\" width=\"{:.1}\" height=\"{bh:.1}\" fill=\"{}\"/>",
-                    base - bh,
-                    bar_w * 0.9,
-                    COLORS[mi % COLORS.len()]
-                );
-                let cx = x + bar_w * 0.45;
-                let (ya, yb) =
-                    (base - panel_h * (st.mean + st.sd) / ymax, base - panel_h * (st.mean - st.sd).max(0.0) / ymax);
-                let _ =
-                    writeln!(s, "<line x1=\"{cx:.1}\" y1=\"{ya:.1}\" x2=\"{cx:.1}\" y2=\"{yb:.1}\" stroke=\"black\"/>");
-            }
-        }
-    }
-    let ly = top + 2.0 * (panel_h + 50.0);
-    for (mi, m) in r.methods.iter().enumerate() {
-        let y = ly + 22.0 * mi as f64;
-        let _ = writeln!(
-            s,
-            "<rect x=\"{left}\" y=\"{}\" width=\"14\" height=\"14\" fill=\"{}\"/>",
-            y - 11.0,
-            COLORS[mi % COLORS.len()]
-        );
-        let _ = writeln!(s, "<text x=\"{}\" y=\"{y}\">{}</text>", left + 20.0, m.name);
-    }
-    s.push_str("</svg>\n");
     s
 }
 

@@ -77,7 +77,10 @@ fn a_scenario_reproduces_from_its_seed_with_every_trial_on_disk() {
     assert_eq!(count("multi-task"), 6);
     assert_eq!(count("single-task_2.5_kg"), 3);
     assert!(out_a.join("tests").join("multi-task--1.25_kg_light.json").exists());
-    for f in ["results.json", "results.csv", "table.txt", "mvc_bars.svg", "config.toml"] {
+    let plot = out_a.join("plots").join("single-task_2.5_kg--1.25_kg_light.png");
+    let png = std::fs::read(&plot).unwrap();
+    assert_eq!(&png[1..4], b"PNG", "{} is a PNG", plot.display());
+    for f in ["results.json", "results.csv", "table.txt", "mvc_bars.svg", "mvc_bars.png", "config.toml"] {
         assert!(out_a.join(f).exists(), "{f} missing");
     }
     let names: Vec<&str> = a.methods.iter().map(|m| m.name.as_str()).collect();
