@@ -32,6 +32,25 @@ pub enum Exo {
         #[arg(long)]
         json: bool,
     },
+    /// One durable learning session of one method: every trial and a checkpoint after each
+    /// iteration go to the output folder; run it again on the same folder (or `exo resume`)
+    /// after a crash and it continues exactly where the checkpoint left it.
+    Learn {
+        #[arg(long, default_value = "weights")]
+        scenario: String,
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// multi-task or "single-task <task>".
+        #[arg(long, default_value = "multi-task")]
+        method: String,
+        /// Session index (seeds differ per session).
+        #[arg(long, default_value_t = 0)]
+        session: usize,
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Continues a session of `exo learn` from its folder.
+    Resume { dir: PathBuf },
     /// Runs a learned strategy (from a `reproduce` output folder) on any task and any
     /// simulated user, without learning.
     Evaluate {
@@ -72,16 +91,76 @@ fn load_user(user: &str) -> Result<ExoParams> {
     Ok(ExoParams::from_toml(&text, &path.display().to_string())?)
 }
 
+fn read_config(config: Option<PathBuf>, scenario: &str) -> Result<ScenarioConfig> {
+    Ok(match config {
+        Some(path) => {
+            let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+            ScenarioConfig::from_toml(&text, &path.display().to_string())?
+        }
+        None => ScenarioConfig::bundled(scenario)?,
+    })
+}
+
+/// The session description kept beside its checkpoint.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct SessionFile {
+    method: String,
+    session: usize,
+}
+
+fn learn(config: &ScenarioConfig, method_name: &str, session: usize, out: &Path) -> Result<()> {
+    let method = config
+        .methods()
+        .into_iter()
+        .find(|m| m.name(config) == method_name && *m != mtpilco_exo_elbow::Method::NoAssistance)
+        .with_context(|| {
+            let names: Vec<String> = config.methods().iter().map(|m| m.name(config)).collect();
+            format!("--method {method_name}: not a learned method of this scenario ({})", names.join(", "))
+        })?;
+    mtpilco_exo_elbow::report::claim_folder(config, out)?;
+    let file = out.join("session.json");
+    let desc = SessionFile { method: method_name.to_string(), session };
+    if let Ok(text) = std::fs::read_to_string(&file) {
+        let old: SessionFile = serde_json::from_str(&text).with_context(|| format!("{}", file.display()))?;
+        if old.method != desc.method || old.session != desc.session {
+            bail!("{} holds session {} of {}; choose another --out", out.display(), old.session, old.method);
+        }
+    }
+    std::fs::write(&file, serde_json::to_string(&desc)?)?;
+    let (policy, cost, seconds) = mtpilco_exo_elbow::experiment::learn_session(
+        config,
+        &method,
+        session,
+        Some(out),
+        &mut mtpilco_core::session::Silent,
+    )?;
+    let strategy = Strategy {
+        method: method_name.to_string(),
+        policy: Some(policy),
+        accumulated_cost: cost,
+        interaction_s: seconds,
+        session_costs: vec![cost],
+        chosen_session: session,
+    };
+    report::write_json(&out.join("strategy.json"), &strategy)?;
+    println!("{method_name}, session {session}: accumulated cost {cost:.4} over {seconds:.0} s of interaction");
+    Ok(())
+}
+
 pub fn run(cmd: Exo) -> Result<()> {
     match cmd {
+        Exo::Learn { scenario, config, method, session, out } => {
+            learn(&read_config(config, &scenario)?, &method, session, &out)
+        }
+        Exo::Resume { dir } => {
+            let text = std::fs::read_to_string(dir.join("session.json"))
+                .with_context(|| format!("{}: not a folder of `mtpilco exo learn`", dir.display()))?;
+            let desc: SessionFile = serde_json::from_str(&text)?;
+            let config = read_config(Some(dir.join("config.toml")), "")?;
+            learn(&config, &desc.method, desc.session, &dir)
+        }
         Exo::Reproduce { scenario, config, out, quiet, json } => {
-            let config = match config {
-                Some(path) => {
-                    let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
-                    ScenarioConfig::from_toml(&text, &path.display().to_string())?
-                }
-                None => ScenarioConfig::bundled(&scenario)?,
-            };
+            let config = read_config(config, &scenario)?;
             let bar = indicatif::ProgressBar::new(config.methods().len() as u64);
             if quiet || json {
                 bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());

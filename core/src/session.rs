@@ -3,6 +3,7 @@
 //! optimizing the policy on the average long-term cost, and one trial per task with it.
 //! Then evaluation of the learned policy on any task parameters without further learning.
 
+use crate::checkpoint::{Checkpoint, TaskCheckpoint};
 use crate::cost::Cost;
 use crate::data::{policy_input, training_set};
 use crate::error::{Error, Result};
@@ -112,6 +113,18 @@ pub struct Learner<'a, P: Policy + Clone> {
     pub m0: DVector<f64>,
     pub s0: DMatrix<f64>,
     rng: StdRng,
+    /// Hyperparameters to warm-start each task's next fit when it has no model (restored
+    /// from a checkpoint).
+    warm_start: Vec<Option<DMatrix<f64>>>,
+}
+
+/// The generator of one phase of a session (0: initial trials, k + 1: iteration k), so that a
+/// resumed session draws the same numbers as one run straight through.
+fn phase_rng(seed: u64, phase: u64) -> StdRng {
+    let mut z = seed ^ phase.wrapping_add(1).wrapping_mul(0x9e37_79b9_7f4a_7c15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    StdRng::seed_from_u64(z ^ (z >> 31))
 }
 
 impl<'a, P: Policy + Clone> Learner<'a, P> {
@@ -132,8 +145,9 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
                 reason: "needs at least one task".into(),
             });
         }
-        let rng = StdRng::seed_from_u64(settings.seed);
-        Ok(Self { settings, layout, cost, parametrization, policy, tasks, m0, s0, rng })
+        let rng = phase_rng(settings.seed, 0);
+        let warm_start = vec![None; tasks.len()];
+        Ok(Self { settings, layout, cost, parametrization, policy, tasks, m0, s0, rng, warm_start })
     }
 
     /// Seconds of interaction used so far, over all tasks.
@@ -175,9 +189,9 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
 
     /// Fits the dynamics model of every task to all its trials.
     pub fn fit_models(&mut self, observer: &mut dyn Observer) -> Result<()> {
-        for task in &mut self.tasks {
+        for (task, warm) in self.tasks.iter_mut().zip(&self.warm_start) {
             let (x, y) = training_set(&self.layout, &task.trials)?;
-            let previous = task.model.as_ref().map(|m| &m.loghyp);
+            let previous = task.model.as_ref().map(|m| &m.loghyp).or(warm.as_ref());
             let name = format!("task {} dynamics", task.name);
             let model = if x.nrows() > self.settings.sparse_above {
                 let opts = SparseOptions { inducing: self.settings.inducing, train: self.settings.gp.clone() };
@@ -285,10 +299,61 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
 
     /// One learning iteration: fit, optimize, one trial per task.
     pub fn iterate(&mut self, iteration: usize, observer: &mut dyn Observer) -> Result<IterationReport> {
+        self.rng = phase_rng(self.settings.seed, iteration as u64 + 1);
         self.fit_models(observer)?;
         let (predicted_cost, evaluations) = self.optimize_policy(iteration, observer)?;
         let trial_costs = (0..self.tasks.len()).map(|k| self.policy_trial(k, observer)).collect::<Result<_>>()?;
         Ok(IterationReport { predicted_cost, trial_costs, evaluations })
+    }
+
+    /// The state to save after `iterations_done` iterations.
+    pub fn checkpoint(&self, iterations_done: usize) -> Checkpoint {
+        Checkpoint {
+            iterations_done,
+            seed: self.settings.seed,
+            policy_params: self.policy.params().as_slice().to_vec(),
+            m0: self.m0.clone(),
+            s0: self.s0.clone(),
+            tasks: self
+                .tasks
+                .iter()
+                .zip(&self.warm_start)
+                .map(|(t, warm)| TaskCheckpoint {
+                    name: t.name.clone(),
+                    trials: t.trials.clone(),
+                    loghyp: t.model.as_ref().map(|m| m.loghyp.clone()).or_else(|| warm.clone()),
+                    system_memory: t.system.memory(),
+                })
+                .collect(),
+        }
+    }
+
+    /// Continues from a checkpoint of the same session (same tasks and seed); returns the
+    /// number of iterations it had done.
+    pub fn restore(&mut self, c: &Checkpoint) -> Result<usize> {
+        let names: Vec<&str> = self.tasks.iter().map(|t| t.name.as_str()).collect();
+        let saved: Vec<&str> = c.tasks.iter().map(|t| t.name.as_str()).collect();
+        if names != saved || c.seed != self.settings.seed {
+            return Err(Error::Invalid {
+                what: "checkpoint".into(),
+                reason: format!(
+                    "is of another session (tasks {saved:?}, seed {}; this session: tasks {names:?}, seed {})",
+                    c.seed, self.settings.seed
+                ),
+            });
+        }
+        self.policy.set_params(&DVector::from_column_slice(&c.policy_params))?;
+        self.m0 = c.m0.clone();
+        self.s0 = c.s0.clone();
+        for ((task, warm), saved) in self.tasks.iter_mut().zip(&mut self.warm_start).zip(&c.tasks) {
+            task.trials = saved.trials.clone();
+            task.model = None;
+            *warm = saved.loghyp.clone();
+            if let Some(m) = &saved.system_memory {
+                task.system.restore_memory(m)?;
+            }
+        }
+        Ok(c.iterations_done)
     }
 
     /// The whole session: the initial trials, then `settings.iterations` iterations.

@@ -61,6 +61,15 @@ pub trait System: Send {
     fn dt(&self) -> f64;
     /// Runs one trial of `steps` control periods; randomness (start state, noise) from `rng`.
     fn run_trial(&mut self, controller: &mut dyn Controller, steps: usize, rng: &mut StdRng) -> Result<Trajectory>;
+    /// What the system carries from one trial to the next (a simulated user's adaptation),
+    /// for checkpoints; `None` for a system without memory.
+    fn memory(&self) -> Option<serde_json::Value> {
+        None
+    }
+    /// Restores what [`System::memory`] returned.
+    fn restore_memory(&mut self, _memory: &serde_json::Value) -> Result<()> {
+        Ok(())
+    }
 }
 
 /// A standard normal sample (Box–Muller), so that systems need no extra dependency.

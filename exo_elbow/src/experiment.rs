@@ -4,6 +4,7 @@
 
 use crate::scenario::{Method, ScenarioConfig, TaskSpec};
 use crate::sim::{CONTROL_PERIOD, ExoSim};
+use mtpilco_core::checkpoint::Checkpoint;
 use mtpilco_core::cost::SaturatingCost;
 use mtpilco_core::policy::{EtaScaling, Policy, RbfPolicy, RbfPolicyData, TaskParametrization};
 use mtpilco_core::propagate::StateLayout;
@@ -121,18 +122,16 @@ pub fn task_sim(config: &ScenarioConfig, task: &TaskSpec) -> Result<ExoSim> {
     ExoSim::new(config.user_params()?, task.exo_task(), config.seed)
 }
 
-/// A learner of `method` after its initial trials (basis functions placed on the data, start
-/// distribution from the trials), with trials going to `observer`.
-pub fn prepared_learner<'a>(
+/// A learner of `method` with its tasks, systems and settings; no trials yet.
+fn new_learner<'a>(
     config: &ScenarioConfig,
     method: &Method,
     session: usize,
     cost: &'a SaturatingCost,
-    observer: &mut dyn Observer,
 ) -> Result<Learner<'a, RbfPolicy>> {
     let seed = derived_seed(config.seed, method_tag(method), session as u64);
-    let train = method.training_tasks(config);
-    let tasks = train
+    let tasks = method
+        .training_tasks(config)
         .iter()
         .map(|&k| {
             let spec = &config.train[k];
@@ -155,7 +154,6 @@ pub fn prepared_learner<'a>(
         seed,
         ..Default::default()
     };
-    let mut rng = StdRng::seed_from_u64(seed ^ 0x706f_6c69_6379);
     // A placeholder policy until the initial trials give the data to place the basis functions.
     let placeholder = RbfPolicy::new(RbfPolicyData {
         log_ell: DMatrix::zeros(4, 1),
@@ -163,7 +161,7 @@ pub fn prepared_learner<'a>(
         targets: DMatrix::zeros(1, 1),
         u_max: DVector::from_element(1, config.u_max),
     })?;
-    let mut learner = Learner::new(
+    Learner::new(
         settings,
         exo_layout(),
         cost,
@@ -172,22 +170,60 @@ pub fn prepared_learner<'a>(
         tasks,
         DVector::zeros(4),
         DMatrix::identity(4, 4),
-    )?;
+    )
+}
+
+fn policy_rng(learner: &Learner<'_, RbfPolicy>) -> StdRng {
+    StdRng::seed_from_u64(learner.settings.seed ^ 0x706f_6c69_6379)
+}
+
+/// A learner of `method` after its initial trials (basis functions placed on the data, start
+/// distribution from the trials), with trials going to `observer`.
+pub fn prepared_learner<'a>(
+    config: &ScenarioConfig,
+    method: &Method,
+    session: usize,
+    cost: &'a SaturatingCost,
+    observer: &mut dyn Observer,
+) -> Result<Learner<'a, RbfPolicy>> {
+    let mut learner = new_learner(config, method, session, cost)?;
+    let train = method.training_tasks(config);
     let exploration: Vec<f64> = train.iter().map(|&k| config.train[k].eta * config.exploration.amplitude).collect();
     let sd = config.exploration.sd;
     learner.initial_trials_with(
         &mut |k, rng| Box::new(InitialPressures { amplitude: exploration[k], sd, rng }),
         observer,
     )?;
-    learner.policy = initial_policy(&learner.tasks, config.basis_functions, config.u_max, &mut rng)?;
+    learner.policy = initial_policy(&learner.tasks, config.basis_functions, config.u_max, &mut policy_rng(&learner))?;
     let (m0, s0) = start_distribution(&learner.tasks);
     learner.m0 = m0;
     learner.s0 = s0;
     Ok(learner)
 }
 
-/// One learning session of a method; trials go to `dir` as they end. Returns the learned
-/// policy, the accumulated real cost of the learning trials and the interaction seconds.
+/// A learner continued from a checkpoint; returns it with the iterations already done.
+fn resumed_learner<'a>(
+    config: &ScenarioConfig,
+    method: &Method,
+    session: usize,
+    cost: &'a SaturatingCost,
+    checkpoint: &Checkpoint,
+) -> Result<(Learner<'a, RbfPolicy>, usize)> {
+    let mut learner = new_learner(config, method, session, cost)?;
+    for (task, saved) in learner.tasks.iter_mut().zip(&checkpoint.tasks) {
+        task.trials = saved.trials.clone();
+    }
+    // The policy's shape (its values come from the checkpoint).
+    learner.policy = initial_policy(&learner.tasks, config.basis_functions, config.u_max, &mut policy_rng(&learner))?;
+    let done = learner.restore(checkpoint)?;
+    Ok((learner, done))
+}
+
+/// One learning session of a method. With `dir`, it is durable: every trial is written there
+/// as it ends and a checkpoint after the initial trials and after each iteration; a session
+/// started again on the same folder continues from its checkpoint and ends exactly as if it
+/// had never stopped. Returns the learned policy, the accumulated real cost of the learning
+/// trials and the interaction seconds.
 pub fn learn_session(
     config: &ScenarioConfig,
     method: &Method,
@@ -198,12 +234,34 @@ pub fn learn_session(
     let cost = emg_cost();
     let mut writer = dir.map(|d| TrialWriter { dir: d.to_path_buf(), export: false });
     let mut both = Both { first: observer, second: writer.as_mut().map(|w| w as &mut dyn Observer) };
-    let mut learner = prepared_learner(config, method, session, &cost, &mut both)?;
-    let mut accumulated = 0.0;
-    for it in 0..config.learning_trials {
-        let report = learner.iterate(it, &mut both)?;
-        accumulated += report.trial_costs.iter().sum::<f64>();
+    let saved = match dir {
+        Some(d) => Checkpoint::load(d)?,
+        None => None,
+    };
+    let (mut learner, done) = match &saved {
+        Some(c) => resumed_learner(config, method, session, &cost, c)?,
+        None => {
+            let l = prepared_learner(config, method, session, &cost, &mut both)?;
+            if let Some(d) = dir {
+                l.checkpoint(0).save(d)?;
+            }
+            (l, 0)
+        }
+    };
+    for it in done..config.learning_trials {
+        learner.iterate(it, &mut both)?;
+        if let Some(d) = dir {
+            learner.checkpoint(it + 1).save(d)?;
+        }
     }
+    // The real cost of the learning trials (those after the initial ones).
+    let accumulated = learner
+        .tasks
+        .iter()
+        .flat_map(|t| t.trials.iter().skip(config.initial_trials))
+        .flat_map(|tr| tr.states[1..].iter())
+        .map(|x| mtpilco_core::cost::Cost::instant(&cost, &DVector::from_column_slice(x)))
+        .sum();
     Ok((learner.policy.clone(), accumulated, learner.interaction_seconds()))
 }
 

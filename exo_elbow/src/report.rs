@@ -146,6 +146,24 @@ fn task_result(
     }
 }
 
+/// Writes `config` to `<out>/config.toml`, refusing a folder that holds another experiment
+/// (its checkpoints would otherwise be continued with the wrong settings).
+pub fn claim_folder(config: &ScenarioConfig, out: &Path) -> Result<()> {
+    let text = toml::to_string(config).map_err(|e| Error::Invalid { what: "config".into(), reason: e.to_string() })?;
+    let path = out.join("config.toml");
+    let err = |e: std::io::Error| Error::Invalid { what: path.display().to_string(), reason: e.to_string() };
+    if let Ok(old) = std::fs::read_to_string(&path)
+        && old != text
+    {
+        return Err(Error::Invalid {
+            what: format!("output folder {}", out.display()),
+            reason: "holds another experiment (its config.toml differs); choose another folder or remove it".into(),
+        });
+    }
+    std::fs::create_dir_all(out).map_err(err)?;
+    std::fs::write(&path, text).map_err(err)
+}
+
 /// Writes `value` as pretty JSON (temporary file, then rename).
 pub fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<()> {
     let err = |e: String| Error::Invalid { what: path.display().to_string(), reason: e };

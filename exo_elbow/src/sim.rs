@@ -186,6 +186,18 @@ impl System for ExoSim {
         CONTROL_PERIOD
     }
 
+    fn memory(&self) -> Option<serde_json::Value> {
+        serde_json::to_value(&self.memory).ok()
+    }
+
+    fn restore_memory(&mut self, memory: &serde_json::Value) -> Result<()> {
+        self.memory = serde_json::from_value(memory.clone()).map_err(|e| mtpilco_core::Error::Invalid {
+            what: "checkpoint: simulated user's memory".into(),
+            reason: e.to_string(),
+        })?;
+        Ok(())
+    }
+
     fn run_trial(&mut self, controller: &mut dyn Controller, steps: usize, rng: &mut StdRng) -> Result<Trajectory> {
         let p = self.params.clone();
         let dt = p.dt_sim;

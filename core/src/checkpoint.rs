@@ -1,0 +1,66 @@
+//! Checkpoints of a learning session: everything a session needs to continue exactly as if it
+//! had not stopped — the trials of every task, the GP hyperparameters that warm-start the next
+//! fit, the policy parameters, the start distribution, the systems' trial-to-trial memory and
+//! the number of iterations done. Random numbers are drawn from a generator reseeded at each
+//! iteration from the session seed, so no generator state needs saving.
+
+use crate::error::{Error, Result};
+use crate::system::Trajectory;
+use nalgebra::{DMatrix, DVector};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// The saved state of one task.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TaskCheckpoint {
+    pub name: String,
+    pub trials: Vec<Trajectory>,
+    /// Log hyperparameters of the last fitted model (the next fit starts from them).
+    pub loghyp: Option<DMatrix<f64>>,
+    /// What the task's system carries from trial to trial (e.g. a simulated user's adaptation).
+    pub system_memory: Option<serde_json::Value>,
+}
+
+/// The saved state of a session after `iterations_done` learning iterations.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Checkpoint {
+    /// Learning iterations completed (0: only the initial trials).
+    pub iterations_done: usize,
+    pub seed: u64,
+    pub policy_params: Vec<f64>,
+    pub m0: DVector<f64>,
+    pub s0: DMatrix<f64>,
+    pub tasks: Vec<TaskCheckpoint>,
+}
+
+/// The checkpoint file of a session folder.
+pub const CHECKPOINT_FILE: &str = "checkpoint.json";
+
+impl Checkpoint {
+    /// Writes `<dir>/checkpoint.json` atomically (temporary file, then rename): a crash leaves
+    /// the previous checkpoint intact.
+    pub fn save(&self, dir: &Path) -> Result<()> {
+        let err = |e: String| Error::Invalid { what: format!("checkpoint in {}", dir.display()), reason: e };
+        std::fs::create_dir_all(dir).map_err(|e| err(e.to_string()))?;
+        let text = serde_json::to_string(self).map_err(|e| err(e.to_string()))?;
+        let path = dir.join(CHECKPOINT_FILE);
+        let tmp = dir.join(format!("{CHECKPOINT_FILE}.tmp"));
+        std::fs::write(&tmp, text).map_err(|e| err(e.to_string()))?;
+        std::fs::rename(&tmp, &path).map_err(|e| err(e.to_string()))
+    }
+
+    /// Reads `<dir>/checkpoint.json`; `None` when the session has none yet.
+    pub fn load(dir: &Path) -> Result<Option<Self>> {
+        let path = dir.join(CHECKPOINT_FILE);
+        if !path.exists() {
+            return Ok(None);
+        }
+        let text = std::fs::read_to_string(&path)
+            .map_err(|e| Error::Invalid { what: path.display().to_string(), reason: e.to_string() })?;
+        let c = serde_json::from_str(&text).map_err(|e| Error::Invalid {
+            what: path.display().to_string(),
+            reason: format!("not a checkpoint: {e}"),
+        })?;
+        Ok(Some(c))
+    }
+}
