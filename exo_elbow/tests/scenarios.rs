@@ -73,9 +73,17 @@ fn a_scenario_reproduces_from_its_seed_with_every_trial_on_disk() {
     };
     assert_eq!(strip(&a), strip(&b), "the same seed must give the same table");
     // Multi-task: 2 tasks × (2 initial + 1 learned) trials; single-task: 3 trials each.
-    let count = |sub: &str| std::fs::read_dir(out_a.join(sub).join("session-0")).unwrap().count();
+    let count = |sub: &str| {
+        let files = std::fs::read_dir(out_a.join(sub).join("session-0")).unwrap();
+        files.filter(|f| f.as_ref().unwrap().file_name() != "checkpoint.json").count()
+    };
     assert_eq!(count("multi-task"), 6);
     assert_eq!(count("single-task_2.5_kg"), 3);
+    let checkpoint = mtpilco_core::checkpoint::Checkpoint::load(&out_a.join("multi-task").join("session-0")).unwrap();
+    assert_eq!(checkpoint.map(|c| c.iterations_done), Some(1));
+    // Run again on the same folder: the sessions continue from their (final) checkpoints.
+    let (again, _) = run("a");
+    assert_eq!(strip(&again), strip(&a), "a finished folder reproduces its table");
     assert!(out_a.join("tests").join("multi-task--1.25_kg_light.json").exists());
     let plot = out_a.join("plots").join("single-task_2.5_kg--1.25_kg_light.png");
     let png = std::fs::read(&plot).unwrap();
