@@ -34,17 +34,23 @@ pub fn exo_layout() -> StateLayout {
 }
 
 /// The paper's exploratory pressures: u_t ~ N(η·A·sin(0.5π t), sd²) at t = step·dt.
+/// With `correlation` ρ > 0 the noise is AR(1) from step to step (same marginal sd): the
+/// paper's exploration is white (ρ = 0).
 pub struct InitialPressures {
     pub amplitude: f64,
     pub sd: f64,
+    pub correlation: f64,
     pub rng: StdRng,
+    pub noise: f64,
 }
 
 impl Controller for InitialPressures {
     fn control(&mut self, step: usize, _x: &DVector<f64>) -> DVector<f64> {
         let t = step as f64 * CONTROL_PERIOD;
         let mean = self.amplitude * (0.5 * std::f64::consts::PI * t).sin();
-        DVector::from_element(1, mean + self.sd * standard_normal(&mut self.rng))
+        let rho = if step == 0 { 0.0 } else { self.correlation };
+        self.noise = rho * self.noise + (1.0 - rho * rho).sqrt() * standard_normal(&mut self.rng);
+        DVector::from_element(1, mean + self.sd * self.noise)
     }
 }
 
@@ -189,9 +195,9 @@ pub fn prepared_learner<'a>(
     let mut learner = new_learner(config, method, session, cost)?;
     let train = method.training_tasks(config);
     let exploration: Vec<f64> = train.iter().map(|&k| config.train[k].eta * config.exploration.amplitude).collect();
-    let sd = config.exploration.sd;
+    let (sd, correlation) = (config.exploration.sd, config.exploration.correlation);
     learner.initial_trials_with(
-        &mut |k, rng| Box::new(InitialPressures { amplitude: exploration[k], sd, rng }),
+        &mut |k, rng| Box::new(InitialPressures { amplitude: exploration[k], sd, correlation, rng, noise: 0.0 }),
         observer,
     )?;
     learner.policy = initial_policy(&learner.tasks, config.basis_functions, config.u_max, &mut policy_rng(&learner))?;

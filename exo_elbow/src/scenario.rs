@@ -42,6 +42,9 @@ pub struct Exploration {
     pub amplitude: f64,
     /// Standard deviation (MPa).
     pub sd: f64,
+    /// Step-to-step correlation of the noise (0 = white, as in the paper).
+    #[serde(default)]
+    pub correlation: f64,
 }
 
 /// A whole experiment.
@@ -130,6 +133,7 @@ impl ScenarioConfig {
         in_range("u_max", self.u_max, 1e-3, 0.8)?;
         in_range("exploration.amplitude", self.exploration.amplitude, 0.0, 0.8)?;
         in_range("exploration.sd", self.exploration.sd, 0.0, 0.8)?;
+        in_range("exploration.correlation", self.exploration.correlation, 0.0, 0.99)?;
         let counts = [
             ("sessions", self.sessions, 1, 20),
             ("initial_trials", self.initial_trials, 1, 50),
