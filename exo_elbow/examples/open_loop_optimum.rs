@@ -30,8 +30,8 @@ fn main() {
     let args: Vec<f64> = std::env::args().skip(1).map(|a| a.parse().unwrap()).collect();
     let (load, umax) = (args.first().copied().unwrap_or(2.5), args.get(1).copied().unwrap_or(0.3));
     let mut rng = StdRng::seed_from_u64(1);
-    let mut mean = vec![umax / 2.0; 10];
-    let mut sd = vec![umax / 2.0; 10];
+    let mut mean = [umax / 2.0; 10];
+    let mut sd = [umax / 2.0; 10];
     for it in 0..25 {
         let mut pop: Vec<(f64, Vec<f64>)> = (0..40)
             .map(|_| {
