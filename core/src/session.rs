@@ -6,7 +6,7 @@
 use crate::checkpoint::{Checkpoint, TaskCheckpoint};
 use crate::cost::Cost;
 use crate::data::{policy_input, training_set};
-use crate::error::{Error, Result};
+use crate::error::{Error, Result, check_dim};
 use crate::gp::{GpModel, GpPosterior, SparseGpModel, SparseOptions, TrainOptions};
 use crate::objective::{Setting, TaskModel, multitask_value};
 use crate::optim::{Optimizer, OptimizerChoice};
@@ -145,6 +145,14 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
                 reason: "needs at least one task".into(),
             });
         }
+        for t in &tasks {
+            check_dim(
+                &format!("task {}: state dimension of its system vs the cost", t.name),
+                cost.state_dim(),
+                t.system.state_dim(),
+            )?;
+        }
+        check_dim("learning session: start mean m0 vs the cost's state", cost.state_dim(), m0.len())?;
         let rng = phase_rng(settings.seed, 0);
         let warm_start = vec![None; tasks.len()];
         Ok(Self { settings, layout, cost, parametrization, policy, tasks, m0, s0, rng, warm_start })

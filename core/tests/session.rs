@@ -132,6 +132,10 @@ fn a_session_without_tasks_or_models_is_refused() {
     let mut l = learner(&cost, vec![task("light")]).unwrap();
     let err = l.optimize_policy(0, &mut Silent).unwrap_err();
     assert!(matches!(err, Error::Invalid { .. }) && err.to_string().contains("task light"), "{err}");
+    // A cost on another state than the system's is refused up front, naming the task.
+    let cost3 = SaturatingCost::new(DMatrix::identity(3, 3), 1.0, DVector::zeros(3)).unwrap();
+    let err = learner(&cost3, vec![task("heavy")]).err().expect("dimension mismatch");
+    assert!(err.to_string().contains("task heavy") && err.to_string().contains("state dimension"), "{err}");
 }
 
 #[test]

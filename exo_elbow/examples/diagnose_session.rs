@@ -6,7 +6,12 @@ use mtpilco_exo_elbow::{Method, ScenarioConfig};
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    let c = ScenarioConfig::bundled(args.first().map(String::as_str).unwrap_or("weights")).unwrap();
+    let name = args.first().map(String::as_str).unwrap_or("weights");
+    let c = if name.ends_with(".toml") {
+        ScenarioConfig::from_toml(&std::fs::read_to_string(name).unwrap(), name).unwrap()
+    } else {
+        ScenarioConfig::bundled(name).unwrap()
+    };
     let method = match args.get(1).map(String::as_str) {
         Some("0") => Method::SingleTask(0),
         Some("1") => Method::SingleTask(1),
