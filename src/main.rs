@@ -18,9 +18,49 @@ struct Cli {
 }
 
 mod exo_cli;
+mod session_cli;
+mod session_plots;
 
 #[derive(Subcommand)]
 enum Command {
+    /// Runs an experiment (a TOML file or a bundled name) in a session folder, durably: every
+    /// trial, a checkpoint after each iteration, the final policy.
+    Learn {
+        config: String,
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long)]
+        quiet: bool,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Continues a session folder from its checkpoint.
+    Resume {
+        session: PathBuf,
+        #[arg(long)]
+        quiet: bool,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Runs the learned policy of a session on one of its tasks, with any task parameter.
+    Evaluate {
+        session: PathBuf,
+        /// Task index (0-based).
+        #[arg(long, default_value_t = 0)]
+        task: usize,
+        /// Task parameter η (the task's own if absent).
+        #[arg(long, num_args = 1..)]
+        eta: Option<Vec<f64>>,
+        #[arg(long, default_value_t = 5)]
+        repetitions: usize,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Plots a session: cost per iteration, and the predicted state distribution against the
+    /// last trial (SVG and PNG in <session>/plots).
+    Plot { session: PathBuf },
+    /// The registered plugins, their systems, problem types and bundled configs.
+    List,
     /// The elbow-exoskeleton experiments (simulated user).
     Exo {
         #[command(subcommand)]
@@ -171,6 +211,21 @@ fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Exo { what } => exo_cli::run(what),
+        Command::Learn { config, out, quiet, json } => session_cli::learn(&config, &out, quiet, json),
+        Command::Resume { session, quiet, json } => session_cli::resume(&session, quiet, json),
+        Command::Evaluate { session, task, eta, repetitions, json } => {
+            session_cli::evaluate(&session, task, eta, repetitions, json)
+        }
+        Command::Plot { session } => {
+            for p in session_cli::plot(&session)? {
+                println!("{}", p.display());
+            }
+            Ok(())
+        }
+        Command::List => {
+            session_cli::list();
+            Ok(())
+        }
         Command::Bench { what: Bench::Objective { file, runs } } => bench_objective(&file, runs),
         Command::Bench { what: Bench::Cartpole { seeds, first_seed, iterations, optimizer_iterations, json } } => {
             bench_cartpole(first_seed, seeds, iterations, optimizer_iterations, json)

@@ -86,6 +86,27 @@ pub trait Observer {
     fn optimized(&mut self, _iteration: usize, _restart: usize, _value: f64, _evaluations: usize) {}
 }
 
+/// Passes every event to two observers (e.g. a progress display and a trial writer).
+pub struct Tee<'a> {
+    pub first: &'a mut dyn Observer,
+    pub second: &'a mut dyn Observer,
+}
+
+impl Observer for Tee<'_> {
+    fn trial_done(&mut self, task: &str, index: usize, trial: &Trajectory) -> Result<()> {
+        self.second.trial_done(task, index, trial)?;
+        self.first.trial_done(task, index, trial)
+    }
+    fn model_fitted(&mut self, task: &str, model: &GpPosterior) {
+        self.first.model_fitted(task, model);
+        self.second.model_fitted(task, model);
+    }
+    fn optimized(&mut self, iteration: usize, restart: usize, value: f64, evaluations: usize) {
+        self.first.optimized(iteration, restart, value, evaluations);
+        self.second.optimized(iteration, restart, value, evaluations);
+    }
+}
+
 /// The observer that does nothing.
 pub struct Silent;
 impl Observer for Silent {}

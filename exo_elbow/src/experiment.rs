@@ -8,7 +8,7 @@ use mtpilco_core::checkpoint::Checkpoint;
 use mtpilco_core::cost::SaturatingCost;
 use mtpilco_core::policy::{EtaScaling, Policy, RbfPolicy, RbfPolicyData, TaskParametrization};
 use mtpilco_core::propagate::StateLayout;
-use mtpilco_core::session::{Learner, LearningSettings, LearningTask, Observer, Silent, TrialWriter, file_safe};
+use mtpilco_core::session::{Learner, LearningSettings, LearningTask, Observer, Silent, Tee, TrialWriter, file_safe};
 use mtpilco_core::system::{Controller, System, Trajectory, standard_normal};
 use mtpilco_core::{Error, Result};
 use nalgebra::{DMatrix, DVector};
@@ -239,7 +239,12 @@ pub fn learn_session(
 ) -> Result<(RbfPolicy, f64, f64)> {
     let cost = emg_cost();
     let mut writer = dir.map(|d| TrialWriter { dir: d.to_path_buf(), export: false });
-    let mut both = Both { first: observer, second: writer.as_mut().map(|w| w as &mut dyn Observer) };
+    let mut silent = Silent;
+    let second: &mut dyn Observer = match writer.as_mut() {
+        Some(w) => w,
+        None => &mut silent,
+    };
+    let mut both = Tee { first: observer, second };
     let saved = match dir {
         Some(d) => Checkpoint::load(d)?,
         None => None,
@@ -269,27 +274,6 @@ pub fn learn_session(
         .map(|x| mtpilco_core::cost::Cost::instant(&cost, &DVector::from_column_slice(x)))
         .sum();
     Ok((learner.policy.clone(), accumulated, learner.interaction_seconds()))
-}
-
-/// Passes every event to two observers.
-struct Both<'a> {
-    first: &'a mut dyn Observer,
-    second: Option<&'a mut dyn Observer>,
-}
-
-impl Observer for Both<'_> {
-    fn trial_done(&mut self, task: &str, index: usize, trial: &Trajectory) -> Result<()> {
-        if let Some(s) = self.second.as_mut() {
-            s.trial_done(task, index, trial)?;
-        }
-        self.first.trial_done(task, index, trial)
-    }
-    fn model_fitted(&mut self, task: &str, model: &mtpilco_core::gp::GpPosterior) {
-        self.first.model_fitted(task, model);
-    }
-    fn optimized(&mut self, iteration: usize, restart: usize, value: f64, evaluations: usize) {
-        self.first.optimized(iteration, restart, value, evaluations);
-    }
 }
 
 /// Learns a method's strategy: `config.sessions` sessions (in parallel), keeping the one with

@@ -22,3 +22,24 @@ pub mod scenario;
 pub use experiment::{Strategy, emg_cost, exo_layout};
 pub use report::{Results, reproduce};
 pub use scenario::{Method, ScenarioConfig};
+
+/// The elbow-exoskeleton plugin.
+pub struct ExoPlugin;
+
+impl mtpilco_core::registry::Plugin for ExoPlugin {
+    fn name(&self) -> &'static str {
+        "exo-elbow"
+    }
+    fn description(&self) -> &'static str {
+        "1-DOF PAM elbow exoskeleton with a simulated user; EMG cost; the paper's scenarios (`mtpilco exo …`)"
+    }
+    fn problems(&self) -> &'static [&'static str] {
+        &[]
+    }
+    fn systems(&self) -> &'static [(&'static str, &'static str)] {
+        &[("exo-sim", "simulated user + exoskeleton, x = [q, q̇, E_b, E_t] every 0.2 s, u = PAM pressure (MPa)")]
+    }
+    fn configs(&self) -> &'static [(&'static str, &'static str)] {
+        &scenario::BUNDLED
+    }
+}

@@ -9,10 +9,10 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 use std::path::Path;
 
-const FONT: &str = "sans-serif";
+pub const FONT: &str = "sans-serif";
 
 /// One colour per method, in the paper's order (multi-task blue, then green and orange).
-const COLORS: [RGBColor; 5] = [
+pub const COLORS: [RGBColor; 5] = [
     RGBColor(31, 119, 180),
     RGBColor(44, 160, 44),
     RGBColor(255, 127, 14),
@@ -44,15 +44,22 @@ pub enum Chart<'a> {
     Trials(&'a str, &'a TaskTest),
 }
 
-fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, chart: &Chart) -> std::result::Result<(), String> {
-    match chart {
-        Chart::MvcBars(r) => mvc_bars(root, r),
-        Chart::Trials(title, test) => trial_panels(root, title, test),
+/// Something drawable on any plotters backend (so that one drawing serves SVG and PNG).
+pub trait Draw {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> std::result::Result<(), String>;
+}
+
+impl Draw for Chart<'_> {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> std::result::Result<(), String> {
+        match self {
+            Chart::MvcBars(r) => mvc_bars(root, r),
+            Chart::Trials(title, test) => trial_panels(root, title, test),
+        }
     }
 }
 
 /// Draws `chart` into `<stem>.svg` and `<stem>.png` of `size` pixels.
-pub fn svg_and_png(stem: &Path, size: (u32, u32), chart: &Chart) -> Result<()> {
+pub fn svg_and_png<C: Draw>(stem: &Path, size: (u32, u32), chart: &C) -> Result<()> {
     register_font()?;
     if let Some(dir) = stem.parent() {
         std::fs::create_dir_all(dir).map_err(|e| plot_error(stem, e))?;
@@ -66,12 +73,12 @@ pub fn svg_and_png(stem: &Path, size: (u32, u32), chart: &Chart) -> Result<()> {
     let svg = named(".svg");
     {
         let root = SVGBackend::new(&svg, size).into_drawing_area();
-        draw(&root, chart).map_err(|e| plot_error(&svg, e))?;
+        chart.draw(&root).map_err(|e| plot_error(&svg, e))?;
         root.present().map_err(|e| plot_error(&svg, e))?;
     }
     let png = named(".png");
     let root = BitMapBackend::new(&png, size).into_drawing_area();
-    draw(&root, chart).map_err(|e| plot_error(&png, e))?;
+    chart.draw(&root).map_err(|e| plot_error(&png, e))?;
     root.present().map_err(|e| plot_error(&png, e))
 }
 

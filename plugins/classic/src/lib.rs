@@ -12,4 +12,28 @@ mod scenario;
 pub use cartpole::{CartPole, CartPoleParams};
 pub use integrate::{Ode, TrialSpec, rk4_hold, simulate};
 pub use pendulum::{Pendulum, PendulumParams};
-pub use scenario::{BASIS_FUNCTIONS, CartPoleScenario};
+pub use scenario::{BASIS_FUNCTIONS, CartPoleScenario, CartPoleSwingUp};
+
+/// The classic-control plugin.
+pub struct ClassicPlugin;
+
+impl mtpilco_core::registry::Plugin for ClassicPlugin {
+    fn name(&self) -> &'static str {
+        "classic"
+    }
+    fn description(&self) -> &'static str {
+        "pendulum and cart-pole with the original PILCO's parameters (RK4, zero-order hold)"
+    }
+    fn problems(&self) -> &'static [&'static str] {
+        &["cartpole-swingup"]
+    }
+    fn systems(&self) -> &'static [(&'static str, &'static str)] {
+        &[
+            ("pendulum", "pendulum [θ, θ̇], torque-limited, dt 0.1 s"),
+            ("cartpole", "cart-pole [x, ẋ, θ̇, θ], |u| ≤ 10 N, dt 0.1 s"),
+        ]
+    }
+    fn configs(&self) -> &'static [(&'static str, &'static str)] {
+        &[("cartpole", include_str!("../experiments/cartpole.toml"))]
+    }
+}

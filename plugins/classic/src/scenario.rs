@@ -109,3 +109,68 @@ impl CartPoleScenario {
         })
     }
 }
+
+/// The cart-pole swing-up as an experiment's problem (`type = "cartpole-swingup"`).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CartPoleSwingUp {
+    /// Cart position of the upright target (m).
+    #[serde(default)]
+    pub target_x: f64,
+    /// Seed of the policy's initial centers and targets.
+    #[serde(default = "one")]
+    pub policy_seed: u64,
+}
+
+fn one() -> u64 {
+    1
+}
+
+impl CartPoleSwingUp {
+    fn scenario(&self) -> Result<CartPoleScenario> {
+        CartPoleScenario::new(self.policy_seed, self.target_x)
+    }
+}
+
+#[typetag::serde(name = "cartpole-swingup")]
+impl mtpilco_core::experiment::Problem for CartPoleSwingUp {
+    fn validate(&self) -> Result<()> {
+        if !(self.target_x.is_finite() && self.target_x.abs() <= 5.0) {
+            return Err(mtpilco_core::Error::Invalid {
+                what: "problem.target_x".into(),
+                reason: format!("must be within [-5, 5] m, got {}", self.target_x),
+            });
+        }
+        Ok(())
+    }
+    fn layout(&self) -> StateLayout {
+        self.scenario().expect("validated").layout
+    }
+    fn cost(&self) -> Result<Box<dyn mtpilco_core::cost::Cost>> {
+        Ok(Box::new(self.scenario()?.cost))
+    }
+    fn parametrization(&self) -> Box<dyn mtpilco_core::policy::TaskParametrization> {
+        Box::new(EtaScaling)
+    }
+    fn tasks(&self) -> Result<Vec<LearningTask>> {
+        let sc = self.scenario()?;
+        Ok(vec![LearningTask {
+            name: "cartpole".into(),
+            eta: DVector::from_element(1, 1.0),
+            system: Box::new(sc.system.clone()),
+            trials: vec![],
+            model: None,
+        }])
+    }
+    fn explore(&self, _k: usize, rng: StdRng) -> Box<dyn mtpilco_core::system::Controller> {
+        let u_max = DVector::from_element(1, CartPoleParams::default().u_max);
+        Box::new(mtpilco_core::system::UniformRandomControls { u_max, rng })
+    }
+    fn initial_policy(&self, _tasks: &[LearningTask], _seed: u64) -> Result<RbfPolicy> {
+        Ok(self.scenario()?.policy)
+    }
+    fn start(&self, _tasks: &[LearningTask]) -> (DVector<f64>, DMatrix<f64>) {
+        let sc = self.scenario().expect("validated");
+        (sc.m0, sc.s0)
+    }
+}

@@ -1,0 +1,327 @@
+//! One TOML file describes a whole experiment: the problem (a plugin's system, tasks, state
+//! layout, cost and policy initialization, named by `type = "…"`), the session's budgets and
+//! seed, and the optimizer. A durable runner executes it in a folder: the config as run, every
+//! trial as it ends, a checkpoint after each iteration, a log line per iteration and the final
+//! policy; started again on the same folder it continues from the checkpoint.
+
+use crate::checkpoint::Checkpoint;
+use crate::cost::Cost;
+use crate::error::{Error, Result};
+use crate::gp::TrainOptions;
+use crate::optim::OptimizerChoice;
+use crate::policy::{RbfPolicy, TaskParametrization};
+use crate::propagate::StateLayout;
+use crate::session::{IterationReport, Learner, LearningSettings, LearningTask, Observer, TrialWriter};
+use crate::system::Controller;
+use nalgebra::{DMatrix, DVector};
+use rand::rngs::StdRng;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// A learning problem contributed by a plugin: everything but the session's budgets.
+#[typetag::serde(tag = "type")]
+pub trait Problem: Send + Sync + std::fmt::Debug {
+    /// Refuses bad settings; errors name the field as `problem.<field>`.
+    fn validate(&self) -> Result<()>;
+    /// How the state enters the policy and the dynamics model.
+    fn layout(&self) -> StateLayout;
+    /// The cost every task is scored with.
+    fn cost(&self) -> Result<Box<dyn Cost>>;
+    /// How the task parameter enters the policy.
+    fn parametrization(&self) -> Box<dyn TaskParametrization>;
+    /// The training tasks, without trials.
+    fn tasks(&self) -> Result<Vec<LearningTask>>;
+    /// The exploratory controller of the initial trials of task `k`.
+    fn explore(&self, k: usize, rng: StdRng) -> Box<dyn Controller>;
+    /// The policy learning starts from, given the initial trials of every task.
+    fn initial_policy(&self, tasks: &[LearningTask], seed: u64) -> Result<RbfPolicy>;
+    /// The start distribution of the predictions, given the initial trials.
+    fn start(&self, tasks: &[LearningTask]) -> (DVector<f64>, DMatrix<f64>);
+}
+
+/// The session's budgets and seed.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SessionConfig {
+    pub initial_trials: usize,
+    pub iterations: usize,
+    /// Control steps of a real trial.
+    pub trial_steps: usize,
+    /// Prediction horizon (steps).
+    pub horizon: usize,
+    #[serde(default = "one")]
+    pub restarts: usize,
+    #[serde(default = "tenth")]
+    pub restart_noise: f64,
+    pub seed: u64,
+    /// Above this many points a task's model is a sparse (FITC) GP.
+    #[serde(default = "three_hundred")]
+    pub sparse_above: usize,
+    #[serde(default = "three_hundred")]
+    pub inducing: usize,
+}
+
+fn one() -> usize {
+    1
+}
+fn tenth() -> f64 {
+    0.1
+}
+fn three_hundred() -> usize {
+    300
+}
+
+/// A whole experiment.
+#[derive(Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Experiment {
+    pub problem: Box<dyn Problem>,
+    pub session: SessionConfig,
+    #[serde(default)]
+    pub optimizer: OptimizerChoice,
+}
+
+fn field(path: &str, reason: String) -> Error {
+    Error::Invalid { what: path.to_string(), reason }
+}
+
+impl Experiment {
+    /// Parses and validates an experiment; errors name the file and the field.
+    pub fn from_toml(text: &str, origin: &str) -> Result<Self> {
+        let e: Self = toml::from_str(text).map_err(|e| field(origin, e.to_string()))?;
+        e.validate()?;
+        Ok(e)
+    }
+
+    /// The experiment as TOML (what a session writes back as it ran).
+    pub fn to_toml(&self) -> Result<String> {
+        toml::to_string(self).map_err(|e| field("experiment", e.to_string()))
+    }
+
+    /// Refuses out-of-range budgets and bad problem settings.
+    pub fn validate(&self) -> Result<()> {
+        let s = &self.session;
+        for (name, v, lo, hi) in [
+            ("session.initial_trials", s.initial_trials, 1, 100),
+            ("session.iterations", s.iterations, 0, 1000),
+            ("session.trial_steps", s.trial_steps, 1, 100_000),
+            ("session.horizon", s.horizon, 1, 10_000),
+            ("session.restarts", s.restarts, 1, 100),
+            ("session.inducing", s.inducing, 1, 100_000),
+        ] {
+            if v < lo || v > hi {
+                return Err(field(name, format!("must be within [{lo}, {hi}], got {v}")));
+            }
+        }
+        if !(s.restart_noise >= 0.0 && s.restart_noise.is_finite()) {
+            return Err(field("session.restart_noise", format!("must be ≥ 0, got {}", s.restart_noise)));
+        }
+        self.problem.validate()?;
+        let cost = self.problem.cost()?;
+        for t in self.problem.tasks()? {
+            if t.system.state_dim() != cost.state_dim() {
+                return Err(field(
+                    &format!("problem: task {}", t.name),
+                    format!(
+                        "its system's state has {} entries, the cost expects {}",
+                        t.system.state_dim(),
+                        cost.state_dim()
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    fn settings(&self) -> LearningSettings {
+        let s = &self.session;
+        LearningSettings {
+            initial_trials: s.initial_trials,
+            iterations: s.iterations,
+            trial_steps: s.trial_steps,
+            horizon: s.horizon,
+            restarts: s.restarts,
+            optimizer: self.optimizer.clone(),
+            restart_noise: s.restart_noise,
+            gp: TrainOptions::default(),
+            sparse_above: s.sparse_above,
+            inducing: s.inducing,
+            seed: s.seed,
+        }
+    }
+}
+
+/// What a durable run wrote, for reports.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct IterationLog {
+    pub iteration: usize,
+    pub predicted_cost: f64,
+    pub trial_costs: Vec<f64>,
+    pub evaluations: usize,
+}
+
+/// The files of a session folder.
+pub const CONFIG_FILE: &str = "experiment.toml";
+pub const LOG_FILE: &str = "iterations.jsonl";
+pub const POLICY_FILE: &str = "policy.json";
+
+/// Builds the learner of an experiment from its problem, after the initial trials or from the
+/// folder's checkpoint: returns it with the iterations already done.
+pub fn learner<'a>(
+    exp: &Experiment,
+    cost: &'a dyn Cost,
+    parametrization: &'a dyn TaskParametrization,
+    checkpoint: Option<&Checkpoint>,
+    observer: &mut dyn Observer,
+) -> Result<(Learner<'a, RbfPolicy>, usize)> {
+    let tasks = exp.problem.tasks()?;
+    let dim = cost.state_dim();
+    // The policy's shape comes from the problem once trials exist; a one-center placeholder
+    // until then.
+    let placeholder = crate::policy::RbfPolicy::new(crate::policy::RbfPolicyData {
+        log_ell: DMatrix::zeros(exp.problem.layout().policy_inputs.len(), 1),
+        centers: DMatrix::zeros(1, exp.problem.layout().policy_inputs.len()),
+        targets: DMatrix::zeros(1, 1),
+        u_max: DVector::from_element(1, 1.0),
+    })?;
+    let mut l = Learner::new(
+        exp.settings(),
+        exp.problem.layout(),
+        cost,
+        parametrization,
+        placeholder,
+        tasks,
+        DVector::zeros(dim),
+        DMatrix::identity(dim, dim),
+    )?;
+    let done = match checkpoint {
+        Some(c) => {
+            for (task, saved) in l.tasks.iter_mut().zip(&c.tasks) {
+                task.trials = saved.trials.clone();
+            }
+            l.policy = exp.problem.initial_policy(&l.tasks, exp.session.seed)?;
+            l.restore(c)?
+        }
+        None => {
+            l.initial_trials_with(&mut |k, rng| exp.problem.explore(k, rng), observer)?;
+            l.policy = exp.problem.initial_policy(&l.tasks, exp.session.seed)?;
+            let (m0, s0) = exp.problem.start(&l.tasks);
+            l.m0 = m0;
+            l.s0 = s0;
+            0
+        }
+    };
+    Ok((l, done))
+}
+
+/// Writes `<dir>/experiment.toml`, refusing a folder that holds another experiment.
+pub fn claim_folder(exp: &Experiment, dir: &Path) -> Result<()> {
+    let text = exp.to_toml()?;
+    let path = dir.join(CONFIG_FILE);
+    let io = |e: std::io::Error| field(&path.display().to_string(), e.to_string());
+    if let Ok(old) = std::fs::read_to_string(&path)
+        && old != text
+    {
+        return Err(field(
+            &format!("session folder {}", dir.display()),
+            "holds another experiment (its experiment.toml differs); choose another folder".into(),
+        ));
+    }
+    std::fs::create_dir_all(dir).map_err(io)?;
+    std::fs::write(&path, text).map_err(io)
+}
+
+/// Runs an experiment in `dir`, durably; returns the final policy and the iteration reports of
+/// this run (iterations done before a resume are in the log file).
+pub fn run_durable(
+    exp: &Experiment,
+    dir: &Path,
+    observer: &mut dyn Observer,
+) -> Result<(RbfPolicy, Vec<IterationReport>)> {
+    claim_folder(exp, dir)?;
+    let cost = exp.problem.cost()?;
+    let parametrization = exp.problem.parametrization();
+    let mut writer = TrialWriter { dir: dir.join("trials"), export: true };
+    let mut both = crate::session::Tee { first: observer, second: &mut writer };
+    let saved = Checkpoint::load(dir)?;
+    let (mut l, done) = learner(exp, cost.as_ref(), parametrization.as_ref(), saved.as_ref(), &mut both)?;
+    if saved.is_none() {
+        l.checkpoint(0).save(dir)?;
+    }
+    let mut reports = vec![];
+    for it in done..exp.session.iterations {
+        let r = l.iterate(it, &mut both)?;
+        let line = IterationLog {
+            iteration: it,
+            predicted_cost: r.predicted_cost,
+            trial_costs: r.trial_costs.clone(),
+            evaluations: r.evaluations,
+        };
+        append_line(&dir.join(LOG_FILE), &line)?;
+        l.checkpoint(it + 1).save(dir)?;
+        reports.push(r);
+    }
+    let text = serde_json::to_string(&l.policy).map_err(|e| field(POLICY_FILE, e.to_string()))?;
+    std::fs::write(dir.join(POLICY_FILE), text).map_err(|e| field(POLICY_FILE, e.to_string()))?;
+    Ok((l.policy.clone(), reports))
+}
+
+fn append_line<T: Serialize>(path: &Path, value: &T) -> Result<()> {
+    use std::io::Write;
+    let err = |e: String| field(&path.display().to_string(), e);
+    let line = serde_json::to_string(value).map_err(|e| err(e.to_string()))?;
+    let mut f = std::fs::OpenOptions::new().create(true).append(true).open(path).map_err(|e| err(e.to_string()))?;
+    writeln!(f, "{line}").and_then(|_| f.sync_data()).map_err(|e| err(e.to_string()))
+}
+
+/// The iteration log of a session folder, the last line of each iteration winning (a resumed
+/// iteration is logged again).
+pub fn read_log(dir: &Path) -> Result<Vec<IterationLog>> {
+    let path = dir.join(LOG_FILE);
+    let text = std::fs::read_to_string(&path).unwrap_or_default();
+    let mut by_iteration = std::collections::BTreeMap::new();
+    for (n, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
+        let entry: IterationLog = serde_json::from_str(line)
+            .map_err(|e| field(&format!("{} line {}", path.display(), n + 1), e.to_string()))?;
+        by_iteration.insert(entry.iteration, entry);
+    }
+    Ok(by_iteration.into_values().collect())
+}
+
+/// Reads the experiment of a session folder.
+pub fn read_experiment(dir: &Path) -> Result<Experiment> {
+    let path = dir.join(CONFIG_FILE);
+    let text = std::fs::read_to_string(&path)
+        .map_err(|e| field(&path.display().to_string(), format!("not a session folder: {e}")))?;
+    Experiment::from_toml(&text, &path.display().to_string())
+}
+
+/// Runs `repetitions` real trials of the learned policy on task `k` of the experiment with
+/// task parameter `eta` (the task's own when `None`); returns the trials and their real costs.
+pub fn evaluate(
+    exp: &Experiment,
+    policy: &RbfPolicy,
+    k: usize,
+    eta: Option<&DVector<f64>>,
+    repetitions: usize,
+    seed: u64,
+) -> Result<Vec<(crate::system::Trajectory, f64)>> {
+    use rand::SeedableRng;
+    let cost = exp.problem.cost()?;
+    let par = exp.problem.parametrization();
+    let layout = exp.problem.layout();
+    let mut tasks = exp.problem.tasks()?;
+    let n = tasks.len();
+    let task =
+        tasks.get_mut(k).ok_or_else(|| field("--task", format!("the experiment has {n} tasks, not {}", k + 1)))?;
+    let eta = eta.cloned().unwrap_or_else(|| task.eta.clone());
+    let mut rng = StdRng::seed_from_u64(seed);
+    (0..repetitions)
+        .map(|_| {
+            let mut ctrl = |_: usize, x: &DVector<f64>| par.act(policy, &eta, &crate::data::policy_input(&layout, x));
+            let tr = task.system.run_trial(&mut ctrl, exp.session.trial_steps, &mut rng)?;
+            let c = tr.states[1..].iter().map(|x| cost.instant(&DVector::from_column_slice(x))).sum();
+            Ok((tr, c))
+        })
+        .collect()
+}

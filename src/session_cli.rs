@@ -1,0 +1,154 @@
+//! `mtpilco learn | resume | evaluate | plot | list`: generic experiments from TOML files.
+
+use crate::session_plots::{CostChart, PredictionChart};
+use anyhow::{Context, Result, bail};
+use mtpilco::core::checkpoint::Checkpoint;
+use mtpilco::core::experiment::{self, Experiment, POLICY_FILE};
+use mtpilco::core::policy::RbfPolicy;
+use mtpilco::core::session::{Observer, Silent};
+use mtpilco::core::system::Trajectory;
+use mtpilco_exo_elbow::plots::svg_and_png;
+use nalgebra::DVector;
+use std::path::{Path, PathBuf};
+
+/// Progress of a session: trials and optimizations with the current predicted cost.
+struct Progress {
+    bar: indicatif::ProgressBar,
+}
+
+impl Observer for Progress {
+    fn trial_done(&mut self, task: &str, index: usize, trial: &Trajectory) -> mtpilco::core::Result<()> {
+        self.bar.set_message(format!("trial {index} of {task} ({:.1} s)", trial.duration()));
+        Ok(())
+    }
+    fn optimized(&mut self, iteration: usize, restart: usize, value: f64, evaluations: usize) {
+        self.bar.set_position(iteration as u64 + 1);
+        self.bar.set_message(format!(
+            "iteration {iteration}, restart {restart}: J = {value:.4} ({evaluations} evaluations)"
+        ));
+    }
+}
+
+/// A config file, or the name of a bundled one (`mtpilco list` shows them).
+fn read_experiment(config: &str) -> Result<Experiment> {
+    let path = Path::new(config);
+    if path.exists() {
+        let text = std::fs::read_to_string(path).with_context(|| format!("reading {config}"))?;
+        return Ok(Experiment::from_toml(&text, config)?);
+    }
+    match mtpilco::registry().config(config) {
+        Some((_, text)) => Ok(Experiment::from_toml(text, &format!("bundled config {config}"))?),
+        None => bail!("{config}: neither a file nor a bundled experiment (see `mtpilco list`)"),
+    }
+}
+
+fn run(exp: &Experiment, dir: &Path, quiet: bool, json: bool) -> Result<()> {
+    let bar = indicatif::ProgressBar::new(exp.session.iterations as u64);
+    if quiet || json {
+        bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{elapsed:>4} [{bar:30}] {pos}/{len} iterations  {msg}")
+            .expect("a valid template")
+            .progress_chars("=> "),
+    );
+    let t0 = std::time::Instant::now();
+    let (_, _) = experiment::run_durable(exp, dir, &mut Progress { bar: bar.clone() })?;
+    bar.finish_and_clear();
+    let log = experiment::read_log(dir)?;
+    let summary = serde_json::json!({
+        "session": dir.display().to_string(),
+        "iterations": log.len(),
+        "wall_s": t0.elapsed().as_secs_f64(),
+        "last_trial_costs": log.last().map(|l| l.trial_costs.clone()),
+        "last_predicted_cost": log.last().map(|l| l.predicted_cost),
+    });
+    if json {
+        println!("{summary}");
+    } else if !quiet {
+        for l in &log {
+            println!("iteration {:>3}: predicted {:.4}, real {:.4?}", l.iteration, l.predicted_cost, l.trial_costs);
+        }
+        println!("session in {} ({:.1} s this run)", dir.display(), t0.elapsed().as_secs_f64());
+    }
+    Ok(())
+}
+
+fn load_policy(dir: &Path) -> Result<RbfPolicy> {
+    let path = dir.join(POLICY_FILE);
+    let text =
+        std::fs::read_to_string(&path).with_context(|| format!("{}: the session has not finished", path.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("{}", path.display()))
+}
+
+pub fn learn(config: &str, out: &Path, quiet: bool, json: bool) -> Result<()> {
+    run(&read_experiment(config)?, out, quiet, json)
+}
+
+pub fn resume(dir: &Path, quiet: bool, json: bool) -> Result<()> {
+    run(&experiment::read_experiment(dir)?, dir, quiet, json)
+}
+
+pub fn evaluate(dir: &Path, task: usize, eta: Option<Vec<f64>>, repetitions: usize, json: bool) -> Result<()> {
+    let exp = experiment::read_experiment(dir)?;
+    let policy = load_policy(dir)?;
+    let eta = eta.map(DVector::from_vec);
+    let runs = experiment::evaluate(&exp, &policy, task, eta.as_ref(), repetitions, exp.session.seed ^ 0xe7a1)?;
+    let costs: Vec<f64> = runs.iter().map(|r| r.1).collect();
+    let mean = costs.iter().sum::<f64>() / costs.len().max(1) as f64;
+    if json {
+        println!(
+            "{}",
+            serde_json::json!({"task": task, "eta": eta.map(|e| e.as_slice().to_vec()), "costs": costs, "mean_cost": mean})
+        );
+    } else {
+        println!("task {task}: real cost per trial {costs:.4?}, mean {mean:.4}");
+    }
+    Ok(())
+}
+
+pub fn plot(dir: &Path) -> Result<Vec<PathBuf>> {
+    let exp = experiment::read_experiment(dir)?;
+    let log = experiment::read_log(dir)?;
+    let out = dir.join("plots");
+    let mut written = vec![];
+    svg_and_png(&out.join("costs"), (800, 500), &CostChart(&log))?;
+    written.push(out.join("costs.svg"));
+    let checkpoint = Checkpoint::load(dir)?.context("the session has no checkpoint yet")?;
+    let cost = exp.problem.cost()?;
+    let par = exp.problem.parametrization();
+    let (mut learner, _) = experiment::learner(&exp, cost.as_ref(), par.as_ref(), Some(&checkpoint), &mut Silent)?;
+    learner.fit_models(&mut Silent)?;
+    let policy = learner.policy.clone();
+    let predictions = learner.predictions(&policy)?;
+    for (task, prediction) in learner.tasks.iter().zip(&predictions) {
+        let Some(trial) = task.trials.last() else { continue };
+        let stem = out.join(format!("prediction-{}", mtpilco::core::session::file_safe(&task.name)));
+        let chart =
+            PredictionChart { title: format!("task {}: prediction vs last trial", task.name), prediction, trial };
+        svg_and_png(&stem, (900, 220 * trial.states[0].len() as u32), &chart)?;
+        written.push(stem.with_extension("svg"));
+    }
+    Ok(written)
+}
+
+pub fn list() {
+    let registry = mtpilco::registry();
+    println!("plugins:");
+    for p in registry.plugins() {
+        println!("  {} — {}", p.name(), p.description());
+        for (name, what) in p.systems() {
+            println!("    system  {name}: {what}");
+        }
+        for name in p.problems() {
+            println!("    problem type = \"{name}\"");
+        }
+        for (name, _) in p.configs() {
+            println!("    bundled config {name}");
+        }
+    }
+    println!("optimizers: lbfgs, conjugate-gradient ([optimizer] type = …)");
+    println!("policies: RBF with sine squashing (100 or any number of basis functions), linear");
+    println!("costs: saturating, saturating on angle-augmented states, quadratic");
+    println!("task parametrizations: eta-scaling (u = η·π̄)");
+}
