@@ -88,7 +88,7 @@ fn field(path: &str, reason: String) -> Error {
 impl Experiment {
     /// Parses and validates an experiment; errors name the file and the field.
     pub fn from_toml(text: &str, origin: &str) -> Result<Self> {
-        let e: Self = toml::from_str(text).map_err(|e| field(origin, e.to_string()))?;
+        let e: Self = toml::from_str(text).map_err(|e| field(origin, with_problem_field(text, e.to_string())))?;
         e.validate()?;
         Ok(e)
     }
@@ -149,6 +149,34 @@ impl Experiment {
             seed: s.seed,
         }
     }
+}
+
+/// typetag and serde's internally tagged enums buffer the `[problem]` and `[optimizer]`
+/// tables before handing them to the named type, so a wrong value there is reported without
+/// its key. Finds the key by parsing without each key in turn: the key whose removal turns the
+/// error into a missing field (or no error) is the culprit.
+fn with_problem_field(text: &str, reason: String) -> String {
+    let Ok(doc) = text.parse::<toml::Table>() else { return reason };
+    for table in ["problem", "optimizer"] {
+        let Some(entries) = doc.get(table).and_then(|p| p.as_table()) else { continue };
+        if entries.keys().any(|k| reason.contains(&format!("`{k}`"))) {
+            return reason;
+        }
+        for key in entries.keys().filter(|k| *k != "type") {
+            let mut trial = doc.clone();
+            if let Some(t) = trial.get_mut(table).and_then(|p| p.as_table_mut()) {
+                t.remove(key);
+            }
+            let culprit = match toml::from_str::<Experiment>(&trial.to_string()) {
+                Ok(_) => true,
+                Err(e) => e.to_string().contains(&format!("missing field `{key}`")),
+            };
+            if culprit {
+                return format!("{table}.{key}: {reason}");
+            }
+        }
+    }
+    reason
 }
 
 /// What a durable run wrote, for reports.

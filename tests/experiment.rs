@@ -1,0 +1,86 @@
+//! Generic experiments: the bundled config round-trips, config errors name the field, a
+//! session interrupted and run again on its folder ends with the same policy as one run
+//! straight through, and `mtpilco list` shows the plugins.
+
+use mtpilco::core::experiment::{Experiment, read_log, run_durable};
+use mtpilco::core::session::{Observer, Silent};
+use mtpilco::core::system::Trajectory;
+
+fn bundled() -> &'static str {
+    mtpilco::registry().config("cartpole").expect("the classic plugin ships cartpole").1
+}
+
+fn small() -> String {
+    bundled()
+        .replace("iterations = 15", "iterations = 3")
+        .replace("trial_steps = 40", "trial_steps = 25")
+        .replace("horizon = 40", "horizon = 25")
+        .replace("max_iters = 300", "max_iters = 25")
+}
+
+#[test]
+fn the_bundled_experiment_round_trips_and_errors_name_the_field() {
+    let e = Experiment::from_toml(bundled(), "cartpole").unwrap();
+    let text = e.to_toml().unwrap();
+    assert_eq!(Experiment::from_toml(&text, "again").unwrap().to_toml().unwrap(), text);
+    let cases = [
+        (bundled().replace("cartpole-swingup", "cartpole-juggle"), "cartpole-juggle"),
+        (bundled().replace("seed = 1\n", "seed = 1\nsead = 2\n"), "sead"),
+        (bundled().replace("horizon = 40", "horizon = 0"), "session.horizon"),
+        (bundled().replace("target_x = 0.0", "target_x = 100.0"), "problem.target_x"),
+        (bundled().replace("target_x = 0.0", "target_x = \"left\""), "target_x"),
+        (bundled().replace("max_iters = 300", "max_iters = -3"), "max_iters"),
+    ];
+    for (text, want) in cases {
+        let err = Experiment::from_toml(&text, "exp.toml").unwrap_err().to_string();
+        assert!(err.contains(want), "expected `{want}` in: {err}");
+    }
+}
+
+/// Stops the session when the trial of iteration `stop_at` ends (as a crash would).
+struct Crash {
+    trials: usize,
+    stop_after: usize,
+}
+
+impl Observer for Crash {
+    fn trial_done(&mut self, _: &str, _: usize, _: &Trajectory) -> mtpilco::core::Result<()> {
+        self.trials += 1;
+        if self.trials > self.stop_after {
+            return Err(mtpilco::core::Error::Invalid { what: "test".into(), reason: "simulated crash".into() });
+        }
+        Ok(())
+    }
+}
+
+#[test]
+fn an_interrupted_session_continues_to_the_same_policy() {
+    let root = std::env::temp_dir().join(format!("mtpilco-experiment-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    let exp = Experiment::from_toml(&small(), "small").unwrap();
+    let (straight, crashed) = (root.join("straight"), root.join("crashed"));
+    run_durable(&exp, &straight, &mut Silent).unwrap();
+    // 1 initial trial + the trials of iterations 0 and 1; the crash hits iteration 1's trial.
+    let err = run_durable(&exp, &crashed, &mut Crash { trials: 0, stop_after: 2 }).unwrap_err();
+    assert!(err.to_string().contains("simulated crash"));
+    assert_eq!(read_log(&crashed).unwrap().len(), 1);
+    run_durable(&exp, &crashed, &mut Silent).unwrap();
+    let policy = |d: &std::path::Path| std::fs::read_to_string(d.join("policy.json")).unwrap();
+    assert_eq!(policy(&crashed), policy(&straight));
+    assert_eq!(read_log(&crashed).unwrap().len(), 3);
+    // Another experiment in the same folder is refused.
+    let other = Experiment::from_toml(&small().replace("seed = 1\n", "seed = 2\n"), "other").unwrap();
+    let err = run_durable(&other, &crashed, &mut Silent).unwrap_err().to_string();
+    assert!(err.contains("holds another experiment"), "{err}");
+    std::fs::remove_dir_all(&root).ok();
+}
+
+#[test]
+fn list_shows_the_plugins_and_their_configs() {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_mtpilco")).arg("list").output().unwrap();
+    assert!(out.status.success());
+    let text = String::from_utf8(out.stdout).unwrap();
+    for want in ["classic", "exo-elbow", "cartpole-swingup", "bundled config weights"] {
+        assert!(text.contains(want), "`{want}` missing from:\n{text}");
+    }
+}
