@@ -1,7 +1,7 @@
 //! Learning diagnostics: predicted and real cost per task and iteration of one session.
 //! `cargo run --release -p mtpilco-exo-elbow --example diagnose_session -- weights [0|1|m] [session]`
 use mtpilco_core::session::Silent;
-use mtpilco_exo_elbow::experiment::prepared_learner;
+use mtpilco_exo_elbow::experiment::session_experiment;
 use mtpilco_exo_elbow::{Method, ScenarioConfig};
 
 fn main() {
@@ -19,7 +19,9 @@ fn main() {
     };
     let session: usize = args.get(2).map(|s| s.parse().unwrap()).unwrap_or(0);
     let cost = mtpilco_exo_elbow::emg_cost();
-    let mut learner = prepared_learner(&c, &method, session, &cost, &mut Silent).unwrap();
+    let exp = session_experiment(&c, &method, session);
+    let par = mtpilco_core::policy::EtaScaling;
+    let (mut learner, _) = mtpilco_core::experiment::learner(&exp, &cost, &par, None, &mut Silent).unwrap();
     for it in 0..c.learning_trials {
         let r = learner.iterate(it, &mut Silent).unwrap();
         let pred = learner.predictions(&learner.policy.clone()).unwrap();

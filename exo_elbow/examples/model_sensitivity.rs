@@ -3,7 +3,7 @@
 //! holding the pressure) when the pressure is 0.3 MPa instead of 0, against the simulator's.
 use mtpilco_core::session::Silent;
 use mtpilco_core::system::System;
-use mtpilco_exo_elbow::experiment::{prepared_learner, task_sim};
+use mtpilco_exo_elbow::experiment::{session_experiment, task_sim};
 use mtpilco_exo_elbow::{Method, ScenarioConfig};
 use nalgebra::DVector;
 use rand::SeedableRng;
@@ -16,7 +16,9 @@ fn main() {
         c.exploration.correlation = r.parse().unwrap();
     }
     let cost = mtpilco_exo_elbow::emg_cost();
-    let mut learner = prepared_learner(&c, &Method::SingleTask(0), 0, &cost, &mut Silent).unwrap();
+    let exp = session_experiment(&c, &Method::SingleTask(0), 0);
+    let par = mtpilco_core::policy::EtaScaling;
+    let (mut learner, _) = mtpilco_core::experiment::learner(&exp, &cost, &par, None, &mut Silent).unwrap();
     learner.fit_models(&mut Silent).unwrap();
     let model = learner.tasks[0].model.clone().unwrap();
     let real = |k_on: Option<usize>, p: f64| {

@@ -6,9 +6,10 @@ use crate::scenario::{Method, ScenarioConfig, TaskSpec};
 use crate::sim::{CONTROL_PERIOD, ExoSim};
 use mtpilco_core::checkpoint::Checkpoint;
 use mtpilco_core::cost::SaturatingCost;
+use mtpilco_core::experiment::{Experiment, Problem, SessionConfig, run_durable};
 use mtpilco_core::policy::{EtaScaling, Policy, RbfPolicy, RbfPolicyData, TaskParametrization};
 use mtpilco_core::propagate::StateLayout;
-use mtpilco_core::session::{Learner, LearningSettings, LearningTask, Observer, Silent, Tee, TrialWriter, file_safe};
+use mtpilco_core::session::{LearningTask, Observer, Silent, file_safe};
 use mtpilco_core::system::{Controller, System, Trajectory, standard_normal};
 use mtpilco_core::{Error, Result};
 use nalgebra::{DMatrix, DVector};
@@ -128,106 +129,106 @@ pub fn task_sim(config: &ScenarioConfig, task: &TaskSpec) -> Result<ExoSim> {
     ExoSim::new(config.user_params()?, task.exo_task(), config.seed)
 }
 
-/// A learner of `method` with its tasks, systems and settings; no trials yet.
-fn new_learner<'a>(
-    config: &ScenarioConfig,
-    method: &Method,
-    session: usize,
-    cost: &'a SaturatingCost,
-) -> Result<Learner<'a, RbfPolicy>> {
-    let seed = derived_seed(config.seed, method_tag(method), session as u64);
-    let tasks = method
-        .training_tasks(config)
-        .iter()
-        .map(|&k| {
-            let spec = &config.train[k];
-            Ok(LearningTask {
-                name: spec.name.clone(),
-                eta: DVector::from_element(1, method.eta(spec)),
-                system: Box::new(task_sim(config, spec)?) as Box<dyn System>,
-                trials: vec![],
-                model: None,
-            })
-        })
-        .collect::<Result<Vec<_>>>()?;
-    let settings = LearningSettings {
-        initial_trials: config.initial_trials,
-        iterations: config.learning_trials,
-        trial_steps: config.horizon_steps,
-        horizon: config.horizon_steps,
-        restarts: config.restarts,
-        optimizer: config.optimizer.clone(),
-        seed,
-        ..Default::default()
-    };
-    // A placeholder policy until the initial trials give the data to place the basis functions.
-    let placeholder = RbfPolicy::new(RbfPolicyData {
-        log_ell: DMatrix::zeros(4, 1),
-        centers: DMatrix::zeros(1, 4),
-        targets: DMatrix::zeros(1, 1),
-        u_max: DVector::from_element(1, config.u_max),
-    })?;
-    Learner::new(
-        settings,
-        exo_layout(),
-        cost,
-        &EtaScaling,
-        placeholder,
-        tasks,
-        DVector::zeros(4),
-        DMatrix::identity(4, 4),
-    )
+/// One method's learning problem in a scenario: its training tasks, each with the task
+/// parameter the strategy is given (the task's η for multi-task, 1 for single-task).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct ExoProblem {
+    pub scenario: ScenarioConfig,
+    /// Indices into `scenario.train`.
+    pub training: Vec<usize>,
+    /// Task parameter given to the strategy on each training task.
+    pub etas: Vec<f64>,
 }
 
-fn policy_rng(learner: &Learner<'_, RbfPolicy>) -> StdRng {
-    StdRng::seed_from_u64(learner.settings.seed ^ 0x706f_6c69_6379)
-}
-
-/// A learner of `method` after its initial trials (basis functions placed on the data, start
-/// distribution from the trials), with trials going to `observer`.
-pub fn prepared_learner<'a>(
-    config: &ScenarioConfig,
-    method: &Method,
-    session: usize,
-    cost: &'a SaturatingCost,
-    observer: &mut dyn Observer,
-) -> Result<Learner<'a, RbfPolicy>> {
-    let mut learner = new_learner(config, method, session, cost)?;
-    let train = method.training_tasks(config);
-    let exploration: Vec<f64> = train.iter().map(|&k| config.train[k].eta * config.exploration.amplitude).collect();
-    let (sd, correlation) = (config.exploration.sd, config.exploration.correlation);
-    learner.initial_trials_with(
-        &mut |k, rng| Box::new(InitialPressures { amplitude: exploration[k], sd, correlation, rng, noise: 0.0 }),
-        observer,
-    )?;
-    learner.policy = initial_policy(&learner.tasks, config.basis_functions, config.u_max, &mut policy_rng(&learner))?;
-    let (m0, s0) = start_distribution(&learner.tasks);
-    learner.m0 = m0;
-    learner.s0 = s0;
-    Ok(learner)
-}
-
-/// A learner continued from a checkpoint; returns it with the iterations already done.
-fn resumed_learner<'a>(
-    config: &ScenarioConfig,
-    method: &Method,
-    session: usize,
-    cost: &'a SaturatingCost,
-    checkpoint: &Checkpoint,
-) -> Result<(Learner<'a, RbfPolicy>, usize)> {
-    let mut learner = new_learner(config, method, session, cost)?;
-    for (task, saved) in learner.tasks.iter_mut().zip(&checkpoint.tasks) {
-        task.trials = saved.trials.clone();
+impl ExoProblem {
+    /// The problem of `method` in `config` (no assistance has none).
+    pub fn of(config: &ScenarioConfig, method: &Method) -> Self {
+        let training = method.training_tasks(config);
+        let etas = training.iter().map(|&k| method.eta(&config.train[k])).collect();
+        Self { scenario: config.clone(), training, etas }
     }
-    // The policy's shape (its values come from the checkpoint).
-    learner.policy = initial_policy(&learner.tasks, config.basis_functions, config.u_max, &mut policy_rng(&learner))?;
-    let done = learner.restore(checkpoint)?;
-    Ok((learner, done))
 }
 
-/// One learning session of a method. With `dir`, it is durable: every trial is written there
-/// as it ends and a checkpoint after the initial trials and after each iteration; a session
-/// started again on the same folder continues from its checkpoint and ends exactly as if it
+#[typetag::serde(name = "exo-elbow")]
+impl Problem for ExoProblem {
+    fn validate(&self) -> Result<()> {
+        self.scenario.validate()?;
+        if self.training.is_empty() || self.training.len() != self.etas.len() {
+            return Err(Error::Invalid {
+                what: "problem.training".into(),
+                reason: "needs at least one training task and one η per task".into(),
+            });
+        }
+        if let Some(k) = self.training.iter().find(|&&k| k >= self.scenario.train.len()) {
+            return Err(Error::Invalid {
+                what: "problem.training".into(),
+                reason: format!("task {k} does not exist ({} training tasks)", self.scenario.train.len()),
+            });
+        }
+        Ok(())
+    }
+    fn layout(&self) -> StateLayout {
+        exo_layout()
+    }
+    fn cost(&self) -> Result<Box<dyn mtpilco_core::cost::Cost>> {
+        Ok(Box::new(emg_cost()))
+    }
+    fn parametrization(&self) -> Box<dyn TaskParametrization> {
+        Box::new(EtaScaling)
+    }
+    fn tasks(&self) -> Result<Vec<LearningTask>> {
+        self.training
+            .iter()
+            .zip(&self.etas)
+            .map(|(&k, &eta)| {
+                let spec = &self.scenario.train[k];
+                Ok(LearningTask {
+                    name: spec.name.clone(),
+                    eta: DVector::from_element(1, eta),
+                    system: Box::new(task_sim(&self.scenario, spec)?) as Box<dyn System>,
+                    trials: vec![],
+                    model: None,
+                })
+            })
+            .collect()
+    }
+    fn explore(&self, k: usize, rng: StdRng) -> Box<dyn Controller> {
+        let e = &self.scenario.exploration;
+        // The exploratory pressures use the task's own η, whatever the strategy is given.
+        let amplitude = self.scenario.train[self.training[k]].eta * e.amplitude;
+        Box::new(InitialPressures { amplitude, sd: e.sd, correlation: e.correlation, rng, noise: 0.0 })
+    }
+    fn initial_policy(&self, tasks: &[LearningTask], seed: u64) -> Result<RbfPolicy> {
+        let mut rng = StdRng::seed_from_u64(seed ^ 0x706f_6c69_6379);
+        initial_policy(tasks, self.scenario.basis_functions, self.scenario.u_max, &mut rng)
+    }
+    fn start(&self, tasks: &[LearningTask]) -> (DVector<f64>, DMatrix<f64>) {
+        start_distribution(tasks)
+    }
+}
+
+/// Session `session` of `method` as an experiment (its own seed, the scenario's budgets).
+pub fn session_experiment(config: &ScenarioConfig, method: &Method, session: usize) -> Experiment {
+    Experiment {
+        problem: Box::new(ExoProblem::of(config, method)),
+        session: SessionConfig {
+            initial_trials: config.initial_trials,
+            iterations: config.learning_trials,
+            trial_steps: config.horizon_steps,
+            horizon: config.horizon_steps,
+            restarts: config.restarts,
+            restart_noise: 0.1,
+            seed: derived_seed(config.seed, method_tag(method), session as u64),
+            sparse_above: 300,
+            inducing: 300,
+        },
+        optimizer: config.optimizer.clone(),
+    }
+}
+
+/// One learning session of a method. With `dir`, it is durable (the generic runner: the
+/// experiment as run, every trial as it ends, a checkpoint after each iteration, the policy):
+/// started again on the same folder it continues from its checkpoint and ends exactly as if it
 /// had never stopped. Returns the learned policy, the accumulated real cost of the learning
 /// trials and the interaction seconds.
 pub fn learn_session(
@@ -237,43 +238,35 @@ pub fn learn_session(
     dir: Option<&Path>,
     observer: &mut dyn Observer,
 ) -> Result<(RbfPolicy, f64, f64)> {
+    let exp = session_experiment(config, method, session);
     let cost = emg_cost();
-    let mut writer = dir.map(|d| TrialWriter { dir: d.to_path_buf(), export: false });
-    let mut silent = Silent;
-    let second: &mut dyn Observer = match writer.as_mut() {
-        Some(w) => w,
-        None => &mut silent,
-    };
-    let mut both = Tee { first: observer, second };
-    let saved = match dir {
-        Some(d) => Checkpoint::load(d)?,
-        None => None,
-    };
-    let (mut learner, done) = match &saved {
-        Some(c) => resumed_learner(config, method, session, &cost, c)?,
+    let (policy, trials) = match dir {
+        Some(d) => {
+            let (policy, _) = run_durable(&exp, d, observer)?;
+            let c = Checkpoint::load(d)?.ok_or_else(|| Error::Invalid {
+                what: format!("session {}", d.display()),
+                reason: "finished without a checkpoint".into(),
+            })?;
+            (policy, c.tasks.into_iter().map(|t| t.trials).collect::<Vec<_>>())
+        }
         None => {
-            let l = prepared_learner(config, method, session, &cost, &mut both)?;
-            if let Some(d) = dir {
-                l.checkpoint(0).save(d)?;
+            let par = EtaScaling;
+            let (mut l, _) = mtpilco_core::experiment::learner(&exp, &cost, &par, None, observer)?;
+            for it in 0..config.learning_trials {
+                l.iterate(it, observer)?;
             }
-            (l, 0)
+            (l.policy.clone(), l.tasks.into_iter().map(|t| t.trials).collect())
         }
     };
-    for it in done..config.learning_trials {
-        learner.iterate(it, &mut both)?;
-        if let Some(d) = dir {
-            learner.checkpoint(it + 1).save(d)?;
-        }
-    }
+    let interaction = trials.iter().flatten().map(|t| t.duration()).sum();
     // The real cost of the learning trials (those after the initial ones).
-    let accumulated = learner
-        .tasks
+    let accumulated = trials
         .iter()
-        .flat_map(|t| t.trials.iter().skip(config.initial_trials))
+        .flat_map(|t| t.iter().skip(config.initial_trials))
         .flat_map(|tr| tr.states[1..].iter())
         .map(|x| mtpilco_core::cost::Cost::instant(&cost, &DVector::from_column_slice(x)))
         .sum();
-    Ok((learner.policy.clone(), accumulated, learner.interaction_seconds()))
+    Ok((policy, accumulated, interaction))
 }
 
 /// Learns a method's strategy: `config.sessions` sessions (in parallel), keeping the one with

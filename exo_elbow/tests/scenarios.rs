@@ -74,8 +74,8 @@ fn a_scenario_reproduces_from_its_seed_with_every_trial_on_disk() {
     assert_eq!(strip(&a), strip(&b), "the same seed must give the same table");
     // Multi-task: 2 tasks × (2 initial + 1 learned) trials; single-task: 3 trials each.
     let count = |sub: &str| {
-        let files = std::fs::read_dir(out_a.join(sub).join("session-0")).unwrap();
-        files.filter(|f| f.as_ref().unwrap().file_name() != "checkpoint.json").count()
+        let files = std::fs::read_dir(out_a.join(sub).join("session-0").join("trials")).unwrap();
+        files.filter(|f| f.as_ref().unwrap().path().extension().is_some_and(|e| e == "json")).count()
     };
     assert_eq!(count("multi-task"), 6);
     assert_eq!(count("single-task_2.5_kg"), 3);
