@@ -127,7 +127,7 @@ pub fn plot(dir: &Path) -> Result<Vec<PathBuf>> {
         let chart =
             PredictionChart { title: format!("task {}: prediction vs last trial", task.name), prediction, trial };
         svg_and_png(&stem, (900, 220 * trial.states[0].len() as u32), &chart)?;
-        written.push(stem.with_extension("svg"));
+        written.push(PathBuf::from(format!("{}.svg", stem.display())));
     }
     Ok(written)
 }

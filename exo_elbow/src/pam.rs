@@ -1,7 +1,7 @@
 //! The pneumatic artificial muscle: pressure dynamics behind a valve delay, and the
 //! Tondu–Lopez static force on a pulley, flexion only (model notes §4).
 
-use crate::params::{Body, Pam};
+use crate::params::{Body, Mount, Pam};
 use std::collections::VecDeque;
 
 /// Pressure state of the muscle with its valve delay line.
@@ -27,10 +27,34 @@ impl PamState {
     }
 }
 
-/// Contraction ε of the muscle at joint angle q: the cable on the pulley shortens it as the
-/// elbow flexes.
+/// The moment arm of the muscle about the elbow (m) at joint angle q.
+///
+/// Pulley: constant radius. Lever: the muscle's cable runs from the upper-arm frame (at
+/// `lever_upper_m` from the elbow) to the forearm link (at `lever_forearm_m`), so its length is
+/// ℓ(q) = √(d₁² + d₂² + 2d₁d₂ cos q) and its moment arm d₁d₂ sin q / ℓ(q): small near full
+/// extension and largest near 90°, like the gravity torque it assists.
+pub fn moment_arm(pam: &Pam, q: f64) -> f64 {
+    match pam.mount {
+        Mount::Pulley => pam.pulley_radius_m,
+        Mount::Lever => {
+            let (d1, d2) = (pam.lever_upper_m, pam.lever_forearm_m);
+            d1 * d2 * q.sin() / lever_length(pam, q)
+        }
+    }
+}
+
+fn lever_length(pam: &Pam, q: f64) -> f64 {
+    let (d1, d2) = (pam.lever_upper_m, pam.lever_forearm_m);
+    (d1 * d1 + d2 * d2 + 2.0 * d1 * d2 * q.cos()).sqrt()
+}
+
+/// Contraction ε of the muscle at joint angle q: flexing the elbow shortens its path.
 pub fn contraction(pam: &Pam, body: &Body, q: f64) -> f64 {
-    pam.pre_contraction + pam.pulley_radius_m * (q - body.q_min) / pam.rest_length_m
+    let shortening = match pam.mount {
+        Mount::Pulley => pam.pulley_radius_m * (q - body.q_min),
+        Mount::Lever => lever_length(pam, body.q_min) - lever_length(pam, q),
+    };
+    pam.pre_contraction + shortening / pam.rest_length_m
 }
 
 /// Flexion torque (N·m, ≥ 0) at pressure `p` (MPa), angle q and velocity q̇.
@@ -42,10 +66,11 @@ pub fn torque(pam: &Pam, body: &Body, p: f64, q: f64, qdot: f64) -> f64 {
     let shape = (a * (1.0 - pam.k * eps).max(0.0).powi(2) - b).max(0.0);
     let area = std::f64::consts::PI * pam.radius_m * pam.radius_m;
     let f_static = area * (p - pam.dead_pressure).max(0.0) * 1e6 * shape;
-    // Braid friction opposes the contraction rate ε̇ = r_p q̇ / L0.
-    let eps_rate = pam.pulley_radius_m * qdot / pam.rest_length_m;
+    let arm = moment_arm(pam, q);
+    // Braid friction opposes the contraction rate ε̇ = r(q) q̇ / L0.
+    let eps_rate = arm * qdot / pam.rest_length_m;
     let f = f_static * (1.0 - pam.friction * (eps_rate / 0.01).tanh());
-    pam.pulley_radius_m * f.max(0.0)
+    arm * f.max(0.0)
 }
 
 #[cfg(test)]
@@ -55,13 +80,25 @@ mod tests {
     #[test]
     fn force_matches_the_fitted_dmsp20_table() {
         // Model notes §4.1: 750 / 410 N at 0.3 MPa and ε = 0 / 0.10 (no dead pressure).
-        let pam = Pam { dead_pressure: 0.0, pre_contraction: 0.0, ..Pam::default() };
+        let pam = Pam { dead_pressure: 0.0, pre_contraction: 0.0, mount: Mount::Pulley, ..Pam::default() };
         let body = Body::default();
         let q_of = |eps: f64| eps * pam.rest_length_m / pam.pulley_radius_m;
         let f0 = torque(&pam, &body, 0.3, q_of(0.0), 0.0) / pam.pulley_radius_m;
         let f10 = torque(&pam, &body, 0.3, q_of(0.10), 0.0) / pam.pulley_radius_m;
         assert!((f0 - 750.0).abs() < 5.0, "{f0}");
         assert!((f10 - 410.0).abs() < 5.0, "{f10}");
+    }
+
+    #[test]
+    fn the_lever_moment_arm_is_the_derivative_of_the_path_length() {
+        let pam = Pam { mount: Mount::Lever, ..Pam::default() };
+        let body = Body::default();
+        for q in [0.3, 1.0, 1.6, 2.3] {
+            let h = 1e-6;
+            let d = (contraction(&pam, &body, q + h) - contraction(&pam, &body, q - h)) / (2.0 * h) * pam.rest_length_m;
+            assert!((d - moment_arm(&pam, q)).abs() < 1e-8, "q {q}: {d} vs {}", moment_arm(&pam, q));
+        }
+        assert!(moment_arm(&pam, 0.1) < 0.3 * moment_arm(&pam, 1.5));
     }
 
     #[test]

@@ -132,7 +132,13 @@ pub struct Pam {
     /// Pressure below which the bladder does not pull (MPa).
     pub dead_pressure: f64,
     pub rest_length_m: f64,
+    /// How the muscle acts on the joint: a cable on a pulley, or a lever (cable from the upper-arm
+    /// frame to the forearm link) whose moment arm grows with flexion.
+    pub mount: Mount,
     pub pulley_radius_m: f64,
+    /// Lever mount: attachment distances from the elbow on the upper arm and on the forearm (m).
+    pub lever_upper_m: f64,
+    pub lever_forearm_m: f64,
     /// Contraction at full extension.
     pub pre_contraction: f64,
     /// Pressure time constants when filling and exhausting (s) and the valve delay (s).
@@ -141,6 +147,14 @@ pub struct Pam {
     pub valve_delay: f64,
     /// Braid friction as a fraction of the static force.
     pub friction: f64,
+}
+
+/// How the PAM acts on the elbow.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Mount {
+    Pulley,
+    Lever,
 }
 
 /// Limits that no command can exceed (the supervisor applies them).
@@ -252,7 +266,10 @@ impl Default for Pam {
             k: 1.45,
             dead_pressure: 0.03,
             rest_length_m: 0.35,
+            mount: Mount::Pulley,
             pulley_radius_m: 0.03,
+            lever_upper_m: 0.25,
+            lever_forearm_m: 0.05,
             pre_contraction: 0.01,
             tau_fill: 0.05,
             tau_exhaust: 0.065,
@@ -355,6 +372,8 @@ impl ExoParams {
             ("pam.braid_angle_deg", p.braid_angle_deg, 5.0, 54.0),
             ("pam.rest_length_m", p.rest_length_m, 0.05, 2.0),
             ("pam.pulley_radius_m", p.pulley_radius_m, 1e-3, 0.2),
+            ("pam.lever_upper_m", p.lever_upper_m, 0.02, 0.5),
+            ("pam.lever_forearm_m", p.lever_forearm_m, 0.01, 0.3),
             ("pam.tau_fill", p.tau_fill, 1e-3, 1.0),
             ("safety.pressure_limit", self.safety.pressure_limit, 0.0, 0.8),
             ("reference.display_gain", self.reference.display_gain, 0.1, 1.0),
