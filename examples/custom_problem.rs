@@ -68,7 +68,13 @@ impl Problem for PointMassProblem {
         }
     }
     fn layout(&self) -> StateLayout {
-        StateLayout { angles: vec![], policy_inputs: vec![0, 1], dynamics_inputs: vec![0, 1], differences: vec![0, 1] }
+        StateLayout {
+            angles: vec![],
+            policy_inputs: vec![0, 1],
+            dynamics_inputs: vec![0, 1],
+            differences: vec![0, 1],
+            control_copies: vec![],
+        }
     }
     fn cost(&self) -> Result<Box<dyn Cost>> {
         // Saturating cost on the distance to x = 1.

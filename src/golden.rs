@@ -221,6 +221,7 @@ fn layout(plant: &Value) -> Result<StateLayout> {
         policy_inputs: indices(plant, "poli")?,
         dynamics_inputs: indices(plant, "dyni")?,
         differences: indices(plant, "difi")?,
+        control_copies: vec![],
     })
 }
 

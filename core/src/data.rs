@@ -26,7 +26,8 @@ pub fn policy_input(layout: &StateLayout, x: &DVector<f64>) -> DVector<f64> {
 }
 
 /// GP inputs [augmented state (dynamics entries); u] and targets (x_{t+1} − x_t on the
-/// difference entries, x_{t+1} elsewhere) of every transition of `trials`. A trial with a
+/// difference entries, x_{t+1} elsewhere; none for control copies) of every transition of
+/// `trials`. A trial with a
 /// non-finite value or the wrong dimensions is refused, naming the trial.
 pub fn training_set(layout: &StateLayout, trials: &[Trajectory]) -> Result<(DMatrix<f64>, DMatrix<f64>)> {
     let Some(first) = trials.first() else {
@@ -37,7 +38,8 @@ pub fn training_set(layout: &StateLayout, trials: &[Trajectory]) -> Result<(DMat
     let din = layout.dynamics_inputs.len() + f;
     let rows: usize = trials.iter().map(|t| t.steps()).sum();
     let mut inputs = DMatrix::zeros(rows, din);
-    let mut targets = DMatrix::zeros(rows, d);
+    let predicted = layout.predicted(d);
+    let mut targets = DMatrix::zeros(rows, predicted.len());
     let mut r = 0;
     for (k, trial) in trials.iter().enumerate() {
         check_dim(&format!("trial {k}: number of states (steps + 1)"), trial.steps() + 1, trial.states.len())?;
@@ -55,11 +57,38 @@ pub fn training_set(layout: &StateLayout, trials: &[Trajectory]) -> Result<(DMat
             for c in 0..f {
                 inputs[(r, layout.dynamics_inputs.len() + c)] = u[c];
             }
-            for i in 0..d {
-                targets[(r, i)] = if layout.differences.contains(&i) { next[i] - x[i] } else { next[i] };
+            for (o, &i) in predicted.iter().enumerate() {
+                targets[(r, o)] = if layout.differences.contains(&i) { next[i] - x[i] } else { next[i] };
             }
             r += 1;
         }
     }
     Ok((inputs, targets))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn control_copies_are_inputs_but_not_targets() {
+        // x = [p, u_prev]; the model predicts only p (as a difference) and sees u_prev.
+        let layout = StateLayout {
+            angles: vec![],
+            policy_inputs: vec![0],
+            dynamics_inputs: vec![0, 1],
+            differences: vec![0],
+            control_copies: vec![1],
+        };
+        let trial = Trajectory {
+            states: vec![vec![0.0, 0.0], vec![0.5, 2.0], vec![1.5, -1.0]],
+            controls: vec![vec![2.0], vec![-1.0]],
+            dt: 0.1,
+        };
+        let (x, y) = training_set(&layout, &[trial]).unwrap();
+        assert_eq!(x.shape(), (2, 3));
+        assert_eq!(y.shape(), (2, 1));
+        assert_eq!(x.row(1).iter().copied().collect::<Vec<_>>(), vec![0.5, 2.0, -1.0]);
+        assert_eq!(y.column(0).iter().copied().collect::<Vec<_>>(), vec![0.5, 1.0]);
+    }
 }

@@ -28,6 +28,19 @@ pub struct StateLayout {
     pub dynamics_inputs: Vec<usize>,
     /// Entries of x for which the model predicts x_{t+1} − x_t (otherwise x_{t+1} itself).
     pub differences: Vec<usize>,
+    /// Entries of x that hold the previous control: `control_copies[j] = i` makes
+    /// x_{t+1}[i] = u_t[j] exactly (with all its covariances), so that a system whose
+    /// controls act with a delay is Markov in the state. The dynamics model predicts the other
+    /// entries, in order.
+    #[serde(default)]
+    pub control_copies: Vec<usize>,
+}
+
+impl StateLayout {
+    /// The state entries the dynamics model predicts (all but the control copies), in order.
+    pub fn predicted(&self, state_dim: usize) -> Vec<usize> {
+        (0..state_dim).filter(|i| !self.control_copies.contains(i)).collect()
+    }
 }
 
 /// A Gaussian state with its tangents (K×D for the mean, K×D² for vec(cov)).
@@ -184,7 +197,12 @@ pub fn propagate_step(
     let d0 = x.mean.len();
     let na = layout.angles.len();
     let d1 = d0 + 2 * na;
-    check_dim("propagation: dynamics outputs (state dimension)", d0, dynamics.output_dim())?;
+    let predicted = layout.predicted(d0);
+    check_dim(
+        "propagation: dynamics outputs (state entries that are not control copies)",
+        predicted.len(),
+        dynamics.output_dim(),
+    )?;
     let trig = angle_outputs(&layout.angles);
     let state_idx: Vec<usize> = (0..d0).collect();
 
@@ -197,6 +215,13 @@ pub fn propagate_step(
     check_index("propagation: policy input", &layout.policy_inputs, d1)?;
     check_index("propagation: dynamics input", &layout.dynamics_inputs, d1)?;
     check_index("propagation: angle", &layout.angles, d0)?;
+    check_index("propagation: control copy", &layout.control_copies, d0)?;
+    if layout.control_copies.len() > f {
+        return Err(Error::Invalid {
+            what: "propagation: control copies".into(),
+            reason: format!("{} copies of {f} controls", layout.control_copies.len()),
+        });
+    }
     let mut joint = Joint::new(x, d2 + d0);
     if na > 0 {
         joint.append(x, &state_idx, &trig_moments_jac(&x.mean, &x.cov, &trig));
@@ -209,12 +234,21 @@ pub fn propagate_step(
     let dyn_idx: Vec<usize> = layout.dynamics_inputs.iter().copied().chain(d1..d2).collect();
     let dyn_in = joint.subset(&dyn_idx);
     let delta = dynamics.moments(&dyn_in.mean, &dyn_in.cov)?;
-    check_dim("propagation: dynamics outputs", d0, delta.moments.mean.len())?;
+    check_dim("propagation: dynamics outputs", predicted.len(), delta.moments.mean.len())?;
     joint.append(&dyn_in, &dyn_idx, &delta);
 
-    // x_{t+1}[i] = Δ[i] (+ x_t[i] where differences are predicted).
-    let sources: Vec<Vec<usize>> =
-        (0..d0).map(|i| if layout.differences.contains(&i) { vec![i, d2 + i] } else { vec![d2 + i] }).collect();
+    // x_{t+1}[i] = u_t[j] for a control copy; otherwise Δ[o] (+ x_t[i] where differences are
+    // predicted), o the position of i among the predicted entries.
+    let sources: Vec<Vec<usize>> = (0..d0)
+        .map(|i| {
+            if let Some(j) = layout.control_copies.iter().position(|&c| c == i) {
+                vec![d1 + j]
+            } else {
+                let o = d2 + predicted.iter().position(|&p| p == i).expect("a predicted entry");
+                if layout.differences.contains(&i) { vec![i, o] } else { vec![o] }
+            }
+        })
+        .collect();
     let k = x.tmean.nrows();
     let cap = joint.cap;
     let mut next = GaussianState::fixed(DVector::zeros(d0), DMatrix::zeros(d0, d0), k);

@@ -79,7 +79,8 @@ pub fn step<T: Scalar>(
     let d1 = d0 + 2 * na;
     let f = policy.u_max.len();
     let d2 = d1 + f;
-    let d3 = d2 + d0;
+    let predicted = layout.predicted(d0);
+    let d3 = d2 + predicted.len();
     let trig = angle_outputs(&layout.angles);
     let state_idx: Vec<usize> = (0..d0).collect();
 
@@ -102,7 +103,12 @@ pub fn step<T: Scalar>(
 
     let mut pmat = DMatrix::<T>::zeros(d0, d3);
     for i in 0..d0 {
-        pmat[(i, d2 + i)] = T::one();
+        if let Some(j) = layout.control_copies.iter().position(|&c| c == i) {
+            pmat[(i, d1 + j)] = T::one();
+            continue;
+        }
+        let o = predicted.iter().position(|&p| p == i).expect("a predicted entry");
+        pmat[(i, d2 + o)] = T::one();
         if layout.differences.contains(&i) {
             pmat[(i, i)] = T::one();
         }

@@ -351,26 +351,43 @@ struct StepCase {
     s: DMatrix<f64>,
 }
 
-fn step_case(rng: &mut StdRng, angles: bool) -> StepCase {
+/// The layouts the step checks cover.
+#[derive(Clone, Copy, Debug)]
+enum Layout {
+    Plain,
+    Angles,
+    /// State entry 2 holds the previous control (not predicted by the GP).
+    ControlCopy,
+}
+
+fn step_case(rng: &mut StdRng, variant: Layout) -> StepCase {
     let d0 = 3;
-    let layout = if angles {
-        StateLayout {
+    let layout = match variant {
+        Layout::Angles => StateLayout {
             angles: vec![1],
             policy_inputs: vec![0, 2, 3, 4],
             dynamics_inputs: vec![0, 1, 2, 3, 4],
             differences: vec![0, 1],
-        }
-    } else {
-        StateLayout {
+            control_copies: vec![],
+        },
+        Layout::Plain => StateLayout {
             angles: vec![],
             policy_inputs: vec![0, 1, 2],
             dynamics_inputs: vec![0, 1, 2],
             differences: vec![0, 2],
-        }
+            control_copies: vec![],
+        },
+        Layout::ControlCopy => StateLayout {
+            angles: vec![],
+            policy_inputs: vec![0, 1],
+            dynamics_inputs: vec![0, 1, 2],
+            differences: vec![0, 1],
+            control_copies: vec![2],
+        },
     };
     let f = 1;
     let din = layout.dynamics_inputs.len() + f;
-    let c = gp_case(rng, 14, din, d0);
+    let c = gp_case(rng, 14, din, layout.predicted(d0).len());
     let raw_dyn = RawGp { inputs: c.x.clone(), targets: c.y.clone() * 0.3, loghyp: c.h.clone() };
     let dynamics = GpPosterior::new(c.x, &raw_dyn.targets, c.h, Variant::Full, "dynamics").unwrap();
     let policy = rbf_case(rng, 7, layout.policy_inputs.len(), f);
@@ -380,8 +397,8 @@ fn step_case(rng: &mut StdRng, angles: bool) -> StepCase {
 #[test]
 fn propagation_step_derivatives() {
     let mut rng = StdRng::seed_from_u64(7);
-    for angles in [false, true] {
-        let c = step_case(&mut rng, angles);
+    for variant in [Layout::Plain, Layout::Angles, Layout::ControlCopy] {
+        let c = step_case(&mut rng, variant);
         let d = c.m.len();
         let theta = c.policy.params();
         let np = theta.len();
@@ -419,8 +436,8 @@ fn propagation_step_derivatives() {
             let vk = DVector::from_vec(v);
             let am = (next.tmean.transpose() * &vk).as_slice().to_vec();
             let asv = (next.tcov.transpose() * &vk).as_slice().to_vec();
-            assert_close(&format!("step mean (angles {angles})"), &am, &eps_v(&mn));
-            assert_close(&format!("step cov (angles {angles})"), &asv, &eps_m(&sn));
+            assert_close(&format!("step mean ({variant:?})"), &am, &eps_v(&mn));
+            assert_close(&format!("step cov ({variant:?})"), &asv, &eps_m(&sn));
             for (a, b) in next.mean.iter().zip(mn.iter()) {
                 assert!((a - b.re).abs() < 1e-12 * (1.0 + a.abs()), "step value vs reference");
             }
@@ -431,9 +448,9 @@ fn propagation_step_derivatives() {
 #[test]
 fn long_term_cost_and_multitask_gradient() {
     let mut rng = StdRng::seed_from_u64(8);
-    for angles in [false, true] {
-        let c = step_case(&mut rng, angles);
-        let c2 = step_case(&mut rng, angles);
+    for variant in [Layout::Plain, Layout::Angles, Layout::ControlCopy] {
+        let c = step_case(&mut rng, variant);
+        let c2 = step_case(&mut rng, variant);
         let d = c.m.len();
         let cost = SaturatingCost::new(
             DMatrix::from_diagonal(&DVector::from_vec(vec![0.5, 1.0, 2.0])),
@@ -471,11 +488,11 @@ fn long_term_cost_and_multitask_gradient() {
                 let jk =
                     value(&c.layout, &raw_dyn, &raw_policy(&c.policy, &theta, &dth, eta), &w, &z, &m0, &s0, 4).unwrap();
                 assert!((jk.re - per[k].value).abs() < 1e-11 * jk.re.abs(), "task value vs reference");
-                assert_close(&format!("task {k} dJ/dθ (angles {angles})"), &[per[k].gradient.dot(&dth)], &[jk.eps]);
+                assert_close(&format!("task {k} dJ/dθ ({variant:?})"), &[per[k].gradient.dot(&dth)], &[jk.eps]);
                 total += jk * 0.5;
             }
             assert!((total.re - j).abs() < 1e-11 * j.abs());
-            assert_close(&format!("multi-task dJ/dθ (angles {angles})"), &[g.dot(&dth)], &[total.eps]);
+            assert_close(&format!("multi-task dJ/dθ ({variant:?})"), &[g.dot(&dth)], &[total.eps]);
         }
     }
 }

@@ -20,8 +20,15 @@ use std::path::{Path, PathBuf};
 
 /// The paper's EMG cost: c = 1 − exp(−(2E_b² + 4E_t²)/(2·0.5²)) on x = [q, q̇, E_b, E_t].
 pub fn emg_cost() -> SaturatingCost {
-    let t = DMatrix::from_diagonal(&DVector::from_vec(vec![0.0, 0.0, 2.0, 4.0]));
-    SaturatingCost::new(t, 0.5, DVector::zeros(4)).expect("a valid constant cost")
+    emg_cost_on(4)
+}
+
+/// The EMG cost on a state of `dim` ≥ 4 entries (the extra entries carry no weight).
+pub fn emg_cost_on(dim: usize) -> SaturatingCost {
+    let mut w = DVector::zeros(dim);
+    w[2] = 2.0;
+    w[3] = 4.0;
+    SaturatingCost::new(DMatrix::from_diagonal(&w), 0.5, DVector::zeros(dim)).expect("a valid constant cost")
 }
 
 /// Every state dimension is a policy and dynamics input and is predicted as a difference.
@@ -31,6 +38,7 @@ pub fn exo_layout() -> StateLayout {
         policy_inputs: vec![0, 1, 2, 3],
         dynamics_inputs: vec![0, 1, 2, 3],
         differences: vec![0, 1, 2, 3],
+        control_copies: vec![],
     }
 }
 
@@ -73,7 +81,7 @@ impl Strategy {
     /// The pressure command for task parameter `eta` at state `x`.
     pub fn act(&self, eta: f64, x: &DVector<f64>) -> f64 {
         match &self.policy {
-            Some(p) => EtaScaling.act(p, &DVector::from_element(1, eta), x)[0],
+            Some(p) => EtaScaling.act(p, &DVector::from_element(1, eta), &x.rows(0, p.input_dim()).into_owned())[0],
             None => 0.0,
         }
     }
@@ -103,10 +111,10 @@ fn initial_policy(tasks: &[LearningTask], n: usize, u_max: f64, rng: &mut StdRng
 /// Mean and covariance of the start states of the initial trials.
 fn start_distribution(tasks: &[LearningTask]) -> (DVector<f64>, DMatrix<f64>) {
     let x0: Vec<DVector<f64>> = tasks.iter().flat_map(|t| t.trials.iter().map(|tr| tr.state(0))).collect();
-    let n = x0.len() as f64;
-    let m = x0.iter().fold(DVector::zeros(4), |a, x| a + x) / n;
-    let s = x0.iter().fold(DMatrix::zeros(4, 4), |a, x| a + (x - &m) * (x - &m).transpose()) / n;
-    (m, s + DMatrix::identity(4, 4) * 1e-6)
+    let (n, d) = (x0.len() as f64, x0[0].len());
+    let m = x0.iter().fold(DVector::zeros(d), |a, x| a + x) / n;
+    let s = x0.iter().fold(DMatrix::zeros(d, d), |a, x| a + (x - &m) * (x - &m).transpose()) / n;
+    (m, s + DMatrix::identity(d, d) * 1e-6)
 }
 
 /// A seed for (method, session) derived from the scenario's seed.
@@ -168,10 +176,16 @@ impl Problem for ExoProblem {
         Ok(())
     }
     fn layout(&self) -> StateLayout {
-        exo_layout()
+        if self.scenario.model_previous_pressure {
+            // x = [q, q̇, E_b, E_t, u_{t−1}]: the last command is part of the state, copied
+            // from the control by the propagation (the EMG answers a pressure a period late).
+            StateLayout { dynamics_inputs: vec![0, 1, 2, 3, 4], control_copies: vec![4], ..exo_layout() }
+        } else {
+            exo_layout()
+        }
     }
     fn cost(&self) -> Result<Box<dyn mtpilco_core::cost::Cost>> {
-        Ok(Box::new(emg_cost()))
+        Ok(Box::new(emg_cost_on(if self.scenario.model_previous_pressure { 5 } else { 4 })))
     }
     fn parametrization(&self) -> Box<dyn TaskParametrization> {
         Box::new(EtaScaling)
@@ -185,7 +199,11 @@ impl Problem for ExoProblem {
                 Ok(LearningTask {
                     name: spec.name.clone(),
                     eta: DVector::from_element(1, eta),
-                    system: Box::new(task_sim(&self.scenario, spec)?) as Box<dyn System>,
+                    system: {
+                        let mut sim = task_sim(&self.scenario, spec)?;
+                        sim.previous_control_in_state = self.scenario.model_previous_pressure;
+                        Box::new(sim) as Box<dyn System>
+                    },
                     trials: vec![],
                     model: None,
                 })
@@ -239,7 +257,7 @@ pub fn learn_session(
     observer: &mut dyn Observer,
 ) -> Result<(RbfPolicy, f64, f64)> {
     let exp = session_experiment(config, method, session);
-    let cost = emg_cost();
+    let cost = emg_cost_on(if config.model_previous_pressure { 5 } else { 4 });
     let (policy, trials) = match dir {
         Some(d) => {
             let (policy, _) = run_durable(&exp, d, observer)?;

@@ -78,6 +78,10 @@ pub struct ScenarioConfig {
     pub optimizer: OptimizerChoice,
     #[serde(default = "one")]
     pub restarts: usize,
+    /// Model the dynamics with the previous pressure command as an extra state entry (the
+    /// policy and the cost still see [q, q̇, E_b, E_t] only). See [`crate::sim::ExoSim`].
+    #[serde(default)]
+    pub model_previous_pressure: bool,
     pub train: Vec<TaskSpec>,
     pub test: Vec<TaskSpec>,
 }

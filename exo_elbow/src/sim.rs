@@ -80,6 +80,10 @@ pub struct ExoSim {
     pub mvc: [f64; 2],
     pub memory: UserMemory,
     pub last_log: Option<TrialLog>,
+    /// Append the previous pressure command to the state (x = [q, q̇, E_b, E_t, u_{t−1}]): the
+    /// EMG of a period barely responds to that period's pressure (EMG filter and reflex lags),
+    /// so a dynamics model needs the last command to see what pressure does.
+    pub previous_control_in_state: bool,
 }
 
 /// Integration steps per EMG sample.
@@ -98,7 +102,15 @@ impl ExoSim {
         params.validate()?;
         task.validate(&params, "task")?;
         let mvc = calibrate_mvc(&params, calibration_seed)?;
-        Ok(Self { params, task, mvc, memory: UserMemory::default(), last_log: None })
+        Ok(Self { params, task, mvc, memory: UserMemory::default(), last_log: None, previous_control_in_state: false })
+    }
+
+    fn state(&self, q: f64, qd: f64, emg: &[f64], previous: f64) -> Vec<f64> {
+        let mut x = vec![q, qd, emg[0], emg[1]];
+        if self.previous_control_in_state {
+            x.push(previous);
+        }
+        x
     }
 
     /// The excursion of the reference shown for this task (rad).
@@ -177,7 +189,7 @@ impl History {
 
 impl System for ExoSim {
     fn state_dim(&self) -> usize {
-        4
+        if self.previous_control_in_state { 5 } else { 4 }
     }
     fn control_dim(&self) -> usize {
         1
@@ -247,7 +259,7 @@ impl System for ExoSim {
             if in_trial && k % per_period == 0 {
                 if k == 0 {
                     // The pre-roll's last window is the EMG of x_0.
-                    states.push(vec![q, qd_measured, emg_state[0], emg_state[1]]);
+                    states.push(self.state(q, qd_measured, &emg_state, 0.0));
                 }
                 let x = DVector::from_column_slice(states.last().expect("x_t was recorded"));
                 let u = controller.control(k / per_period, &x);
@@ -331,7 +343,7 @@ impl System for ExoSim {
                 if let Some(e) = pipe.push(&raw) {
                     emg_state = e;
                     if in_trial {
-                        states.push(vec![q, qd_measured, emg_state[0], emg_state[1]]);
+                        states.push(self.state(q, qd_measured, &emg_state, request));
                     }
                 }
                 if in_trial {

@@ -42,6 +42,7 @@ impl CartPoleScenario {
             policy_inputs: vec![0, 1, 2, 4, 5],
             dynamics_inputs: vec![0, 1, 2, 4, 5],
             differences: vec![0, 1, 2, 3],
+            control_copies: vec![],
         };
         // tip − target = C z − (target_x, l) = C (z − z*) with z* = (target_x, 0, 0, 0, 0, −1)
         let c = DMatrix::from_row_slice(2, 6, &[1.0, 0.0, 0.0, 0.0, l, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -l]);

@@ -125,6 +125,7 @@ fn pendulum_step_agrees_with_monte_carlo() {
         policy_inputs: vec![1, 2, 3],
         dynamics_inputs: vec![1, 2, 3],
         differences: vec![0, 1],
+        control_copies: vec![],
     };
     let trials = random_trials(&mut p, 2.5, 3, 30, 9);
     let (x, y) = training_set(&layout, &trials).unwrap();
