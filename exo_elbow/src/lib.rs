@@ -34,7 +34,7 @@ impl mtpilco_core::registry::Plugin for ExoPlugin {
         "1-DOF PAM elbow exoskeleton with a simulated user; EMG cost; the paper's scenarios (`mtpilco exo …`)"
     }
     fn problems(&self) -> &'static [&'static str] {
-        &[]
+        &["exo-elbow"]
     }
     fn systems(&self) -> &'static [(&'static str, &'static str)] {
         &[("exo-sim", "simulated user + exoskeleton, x = [q, q̇, E_b, E_t] every 0.2 s, u = PAM pressure (MPa)")]
