@@ -4,7 +4,7 @@
 use mtpilco::core::experiment::IterationLog;
 use mtpilco::core::objective::Prediction;
 use mtpilco::core::system::Trajectory;
-use mtpilco_exo_elbow::plots::{COLORS, Draw, FONT};
+use mtpilco_exo_elbow::plots::{COLORS, Draw, FONT, legend};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
@@ -46,13 +46,7 @@ impl Draw for CostChart<'_> {
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 14, y)], color));
             chart.draw_series(points.iter().map(|p| Circle::new(*p, 3, color.filled()))).map_err(s)?;
         }
-        chart
-            .configure_series_labels()
-            .label_font((FONT, 13))
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()
-            .map_err(s)?;
+        legend(&mut chart, SeriesLabelPosition::UpperRight, 13)?;
         Ok(())
     }
 }
@@ -112,13 +106,7 @@ impl Draw for PredictionChart<'_> {
                 .label("real trial")
                 .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 14, y)], COLORS[0]));
             if k == 0 {
-                chart
-                    .configure_series_labels()
-                    .label_font((FONT, 11))
-                    .background_style(WHITE.mix(0.85))
-                    .border_style(BLACK)
-                    .draw()
-                    .map_err(s)?;
+                legend(&mut chart, SeriesLabelPosition::UpperRight, 11)?;
             }
         }
         Ok(())

@@ -82,6 +82,26 @@ pub fn svg_and_png<C: Draw>(stem: &Path, size: (u32, u32), chart: &C) -> Result<
     root.present().map_err(|e| plot_error(&png, e))
 }
 
+/// Draws the legend of a chart's labelled series.
+pub fn legend<'a, DB, CT>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    position: SeriesLabelPosition,
+    size: u32,
+) -> std::result::Result<(), String>
+where
+    DB: DrawingBackend + 'a,
+    CT: plotters::coord::CoordTranslate,
+{
+    chart
+        .configure_series_labels()
+        .position(position)
+        .label_font((FONT, size))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| e.to_string())
+}
+
 /// The grouped %MVC bar chart of a scenario (biceps above, triceps below, ±1 sd whiskers).
 pub fn mvc_bars<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, r: &Results) -> std::result::Result<(), String> {
     let s = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
@@ -153,14 +173,7 @@ pub fn mvc_bars<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, r: &Results) 
                 }))
                 .map_err(s)?;
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperLeft)
-            .label_font((FONT, 13))
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()
-            .map_err(s)?;
+        legend(&mut chart, SeriesLabelPosition::UpperLeft, 13)?;
     }
     Ok(())
 }
@@ -229,14 +242,7 @@ pub fn trial_panels<DB: DrawingBackend>(
                 }
             }
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .label_font((FONT, 12))
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()
-            .map_err(s)?;
+        legend(&mut chart, SeriesLabelPosition::UpperRight, 12)?;
     }
     Ok(())
 }
