@@ -227,7 +227,7 @@ impl Default for Muscles {
             tau_act: 0.015,
             tau_deact: 0.050,
             em_delay: 0.04,
-            intrinsic_stiffness: 2.5,
+            intrinsic_stiffness: 3.0,
             emg_shape: -1.5,
         }
     }
