@@ -90,6 +90,12 @@ enum Bench {
         /// L-BFGS iterations per policy optimization.
         #[arg(long, default_value_t = 300)]
         optimizer_iterations: u64,
+        /// Policy optimizations per iteration (the first from the current θ, the others from
+        /// θ perturbed by --restart-noise); the best predicted cost wins.
+        #[arg(long, default_value_t = 1)]
+        restarts: usize,
+        #[arg(long, default_value_t = 0.1)]
+        restart_noise: f64,
         /// One JSON line instead of the table.
         #[arg(long)]
         json: bool,
@@ -143,9 +149,21 @@ fn bench_objective(file: &Path, runs: usize) -> Result<()> {
 
 /// Learns the swing-up for one seed; stops at the first real trial that succeeds. Returns
 /// (success, seconds of interaction used).
-fn cartpole_seed(seed: u64, iterations: usize, optimizer_iterations: u64) -> Result<(bool, f64)> {
+/// The policy-search budget of a cart-pole run.
+#[derive(Clone, Copy)]
+struct SearchBudget {
+    iterations: usize,
+    optimizer_iterations: u64,
+    restarts: usize,
+    restart_noise: f64,
+}
+
+fn cartpole_seed(seed: u64, budget: SearchBudget) -> Result<(bool, f64)> {
+    let SearchBudget { iterations, optimizer_iterations, restarts, restart_noise } = budget;
     let mut sc = CartPoleScenario::new(seed, 0.0)?;
     sc.settings.optimizer = OptimizerChoice::Lbfgs(Lbfgs { max_iters: optimizer_iterations, ..Default::default() });
+    sc.settings.restarts = restarts;
+    sc.settings.restart_noise = restart_noise;
     let u_max = DVector::from_element(1, sc.system.params.u_max);
     let mut learner = sc.learner()?;
     learner.initial_trials(&u_max, &mut Silent)?;
@@ -171,12 +189,12 @@ fn median(v: &mut [f64]) -> f64 {
     }
 }
 
-fn bench_cartpole(first_seed: u64, seeds: u64, iterations: usize, optimizer_iterations: u64, json: bool) -> Result<()> {
+fn bench_cartpole(first_seed: u64, seeds: u64, budget: SearchBudget, json: bool) -> Result<()> {
     let t0 = Instant::now();
     let mut runs = Vec::new();
     for seed in first_seed..first_seed + seeds {
         let ts = Instant::now();
-        let (success, interaction) = cartpole_seed(seed, iterations, optimizer_iterations)?;
+        let (success, interaction) = cartpole_seed(seed, budget)?;
         if !json {
             println!(
                 "seed {seed:>3}: {} after {interaction:.1} s of interaction ({:.0} s wall)",
@@ -227,8 +245,11 @@ fn main() -> Result<()> {
             Ok(())
         }
         Command::Bench { what: Bench::Objective { file, runs } } => bench_objective(&file, runs),
-        Command::Bench { what: Bench::Cartpole { seeds, first_seed, iterations, optimizer_iterations, json } } => {
-            bench_cartpole(first_seed, seeds, iterations, optimizer_iterations, json)
+        Command::Bench {
+            what: Bench::Cartpole { seeds, first_seed, iterations, optimizer_iterations, restarts, restart_noise, json },
+        } => {
+            let budget = SearchBudget { iterations, optimizer_iterations, restarts, restart_noise };
+            bench_cartpole(first_seed, seeds, budget, json)
         }
     }
 }
