@@ -5,22 +5,15 @@ use serde_json::Value;
 use std::path::Path;
 use std::process::Command;
 
+mod common;
+
 fn small_config(dir: &Path) -> std::path::PathBuf {
-    let mut c = mtpilco_exo_elbow::ScenarioConfig::bundled("weights").unwrap();
-    c.sessions = 1;
-    c.initial_trials = 2;
-    c.learning_trials = 1;
-    c.basis_functions = 10;
-    c.test_repetitions = 2;
-    c.optimizer = mtpilco_core::optim::OptimizerChoice::Lbfgs(mtpilco_core::optim::Lbfgs {
-        max_iters: 10,
-        max_evaluations: 15,
-        memory: 5,
-    });
-    std::fs::create_dir_all(dir).unwrap();
-    let path = dir.join("small.toml");
-    std::fs::write(&path, toml::to_string(&c).unwrap()).unwrap();
-    path
+    common::small_weights(dir, |c| {
+        c.learning_trials = 1;
+        c.basis_functions = 10;
+        c.test_repetitions = 2;
+        c.optimizer = common::lbfgs(10, 15);
+    })
 }
 
 /// The fields of results.json the issue and the README promise.

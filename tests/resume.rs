@@ -5,21 +5,14 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
+mod common;
+
 fn small_config(dir: &Path) -> PathBuf {
-    let mut c = mtpilco_exo_elbow::ScenarioConfig::bundled("weights").unwrap();
-    c.sessions = 1;
-    c.initial_trials = 2;
-    c.learning_trials = 4;
-    c.basis_functions = 20;
-    c.optimizer = mtpilco_core::optim::OptimizerChoice::Lbfgs(mtpilco_core::optim::Lbfgs {
-        max_iters: 80,
-        max_evaluations: 120,
-        memory: 7,
-    });
-    let path = dir.join("small.toml");
-    std::fs::create_dir_all(dir).unwrap();
-    std::fs::write(&path, toml::to_string(&c).unwrap()).unwrap();
-    path
+    common::small_weights(dir, |c| {
+        c.learning_trials = 4;
+        c.basis_functions = 20;
+        c.optimizer = common::lbfgs(80, 120);
+    })
 }
 
 fn mtpilco() -> Command {

@@ -33,3 +33,22 @@ pub type Result<T> = std::result::Result<T, Error>;
 pub fn check_dim(what: &str, expected: usize, got: usize) -> Result<()> {
     if expected == got { Ok(()) } else { Err(Error::Dimension { what: what.to_string(), expected, got }) }
 }
+
+/// Refuses a value outside [lo, hi] (or not finite), naming the field.
+pub fn in_range(field: &str, value: f64, lo: f64, hi: f64) -> Result<()> {
+    if value.is_finite() && value >= lo && value <= hi {
+        Ok(())
+    } else {
+        Err(Error::Invalid { what: field.to_string(), reason: format!("must be within [{lo}, {hi}], got {value}") })
+    }
+}
+
+/// Refuses counts outside their ranges: `(field, value, lo, hi)` each, naming the field.
+pub fn counts_in_range(checks: &[(&str, usize, usize, usize)]) -> Result<()> {
+    match checks.iter().find(|(_, v, lo, hi)| v < lo || v > hi) {
+        Some((field, v, lo, hi)) => {
+            Err(Error::Invalid { what: field.to_string(), reason: format!("must be within [{lo}, {hi}], got {v}") })
+        }
+        None => Ok(()),
+    }
+}

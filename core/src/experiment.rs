@@ -101,18 +101,14 @@ impl Experiment {
     /// Refuses out-of-range budgets and bad problem settings.
     pub fn validate(&self) -> Result<()> {
         let s = &self.session;
-        for (name, v, lo, hi) in [
+        crate::error::counts_in_range(&[
             ("session.initial_trials", s.initial_trials, 1, 100),
             ("session.iterations", s.iterations, 0, 1000),
             ("session.trial_steps", s.trial_steps, 1, 100_000),
             ("session.horizon", s.horizon, 1, 10_000),
             ("session.restarts", s.restarts, 1, 100),
             ("session.inducing", s.inducing, 1, 100_000),
-        ] {
-            if v < lo || v > hi {
-                return Err(field(name, format!("must be within [{lo}, {hi}], got {v}")));
-            }
-        }
+        ])?;
         if !(s.restart_noise >= 0.0 && s.restart_noise.is_finite()) {
             return Err(field("session.restart_noise", format!("must be ≥ 0, got {}", s.restart_noise)));
         }

@@ -406,11 +406,4 @@ pub fn invalid(field: &str, reason: String) -> Error {
     Error::Invalid { what: field.to_string(), reason }
 }
 
-/// Refuses a value outside [lo, hi] (or not finite), naming the field.
-pub fn in_range(field: &str, value: f64, lo: f64, hi: f64) -> Result<()> {
-    if value.is_finite() && value >= lo && value <= hi {
-        Ok(())
-    } else {
-        Err(invalid(field, format!("must be within [{lo}, {hi}], got {value}")))
-    }
-}
+pub use mtpilco_core::error::in_range;

@@ -138,7 +138,7 @@ impl ScenarioConfig {
         in_range("exploration.amplitude", self.exploration.amplitude, 0.0, 0.8)?;
         in_range("exploration.sd", self.exploration.sd, 0.0, 0.8)?;
         in_range("exploration.correlation", self.exploration.correlation, 0.0, 0.99)?;
-        let counts = [
+        mtpilco_core::error::counts_in_range(&[
             ("sessions", self.sessions, 1, 20),
             ("initial_trials", self.initial_trials, 1, 50),
             ("learning_trials", self.learning_trials, 0, 50),
@@ -147,12 +147,7 @@ impl ScenarioConfig {
             ("familiarization_trials", self.familiarization_trials, 0, 20),
             ("test_repetitions", self.test_repetitions, 1, 100),
             ("restarts", self.restarts, 1, 20),
-        ];
-        for (field, v, lo, hi) in counts {
-            if v < lo || v > hi {
-                return Err(invalid(field, format!("must be within [{lo}, {hi}], got {v}")));
-            }
-        }
+        ])?;
         if self.train.is_empty() {
             return Err(invalid("train", "needs at least one training task".into()));
         }
