@@ -161,15 +161,7 @@ pub fn run(cmd: Exo) -> Result<()> {
         }
         Exo::Reproduce { scenario, config, out, quiet, json } => {
             let config = read_config(config, &scenario)?;
-            let bar = indicatif::ProgressBar::new(config.methods().len() as u64);
-            if quiet || json {
-                bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
-            }
-            bar.set_style(
-                indicatif::ProgressStyle::with_template("{elapsed:>4} [{bar:30}] {pos}/{len} methods  {msg}")
-                    .expect("a valid template")
-                    .progress_chars("=> "),
-            );
+            let bar = crate::session_cli::progress_bar(config.methods().len() as u64, "methods", quiet || json);
             bar.set_message(format!("learning {} sessions per method", config.sessions));
             let results = report::reproduce(&config, &out, &mut |line| {
                 bar.inc(1);

@@ -42,16 +42,19 @@ fn read_experiment(config: &str) -> Result<Experiment> {
     }
 }
 
-fn run(exp: &Experiment, dir: &Path, quiet: bool, json: bool) -> Result<()> {
-    let bar = indicatif::ProgressBar::new(exp.session.iterations as u64);
-    if quiet || json {
+/// The progress bar of the CLI: `len` steps of `unit`, hidden when `hidden`.
+pub fn progress_bar(len: u64, unit: &str, hidden: bool) -> indicatif::ProgressBar {
+    let bar = indicatif::ProgressBar::new(len);
+    if hidden {
         bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
     }
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("{elapsed:>4} [{bar:30}] {pos}/{len} iterations  {msg}")
-            .expect("a valid template")
-            .progress_chars("=> "),
-    );
+    let template = format!("{{elapsed:>4}} [{{bar:30}}] {{pos}}/{{len}} {unit}  {{msg}}");
+    bar.set_style(indicatif::ProgressStyle::with_template(&template).expect("a valid template").progress_chars("=> "));
+    bar
+}
+
+fn run(exp: &Experiment, dir: &Path, quiet: bool, json: bool) -> Result<()> {
+    let bar = progress_bar(exp.session.iterations as u64, "iterations", quiet || json);
     let t0 = std::time::Instant::now();
     let (_, _) = experiment::run_durable(exp, dir, &mut Progress { bar: bar.clone() })?;
     bar.finish_and_clear();

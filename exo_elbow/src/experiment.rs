@@ -257,7 +257,7 @@ pub fn learn_session(
     observer: &mut dyn Observer,
 ) -> Result<(RbfPolicy, f64, f64)> {
     let exp = session_experiment(config, method, session);
-    let cost = emg_cost_on(if config.model_previous_pressure { 5 } else { 4 });
+    let cost = exp.problem.cost()?;
     let (policy, trials) = match dir {
         Some(d) => {
             let (policy, _) = run_durable(&exp, d, observer)?;
@@ -268,8 +268,8 @@ pub fn learn_session(
             (policy, c.tasks.into_iter().map(|t| t.trials).collect::<Vec<_>>())
         }
         None => {
-            let par = EtaScaling;
-            let (mut l, _) = mtpilco_core::experiment::learner(&exp, &cost, &par, None, observer)?;
+            let par = exp.problem.parametrization();
+            let (mut l, _) = mtpilco_core::experiment::learner(&exp, cost.as_ref(), par.as_ref(), None, observer)?;
             for it in 0..config.learning_trials {
                 l.iterate(it, observer)?;
             }
@@ -282,7 +282,7 @@ pub fn learn_session(
         .iter()
         .flat_map(|t| t.iter().skip(config.initial_trials))
         .flat_map(|tr| tr.states[1..].iter())
-        .map(|x| mtpilco_core::cost::Cost::instant(&cost, &DVector::from_column_slice(x)))
+        .map(|x| cost.instant(&DVector::from_column_slice(x)))
         .sum();
     Ok((policy, accumulated, interaction))
 }
