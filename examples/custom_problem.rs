@@ -85,13 +85,8 @@ impl Problem for PointMassProblem {
         Box::new(EtaScaling)
     }
     fn tasks(&self) -> Result<Vec<LearningTask>> {
-        Ok(vec![LearningTask {
-            name: "reach".into(),
-            eta: DVector::from_element(1, 1.0),
-            system: Box::new(PointMass { damping: self.damping }),
-            trials: vec![],
-            model: None,
-        }])
+        let system = Box::new(PointMass { damping: self.damping });
+        Ok(vec![LearningTask::new("reach", DVector::from_element(1, 1.0), system)])
     }
     fn explore(&self, _k: usize, rng: StdRng) -> Box<dyn Controller> {
         Box::new(UniformRandomControls { u_max: DVector::from_element(1, 1.0), rng })

@@ -36,6 +36,7 @@ fn main() -> Result<()> {
             name: format!("eta={eta}"),
             dynamics: gp,
             eta: DVector::from_element(1, *eta),
+            cost: None,
         })
         .collect();
     let mut policy = case.policy.clone();

@@ -461,6 +461,7 @@ impl ObjectiveCase {
                 name: format!("{k}"),
                 dynamics: gp,
                 eta: DVector::from_element(1, *eta),
+                cost: None,
             })
             .collect();
         let (j, g, per) = multitask_value(&setting, &tasks, &self.policy, true)?;

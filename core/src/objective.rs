@@ -18,6 +18,9 @@ pub struct TaskModel<'a> {
     pub dynamics: &'a dyn DynamicsModel,
     /// The task parameter η.
     pub eta: DVector<f64>,
+    /// The task's own cost, when tasks want different things (e.g. other targets); `None`
+    /// uses the setting's.
+    pub cost: Option<&'a dyn Cost>,
 }
 
 /// What is shared by every task of an objective.
@@ -60,8 +63,9 @@ pub struct TaskValue {
 /// adjoint through each step and hands the policy one adjoint product per step.
 pub fn task_value(setting: &Setting, task: &TaskModel, policy: &dyn Policy, gradient: bool) -> Result<TaskValue> {
     let d = setting.m0.len();
+    let cost = task.cost.unwrap_or(setting.cost);
     check_dim(&format!("task {}: initial state covariance", task.name), d, setting.s0.nrows())?;
-    check_dim(&format!("task {}: cost state dimension", task.name), d, setting.cost.state_dim())?;
+    check_dim(&format!("task {}: cost state dimension", task.name), d, cost.state_dim())?;
     let dp = setting.layout.policy_inputs.len();
     let f = policy.control_dim();
     // Tangent columns: [m (D); vec(s) (D²); policy outputs: mean (F), vec(cov) (F²), vec(cross) (dF)].
@@ -112,7 +116,7 @@ pub fn task_value(setting: &Setting, task: &TaskModel, policy: &dyn Policy, grad
                 what: format!("task {}: predicted state moment {i} at step {}", task.name, t + 1),
             });
         }
-        let c = setting.cost.expected(&next.mean, &next.cov);
+        let c = cost.expected(&next.mean, &next.cov);
         value += c.value;
         pred.means.push(next.mean.clone());
         pred.covs.push(next.cov.clone());

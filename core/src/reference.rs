@@ -19,22 +19,29 @@ pub struct RawGp<T> {
     pub loghyp: DMatrix<T>,
 }
 
-/// The RBF policy with sine squashing and η-scaling: u = η·u_max·sin(GP mean).
+/// The RBF policy with sine squashing and η-scaling: u = η·u_max·sin(GP mean), with
+/// `task_input` appended to the state as exactly known inputs (the task-input
+/// parametrization; empty for η-scaling alone).
 #[derive(Clone, Debug)]
 pub struct RawPolicy<T> {
     pub gp: RawGp<T>,
     pub u_max: Vec<f64>,
     pub eta: f64,
+    pub task_input: Vec<f64>,
 }
 
-/// Control moments of the squashed, η-scaled RBF policy.
+/// Control moments of the squashed, η-scaled RBF policy; the cross-covariance is with the
+/// state only.
 pub fn policy_moments<T: Scalar>(p: &RawPolicy<T>, m: &DVector<T>, s: &DMatrix<T>) -> Result<Moments<T>> {
-    let inner = uncertain_moments(&p.gp.inputs, &p.gp.targets, &p.gp.loghyp, m, s, Variant::MeanOnly)?;
+    let (d, e) = (m.len(), p.task_input.len());
+    let mm = DVector::from_fn(d + e, |i, _| if i < d { m[i] } else { c::<T>(p.task_input[i - d]) });
+    let ss = DMatrix::from_fn(d + e, d + e, |i, j| if i < d && j < d { s[(i, j)] } else { T::zero() });
+    let inner = uncertain_moments(&p.gp.inputs, &p.gp.targets, &p.gp.loghyp, &mm, &ss, Variant::MeanOnly)?;
     let f = p.u_max.len();
     let idx: Vec<usize> = (0..f).collect();
     let scales: Vec<f64> = p.u_max.iter().map(|u| u * p.eta).collect();
     let sq = trig_moments(&inner.mean, &inner.cov, &sin_outputs(&idx, &scales));
-    Ok(Moments { mean: sq.mean, cov: sq.cov, cross: &inner.cross * &sq.cross })
+    Ok(Moments { mean: sq.mean, cov: sq.cov, cross: inner.cross.rows(0, d) * &sq.cross })
 }
 
 fn append<T: Scalar>(mj: &mut DVector<T>, sj: &mut DMatrix<T>, len: &mut usize, cross_idx: &[usize], out: &Moments<T>) {

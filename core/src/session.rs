@@ -71,6 +71,21 @@ pub struct LearningTask {
     pub trials: Vec<Trajectory>,
     /// The fitted dynamics (full GP or sparse).
     pub model: Option<GpPosterior>,
+    /// The task's own cost (e.g. another target); `None` uses the session's.
+    pub cost: Option<Box<dyn Cost>>,
+}
+
+impl LearningTask {
+    /// A task with no data yet, scored by the session's cost.
+    pub fn new(name: impl Into<String>, eta: DVector<f64>, system: Box<dyn System>) -> Self {
+        Self { name: name.into(), eta, system, trials: vec![], model: None, cost: None }
+    }
+
+    /// The same task scored by its own cost.
+    pub fn with_cost(mut self, cost: Box<dyn Cost>) -> Self {
+        self.cost = Some(cost);
+        self
+    }
 }
 
 /// Hooks into a session, all no-ops by default: progress bars, logs and files are observers.
@@ -169,7 +184,7 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
         for t in &tasks {
             check_dim(
                 &format!("task {}: state dimension of its system vs the cost", t.name),
-                cost.state_dim(),
+                t.cost.as_deref().unwrap_or(cost).state_dim(),
                 t.system.state_dim(),
             )?;
         }
@@ -209,7 +224,8 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
         let steps = self.settings.trial_steps;
         let task = &mut self.tasks[k];
         let trial = task.system.run_trial(controller, steps, &mut self.rng)?;
-        let cost = trial.states[1..].iter().map(|x| self.cost.instant(&DVector::from_column_slice(x))).sum();
+        let scorer = task.cost.as_deref().unwrap_or(self.cost);
+        let cost = trial.states[1..].iter().map(|x| scorer.instant(&DVector::from_column_slice(x))).sum();
         task.trials.push(trial);
         let index = task.trials.len() - 1;
         observer.trial_done(&task.name, index, &task.trials[index])?;
@@ -268,7 +284,7 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
                     what: format!("task {}", t.name),
                     reason: "has no dynamics model yet (fit_models first)".into(),
                 })?;
-                Ok(TaskModel { name: t.name.clone(), dynamics: model, eta: t.eta.clone() })
+                Ok(TaskModel { name: t.name.clone(), dynamics: model, eta: t.eta.clone(), cost: t.cost.as_deref() })
             })
             .collect()
     }

@@ -4,9 +4,11 @@
 
 use mtpilco_core::cost::{AugmentedSaturatingCost, Cost, QuadraticCost, SaturatingCost, saturating_moments};
 use mtpilco_core::gp::{Curb, GpPosterior, Variant, nlml, nlml_generic, nlml_with_curb, uncertain_moments};
-use mtpilco_core::moments::Moments;
+use mtpilco_core::moments::{Moments, VjpPoint};
 use mtpilco_core::objective::{Setting, TaskModel, multitask_value};
-use mtpilco_core::policy::{EtaScaling, LinearPolicy, Policy, RbfPolicy, RbfPolicyData, TaskParametrization};
+use mtpilco_core::policy::{
+    EtaScaling, LinearPolicy, Policy, RbfPolicy, RbfPolicyData, TaskInput, TaskParametrization,
+};
 use mtpilco_core::propagate::{GaussianState, StateLayout, propagate_step};
 use mtpilco_core::reference::{RawGp, RawPolicy, augmented_cost, policy_moments, step, value};
 use mtpilco_core::trig::{TrigOutput, trig_moments, trig_moments_jac};
@@ -264,7 +266,13 @@ fn raw_policy(p: &RbfPolicy, theta: &DVector<f64>, dtheta: &DVector<f64>, eta: f
         },
         u_max: data.u_max.as_slice().to_vec(),
         eta,
+        task_input: vec![],
     }
+}
+
+/// The reference of the task-input parametrization: the policy sees [x; η] with η exact.
+fn raw_task_policy(p: &RbfPolicy, theta: &DVector<f64>, dtheta: &DVector<f64>, eta: &[f64]) -> RawPolicy<Dual64> {
+    RawPolicy { task_input: eta.to_vec(), ..raw_policy(p, theta, dtheta, 1.0) }
 }
 
 #[test]
@@ -311,6 +319,59 @@ fn rbf_policy_and_eta_scaling_derivatives() {
                 u[a],
                 det.mean[a].re
             );
+        }
+    }
+}
+
+#[test]
+fn rbf_policy_with_task_inputs_derivatives() {
+    let mut rng = StdRng::seed_from_u64(15);
+    for (f, eta) in [(1, vec![0.4]), (2, vec![-0.3, 0.8])] {
+        let d = 3;
+        let pol = rbf_case(&mut rng, 8, d + eta.len(), f);
+        let theta = pol.params();
+        let m = rvec(&mut rng, d, 0.5);
+        let s = rcov(&mut rng, d, 0.1);
+        let eta_v = DVector::from_vec(eta.clone());
+        let out = TaskInput.moments(&pol, &eta_v, &m, &s, true).unwrap();
+        assert_eq!(out.moments.cross.shape(), (d, f), "cross-covariance with the state only");
+        let p = out.params.as_ref().unwrap();
+        for _ in 0..3 {
+            let dm = rvec(&mut rng, d, 1.0);
+            let ds = rsym(&mut rng, d, 1.0);
+            let dth = rvec(&mut rng, theta.len(), 1.0);
+            let raw = raw_task_policy(&pol, &theta, &dth, &eta);
+            let dual = policy_moments(&raw, &dual_v(&m, &dm), &dual_m(&s, &ds)).unwrap();
+            let j = &out.input;
+            let (vm, vs, vp) = (dm.as_slice(), ds.as_slice(), dth.as_slice());
+            check_moments(
+                &format!("task-input RBF policy F={f} eta={eta:?}"),
+                &dual,
+                add(add(jv(&j.mean_m, vm), jv(&j.mean_s, vs)), jv(&p.mean_p, vp)),
+                add(add(jv(&j.cov_m, vm), jv(&j.cov_s, vs)), jv(&p.cov_p, vp)),
+                add(add(jv(&j.cross_m, vm), jv(&j.cross_s, vs)), jv(&p.cross_p, vp)),
+            );
+        }
+        // The adjoint product at the base point equals bar · (the task's parameter Jacobian).
+        let bar =
+            Moments { mean: rvec(&mut rng, f, 1.0), cov: rsym(&mut rng, f, 1.0), cross: rmat(&mut rng, d, f, 1.0) };
+        let point = TaskInput.base_point(&eta_v, VjpPoint { m: m.clone(), s: s.clone(), bar: bar.clone() });
+        let vjp = pol.param_vjp(&point.m, &point.s, &point.bar).unwrap();
+        let direct = p.mean_p.tr_mul(&bar.mean)
+            + p.cov_p.tr_mul(&DVector::from_column_slice(bar.cov.as_slice()))
+            + p.cross_p.tr_mul(&DVector::from_column_slice(bar.cross.as_slice()));
+        assert_close("task-input base point adjoint", vjp.as_slice(), direct.as_slice());
+        // act() is the policy at [x; η]
+        let x = rvec(&mut rng, d, 0.5);
+        let u = TaskInput.act(&pol, &eta_v, &x);
+        let det = policy_moments(
+            &raw_task_policy(&pol, &theta, &DVector::zeros(theta.len()), &eta),
+            &x.map(Dual64::from),
+            &DMatrix::from_element(d, d, Dual64::from(0.0)),
+        )
+        .unwrap();
+        for a in 0..f {
+            assert!((u[a] - det.mean[a].re).abs() < 1e-4 * (1.0 + u[a].abs()), "act vs zero-variance moments");
         }
     }
 }
@@ -468,8 +529,8 @@ fn long_term_cost_and_multitask_gradient() {
             horizon: 4,
         };
         let tasks = [
-            TaskModel { name: "a".into(), dynamics: &c.dynamics, eta: DVector::from_element(1, 1.0) },
-            TaskModel { name: "b".into(), dynamics: &c2.dynamics, eta: DVector::from_element(1, 1.6) },
+            TaskModel { name: "a".into(), dynamics: &c.dynamics, eta: DVector::from_element(1, 1.0), cost: None },
+            TaskModel { name: "b".into(), dynamics: &c2.dynamics, eta: DVector::from_element(1, 1.6), cost: None },
         ];
         let (j, g, per) = multitask_value(&setting, &tasks, &c.policy, true).unwrap();
         for _ in 0..3 {
@@ -495,6 +556,67 @@ fn long_term_cost_and_multitask_gradient() {
             assert_close(&format!("multi-task dJ/dθ ({variant:?})"), &[g.dot(&dth)], &[total.eps]);
         }
     }
+}
+
+/// Multi-task policy search: the target enters the policy as an input and each task has
+/// its own cost (its own target), through the whole horizon.
+#[test]
+fn multitask_gradient_with_task_inputs_and_task_costs() {
+    let mut rng = StdRng::seed_from_u64(16);
+    let c = step_case(&mut rng, Layout::Angles);
+    let c2 = step_case(&mut rng, Layout::Angles);
+    let d = c.m.len();
+    let policy = rbf_case(&mut rng, 7, c.layout.policy_inputs.len() + 1, 1);
+    let theta = policy.params();
+    let w = DMatrix::from_diagonal(&DVector::from_vec(vec![0.5, 1.0, 2.0]));
+    let targets = [-0.3, 0.4];
+    let costs: Vec<SaturatingCost> = targets
+        .iter()
+        .map(|&t| SaturatingCost::new(w.clone(), 0.7, DVector::from_vec(vec![t, 0.1, -0.2])).unwrap())
+        .collect();
+    let shared = SaturatingCost::new(w.clone(), 0.7, DVector::zeros(d)).unwrap();
+    let setting = Setting {
+        layout: &c.layout,
+        cost: &shared,
+        parametrization: &TaskInput,
+        m0: c.m.clone(),
+        s0: c.s.clone(),
+        horizon: 4,
+    };
+    let eta = |t: f64| DVector::from_element(1, t);
+    let tasks = [
+        TaskModel { name: "a".into(), dynamics: &c.dynamics, eta: eta(targets[0]), cost: Some(&costs[0]) },
+        TaskModel { name: "b".into(), dynamics: &c2.dynamics, eta: eta(targets[1]), cost: Some(&costs[1]) },
+    ];
+    let (j, g, per) = multitask_value(&setting, &tasks, &policy, true).unwrap();
+    for _ in 0..3 {
+        let dth = rvec(&mut rng, theta.len(), 1.0);
+        let m0 = c.m.map(Dual64::from);
+        let s0 = c.s.map(Dual64::from);
+        let mut total = Dual64::from(0.0);
+        for (k, sc) in [&c, &c2].into_iter().enumerate() {
+            let raw_dyn = RawGp {
+                inputs: sc.raw_dyn.inputs.map(Dual64::from),
+                targets: sc.raw_dyn.targets.map(Dual64::from),
+                loghyp: sc.raw_dyn.loghyp.map(Dual64::from),
+            };
+            let raw = raw_task_policy(&policy, &theta, &dth, &[targets[k]]);
+            let (wk, zk) = (costs[k].w.map(Dual64::from), costs[k].z.map(Dual64::from));
+            let jk = value(&c.layout, &raw_dyn, &raw, &wk, &zk, &m0, &s0, 4).unwrap();
+            assert!((jk.re - per[k].value).abs() < 1e-11 * jk.re.abs(), "task {k} value vs reference");
+            assert_close(&format!("task {k} dJ/dθ (task input, own cost)"), &[per[k].gradient.dot(&dth)], &[jk.eps]);
+            total += jk * 0.5;
+        }
+        assert!((total.re - j).abs() < 1e-11 * j.abs());
+        assert_close("multi-task dJ/dθ (task inputs)", &[g.dot(&dth)], &[total.eps]);
+    }
+    // The tasks' own costs are used: the shared one gives another value.
+    let plain: Vec<TaskModel> = tasks
+        .iter()
+        .map(|t| TaskModel { cost: None, eta: t.eta.clone(), name: t.name.clone(), dynamics: t.dynamics })
+        .collect();
+    let (j_shared, ..) = multitask_value(&setting, &plain, &policy, false).unwrap();
+    assert!((j_shared - j).abs() > 1e-6, "per-task costs ignored: {j_shared} vs {j}");
 }
 
 #[test]

@@ -77,13 +77,7 @@ fn learner<'a>(cost: &'a SaturatingCost, tasks: Vec<LearningTask>) -> Result<Lea
 }
 
 fn task(name: &str) -> LearningTask {
-    LearningTask {
-        name: name.into(),
-        eta: DVector::from_element(1, 1.0),
-        system: Box::new(Cart),
-        trials: vec![],
-        model: None,
-    }
+    LearningTask::new(name, DVector::from_element(1, 1.0), Box::new(Cart))
 }
 
 #[test]

@@ -196,17 +196,9 @@ impl Problem for ExoProblem {
             .zip(&self.etas)
             .map(|(&k, &eta)| {
                 let spec = &self.scenario.train[k];
-                Ok(LearningTask {
-                    name: spec.name.clone(),
-                    eta: DVector::from_element(1, eta),
-                    system: {
-                        let mut sim = task_sim(&self.scenario, spec)?;
-                        sim.previous_control_in_state = self.scenario.model_previous_pressure;
-                        Box::new(sim) as Box<dyn System>
-                    },
-                    trials: vec![],
-                    model: None,
-                })
+                let mut sim = task_sim(&self.scenario, spec)?;
+                sim.previous_control_in_state = self.scenario.model_previous_pressure;
+                Ok(LearningTask::new(spec.name.clone(), DVector::from_element(1, eta), Box::new(sim)))
             })
             .collect()
     }

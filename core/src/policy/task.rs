@@ -2,7 +2,7 @@
 
 use super::Policy;
 use crate::error::Result;
-use crate::moments::{MomentsWithJacobians, VjpPoint};
+use crate::moments::{InputJacobians, Moments, MomentsWithJacobians, ParamJacobians, VjpPoint};
 use nalgebra::{DMatrix, DVector};
 
 /// Maps a base policy and a task parameter η to the task's controls and control moments.
@@ -69,5 +69,86 @@ impl TaskParametrization for EtaScaling {
             p.cross_p *= e1;
         }
         Ok(out)
+    }
+}
+
+/// The task parameter as extra policy inputs: u = π̄([x; η], θ), η known exactly (zero
+/// variance). This is multi-task policy search's parametrization (one policy, the task
+/// variable among its inputs), for tasks that differ in what is wanted rather than in scale,
+/// such as the cart-pole's target position.
+#[derive(Clone, Copy, Debug, Default, serde::Serialize, serde::Deserialize)]
+pub struct TaskInput;
+
+/// [x; η] and blockdiag(s, 0): the base policy's input distribution.
+fn with_task(eta: &DVector<f64>, m: &DVector<f64>, s: &DMatrix<f64>) -> (DVector<f64>, DMatrix<f64>) {
+    let (d, e) = (m.len(), eta.len());
+    let mut mm = DVector::zeros(d + e);
+    mm.rows_mut(0, d).copy_from(m);
+    mm.rows_mut(d, e).copy_from(eta);
+    let mut ss = DMatrix::zeros(d + e, d + e);
+    ss.view_mut((0, 0), (d, d)).copy_from(s);
+    (mm, ss)
+}
+
+/// The rows of a Jacobian whose rows are vec(cross) of the extended input (d + e) × F, kept
+/// for the state's d inputs.
+fn state_cross_rows(j: &DMatrix<f64>, d: usize, e: usize, f: usize) -> DMatrix<f64> {
+    let de = d + e;
+    DMatrix::from_fn(d * f, j.ncols(), |row, col| j[((row % d) + de * (row / d), col)])
+}
+
+/// The columns of a Jacobian w.r.t. vec(s) of the extended input, kept for the state's d×d
+/// block.
+fn state_cov_cols(j: &DMatrix<f64>, d: usize, e: usize) -> DMatrix<f64> {
+    let de = d + e;
+    DMatrix::from_fn(j.nrows(), d * d, |row, col| j[(row, (col % d) + de * (col / d))])
+}
+
+impl TaskParametrization for TaskInput {
+    fn act(&self, policy: &dyn Policy, eta: &DVector<f64>, x: &DVector<f64>) -> DVector<f64> {
+        let mut input = DVector::zeros(x.len() + eta.len());
+        input.rows_mut(0, x.len()).copy_from(x);
+        input.rows_mut(x.len(), eta.len()).copy_from(eta);
+        policy.act(&input)
+    }
+
+    /// The base point is at [m; η], blockdiag(s, 0); η's rows of the cross adjoint are zero.
+    fn base_point(&self, eta: &DVector<f64>, point: VjpPoint) -> VjpPoint {
+        let (d, e, f) = (point.m.len(), eta.len(), point.bar.cross.ncols());
+        let (m, s) = with_task(eta, &point.m, &point.s);
+        let mut cross = DMatrix::zeros(d + e, f);
+        cross.view_mut((0, 0), (d, f)).copy_from(&point.bar.cross);
+        VjpPoint { m, s, bar: Moments { mean: point.bar.mean, cov: point.bar.cov, cross } }
+    }
+
+    fn moments(
+        &self,
+        policy: &dyn Policy,
+        eta: &DVector<f64>,
+        m: &DVector<f64>,
+        s: &DMatrix<f64>,
+        params: bool,
+    ) -> Result<MomentsWithJacobians> {
+        let (d, e) = (m.len(), eta.len());
+        let (mm, ss) = with_task(eta, m, s);
+        let out = policy.moments(&mm, &ss, params)?;
+        let f = out.moments.mean.len();
+        let j = &out.input;
+        let input = InputJacobians {
+            mean_m: j.mean_m.columns(0, d).into_owned(),
+            mean_s: state_cov_cols(&j.mean_s, d, e),
+            cov_m: j.cov_m.columns(0, d).into_owned(),
+            cov_s: state_cov_cols(&j.cov_s, d, e),
+            cross_m: state_cross_rows(&j.cross_m.columns(0, d).into_owned(), d, e, f),
+            cross_s: state_cross_rows(&state_cov_cols(&j.cross_s, d, e), d, e, f),
+        };
+        let params = out.params.map(|p| ParamJacobians {
+            cross_p: state_cross_rows(&p.cross_p, d, e, f),
+            mean_p: p.mean_p,
+            cov_p: p.cov_p,
+        });
+        let moments =
+            Moments { mean: out.moments.mean, cov: out.moments.cov, cross: out.moments.cross.rows(0, d).into_owned() };
+        Ok(MomentsWithJacobians { moments, input, params })
     }
 }

@@ -79,13 +79,7 @@ impl CartPoleScenario {
 
     /// A single-task learner for this scenario (η = 1), borrowing the scenario's cost.
     pub fn learner(&self) -> Result<Learner<'_, RbfPolicy>> {
-        let task = LearningTask {
-            name: "cartpole".into(),
-            eta: DVector::from_element(1, 1.0),
-            system: Box::new(self.system.clone()),
-            trials: vec![],
-            model: None,
-        };
+        let task = LearningTask::new("cartpole", DVector::from_element(1, 1.0), Box::new(self.system.clone()));
         Learner::new(
             self.settings.clone(),
             self.layout.clone(),
@@ -155,13 +149,7 @@ impl mtpilco_core::experiment::Problem for CartPoleSwingUp {
     }
     fn tasks(&self) -> Result<Vec<LearningTask>> {
         let sc = self.scenario()?;
-        Ok(vec![LearningTask {
-            name: "cartpole".into(),
-            eta: DVector::from_element(1, 1.0),
-            system: Box::new(sc.system.clone()),
-            trials: vec![],
-            model: None,
-        }])
+        Ok(vec![LearningTask::new("cartpole", DVector::from_element(1, 1.0), Box::new(sc.system.clone()))])
     }
     fn explore(&self, _k: usize, rng: StdRng) -> Box<dyn mtpilco_core::system::Controller> {
         let u_max = DVector::from_element(1, CartPoleParams::default().u_max);
