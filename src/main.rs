@@ -3,9 +3,9 @@
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use mtpilco::core::optim::{Lbfgs, OptimizerChoice};
-use mtpilco::core::session::Silent;
+use mtpilco::core::session::{LearningSettings, Silent};
 use mtpilco::golden::load_objective_cases;
-use mtpilco_classic::CartPoleScenario;
+use mtpilco_classic::{CartPoleScenario, CartPoleTargets, ComparisonBudget, TargetResult, compare_targets};
 use nalgebra::DVector;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -96,6 +96,33 @@ enum Bench {
         restarts: usize,
         #[arg(long, default_value_t = 0.1)]
         restart_noise: f64,
+        /// One JSON line instead of the table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Multi-task cart-pole: learns one policy for several target cart positions (the target
+    /// is a policy input) and, with the same budget, one policy per test target alone; prints
+    /// the real cost of each on the test targets (targets the multi-task policy never saw).
+    CartpoleTargets {
+        /// Training targets (m).
+        #[arg(long, value_delimiter = ',', allow_hyphen_values = true, default_value = "-0.5,0,0.5")]
+        train: Vec<f64>,
+        /// Test targets (m).
+        #[arg(long, value_delimiter = ',', allow_hyphen_values = true, default_value = "-0.25,0.25")]
+        test: Vec<f64>,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Learning iterations (4 s per task each).
+        #[arg(long, default_value_t = 10)]
+        iterations: usize,
+        /// Test trials per target and policy.
+        #[arg(long, default_value_t = 10)]
+        repetitions: usize,
+        /// RBF basis functions of the multi-task policy.
+        #[arg(long, default_value_t = 20)]
+        basis: usize,
+        #[arg(long, default_value_t = 300)]
+        optimizer_iterations: u64,
         /// One JSON line instead of the table.
         #[arg(long)]
         json: bool,
@@ -225,6 +252,50 @@ fn bench_cartpole(first_seed: u64, seeds: u64, budget: SearchBudget, json: bool)
     Ok(())
 }
 
+#[allow(clippy::too_many_arguments)]
+fn bench_cartpole_targets(
+    train: Vec<f64>,
+    test: &[f64],
+    seed: u64,
+    iterations: usize,
+    repetitions: usize,
+    basis: usize,
+    optimizer_iterations: u64,
+    json: bool,
+) -> Result<()> {
+    let problem = CartPoleTargets { train_targets: train, basis_functions: basis, policy_seed: seed };
+    let settings = CartPoleScenario::new(seed, 0.0)?.settings;
+    let optimizer = OptimizerChoice::Lbfgs(Lbfgs { max_iters: optimizer_iterations, ..Default::default() });
+    let budget = ComparisonBudget { iterations, repetitions, settings: LearningSettings { optimizer, ..settings } };
+    let r = compare_targets(&problem, test, &budget, seed)?;
+    if json {
+        println!("{}", serde_json::to_string(&r)?);
+        return Ok(());
+    }
+    let row = |who: &str, t: &TargetResult| {
+        println!(
+            "{who:<14} {:>+7.2} {:>9} {:>7.2} ± {:<5.2} {:>3}/{}",
+            t.target,
+            if t.training { "train" } else { "unseen" },
+            t.mean_cost,
+            t.sd_cost,
+            t.successes,
+            t.repetitions
+        )
+    };
+    println!("policy         target      task    real cost      swung up");
+    r.multi_task.iter().for_each(|t| row("multi-task", t));
+    r.single_target.iter().for_each(|t| row("single-target", t));
+    for (m, s) in r.multi_task.iter().filter(|t| !t.training).zip(&r.single_target) {
+        println!("target {:+.2}: multi-task / single-target cost = {:.2}", m.target, m.mean_cost / s.mean_cost);
+    }
+    println!(
+        "interaction: multi-task {:.0} s, each single-target {:.0} s; wall {:.0} s",
+        r.multi_interaction_s, r.single_interaction_s, r.wall_s
+    );
+    Ok(())
+}
+
 fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
@@ -245,6 +316,10 @@ fn main() -> Result<()> {
             Ok(())
         }
         Command::Bench { what: Bench::Objective { file, runs } } => bench_objective(&file, runs),
+        Command::Bench {
+            what:
+                Bench::CartpoleTargets { train, test, seed, iterations, repetitions, basis, optimizer_iterations, json },
+        } => bench_cartpole_targets(train, &test, seed, iterations, repetitions, basis, optimizer_iterations, json),
         Command::Bench {
             what: Bench::Cartpole { seeds, first_seed, iterations, optimizer_iterations, restarts, restart_noise, json },
         } => {

@@ -37,6 +37,19 @@ pub trait Problem: Send + Sync + std::fmt::Debug {
     fn initial_policy(&self, tasks: &[LearningTask], seed: u64) -> Result<RbfPolicy>;
     /// The start distribution of the predictions, given the initial trials.
     fn start(&self, tasks: &[LearningTask]) -> (DVector<f64>, DMatrix<f64>);
+    /// Task `k` with another task parameter (an unseen task), for evaluation. By default the
+    /// same system and cost with η replaced; a problem whose tasks differ by more (the target
+    /// its cost measures, say) builds the whole task.
+    fn task_with(&self, k: usize, eta: &DVector<f64>) -> Result<LearningTask> {
+        let mut tasks = self.tasks()?;
+        let n = tasks.len();
+        if k >= n {
+            return Err(field("--task", format!("the experiment has {n} tasks, not {}", k + 1)));
+        }
+        let mut task = tasks.swap_remove(k);
+        task.eta = eta.clone();
+        Ok(task)
+    }
 }
 
 /// The session's budgets and seed.
@@ -331,14 +344,13 @@ pub fn evaluate(
     seed: u64,
 ) -> Result<Vec<(crate::system::Trajectory, f64)>> {
     use rand::SeedableRng;
-    let cost = exp.problem.cost()?;
+    let shared = exp.problem.cost()?;
     let par = exp.problem.parametrization();
     let layout = exp.problem.layout();
-    let mut tasks = exp.problem.tasks()?;
-    let n = tasks.len();
-    let task =
-        tasks.get_mut(k).ok_or_else(|| field("--task", format!("the experiment has {n} tasks, not {}", k + 1)))?;
-    let eta = eta.cloned().unwrap_or_else(|| task.eta.clone());
+    let own = exp.problem.tasks()?.get(k).map(|t| t.eta.clone());
+    let mut task = exp.problem.task_with(k, eta.or(own.as_ref()).unwrap_or(&DVector::zeros(0)))?;
+    let eta = task.eta.clone();
+    let cost = task.cost.take().unwrap_or(shared);
     let mut rng = StdRng::seed_from_u64(seed);
     (0..repetitions)
         .map(|_| {

@@ -8,11 +8,18 @@ mod cartpole;
 mod integrate;
 mod pendulum;
 mod scenario;
+mod targets;
 
 pub use cartpole::{CartPole, CartPoleParams};
 pub use integrate::{Ode, TrialSpec, rk4_hold, simulate};
 pub use pendulum::{Pendulum, PendulumParams};
-pub use scenario::{BASIS_FUNCTIONS, CartPoleScenario, CartPoleSwingUp};
+pub use scenario::{
+    BASIS_FUNCTIONS, CartPoleScenario, CartPoleSwingUp, swingup_layout, swingup_policy, swung_up, tip_cost,
+};
+pub use targets::{
+    CartPoleTargets, ComparisonBudget, TargetResult, TargetsComparison, compare_targets, target_name, test_target,
+    trial_cost,
+};
 
 /// The classic-control plugin.
 pub struct ClassicPlugin;
@@ -25,7 +32,7 @@ impl mtpilco_core::registry::Plugin for ClassicPlugin {
         "pendulum and cart-pole with the original PILCO's parameters (RK4, zero-order hold)"
     }
     fn problems(&self) -> &'static [&'static str] {
-        &["cartpole-swingup"]
+        &["cartpole-swingup", "cartpole-targets"]
     }
     fn systems(&self) -> &'static [(&'static str, &'static str)] {
         &[
@@ -34,6 +41,9 @@ impl mtpilco_core::registry::Plugin for ClassicPlugin {
         ]
     }
     fn configs(&self) -> &'static [(&'static str, &'static str)] {
-        &[("cartpole", include_str!("../experiments/cartpole.toml"))]
+        &[
+            ("cartpole", include_str!("../experiments/cartpole.toml")),
+            ("cartpole-targets", include_str!("../experiments/cartpole-targets.toml")),
+        ]
     }
 }

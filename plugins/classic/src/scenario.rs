@@ -35,37 +35,10 @@ impl CartPoleScenario {
     /// width 0.25 on the tip distance to the upright target above `target_x`, sin/cos of θ.
     pub fn new(seed: u64, target_x: f64) -> Result<Self> {
         let params = CartPoleParams::default();
-        let l = params.length;
-        // State [x, ẋ, θ̇, θ]; augmented [x, ẋ, θ̇, θ, sin θ, cos θ].
-        let layout = StateLayout {
-            angles: vec![3],
-            policy_inputs: vec![0, 1, 2, 4, 5],
-            dynamics_inputs: vec![0, 1, 2, 4, 5],
-            differences: vec![0, 1, 2, 3],
-            control_copies: vec![],
-        };
-        // tip − target = C z − (target_x, l) = C (z − z*) with z* = (target_x, 0, 0, 0, 0, −1)
-        let c = DMatrix::from_row_slice(2, 6, &[1.0, 0.0, 0.0, 0.0, l, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -l]);
-        let z_star = DVector::from_vec(vec![target_x, 0.0, 0.0, 0.0, 0.0, -1.0]);
-        let cost =
-            AugmentedSaturatingCost { angles: vec![3], inner: SaturatingCost::new(c.transpose() * &c, 0.25, z_star)? };
+        let cost = tip_cost(&params, target_x)?;
         let m0 = DVector::zeros(4);
         let s0 = DMatrix::from_diagonal_element(4, 4, 0.01);
-        // Centers drawn from the start distribution (augmented), small random targets.
-        let mut rng = StdRng::seed_from_u64(seed ^ 0x5eed_cafe);
-        let centers = DMatrix::from_fn(BASIS_FUNCTIONS, 5, |_, _| 0.0);
-        let mut centers = centers;
-        for i in 0..BASIS_FUNCTIONS {
-            let x: Vec<f64> = (0..4).map(|k| m0[k] + 0.1 * standard_normal(&mut rng)).collect();
-            let row = [x[0], x[1], x[2], x[3].sin(), x[3].cos()];
-            for (k, v) in row.iter().enumerate() {
-                centers[(i, k)] = *v;
-            }
-        }
-        let targets = DMatrix::from_fn(BASIS_FUNCTIONS, 1, |_, _| 0.1 * standard_normal(&mut rng));
-        let log_ell = DMatrix::from_column_slice(5, 1, &[1.0f64, 1.0, 1.0, 0.7, 0.7].map(f64::ln));
-        let policy =
-            RbfPolicy::new(RbfPolicyData { log_ell, centers, targets, u_max: DVector::from_element(1, params.u_max) })?;
+        let policy = swingup_policy(seed, BASIS_FUNCTIONS, &[], params.u_max)?;
         let settings = LearningSettings {
             initial_trials: 1,
             iterations: 15,
@@ -74,7 +47,7 @@ impl CartPoleScenario {
             seed,
             ..Default::default()
         };
-        Ok(Self { system: CartPole { params }, layout, cost, policy, settings, m0, s0, target_x })
+        Ok(Self { system: CartPole { params }, layout: swingup_layout(), cost, policy, settings, m0, s0, target_x })
     }
 
     /// A single-task learner for this scenario (η = 1), borrowing the scenario's cost.
@@ -92,17 +65,67 @@ impl CartPoleScenario {
         )
     }
 
-    /// Swing-up success: during the whole last 1.5 s of the trial the pole stays within
-    /// 0.175 rad (10°) of upright and the cart within 0.25 m of its target.
+    /// Swing-up success of a real trial (see [`swung_up`]).
     pub fn success(&self, trial: &Trajectory) -> bool {
-        let last = (1.5 / trial.dt).round() as usize;
-        let n = trial.states.len();
-        trial.states[n.saturating_sub(last)..].iter().all(|x| {
-            let up = (x[3] - std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI);
-            let dev = up.min(2.0 * std::f64::consts::PI - up);
-            dev <= 0.175 && (x[0] - self.target_x).abs() <= 0.25
-        })
+        swung_up(trial, self.target_x)
     }
+}
+
+/// State [x, ẋ, θ̇, θ], augmented [x, ẋ, θ̇, θ, sin θ, cos θ]; the policy and the dynamics see
+/// every entry but the raw angle.
+pub fn swingup_layout() -> StateLayout {
+    StateLayout {
+        angles: vec![3],
+        policy_inputs: vec![0, 1, 2, 4, 5],
+        dynamics_inputs: vec![0, 1, 2, 4, 5],
+        differences: vec![0, 1, 2, 3],
+        control_copies: vec![],
+    }
+}
+
+/// The saturating cost of width 0.25 on the distance of the pole tip to the upright target
+/// above `target_x`.
+pub fn tip_cost(params: &CartPoleParams, target_x: f64) -> Result<AugmentedSaturatingCost> {
+    let l = params.length;
+    // tip − target = C z − (target_x, l) = C (z − z*) with z* = (target_x, 0, 0, 0, 0, −1)
+    let c = DMatrix::from_row_slice(2, 6, &[1.0, 0.0, 0.0, 0.0, l, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -l]);
+    let z_star = DVector::from_vec(vec![target_x, 0.0, 0.0, 0.0, 0.0, -1.0]);
+    Ok(AugmentedSaturatingCost { angles: vec![3], inner: SaturatingCost::new(c.transpose() * &c, 0.25, z_star)? })
+}
+
+/// The original's initial RBF policy: `basis` centers drawn from the start distribution
+/// (augmented), small random targets, length scales (1, 1, 1, 0.7, 0.7). With task inputs
+/// (one list per training task), the policy also sees them: the centers take the tasks'
+/// values in turn, with length scale 1.
+pub fn swingup_policy(seed: u64, basis: usize, task_inputs: &[Vec<f64>], u_max: f64) -> Result<RbfPolicy> {
+    let e = task_inputs.first().map_or(0, Vec::len);
+    let mut rng = StdRng::seed_from_u64(seed ^ 0x5eed_cafe);
+    let mut centers = DMatrix::zeros(basis, 5 + e);
+    for i in 0..basis {
+        let x: Vec<f64> = (0..4).map(|_| 0.1 * standard_normal(&mut rng)).collect();
+        let row = [x[0], x[1], x[2], x[3].sin(), x[3].cos()];
+        for (k, v) in row.iter().chain(task_inputs.get(i % task_inputs.len().max(1)).into_iter().flatten()).enumerate()
+        {
+            centers[(i, k)] = *v;
+        }
+    }
+    let targets = DMatrix::from_fn(basis, 1, |_, _| 0.1 * standard_normal(&mut rng));
+    let ell: Vec<f64> = [1.0f64, 1.0, 1.0, 0.7, 0.7].into_iter().chain(std::iter::repeat_n(1.0, e)).collect();
+    let log_ell = DMatrix::from_iterator(5 + e, 1, ell.into_iter().map(f64::ln));
+    RbfPolicy::new(RbfPolicyData { log_ell, centers, targets, u_max: DVector::from_element(1, u_max) })
+}
+
+/// Swing-up success of a trial toward the target above `target_x`: during the whole last
+/// 1.5 s the pole stays within 0.175 rad (10°) of upright and the cart within 0.25 m of the
+/// target.
+pub fn swung_up(trial: &Trajectory, target_x: f64) -> bool {
+    let last = (1.5 / trial.dt).round() as usize;
+    let n = trial.states.len();
+    trial.states[n.saturating_sub(last)..].iter().all(|x| {
+        let up = (x[3] - std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI);
+        let dev = up.min(2.0 * std::f64::consts::PI - up);
+        dev <= 0.175 && (x[0] - target_x).abs() <= 0.25
+    })
 }
 
 /// The cart-pole swing-up as an experiment's problem (`type = "cartpole-swingup"`).
