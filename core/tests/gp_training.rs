@@ -2,7 +2,7 @@
 //! training data is refused with an error naming what is wrong.
 
 use mtpilco_core::Error;
-use mtpilco_core::gp::{Curb, GpModel, TrainOptions, nlml_with_curb};
+use mtpilco_core::gp::{Curb, GpModel, TrainOptions, nlml_with_curb, train_output};
 use nalgebra::{DMatrix, DVector};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
@@ -79,4 +79,39 @@ fn jitter_rescues_duplicate_inputs_and_a_hopeless_matrix_names_the_model_and_out
     let err = GpPosterior::new(x, &y, h, Variant::Full, "broken model").unwrap_err();
     let msg = err.to_string();
     assert!(msg.contains("broken model") && msg.contains("output 0") && msg.contains("jitter"), "{msg}");
+}
+
+/// Training from a warm start (the previous model) also trains from the data's spreads and
+/// keeps whichever reaches the lower penalized marginal likelihood, so that a warm start in a
+/// poor optimum (on EMG data: an output explained as noise, its length scale collapsed on one
+/// input) cannot trap the model. A short budget makes the two starts end apart.
+#[test]
+fn a_warm_start_is_kept_only_when_it_fits_better() {
+    let (x, y) = data(60, 0.02, 21);
+    let opts = TrainOptions { max_iters: 3, ..TrainOptions::default() };
+    let std = DVector::from_fn(2, |k, _| {
+        let c = x.column(k);
+        (c.iter().map(|v| (v - c.mean()).powi(2)).sum::<f64>() / 59.0).sqrt()
+    });
+    let curb = Curb { snr: opts.snr, ls: opts.ls, std };
+    let score = |h: &DVector<f64>, a: usize| nlml_with_curb(&x, &y.column(a).into_owned(), h, &curb).unwrap().0;
+    let fresh = GpModel::fit(x.clone(), &y, &opts, "test model").unwrap().posterior.loghyp;
+    let collapsed = DVector::from_vec(vec![(0.02f64).ln(), 0.0, 0.0, (1e-3f64).ln()]);
+    let good = fresh.column(0).into_owned();
+    for (warm, want_warm) in [(collapsed, false), (good, true)] {
+        let init = DMatrix::from_fn(4, 2, |r, _| warm[r]);
+        let chosen = GpModel::fit_from(x.clone(), &y, &opts, "test model", Some(&init)).unwrap().posterior.loghyp;
+        for a in 0..2 {
+            let from_warm = train_output(&x, &y.column(a).into_owned(), warm.clone(), &opts).unwrap();
+            let (sw, sf, sc) = (
+                score(&from_warm, a),
+                score(&fresh.column(a).into_owned(), a),
+                score(&chosen.column(a).into_owned(), a),
+            );
+            assert!((sc - sw.min(sf)).abs() < 1e-9, "output {a}: chosen {sc}, warm {sw}, fresh {sf}");
+            if a == 0 {
+                assert_eq!(sw < sf, want_warm, "output {a}: warm {sw} vs fresh {sf}");
+            }
+        }
+    }
 }

@@ -64,6 +64,16 @@ pub fn train_output(
     init: DVector<f64>,
     opts: &TrainOptions,
 ) -> Result<DVector<f64>> {
+    Ok(train_output_scored(x, y, init, opts)?.0)
+}
+
+/// [`train_output`] with the penalized negative log marginal likelihood it reached.
+fn train_output_scored(
+    x: &DMatrix<f64>,
+    y: &DVector<f64>,
+    init: DVector<f64>,
+    opts: &TrainOptions,
+) -> Result<(DVector<f64>, f64)> {
     let d = x.ncols();
     let std = DVector::from_fn(d, |k, _| sample_std(x.column(k).iter().copied()).max(1e-12));
     let curb = Curb { snr: opts.snr, ls: opts.ls, std };
@@ -74,7 +84,21 @@ pub fn train_output(
     let best = minimize_lbfgs(&f, init.as_slice().to_vec(), opts.max_iters)?;
     let mut h = DVector::from_vec(best.x);
     h[d + 1] = h[d + 1].max(opts.noise_floor.ln());
-    Ok(h)
+    Ok((h, best.value))
+}
+
+/// The data-driven starting point: length scales at the inputs' spreads, signal at the
+/// targets' spread, noise a tenth of it.
+fn fresh_start(inputs: &DMatrix<f64>, y: &DVector<f64>) -> DVector<f64> {
+    let d = inputs.ncols();
+    let sy = sample_std(y.iter().copied()).max(1e-6);
+    let mut h = DVector::zeros(d + 2);
+    for k in 0..d {
+        h[k] = sample_std(inputs.column(k).iter().copied()).max(1e-6).ln();
+    }
+    h[d] = sy.ln();
+    h[d + 1] = (sy / 10.0).ln();
+    h
 }
 
 impl GpModel {
@@ -83,9 +107,11 @@ impl GpModel {
         Self::fit_from(inputs, targets, opts, name, None)
     }
 
-    /// Like [`GpModel::fit`], starting the training from `init` ((D+2)×E log-hyperparameters,
-    /// e.g. the previous model's, as the original does between trials) instead of the data's
-    /// spreads.
+    /// Like [`GpModel::fit`], also starting the training from `init` ((D+2)×E
+    /// log-hyperparameters, e.g. the previous model's, as the original does between trials).
+    /// Both starts are trained and the lower penalized marginal likelihood wins: a warm start
+    /// alone can stay in the optimum where an output is explained as noise (a length scale
+    /// collapsed on one input), which then predicts the prior's variance everywhere.
     pub fn fit_from(
         inputs: DMatrix<f64>,
         targets: &DMatrix<f64>,
@@ -102,23 +128,18 @@ impl GpModel {
             .into_par_iter()
             .map(|a| {
                 let y = targets.column(a).into_owned();
-                let sy = sample_std(y.iter().copied()).max(1e-6);
-                let start = match init {
-                    Some(h) if h.shape() == (d + 2, e) => h.column(a).into_owned(),
-                    _ => {
-                        let mut h = DVector::zeros(d + 2);
-                        for k in 0..d {
-                            h[k] = sample_std(inputs.column(k).iter().copied()).max(1e-6).ln();
-                        }
-                        h[d] = sy.ln();
-                        h[d + 1] = (sy / 10.0).ln();
-                        h
-                    }
-                };
-                train_output(&inputs, &y, start, opts).map_err(|err| match err {
+                let named = |err| match err {
                     Error::Optimizer(m) => Error::Optimizer(format!("{name}: output {a}: {m}")),
                     other => other,
-                })
+                };
+                let fresh = train_output_scored(&inputs, &y, fresh_start(&inputs, &y), opts).map_err(named)?;
+                let warm = match init {
+                    Some(h) if h.shape() == (d + 2, e) => {
+                        train_output_scored(&inputs, &y, h.column(a).into_owned(), opts).map_err(named)?
+                    }
+                    _ => return Ok(fresh.0),
+                };
+                Ok(if warm.1 <= fresh.1 { warm.0 } else { fresh.0 })
             })
             .collect::<Result<_>>()?;
         for (a, h) in columns.iter().enumerate() {
