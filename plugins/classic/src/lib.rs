@@ -7,14 +7,17 @@
 mod cartpole;
 mod integrate;
 mod pendulum;
+mod pendulum_swingup;
 mod scenario;
 mod targets;
 
 pub use cartpole::{CartPole, CartPoleParams};
 pub use integrate::{Ode, TrialSpec, rk4_hold, simulate};
 pub use pendulum::{Pendulum, PendulumParams};
+pub use pendulum_swingup::{PendulumSwingUp, pendulum_cost, pendulum_layout, pendulum_up};
 pub use scenario::{
-    BASIS_FUNCTIONS, CartPoleScenario, CartPoleSwingUp, swingup_layout, swingup_policy, swung_up, tip_cost,
+    BASIS_FUNCTIONS, CartPoleScenario, CartPoleSwingUp, initial_rbf_policy, swingup_layout, swingup_policy, swung_up,
+    tip_cost,
 };
 pub use targets::{
     CartPoleTargets, ComparisonBudget, TargetResult, TargetsComparison, compare_targets, target_name, test_target,
@@ -32,7 +35,7 @@ impl mtpilco_core::registry::Plugin for ClassicPlugin {
         "pendulum and cart-pole with the original PILCO's parameters (RK4, zero-order hold)"
     }
     fn problems(&self) -> &'static [&'static str] {
-        &["cartpole-swingup", "cartpole-targets"]
+        &["pendulum-swingup", "cartpole-swingup", "cartpole-targets"]
     }
     fn systems(&self) -> &'static [(&'static str, &'static str)] {
         &[
@@ -42,6 +45,7 @@ impl mtpilco_core::registry::Plugin for ClassicPlugin {
     }
     fn configs(&self) -> &'static [(&'static str, &'static str)] {
         &[
+            ("pendulum", include_str!("../experiments/pendulum.toml")),
             ("cartpole", include_str!("../experiments/cartpole.toml")),
             ("cartpole-targets", include_str!("../experiments/cartpole-targets.toml")),
         ]

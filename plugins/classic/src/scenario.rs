@@ -98,20 +98,35 @@ pub fn tip_cost(params: &CartPoleParams, target_x: f64) -> Result<AugmentedSatur
 /// (one list per training task), the policy also sees them: the centers take the tasks'
 /// values in turn, with length scale 1.
 pub fn swingup_policy(seed: u64, basis: usize, task_inputs: &[Vec<f64>], u_max: f64) -> Result<RbfPolicy> {
-    let e = task_inputs.first().map_or(0, Vec::len);
+    let start = |rng: &mut StdRng| {
+        let x: Vec<f64> = (0..4).map(|_| 0.1 * standard_normal(rng)).collect();
+        vec![x[0], x[1], x[2], x[3].sin(), x[3].cos()]
+    };
+    initial_rbf_policy(seed, basis, start, &[1.0, 1.0, 1.0, 0.7, 0.7], task_inputs, u_max)
+}
+
+/// An RBF policy as the original initializes it: `basis` centers drawn by `start` (a policy
+/// input from the start distribution), followed by the task inputs in turn; targets
+/// 0.1·N(0, 1); length scales `ell`, 1 for the task inputs.
+pub fn initial_rbf_policy(
+    seed: u64,
+    basis: usize,
+    mut start: impl FnMut(&mut StdRng) -> Vec<f64>,
+    ell: &[f64],
+    task_inputs: &[Vec<f64>],
+    u_max: f64,
+) -> Result<RbfPolicy> {
+    let (d, e) = (ell.len(), task_inputs.first().map_or(0, Vec::len));
     let mut rng = StdRng::seed_from_u64(seed ^ 0x5eed_cafe);
-    let mut centers = DMatrix::zeros(basis, 5 + e);
+    let mut centers = DMatrix::zeros(basis, d + e);
     for i in 0..basis {
-        let x: Vec<f64> = (0..4).map(|_| 0.1 * standard_normal(&mut rng)).collect();
-        let row = [x[0], x[1], x[2], x[3].sin(), x[3].cos()];
-        for (k, v) in row.iter().chain(task_inputs.get(i % task_inputs.len().max(1)).into_iter().flatten()).enumerate()
-        {
+        let task = task_inputs.get(i % task_inputs.len().max(1)).into_iter().flatten();
+        for (k, v) in start(&mut rng).iter().chain(task).enumerate() {
             centers[(i, k)] = *v;
         }
     }
     let targets = DMatrix::from_fn(basis, 1, |_, _| 0.1 * standard_normal(&mut rng));
-    let ell: Vec<f64> = [1.0f64, 1.0, 1.0, 0.7, 0.7].into_iter().chain(std::iter::repeat_n(1.0, e)).collect();
-    let log_ell = DMatrix::from_iterator(5 + e, 1, ell.into_iter().map(f64::ln));
+    let log_ell = DMatrix::from_iterator(d + e, 1, ell.iter().copied().chain(std::iter::repeat_n(1.0, e)).map(f64::ln));
     RbfPolicy::new(RbfPolicyData { log_ell, centers, targets, u_max: DVector::from_element(1, u_max) })
 }
 
