@@ -5,7 +5,7 @@ use clap::{Parser, Subcommand};
 use mtpilco::core::optim::{Lbfgs, OptimizerChoice};
 use mtpilco::core::session::{LearningSettings, Silent};
 use mtpilco::golden::load_objective_cases;
-use mtpilco_classic::{CartPoleScenario, CartPoleTargets, ComparisonBudget, TargetResult, compare_targets};
+use mtpilco_classic::{CartPoleScenario, CartPoleTargets, ComparisonBudget, TargetAs, TargetResult, compare_targets};
 use nalgebra::DVector;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -123,6 +123,10 @@ enum Bench {
         basis: usize,
         #[arg(long, default_value_t = 300)]
         optimizer_iterations: u64,
+        /// How the target reaches the multi-task policy: as an input, or as an offset of the
+        /// cart position (goal-relative coordinates).
+        #[arg(long, value_enum, default_value = "input")]
+        target_as: TargetAsArg,
         /// One JSON line instead of the table.
         #[arg(long)]
         json: bool,
@@ -252,22 +256,33 @@ fn bench_cartpole(first_seed: u64, seeds: u64, budget: SearchBudget, json: bool)
     Ok(())
 }
 
-#[allow(clippy::too_many_arguments)]
-fn bench_cartpole_targets(
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum TargetAsArg {
+    Input,
+    Offset,
+}
+
+/// The multi-task cart-pole bench's settings.
+struct TargetsBench {
     train: Vec<f64>,
-    test: &[f64],
+    test: Vec<f64>,
     seed: u64,
     iterations: usize,
     repetitions: usize,
     basis: usize,
     optimizer_iterations: u64,
+    target_as: TargetAs,
+}
+
+fn bench_cartpole_targets(
+    TargetsBench { train, test, seed, iterations, repetitions, basis, optimizer_iterations, target_as }: TargetsBench,
     json: bool,
 ) -> Result<()> {
-    let problem = CartPoleTargets { train_targets: train, basis_functions: basis, policy_seed: seed };
+    let problem = CartPoleTargets { train_targets: train, basis_functions: basis, policy_seed: seed, target_as };
     let settings = CartPoleScenario::new(seed, 0.0)?.settings;
     let optimizer = OptimizerChoice::Lbfgs(Lbfgs { max_iters: optimizer_iterations, ..Default::default() });
     let budget = ComparisonBudget { iterations, repetitions, settings: LearningSettings { optimizer, ..settings } };
-    let r = compare_targets(&problem, test, &budget, seed)?;
+    let r = compare_targets(&problem, &test, &budget, seed)?;
     if json {
         println!("{}", serde_json::to_string(&r)?);
         return Ok(());
@@ -318,8 +333,26 @@ fn main() -> Result<()> {
         Command::Bench { what: Bench::Objective { file, runs } } => bench_objective(&file, runs),
         Command::Bench {
             what:
-                Bench::CartpoleTargets { train, test, seed, iterations, repetitions, basis, optimizer_iterations, json },
-        } => bench_cartpole_targets(train, &test, seed, iterations, repetitions, basis, optimizer_iterations, json),
+                Bench::CartpoleTargets {
+                    train,
+                    test,
+                    seed,
+                    iterations,
+                    repetitions,
+                    basis,
+                    optimizer_iterations,
+                    target_as,
+                    json,
+                },
+        } => {
+            let target_as = match target_as {
+                TargetAsArg::Input => TargetAs::Input,
+                TargetAsArg::Offset => TargetAs::Offset,
+            };
+            let bench =
+                TargetsBench { train, test, seed, iterations, repetitions, basis, optimizer_iterations, target_as };
+            bench_cartpole_targets(bench, json)
+        }
         Command::Bench {
             what: Bench::Cartpole { seeds, first_seed, iterations, optimizer_iterations, restarts, restart_noise, json },
         } => {

@@ -29,6 +29,7 @@ fn every_target_is_a_task_with_its_own_cost() {
             "problem.train_targets[1]",
         ),
         (bundled().replace("basis_functions = 20", "basis_functions = 0"), "problem.basis_functions"),
+        (bundled().replace("policy_seed = 1", "policy_seed = 1\ntarget_as = \"state\""), "target_as"),
     ] {
         let err = Experiment::from_toml(&text, "exp.toml").unwrap_err().to_string();
         assert!(err.contains(want), "expected `{want}` in: {err}");
@@ -37,9 +38,16 @@ fn every_target_is_a_task_with_its_own_cost() {
 
 #[test]
 fn a_short_session_learns_and_is_scored_on_an_unseen_target() {
-    let root = std::env::temp_dir().join(format!("mtpilco-targets-{}", std::process::id()));
+    for target_as in ["input", "offset"] {
+        short_session(target_as);
+    }
+}
+
+fn short_session(target_as: &str) {
+    let root = std::env::temp_dir().join(format!("mtpilco-targets-{target_as}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&root);
     let small = bundled()
+        .replace("policy_seed = 1", &format!("policy_seed = 1\ntarget_as = \"{target_as}\""))
         .replace("train_targets = [-0.5, 0.0, 0.5]", "train_targets = [-0.5, 0.5]")
         .replace("iterations = 8", "iterations = 1")
         .replace("trial_steps = 40", "trial_steps = 20")

@@ -7,7 +7,7 @@ use mtpilco_core::gp::{Curb, GpPosterior, Variant, nlml, nlml_generic, nlml_with
 use mtpilco_core::moments::{Moments, VjpPoint};
 use mtpilco_core::objective::{Setting, TaskModel, multitask_value};
 use mtpilco_core::policy::{
-    EtaScaling, LinearPolicy, Policy, RbfPolicy, RbfPolicyData, TaskInput, TaskParametrization,
+    EtaScaling, LinearPolicy, Policy, RbfPolicy, RbfPolicyData, TaskInput, TaskOffset, TaskParametrization,
 };
 use mtpilco_core::propagate::{GaussianState, StateLayout, propagate_step};
 use mtpilco_core::reference::{RawGp, RawPolicy, augmented_cost, policy_moments, step, value};
@@ -374,6 +374,51 @@ fn rbf_policy_with_task_inputs_derivatives() {
             assert!((u[a] - det.mean[a].re).abs() < 1e-4 * (1.0 + u[a].abs()), "act vs zero-variance moments");
         }
     }
+}
+
+/// Goal-relative inputs: the moments and all their derivatives are those of the base policy at
+/// the shifted mean, and the gradient's base point is shifted the same way.
+#[test]
+fn rbf_policy_with_task_offsets_derivatives() {
+    let mut rng = StdRng::seed_from_u64(17);
+    let d = 3;
+    let pol = rbf_case(&mut rng, 8, d, 1);
+    let theta = pol.params();
+    let offset = TaskOffset { inputs: vec![0, 2] };
+    let eta = DVector::from_vec(vec![0.4, -0.7]);
+    let m = rvec(&mut rng, d, 0.5);
+    let s = rcov(&mut rng, d, 0.1);
+    let out = offset.moments(&pol, &eta, &m, &s, true).unwrap();
+    let p = out.params.as_ref().unwrap();
+    let shifted = DVector::from_vec(vec![m[0] - 0.4, m[1], m[2] + 0.7]);
+    for _ in 0..3 {
+        let dm = rvec(&mut rng, d, 1.0);
+        let ds = rsym(&mut rng, d, 1.0);
+        let dth = rvec(&mut rng, theta.len(), 1.0);
+        let dual =
+            policy_moments(&raw_policy(&pol, &theta, &dth, 1.0), &dual_v(&shifted, &dm), &dual_m(&s, &ds)).unwrap();
+        let j = &out.input;
+        let (vm, vs, vp) = (dm.as_slice(), ds.as_slice(), dth.as_slice());
+        check_moments(
+            "task-offset RBF policy",
+            &dual,
+            add(add(jv(&j.mean_m, vm), jv(&j.mean_s, vs)), jv(&p.mean_p, vp)),
+            add(add(jv(&j.cov_m, vm), jv(&j.cov_s, vs)), jv(&p.cov_p, vp)),
+            add(add(jv(&j.cross_m, vm), jv(&j.cross_s, vs)), jv(&p.cross_p, vp)),
+        );
+    }
+    let bar = Moments { mean: rvec(&mut rng, 1, 1.0), cov: rsym(&mut rng, 1, 1.0), cross: rmat(&mut rng, d, 1, 1.0) };
+    let point = offset.base_point(&eta, VjpPoint { m: m.clone(), s: s.clone(), bar: bar.clone() });
+    let vjp = pol.param_vjp(&point.m, &point.s, &point.bar).unwrap();
+    let direct = p.mean_p.tr_mul(&bar.mean)
+        + p.cov_p.tr_mul(&DVector::from_column_slice(bar.cov.as_slice()))
+        + p.cross_p.tr_mul(&DVector::from_column_slice(bar.cross.as_slice()));
+    assert_close("task-offset base point adjoint", vjp.as_slice(), direct.as_slice());
+    let x = rvec(&mut rng, d, 0.5);
+    let xs = DVector::from_vec(vec![x[0] - 0.4, x[1], x[2] + 0.7]);
+    assert_eq!(offset.act(&pol, &eta, &x), pol.act(&xs));
+    let err = offset.moments(&pol, &DVector::from_element(1, 0.1), &m, &s, false).unwrap_err().to_string();
+    assert!(err.contains("task offset"), "{err}");
 }
 
 #[test]

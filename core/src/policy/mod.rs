@@ -9,7 +9,7 @@ mod task;
 pub use linear::LinearPolicy;
 pub use rbf::{RbfPolicy, RbfPolicyData};
 pub use squash::{squash_sin, squash_sin_adjoint};
-pub use task::{EtaScaling, TaskInput, TaskParametrization};
+pub use task::{EtaScaling, TaskInput, TaskOffset, TaskParametrization};
 
 use crate::error::Result;
 use crate::moments::{Moments, MomentsWithJacobians, VjpPoint};

@@ -152,3 +152,58 @@ impl TaskParametrization for TaskInput {
         Ok(MomentsWithJacobians { moments, input, params })
     }
 }
+
+/// The task parameter as an offset of some policy inputs: u = π̄(x − Σ_j η_j e_{inputs[j]}),
+/// i.e. goal-relative coordinates, for tasks that differ by where the goal is. When the
+/// dynamics do not depend on that position (a cart on a rail), every task looks the same to
+/// the policy, and data from all of them teach one behaviour.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct TaskOffset {
+    /// Policy-input index shifted by each entry of η.
+    pub inputs: Vec<usize>,
+}
+
+impl TaskOffset {
+    fn shifted(&self, eta: &DVector<f64>, x: &DVector<f64>) -> DVector<f64> {
+        let mut x = x.clone();
+        for (&i, e) in self.inputs.iter().zip(eta.iter()) {
+            x[i] -= e;
+        }
+        x
+    }
+}
+
+impl TaskParametrization for TaskOffset {
+    fn act(&self, policy: &dyn Policy, eta: &DVector<f64>, x: &DVector<f64>) -> DVector<f64> {
+        policy.act(&self.shifted(eta, x))
+    }
+
+    /// A constant shift of the mean: the adjoints stay, the point moves.
+    fn base_point(&self, eta: &DVector<f64>, mut point: VjpPoint) -> VjpPoint {
+        point.m = self.shifted(eta, &point.m);
+        point
+    }
+
+    /// The base policy's moments at the shifted mean; a shift leaves every Jacobian as it is.
+    fn moments(
+        &self,
+        policy: &dyn Policy,
+        eta: &DVector<f64>,
+        m: &DVector<f64>,
+        s: &DMatrix<f64>,
+        params: bool,
+    ) -> Result<MomentsWithJacobians> {
+        if eta.len() != self.inputs.len() || self.inputs.iter().any(|&i| i >= m.len()) {
+            return Err(crate::error::Error::Invalid {
+                what: "task offset".into(),
+                reason: format!(
+                    "shifts policy inputs {:?} of {} by η of length {}: needs one in-range input per entry of η",
+                    self.inputs,
+                    m.len(),
+                    eta.len()
+                ),
+            });
+        }
+        policy.moments(&self.shifted(eta, m), s, params)
+    }
+}

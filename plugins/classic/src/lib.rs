@@ -20,8 +20,8 @@ pub use scenario::{
     tip_cost,
 };
 pub use targets::{
-    CartPoleTargets, ComparisonBudget, TargetResult, TargetsComparison, compare_targets, target_name, test_target,
-    trial_cost,
+    CartPoleTargets, ComparisonBudget, TargetAs, TargetResult, TargetsComparison, compare_targets, target_name,
+    test_target, trial_cost,
 };
 
 /// The classic-control plugin.

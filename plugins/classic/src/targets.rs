@@ -8,7 +8,7 @@ use crate::scenario::{CartPoleScenario, swingup_layout, swingup_policy, swung_up
 use mtpilco_core::cost::Cost;
 use mtpilco_core::error::{Error, Result};
 use mtpilco_core::experiment::Problem;
-use mtpilco_core::policy::{RbfPolicy, TaskInput, TaskParametrization};
+use mtpilco_core::policy::{RbfPolicy, TaskInput, TaskOffset, TaskParametrization};
 use mtpilco_core::propagate::StateLayout;
 use mtpilco_core::session::{Learner, LearningSettings, LearningTask, Silent};
 use mtpilco_core::system::{Controller, System, Trajectory, UniformRandomControls};
@@ -28,6 +28,22 @@ pub struct CartPoleTargets {
     /// Seed of the policy's initial centers and targets.
     #[serde(default = "one")]
     pub policy_seed: u64,
+    /// How the target reaches the policy.
+    #[serde(default)]
+    pub target_as: TargetAs,
+}
+
+/// How the target position reaches the policy.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TargetAs {
+    /// An extra input, u = π̄([x; target]) (multi-task policy search): the policy learns how
+    /// the target changes what to do.
+    #[default]
+    Input,
+    /// An offset of the cart position, u = π̄(x − target, …): goal-relative coordinates, in
+    /// which every target is the same task for a cart on a uniform rail.
+    Offset,
 }
 
 fn default_basis() -> usize {
@@ -79,7 +95,11 @@ impl Problem for CartPoleTargets {
         Ok(Box::new(tip_cost(&Self::params(), self.train_targets[0])?))
     }
     fn parametrization(&self) -> Box<dyn TaskParametrization> {
-        Box::new(TaskInput)
+        match self.target_as {
+            TargetAs::Input => Box::new(TaskInput),
+            // policy input 0 is the cart position
+            TargetAs::Offset => Box::new(TaskOffset { inputs: vec![0] }),
+        }
     }
     fn tasks(&self) -> Result<Vec<LearningTask>> {
         self.train_targets.iter().map(|&t| Self::task(t)).collect()
@@ -87,9 +107,21 @@ impl Problem for CartPoleTargets {
     fn explore(&self, _k: usize, rng: StdRng) -> Box<dyn Controller> {
         Box::new(UniformRandomControls { u_max: DVector::from_element(1, Self::params().u_max), rng })
     }
+    /// The swing-up policy's initialization; with offsets, the centers' cart positions are
+    /// those of the start seen from each target in turn.
     fn initial_policy(&self, _tasks: &[LearningTask], _seed: u64) -> Result<RbfPolicy> {
         let inputs: Vec<Vec<f64>> = self.train_targets.iter().map(|&t| vec![t]).collect();
-        swingup_policy(self.policy_seed, self.basis_functions, &inputs, Self::params().u_max)
+        let u_max = Self::params().u_max;
+        match self.target_as {
+            TargetAs::Input => swingup_policy(self.policy_seed, self.basis_functions, &inputs, u_max),
+            TargetAs::Offset => {
+                let mut p = swingup_policy(self.policy_seed, self.basis_functions, &[], u_max)?.data().clone();
+                for i in 0..self.basis_functions {
+                    p.centers[(i, 0)] -= self.train_targets[i % self.train_targets.len()];
+                }
+                RbfPolicy::new(p)
+            }
+        }
     }
     fn start(&self, _tasks: &[LearningTask]) -> (DVector<f64>, DMatrix<f64>) {
         (DVector::zeros(4), DMatrix::from_diagonal_element(4, 4, 0.01))
@@ -183,12 +215,13 @@ pub fn compare_targets(
     let t0 = std::time::Instant::now();
     let settings = LearningSettings { iterations: budget.iterations, seed, ..budget.settings.clone() };
     let cost = problem.cost()?;
+    let par = problem.parametrization();
     let (m0, s0) = problem.start(&[]);
     let mut learner = Learner::new(
         settings.clone(),
         swingup_layout(),
         cost.as_ref(),
-        &TaskInput,
+        par.as_ref(),
         problem.initial_policy(&[], seed)?,
         problem.tasks()?,
         m0,
@@ -202,7 +235,7 @@ pub fn compare_targets(
     let mut multi_task = Vec::new();
     for &target in problem.train_targets.iter().chain(test_targets) {
         let eta = DVector::from_element(1, target);
-        let mut r = test_target(&learner.policy, &TaskInput, &eta, target, budget.repetitions, &mut rng)?;
+        let mut r = test_target(&learner.policy, par.as_ref(), &eta, target, budget.repetitions, &mut rng)?;
         r.training = problem.train_targets.contains(&target);
         multi_task.push(r);
     }
