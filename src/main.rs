@@ -60,7 +60,11 @@ enum Command {
     /// last trial (SVG and PNG in <session>/plots).
     Plot { session: PathBuf },
     /// The registered plugins, their systems, problem types and bundled configs.
-    List,
+    List {
+        /// System plugins to load at run time (shared libraries exporting mtpilco_system_v1).
+        #[arg(long = "load")]
+        libraries: Vec<PathBuf>,
+    },
     /// The elbow-exoskeleton experiments (simulated user).
     Exo {
         #[command(subcommand)]
@@ -326,8 +330,8 @@ fn main() -> Result<()> {
             }
             Ok(())
         }
-        Command::List => {
-            session_cli::list();
+        Command::List { libraries } => {
+            session_cli::list(&libraries)?;
             Ok(())
         }
         Command::Bench { what: Bench::Objective { file, runs } } => bench_objective(&file, runs),

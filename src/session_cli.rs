@@ -6,7 +6,7 @@ use mtpilco::core::checkpoint::Checkpoint;
 use mtpilco::core::experiment::{self, Experiment, POLICY_FILE};
 use mtpilco::core::policy::RbfPolicy;
 use mtpilco::core::session::{Observer, Silent};
-use mtpilco::core::system::Trajectory;
+use mtpilco::core::system::{System, Trajectory};
 use mtpilco_exo_elbow::plots::svg_and_png;
 use nalgebra::DVector;
 use std::path::{Path, PathBuf};
@@ -135,7 +135,7 @@ pub fn plot(dir: &Path) -> Result<Vec<PathBuf>> {
     Ok(written)
 }
 
-pub fn list() {
+pub fn list(libraries: &[PathBuf]) -> Result<()> {
     let registry = mtpilco::registry();
     println!("plugins:");
     for p in registry.plugins() {
@@ -153,5 +153,19 @@ pub fn list() {
     println!("optimizers: lbfgs, conjugate-gradient ([optimizer] type = …)");
     println!("policies: RBF with sine squashing (100 or any number of basis functions), linear");
     println!("costs: saturating, saturating on angle-augmented states, quadratic");
-    println!("task parametrizations: eta-scaling (u = η·π̄)");
+    println!("task parametrizations: eta-scaling (u = η·π̄), task-input (u = π̄([x; η])), task-offset (u = π̄(x − η))");
+    for path in libraries {
+        let plugin = mtpilco::core::dynamic::SystemPlugin::load(path)?;
+        let sys = plugin.system(&serde_json::json!({}))?;
+        println!(
+            "loaded system {} from {}: state {}, control {} within ±{:?}, dt {} s",
+            plugin.name(),
+            path.display(),
+            sys.state_dim(),
+            sys.control_dim(),
+            plugin.u_max(),
+            sys.dt()
+        );
+    }
+    Ok(())
 }

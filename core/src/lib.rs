@@ -11,6 +11,7 @@
 pub mod checkpoint;
 pub mod cost;
 pub mod data;
+pub mod dynamic;
 pub mod dynamics;
 pub mod error;
 pub mod experiment;

@@ -1,0 +1,218 @@
+//! Systems loaded at run time from a shared library (libloading). Rust has no stable ABI, so
+//! the library exports one C function, `mtpilco_system_v1`, that returns a table of C
+//! functions and plain numbers ([`SystemTableV1`]); its `api_version` is checked before
+//! anything else is used. A hardware driver written in C, C++ or a separately compiled Rust
+//! crate plugs in this way; `plugins/dynamic_example` is one.
+//!
+//! The adapter [`DynamicSystem`] implements [`System`]: it resets the plugin with a seed drawn
+//! from the session's generator, asks the controller for each command, clamps the command
+//! into the plugin's declared bounds (NaN becomes 0) before the plugin sees it, and refuses a
+//! non-finite state, naming the plugin and the step.
+//!
+//! This module holds the crate's only `unsafe` outside the SIMD kernels: loading a library
+//! runs its initializers and calling through its table trusts its declared signatures. Both
+//! are the contract of a plugin; every pointer the adapter passes points to a buffer of the
+//! size the table declared.
+#![allow(unsafe_code)]
+
+use crate::error::{Error, Result};
+use crate::system::{Controller, System, Trajectory};
+use nalgebra::DVector;
+use rand::RngCore;
+use rand::rngs::StdRng;
+use std::ffi::{CStr, CString, c_char, c_void};
+use std::path::Path;
+use std::sync::Arc;
+
+/// The API version this build speaks.
+pub const SYSTEM_API_VERSION: u32 = 1;
+
+/// The symbol a system plugin exports: `extern "C" fn() -> *const SystemTableV1`.
+pub const SYSTEM_SYMBOL: &[u8] = b"mtpilco_system_v1";
+
+/// The function table of a system plugin, version 1. All functions return 0 on success.
+#[repr(C)]
+pub struct SystemTableV1 {
+    /// Must equal [`SYSTEM_API_VERSION`].
+    pub api_version: u32,
+    /// NUL-terminated name, static.
+    pub name: *const c_char,
+    pub state_dim: usize,
+    pub control_dim: usize,
+    /// Control period (s).
+    pub dt: f64,
+    /// `control_dim` bounds: every command is clamped into [−u_max, u_max] before `step`.
+    pub u_max: *const f64,
+    /// Creates an instance from a JSON config; on failure returns null and writes a
+    /// NUL-terminated message of at most `err_len` bytes into `err`.
+    pub create: extern "C" fn(config: *const c_char, err: *mut c_char, err_len: usize) -> *mut c_void,
+    pub destroy: extern "C" fn(instance: *mut c_void),
+    /// Starts a trial from randomness `seed`; writes the start state (`state_dim` values).
+    pub reset: extern "C" fn(instance: *mut c_void, seed: u64, x0: *mut f64) -> i32,
+    /// Applies `u` (`control_dim` values) for one control period; writes the next state.
+    pub step: extern "C" fn(instance: *mut c_void, u: *const f64, x: *mut f64) -> i32,
+}
+
+type TableFn = unsafe extern "C" fn() -> *const SystemTableV1;
+
+/// A system plugin library, loaded and checked.
+pub struct SystemPlugin {
+    // The table points into the library: it must outlive every use of the table.
+    table: *const SystemTableV1,
+    name: String,
+    u_max: Vec<f64>,
+    _library: libloading::Library,
+}
+
+// SAFETY: the table is immutable data and functions of a loaded library; an instance made
+// from it is used by one thread at a time (`System` takes `&mut self`).
+unsafe impl Send for SystemPlugin {}
+unsafe impl Sync for SystemPlugin {}
+
+fn plugin_error(what: impl Into<String>, reason: impl Into<String>) -> Error {
+    Error::Invalid { what: what.into(), reason: reason.into() }
+}
+
+impl SystemPlugin {
+    /// Loads the library at `path` and checks its table: API version, dimensions, bounds.
+    pub fn load(path: &Path) -> Result<Arc<Self>> {
+        let what = format!("system plugin {}", path.display());
+        // SAFETY: loading runs the library's initializers; trusting them is what loading a
+        // plugin means.
+        let library = unsafe { libloading::Library::new(path) }.map_err(|e| plugin_error(&what, e.to_string()))?;
+        // SAFETY: the symbol's type is the documented signature of the v1 entry point.
+        let entry: libloading::Symbol<TableFn> = unsafe { library.get(SYSTEM_SYMBOL) }
+            .map_err(|e| plugin_error(&what, format!("does not export mtpilco_system_v1: {e}")))?;
+        // SAFETY: calling the entry point as documented.
+        let table = unsafe { entry() };
+        if table.is_null() {
+            return Err(plugin_error(&what, "mtpilco_system_v1 returned null"));
+        }
+        // SAFETY: non-null, and the version field is first, whatever the version.
+        let t = unsafe { &*table };
+        if t.api_version != SYSTEM_API_VERSION {
+            return Err(plugin_error(
+                &what,
+                format!("speaks system API version {}, this build speaks {SYSTEM_API_VERSION}", t.api_version),
+            ));
+        }
+        if t.state_dim == 0 || t.control_dim == 0 || !(t.dt.is_finite() && t.dt > 0.0) || t.u_max.is_null() {
+            return Err(plugin_error(
+                &what,
+                format!(
+                    "declares state_dim {}, control_dim {}, dt {}: needs positive dimensions, a positive dt and bounds",
+                    t.state_dim, t.control_dim, t.dt
+                ),
+            ));
+        }
+        let name = if t.name.is_null() {
+            path.display().to_string()
+        } else {
+            // SAFETY: a non-null name is a static NUL-terminated string by contract.
+            unsafe { CStr::from_ptr(t.name) }.to_string_lossy().into_owned()
+        };
+        // SAFETY: `u_max` holds `control_dim` values by contract.
+        let u_max = unsafe { std::slice::from_raw_parts(t.u_max, t.control_dim) }.to_vec();
+        if u_max.iter().any(|u| !(u.is_finite() && *u >= 0.0)) {
+            return Err(plugin_error(&what, format!("declares bounds u_max {u_max:?}: need finite values ≥ 0")));
+        }
+        Ok(Arc::new(Self { table, name, u_max, _library: library }))
+    }
+
+    fn table(&self) -> &SystemTableV1 {
+        // SAFETY: checked non-null at load; the library is alive as long as `self`.
+        unsafe { &*self.table }
+    }
+
+    /// The plugin's name.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// The bounds every command is clamped into.
+    pub fn u_max(&self) -> &[f64] {
+        &self.u_max
+    }
+
+    /// A new instance of the plugin's system, configured by `config` (JSON).
+    pub fn system(self: &Arc<Self>, config: &serde_json::Value) -> Result<DynamicSystem> {
+        let text = CString::new(config.to_string()).map_err(|e| plugin_error(&self.name, e.to_string()))?;
+        let mut err = vec![0 as c_char; 1024];
+        let instance = (self.table().create)(text.as_ptr(), err.as_mut_ptr(), err.len());
+        if instance.is_null() {
+            let last = err.len() - 1;
+            err[last] = 0;
+            // SAFETY: the buffer is NUL-terminated (its last byte was just set).
+            let msg = unsafe { CStr::from_ptr(err.as_ptr()) }.to_string_lossy().into_owned();
+            return Err(plugin_error(format!("system plugin {}: config", self.name), msg));
+        }
+        Ok(DynamicSystem { plugin: Arc::clone(self), instance })
+    }
+}
+
+/// One instance of a plugin's system.
+pub struct DynamicSystem {
+    plugin: Arc<SystemPlugin>,
+    instance: *mut c_void,
+}
+
+// SAFETY: the instance is owned by this value and used through `&mut self` only.
+unsafe impl Send for DynamicSystem {}
+
+impl Drop for DynamicSystem {
+    fn drop(&mut self) {
+        (self.plugin.table().destroy)(self.instance);
+    }
+}
+
+impl DynamicSystem {
+    fn check(&self, code: i32, what: &str, x: &[f64]) -> Result<()> {
+        if code != 0 {
+            return Err(plugin_error(
+                format!("system plugin {}", self.plugin.name),
+                format!("{what} failed (code {code})"),
+            ));
+        }
+        if let Some(i) = x.iter().position(|v| !v.is_finite()) {
+            return Err(Error::NotFinite {
+                what: format!("system plugin {}: {what}, state entry {i}", self.plugin.name),
+            });
+        }
+        Ok(())
+    }
+}
+
+impl System for DynamicSystem {
+    fn state_dim(&self) -> usize {
+        self.plugin.table().state_dim
+    }
+    fn control_dim(&self) -> usize {
+        self.plugin.table().control_dim
+    }
+    fn dt(&self) -> f64 {
+        self.plugin.table().dt
+    }
+
+    fn run_trial(&mut self, controller: &mut dyn Controller, steps: usize, rng: &mut StdRng) -> Result<Trajectory> {
+        let t = self.plugin.table();
+        let mut x = vec![0.0; t.state_dim];
+        let code = (t.reset)(self.instance, rng.next_u64(), x.as_mut_ptr());
+        self.check(code, "reset", &x)?;
+        let mut states = vec![x.clone()];
+        let mut controls = Vec::with_capacity(steps);
+        for k in 0..steps {
+            let u = controller.control(k, &DVector::from_column_slice(&x));
+            let safe: Vec<f64> = (0..t.control_dim)
+                .map(|j| {
+                    let v = u.get(j).copied().unwrap_or(0.0);
+                    if v.is_nan() { 0.0 } else { v.clamp(-self.plugin.u_max[j], self.plugin.u_max[j]) }
+                })
+                .collect();
+            let code = (t.step)(self.instance, safe.as_ptr(), x.as_mut_ptr());
+            self.check(code, &format!("step {}", k + 1), &x)?;
+            controls.push(safe);
+            states.push(x.clone());
+        }
+        Ok(Trajectory { states, controls, dt: t.dt })
+    }
+}
