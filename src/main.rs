@@ -5,7 +5,9 @@ use clap::{Parser, Subcommand};
 use mtpilco::core::optim::{Lbfgs, OptimizerChoice};
 use mtpilco::core::session::{LearningSettings, Silent};
 use mtpilco::golden::load_objective_cases;
-use mtpilco_classic::{CartPoleScenario, CartPoleTargets, ComparisonBudget, TargetAs, TargetResult, compare_targets};
+use mtpilco_classic::{
+    CartPoleScenario, CartPoleTargets, ComparisonBudget, TargetAs, TargetResult, centers_on_trials, compare_targets,
+};
 use nalgebra::DVector;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -100,6 +102,10 @@ enum Bench {
         restarts: usize,
         #[arg(long, default_value_t = 0.1)]
         restart_noise: f64,
+        /// Move the policy's basis functions onto states of the random trial (instead of
+        /// the original's: drawn from the start distribution).
+        #[arg(long)]
+        centers_on_trial: bool,
         /// One JSON line instead of the table.
         #[arg(long)]
         json: bool,
@@ -191,10 +197,11 @@ struct SearchBudget {
     optimizer_iterations: u64,
     restarts: usize,
     restart_noise: f64,
+    centers_on_trial: bool,
 }
 
 fn cartpole_seed(seed: u64, budget: SearchBudget) -> Result<(bool, f64)> {
-    let SearchBudget { iterations, optimizer_iterations, restarts, restart_noise } = budget;
+    let SearchBudget { iterations, optimizer_iterations, restarts, restart_noise, centers_on_trial } = budget;
     let mut sc = CartPoleScenario::new(seed, 0.0)?;
     sc.settings.optimizer = OptimizerChoice::Lbfgs(Lbfgs { max_iters: optimizer_iterations, ..Default::default() });
     sc.settings.restarts = restarts;
@@ -202,6 +209,9 @@ fn cartpole_seed(seed: u64, budget: SearchBudget) -> Result<(bool, f64)> {
     let u_max = DVector::from_element(1, sc.system.params.u_max);
     let mut learner = sc.learner()?;
     learner.initial_trials(&u_max, &mut Silent)?;
+    if centers_on_trial {
+        learner.policy = centers_on_trials(&learner.policy, &learner.layout, &learner.tasks[0].trials, seed)?;
+    }
     for it in 0..iterations {
         learner.iterate(it, &mut Silent)?;
         let trial = learner.tasks[0].trials.last().expect("a trial was just run");
@@ -358,9 +368,19 @@ fn main() -> Result<()> {
             bench_cartpole_targets(bench, json)
         }
         Command::Bench {
-            what: Bench::Cartpole { seeds, first_seed, iterations, optimizer_iterations, restarts, restart_noise, json },
+            what:
+                Bench::Cartpole {
+                    seeds,
+                    first_seed,
+                    iterations,
+                    optimizer_iterations,
+                    restarts,
+                    restart_noise,
+                    centers_on_trial,
+                    json,
+                },
         } => {
-            let budget = SearchBudget { iterations, optimizer_iterations, restarts, restart_noise };
+            let budget = SearchBudget { iterations, optimizer_iterations, restarts, restart_noise, centers_on_trial };
             bench_cartpole(first_seed, seeds, budget, json)
         }
     }

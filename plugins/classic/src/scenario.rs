@@ -130,6 +130,31 @@ pub fn initial_rbf_policy(
     RbfPolicy::new(RbfPolicyData { log_ell, centers, targets, u_max: DVector::from_element(1, u_max) })
 }
 
+/// The policy with its centers moved onto states visited by `trials` (policy inputs of
+/// randomly chosen steps), so that the basis functions cover where the system went rather
+/// than only where it starts.
+pub fn centers_on_trials(
+    policy: &RbfPolicy,
+    layout: &StateLayout,
+    trials: &[Trajectory],
+    seed: u64,
+) -> Result<RbfPolicy> {
+    let inputs: Vec<DVector<f64>> = trials
+        .iter()
+        .flat_map(|t| t.states.iter())
+        .map(|x| mtpilco_core::data::policy_input(layout, &DVector::from_column_slice(x)))
+        .collect();
+    let mut data = policy.data().clone();
+    let mut rng = StdRng::seed_from_u64(seed ^ 0xce27e5);
+    for i in 0..data.centers.nrows() {
+        let pick = &inputs[(rand::RngCore::next_u64(&mut rng) % inputs.len() as u64) as usize];
+        for (k, v) in pick.iter().enumerate() {
+            data.centers[(i, k)] = *v;
+        }
+    }
+    RbfPolicy::new(data)
+}
+
 /// Swing-up success of a trial toward the target above `target_x`: during the whole last
 /// 1.5 s the pole stays within 0.175 rad (10°) of upright and the cart within 0.25 m of the
 /// target.
