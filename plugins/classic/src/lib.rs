@@ -16,7 +16,7 @@ pub use integrate::{Ode, TrialSpec, rk4_hold, simulate};
 pub use pendulum::{Pendulum, PendulumParams};
 pub use pendulum_swingup::{PendulumSwingUp, pendulum_cost, pendulum_layout, pendulum_up};
 pub use scenario::{
-    BASIS_FUNCTIONS, CartPoleScenario, CartPoleSwingUp, centers_on_trials, initial_rbf_policy, swingup_layout,
+    BASIS_FUNCTIONS, CartPoleScenario, CartPoleSwingUp, Centers, centers_on_trials, initial_rbf_policy, swingup_layout,
     swingup_policy, swung_up, tip_cost,
 };
 pub use targets::{

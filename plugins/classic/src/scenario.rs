@@ -178,10 +178,24 @@ pub struct CartPoleSwingUp {
     /// Seed of the policy's initial centers and targets.
     #[serde(default = "one")]
     pub policy_seed: u64,
+    /// Where the policy's basis functions start.
+    #[serde(default)]
+    pub centers: Centers,
 }
 
 fn one() -> u64 {
     1
+}
+
+/// Where an RBF policy's basis functions start.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Centers {
+    /// Drawn from the start distribution (the original).
+    #[default]
+    Start,
+    /// On states of the initial random trials.
+    Trials,
 }
 
 impl CartPoleSwingUp {
@@ -218,8 +232,12 @@ impl mtpilco_core::experiment::Problem for CartPoleSwingUp {
         let u_max = DVector::from_element(1, CartPoleParams::default().u_max);
         Box::new(mtpilco_core::system::UniformRandomControls { u_max, rng })
     }
-    fn initial_policy(&self, _tasks: &[LearningTask], _seed: u64) -> Result<RbfPolicy> {
-        Ok(self.scenario()?.policy)
+    fn initial_policy(&self, tasks: &[LearningTask], _seed: u64) -> Result<RbfPolicy> {
+        let sc = self.scenario()?;
+        match self.centers {
+            Centers::Start => Ok(sc.policy),
+            Centers::Trials => centers_on_trials(&sc.policy, &sc.layout, &tasks[0].trials, self.policy_seed),
+        }
     }
     fn start(&self, _tasks: &[LearningTask]) -> (DVector<f64>, DMatrix<f64>) {
         let sc = self.scenario().expect("validated");
