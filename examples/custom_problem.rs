@@ -68,13 +68,7 @@ impl Problem for PointMassProblem {
         }
     }
     fn layout(&self) -> StateLayout {
-        StateLayout {
-            angles: vec![],
-            policy_inputs: vec![0, 1],
-            dynamics_inputs: vec![0, 1],
-            differences: vec![0, 1],
-            control_copies: vec![],
-        }
+        StateLayout::plain(2)
     }
     fn cost(&self) -> Result<Box<dyn Cost>> {
         // Saturating cost on the distance to x = 1.

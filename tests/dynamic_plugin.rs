@@ -83,13 +83,7 @@ fn a_session_learns_on_a_loaded_system() {
         DVector::from_vec(vec![1.0, 0.0]),
     )
     .unwrap();
-    let layout = StateLayout {
-        angles: vec![],
-        policy_inputs: vec![0, 1],
-        dynamics_inputs: vec![0, 1],
-        differences: vec![0, 1],
-        control_copies: vec![],
-    };
+    let layout = StateLayout::plain(2);
     let policy = RbfPolicy::new(RbfPolicyData {
         log_ell: DMatrix::zeros(2, 1),
         centers: DMatrix::from_fn(5, 2, |i, k| 0.2 * (i as f64 - 2.0) * (k as f64 + 1.0)),

@@ -37,6 +37,19 @@ pub struct StateLayout {
 }
 
 impl StateLayout {
+    /// A state of `dim` entries without angles, every entry seen by the policy and the model
+    /// and learned as a difference: the usual layout of a mechanical system.
+    pub fn plain(dim: usize) -> Self {
+        let all: Vec<usize> = (0..dim).collect();
+        Self {
+            angles: vec![],
+            policy_inputs: all.clone(),
+            dynamics_inputs: all.clone(),
+            differences: all,
+            control_copies: vec![],
+        }
+    }
+
     /// The state entries the dynamics model predicts (all but the control copies), in order.
     pub fn predicted(&self, state_dim: usize) -> Vec<usize> {
         (0..state_dim).filter(|i| !self.control_copies.contains(i)).collect()

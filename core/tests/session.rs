@@ -41,13 +41,7 @@ impl System for Cart {
 }
 
 fn learner<'a>(cost: &'a SaturatingCost, tasks: Vec<LearningTask>) -> Result<Learner<'a, RbfPolicy>> {
-    let layout = StateLayout {
-        angles: vec![],
-        policy_inputs: vec![0, 1],
-        dynamics_inputs: vec![0, 1],
-        differences: vec![0, 1],
-        control_copies: vec![],
-    };
+    let layout = StateLayout::plain(2);
     let policy = RbfPolicy::new(RbfPolicyData {
         log_ell: DMatrix::from_element(2, 1, 0.0),
         centers: DMatrix::from_fn(5, 2, |i, k| 0.1 * (i as f64 - 2.0) * (k as f64 + 1.0)),

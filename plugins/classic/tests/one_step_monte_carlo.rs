@@ -120,13 +120,7 @@ fn cart_pole_step_agrees_with_monte_carlo() {
 #[test]
 fn pendulum_step_agrees_with_monte_carlo() {
     let mut p = Pendulum::default();
-    let layout = StateLayout {
-        angles: vec![0],
-        policy_inputs: vec![1, 2, 3],
-        dynamics_inputs: vec![1, 2, 3],
-        differences: vec![0, 1],
-        control_copies: vec![],
-    };
+    let layout = mtpilco_classic::pendulum_layout();
     let trials = random_trials(&mut p, 2.5, 3, 30, 9);
     let (x, y) = training_set(&layout, &trials).unwrap();
     let model = GpModel::fit(x, &y, &TrainOptions::default(), "pendulum").unwrap();
