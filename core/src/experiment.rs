@@ -347,8 +347,11 @@ pub fn evaluate(
     let shared = exp.problem.cost()?;
     let par = exp.problem.parametrization();
     let layout = exp.problem.layout();
-    let own = exp.problem.tasks()?.get(k).map(|t| t.eta.clone());
-    let mut task = exp.problem.task_with(k, eta.or(own.as_ref()).unwrap_or(&DVector::zeros(0)))?;
+    let tasks = exp.problem.tasks()?;
+    let own = tasks
+        .get(k)
+        .ok_or_else(|| field("--task", format!("the experiment has {} tasks, not {}", tasks.len(), k + 1)))?;
+    let mut task = exp.problem.task_with(k, eta.unwrap_or(&own.eta))?;
     let eta = task.eta.clone();
     let cost = task.cost.take().unwrap_or(shared);
     let mut rng = StdRng::seed_from_u64(seed);
