@@ -1,13 +1,11 @@
 //! A system loaded at run time: the example plugin (`plugins/dynamic_example`) is built as a
-//! shared library, loaded through its C function table, run, clamped, and learned with.
+//! shared library, loaded through its C function table, run, clamped, and learned with from a TOML experiment.
 
-use mtpilco::core::cost::SaturatingCost;
 use mtpilco::core::dynamic::SystemPlugin;
-use mtpilco::core::policy::{EtaScaling, RbfPolicy, RbfPolicyData};
-use mtpilco::core::propagate::StateLayout;
-use mtpilco::core::session::{Learner, LearningSettings, LearningTask, Silent};
+use mtpilco::core::experiment::{Experiment, run_durable};
+use mtpilco::core::session::Silent;
 use mtpilco::core::system::System;
-use nalgebra::{DMatrix, DVector};
+use nalgebra::DVector;
 use rand::SeedableRng;
 use rand::rngs::StdRng;
 use std::path::PathBuf;
@@ -72,36 +70,54 @@ fn the_plugin_runs_trials_within_its_bounds_and_reports_its_errors() {
     assert!(err.contains("does not export mtpilco_system_v1"), "{err}");
 }
 
+/// The bundled way to learn on a library's system: one TOML file, `type = "dynamic-reach"`.
 #[test]
-fn a_session_learns_on_a_loaded_system() {
-    let plugin = plugin();
-    let sys = plugin.system(&serde_json::json!({"mass": 1.0, "friction": 0.5})).unwrap();
-    // Reach position 1 from rest at 0.
-    let cost = SaturatingCost::new(
-        DMatrix::from_diagonal(&DVector::from_vec(vec![1.0, 0.1])),
-        0.5,
-        DVector::from_vec(vec![1.0, 0.0]),
-    )
-    .unwrap();
-    let layout = StateLayout::plain(2);
-    let policy = RbfPolicy::new(RbfPolicyData {
-        log_ell: DMatrix::zeros(2, 1),
-        centers: DMatrix::from_fn(5, 2, |i, k| 0.2 * (i as f64 - 2.0) * (k as f64 + 1.0)),
-        targets: DMatrix::from_fn(5, 1, |i, _| 0.01 * i as f64),
-        u_max: DVector::from_element(1, 2.0),
-    })
-    .unwrap();
-    let settings =
-        LearningSettings { initial_trials: 1, iterations: 3, trial_steps: 20, horizon: 20, ..Default::default() };
-    let task = LearningTask::new("cart-on-rail", DVector::from_element(1, 1.0), Box::new(sys));
-    let (m0, s0) = (DVector::zeros(2), DMatrix::from_diagonal_element(2, 2, 1e-4));
-    let mut l = Learner::new(settings, layout, &cost, &EtaScaling, policy, vec![task], m0, s0).unwrap();
-    let reports = l.run(&DVector::from_element(1, 2.0), &mut Silent).unwrap();
-    assert_eq!(l.tasks[0].trials.len(), 4);
-    // Standing still costs 20 × c(at rest) ≈ 17.2; the learned policy gets there.
-    let last = reports.last().unwrap().trial_costs[0];
-    assert!(
-        last < 0.7 * 20.0 * mtpilco::core::cost::Cost::instant(&cost, &DVector::zeros(2)),
-        "last trial cost {last}"
+fn a_toml_experiment_learns_on_a_loaded_system() {
+    let lib = build_plugin();
+    let text = format!(
+        r#"
+[problem]
+type = "dynamic-reach"
+library = "{}"
+target = [1.0, 0.0]
+weights = [1.0, 0.1]
+basis_functions = 10
+
+[problem.config]
+mass = 1.0
+friction = 0.5
+
+[session]
+initial_trials = 1
+iterations = 3
+trial_steps = 20
+horizon = 20
+seed = 2
+
+[optimizer]
+type = "lbfgs"
+max_iters = 50
+max_evaluations = 200
+"#,
+        lib.display()
     );
+    let exp = Experiment::from_toml(&text, "reach.toml").unwrap();
+    let root = std::env::temp_dir().join(format!("mtpilco-dynamic-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    let (_, reports) = run_durable(&exp, &root, &mut Silent).unwrap();
+    assert!(root.join("trials").join("cart-on-rail-0003.json").exists());
+    // From rest at 0, standing still costs 20 × c(at rest); the learned policy gets to 1.
+    let rest = exp.problem.cost().unwrap().instant(&DVector::zeros(2));
+    let last = reports.last().unwrap().trial_costs[0];
+    assert!(last < 0.7 * 20.0 * rest, "last trial cost {last} vs standing still {}", 20.0 * rest);
+    std::fs::remove_dir_all(&root).ok();
+    for (bad, want) in [
+        (text.replace("target = [1.0, 0.0]", "target = [1.0]"), "problem.target"),
+        (text.replace("weights = [1.0, 0.1]", "weights = [1.0, -0.1]"), "problem.weights[1]"),
+        (text.replace("friction = 0.5", "friktion = 0.5"), "friktion"),
+        (text.replace(&lib.display().to_string(), "/nonexistent/lib.so"), "problem.library"),
+    ] {
+        let err = Experiment::from_toml(&bad, "reach.toml").unwrap_err().to_string();
+        assert!(err.contains(want), "expected `{want}` in: {err}");
+    }
 }

@@ -52,6 +52,16 @@ pub trait Problem: Send + Sync + std::fmt::Debug {
     }
 }
 
+/// The mean and covariance of the start states of the tasks' trials (plus 1e-6 on the
+/// diagonal): the start distribution of a problem that learns it from its initial trials.
+pub fn start_distribution(tasks: &[LearningTask]) -> (DVector<f64>, DMatrix<f64>) {
+    let x0: Vec<DVector<f64>> = tasks.iter().flat_map(|t| t.trials.iter().map(|tr| tr.state(0))).collect();
+    let (n, d) = (x0.len() as f64, x0[0].len());
+    let m = x0.iter().fold(DVector::zeros(d), |a, x| a + x) / n;
+    let s = x0.iter().fold(DMatrix::zeros(d, d), |a, x| a + (x - &m) * (x - &m).transpose()) / n;
+    (m, s + DMatrix::identity(d, d) * 1e-6)
+}
+
 /// The session's budgets and seed.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

@@ -12,6 +12,7 @@ pub mod checkpoint;
 pub mod cost;
 pub mod data;
 pub mod dynamic;
+pub mod dynamic_problem;
 pub mod dynamics;
 pub mod error;
 pub mod experiment;

@@ -6,7 +6,7 @@ use crate::scenario::{Method, ScenarioConfig, TaskSpec};
 use crate::sim::{CONTROL_PERIOD, ExoSim};
 use mtpilco_core::checkpoint::Checkpoint;
 use mtpilco_core::cost::SaturatingCost;
-use mtpilco_core::experiment::{Experiment, Problem, SessionConfig, run_durable};
+use mtpilco_core::experiment::{Experiment, Problem, SessionConfig, run_durable, start_distribution};
 use mtpilco_core::policy::{EtaScaling, Policy, RbfPolicy, RbfPolicyData, TaskParametrization};
 use mtpilco_core::propagate::StateLayout;
 use mtpilco_core::session::{LearningTask, Observer, Silent, file_safe};
@@ -106,15 +106,6 @@ fn initial_policy(tasks: &[LearningTask], n: usize, u_max: f64, rng: &mut StdRng
     let targets = DMatrix::from_fn(n, 1, |_, _| 0.1 * standard_normal(rng));
     let log_ell = DMatrix::from_fn(d, 1, |k, _| sd[k].ln());
     RbfPolicy::new(RbfPolicyData { log_ell, centers, targets, u_max: DVector::from_element(1, u_max) })
-}
-
-/// Mean and covariance of the start states of the initial trials.
-fn start_distribution(tasks: &[LearningTask]) -> (DVector<f64>, DMatrix<f64>) {
-    let x0: Vec<DVector<f64>> = tasks.iter().flat_map(|t| t.trials.iter().map(|tr| tr.state(0))).collect();
-    let (n, d) = (x0.len() as f64, x0[0].len());
-    let m = x0.iter().fold(DVector::zeros(d), |a, x| a + x) / n;
-    let s = x0.iter().fold(DMatrix::zeros(d, d), |a, x| a + (x - &m) * (x - &m).transpose()) / n;
-    (m, s + DMatrix::identity(d, d) * 1e-6)
 }
 
 /// A seed for (method, session) derived from the scenario's seed.
