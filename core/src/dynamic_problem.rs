@@ -11,8 +11,8 @@ use crate::propagate::StateLayout;
 use crate::session::LearningTask;
 use crate::system::{Controller, UniformRandomControls, standard_normal};
 use nalgebra::{DMatrix, DVector};
+use rand::SeedableRng;
 use rand::rngs::StdRng;
-use rand::{RngCore, SeedableRng};
 use std::path::PathBuf;
 use std::sync::Arc;
 
@@ -115,11 +115,7 @@ impl Problem for DynamicReach {
         let mean = states.iter().fold(DVector::zeros(d), |a, x| a + x) / n;
         let sd = states.iter().fold(DVector::zeros(d), |a, x| a + (x - &mean).map(|v| v * v)) / n;
         let mut rng = StdRng::seed_from_u64(self.policy_seed ^ 0x706f_6c69_6379);
-        let mut centers = DMatrix::zeros(self.basis_functions, d);
-        for i in 0..self.basis_functions {
-            let x = &states[(rng.next_u64() % states.len() as u64) as usize];
-            centers.set_row(i, &x.transpose());
-        }
+        let centers = crate::policy::centers_on(&states, self.basis_functions, &mut rng);
         let targets = DMatrix::from_fn(self.basis_functions, 1, |_, _| 0.1 * standard_normal(&mut rng));
         // Wide enough to reach from the visited states to the target.
         let log_ell = DMatrix::from_fn(d, 1, |k, _| sd[k].sqrt().max((self.target[k] - mean[k]).abs()).max(1e-3).ln());

@@ -7,7 +7,7 @@ mod squash;
 mod task;
 
 pub use linear::LinearPolicy;
-pub use rbf::{RbfPolicy, RbfPolicyData};
+pub use rbf::{RbfPolicy, RbfPolicyData, centers_on};
 pub use squash::{squash_sin, squash_sin_adjoint};
 pub use task::{EtaScaling, TaskInput, TaskOffset, TaskParametrization};
 

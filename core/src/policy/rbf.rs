@@ -59,6 +59,19 @@ impl From<RbfPolicy> for RbfPolicyData {
     }
 }
 
+/// `n` basis-function centers picked at random (with repetition) among `inputs`: a policy that
+/// starts where the system went.
+pub fn centers_on(inputs: &[DVector<f64>], n: usize, rng: &mut rand::rngs::StdRng) -> DMatrix<f64> {
+    use rand::RngCore;
+    let d = inputs.first().map_or(0, |x| x.len());
+    let mut centers = DMatrix::zeros(n, d);
+    for i in 0..n {
+        let x = &inputs[(rng.next_u64() % inputs.len() as u64) as usize];
+        centers.set_row(i, &x.transpose());
+    }
+    centers
+}
+
 impl RbfPolicy {
     /// Builds the policy; fails when the shapes disagree or the basis Gram matrix is singular.
     pub fn new(data: RbfPolicyData) -> Result<Self> {

@@ -146,12 +146,7 @@ pub fn centers_on_trials(
         .collect();
     let mut data = policy.data().clone();
     let mut rng = StdRng::seed_from_u64(seed ^ 0xce27e5);
-    for i in 0..data.centers.nrows() {
-        let pick = &inputs[(rand::RngCore::next_u64(&mut rng) % inputs.len() as u64) as usize];
-        for (k, v) in pick.iter().enumerate() {
-            data.centers[(i, k)] = *v;
-        }
-    }
+    data.centers = mtpilco_core::policy::centers_on(&inputs, data.centers.nrows(), &mut rng);
     RbfPolicy::new(data)
 }
 
