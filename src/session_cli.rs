@@ -118,8 +118,8 @@ pub fn plot(dir: &Path) -> Result<Vec<PathBuf>> {
     svg_and_png(&out.join("costs"), (800, 500), &CostChart(&log))?;
     written.push(out.join("costs.svg"));
     let checkpoint = Checkpoint::load(dir)?.context("the session has no checkpoint yet")?;
-    let cost = exp.problem.cost()?;
-    let par = exp.problem.parametrization();
+    let cost = exp.cost()?;
+    let par = exp.parametrization()?;
     let (mut learner, _) = experiment::learner(&exp, cost.as_ref(), par.as_ref(), Some(&checkpoint), &mut Silent)?;
     learner.fit_models(&mut Silent)?;
     let policy = learner.policy.clone();
@@ -152,8 +152,12 @@ pub fn list(libraries: &[PathBuf]) -> Result<()> {
     }
     println!("optimizers: lbfgs, conjugate-gradient ([optimizer] type = …)");
     println!("policies: RBF with sine squashing (100 or any number of basis functions), linear");
-    println!("costs: saturating, saturating on angle-augmented states, quadratic");
-    println!("task parametrizations: eta-scaling (u = η·π̄), task-input (u = π̄([x; η])), task-offset (u = π̄(x − η))");
+    println!(
+        "costs ([cost] type = …, replaces the problem's): saturating (with `angles`: on sin/cos-augmented states), quadratic"
+    );
+    println!(
+        "task parametrizations ([parametrization] type = …): eta-scaling (u = η·π̄), task-input (u = π̄([x; η])), task-offset (u = π̄(x − η))"
+    );
     for path in libraries {
         let plugin = mtpilco::core::dynamic::SystemPlugin::load(path)?;
         let sys = plugin.system(&serde_json::json!({}))?;

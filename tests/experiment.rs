@@ -84,3 +84,67 @@ fn list_shows_the_plugins_and_their_configs() {
         assert!(text.contains(want), "`{want}` missing from:\n{text}");
     }
 }
+
+/// The cart-pole's own tip cost (pole length 0.5) written as a `[cost]` table.
+const TIP_COST: &str = r#"
+[cost]
+type = "saturating"
+width = 0.25
+angles = [3]
+target = [0.0, 0.0, 0.0, 0.0, 0.0, -1.0]
+weights = [
+  [1.0, 0.0, 0.0, 0.0, 0.5, 0.0],
+  [0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+  [0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+  [0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+  [0.5, 0.0, 0.0, 0.0, 0.25, 0.0],
+  [0.0, 0.0, 0.0, 0.0, 0.0, 0.25],
+]
+"#;
+
+#[test]
+fn an_experiment_names_its_cost_and_parametrization_by_type() {
+    let root = std::env::temp_dir().join(format!("mtpilco-components-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    let one = small().replace("iterations = 3", "iterations = 1");
+    let run = |text: &str, name: &str| {
+        let exp = Experiment::from_toml(text, name).unwrap();
+        run_durable(&exp, &root.join(name), &mut Silent).unwrap();
+        std::fs::read_to_string(root.join(name).join("policy.json")).unwrap()
+    };
+    // The problem's cost spelled out in the config learns the same policy, bit for bit; a
+    // wider one learns another.
+    let own = run(&one, "own");
+    let written = format!("{one}{TIP_COST}");
+    assert_eq!(run(&written, "written"), own);
+    assert_ne!(run(&written.replace("width = 0.25", "width = 0.5"), "wider"), own);
+    // The session writes back the cost it ran.
+    let back = std::fs::read_to_string(root.join("written").join("experiment.toml")).unwrap();
+    assert!(back.contains("[cost]") && back.contains("type = \"saturating\""), "{back}");
+    // The default parametrization named explicitly changes nothing either.
+    let named = format!("{one}\n[parametrization]\ntype = \"eta-scaling\"\n");
+    assert_eq!(run(&named, "named"), own);
+
+    let refused = [
+        (format!("{one}\n[cost]\ntype = \"hinge\"\n"), "hinge"),
+        (
+            format!("{one}\n[cost]\ntype = \"saturating\"\nwidth = 0.25\ntarget = [0, 0]\ndiagonal = [1, 1]\n"),
+            "cost.diagonal: needs 4 entries",
+        ),
+        (written.replace("width = 0.25", "width = -1.0"), "cost.width"),
+        (written.replace("angles = [3]", "angles = [4]"), "cost.angles[0]"),
+        (format!("{one}\n[parametrization]\ntype = \"task-offset\"\ninputs = [7]\n"), "parametrization"),
+        (format!("{one}\n[parametrization]\ntype = \"task-offset\"\ninputs = [0, 1]\n"), "η has 1 entries"),
+        (format!("{one}\n[parametrization]\ntype = \"eta-scale\"\n"), "eta-scale"),
+    ];
+    for (text, want) in refused {
+        let err = Experiment::from_toml(&text, "exp.toml").unwrap_err().to_string();
+        assert!(err.contains(want), "expected `{want}` in: {err}");
+    }
+    // The policy the problem builds does not take η as an input: refused once it exists.
+    let exp =
+        Experiment::from_toml(&format!("{one}\n[parametrization]\ntype = \"task-input\"\n"), "task-input").unwrap();
+    let err = run_durable(&exp, &root.join("task-input"), &mut Silent).unwrap_err().to_string();
+    assert!(err.contains("parametrization: hands the policy 6 inputs"), "{err}");
+    std::fs::remove_dir_all(&root).ok();
+}

@@ -5,6 +5,7 @@
 //! policy; started again on the same folder it continues from the checkpoint.
 
 use crate::checkpoint::Checkpoint;
+use crate::components::CostConfig;
 use crate::cost::Cost;
 use crate::error::{Error, Result};
 use crate::gp::TrainOptions;
@@ -94,7 +95,8 @@ fn three_hundred() -> usize {
     300
 }
 
-/// A whole experiment.
+/// A whole experiment. `[cost]` and `[parametrization]`, when present, replace the problem's
+/// own choice (a task with a cost of its own keeps it).
 #[derive(Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Experiment {
@@ -102,6 +104,10 @@ pub struct Experiment {
     pub session: SessionConfig,
     #[serde(default)]
     pub optimizer: OptimizerChoice,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cost: Option<Box<dyn CostConfig>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub parametrization: Option<Box<dyn TaskParametrization>>,
 }
 
 fn field(path: &str, reason: String) -> Error {
@@ -114,6 +120,29 @@ impl Experiment {
         let e: Self = toml::from_str(text).map_err(|e| field(origin, with_problem_field(text, e.to_string())))?;
         e.validate()?;
         Ok(e)
+    }
+
+    /// The cost the session's tasks are scored with: the `[cost]` table's, else the problem's.
+    pub fn cost(&self) -> Result<Box<dyn Cost>> {
+        match &self.cost {
+            Some(c) => {
+                let tasks = self.problem.tasks()?;
+                let first = tasks.first().ok_or_else(|| field("problem", "has no tasks".into()))?;
+                c.build(first.system.state_dim())
+            }
+            None => self.problem.cost(),
+        }
+    }
+
+    /// How η enters the policy: the `[parametrization]` table's (a copy), else the problem's.
+    pub fn parametrization(&self) -> Result<Box<dyn TaskParametrization>> {
+        match &self.parametrization {
+            Some(p) => {
+                let copy = serde_json::to_value(p).and_then(serde_json::from_value);
+                copy.map_err(|e| field("parametrization", e.to_string()))
+            }
+            None => Ok(self.problem.parametrization()),
+        }
     }
 
     /// The experiment as TOML (what a session writes back as it ran).
@@ -136,8 +165,14 @@ impl Experiment {
             return Err(field("session.restart_noise", format!("must be ≥ 0, got {}", s.restart_noise)));
         }
         self.problem.validate()?;
-        let cost = self.problem.cost()?;
+        let cost = self.cost()?;
+        let par = self.parametrization()?;
+        let state_inputs = self.problem.layout().policy_inputs.len();
         for t in self.problem.tasks()? {
+            par.base_input_dim(state_inputs, t.eta.len()).map_err(|e| match e {
+                Error::Invalid { what, reason } => field(&what, format!("task {}: {reason}", t.name)),
+                other => other,
+            })?;
             if t.system.state_dim() != cost.state_dim() {
                 return Err(field(
                     &format!("problem: task {}", t.name),
@@ -176,7 +211,7 @@ impl Experiment {
 /// error into a missing field (or no error) is the culprit.
 fn with_problem_field(text: &str, reason: String) -> String {
     let Ok(doc) = text.parse::<toml::Table>() else { return reason };
-    for table in ["problem", "optimizer"] {
+    for table in ["problem", "optimizer", "cost", "parametrization"] {
         let Some(entries) = doc.get(table).and_then(|p| p.as_table()) else { continue };
         if entries.keys().any(|k| reason.contains(&format!("`{k}`"))) {
             return reason;
@@ -252,6 +287,7 @@ pub fn learner<'a>(
         None => {
             l.initial_trials_with(&mut |k, rng| exp.problem.explore(k, rng), observer)?;
             l.policy = exp.problem.initial_policy(&l.tasks, exp.session.seed)?;
+            check_policy_inputs(&l)?;
             let (m0, s0) = exp.problem.start(&l.tasks);
             l.m0 = m0;
             l.s0 = s0;
@@ -259,6 +295,26 @@ pub fn learner<'a>(
         }
     };
     Ok((l, done))
+}
+
+/// Refuses a policy whose inputs are not what the parametrization hands it (a problem's
+/// policy built for another parametrization than the `[parametrization]` chosen).
+fn check_policy_inputs(l: &Learner<'_, RbfPolicy>) -> Result<()> {
+    use crate::policy::Policy;
+    for t in &l.tasks {
+        let want = l.parametrization.base_input_dim(l.layout.policy_inputs.len(), t.eta.len())?;
+        if want != l.policy.input_dim() {
+            return Err(field(
+                "parametrization",
+                format!(
+                    "hands the policy {want} inputs for task {}, the problem's policy takes {}",
+                    t.name,
+                    l.policy.input_dim()
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// Writes `<dir>/experiment.toml`, refusing a folder that holds another experiment.
@@ -286,8 +342,8 @@ pub fn run_durable(
     observer: &mut dyn Observer,
 ) -> Result<(RbfPolicy, Vec<IterationReport>)> {
     claim_folder(exp, dir)?;
-    let cost = exp.problem.cost()?;
-    let parametrization = exp.problem.parametrization();
+    let cost = exp.cost()?;
+    let parametrization = exp.parametrization()?;
     let mut writer = TrialWriter { dir: dir.join("trials"), export: true };
     let mut both = crate::session::Tee { first: observer, second: &mut writer };
     let saved = Checkpoint::load(dir)?;
@@ -354,8 +410,8 @@ pub fn evaluate(
     seed: u64,
 ) -> Result<Vec<(crate::system::Trajectory, f64)>> {
     use rand::SeedableRng;
-    let shared = exp.problem.cost()?;
-    let par = exp.problem.parametrization();
+    let shared = exp.cost()?;
+    let par = exp.parametrization()?;
     let layout = exp.problem.layout();
     let tasks = exp.problem.tasks()?;
     let own = tasks

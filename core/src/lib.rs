@@ -9,6 +9,7 @@
 //! derivatives; the f64 paths compute values and derivatives together.
 
 pub mod checkpoint;
+pub mod components;
 pub mod cost;
 pub mod data;
 pub mod dynamic;

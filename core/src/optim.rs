@@ -4,7 +4,7 @@
 //! point seen returned whatever stopped the solver.
 
 use crate::error::{Error, Result};
-use argmin::core::{CostFunction, Executor, Gradient, State};
+use argmin::core::{CostFunction, Executor, Gradient, State, TerminationReason, TerminationStatus};
 use argmin::solver::conjugategradient::NonlinearConjugateGradient;
 use argmin::solver::conjugategradient::beta::PolakRibierePlus;
 use argmin::solver::linesearch::MoreThuenteLineSearch;
@@ -47,7 +47,7 @@ impl Optimizer for Lbfgs {
                 .with_tolerance_grad(1e-10)?
                 .with_tolerance_cost(1e-12)?;
             let r = Executor::new(problem, solver).configure(|s| s.param(start).max_iters(budget)).run()?;
-            Ok(format!("{}", r.state().get_termination_status()))
+            Ok(ended(r.state()))
         })
     }
 }
@@ -75,7 +75,7 @@ impl Optimizer for ConjugateGradient {
                 .restart_iters(restart)
                 .restart_orthogonality(0.1);
             let r = Executor::new(problem, solver).configure(|s| s.param(start).max_iters(budget)).run()?;
-            Ok(format!("{}", r.state().get_termination_status()))
+            Ok(ended(r.state()))
         })
     }
 }
@@ -188,8 +188,22 @@ pub fn minimize_lbfgs(f: &Objective, x0: Vec<f64>, max_iters: u64) -> Result<Min
     Lbfgs { max_iters, max_evaluations: usize::MAX, ..Default::default() }.minimize(f, x0)
 }
 
-/// One argmin run from `start` for at most `budget` iterations; its termination status.
-type Run<'a> = dyn Fn(ProblemRef<'_, '_>, Vec<f64>, u64) -> std::result::Result<String, argmin::core::Error> + 'a;
+/// How an argmin run ended: its iterations, and why it stopped.
+struct RunEnd {
+    iterations: u64,
+    reason: TerminationReason,
+}
+
+fn ended<S: State>(state: &S) -> RunEnd {
+    let reason = match state.get_termination_status() {
+        TerminationStatus::Terminated(r) => r.clone(),
+        TerminationStatus::NotTerminated => TerminationReason::MaxItersReached,
+    };
+    RunEnd { iterations: state.get_iter(), reason }
+}
+
+/// One argmin run from `start` for at most `budget` iterations.
+type Run<'a> = dyn Fn(ProblemRef<'_, '_>, Vec<f64>, u64) -> std::result::Result<RunEnd, argmin::core::Error> + 'a;
 
 /// The budgets, the best point and the restarts after a failed run, around any argmin solver.
 fn minimize_with(f: &Objective, x0: Vec<f64>, max_iters: u64, max_evaluations: usize, run: &Run) -> Result<Minimum> {
@@ -205,9 +219,9 @@ fn minimize_with(f: &Objective, x0: Vec<f64>, max_iters: u64, max_evaluations: u
     if !first.0.is_finite() {
         return Err(Error::Optimizer("the objective is not finite at the starting point".into()));
     }
-    // A run that stops on an error (a line search that cannot go on, the evaluation budget)
-    // is started again from the best point with a fresh memory, within the same iteration
-    // budget, as long as that makes progress.
+    // A run that stops because it cannot go on (a line search that fails, a direction that
+    // is not a descent direction, the evaluation budget) is started again from the best point
+    // with a fresh memory, within the same iteration budget, as long as that makes progress.
     let mut used = 0u64;
     let mut start = x0;
     let mut status;
@@ -215,23 +229,27 @@ fn minimize_with(f: &Objective, x0: Vec<f64>, max_iters: u64, max_evaluations: u
         let before = problem.best.borrow().as_ref().map(|(_, v)| *v).unwrap_or(f64::INFINITY);
         let budget = max_iters.saturating_sub(used).max(1);
         match run(ProblemRef(&problem), start.clone(), budget) {
-            Ok(s) => {
-                status = s;
+            Ok(RunEnd { iterations, reason: TerminationReason::SolverExit(why) }) => {
+                status = format!("stopped: {why}");
+                used += iterations.max(1);
+            }
+            Ok(RunEnd { reason, .. }) => {
+                status = reason.text().to_string();
                 break;
             }
             Err(e) => {
                 status = format!("stopped: {e}");
                 used += 1 + (*problem.evaluations.borrow() as u64).min(budget) / 4;
-                let (best_x, best_v) = problem.best.borrow().clone().expect("the starting point was evaluated");
-                if used >= max_iters
-                    || *problem.evaluations.borrow() >= max_evaluations
-                    || best_v >= before - 1e-12 * before.abs()
-                {
-                    break;
-                }
-                start = best_x;
             }
         }
+        let (best_x, best_v) = problem.best.borrow().clone().expect("the starting point was evaluated");
+        if used >= max_iters
+            || *problem.evaluations.borrow() >= max_evaluations
+            || best_v >= before - 1e-12 * before.abs()
+        {
+            break;
+        }
+        start = best_x;
     }
     let evaluations = *problem.evaluations.borrow();
     let (x, value) = problem.best.into_inner().expect("the starting point was evaluated");
@@ -303,6 +321,24 @@ mod tests {
         let (f0, _) = rosenbrock(&[-1.2, 1.0]).unwrap();
         assert!(m.value < f0);
         assert_eq!(rosenbrock(&m.x).unwrap().0, m.value);
+    }
+
+    #[test]
+    fn a_run_the_solver_gives_up_on_is_started_again_from_the_best_point() {
+        // A solver that takes one gradient step and then gives up (as L-BFGS does when its
+        // direction is not a descent direction): only restarts make further progress.
+        let f = |x: &[f64]| -> Result<(f64, Vec<f64>)> { Ok(((x[0] - 1.0).powi(2), vec![2.0 * (x[0] - 1.0)])) };
+        let runs = RefCell::new(0);
+        let one_step: &Run = &|problem, start, _budget| {
+            *runs.borrow_mut() += 1;
+            let (_, g) = problem.0.eval(&start)?;
+            problem.0.eval(&[start[0] - 0.25 * g[0]])?;
+            Ok(RunEnd { iterations: 1, reason: TerminationReason::SolverExit("gave up".into()) })
+        };
+        let m = minimize_with(&f, vec![3.0], 20, 1000, one_step).unwrap();
+        assert!(*runs.borrow() > 5, "{} runs", runs.borrow());
+        assert!(m.value < 1e-4, "value {} after {} runs ({})", m.value, runs.borrow(), m.status);
+        assert!(m.status.contains("gave up"), "{}", m.status);
     }
 
     #[test]

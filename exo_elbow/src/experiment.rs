@@ -224,6 +224,8 @@ pub fn session_experiment(config: &ScenarioConfig, method: &Method, session: usi
             inducing: 300,
         },
         optimizer: config.optimizer.clone(),
+        cost: None,
+        parametrization: None,
     }
 }
 
@@ -240,7 +242,7 @@ pub fn learn_session(
     observer: &mut dyn Observer,
 ) -> Result<(RbfPolicy, f64, f64)> {
     let exp = session_experiment(config, method, session);
-    let cost = exp.problem.cost()?;
+    let cost = exp.cost()?;
     let (policy, trials) = match dir {
         Some(d) => {
             let (policy, _) = run_durable(&exp, d, observer)?;
@@ -251,7 +253,7 @@ pub fn learn_session(
             (policy, c.tasks.into_iter().map(|t| t.trials).collect::<Vec<_>>())
         }
         None => {
-            let par = exp.problem.parametrization();
+            let par = exp.parametrization()?;
             let (mut l, _) = mtpilco_core::experiment::learner(&exp, cost.as_ref(), par.as_ref(), None, observer)?;
             for it in 0..config.learning_trials {
                 l.iterate(it, observer)?;

@@ -6,7 +6,12 @@ use crate::moments::{InputJacobians, Moments, MomentsWithJacobians, ParamJacobia
 use nalgebra::{DMatrix, DVector};
 
 /// Maps a base policy and a task parameter η to the task's controls and control moments.
-pub trait TaskParametrization: Send + Sync {
+/// A config names one by `type` (`[parametrization]` of an experiment).
+#[typetag::serde(tag = "type")]
+pub trait TaskParametrization: Send + Sync + std::fmt::Debug {
+    /// The input size of the base policy for `state_inputs` policy inputs of the state and a
+    /// task parameter of `eta_dim` entries; an error says why η does not fit.
+    fn base_input_dim(&self, state_inputs: usize, eta_dim: usize) -> Result<usize>;
     /// The control at a deterministic state for task parameter `eta`.
     fn act(&self, policy: &dyn Policy, eta: &DVector<f64>, x: &DVector<f64>) -> DVector<f64>;
     /// The control moments at N(m, s) for task parameter `eta`, with Jacobians w.r.t. m and s,
@@ -25,11 +30,23 @@ pub trait TaskParametrization: Send + Sync {
     fn base_point(&self, eta: &DVector<f64>, point: VjpPoint) -> VjpPoint;
 }
 
+fn not_fitting(reason: String) -> crate::error::Error {
+    crate::error::Error::Invalid { what: "parametrization".into(), reason }
+}
+
 /// The paper's task parametrization: u = η · π̄(x, θ) with a scalar η.
 #[derive(Clone, Copy, Debug, Default, serde::Serialize, serde::Deserialize)]
 pub struct EtaScaling;
 
+#[typetag::serde(name = "eta-scaling")]
 impl TaskParametrization for EtaScaling {
+    fn base_input_dim(&self, state_inputs: usize, eta_dim: usize) -> Result<usize> {
+        match eta_dim {
+            1 => Ok(state_inputs),
+            n => Err(not_fitting(format!("η scales the control: it has one entry, not {n}"))),
+        }
+    }
+
     fn act(&self, policy: &dyn Policy, eta: &DVector<f64>, x: &DVector<f64>) -> DVector<f64> {
         policy.act(x) * eta[0]
     }
@@ -104,7 +121,12 @@ fn state_cov_cols(j: &DMatrix<f64>, d: usize, e: usize) -> DMatrix<f64> {
     DMatrix::from_fn(j.nrows(), d * d, |row, col| j[(row, (col % d) + de * (col / d))])
 }
 
+#[typetag::serde(name = "task-input")]
 impl TaskParametrization for TaskInput {
+    fn base_input_dim(&self, state_inputs: usize, eta_dim: usize) -> Result<usize> {
+        Ok(state_inputs + eta_dim)
+    }
+
     fn act(&self, policy: &dyn Policy, eta: &DVector<f64>, x: &DVector<f64>) -> DVector<f64> {
         let mut input = DVector::zeros(x.len() + eta.len());
         input.rows_mut(0, x.len()).copy_from(x);
@@ -173,7 +195,18 @@ impl TaskOffset {
     }
 }
 
+#[typetag::serde(name = "task-offset")]
 impl TaskParametrization for TaskOffset {
+    fn base_input_dim(&self, state_inputs: usize, eta_dim: usize) -> Result<usize> {
+        if eta_dim != self.inputs.len() {
+            return Err(not_fitting(format!("shifts {} inputs, η has {eta_dim} entries", self.inputs.len())));
+        }
+        match self.inputs.iter().find(|&&i| i >= state_inputs) {
+            Some(i) => Err(not_fitting(format!("input {i} is not one of the policy's {state_inputs} inputs"))),
+            None => Ok(state_inputs),
+        }
+    }
+
     fn act(&self, policy: &dyn Policy, eta: &DVector<f64>, x: &DVector<f64>) -> DVector<f64> {
         policy.act(&self.shifted(eta, x))
     }
