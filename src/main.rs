@@ -4,6 +4,7 @@ use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use mtpilco::core::optim::{Lbfgs, OptimizerChoice};
 use mtpilco::core::session::{LearningSettings, Silent};
+use mtpilco::core::system::HeldRandomControls;
 use mtpilco::golden::load_objective_cases;
 use mtpilco_classic::{
     CartPoleScenario, CartPoleTargets, ComparisonBudget, TargetAs, TargetResult, centers_on_trials, compare_targets,
@@ -106,6 +107,10 @@ enum Bench {
         /// the original's: drawn from the start distribution).
         #[arg(long)]
         centers_on_trial: bool,
+        /// Control steps each random control of the initial trial is held for (1: a new
+        /// draw every step, the original's exploration).
+        #[arg(long, default_value_t = 1)]
+        explore_hold: usize,
         /// One JSON line instead of the table.
         #[arg(long)]
         json: bool,
@@ -198,17 +203,22 @@ struct SearchBudget {
     restarts: usize,
     restart_noise: f64,
     centers_on_trial: bool,
+    explore_hold: usize,
 }
 
 fn cartpole_seed(seed: u64, budget: SearchBudget) -> Result<(bool, f64)> {
-    let SearchBudget { iterations, optimizer_iterations, restarts, restart_noise, centers_on_trial } = budget;
+    let SearchBudget { iterations, optimizer_iterations, restarts, restart_noise, centers_on_trial, explore_hold } =
+        budget;
     let mut sc = CartPoleScenario::new(seed, 0.0)?;
     sc.settings.optimizer = OptimizerChoice::Lbfgs(Lbfgs { max_iters: optimizer_iterations, ..Default::default() });
     sc.settings.restarts = restarts;
     sc.settings.restart_noise = restart_noise;
     let u_max = DVector::from_element(1, sc.system.params.u_max);
     let mut learner = sc.learner()?;
-    learner.initial_trials(&u_max, &mut Silent)?;
+    learner.initial_trials_with(
+        &mut |_, rng| Box::new(HeldRandomControls::new(u_max.clone(), explore_hold, rng)),
+        &mut Silent,
+    )?;
     if centers_on_trial {
         learner.policy = centers_on_trials(&learner.policy, &learner.layout, &learner.tasks[0].trials, seed)?;
     }
@@ -377,10 +387,18 @@ fn main() -> Result<()> {
                     restarts,
                     restart_noise,
                     centers_on_trial,
+                    explore_hold,
                     json,
                 },
         } => {
-            let budget = SearchBudget { iterations, optimizer_iterations, restarts, restart_noise, centers_on_trial };
+            let budget = SearchBudget {
+                iterations,
+                optimizer_iterations,
+                restarts,
+                restart_noise,
+                centers_on_trial,
+                explore_hold,
+            };
             bench_cartpole(first_seed, seeds, budget, json)
         }
     }

@@ -30,6 +30,7 @@ fn the_bundled_experiment_round_trips_and_errors_name_the_field() {
         (bundled().replace("target_x = 0.0", "target_x = 100.0"), "problem.target_x"),
         (bundled().replace("target_x = 0.0", "target_x = \"left\""), "target_x"),
         (bundled().replace("max_iters = 300", "max_iters = -3"), "max_iters"),
+        (bundled().replace("policy_seed = 1", "policy_seed = 1\nexplore_hold = 0"), "problem.explore_hold"),
     ];
     for (text, want) in cases {
         let err = Experiment::from_toml(&text, "exp.toml").unwrap_err().to_string();

@@ -91,3 +91,53 @@ impl Controller for UniformRandomControls {
         self.u_max.map(|u| u * (2.0 * self.rng.random::<f64>() - 1.0))
     }
 }
+
+/// Uniform random controls, each held for `hold_steps` control steps: slower pushes that move
+/// a system farther from its start than a new draw every step (which mostly cancel), so the
+/// first model sees more of the state space. With `hold_steps = 1` these are exactly
+/// [`UniformRandomControls`].
+pub struct HeldRandomControls {
+    draw: UniformRandomControls,
+    hold_steps: usize,
+    current: DVector<f64>,
+}
+
+impl HeldRandomControls {
+    pub fn new(u_max: DVector<f64>, hold_steps: usize, rng: StdRng) -> Self {
+        let current = DVector::zeros(u_max.len());
+        Self { draw: UniformRandomControls { u_max, rng }, hold_steps: hold_steps.max(1), current }
+    }
+}
+
+impl Controller for HeldRandomControls {
+    fn control(&mut self, step: usize, x: &DVector<f64>) -> DVector<f64> {
+        if step.is_multiple_of(self.hold_steps) {
+            self.current = self.draw.control(step, x);
+        }
+        self.current.clone()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    #[test]
+    fn held_random_controls_hold_each_draw_and_reduce_to_uniform_ones() {
+        let u_max = DVector::from_vec(vec![10.0, 2.0]);
+        let x = DVector::zeros(1);
+        let mut held = HeldRandomControls::new(u_max.clone(), 3, StdRng::seed_from_u64(7));
+        let u: Vec<DVector<f64>> = (0..9).map(|t| held.control(t, &x)).collect();
+        for t in 0..9 {
+            assert_eq!(u[t], u[t - t % 3], "step {t}");
+            assert!(u[t][0].abs() <= 10.0 && u[t][1].abs() <= 2.0);
+        }
+        assert_ne!(u[0], u[3]);
+        let mut every = HeldRandomControls::new(u_max.clone(), 1, StdRng::seed_from_u64(7));
+        let mut uniform = UniformRandomControls { u_max, rng: StdRng::seed_from_u64(7) };
+        for t in 0..5 {
+            assert_eq!(every.control(t, &x), uniform.control(t, &x));
+        }
+    }
+}

@@ -176,6 +176,14 @@ pub struct CartPoleSwingUp {
     /// Where the policy's basis functions start.
     #[serde(default)]
     pub centers: Centers,
+    /// Control steps each random control of the initial trials is held for (1: the original's
+    /// new draw every step).
+    #[serde(default = "one_step")]
+    pub explore_hold: usize,
+}
+
+fn one_step() -> usize {
+    1
 }
 
 fn one() -> u64 {
@@ -208,7 +216,7 @@ impl mtpilco_core::experiment::Problem for CartPoleSwingUp {
                 reason: format!("must be within [-5, 5] m, got {}", self.target_x),
             });
         }
-        Ok(())
+        mtpilco_core::error::counts_in_range(&[("problem.explore_hold", self.explore_hold, 1, 40)])
     }
     fn layout(&self) -> StateLayout {
         self.scenario().expect("validated").layout
@@ -225,7 +233,7 @@ impl mtpilco_core::experiment::Problem for CartPoleSwingUp {
     }
     fn explore(&self, _k: usize, rng: StdRng) -> Box<dyn mtpilco_core::system::Controller> {
         let u_max = DVector::from_element(1, CartPoleParams::default().u_max);
-        Box::new(mtpilco_core::system::UniformRandomControls { u_max, rng })
+        Box::new(mtpilco_core::system::HeldRandomControls::new(u_max, self.explore_hold, rng))
     }
     fn initial_policy(&self, tasks: &[LearningTask], _seed: u64) -> Result<RbfPolicy> {
         let sc = self.scenario()?;
