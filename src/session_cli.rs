@@ -151,7 +151,9 @@ pub fn list(libraries: &[PathBuf]) -> Result<()> {
         }
     }
     println!("optimizers: lbfgs, conjugate-gradient ([optimizer] type = …)");
-    println!("policies: RBF with sine squashing (100 or any number of basis functions), linear");
+    println!(
+        "policies ([policy] type = …, replaces the problem's): rbf (sine-squashed RBF network, any number of basis functions)"
+    );
     println!(
         "costs ([cost] type = …, replaces the problem's): saturating (with `angles`: on sin/cos-augmented states), quadratic"
     );

@@ -142,6 +142,27 @@ fn an_experiment_names_its_cost_and_parametrization_by_type() {
         let err = Experiment::from_toml(&text, "exp.toml").unwrap_err().to_string();
         assert!(err.contains(want), "expected `{want}` in: {err}");
     }
+    // A policy of another size, named in the file; a session killed after an iteration and
+    // resumed ends with the same policy.
+    let sized = format!("{}\n[policy]\ntype = \"rbf\"\nbasis_functions = 20\n", small());
+    let exp = Experiment::from_toml(&sized, "sized").unwrap();
+    run_durable(&exp, &root.join("sized"), &mut Silent).unwrap();
+    let err = run_durable(&exp, &root.join("sized-crash"), &mut Crash { trials: 0, stop_after: 2 }).unwrap_err();
+    assert!(err.to_string().contains("simulated crash"));
+    run_durable(&exp, &root.join("sized-crash"), &mut Silent).unwrap();
+    let policy = |d: &str| std::fs::read_to_string(root.join(d).join("policy.json")).unwrap();
+    assert_eq!(policy("sized-crash"), policy("sized"));
+    let json: serde_json::Value = serde_json::from_str(&policy("sized")).unwrap();
+    // nalgebra writes a matrix as [column-major data, rows, columns].
+    assert_eq!(json["centers"][1].as_u64(), Some(20), "{}", json["centers"]);
+    for (text, want) in [
+        (sized.replace("basis_functions = 20", "basis_functions = 0"), "policy.basis_functions"),
+        (sized.replace("basis_functions = 20", "basis_functions = 20\ntarget_sd = -1"), "policy.target_sd"),
+        (sized.replace("basis_functions = 20", "basis_funcs = 20"), "basis_funcs"),
+    ] {
+        let err = Experiment::from_toml(&text, "exp.toml").unwrap_err().to_string();
+        assert!(err.contains(want), "expected `{want}` in: {err}");
+    }
     // The policy the problem builds does not take η as an input: refused once it exists.
     let exp =
         Experiment::from_toml(&format!("{one}\n[parametrization]\ntype = \"task-input\"\n"), "task-input").unwrap();

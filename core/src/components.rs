@@ -1,11 +1,14 @@
 //! Components an experiment can name in its own tables, in place of what its problem chooses:
-//! `[cost]` (a [`CostConfig`]) and `[parametrization]` (a
-//! [`TaskParametrization`](crate::policy::TaskParametrization)). Both are typetag traits, so a
+//! `[cost]` (a [`CostConfig`]), `[policy]` (a [`PolicyConfig`]) and `[parametrization]` (a
+//! [`TaskParametrization`](crate::policy::TaskParametrization)). All are typetag traits, so a
 //! plugin adds a type without touching the core, and a session writes back what it ran.
 
 use crate::cost::{AugmentedSaturatingCost, Cost, QuadraticCost, SaturatingCost};
 use crate::error::{Error, Result};
+use crate::policy::{RbfPolicy, RbfPolicyData, centers_on};
+use crate::system::standard_normal;
 use nalgebra::{DMatrix, DVector};
+use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 
 /// A cost described in a config; builds the cost for the problem's state.
@@ -118,6 +121,60 @@ impl CostConfig for Quadratic {
     fn build(&self, state_dim: usize) -> Result<Box<dyn Cost>> {
         let w = weight_matrix(&self.weights, &self.diagonal, state_dim)?;
         Ok(Box::new(QuadraticCost { w, z: target_vector(&self.target, state_dim)? }))
+    }
+}
+
+/// A policy described in a config. It is built once the initial trials exist, from the
+/// problem's own policy (which fixes the inputs, their length scales and the control bounds)
+/// and the base-policy inputs the trials visited.
+#[typetag::serde(tag = "type")]
+pub trait PolicyConfig: Send + Sync + std::fmt::Debug {
+    /// Refuses bad settings; errors name the field as `policy.<field>`.
+    fn validate(&self) -> Result<()>;
+    fn build(&self, problem_policy: &RbfPolicy, visited: &[DVector<f64>], seed: u64) -> Result<RbfPolicy>;
+}
+
+/// `type = "rbf"`: the RBF policy with `basis_functions` centers drawn among the visited
+/// inputs and pseudo-targets ~ N(0, target_sd²) (the original's initialization, 0.1), keeping
+/// the problem's length scales and bounds.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Rbf {
+    pub basis_functions: usize,
+    #[serde(default = "tenth")]
+    pub target_sd: f64,
+}
+
+fn tenth() -> f64 {
+    0.1
+}
+
+#[typetag::serde(name = "rbf")]
+impl PolicyConfig for Rbf {
+    fn validate(&self) -> Result<()> {
+        crate::error::counts_in_range(&[("policy.basis_functions", self.basis_functions, 1, 2000)])?;
+        if !(self.target_sd >= 0.0 && self.target_sd.is_finite()) {
+            return Err(Error::Invalid {
+                what: "policy.target_sd".into(),
+                reason: format!("must be ≥ 0, got {}", self.target_sd),
+            });
+        }
+        Ok(())
+    }
+
+    fn build(&self, problem_policy: &RbfPolicy, visited: &[DVector<f64>], seed: u64) -> Result<RbfPolicy> {
+        if visited.is_empty() {
+            return Err(Error::Invalid {
+                what: "policy".into(),
+                reason: "no visited states to place centers on".into(),
+            });
+        }
+        let mut rng = rand::rngs::StdRng::seed_from_u64(seed ^ 0x7262_6670);
+        let own = problem_policy.data();
+        let centers = centers_on(visited, self.basis_functions, &mut rng);
+        let f = own.u_max.len();
+        let targets = DMatrix::from_fn(self.basis_functions, f, |_, _| self.target_sd * standard_normal(&mut rng));
+        RbfPolicy::new(RbfPolicyData { log_ell: own.log_ell.clone(), centers, targets, u_max: own.u_max.clone() })
     }
 }
 

@@ -5,7 +5,7 @@
 //! policy; started again on the same folder it continues from the checkpoint.
 
 use crate::checkpoint::Checkpoint;
-use crate::components::CostConfig;
+use crate::components::{CostConfig, PolicyConfig};
 use crate::cost::Cost;
 use crate::error::{Error, Result};
 use crate::gp::TrainOptions;
@@ -95,8 +95,8 @@ fn three_hundred() -> usize {
     300
 }
 
-/// A whole experiment. `[cost]` and `[parametrization]`, when present, replace the problem's
-/// own choice (a task with a cost of its own keeps it).
+/// A whole experiment. `[cost]`, `[policy]` and `[parametrization]`, when present, replace
+/// the problem's own choice (a task with a cost of its own keeps it).
 #[derive(Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Experiment {
@@ -106,6 +106,8 @@ pub struct Experiment {
     pub optimizer: OptimizerChoice,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cost: Option<Box<dyn CostConfig>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub policy: Option<Box<dyn PolicyConfig>>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub parametrization: Option<Box<dyn TaskParametrization>>,
 }
@@ -165,6 +167,9 @@ impl Experiment {
             return Err(field("session.restart_noise", format!("must be ≥ 0, got {}", s.restart_noise)));
         }
         self.problem.validate()?;
+        if let Some(p) = &self.policy {
+            p.validate()?;
+        }
         let cost = self.cost()?;
         let par = self.parametrization()?;
         let state_inputs = self.problem.layout().policy_inputs.len();
@@ -211,7 +216,7 @@ impl Experiment {
 /// error into a missing field (or no error) is the culprit.
 fn with_problem_field(text: &str, reason: String) -> String {
     let Ok(doc) = text.parse::<toml::Table>() else { return reason };
-    for table in ["problem", "optimizer", "cost", "parametrization"] {
+    for table in ["problem", "optimizer", "cost", "policy", "parametrization"] {
         let Some(entries) = doc.get(table).and_then(|p| p.as_table()) else { continue };
         if entries.keys().any(|k| reason.contains(&format!("`{k}`"))) {
             return reason;
@@ -281,13 +286,12 @@ pub fn learner<'a>(
             for (task, saved) in l.tasks.iter_mut().zip(&c.tasks) {
                 task.trials = saved.trials.clone();
             }
-            l.policy = exp.problem.initial_policy(&l.tasks, exp.session.seed)?;
+            l.policy = initial_policy(exp, &l)?;
             l.restore(c)?
         }
         None => {
             l.initial_trials_with(&mut |k, rng| exp.problem.explore(k, rng), observer)?;
-            l.policy = exp.problem.initial_policy(&l.tasks, exp.session.seed)?;
-            check_policy_inputs(&l)?;
+            l.policy = initial_policy(exp, &l)?;
             let (m0, s0) = exp.problem.start(&l.tasks);
             l.m0 = m0;
             l.s0 = s0;
@@ -297,24 +301,38 @@ pub fn learner<'a>(
     Ok((l, done))
 }
 
-/// Refuses a policy whose inputs are not what the parametrization hands it (a problem's
-/// policy built for another parametrization than the `[parametrization]` chosen).
-fn check_policy_inputs(l: &Learner<'_, RbfPolicy>) -> Result<()> {
+/// The policy learning starts from, once the initial trials exist: the problem's, or the
+/// `[policy]` table's built on the inputs the trials visited. Refuses a problem's policy
+/// whose inputs are not what the parametrization hands it (built for another
+/// parametrization than the `[parametrization]` chosen).
+fn initial_policy(exp: &Experiment, l: &Learner<'_, RbfPolicy>) -> Result<RbfPolicy> {
     use crate::policy::Policy;
+    let own = exp.problem.initial_policy(&l.tasks, exp.session.seed)?;
     for t in &l.tasks {
         let want = l.parametrization.base_input_dim(l.layout.policy_inputs.len(), t.eta.len())?;
-        if want != l.policy.input_dim() {
+        if want != own.input_dim() {
             return Err(field(
                 "parametrization",
                 format!(
                     "hands the policy {want} inputs for task {}, the problem's policy takes {}",
                     t.name,
-                    l.policy.input_dim()
+                    own.input_dim()
                 ),
             ));
         }
     }
-    Ok(())
+    let Some(config) = &exp.policy else { return Ok(own) };
+    let visited: Vec<DVector<f64>> = l
+        .tasks
+        .iter()
+        .flat_map(|t| {
+            t.trials.iter().flat_map(|tr| tr.states.iter()).map(|x| {
+                let x = crate::data::policy_input(&l.layout, &DVector::from_column_slice(x));
+                l.parametrization.base_input(&t.eta, &x)
+            })
+        })
+        .collect();
+    config.build(&own, &visited, exp.session.seed)
 }
 
 /// Writes `<dir>/experiment.toml`, refusing a folder that holds another experiment.

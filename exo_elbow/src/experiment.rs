@@ -225,6 +225,7 @@ pub fn session_experiment(config: &ScenarioConfig, method: &Method, session: usi
         },
         optimizer: config.optimizer.clone(),
         cost: None,
+        policy: None,
         parametrization: None,
     }
 }

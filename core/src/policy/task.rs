@@ -12,6 +12,8 @@ pub trait TaskParametrization: Send + Sync + std::fmt::Debug {
     /// The input size of the base policy for `state_inputs` policy inputs of the state and a
     /// task parameter of `eta_dim` entries; an error says why η does not fit.
     fn base_input_dim(&self, state_inputs: usize, eta_dim: usize) -> Result<usize>;
+    /// The base policy's input at the policy input `x` of a task with parameter `eta`.
+    fn base_input(&self, eta: &DVector<f64>, x: &DVector<f64>) -> DVector<f64>;
     /// The control at a deterministic state for task parameter `eta`.
     fn act(&self, policy: &dyn Policy, eta: &DVector<f64>, x: &DVector<f64>) -> DVector<f64>;
     /// The control moments at N(m, s) for task parameter `eta`, with Jacobians w.r.t. m and s,
@@ -45,6 +47,10 @@ impl TaskParametrization for EtaScaling {
             1 => Ok(state_inputs),
             n => Err(not_fitting(format!("η scales the control: it has one entry, not {n}"))),
         }
+    }
+
+    fn base_input(&self, _eta: &DVector<f64>, x: &DVector<f64>) -> DVector<f64> {
+        x.clone()
     }
 
     fn act(&self, policy: &dyn Policy, eta: &DVector<f64>, x: &DVector<f64>) -> DVector<f64> {
@@ -127,11 +133,15 @@ impl TaskParametrization for TaskInput {
         Ok(state_inputs + eta_dim)
     }
 
-    fn act(&self, policy: &dyn Policy, eta: &DVector<f64>, x: &DVector<f64>) -> DVector<f64> {
+    fn base_input(&self, eta: &DVector<f64>, x: &DVector<f64>) -> DVector<f64> {
         let mut input = DVector::zeros(x.len() + eta.len());
         input.rows_mut(0, x.len()).copy_from(x);
         input.rows_mut(x.len(), eta.len()).copy_from(eta);
-        policy.act(&input)
+        input
+    }
+
+    fn act(&self, policy: &dyn Policy, eta: &DVector<f64>, x: &DVector<f64>) -> DVector<f64> {
+        policy.act(&self.base_input(eta, x))
     }
 
     /// The base point is at [m; η], blockdiag(s, 0); η's rows of the cross adjoint are zero.
@@ -205,6 +215,10 @@ impl TaskParametrization for TaskOffset {
             Some(i) => Err(not_fitting(format!("input {i} is not one of the policy's {state_inputs} inputs"))),
             None => Ok(state_inputs),
         }
+    }
+
+    fn base_input(&self, eta: &DVector<f64>, x: &DVector<f64>) -> DVector<f64> {
+        self.shifted(eta, x)
     }
 
     fn act(&self, policy: &dyn Policy, eta: &DVector<f64>, x: &DVector<f64>) -> DVector<f64> {
