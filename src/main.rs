@@ -142,6 +142,10 @@ enum Bench {
         /// cart position (goal-relative coordinates).
         #[arg(long, value_enum, default_value = "input")]
         target_as: TargetAsArg,
+        /// Control steps each random control of the initial trials is held for (both the
+        /// multi-target and the single-target sessions).
+        #[arg(long, default_value_t = 1)]
+        explore_hold: usize,
         /// One JSON line instead of the table.
         #[arg(long)]
         json: bool,
@@ -296,13 +300,15 @@ struct TargetsBench {
     basis: usize,
     optimizer_iterations: u64,
     target_as: TargetAs,
+    explore_hold: usize,
 }
 
 fn bench_cartpole_targets(
-    TargetsBench { train, test, seed, iterations, repetitions, basis, optimizer_iterations, target_as }: TargetsBench,
+    TargetsBench { train, test, seed, iterations, repetitions, basis, optimizer_iterations, target_as, explore_hold }: TargetsBench,
     json: bool,
 ) -> Result<()> {
-    let problem = CartPoleTargets { train_targets: train, basis_functions: basis, policy_seed: seed, target_as };
+    let problem =
+        CartPoleTargets { train_targets: train, basis_functions: basis, policy_seed: seed, target_as, explore_hold };
     let settings = CartPoleScenario::new(seed, 0.0)?.settings;
     let optimizer = OptimizerChoice::Lbfgs(Lbfgs { max_iters: optimizer_iterations, ..Default::default() });
     let budget = ComparisonBudget { iterations, repetitions, settings: LearningSettings { optimizer, ..settings } };
@@ -366,6 +372,7 @@ fn main() -> Result<()> {
                     basis,
                     optimizer_iterations,
                     target_as,
+                    explore_hold,
                     json,
                 },
         } => {
@@ -373,8 +380,17 @@ fn main() -> Result<()> {
                 TargetAsArg::Input => TargetAs::Input,
                 TargetAsArg::Offset => TargetAs::Offset,
             };
-            let bench =
-                TargetsBench { train, test, seed, iterations, repetitions, basis, optimizer_iterations, target_as };
+            let bench = TargetsBench {
+                train,
+                test,
+                seed,
+                iterations,
+                repetitions,
+                basis,
+                optimizer_iterations,
+                target_as,
+                explore_hold,
+            };
             bench_cartpole_targets(bench, json)
         }
         Command::Bench {

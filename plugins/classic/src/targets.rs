@@ -11,7 +11,7 @@ use mtpilco_core::experiment::Problem;
 use mtpilco_core::policy::{RbfPolicy, TaskInput, TaskOffset, TaskParametrization};
 use mtpilco_core::propagate::StateLayout;
 use mtpilco_core::session::{Learner, LearningSettings, LearningTask, Silent};
-use mtpilco_core::system::{Controller, System, Trajectory, UniformRandomControls};
+use mtpilco_core::system::{Controller, HeldRandomControls, System, Trajectory};
 use nalgebra::{DMatrix, DVector};
 use rand::SeedableRng;
 use rand::rngs::StdRng;
@@ -31,6 +31,14 @@ pub struct CartPoleTargets {
     /// How the target reaches the policy.
     #[serde(default)]
     pub target_as: TargetAs,
+    /// Control steps each random control of the initial trials is held for (1: a new draw
+    /// every step).
+    #[serde(default = "one_step")]
+    pub explore_hold: usize,
+}
+
+fn one_step() -> usize {
+    1
 }
 
 /// How the target position reaches the policy.
@@ -85,7 +93,10 @@ impl Problem for CartPoleTargets {
         for (i, t) in self.train_targets.iter().enumerate() {
             mtpilco_core::error::in_range(&format!("problem.train_targets[{i}]"), *t, -2.0, 2.0)?;
         }
-        mtpilco_core::error::counts_in_range(&[("problem.basis_functions", self.basis_functions, 1, 500)])
+        mtpilco_core::error::counts_in_range(&[
+            ("problem.basis_functions", self.basis_functions, 1, 500),
+            ("problem.explore_hold", self.explore_hold, 1, 40),
+        ])
     }
     fn layout(&self) -> StateLayout {
         swingup_layout()
@@ -105,7 +116,7 @@ impl Problem for CartPoleTargets {
         self.train_targets.iter().map(|&t| Self::task(t)).collect()
     }
     fn explore(&self, _k: usize, rng: StdRng) -> Box<dyn Controller> {
-        Box::new(UniformRandomControls { u_max: DVector::from_element(1, Self::params().u_max), rng })
+        Box::new(HeldRandomControls::new(DVector::from_element(1, Self::params().u_max), self.explore_hold, rng))
     }
     /// The swing-up policy's initialization; with offsets, the centers' cart positions are
     /// those of the start seen from each target in turn.
@@ -245,9 +256,8 @@ pub fn compare_targets(
     for &target in test_targets {
         let mut sc = CartPoleScenario::new(problem.policy_seed, target)?;
         sc.settings = LearningSettings { iterations: budget.iterations, seed, ..budget.settings.clone() };
-        let u_max = DVector::from_element(1, sc.system.params.u_max);
         let mut single = sc.learner()?;
-        single.initial_trials(&u_max, &mut Silent)?;
+        single.initial_trials_with(&mut |k, rng| problem.explore(k, rng), &mut Silent)?;
         for it in 0..budget.iterations {
             single.iterate(it, &mut Silent)?;
         }
