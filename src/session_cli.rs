@@ -151,6 +151,7 @@ pub fn list(libraries: &[PathBuf]) -> Result<()> {
         }
     }
     println!("optimizers: lbfgs, conjugate-gradient ([optimizer] type = …)");
+    println!("dynamics models ([model] type = …): gp (full GP; FITC past `sparse_above` points)");
     println!(
         "policies ([policy] type = …, replaces the problem's): rbf (sine-squashed RBF network, any number of basis functions)"
     );

@@ -170,3 +170,76 @@ fn an_experiment_names_its_cost_and_parametrization_by_type() {
     assert!(err.contains("parametrization: hands the policy 6 inputs"), "{err}");
     std::fs::remove_dir_all(&root).ok();
 }
+
+/// A dynamics-model learner defined outside the core: the GP, counting its fits.
+#[derive(Debug, serde::Serialize, serde::Deserialize)]
+struct CountingGp {
+    counter: String,
+}
+
+static FITS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+
+#[typetag::serde(name = "test-counting-gp")]
+impl mtpilco::core::dynamics::ModelLearner for CountingGp {
+    fn validate(&self) -> mtpilco::core::Result<()> {
+        Ok(())
+    }
+    fn fit(
+        &self,
+        x: nalgebra::DMatrix<f64>,
+        y: &nalgebra::DMatrix<f64>,
+        warm: Option<&nalgebra::DMatrix<f64>>,
+        name: &str,
+    ) -> mtpilco::core::Result<Box<dyn mtpilco::core::dynamics::FittedModel>> {
+        FITS.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+        mtpilco::core::dynamics::GpLearner::default().fit(x, y, warm, name)
+    }
+}
+
+/// Records the number of support points of every fitted GP.
+#[derive(Default)]
+struct SupportPoints(Vec<usize>);
+
+impl Observer for SupportPoints {
+    fn model_fitted(&mut self, _task: &str, model: &dyn mtpilco::core::dynamics::FittedModel) {
+        self.0.push(model.as_gp().map_or(0, |gp| gp.inputs.nrows()));
+    }
+}
+
+#[test]
+fn an_experiment_names_its_dynamics_model_by_type() {
+    let root = std::env::temp_dir().join(format!("mtpilco-models-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    let two = small().replace("iterations = 3", "iterations = 2");
+    let run = |text: &str, name: &str, observer: &mut dyn Observer| {
+        let exp = Experiment::from_toml(text, name).unwrap();
+        run_durable(&exp, &root.join(name), observer).unwrap();
+        std::fs::read_to_string(root.join(name).join("policy.json")).unwrap()
+    };
+    // The default, written back as run.
+    let own = run(&two, "own", &mut Silent);
+    let back = std::fs::read_to_string(root.join("own").join("experiment.toml")).unwrap();
+    assert!(
+        back.contains("[model]") && back.contains("type = \"gp\"") && back.contains("sparse_above = 300"),
+        "{back}"
+    );
+    // A learner from outside the core: used for every fit, the same models, the same policy.
+    let counting = format!("{two}\n[model]\ntype = \"test-counting-gp\"\ncounter = \"fits\"\n");
+    assert_eq!(run(&counting, "counting", &mut Silent), own);
+    assert_eq!(FITS.load(std::sync::atomic::Ordering::SeqCst), 2);
+    // Past `sparse_above` points (one 25-step trial, then two), a FITC model on `inducing` inputs.
+    let mut support = SupportPoints::default();
+    let sparse = format!("{two}\n[model]\ntype = \"gp\"\nsparse_above = 40\ninducing = 12\n");
+    assert_ne!(run(&sparse, "sparse", &mut support), own);
+    assert_eq!(support.0, vec![25, 12]);
+    for (text, want) in [
+        (sparse.replace("inducing = 12", "inducing = 0"), "model.inducing"),
+        (format!("{sparse}\n[model.train]\nsnr = -1.0\n"), "model.train.snr"),
+        (sparse.replace("inducing = 12", "inducing = 12\nsparsity = 2"), "sparsity"),
+        (sparse.replace("type = \"gp\"", "type = \"forest\""), "forest"),
+    ] {
+        let err = Experiment::from_toml(&text, "exp.toml").unwrap_err().to_string();
+        assert!(err.contains(want), "expected `{want}` in: {err}");
+    }
+    std::fs::remove_dir_all(&root).ok();
+}

@@ -1,9 +1,13 @@
-//! The dynamics-model interface used by propagation.
+//! The dynamics-model interfaces: what propagation asks of a model ([`DynamicsModel`]), what
+//! a learner keeps per task ([`FittedModel`]), and how a model is fitted to a task's data
+//! ([`ModelLearner`], named in an experiment's `[model]` table). The GP (full, or FITC past a
+//! size) is the bundled learner.
 
-use crate::error::Result;
-use crate::gp::GpPosterior;
+use crate::error::{Error, Result};
+use crate::gp::{GpModel, GpPosterior, SparseGpModel, SparseOptions, TrainOptions};
 use crate::moments::MomentsWithJacobians;
 use nalgebra::{DMatrix, DVector};
+use serde::{Deserialize, Serialize};
 
 /// A probabilistic model of a task's dynamics that can propagate a Gaussian input
 /// (augmented state and control) to the Gaussian of its outputs (state differences or next
@@ -31,5 +35,96 @@ impl DynamicsModel for GpPosterior {
     }
     fn moments(&self, m: &DVector<f64>, s: &DMatrix<f64>) -> Result<MomentsWithJacobians> {
         GpPosterior::moments(self, m, s, false)
+    }
+}
+
+/// A model fitted to one task's data, as the learner keeps it.
+pub trait FittedModel: DynamicsModel {
+    /// What warm-starts the next fit of the task (saved in checkpoints so that a resumed
+    /// session fits exactly as an uninterrupted one): a GP's log hyperparameters.
+    fn warm_start(&self) -> DMatrix<f64>;
+    /// The model as a GP posterior, for tools that look inside one.
+    fn as_gp(&self) -> Option<&GpPosterior> {
+        None
+    }
+}
+
+impl FittedModel for GpPosterior {
+    fn warm_start(&self) -> DMatrix<f64> {
+        self.loghyp.clone()
+    }
+    fn as_gp(&self) -> Option<&GpPosterior> {
+        Some(self)
+    }
+}
+
+/// Fits a task's dynamics model to its data; an experiment names one by `type` in `[model]`.
+#[typetag::serde(tag = "type")]
+pub trait ModelLearner: Send + Sync + std::fmt::Debug {
+    /// Refuses bad settings; errors name the field as `model.<field>`.
+    fn validate(&self) -> Result<()>;
+    /// A model of the targets `y` (n×E) at the inputs `x` (n×D), starting from `warm` (what
+    /// the task's previous model or checkpoint left) when given. `name` names the model in
+    /// errors.
+    fn fit(
+        &self,
+        x: DMatrix<f64>,
+        y: &DMatrix<f64>,
+        warm: Option<&DMatrix<f64>>,
+        name: &str,
+    ) -> Result<Box<dyn FittedModel>>;
+}
+
+/// `type = "gp"`: one GP per output with squared-exponential kernels, hyperparameters by
+/// penalized marginal likelihood; past `sparse_above` points a FITC model on `inducing`
+/// inputs (the original switches at 300).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GpLearner {
+    pub sparse_above: usize,
+    pub inducing: usize,
+    pub train: TrainOptions,
+}
+
+impl Default for GpLearner {
+    fn default() -> Self {
+        Self { sparse_above: 300, inducing: 300, train: TrainOptions::default() }
+    }
+}
+
+#[typetag::serde(name = "gp")]
+impl ModelLearner for GpLearner {
+    fn validate(&self) -> Result<()> {
+        crate::error::counts_in_range(&[
+            ("model.sparse_above", self.sparse_above, 1, 1_000_000),
+            ("model.inducing", self.inducing, 1, 100_000),
+            ("model.train.max_iters", self.train.max_iters as usize, 1, 100_000),
+        ])?;
+        let positive = [
+            ("model.train.snr", self.train.snr),
+            ("model.train.ls", self.train.ls),
+            ("model.train.noise_floor", self.train.noise_floor),
+        ];
+        match positive.iter().find(|(_, v)| !(*v > 0.0 && v.is_finite())) {
+            Some((what, v)) => {
+                Err(Error::Invalid { what: what.to_string(), reason: format!("must be positive, got {v}") })
+            }
+            None => Ok(()),
+        }
+    }
+
+    fn fit(
+        &self,
+        x: DMatrix<f64>,
+        y: &DMatrix<f64>,
+        warm: Option<&DMatrix<f64>>,
+        name: &str,
+    ) -> Result<Box<dyn FittedModel>> {
+        Ok(Box::new(if x.nrows() > self.sparse_above {
+            let opts = SparseOptions { inducing: self.inducing, train: self.train.clone() };
+            SparseGpModel::fit(x, y, &opts, name, warm)?.posterior
+        } else {
+            GpModel::fit_from(x, y, &self.train, name, warm)?.posterior
+        }))
     }
 }

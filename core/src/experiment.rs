@@ -7,8 +7,8 @@
 use crate::checkpoint::Checkpoint;
 use crate::components::{CostConfig, PolicyConfig};
 use crate::cost::Cost;
+use crate::dynamics::{GpLearner, ModelLearner};
 use crate::error::{Error, Result};
-use crate::gp::TrainOptions;
 use crate::optim::OptimizerChoice;
 use crate::policy::{RbfPolicy, TaskParametrization};
 use crate::propagate::StateLayout;
@@ -78,11 +78,6 @@ pub struct SessionConfig {
     #[serde(default = "tenth")]
     pub restart_noise: f64,
     pub seed: u64,
-    /// Above this many points a task's model is a sparse (FITC) GP.
-    #[serde(default = "three_hundred")]
-    pub sparse_above: usize,
-    #[serde(default = "three_hundred")]
-    pub inducing: usize,
 }
 
 fn one() -> usize {
@@ -90,9 +85,6 @@ fn one() -> usize {
 }
 fn tenth() -> f64 {
     0.1
-}
-fn three_hundred() -> usize {
-    300
 }
 
 /// A whole experiment. `[cost]`, `[policy]` and `[parametrization]`, when present, replace
@@ -104,12 +96,28 @@ pub struct Experiment {
     pub session: SessionConfig,
     #[serde(default)]
     pub optimizer: OptimizerChoice,
+    /// How each task's dynamics model is fitted (`[model]`; a GP by default).
+    #[serde(default = "gp_model")]
+    pub model: Box<dyn ModelLearner>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cost: Option<Box<dyn CostConfig>>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub policy: Option<Box<dyn PolicyConfig>>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub parametrization: Option<Box<dyn TaskParametrization>>,
+}
+
+fn gp_model() -> Box<dyn ModelLearner> {
+    Box::new(GpLearner::default())
+}
+
+/// A copy of a typetag component, through its serialized form (they are not `Clone`).
+fn copy<T>(component: &T, what: &str) -> Result<Box<T>>
+where
+    T: Serialize + ?Sized,
+    Box<T>: serde::de::DeserializeOwned,
+{
+    serde_json::to_value(component).and_then(serde_json::from_value).map_err(|e| field(what, e.to_string()))
 }
 
 fn field(path: &str, reason: String) -> Error {
@@ -139,10 +147,7 @@ impl Experiment {
     /// How η enters the policy: the `[parametrization]` table's (a copy), else the problem's.
     pub fn parametrization(&self) -> Result<Box<dyn TaskParametrization>> {
         match &self.parametrization {
-            Some(p) => {
-                let copy = serde_json::to_value(p).and_then(serde_json::from_value);
-                copy.map_err(|e| field("parametrization", e.to_string()))
-            }
+            Some(p) => copy(p.as_ref(), "parametrization"),
             None => Ok(self.problem.parametrization()),
         }
     }
@@ -161,12 +166,12 @@ impl Experiment {
             ("session.trial_steps", s.trial_steps, 1, 100_000),
             ("session.horizon", s.horizon, 1, 10_000),
             ("session.restarts", s.restarts, 1, 100),
-            ("session.inducing", s.inducing, 1, 100_000),
         ])?;
         if !(s.restart_noise >= 0.0 && s.restart_noise.is_finite()) {
             return Err(field("session.restart_noise", format!("must be ≥ 0, got {}", s.restart_noise)));
         }
         self.problem.validate()?;
+        self.model.validate()?;
         if let Some(p) = &self.policy {
             p.validate()?;
         }
@@ -192,9 +197,9 @@ impl Experiment {
         Ok(())
     }
 
-    fn settings(&self) -> LearningSettings {
+    fn settings(&self) -> Result<LearningSettings> {
         let s = &self.session;
-        LearningSettings {
+        Ok(LearningSettings {
             initial_trials: s.initial_trials,
             iterations: s.iterations,
             trial_steps: s.trial_steps,
@@ -202,11 +207,9 @@ impl Experiment {
             restarts: s.restarts,
             optimizer: self.optimizer.clone(),
             restart_noise: s.restart_noise,
-            gp: TrainOptions::default(),
-            sparse_above: s.sparse_above,
-            inducing: s.inducing,
+            model: std::sync::Arc::from(copy(self.model.as_ref(), "model")?),
             seed: s.seed,
-        }
+        })
     }
 }
 
@@ -216,7 +219,7 @@ impl Experiment {
 /// error into a missing field (or no error) is the culprit.
 fn with_problem_field(text: &str, reason: String) -> String {
     let Ok(doc) = text.parse::<toml::Table>() else { return reason };
-    for table in ["problem", "optimizer", "cost", "policy", "parametrization"] {
+    for table in ["problem", "optimizer", "model", "cost", "policy", "parametrization"] {
         let Some(entries) = doc.get(table).and_then(|p| p.as_table()) else { continue };
         if entries.keys().any(|k| reason.contains(&format!("`{k}`"))) {
             return reason;
@@ -272,7 +275,7 @@ pub fn learner<'a>(
         u_max: DVector::from_element(1, 1.0),
     })?;
     let mut l = Learner::new(
-        exp.settings(),
+        exp.settings()?,
         exp.problem.layout(),
         cost,
         parametrization,

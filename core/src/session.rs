@@ -6,8 +6,8 @@
 use crate::checkpoint::{Checkpoint, TaskCheckpoint};
 use crate::cost::Cost;
 use crate::data::{policy_input, training_set};
+use crate::dynamics::{FittedModel, GpLearner, ModelLearner};
 use crate::error::{Error, Result, check_dim};
-use crate::gp::{GpModel, GpPosterior, SparseGpModel, SparseOptions, TrainOptions};
 use crate::objective::{Setting, TaskModel, multitask_value};
 use crate::optim::{Optimizer, OptimizerChoice};
 use crate::policy::{Policy, TaskParametrization};
@@ -16,6 +16,7 @@ use crate::system::{Controller, System, Trajectory, UniformRandomControls, stand
 use nalgebra::{DMatrix, DVector};
 use rand::rngs::StdRng;
 use rand::{RngCore, SeedableRng};
+use std::sync::Arc;
 
 /// Budgets and seeds of a session.
 #[derive(Clone, Debug)]
@@ -35,12 +36,8 @@ pub struct LearningSettings {
     pub optimizer: OptimizerChoice,
     /// Standard deviation of the restart perturbation of θ.
     pub restart_noise: f64,
-    /// GP training settings.
-    pub gp: TrainOptions,
-    /// A task whose data hold more points than this gets a sparse (FITC) model with
-    /// `inducing` inducing inputs (the original switches at 300).
-    pub sparse_above: usize,
-    pub inducing: usize,
+    /// How each task's dynamics model is fitted.
+    pub model: Arc<dyn ModelLearner>,
     /// Seed of every random choice of the session.
     pub seed: u64,
 }
@@ -55,9 +52,7 @@ impl Default for LearningSettings {
             restarts: 1,
             optimizer: OptimizerChoice::default(),
             restart_noise: 0.1,
-            gp: TrainOptions::default(),
-            sparse_above: 300,
-            inducing: 300,
+            model: Arc::new(GpLearner::default()),
             seed: 1,
         }
     }
@@ -69,8 +64,8 @@ pub struct LearningTask {
     pub eta: DVector<f64>,
     pub system: Box<dyn System>,
     pub trials: Vec<Trajectory>,
-    /// The fitted dynamics (full GP or sparse).
-    pub model: Option<GpPosterior>,
+    /// The fitted dynamics model.
+    pub model: Option<Box<dyn FittedModel>>,
     /// The task's own cost (e.g. another target); `None` uses the session's.
     pub cost: Option<Box<dyn Cost>>,
 }
@@ -96,7 +91,7 @@ pub trait Observer {
         Ok(())
     }
     /// The dynamics model of `task` was fitted.
-    fn model_fitted(&mut self, _task: &str, _model: &GpPosterior) {}
+    fn model_fitted(&mut self, _task: &str, _model: &dyn FittedModel) {}
     /// A policy optimization ended with this predicted cost.
     fn optimized(&mut self, _iteration: usize, _restart: usize, _value: f64, _evaluations: usize) {}
 }
@@ -112,7 +107,7 @@ impl Observer for Tee<'_> {
         self.second.trial_done(task, index, trial)?;
         self.first.trial_done(task, index, trial)
     }
-    fn model_fitted(&mut self, task: &str, model: &GpPosterior) {
+    fn model_fitted(&mut self, task: &str, model: &dyn FittedModel) {
         self.first.model_fitted(task, model);
         self.second.model_fitted(task, model);
     }
@@ -236,15 +231,10 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
     pub fn fit_models(&mut self, observer: &mut dyn Observer) -> Result<()> {
         for (task, warm) in self.tasks.iter_mut().zip(&self.warm_start) {
             let (x, y) = training_set(&self.layout, &task.trials)?;
-            let previous = task.model.as_ref().map(|m| &m.loghyp).or(warm.as_ref());
+            let previous = task.model.as_ref().map(|m| m.warm_start()).or_else(|| warm.clone());
             let name = format!("task {} dynamics", task.name);
-            let model = if x.nrows() > self.settings.sparse_above {
-                let opts = SparseOptions { inducing: self.settings.inducing, train: self.settings.gp.clone() };
-                SparseGpModel::fit(x, &y, &opts, &name, previous)?.posterior
-            } else {
-                GpModel::fit_from(x, &y, &self.settings.gp, &name, previous)?.posterior
-            };
-            observer.model_fitted(&task.name, &model);
+            let model = self.settings.model.fit(x, &y, previous.as_ref(), &name)?;
+            observer.model_fitted(&task.name, model.as_ref());
             task.model = Some(model);
         }
         Ok(())
@@ -284,7 +274,8 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
                     what: format!("task {}", t.name),
                     reason: "has no dynamics model yet (fit_models first)".into(),
                 })?;
-                Ok(TaskModel { name: t.name.clone(), dynamics: model, eta: t.eta.clone(), cost: t.cost.as_deref() })
+                let dynamics: &dyn crate::dynamics::DynamicsModel = model.as_ref();
+                Ok(TaskModel { name: t.name.clone(), dynamics, eta: t.eta.clone(), cost: t.cost.as_deref() })
             })
             .collect()
     }
@@ -366,7 +357,7 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
                 .map(|(t, warm)| TaskCheckpoint {
                     name: t.name.clone(),
                     trials: t.trials.clone(),
-                    loghyp: t.model.as_ref().map(|m| m.loghyp.clone()).or_else(|| warm.clone()),
+                    loghyp: t.model.as_ref().map(|m| m.warm_start()).or_else(|| warm.clone()),
                     system_memory: t.system.memory(),
                 })
                 .collect(),

@@ -2,6 +2,7 @@
 //! they end), models fitted, the policy improved, and bad set-ups refused.
 
 use mtpilco_core::cost::SaturatingCost;
+use mtpilco_core::dynamics::GpLearner;
 use mtpilco_core::gp::TrainOptions;
 use mtpilco_core::optim::{Lbfgs, OptimizerChoice};
 use mtpilco_core::policy::{EtaScaling, RbfPolicy, RbfPolicyData};
@@ -54,7 +55,10 @@ fn learner<'a>(cost: &'a SaturatingCost, tasks: Vec<LearningTask>) -> Result<Lea
         trial_steps: 20,
         horizon: 20,
         optimizer: OptimizerChoice::Lbfgs(Lbfgs { max_iters: 30, ..Default::default() }),
-        gp: TrainOptions { max_iters: 60, ..Default::default() },
+        model: std::sync::Arc::new(GpLearner {
+            train: TrainOptions { max_iters: 60, ..Default::default() },
+            ..Default::default()
+        }),
         seed: 3,
         ..Default::default()
     };

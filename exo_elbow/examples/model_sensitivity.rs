@@ -20,7 +20,7 @@ fn main() {
     let par = mtpilco_core::policy::EtaScaling;
     let (mut learner, _) = mtpilco_core::experiment::learner(&exp, &cost, &par, None, &mut Silent).unwrap();
     learner.fit_models(&mut Silent).unwrap();
-    let model = learner.tasks[0].model.clone().unwrap();
+    let model = learner.tasks[0].model.as_ref().and_then(|m| m.as_gp()).cloned().expect("a GP model was fitted");
     let real = |k_on: Option<usize>, p: f64| {
         let mut sim = task_sim(&c, &c.train[0]).unwrap();
         let mut rng = StdRng::seed_from_u64(3);

@@ -10,7 +10,8 @@ use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 
 /// Settings of GP training.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct TrainOptions {
     /// L-BFGS iterations per output.
     pub max_iters: u64,
