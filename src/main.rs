@@ -118,38 +118,7 @@ enum Bench {
     /// Multi-task cart-pole: learns one policy for several target cart positions (the target
     /// is a policy input) and, with the same budget, one policy per test target alone; prints
     /// the real cost of each on the test targets (targets the multi-task policy never saw).
-    CartpoleTargets {
-        /// Training targets (m).
-        #[arg(long, value_delimiter = ',', allow_hyphen_values = true, default_value = "-0.5,0,0.5")]
-        train: Vec<f64>,
-        /// Test targets (m).
-        #[arg(long, value_delimiter = ',', allow_hyphen_values = true, default_value = "-0.25,0.25")]
-        test: Vec<f64>,
-        #[arg(long, default_value_t = 1)]
-        seed: u64,
-        /// Learning iterations (4 s per task each).
-        #[arg(long, default_value_t = 10)]
-        iterations: usize,
-        /// Test trials per target and policy.
-        #[arg(long, default_value_t = 10)]
-        repetitions: usize,
-        /// RBF basis functions of the multi-task policy.
-        #[arg(long, default_value_t = 20)]
-        basis: usize,
-        #[arg(long, default_value_t = 300)]
-        optimizer_iterations: u64,
-        /// How the target reaches the multi-task policy: as an input, or as an offset of the
-        /// cart position (goal-relative coordinates).
-        #[arg(long, value_enum, default_value = "input")]
-        target_as: TargetAsArg,
-        /// Control steps each random control of the initial trials is held for (both the
-        /// multi-target and the single-target sessions).
-        #[arg(long, default_value_t = 1)]
-        explore_hold: usize,
-        /// One JSON line instead of the table.
-        #[arg(long)]
-        json: bool,
-    },
+    CartpoleTargets(TargetsBench),
     /// Times J(θ) + dJ/dθ on every case of a golden `value.json` or `value_multitask.json`
     /// file and prints one JSON line per case, with the errors against the file's outputs.
     Objective {
@@ -291,22 +260,58 @@ enum TargetAsArg {
 }
 
 /// The multi-task cart-pole bench's settings.
+#[derive(clap::Args)]
 struct TargetsBench {
+    /// Training targets (m).
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true, default_value = "-0.5,0,0.5")]
     train: Vec<f64>,
+    /// Test targets (m).
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true, default_value = "-0.25,0.25")]
     test: Vec<f64>,
+    #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Learning iterations (4 s per task each).
+    #[arg(long, default_value_t = 10)]
     iterations: usize,
+    /// Test trials per target and policy.
+    #[arg(long, default_value_t = 10)]
     repetitions: usize,
+    /// RBF basis functions of the multi-task policy.
+    #[arg(long, default_value_t = 20)]
     basis: usize,
+    #[arg(long, default_value_t = 300)]
     optimizer_iterations: u64,
-    target_as: TargetAs,
+    /// How the target reaches the multi-task policy: as an input, or as an offset of the
+    /// cart position (goal-relative coordinates).
+    #[arg(long, value_enum, default_value = "input")]
+    target_as: TargetAsArg,
+    /// Control steps each random control of the initial trials is held for (both the
+    /// multi-target and the single-target sessions).
+    #[arg(long, default_value_t = 1)]
     explore_hold: usize,
+    /// One JSON line instead of the table.
+    #[arg(long)]
+    json: bool,
 }
 
 fn bench_cartpole_targets(
-    TargetsBench { train, test, seed, iterations, repetitions, basis, optimizer_iterations, target_as, explore_hold }: TargetsBench,
-    json: bool,
+    TargetsBench {
+        train,
+        test,
+        seed,
+        iterations,
+        repetitions,
+        basis,
+        optimizer_iterations,
+        target_as,
+        explore_hold,
+        json,
+    }: TargetsBench,
 ) -> Result<()> {
+    let target_as = match target_as {
+        TargetAsArg::Input => TargetAs::Input,
+        TargetAsArg::Offset => TargetAs::Offset,
+    };
     let problem =
         CartPoleTargets { train_targets: train, basis_functions: basis, policy_seed: seed, target_as, explore_hold };
     let settings = CartPoleScenario::new(seed, 0.0)?.settings;
@@ -361,38 +366,7 @@ fn main() -> Result<()> {
             Ok(())
         }
         Command::Bench { what: Bench::Objective { file, runs } } => bench_objective(&file, runs),
-        Command::Bench {
-            what:
-                Bench::CartpoleTargets {
-                    train,
-                    test,
-                    seed,
-                    iterations,
-                    repetitions,
-                    basis,
-                    optimizer_iterations,
-                    target_as,
-                    explore_hold,
-                    json,
-                },
-        } => {
-            let target_as = match target_as {
-                TargetAsArg::Input => TargetAs::Input,
-                TargetAsArg::Offset => TargetAs::Offset,
-            };
-            let bench = TargetsBench {
-                train,
-                test,
-                seed,
-                iterations,
-                repetitions,
-                basis,
-                optimizer_iterations,
-                target_as,
-                explore_hold,
-            };
-            bench_cartpole_targets(bench, json)
-        }
+        Command::Bench { what: Bench::CartpoleTargets(bench) } => bench_cartpole_targets(bench),
         Command::Bench {
             what:
                 Bench::Cartpole {
