@@ -91,26 +91,8 @@ enum Bench {
         /// First seed (seeds S, S+1, …).
         #[arg(long, default_value_t = 1)]
         first_seed: u64,
-        /// Learning iterations per seed (the budget: 4 s of interaction each).
-        #[arg(long, default_value_t = 15)]
-        iterations: usize,
-        /// L-BFGS iterations per policy optimization.
-        #[arg(long, default_value_t = 300)]
-        optimizer_iterations: u64,
-        /// Policy optimizations per iteration (the first from the current θ, the others from
-        /// θ perturbed by --restart-noise); the best predicted cost wins.
-        #[arg(long, default_value_t = 1)]
-        restarts: usize,
-        #[arg(long, default_value_t = 0.1)]
-        restart_noise: f64,
-        /// Move the policy's basis functions onto states of the random trial (instead of
-        /// the original's: drawn from the start distribution).
-        #[arg(long)]
-        centers_on_trial: bool,
-        /// Control steps each random control of the initial trial is held for (1: a new
-        /// draw every step, the original's exploration).
-        #[arg(long, default_value_t = 1)]
-        explore_hold: usize,
+        #[command(flatten)]
+        budget: SearchBudget,
         /// One JSON line instead of the table.
         #[arg(long)]
         json: bool,
@@ -166,18 +148,33 @@ fn bench_objective(file: &Path, runs: usize) -> Result<()> {
     Ok(())
 }
 
-/// Learns the swing-up for one seed; stops at the first real trial that succeeds. Returns
-/// (success, seconds of interaction used).
 /// The policy-search budget of a cart-pole run.
-#[derive(Clone, Copy)]
+#[derive(Clone, Copy, clap::Args)]
 struct SearchBudget {
+    /// Learning iterations per seed (the budget: 4 s of interaction each).
+    #[arg(long, default_value_t = 15)]
     iterations: usize,
+    /// L-BFGS iterations per policy optimization.
+    #[arg(long, default_value_t = 300)]
     optimizer_iterations: u64,
+    /// Policy optimizations per iteration (the first from the current θ, the others from
+    /// θ perturbed by --restart-noise); the best predicted cost wins.
+    #[arg(long, default_value_t = 1)]
     restarts: usize,
+    #[arg(long, default_value_t = 0.1)]
     restart_noise: f64,
+    /// Move the policy's basis functions onto states of the random trial (instead of
+    /// the original's: drawn from the start distribution).
+    #[arg(long)]
     centers_on_trial: bool,
+    /// Control steps each random control of the initial trial is held for (1: a new
+    /// draw every step, the original's exploration).
+    #[arg(long, default_value_t = 1)]
     explore_hold: usize,
 }
+
+/// Learns the swing-up for one seed; stops at the first real trial that succeeds. Returns
+/// (success, seconds of interaction used).
 
 fn cartpole_seed(seed: u64, budget: SearchBudget) -> Result<(bool, f64)> {
     let SearchBudget { iterations, optimizer_iterations, restarts, restart_noise, centers_on_trial, explore_hold } =
@@ -367,28 +364,7 @@ fn main() -> Result<()> {
         }
         Command::Bench { what: Bench::Objective { file, runs } } => bench_objective(&file, runs),
         Command::Bench { what: Bench::CartpoleTargets(bench) } => bench_cartpole_targets(bench),
-        Command::Bench {
-            what:
-                Bench::Cartpole {
-                    seeds,
-                    first_seed,
-                    iterations,
-                    optimizer_iterations,
-                    restarts,
-                    restart_noise,
-                    centers_on_trial,
-                    explore_hold,
-                    json,
-                },
-        } => {
-            let budget = SearchBudget {
-                iterations,
-                optimizer_iterations,
-                restarts,
-                restart_noise,
-                centers_on_trial,
-                explore_hold,
-            };
+        Command::Bench { what: Bench::Cartpole { seeds, first_seed, budget, json } } => {
             bench_cartpole(first_seed, seeds, budget, json)
         }
     }
