@@ -175,7 +175,6 @@ struct SearchBudget {
 
 /// Learns the swing-up for one seed; stops at the first real trial that succeeds. Returns
 /// (success, seconds of interaction used).
-
 fn cartpole_seed(seed: u64, budget: SearchBudget) -> Result<(bool, f64)> {
     let SearchBudget { iterations, optimizer_iterations, restarts, restart_noise, centers_on_trial, explore_hold } =
         budget;
