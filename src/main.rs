@@ -285,6 +285,10 @@ struct TargetsBench {
     /// multi-target and the single-target sessions).
     #[arg(long, default_value_t = 1)]
     explore_hold: usize,
+    /// One dynamics model for all training targets, fitted to all their trials (the
+    /// dynamics do not depend on the target), instead of one per target.
+    #[arg(long)]
+    shared_model: bool,
     /// One JSON line instead of the table.
     #[arg(long)]
     json: bool,
@@ -301,6 +305,7 @@ fn bench_cartpole_targets(
         optimizer_iterations,
         target_as,
         explore_hold,
+        shared_model,
         json,
     }: TargetsBench,
 ) -> Result<()> {
@@ -312,7 +317,8 @@ fn bench_cartpole_targets(
         CartPoleTargets { train_targets: train, basis_functions: basis, policy_seed: seed, target_as, explore_hold };
     let settings = CartPoleScenario::new(seed, 0.0)?.settings;
     let optimizer = OptimizerChoice::Lbfgs(Lbfgs { max_iters: optimizer_iterations, ..Default::default() });
-    let budget = ComparisonBudget { iterations, repetitions, settings: LearningSettings { optimizer, ..settings } };
+    let settings = LearningSettings { optimizer, shared_model, ..settings };
+    let budget = ComparisonBudget { iterations, repetitions, settings };
     let r = compare_targets(&problem, &test, &budget, seed)?;
     if json {
         println!("{}", serde_json::to_string(&r)?);

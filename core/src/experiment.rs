@@ -78,6 +78,10 @@ pub struct SessionConfig {
     #[serde(default = "tenth")]
     pub restart_noise: f64,
     pub seed: u64,
+    /// One dynamics model for all tasks, fitted to all their data (for tasks with the same
+    /// dynamics).
+    #[serde(default)]
+    pub shared_model: bool,
 }
 
 fn one() -> usize {
@@ -208,6 +212,7 @@ impl Experiment {
             optimizer: self.optimizer.clone(),
             restart_noise: s.restart_noise,
             model: std::sync::Arc::from(copy(self.model.as_ref(), "model")?),
+            shared_model: s.shared_model,
             seed: s.seed,
         })
     }

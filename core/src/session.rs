@@ -38,6 +38,10 @@ pub struct LearningSettings {
     pub restart_noise: f64,
     /// How each task's dynamics model is fitted.
     pub model: Arc<dyn ModelLearner>,
+    /// One model for all tasks, fitted to all their data: for tasks whose dynamics are the
+    /// same and that differ in what is wanted (multi-task policy search's targets), where
+    /// one model per task (the paper: different loads) would learn the same thing apart.
+    pub shared_model: bool,
     /// Seed of every random choice of the session.
     pub seed: u64,
 }
@@ -53,6 +57,7 @@ impl Default for LearningSettings {
             optimizer: OptimizerChoice::default(),
             restart_noise: 0.1,
             model: Arc::new(GpLearner::default()),
+            shared_model: false,
             seed: 1,
         }
     }
@@ -64,8 +69,8 @@ pub struct LearningTask {
     pub eta: DVector<f64>,
     pub system: Box<dyn System>,
     pub trials: Vec<Trajectory>,
-    /// The fitted dynamics model.
-    pub model: Option<Box<dyn FittedModel>>,
+    /// The fitted dynamics model (shared with the other tasks under `shared_model`).
+    pub model: Option<Arc<dyn FittedModel>>,
     /// The task's own cost (e.g. another target); `None` uses the session's.
     pub cost: Option<Box<dyn Cost>>,
 }
@@ -227,15 +232,28 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
         Ok(cost)
     }
 
-    /// Fits the dynamics model of every task to all its trials.
+    /// Fits the dynamics model of every task to all its trials, or, with `shared_model`, one
+    /// model to the trials of all tasks that every task then uses.
     pub fn fit_models(&mut self, observer: &mut dyn Observer) -> Result<()> {
+        if self.settings.shared_model {
+            let trials: Vec<Trajectory> = self.tasks.iter().flat_map(|t| t.trials.iter().cloned()).collect();
+            let (x, y) = training_set(&self.layout, &trials)?;
+            let previous = self.tasks[0].model.as_ref().map(|m| m.warm_start()).or_else(|| self.warm_start[0].clone());
+            let model: Arc<dyn FittedModel> =
+                self.settings.model.fit(x, &y, previous.as_ref(), "shared dynamics of all tasks")?.into();
+            for task in &mut self.tasks {
+                observer.model_fitted(&task.name, model.as_ref());
+                task.model = Some(model.clone());
+            }
+            return Ok(());
+        }
         for (task, warm) in self.tasks.iter_mut().zip(&self.warm_start) {
             let (x, y) = training_set(&self.layout, &task.trials)?;
             let previous = task.model.as_ref().map(|m| m.warm_start()).or_else(|| warm.clone());
             let name = format!("task {} dynamics", task.name);
             let model = self.settings.model.fit(x, &y, previous.as_ref(), &name)?;
             observer.model_fitted(&task.name, model.as_ref());
-            task.model = Some(model);
+            task.model = Some(model.into());
         }
         Ok(())
     }

@@ -159,3 +159,23 @@ fn the_same_seed_gives_the_same_session_bit_for_bit() {
         "policy parameters differ between identical runs"
     );
 }
+
+#[test]
+fn a_shared_model_is_fitted_once_to_the_data_of_every_task() {
+    let cost = SaturatingCost::new(DMatrix::identity(2, 2), 0.5, DVector::from_vec(vec![1.0, 0.0])).unwrap();
+    let mut l = learner(&cost, vec![task("near"), task("far")]).unwrap();
+    l.settings.shared_model = true;
+    l.initial_trials(&DVector::from_element(1, 2.0), &mut Silent).unwrap();
+    l.fit_models(&mut Silent).unwrap();
+    let (near, far) = (l.tasks[0].model.clone().unwrap(), l.tasks[1].model.clone().unwrap());
+    assert!(std::sync::Arc::ptr_eq(&near, &far));
+    // 2 tasks × 2 initial trials × 20 steps.
+    assert_eq!(near.as_gp().unwrap().inputs.nrows(), 80);
+    let rep = l.iterate(0, &mut Silent).unwrap();
+    assert_eq!(rep.trial_costs.len(), 2);
+    // Without it, each task's model sees its own data only.
+    l.settings.shared_model = false;
+    l.fit_models(&mut Silent).unwrap();
+    assert_eq!(l.tasks[0].model.as_ref().unwrap().as_gp().unwrap().inputs.nrows(), 60);
+    assert!(!std::sync::Arc::ptr_eq(l.tasks[0].model.as_ref().unwrap(), l.tasks[1].model.as_ref().unwrap()));
+}

@@ -220,6 +220,7 @@ pub fn session_experiment(config: &ScenarioConfig, method: &Method, session: usi
             restarts: config.restarts,
             restart_noise: 0.1,
             seed: derived_seed(config.seed, method_tag(method), session as u64),
+            shared_model: false,
         },
         optimizer: config.optimizer.clone(),
         model: Box::new(mtpilco_core::dynamics::GpLearner::default()),
