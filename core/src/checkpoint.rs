@@ -1,6 +1,6 @@
 //! Checkpoints of a learning session: everything a session needs to continue exactly as if it
-//! had not stopped — the trials of every task, the GP hyperparameters that warm-start the next
-//! fit, the policy parameters, the start distribution, the systems' trial-to-trial memory and
+//! had not stopped — the trials of every task, the models' warm starts (a GP's hyperparameters)
+//! for the next fit, the policy parameters, the start distribution, the systems' trial-to-trial memory and
 //! the number of iterations done. Random numbers are drawn from a generator reseeded at each
 //! iteration from the session seed, so no generator state needs saving.
 
@@ -15,7 +15,8 @@ use std::path::Path;
 pub struct TaskCheckpoint {
     pub name: String,
     pub trials: Vec<Trajectory>,
-    /// Log hyperparameters of the last fitted model (the next fit starts from them).
+    /// The warm start of the last fitted model (`FittedModel::warm_start`: a GP's log
+    /// hyperparameters); the next fit starts from it.
     pub loghyp: Option<DMatrix<f64>>,
     /// What the task's system carries from trial to trial (e.g. a simulated user's adaptation).
     pub system_memory: Option<serde_json::Value>,
