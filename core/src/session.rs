@@ -236,8 +236,10 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
     /// model to the trials of all tasks that every task then uses.
     pub fn fit_models(&mut self, observer: &mut dyn Observer) -> Result<()> {
         if self.settings.shared_model {
-            let trials: Vec<Trajectory> = self.tasks.iter().flat_map(|t| t.trials.iter().cloned()).collect();
-            let (x, y) = training_set(&self.layout, &trials)?;
+            // Each task's transitions, stacked: no copy of the trials.
+            let sets = self.tasks.iter().map(|t| training_set(&self.layout, &t.trials)).collect::<Result<Vec<_>>>()?;
+            let x = DMatrix::from_rows(&sets.iter().flat_map(|(x, _)| x.row_iter()).collect::<Vec<_>>());
+            let y = DMatrix::from_rows(&sets.iter().flat_map(|(_, y)| y.row_iter()).collect::<Vec<_>>());
             let previous = self.tasks[0].model.as_ref().map(|m| m.warm_start()).or_else(|| self.warm_start[0].clone());
             let model: Arc<dyn FittedModel> =
                 self.settings.model.fit(x, &y, previous.as_ref(), "shared dynamics of all tasks")?.into();
