@@ -6,7 +6,7 @@
 
 use anyhow::Result;
 use mtpilco::core::dynamics::DynamicsModel;
-use mtpilco::core::gp::{GpModel, TrainOptions};
+use mtpilco::core::gp::{GpModel, TrainOptions, fitc_nlml};
 use mtpilco::core::moments::Moments;
 use mtpilco::core::policy::Policy;
 use mtpilco::golden::load_objective_cases;
@@ -64,9 +64,26 @@ fn main() -> Result<()> {
     let y = DMatrix::from_fn(100, 4, |i, a| (x[(i, a)] * 1.3).sin() + 0.1 * x[(i, 4)]);
     let opts = TrainOptions::default();
     let train = median_ms(5, || drop(GpModel::fit(x.clone(), &y, &opts, "bench").unwrap()));
+    // The sparse model's inducing-input objective at the cart-pole's size past the switch:
+    // 440 points (11 trials), 300 inducing inputs, D = 6, E = 4.
+    let (n, mu, d) = (440, 300, 6);
+    let xs = DMatrix::from_fn(n, d, |i, k| ((i * (k + 3)) as f64 * 0.37).sin());
+    let ys = DMatrix::from_fn(n, 4, |i, a| (xs[(i, a)] * 1.3).sin() + 0.1 * xs[(i, 5)]);
+    let xu = xs.rows(0, mu).into_owned();
+    let hyp = DMatrix::from_fn(d + 2, 4, |r, _| {
+        if r < d {
+            -0.3
+        } else if r == d {
+            0.0
+        } else {
+            -3.0
+        }
+    });
+    let fitc = median_ms(5, || drop(fitc_nlml(&xs, &ys, &xu, &hyp, "bench").unwrap()));
     for (name, ms) in rows {
         println!("{name:<52} median {ms:>9.3} ms");
     }
     println!("{:<52} median {train:>9.3} ms", "GP training, 4 outputs, n=100, D=5 (150 iterations)");
+    println!("{:<52} median {fitc:>9.3} ms", "FITC NLML + dXu, E=4, n=440, m=300, D=6");
     Ok(())
 }

@@ -77,18 +77,20 @@ pub trait ModelLearner: Send + Sync + std::fmt::Debug {
 
 /// `type = "gp"`: one GP per output with squared-exponential kernels, hyperparameters by
 /// penalized marginal likelihood; past `sparse_above` points a FITC model on `inducing`
-/// inputs (the original switches at 300).
+/// inputs (the original switches at 300), placed by `inducing_iters` L-BFGS iterations on the
+/// FITC marginal likelihood.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct GpLearner {
     pub sparse_above: usize,
     pub inducing: usize,
+    pub inducing_iters: u64,
     pub train: TrainOptions,
 }
 
 impl Default for GpLearner {
     fn default() -> Self {
-        Self { sparse_above: 300, inducing: 300, train: TrainOptions::default() }
+        Self { sparse_above: 300, inducing: 300, inducing_iters: 500, train: TrainOptions::default() }
     }
 }
 
@@ -98,6 +100,7 @@ impl ModelLearner for GpLearner {
         crate::error::counts_in_range(&[
             ("model.sparse_above", self.sparse_above, 1, 1_000_000),
             ("model.inducing", self.inducing, 1, 100_000),
+            ("model.inducing_iters", self.inducing_iters as usize, 0, 100_000),
             ("model.train.max_iters", self.train.max_iters as usize, 1, 100_000),
         ])?;
         let positive = [
@@ -121,7 +124,11 @@ impl ModelLearner for GpLearner {
         name: &str,
     ) -> Result<Box<dyn FittedModel>> {
         Ok(Box::new(if x.nrows() > self.sparse_above {
-            let opts = SparseOptions { inducing: self.inducing, train: self.train.clone() };
+            let opts = SparseOptions {
+                inducing: self.inducing,
+                train: self.train.clone(),
+                inducing_iters: self.inducing_iters,
+            };
             SparseGpModel::fit(x, y, &opts, name, warm)?.posterior
         } else {
             GpModel::fit_from(x, y, &self.train, name, warm)?.posterior

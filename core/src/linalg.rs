@@ -195,3 +195,95 @@ fn dot_columns_avx2(c: &mut DMatrix<f64>, a: &DMatrix<f64>, b: &DMatrix<f64>) {
     #[cfg(not(target_arch = "x86_64"))]
     dot_columns(c, a, b);
 }
+
+/// From this size on, triangular inverses and the products of large factors go through faer,
+/// measured faster than nalgebra's from about 200 (`../notes`: 2.7× at 300); the small
+/// matrices of moment matching stay in nalgebra.
+pub const FAER_FROM: usize = 150;
+
+fn to_faer(a: &DMatrix<f64>) -> faer::Mat<f64> {
+    faer::Mat::from_fn(a.nrows(), a.ncols(), |i, j| a[(i, j)])
+}
+
+fn from_faer(a: faer::MatRef<'_, f64>) -> DMatrix<f64> {
+    DMatrix::from_fn(a.nrows(), a.ncols(), |i, j| a[(i, j)])
+}
+
+/// L⁻¹ of a lower-triangular `l` with a nonzero diagonal (a Cholesky factor).
+pub fn lower_inverse(l: &DMatrix<f64>) -> DMatrix<f64> {
+    let n = l.nrows();
+    if n < FAER_FROM {
+        return l.solve_lower_triangular(&DMatrix::identity(n, n)).expect("a Cholesky factor is invertible");
+    }
+    let mut inv = faer::Mat::zeros(n, n);
+    faer::linalg::triangular_inverse::invert_lower_triangular(inv.as_mut(), to_faer(l).as_ref(), faer::Par::Seq);
+    // Only the lower triangle is written.
+    DMatrix::from_fn(n, n, |i, j| if i >= j { inv[(i, j)] } else { 0.0 })
+}
+
+/// `aᵀ b`, through faer for large operands.
+pub fn tr_mul(a: &DMatrix<f64>, b: &DMatrix<f64>) -> DMatrix<f64> {
+    if a.nrows().max(a.ncols()).max(b.ncols()) < FAER_FROM {
+        return a.tr_mul(b);
+    }
+    let (fa, fb) = (to_faer(a), to_faer(b));
+    from_faer((fa.transpose() * fb).as_ref())
+}
+
+/// `a b`, through faer for large operands.
+pub fn mul(a: &DMatrix<f64>, b: &DMatrix<f64>) -> DMatrix<f64> {
+    if a.nrows().max(a.ncols()).max(b.ncols()) < FAER_FROM {
+        return a * b;
+    }
+    let (fa, fb) = (to_faer(a), to_faer(b));
+    from_faer((fa * fb).as_ref())
+}
+
+/// `a bᵀ`, through faer for large operands.
+pub fn mul_tr(a: &DMatrix<f64>, b: &DMatrix<f64>) -> DMatrix<f64> {
+    if a.nrows().max(a.ncols()).max(b.nrows()) < FAER_FROM {
+        return a * b.transpose();
+    }
+    let (fa, fb) = (to_faer(a), to_faer(b));
+    from_faer((fa * fb.transpose()).as_ref())
+}
+
+/// K⁻¹ from the Cholesky factorization of K (L⁻ᵀ L⁻¹ through faer when large).
+pub fn cholesky_inverse(ch: &Cholesky<f64, Dyn>) -> DMatrix<f64> {
+    if ch.l_dirty().nrows() < FAER_FROM {
+        return ch.inverse();
+    }
+    let li = lower_inverse(&ch.l());
+    tr_mul(&li, &li)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spd(n: usize) -> DMatrix<f64> {
+        let b = DMatrix::from_fn(n, n, |i, j| ((i * 7 + j * 3) as f64 * 0.61).sin());
+        &b * b.transpose() + DMatrix::identity(n, n) * n as f64
+    }
+
+    fn max_abs(a: &DMatrix<f64>) -> f64 {
+        a.iter().fold(0.0, |m, v| m.max(v.abs()))
+    }
+
+    #[test]
+    fn faer_paths_agree_with_nalgebra_past_the_switch() {
+        for n in [FAER_FROM - 10, FAER_FROM + 50] {
+            let k = spd(n);
+            let ch = k.clone().cholesky().unwrap();
+            let inv = cholesky_inverse(&ch);
+            assert!(max_abs(&(&inv * &k - DMatrix::identity(n, n))) < 1e-12, "K⁻¹K ≠ I at n = {n}");
+            let li = lower_inverse(&ch.l());
+            assert!(max_abs(&(&li * ch.l() - DMatrix::identity(n, n))) < 1e-12, "L⁻¹L ≠ I at n = {n}");
+            assert_eq!(li.upper_triangle().sum() - li.diagonal().sum(), 0.0, "L⁻¹ not lower at n = {n}");
+            let b = DMatrix::from_fn(n, 7, |i, j| (i + 2 * j) as f64 * 0.01);
+            assert!(max_abs(&(tr_mul(&k, &b) - k.transpose() * &b)) < 1e-9);
+            assert!(max_abs(&(mul(&k, &b) - &k * &b)) < 1e-9);
+            assert!(max_abs(&(mul_tr(&b.transpose(), &k) - b.transpose() * k.transpose())) < 1e-9);
+        }
+    }
+}

@@ -3,7 +3,9 @@
 //! analytic Jacobian times v to 1e-8 relative, at random inputs and random directions.
 
 use mtpilco_core::cost::{AugmentedSaturatingCost, Cost, QuadraticCost, SaturatingCost, saturating_moments};
-use mtpilco_core::gp::{Curb, GpPosterior, Variant, nlml, nlml_generic, nlml_with_curb, uncertain_moments};
+use mtpilco_core::gp::{
+    Curb, GpPosterior, Variant, fitc_nlml, fitc_nlml_generic, nlml, nlml_generic, nlml_with_curb, uncertain_moments,
+};
 use mtpilco_core::moments::{Moments, VjpPoint};
 use mtpilco_core::objective::{Setting, TaskModel, multitask_value};
 use mtpilco_core::policy::{
@@ -682,6 +684,28 @@ fn nlml_gradient_with_and_without_curb() {
             let fc = nlml_generic(&xd, &yd, &dual_v(&h, &dh), Some(&curb)).unwrap();
             assert_close("nlml gradient", &[g.dot(&dh)], &[f.eps]);
             assert_close(&format!("nlml + curb gradient (active {active})"), &[gc.dot(&dh)], &[fc.eps]);
+        }
+    }
+}
+
+#[test]
+fn fitc_nlml_gradient_wrt_the_inducing_inputs() {
+    let mut rng = StdRng::seed_from_u64(21);
+    // The second size takes the large-matrix (faer) path.
+    for (n, m, d, e, trials) in [(25, 6, 3, 2, 3), (200, 160, 2, 1, 1)] {
+        let mut c = gp_case(&mut rng, n, d, e);
+        if m > 100 {
+            // Short length scales keep K_uu of many inducing inputs well conditioned.
+            c.h.rows_mut(0, d).fill(0.2f64.ln());
+        }
+        let xu = rmat(&mut rng, m, d, 1.0);
+        let (_, g) = fitc_nlml(&c.x, &c.y, &xu, &c.h, "fitc").unwrap();
+        for _ in 0..trials {
+            let dxu = rmat(&mut rng, m, d, 1.0);
+            let xud = DMatrix::from_fn(m, d, |i, k| Dual64::new(xu[(i, k)], dxu[(i, k)]));
+            let (xd, yd, hd) = (c.x.map(Dual64::from), c.y.map(Dual64::from), c.h.map(Dual64::from));
+            let f = fitc_nlml_generic(&xd, &yd, &xud, &hd, "fitc").unwrap();
+            assert_close(&format!("FITC NLML gradient (n {n}, m {m})"), &[g.dot(&dxu)], &[f.eps]);
         }
     }
 }

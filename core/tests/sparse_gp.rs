@@ -1,7 +1,9 @@
 //! The sparse (FITC) dynamics model: identical to the full GP when the inducing inputs are the
 //! training inputs, close to it with fewer, and its moment matching agrees with Monte Carlo.
 
-use mtpilco_core::gp::{GpPosterior, SparseGpModel, SparseOptions, TrainOptions, Variant, farthest_points};
+use mtpilco_core::gp::{
+    GpPosterior, SparseGpModel, SparseOptions, TrainOptions, Variant, farthest_points, fitc_nlml, place_inducing,
+};
 use mtpilco_core::system::standard_normal;
 use nalgebra::{DMatrix, DVector};
 use rand::rngs::StdRng;
@@ -43,7 +45,8 @@ fn fitc_with_all_points_inducing_is_the_full_gp() {
 #[test]
 fn fitc_with_fewer_inducing_points_stays_close_to_the_full_gp() {
     let (x, y) = data(400, 2);
-    let opts = SparseOptions { inducing: 60, train: TrainOptions { max_iters: 80, ..Default::default() } };
+    let opts =
+        SparseOptions { inducing: 60, train: TrainOptions { max_iters: 80, ..Default::default() }, inducing_iters: 0 };
     let sparse = SparseGpModel::fit(x.clone(), &y, &opts, "sparse", None).unwrap().posterior;
     assert_eq!(sparse.inputs.nrows(), 60);
     let full = GpPosterior::new(x, &y, sparse.loghyp.clone(), Variant::Full, "full").unwrap();
@@ -57,6 +60,37 @@ fn fitc_with_fewer_inducing_points_stays_close_to_the_full_gp() {
         }
     }
     assert!(worst < 0.2, "sparse mean off by {worst} predictive standard deviations");
+}
+
+/// Largest distance of the sparse model's predicted means from the full GP's, in predictive
+/// standard deviations, along a line through the data.
+fn worst_mean_error(full: &GpPosterior, sparse: &GpPosterior) -> f64 {
+    let mut worst = 0.0f64;
+    for i in 0..20 {
+        let m = DVector::from_vec(vec![-1.5 + 0.15 * i as f64, 0.5 - 0.05 * i as f64]);
+        let s = DMatrix::from_row_slice(2, 2, &[0.04, 0.0, 0.0, 0.04]);
+        let (a, b) = (full.moments(&m, &s, false).unwrap().moments, sparse.moments(&m, &s, false).unwrap().moments);
+        for k in 0..2 {
+            worst = worst.max((a.mean[k] - b.mean[k]).abs() / a.cov[(k, k)].sqrt());
+        }
+    }
+    worst
+}
+
+#[test]
+fn placing_the_inducing_inputs_lowers_the_fitc_likelihood_and_the_error_to_the_full_gp() {
+    let (x, y) = data(300, 5);
+    let xu0 = DMatrix::from_fn(12, 2, |i, k| x[(farthest_points(&x, 12)[i], k)]);
+    let (before, _) = fitc_nlml(&x, &y, &xu0, &hyp(), "sparse").unwrap();
+    let xu = place_inducing(&x, &y, xu0.clone(), &hyp(), 200, "sparse").unwrap();
+    let (after, _) = fitc_nlml(&x, &y, &xu, &hyp(), "sparse").unwrap();
+    let full = GpPosterior::new(x.clone(), &y, hyp(), Variant::Full, "full").unwrap();
+    let fixed = SparseGpModel::with_hyper(&x, &y, xu0, hyp(), "sparse").unwrap().posterior;
+    let placed = SparseGpModel::with_hyper(&x, &y, xu, hyp(), "sparse").unwrap().posterior;
+    let (e0, e1) = (worst_mean_error(&full, &fixed), worst_mean_error(&full, &placed));
+    println!("FITC NLML {before:.2} -> {after:.2}; worst mean error {e0:.3} -> {e1:.3} sd");
+    assert!(after < before - 1.0, "NLML {before} -> {after}");
+    assert!(e1 < e0, "mean error to the full GP {e0} -> {e1}");
 }
 
 #[test]

@@ -1,6 +1,7 @@
 //! Gaussian-process regression with the SE-ARD kernel, several outputs sharing one input set,
 //! one log-hyperparameter column per output; moment matching at uncertain inputs.
 
+mod fitc;
 mod kernel;
 mod nlml;
 mod pair_kernel;
@@ -9,9 +10,10 @@ mod train;
 mod uncertain;
 mod uncertain_jac;
 
+pub use fitc::{INDUCING_JITTER, fitc_nlml, fitc_nlml_generic};
 pub use kernel::{SeHyper, se_kernel};
 pub use nlml::{Curb, nlml, nlml_generic, nlml_with_curb};
-pub use sparse::{SparseGpModel, SparseOptions, farthest_points};
+pub use sparse::{SparseGpModel, SparseOptions, farthest_points, place_inducing};
 pub use train::{GpModel, TrainOptions, train_output};
 pub use uncertain::{MEAN_ONLY_JITTER, Variant, uncertain_moments};
 pub use uncertain_jac::GpPosterior;

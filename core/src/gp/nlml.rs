@@ -3,7 +3,7 @@
 
 use super::kernel::se_kernel;
 use crate::error::Result;
-use crate::linalg::cholesky_jitter;
+use crate::linalg::{cholesky_inverse, cholesky_jitter};
 use crate::scalar::{Scalar, c};
 use nalgebra::{DMatrix, DVector};
 
@@ -61,7 +61,7 @@ pub fn nlml(x: &DMatrix<f64>, y: &DVector<f64>, loghyp: &DVector<f64>) -> Result
     let logdet: f64 = (0..n).map(|i| ch.l_dirty()[(i, i)].ln()).sum();
     let f = 0.5 * y.dot(&alpha) + logdet + 0.5 * n as f64 * (2.0 * std::f64::consts::PI).ln();
     // dF/dθ = ½ tr((K⁻¹ − ααᵀ) dK/dθ)
-    let w = ch.inverse() - &alpha * alpha.transpose();
+    let w = cholesky_inverse(&ch) - &alpha * alpha.transpose();
     let wk = w.component_mul(&kse);
     let mut g = DVector::zeros(d + 2);
     for kk in 0..d {

@@ -5,11 +5,13 @@
 //! β = Σ K_uf Λ⁻¹ y and K_uu⁻¹ − Σ in place of (K + sn²I)⁻¹, where
 //! Σ = (K_uu + K_uf Λ⁻¹ K_fu)⁻¹ and Λ = diag(k_ff − Q_ff) + sn²I.
 
+use super::fitc::{fitc_nlml, kuu_jittered};
 use super::kernel::{SeHyper, se_kernel};
 use super::train::{GpModel, TrainOptions, check_training_data};
 use super::uncertain_jac::GpPosterior;
 use crate::error::{Error, Result, check_dim};
-use crate::linalg::cholesky_jitter;
+use crate::linalg::{cholesky_inverse, cholesky_jitter};
+use crate::optim::minimize_lbfgs;
 use nalgebra::{DMatrix, DVector};
 
 /// Settings of the sparse model.
@@ -19,11 +21,14 @@ pub struct SparseOptions {
     pub inducing: usize,
     /// Training of the hyperparameters (on the inducing subset of the data).
     pub train: TrainOptions,
+    /// L-BFGS iterations placing the inducing inputs on the FITC marginal likelihood of all
+    /// the data (0: they stay on the farthest-point subset).
+    pub inducing_iters: u64,
 }
 
 impl Default for SparseOptions {
     fn default() -> Self {
-        Self { inducing: 300, train: TrainOptions::default() }
+        Self { inducing: 300, train: TrainOptions::default(), inducing_iters: 500 }
     }
 }
 
@@ -63,9 +68,30 @@ pub fn farthest_points(x: &DMatrix<f64>, m: usize) -> Vec<usize> {
     chosen
 }
 
+/// Inducing inputs (from `xu0`) minimizing the FITC NLML of the data at fixed
+/// hyperparameters, by L-BFGS for at most `iters` iterations (the best point seen is kept).
+pub fn place_inducing(
+    x: &DMatrix<f64>,
+    y: &DMatrix<f64>,
+    xu0: DMatrix<f64>,
+    loghyp: &DMatrix<f64>,
+    iters: u64,
+    name: &str,
+) -> Result<DMatrix<f64>> {
+    let (m, d) = xu0.shape();
+    let f = |v: &[f64]| {
+        let (value, grad) = fitc_nlml(x, y, &DMatrix::from_column_slice(m, d, v), loghyp, name)?;
+        Ok((value, grad.as_slice().to_vec()))
+    };
+    let best = minimize_lbfgs(&f, xu0.as_slice().to_vec(), iters)?;
+    Ok(DMatrix::from_vec(m, d, best.x))
+}
+
 impl SparseGpModel {
     /// Chooses the inducing inputs among the training inputs, trains the hyperparameters on
-    /// that subset (a full GP there), then solves FITC with all the data.
+    /// that subset (a full GP there), moves the inducing inputs to a lower FITC marginal
+    /// likelihood of all the data with those hyperparameters (as the original does), then
+    /// solves FITC with all the data.
     pub fn fit(
         inputs: DMatrix<f64>,
         targets: &DMatrix<f64>,
@@ -77,6 +103,11 @@ impl SparseGpModel {
         let pick = |m: &DMatrix<f64>| DMatrix::from_fn(idx.len(), m.ncols(), |r, c| m[(idx[r], c)]);
         let (xu, yu) = (pick(&inputs), pick(targets));
         let hyp = GpModel::fit_from(xu.clone(), &yu, &opts.train, name, init)?.posterior.loghyp;
+        let xu = if opts.inducing_iters > 0 && idx.len() < inputs.nrows() {
+            place_inducing(&inputs, targets, xu, &hyp, opts.inducing_iters, name)?
+        } else {
+            xu
+        };
         Self::with_hyper(&inputs, targets, xu, hyp, name)
     }
 
@@ -97,10 +128,7 @@ impl SparseGpModel {
         let mut kinv = Vec::with_capacity(e);
         for a in 0..e {
             let h = SeHyper::from_log(&loghyp, a);
-            let mut kuu = se_kernel(&xu, &xu, &h.inv_ell2, h.sf2);
-            for i in 0..m {
-                kuu[(i, i)] += 1e-8 * h.sf2;
-            }
+            let kuu = kuu_jittered(&xu, &h);
             let luu = cholesky_jitter(&kuu, name, a)?;
             let kuf = se_kernel(&xu, inputs, &h.inv_ell2, h.sf2);
             let v = luu
@@ -113,7 +141,7 @@ impl SparseGpModel {
             let a_mat = &kuu + &kuf_l * kuf.transpose();
             let la = cholesky_jitter(&a_mat, name, a)?;
             beta.set_column(a, &la.solve(&(&kuf_l * targets.column(a))));
-            kinv.push(luu.inverse() - la.inverse());
+            kinv.push(cholesky_inverse(&luu) - cholesky_inverse(&la));
         }
         Ok(Self { posterior: GpPosterior::from_solution(xu, beta, loghyp, kinv)? })
     }

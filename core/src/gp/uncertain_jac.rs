@@ -14,7 +14,7 @@ use super::kernel::{SeHyper, se_kernel};
 use super::pair_kernel::{PairExtra, PairInputs, pair_sums};
 use super::uncertain::{MEAN_ONLY_JITTER, Variant};
 use crate::error::{Result, check_dim};
-use crate::linalg::{cholesky_jitter, inverse, matmul, matmul_tn, put_sym_row, sum};
+use crate::linalg::{cholesky_inverse, cholesky_jitter, inverse, matmul, matmul_tn, put_sym_row, sum};
 use crate::moments::{InputJacobians, Moments, MomentsWithJacobians, ParamJacobians, VjpPoint};
 use crate::vexp::exp_in_place;
 use nalgebra::{DMatrix, DVector};
@@ -122,7 +122,7 @@ impl GpPosterior {
             }
             let ch = cholesky_jitter(&kn, name, a)?;
             beta.set_column(a, &ch.solve(&targets.column(a).into_owned()));
-            kinv.push(ch.inverse());
+            kinv.push(cholesky_inverse(&ch));
             kse.push(k);
         }
         Ok(Self { inputs, beta, loghyp, hyp, kinv, kse, variant })
