@@ -6,7 +6,8 @@
 
 use anyhow::Result;
 use mtpilco::core::dynamics::DynamicsModel;
-use mtpilco::core::gp::{GpModel, TrainOptions, fitc_nlml};
+use mtpilco::core::gp::{GpModel, TrainOptions, fitc_nlml, se_kernel};
+use mtpilco::core::linalg::tr_mul;
 use mtpilco::core::moments::Moments;
 use mtpilco::core::policy::Policy;
 use mtpilco::golden::load_objective_cases;
@@ -80,10 +81,18 @@ fn main() -> Result<()> {
         }
     });
     let fitc = median_ms(5, || drop(fitc_nlml(&xs, &ys, &xu, &hyp, "bench").unwrap()));
+    // Scalar code right after faer's kernels (they leave the vector registers' upper halves
+    // dirty, which `linalg` clears): as fast as the same kernel matrix before any faer call.
+    let inv_ell2 = DVector::from_element(d, 1.8);
+    let kernel_after_faer = median_ms(21, || {
+        drop(tr_mul(&xu, &xu));
+        drop(se_kernel(&xu, &xu, &inv_ell2, 1.0));
+    });
     for (name, ms) in rows {
         println!("{name:<52} median {ms:>9.3} ms");
     }
     println!("{:<52} median {train:>9.3} ms", "GP training, 4 outputs, n=100, D=5 (150 iterations)");
     println!("{:<52} median {fitc:>9.3} ms", "FITC NLML + dXu, E=4, n=440, m=300, D=6");
+    println!("{:<52} median {kernel_after_faer:>9.3} ms", "faer product 300x300 + SE kernel 300x300");
     Ok(())
 }

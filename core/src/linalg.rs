@@ -201,6 +201,29 @@ fn dot_columns_avx2(c: &mut DMatrix<f64>, a: &DMatrix<f64>, b: &DMatrix<f64>) {
 /// matrices of moment matching stay in nalgebra.
 pub const FAER_FROM: usize = 150;
 
+/// Runs a faer computation, then clears the upper halves of the vector registers. faer's x86
+/// kernels return with them dirty (no `vzeroupper`), which makes every later SSE instruction
+/// wait on them: glibc's `exp` ran 16× slower after one faer product (measured: a 300×300 SE
+/// kernel matrix took 14 ms instead of 0.8 ms).
+fn with_faer<R>(f: impl FnOnce() -> R) -> R {
+    let r = f();
+    clear_upper_state();
+    r
+}
+
+#[allow(unsafe_code)]
+fn clear_upper_state() {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx") {
+        #[target_feature(enable = "avx")]
+        fn zero_upper() {
+            std::arch::x86_64::_mm256_zeroupper()
+        }
+        // SAFETY: the CPU has AVX (checked above).
+        unsafe { zero_upper() }
+    }
+}
+
 fn to_faer(a: &DMatrix<f64>) -> faer::Mat<f64> {
     faer::Mat::from_fn(a.nrows(), a.ncols(), |i, j| a[(i, j)])
 }
@@ -216,7 +239,9 @@ pub fn lower_inverse(l: &DMatrix<f64>) -> DMatrix<f64> {
         return l.solve_lower_triangular(&DMatrix::identity(n, n)).expect("a Cholesky factor is invertible");
     }
     let mut inv = faer::Mat::zeros(n, n);
-    faer::linalg::triangular_inverse::invert_lower_triangular(inv.as_mut(), to_faer(l).as_ref(), faer::Par::Seq);
+    with_faer(|| {
+        faer::linalg::triangular_inverse::invert_lower_triangular(inv.as_mut(), to_faer(l).as_ref(), faer::Par::Seq)
+    });
     // Only the lower triangle is written.
     DMatrix::from_fn(n, n, |i, j| if i >= j { inv[(i, j)] } else { 0.0 })
 }
@@ -227,7 +252,7 @@ pub fn tr_mul(a: &DMatrix<f64>, b: &DMatrix<f64>) -> DMatrix<f64> {
         return a.tr_mul(b);
     }
     let (fa, fb) = (to_faer(a), to_faer(b));
-    from_faer((fa.transpose() * fb).as_ref())
+    with_faer(|| from_faer((fa.transpose() * fb).as_ref()))
 }
 
 /// `a b`, through faer for large operands.
@@ -236,7 +261,7 @@ pub fn mul(a: &DMatrix<f64>, b: &DMatrix<f64>) -> DMatrix<f64> {
         return a * b;
     }
     let (fa, fb) = (to_faer(a), to_faer(b));
-    from_faer((fa * fb).as_ref())
+    with_faer(|| from_faer((fa * fb).as_ref()))
 }
 
 /// `a bᵀ`, through faer for large operands.
@@ -245,7 +270,7 @@ pub fn mul_tr(a: &DMatrix<f64>, b: &DMatrix<f64>) -> DMatrix<f64> {
         return a * b.transpose();
     }
     let (fa, fb) = (to_faer(a), to_faer(b));
-    from_faer((fa * fb.transpose()).as_ref())
+    with_faer(|| from_faer((fa * fb.transpose()).as_ref()))
 }
 
 /// K⁻¹ from the Cholesky factorization of K (L⁻ᵀ L⁻¹ through faer when large).
