@@ -50,15 +50,7 @@ fn fitc_with_fewer_inducing_points_stays_close_to_the_full_gp() {
     let sparse = SparseGpModel::fit(x.clone(), &y, &opts, "sparse", None).unwrap().posterior;
     assert_eq!(sparse.inputs.nrows(), 60);
     let full = GpPosterior::new(x, &y, sparse.loghyp.clone(), Variant::Full, "full").unwrap();
-    let mut worst = 0.0f64;
-    for i in 0..20 {
-        let m = DVector::from_vec(vec![-1.5 + 0.15 * i as f64, 0.5 - 0.05 * i as f64]);
-        let s = DMatrix::from_row_slice(2, 2, &[0.04, 0.0, 0.0, 0.04]);
-        let (a, b) = (full.moments(&m, &s, false).unwrap().moments, sparse.moments(&m, &s, false).unwrap().moments);
-        for k in 0..2 {
-            worst = worst.max((a.mean[k] - b.mean[k]).abs() / a.cov[(k, k)].sqrt());
-        }
-    }
+    let worst = worst_mean_error(&full, &sparse);
     assert!(worst < 0.2, "sparse mean off by {worst} predictive standard deviations");
 }
 
