@@ -350,7 +350,7 @@ fn run_concat(r: &mut FileReport, name: &str, i: &Value, o: &Value) -> Result<()
 }
 
 fn run_losssat(r: &mut FileReport, name: &str, i: &Value, o: &Value) -> Result<()> {
-    let cost = SaturatingCost { w: mat(i, "W")?, z: vecf(i, "z")? };
+    let cost = SaturatingCost { w: mat(i, "W")?, z: vecf(i, "z")?, exploration: 0.0 };
     let from_q = SaturatingCost::new(mat(i, "Q")?, num(i, "width")?, vecf(i, "z")?)?;
     r.cmp(name, "W = Q/width²", &flat(&from_q.w), &flat(&cost.w), COMPONENT);
     let m = vecf(i, "m")?;
@@ -485,7 +485,7 @@ fn objective_case(name: &str, c: &Value, multitask: bool) -> Result<ObjectiveCas
     if gamma != 1.0 {
         bail!("discount gamma = {gamma} is not supported (the project's objective is undiscounted)");
     }
-    let cost = SaturatingCost { w: mat(cv, "W")?, z: vecf(cv, "z")? };
+    let cost = SaturatingCost { w: mat(cv, "W")?, z: vecf(cv, "z")?, exploration: 0.0 };
     let pv = field(i, "policy")?;
     let horizon = num(i, "H")? as usize;
     let (u_max, tasks, expected_j, expected_grad) = if multitask {

@@ -171,14 +171,27 @@ struct SearchBudget {
     /// draw every step, the original's exploration).
     #[arg(long, default_value_t = 1)]
     explore_hold: usize,
+    /// The original's `cost.expl` b: the policy is optimized on E[c] + b·sd[c] (b < 0
+    /// favours uncertain predictions); 0 is the original's cart-pole setting. The success
+    /// test does not change.
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    exploration: f64,
 }
 
 /// Learns the swing-up for one seed; stops at the first real trial that succeeds. Returns
 /// (success, seconds of interaction used).
 fn cartpole_seed(seed: u64, budget: SearchBudget) -> Result<(bool, f64)> {
-    let SearchBudget { iterations, optimizer_iterations, restarts, restart_noise, centers_on_trial, explore_hold } =
-        budget;
+    let SearchBudget {
+        iterations,
+        optimizer_iterations,
+        restarts,
+        restart_noise,
+        centers_on_trial,
+        explore_hold,
+        exploration,
+    } = budget;
     let mut sc = CartPoleScenario::new(seed, 0.0)?;
+    sc.cost.inner = sc.cost.inner.with_exploration(exploration);
     sc.settings.optimizer = OptimizerChoice::Lbfgs(Lbfgs { max_iters: optimizer_iterations, ..Default::default() });
     sc.settings.restarts = restarts;
     sc.settings.restart_noise = restart_noise;

@@ -119,6 +119,8 @@ fn an_experiment_names_its_cost_and_parametrization_by_type() {
     let written = format!("{one}{TIP_COST}");
     assert_eq!(run(&written, "written"), own);
     assert_ne!(run(&written.replace("width = 0.25", "width = 0.5"), "wider"), own);
+    // The original's exploration term (E[c] + b·sd[c]) learns another policy too.
+    assert_ne!(run(&written.replace("width = 0.25", "width = 0.25\nexploration = -0.2"), "exploring"), own);
     // The session writes back the cost it ran.
     let back = std::fs::read_to_string(root.join("written").join("experiment.toml")).unwrap();
     assert!(back.contains("[cost]") && back.contains("type = \"saturating\""), "{back}");
@@ -134,6 +136,7 @@ fn an_experiment_names_its_cost_and_parametrization_by_type() {
         ),
         (written.replace("width = 0.25", "width = -1.0"), "cost.width"),
         (written.replace("angles = [3]", "angles = [4]"), "cost.angles[0]"),
+        (written.replace("width = 0.25", "width = 0.25\nexploration = -3"), "cost.exploration"),
         (format!("{one}\n[parametrization]\ntype = \"task-offset\"\ninputs = [7]\n"), "parametrization"),
         (format!("{one}\n[parametrization]\ntype = \"task-offset\"\ninputs = [0, 1]\n"), "η has 1 entries"),
         (format!("{one}\n[parametrization]\ntype = \"eta-scale\"\n"), "eta-scale"),

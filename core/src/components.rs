@@ -68,7 +68,8 @@ fn target_vector(target: &[f64], n: usize) -> Result<DVector<f64>> {
 /// `type = "saturating"`: c = 1 − exp(−½ (z−z*)ᵀ W (z−z*)/width²), the original's lossSat.
 /// With `angles`, z is the state followed by the sine and cosine of each listed entry (the
 /// original's augmented cost, e.g. a pendulum tip's distance), and `weights` and `target` have
-/// that augmented size.
+/// that augmented size. `exploration` is the original's `cost.expl` b (E[c] + b·sd[c]; b < 0
+/// explores), 0 by default.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Saturating {
@@ -80,6 +81,8 @@ pub struct Saturating {
     pub target: Vec<f64>,
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub angles: Vec<usize>,
+    #[serde(default)]
+    pub exploration: f64,
 }
 
 #[typetag::serde(name = "saturating")]
@@ -92,11 +95,15 @@ impl CostConfig for Saturating {
         if !(self.width > 0.0 && self.width.is_finite()) {
             return Err(invalid("width", format!("must be positive, got {}", self.width)));
         }
+        if !(self.exploration.is_finite() && self.exploration.abs() <= 1.0) {
+            return Err(invalid("exploration", format!("must be within [-1, 1], got {}", self.exploration)));
+        }
         let inner = SaturatingCost::new(
             weight_matrix(&self.weights, &self.diagonal, n)?,
             self.width,
             target_vector(&self.target, n)?,
-        )?;
+        )?
+        .with_exploration(self.exploration);
         Ok(if self.angles.is_empty() {
             Box::new(inner)
         } else {

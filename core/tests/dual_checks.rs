@@ -226,6 +226,12 @@ fn saturating_and_quadratic_cost_derivatives() {
         assert_close("saturating mean", &[dot(&cj.mean_m, &dm) + fro(&cj.mean_s, &ds)], &[dual.mean.eps]);
         assert_close("saturating expected()", &[dot(&e.d_m, &dm) + fro(&e.d_s, &ds)], &[dual.mean.eps]);
         assert_close("saturating variance", &[dot(&cj.var_m, &dm) + fro(&cj.var_s, &ds)], &[dual.var.eps]);
+        // The original's exploration term: E[c] + b·sd[c].
+        let b = -0.3;
+        let explored = cost.clone().with_exploration(b).expected(&m, &s);
+        let want = dual.mean + nalgebra::ComplexField::sqrt(dual.var) * b;
+        assert!((explored.value - want.re).abs() < 1e-12, "exploring value {} vs {}", explored.value, want.re);
+        assert_close("saturating E + b·sd", &[dot(&explored.d_m, &dm) + fro(&explored.d_s, &ds)], &[want.eps]);
         assert_close(
             "saturating cross",
             &add(jv(&cj.cross_m, dm.as_slice()), jv(&cj.cross_s, ds.as_slice())),

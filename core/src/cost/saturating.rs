@@ -17,6 +17,10 @@ pub struct SaturatingCost {
     pub w: DMatrix<f64>,
     /// Target state z (D).
     pub z: DVector<f64>,
+    /// The original's `cost.expl` b: the expected cost becomes E[c] + b·sd[c], so b < 0 makes
+    /// uncertain predictions look cheaper (exploration); 0 is the plain expectation.
+    #[serde(default)]
+    pub exploration: f64,
 }
 
 impl SaturatingCost {
@@ -30,7 +34,12 @@ impl SaturatingCost {
                 reason: format!("must be positive, got {width}"),
             });
         }
-        Ok(Self { w: q / (width * width), z })
+        Ok(Self { w: q / (width * width), z, exploration: 0.0 })
+    }
+
+    /// The same cost scored as E[c] + b·sd[c].
+    pub fn with_exploration(self, b: f64) -> Self {
+        Self { exploration: b, ..self }
     }
 }
 
@@ -138,12 +147,29 @@ impl SaturatingCost {
     }
 }
 
+impl SaturatingCost {
+    /// E[c] + b·sd[c] with its derivatives (sd's taken as 0 where the variance vanishes).
+    fn explored(&self, m: &DVector<f64>, s: &DMatrix<f64>) -> ExpectedCost {
+        let (mo, jac) = self.moments_jac(m, s);
+        let b = self.exploration;
+        if mo.var <= 0.0 {
+            return ExpectedCost { value: mo.mean, d_m: jac.mean_m, d_s: jac.mean_s };
+        }
+        let sd = mo.var.sqrt();
+        let k = b / (2.0 * sd);
+        ExpectedCost { value: mo.mean + b * sd, d_m: jac.mean_m + jac.var_m * k, d_s: jac.mean_s + jac.var_s * k }
+    }
+}
+
 impl Cost for SaturatingCost {
     fn state_dim(&self) -> usize {
         self.z.len()
     }
 
     fn expected(&self, m: &DVector<f64>, s: &DMatrix<f64>) -> ExpectedCost {
+        if self.exploration != 0.0 {
+            return self.explored(m, s);
+        }
         let (u, isw, e1) = self.factors(m, s);
         let g = &isw * &u;
         ExpectedCost { value: 1.0 - e1, d_m: &g * e1, d_s: (&g * g.transpose() - &isw) * (-0.5 * e1) }
