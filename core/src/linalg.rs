@@ -197,8 +197,8 @@ fn dot_columns_avx2(c: &mut DMatrix<f64>, a: &DMatrix<f64>, b: &DMatrix<f64>) {
 }
 
 /// From this size on, triangular inverses and the products of large factors go through faer,
-/// measured faster than nalgebra's from about 200 (`../notes`: 2.7× at 300); the small
-/// matrices of moment matching stay in nalgebra.
+/// faster than nalgebra's from about 200 (K⁻¹ from its factor at 300: 6.5 → 2.5 ms); the
+/// small matrices of moment matching stay in nalgebra.
 pub const FAER_FROM: usize = 150;
 
 /// Runs a faer computation, then clears the upper halves of the vector registers. faer's x86
