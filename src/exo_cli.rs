@@ -4,6 +4,7 @@ use anyhow::{Context, Result, bail};
 use clap::Subcommand;
 use mtpilco_core::session::file_safe;
 use mtpilco_exo_elbow::experiment::Strategy;
+use mtpilco_exo_elbow::frontier;
 use mtpilco_exo_elbow::report::{self, write_outputs};
 use mtpilco_exo_elbow::scenario::TaskSpec;
 use mtpilco_exo_elbow::{ExoParams, ScenarioConfig};
@@ -77,6 +78,32 @@ pub enum Exo {
         #[arg(long)]
         json: bool,
     },
+    /// The yardstick of a finished `reproduce` folder: for every task, the best open-loop
+    /// pressure schedules under the multi-task strategy's cap η·u_max (lowest biceps, lowest
+    /// triceps, lowest biceps with the triceps below every other learned strategy's, lowest
+    /// EMG cost), searched on the simulated user and measured as the table is; how many of
+    /// the task's two cells any such assistance could win. Writes frontier.json and
+    /// frontier.txt to the folder.
+    Frontier {
+        /// The output folder of `mtpilco exo reproduce`.
+        session: PathBuf,
+        /// Pressure levels from 0 to the cap.
+        #[arg(long, default_value_t = 17)]
+        levels: usize,
+        /// Passes of coordinate descent per start.
+        #[arg(long, default_value_t = 6)]
+        sweeps: usize,
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+/// The config of a `reproduce` output folder.
+fn folder_config(folder: &Path) -> Result<ScenarioConfig> {
+    let path = folder.join("config.toml");
+    let text = std::fs::read_to_string(&path)
+        .with_context(|| format!("{}: not the output folder of `mtpilco exo reproduce`", folder.display()))?;
+    Ok(ScenarioConfig::from_toml(&text, &path.display().to_string())?)
 }
 
 fn load_user(user: &str) -> Result<ExoParams> {
@@ -177,9 +204,7 @@ pub fn run(cmd: Exo) -> Result<()> {
             Ok(())
         }
         Exo::Evaluate { session, method, eta, load, amplitude, user, out, json } => {
-            let text = std::fs::read_to_string(session.join("config.toml"))
-                .with_context(|| format!("{}: not the output folder of `mtpilco exo reproduce`", session.display()))?;
-            let config = ScenarioConfig::from_toml(&text, &session.join("config.toml").display().to_string())?;
+            let config = folder_config(&session)?;
             let file = session.join(format!("{}.strategy.json", file_safe(&method)));
             let strategy: Strategy = serde_json::from_str(
                 &std::fs::read_to_string(&file)
@@ -202,6 +227,24 @@ pub fn run(cmd: Exo) -> Result<()> {
                 println!("{}", serde_json::to_string(&results)?);
             } else {
                 print!("{}", report::table(&results));
+            }
+            Ok(())
+        }
+        Exo::Frontier { session, levels, sweeps, json } => {
+            let config = folder_config(&session)?;
+            let path = session.join("results.json");
+            let results: mtpilco_exo_elbow::Results = serde_json::from_str(
+                &std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?,
+            )
+            .with_context(|| format!("{}", path.display()))?;
+            let rows = frontier::frontier(&config, &results, frontier::SearchBudget { levels, sweeps })?;
+            report::write_json(&session.join("frontier.json"), &rows)?;
+            let table = frontier::table(&rows);
+            std::fs::write(session.join("frontier.txt"), &table)?;
+            if json {
+                println!("{}", serde_json::to_string(&rows)?);
+            } else {
+                print!("{table}");
             }
             Ok(())
         }

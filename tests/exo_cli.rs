@@ -1,5 +1,5 @@
 //! The exoskeleton commands end to end: `mtpilco exo reproduce` and `mtpilco exo evaluate`
-//! write results.json with the fields the README documents.
+//! write results.json with the fields the README documents; `mtpilco exo frontier` reads it.
 
 use serde_json::Value;
 use std::path::Path;
@@ -89,5 +89,20 @@ fn reproduce_and_evaluate_write_the_documented_results() {
         .unwrap();
     assert!(!run.status.success());
     assert!(String::from_utf8_lossy(&run.stderr).contains("strenght"));
+
+    // The yardstick of the finished folder: one row per task, the cap η·u_max, files written.
+    let run = Command::new(env!("CARGO_BIN_EXE_mtpilco"))
+        .args(["exo", "frontier"])
+        .arg(&out)
+        .args(["--levels", "3", "--sweeps", "1", "--json"])
+        .output()
+        .unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let rows: Value = serde_json::from_str(&std::fs::read_to_string(out.join("frontier.json")).unwrap()).unwrap();
+    assert_eq!(serde_json::from_slice::<Value>(&run.stdout).unwrap(), rows);
+    let caps: Vec<f64> = rows.as_array().unwrap().iter().map(|r| r["cap_mpa"].as_f64().unwrap()).collect();
+    let expected = [0.3, 0.45, 0.15, 0.36, 0.6];
+    assert!(caps.iter().zip(expected).all(|(c, e)| (c - e).abs() < 1e-12), "{caps:?}");
+    assert!(std::fs::read_to_string(out.join("frontier.txt")).unwrap().contains("cells a strategy under the cap"));
     std::fs::remove_dir_all(&root).ok();
 }

@@ -332,11 +332,24 @@ pub fn test_strategy(
     repetitions: usize,
     seed: u64,
 ) -> Result<TaskTest> {
+    let mut ctrl = |_: usize, x: &DVector<f64>| DVector::from_element(1, strategy.act(eta, x));
+    test_controller(&mut ctrl, sim, steps, familiarization, repetitions, seed)
+}
+
+/// [`test_strategy`] for any pressure controller: the one measurement behind every %MVC
+/// figure, so that strategies and schedules meet the same user and the same noise.
+pub fn test_controller(
+    ctrl: &mut dyn Controller,
+    sim: &mut ExoSim,
+    steps: usize,
+    familiarization: usize,
+    repetitions: usize,
+    seed: u64,
+) -> Result<TaskTest> {
     let cost = emg_cost();
     let mut rng = StdRng::seed_from_u64(seed);
-    let mut ctrl = |_: usize, x: &DVector<f64>| DVector::from_element(1, strategy.act(eta, x));
     for _ in 0..familiarization {
-        sim.run_trial(&mut ctrl, steps, &mut rng)?;
+        sim.run_trial(ctrl, steps, &mut rng)?;
     }
     let mut t = TaskTest {
         biceps_pct: vec![],
@@ -347,7 +360,7 @@ pub fn test_strategy(
         logs: vec![],
     };
     for _ in 0..repetitions {
-        let trial = sim.run_trial(&mut ctrl, steps, &mut rng)?;
+        let trial = sim.run_trial(ctrl, steps, &mut rng)?;
         let after = &trial.states[1..];
         let n = after.len().max(1) as f64;
         t.biceps_pct.push(100.0 * after.iter().map(|x| x[2]).sum::<f64>() / n);

@@ -16,6 +16,7 @@ pub mod sim;
 pub use params::ExoParams;
 pub use sim::{CONTROL_PERIOD, ExoSim, ExoTask, TrialLog};
 pub mod experiment;
+pub mod frontier;
 pub mod report;
 pub mod scenario;
 

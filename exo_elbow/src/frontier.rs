@@ -1,0 +1,277 @@
+//! The best open-loop assistance the simulator admits on each task: pressure schedules (one
+//! pressure per control period) searched with the simulator itself, measured exactly as the
+//! strategies are (same user, familiarization, repetitions and noise). A yardstick the %MVC
+//! table alone cannot give: could *any* assistance under the multi-task strategy's pressure
+//! cap η·u_max have had lower biceps and lower triceps than every other learned strategy?
+//! More assistance lowers the biceps and raises the triceps (arm de-weighting), so a strategy
+//! that wins both cells of a task has to dominate the others, not merely assist more or less.
+
+use crate::experiment::{TaskTest, task_sim, test_controller, test_seed};
+use crate::report::Results;
+use crate::scenario::{ScenarioConfig, TaskSpec};
+use mtpilco_core::{Error, Result};
+use nalgebra::DVector;
+use serde::{Deserialize, Serialize};
+use std::fmt::Write as _;
+
+/// One pressure schedule measured on one task.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Measured {
+    /// Commanded pressure of each control period (MPa).
+    pub schedule: Vec<f64>,
+    /// Mean %MVC over the test repetitions.
+    pub biceps_pct: f64,
+    pub triceps_pct: f64,
+    /// Mean real EMG cost of a repetition (the learning objective).
+    pub cost: f64,
+}
+
+impl Measured {
+    fn of(schedule: Vec<f64>, t: &TaskTest) -> Self {
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+        Self { schedule, biceps_pct: mean(&t.biceps_pct), triceps_pct: mean(&t.triceps_pct), cost: mean(&t.costs) }
+    }
+}
+
+/// What a schedule search minimizes.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Aim {
+    Biceps,
+    Triceps,
+    /// The paper's EMG cost: the best the learning objective can reach with open-loop pressures.
+    Cost,
+    /// Biceps %MVC among schedules whose triceps %MVC stays below the bound.
+    BicepsWithTricepsBelow(f64),
+}
+
+impl Aim {
+    fn score(&self, m: &Measured) -> f64 {
+        match *self {
+            Aim::Biceps => m.biceps_pct,
+            Aim::Triceps => m.triceps_pct,
+            Aim::Cost => m.cost,
+            // A steep penalty keeps the search inside the bound; 0.01 %MVC makes it strict.
+            Aim::BicepsWithTricepsBelow(t) => m.biceps_pct + 100.0 * (m.triceps_pct - (t - 0.01)).max(0.0),
+        }
+    }
+}
+
+/// The search's resolution: `levels` pressures from 0 to the cap, at most `sweeps` passes of
+/// coordinate descent from each of three starts (no pressure, half and full cap).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SearchBudget {
+    pub levels: usize,
+    pub sweeps: usize,
+}
+
+impl Default for SearchBudget {
+    fn default() -> Self {
+        Self { levels: 17, sweeps: 6 }
+    }
+}
+
+/// Measures `schedule` on task `index` of `config.all_tasks()` as the %MVC table does.
+pub fn measure(config: &ScenarioConfig, spec: &TaskSpec, index: usize, schedule: Vec<f64>) -> Result<Measured> {
+    let mut sim = task_sim(config, spec)?;
+    let last = schedule.len().saturating_sub(1);
+    let mut ctrl = |step: usize, _x: &DVector<f64>| DVector::from_element(1, schedule[step.min(last)]);
+    let t = test_controller(
+        &mut ctrl,
+        &mut sim,
+        config.horizon_steps,
+        config.familiarization_trials,
+        config.test_repetitions,
+        test_seed(config, index),
+    )?;
+    Ok(Measured::of(schedule, &t))
+}
+
+/// The best schedule for `aim` with every pressure in [0, cap] that coordinate descent on the
+/// grid finds. A local search: what it finds is achievable, what it misses is not proven
+/// impossible.
+pub fn best_schedule(
+    config: &ScenarioConfig,
+    spec: &TaskSpec,
+    index: usize,
+    cap: f64,
+    aim: Aim,
+    budget: SearchBudget,
+) -> Result<Measured> {
+    if budget.levels < 2 || budget.sweeps == 0 || !cap.is_finite() || cap <= 0.0 {
+        return Err(Error::Invalid {
+            what: format!("schedule search on {}", spec.name),
+            reason: format!("needs ≥ 2 levels, ≥ 1 sweep and a positive cap (got {budget:?}, cap {cap})"),
+        });
+    }
+    let grid: Vec<f64> = (0..budget.levels).map(|j| cap * j as f64 / (budget.levels - 1) as f64).collect();
+    let mut best: Option<Measured> = None;
+    for start in [0, budget.levels / 2, budget.levels - 1] {
+        let mut here = measure(config, spec, index, vec![grid[start]; config.horizon_steps])?;
+        for _ in 0..budget.sweeps {
+            let mut improved = false;
+            for step in 0..config.horizon_steps {
+                for &p in &grid {
+                    if p == here.schedule[step] {
+                        continue;
+                    }
+                    let mut schedule = here.schedule.clone();
+                    schedule[step] = p;
+                    let candidate = measure(config, spec, index, schedule)?;
+                    if aim.score(&candidate) < aim.score(&here) {
+                        here = candidate;
+                        improved = true;
+                    }
+                }
+            }
+            if !improved {
+                break;
+            }
+        }
+        if best.as_ref().is_none_or(|b| aim.score(&here) < aim.score(b)) {
+            best = Some(here);
+        }
+    }
+    Ok(best.expect("three starts"))
+}
+
+/// One task of a finished scenario against the best schedules under the multi-task cap.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct TaskFrontier {
+    pub task: String,
+    pub eta: f64,
+    /// η·u_max (and the safety limit): the most pressure the multi-task strategy can command.
+    pub cap_mpa: f64,
+    /// The multi-task strategy's %MVC and cost (from results.json).
+    pub multi_biceps_pct: f64,
+    pub multi_triceps_pct: f64,
+    pub multi_cost: f64,
+    /// The lowest %MVC of the other learned strategies on this task.
+    pub others_biceps_pct: f64,
+    pub others_triceps_pct: f64,
+    pub lowest_biceps: Measured,
+    pub lowest_triceps: Measured,
+    /// Lowest biceps with the triceps below `others_triceps_pct`.
+    pub dominating: Measured,
+    pub lowest_cost: Measured,
+    /// Cells (of 2) a strategy under the cap can be lowest in, by the schedules found.
+    pub winnable_cells: usize,
+    /// Cells the multi-task strategy is lowest in.
+    pub multi_cells: usize,
+}
+
+/// Searches the schedules of every task of a finished scenario (`results` of `config`), in
+/// parallel, and compares them with the learned strategies.
+pub fn frontier(config: &ScenarioConfig, results: &Results, budget: SearchBudget) -> Result<Vec<TaskFrontier>> {
+    use rayon::prelude::*;
+    let method = |name: &str| {
+        results
+            .methods
+            .iter()
+            .find(|m| m.name == name)
+            .ok_or_else(|| Error::Invalid { what: "results.json".into(), reason: format!("has no method {name}") })
+    };
+    let multi = method("multi-task")?;
+    let others: Vec<_> =
+        results.methods.iter().filter(|m| m.name != "multi-task" && m.name != "no-assistance").collect();
+    if others.is_empty() {
+        return Err(Error::Invalid {
+            what: "results.json".into(),
+            reason: "has no learned strategy besides multi-task".into(),
+        });
+    }
+    let tasks = config.all_tasks();
+    let limit = config.user_params()?.safety.pressure_limit;
+    let mut jobs = vec![];
+    let mut rows = vec![];
+    for (index, (spec, _)) in tasks.iter().enumerate() {
+        let find = |m: &crate::report::MethodResult| {
+            m.tasks.iter().find(|t| t.name == spec.name).cloned().ok_or_else(|| Error::Invalid {
+                what: "results.json".into(),
+                reason: format!("method {} has no task {}", m.name, spec.name),
+            })
+        };
+        let mine = find(multi)?;
+        let theirs = others.iter().map(|m| find(m)).collect::<Result<Vec<_>>>()?;
+        let low = |f: fn(&crate::report::TaskResult) -> f64| theirs.iter().map(f).fold(f64::INFINITY, f64::min);
+        let (ob, ot) = (low(|t| t.biceps_mvc.mean), low(|t| t.triceps_mvc.mean));
+        let cap = (mine.eta * config.u_max).min(limit);
+        for aim in [Aim::Biceps, Aim::Triceps, Aim::BicepsWithTricepsBelow(ot), Aim::Cost] {
+            jobs.push((index, aim, cap));
+        }
+        rows.push((spec.clone(), mine, ob, ot, cap));
+    }
+    let found: Vec<Measured> = jobs
+        .par_iter()
+        .map(|&(index, aim, cap)| best_schedule(config, &tasks[index].0, index, cap, aim, budget))
+        .collect::<Result<_>>()?;
+    let mut found = found.into_iter();
+    let mut out = vec![];
+    for (spec, mine, ob, ot, cap) in rows {
+        let mut next = || found.next().expect("four searches per task");
+        let (lowest_biceps, lowest_triceps, dominating, lowest_cost) = (next(), next(), next(), next());
+        let both = dominating.triceps_pct < ot && dominating.biceps_pct < ob;
+        let one = lowest_biceps.biceps_pct < ob || lowest_triceps.triceps_pct < ot;
+        out.push(TaskFrontier {
+            task: spec.name.clone(),
+            eta: mine.eta,
+            cap_mpa: cap,
+            multi_biceps_pct: mine.biceps_mvc.mean,
+            multi_triceps_pct: mine.triceps_mvc.mean,
+            multi_cost: mine.mean_cost,
+            others_biceps_pct: ob,
+            others_triceps_pct: ot,
+            winnable_cells: if both { 2 } else { usize::from(one) },
+            multi_cells: usize::from(mine.biceps_mvc.mean < ob) + usize::from(mine.triceps_mvc.mean < ot),
+            lowest_biceps,
+            lowest_triceps,
+            dominating,
+            lowest_cost,
+        });
+    }
+    Ok(out)
+}
+
+/// The printed comparison, one row per task.
+pub fn table(rows: &[TaskFrontier]) -> String {
+    let mut s = String::from(
+        "%MVC biceps/triceps; \"others\" = the lowest of the other learned strategies; schedules ≤ the cap η·u_max\n\n",
+    );
+    let _ = writeln!(
+        s,
+        "{:<12}{:>7}{:>14}{:>14}{:>14}{:>14}{:>18}{:>8}{:>8}{:>14}",
+        "task",
+        "cap",
+        "multi-task",
+        "others",
+        "min biceps",
+        "min triceps",
+        "dominating",
+        "cells",
+        "multi",
+        "cost m/best"
+    );
+    let pair = |b: f64, t: f64| format!("{b:.1}/{t:.1}");
+    for r in rows {
+        let _ = writeln!(
+            s,
+            "{:<12}{:>7.3}{:>14}{:>14}{:>14}{:>14}{:>18}{:>8}{:>8}{:>14}",
+            r.task,
+            r.cap_mpa,
+            pair(r.multi_biceps_pct, r.multi_triceps_pct),
+            pair(r.others_biceps_pct, r.others_triceps_pct),
+            format!("{:.1}", r.lowest_biceps.biceps_pct),
+            format!("{:.1}", r.lowest_triceps.triceps_pct),
+            pair(r.dominating.biceps_pct, r.dominating.triceps_pct),
+            r.winnable_cells,
+            r.multi_cells,
+            format!("{:.3}/{:.3}", r.multi_cost, r.lowest_cost.cost),
+        );
+    }
+    let (w, m): (usize, usize) = rows.iter().fold((0, 0), |(w, m), r| (w + r.winnable_cells, m + r.multi_cells));
+    let _ = writeln!(
+        s,
+        "\ncells a strategy under the cap can win (by the schedules found): {w} of {}; the multi-task strategy wins {m}",
+        2 * rows.len()
+    );
+    s
+}
