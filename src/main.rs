@@ -198,7 +198,7 @@ fn cartpole_seed(seed: u64, budget: SearchBudget) -> Result<(bool, f64)> {
     let u_max = DVector::from_element(1, sc.system.params.u_max);
     let mut learner = sc.learner()?;
     learner.initial_trials_with(
-        &mut |_, rng| Box::new(HeldRandomControls::new(u_max.clone(), explore_hold, rng)),
+        &mut |_, _, rng| Box::new(HeldRandomControls::new(u_max.clone(), explore_hold, rng)),
         &mut Silent,
     )?;
     if centers_on_trial {

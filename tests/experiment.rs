@@ -246,3 +246,39 @@ fn an_experiment_names_its_dynamics_model_by_type() {
     }
     std::fs::remove_dir_all(&root).ok();
 }
+
+#[test]
+fn prescribed_exploration_drives_the_initial_trials_and_is_written_back() {
+    let text = small().replace("initial_trials = 1", "initial_trials = 2")
+        + "\n[exploration]\ntype = \"prescribed\"\ntrials = [[[1.0], [-2.0]], [[3.0]]]\n";
+    let exp = Experiment::from_toml(&text, "prescribed").unwrap();
+    let cost = exp.cost().unwrap();
+    let par = exp.parametrization().unwrap();
+    let (l, done) = mtpilco::core::experiment::learner(&exp, cost.as_ref(), par.as_ref(), None, &mut Silent).unwrap();
+    assert_eq!(done, 0);
+    let controls = |j: usize| l.tasks[0].trials[j].controls.iter().map(|u| u[0]).collect::<Vec<f64>>();
+    let first = controls(0);
+    assert_eq!(first[..3], [1.0, -2.0, -2.0]);
+    assert!(first[2..].iter().all(|&u| u == -2.0));
+    assert!(controls(1).iter().all(|&u| u == 3.0));
+    let again = Experiment::from_toml(&exp.to_toml().unwrap(), "again").unwrap();
+    assert_eq!(again.exploration, exp.exploration);
+    // Uniform exploration within the given bound, held for the given steps.
+    let held = small() + "\n[exploration]\ntype = \"uniform\"\nu_max = [2.0]\nhold = 5\n";
+    let exp = Experiment::from_toml(&held, "held").unwrap();
+    let (l, _) = mtpilco::core::experiment::learner(&exp, cost.as_ref(), par.as_ref(), None, &mut Silent).unwrap();
+    let u: Vec<f64> = l.tasks[0].trials[0].controls.iter().map(|u| u[0]).collect();
+    assert!(u.iter().all(|u| u.abs() <= 2.0) && u[0] == u[4] && u[5] != u[4], "{u:?}");
+
+    let cases = [
+        ("type = \"prescribed\"\ntrials = [[[1.0, 2.0]]]", "exploration.trials[0][0]"),
+        ("type = \"uniform\"\nu_max = [2.0, 1.0]", "exploration.u_max"),
+        ("type = \"sine\"\nu_max = [2.0]", "sine"),
+        ("type = \"uniform\"\nu_max = [2.0]\nhld = 3", "hld"),
+    ];
+    for (table, want) in cases {
+        let text = small() + "\n[exploration]\n" + table + "\n";
+        let err = Experiment::from_toml(&text, "exp.toml").unwrap_err().to_string();
+        assert!(err.contains(want), "expected `{want}` in: {err}");
+    }
+}

@@ -9,6 +9,7 @@ use crate::components::{CostConfig, PolicyConfig};
 use crate::cost::Cost;
 use crate::dynamics::{GpLearner, ModelLearner};
 use crate::error::{Error, Result};
+use crate::exploration::Exploration;
 use crate::optim::OptimizerChoice;
 use crate::policy::{RbfPolicy, TaskParametrization};
 use crate::propagate::StateLayout;
@@ -109,6 +110,9 @@ pub struct Experiment {
     pub policy: Option<Box<dyn PolicyConfig>>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub parametrization: Option<Box<dyn TaskParametrization>>,
+    /// The initial trials' controls (`[exploration]`), instead of the problem's own.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub exploration: Option<Exploration>,
 }
 
 fn gp_model() -> Box<dyn ModelLearner> {
@@ -187,6 +191,9 @@ impl Experiment {
                 Error::Invalid { what, reason } => field(&what, format!("task {}: {reason}", t.name)),
                 other => other,
             })?;
+            if let Some(e) = &self.exploration {
+                e.validate(t.system.control_dim())?;
+            }
             if t.system.state_dim() != cost.state_dim() {
                 return Err(field(
                     &format!("problem: task {}", t.name),
@@ -224,7 +231,7 @@ impl Experiment {
 /// error into a missing field (or no error) is the culprit.
 fn with_problem_field(text: &str, reason: String) -> String {
     let Ok(doc) = text.parse::<toml::Table>() else { return reason };
-    for table in ["problem", "optimizer", "model", "cost", "policy", "parametrization"] {
+    for table in ["problem", "optimizer", "model", "cost", "policy", "parametrization", "exploration"] {
         let Some(entries) = doc.get(table).and_then(|p| p.as_table()) else { continue };
         if entries.keys().any(|k| reason.contains(&format!("`{k}`"))) {
             return reason;
@@ -298,7 +305,13 @@ pub fn learner<'a>(
             l.restore(c)?
         }
         None => {
-            l.initial_trials_with(&mut |k, rng| exp.problem.explore(k, rng), observer)?;
+            l.initial_trials_with(
+                &mut |k, j, rng| match &exp.exploration {
+                    Some(e) => e.controller(j, rng),
+                    None => exp.problem.explore(k, rng),
+                },
+                observer,
+            )?;
             l.policy = initial_policy(exp, &l)?;
             let (m0, s0) = exp.problem.start(&l.tasks);
             l.m0 = m0;

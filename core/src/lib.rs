@@ -17,6 +17,7 @@ pub mod dynamic_problem;
 pub mod dynamics;
 pub mod error;
 pub mod experiment;
+pub mod exploration;
 pub mod export;
 pub mod gp;
 pub mod linalg;

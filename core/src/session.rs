@@ -201,19 +201,22 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
 
     /// Runs the initial trials of every task with uniformly random controls in [−u_max, u_max].
     pub fn initial_trials(&mut self, u_max: &DVector<f64>, observer: &mut dyn Observer) -> Result<()> {
-        self.initial_trials_with(&mut |_, rng| Box::new(UniformRandomControls { u_max: u_max.clone(), rng }), observer)
+        self.initial_trials_with(
+            &mut |_, _, rng| Box::new(UniformRandomControls { u_max: u_max.clone(), rng }),
+            observer,
+        )
     }
 
     /// Runs the initial trials of every task with the exploratory controller that `explore`
-    /// makes for task k from a generator seeded by the session.
+    /// makes for task k and trial j from a generator seeded by the session.
     pub fn initial_trials_with(
         &mut self,
-        explore: &mut dyn FnMut(usize, StdRng) -> Box<dyn Controller>,
+        explore: &mut dyn FnMut(usize, usize, StdRng) -> Box<dyn Controller>,
         observer: &mut dyn Observer,
     ) -> Result<()> {
         for k in 0..self.tasks.len() {
-            for _ in 0..self.settings.initial_trials {
-                let mut ctrl = explore(k, StdRng::seed_from_u64(self.rng.next_u64()));
+            for j in 0..self.settings.initial_trials {
+                let mut ctrl = explore(k, j, StdRng::seed_from_u64(self.rng.next_u64()));
                 self.record_trial(k, ctrl.as_mut(), observer)?;
             }
         }

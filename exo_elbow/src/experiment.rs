@@ -227,6 +227,7 @@ pub fn session_experiment(config: &ScenarioConfig, method: &Method, session: usi
         cost: None,
         policy: None,
         parametrization: None,
+        exploration: None,
     }
 }
 

@@ -238,7 +238,7 @@ pub fn compare_targets(
         m0,
         s0,
     )?;
-    learner.initial_trials_with(&mut |k, rng| problem.explore(k, rng), &mut Silent)?;
+    learner.initial_trials_with(&mut |k, _, rng| problem.explore(k, rng), &mut Silent)?;
     for it in 0..budget.iterations {
         learner.iterate(it, &mut Silent)?;
     }
@@ -257,7 +257,7 @@ pub fn compare_targets(
         let mut sc = CartPoleScenario::new(problem.policy_seed, target)?;
         sc.settings = LearningSettings { iterations: budget.iterations, seed, ..budget.settings.clone() };
         let mut single = sc.learner()?;
-        single.initial_trials_with(&mut |k, rng| problem.explore(k, rng), &mut Silent)?;
+        single.initial_trials_with(&mut |k, _, rng| problem.explore(k, rng), &mut Silent)?;
         for it in 0..budget.iterations {
             single.iterate(it, &mut Silent)?;
         }
