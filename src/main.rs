@@ -2,6 +2,7 @@
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
+use mtpilco::core::exploration::Exploration;
 use mtpilco::core::optim::{Lbfgs, OptimizerChoice};
 use mtpilco::core::session::{LearningSettings, Silent};
 use mtpilco::core::system::HeldRandomControls;
@@ -93,6 +94,10 @@ enum Bench {
         first_seed: u64,
         #[command(flatten)]
         budget: SearchBudget,
+        /// A TOML file with an `[exploration]` table (as in an experiment) for the initial
+        /// trial, instead of the uniform random forces of --explore-hold.
+        #[arg(long)]
+        explore_with: Option<PathBuf>,
         /// One JSON line instead of the table.
         #[arg(long)]
         json: bool,
@@ -180,7 +185,7 @@ struct SearchBudget {
 
 /// Learns the swing-up for one seed; stops at the first real trial that succeeds. Returns
 /// (success, seconds of interaction used).
-fn cartpole_seed(seed: u64, budget: SearchBudget) -> Result<(bool, f64)> {
+fn cartpole_seed(seed: u64, budget: SearchBudget, initial: Option<&Exploration>) -> Result<(bool, f64)> {
     let SearchBudget {
         iterations,
         optimizer_iterations,
@@ -198,7 +203,10 @@ fn cartpole_seed(seed: u64, budget: SearchBudget) -> Result<(bool, f64)> {
     let u_max = DVector::from_element(1, sc.system.params.u_max);
     let mut learner = sc.learner()?;
     learner.initial_trials_with(
-        &mut |_, _, rng| Box::new(HeldRandomControls::new(u_max.clone(), explore_hold, rng)),
+        &mut |_, j, rng| match initial {
+            Some(e) => e.controller(j, rng),
+            None => Box::new(HeldRandomControls::new(u_max.clone(), explore_hold, rng)),
+        },
         &mut Silent,
     )?;
     if centers_on_trial {
@@ -226,12 +234,24 @@ fn median(v: &mut [f64]) -> f64 {
     }
 }
 
-fn bench_cartpole(first_seed: u64, seeds: u64, budget: SearchBudget, json: bool) -> Result<()> {
+/// The `[exploration]` table of a TOML file, checked against the cart-pole's one control.
+fn read_exploration(path: &Path) -> Result<Exploration> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    Exploration::from_toml(&text, &path.display().to_string(), 1).with_context(|| format!("{}", path.display()))
+}
+
+fn bench_cartpole(
+    first_seed: u64,
+    seeds: u64,
+    budget: SearchBudget,
+    exploration: Option<&Exploration>,
+    json: bool,
+) -> Result<()> {
     let t0 = Instant::now();
     let mut runs = Vec::new();
     for seed in first_seed..first_seed + seeds {
         let ts = Instant::now();
-        let (success, interaction) = cartpole_seed(seed, budget)?;
+        let (success, interaction) = cartpole_seed(seed, budget, exploration)?;
         if !json {
             println!(
                 "seed {seed:>3}: {} after {interaction:.1} s of interaction ({:.0} s wall)",
@@ -382,8 +402,9 @@ fn main() -> Result<()> {
         }
         Command::Bench { what: Bench::Objective { file, runs } } => bench_objective(&file, runs),
         Command::Bench { what: Bench::CartpoleTargets(bench) } => bench_cartpole_targets(bench),
-        Command::Bench { what: Bench::Cartpole { seeds, first_seed, budget, json } } => {
-            bench_cartpole(first_seed, seeds, budget, json)
+        Command::Bench { what: Bench::Cartpole { seeds, first_seed, budget, explore_with, json } } => {
+            let exploration = explore_with.as_deref().map(read_exploration).transpose()?;
+            bench_cartpole(first_seed, seeds, budget, exploration.as_ref(), json)
         }
     }
 }

@@ -75,6 +75,18 @@ impl Exploration {
         }
     }
 
+    /// The `[exploration]` table of a TOML file (`origin` names it in errors), validated for
+    /// a system with `control_dim` controls.
+    pub fn from_toml(text: &str, origin: &str, control_dim: usize) -> Result<Self> {
+        #[derive(Deserialize)]
+        struct File {
+            exploration: Exploration,
+        }
+        let file: File = toml::from_str(text).map_err(|e| invalid(origin.to_string(), e.to_string()))?;
+        file.exploration.validate(control_dim)?;
+        Ok(file.exploration)
+    }
+
     /// The controller of initial trial `trial`; `rng` is the session's draw for that trial.
     pub fn controller(&self, trial: usize, rng: StdRng) -> Box<dyn Controller> {
         match self {
@@ -131,5 +143,18 @@ mod tests {
         assert!(msg.contains("exploration.hold"), "{msg}");
         let msg = Exploration::Prescribed { trials: vec![] }.validate(1).unwrap_err().to_string();
         assert!(msg.contains("exploration.trials"), "{msg}");
+    }
+
+    #[test]
+    fn a_file_gives_its_table_checked_against_the_system() {
+        let text = "[exploration]\ntype = \"uniform\"\nu_max = [10.0]\nhold = 4\n";
+        assert_eq!(
+            Exploration::from_toml(text, "e.toml", 1).unwrap(),
+            Exploration::Uniform { u_max: vec![10.0], hold: 4 }
+        );
+        let msg = Exploration::from_toml(text, "e.toml", 2).unwrap_err().to_string();
+        assert!(msg.contains("exploration.u_max"), "{msg}");
+        let msg = Exploration::from_toml("[exploraton]\n", "e.toml", 1).unwrap_err().to_string();
+        assert!(msg.contains("e.toml") && msg.contains("exploration"), "{msg}");
     }
 }
