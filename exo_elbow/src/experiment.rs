@@ -85,6 +85,11 @@ impl Strategy {
             None => 0.0,
         }
     }
+
+    /// The strategy as a pressure controller with task parameter `eta`.
+    pub fn controller(&self, eta: f64) -> impl Controller + '_ {
+        move |_: usize, x: &DVector<f64>| DVector::from_element(1, self.act(eta, x))
+    }
 }
 
 /// Centers at states seen in the initial trials, length scales from their spread, small
@@ -333,8 +338,21 @@ pub fn test_strategy(
     repetitions: usize,
     seed: u64,
 ) -> Result<TaskTest> {
-    let mut ctrl = |_: usize, x: &DVector<f64>| DVector::from_element(1, strategy.act(eta, x));
-    test_controller(&mut ctrl, sim, steps, familiarization, repetitions, seed)
+    test_controller(&mut strategy.controller(eta), sim, steps, familiarization, repetitions, seed)
+}
+
+/// Tests `ctrl` on task `index` of `config.all_tasks()` with the scenario's budgets and its
+/// noise seed for that task: the measurement behind the %MVC table and `exo frontier`.
+pub fn test_on_task(
+    config: &ScenarioConfig,
+    spec: &TaskSpec,
+    index: usize,
+    ctrl: &mut dyn Controller,
+) -> Result<TaskTest> {
+    let mut sim = task_sim(config, spec)?;
+    let (steps, familiarization, repetitions) =
+        (config.horizon_steps, config.familiarization_trials, config.test_repetitions);
+    test_controller(ctrl, &mut sim, steps, familiarization, repetitions, test_seed(config, index))
 }
 
 /// [`test_strategy`] for any pressure controller: the one measurement behind every %MVC

@@ -6,7 +6,7 @@
 //! More assistance lowers the biceps and raises the triceps (arm de-weighting), so a strategy
 //! that wins both cells of a task has to dominate the others, not merely assist more or less.
 
-use crate::experiment::{TaskTest, task_sim, test_controller, test_seed};
+use crate::experiment::{TaskTest, test_on_task};
 use crate::report::Results;
 use crate::scenario::{ScenarioConfig, TaskSpec};
 use mtpilco_core::{Error, Result};
@@ -72,17 +72,9 @@ impl Default for SearchBudget {
 
 /// Measures `schedule` on task `index` of `config.all_tasks()` as the %MVC table does.
 pub fn measure(config: &ScenarioConfig, spec: &TaskSpec, index: usize, schedule: Vec<f64>) -> Result<Measured> {
-    let mut sim = task_sim(config, spec)?;
     let last = schedule.len().saturating_sub(1);
     let mut ctrl = |step: usize, _x: &DVector<f64>| DVector::from_element(1, schedule[step.min(last)]);
-    let t = test_controller(
-        &mut ctrl,
-        &mut sim,
-        config.horizon_steps,
-        config.familiarization_trials,
-        config.test_repetitions,
-        test_seed(config, index),
-    )?;
+    let t = test_on_task(config, spec, index, &mut ctrl)?;
     Ok(Measured::of(schedule, &t))
 }
 

@@ -1,7 +1,7 @@
 //! The results of a scenario: the %MVC table per method × task × muscle, tracking errors,
 //! interaction and wall time, as JSON, CSV, a printed table and grouped bar charts (SVG).
 
-use crate::experiment::{TaskTest, learn_strategy, task_sim, test_seed, test_strategy};
+use crate::experiment::{TaskTest, learn_strategy, test_on_task, test_seed, test_strategy};
 use crate::scenario::{ScenarioConfig, TaskVariable};
 use mtpilco_core::session::file_safe;
 use mtpilco_core::{Error, Result};
@@ -84,17 +84,8 @@ pub fn reproduce(config: &ScenarioConfig, out: &Path, progress: &mut dyn FnMut(&
         let training = method.training_tasks(config);
         let mut tasks = vec![];
         for (index, (spec, is_train)) in config.all_tasks().into_iter().enumerate() {
-            let mut sim = task_sim(config, &spec)?;
             let eta = method.eta(&spec);
-            let test = test_strategy(
-                &strategy,
-                eta,
-                &mut sim,
-                config.horizon_steps,
-                config.familiarization_trials,
-                config.test_repetitions,
-                test_seed(config, index),
-            )?;
+            let test = test_on_task(config, &spec, index, &mut strategy.controller(eta))?;
             let learned_here = is_train && training.iter().any(|&k| config.train[k].name == spec.name);
             tasks.push(task_result(config, &spec, eta, learned_here, &test));
             let stem = format!("{}--{}", file_safe(&name), file_safe(&spec.name));
