@@ -322,6 +322,10 @@ struct TargetsBench {
     /// dynamics do not depend on the target), instead of one per target.
     #[arg(long)]
     shared_model: bool,
+    /// Cart-position variance (m²) of the start distribution the multi-target policy is
+    /// optimized from (0.01: the original's).
+    #[arg(long, default_value_t = 0.01)]
+    start_x_var: f64,
     /// One JSON line instead of the table.
     #[arg(long)]
     json: bool,
@@ -339,6 +343,7 @@ fn bench_cartpole_targets(
         target_as,
         explore_hold,
         shared_model,
+        start_x_var,
         json,
     }: TargetsBench,
 ) -> Result<()> {
@@ -346,8 +351,14 @@ fn bench_cartpole_targets(
         TargetAsArg::Input => TargetAs::Input,
         TargetAsArg::Offset => TargetAs::Offset,
     };
-    let problem =
-        CartPoleTargets { train_targets: train, basis_functions: basis, policy_seed: seed, target_as, explore_hold };
+    let problem = CartPoleTargets {
+        train_targets: train,
+        basis_functions: basis,
+        policy_seed: seed,
+        target_as,
+        explore_hold,
+        start_x_var,
+    };
     let settings = CartPoleScenario::new(seed, 0.0)?.settings;
     let optimizer = OptimizerChoice::Lbfgs(Lbfgs { max_iters: optimizer_iterations, ..Default::default() });
     let settings = LearningSettings { optimizer, shared_model, ..settings };

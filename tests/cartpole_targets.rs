@@ -21,6 +21,11 @@ fn every_target_is_a_task_with_its_own_cost() {
     let cost = |k: usize| tasks[k].cost.as_ref().expect("each task has its own cost").instant(&upright);
     assert!(cost(2) < 1e-9, "{}", cost(2));
     assert!(cost(0) > 0.9, "{}", cost(0));
+    // The policy is optimized from the original's start distribution unless asked otherwise.
+    assert_eq!(e.problem.start(&[]).1, nalgebra::DMatrix::from_diagonal_element(4, 4, 0.01));
+    let wide = bundled().replace("policy_seed = 1", "policy_seed = 1\nstart_x_var = 0.09");
+    let s0 = Experiment::from_toml(&wide, "wide").unwrap().problem.start(&[]).1;
+    assert_eq!((s0[(0, 0)], s0[(1, 1)], s0[(0, 1)]), (0.09, 0.01, 0.0));
     // Bad targets are refused by field.
     for (text, want) in [
         (bundled().replace("train_targets = [-0.5, 0.0, 0.5]", "train_targets = []"), "problem.train_targets"),
@@ -30,6 +35,7 @@ fn every_target_is_a_task_with_its_own_cost() {
         ),
         (bundled().replace("basis_functions = 20", "basis_functions = 0"), "problem.basis_functions"),
         (bundled().replace("policy_seed = 1", "policy_seed = 1\ntarget_as = \"state\""), "target_as"),
+        (bundled().replace("policy_seed = 1", "policy_seed = 1\nstart_x_var = 0.0"), "problem.start_x_var"),
     ] {
         let err = Experiment::from_toml(&text, "exp.toml").unwrap_err().to_string();
         assert!(err.contains(want), "expected `{want}` in: {err}");

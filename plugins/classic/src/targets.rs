@@ -35,10 +35,19 @@ pub struct CartPoleTargets {
     /// every step).
     #[serde(default = "one_step")]
     pub explore_hold: usize,
+    /// Variance (m²) of the cart position in the start distribution the policy is optimized
+    /// from (the real trials still start as the original's, 0.01). Wider, it asks for a
+    /// policy that swings up from cart positions between the training targets.
+    #[serde(default = "original_start_var")]
+    pub start_x_var: f64,
 }
 
 fn one_step() -> usize {
     1
+}
+
+fn original_start_var() -> f64 {
+    0.01
 }
 
 /// How the target position reaches the policy.
@@ -93,6 +102,7 @@ impl Problem for CartPoleTargets {
         for (i, t) in self.train_targets.iter().enumerate() {
             mtpilco_core::error::in_range(&format!("problem.train_targets[{i}]"), *t, -2.0, 2.0)?;
         }
+        mtpilco_core::error::in_range("problem.start_x_var", self.start_x_var, 1e-4, 4.0)?;
         mtpilco_core::error::counts_in_range(&[
             ("problem.basis_functions", self.basis_functions, 1, 500),
             ("problem.explore_hold", self.explore_hold, 1, 40),
@@ -135,7 +145,7 @@ impl Problem for CartPoleTargets {
         }
     }
     fn start(&self, _tasks: &[LearningTask]) -> (DVector<f64>, DMatrix<f64>) {
-        (DVector::zeros(4), DMatrix::from_diagonal_element(4, 4, 0.01))
+        (DVector::zeros(4), DMatrix::from_diagonal(&DVector::from_vec(vec![self.start_x_var, 0.01, 0.01, 0.01])))
     }
     /// The task toward target η (m), whichever training task `k` names.
     fn task_with(&self, _k: usize, eta: &DVector<f64>) -> Result<LearningTask> {
