@@ -312,7 +312,7 @@ struct TargetsBench {
     optimizer_iterations: u64,
     /// How the target reaches the multi-task policy: as an input, or as an offset of the
     /// cart position (goal-relative coordinates).
-    #[arg(long, value_enum, default_value = "input")]
+    #[arg(long, value_enum, default_value = "offset")]
     target_as: TargetAsArg,
     /// Control steps each random control of the initial trials is held for (both the
     /// multi-target and the single-target sessions).
@@ -323,8 +323,9 @@ struct TargetsBench {
     #[arg(long)]
     shared_model: bool,
     /// Cart-position variance (m²) of the start distribution the multi-target policy is
-    /// optimized from (0.01: the original's).
-    #[arg(long, default_value_t = 0.01)]
+    /// optimized from (0.01: the original's; 0.09 spreads it over the offsets between the
+    /// default targets).
+    #[arg(long, default_value_t = 0.09)]
     start_x_var: f64,
     /// One JSON line instead of the table.
     #[arg(long)]

@@ -21,11 +21,13 @@ fn every_target_is_a_task_with_its_own_cost() {
     let cost = |k: usize| tasks[k].cost.as_ref().expect("each task has its own cost").instant(&upright);
     assert!(cost(2) < 1e-9, "{}", cost(2));
     assert!(cost(0) > 0.9, "{}", cost(0));
-    // The policy is optimized from the original's start distribution unless asked otherwise.
-    assert_eq!(e.problem.start(&[]).1, nalgebra::DMatrix::from_diagonal_element(4, 4, 0.01));
-    let wide = bundled().replace("policy_seed = 1", "policy_seed = 1\nstart_x_var = 0.09");
-    let s0 = Experiment::from_toml(&wide, "wide").unwrap().problem.start(&[]).1;
+    // The bundled policy is optimized from a start spread over the cart positions; without
+    // `start_x_var`, from the original's start distribution.
+    let s0 = e.problem.start(&[]).1;
     assert_eq!((s0[(0, 0)], s0[(1, 1)], s0[(0, 1)]), (0.09, 0.01, 0.0));
+    let original = bundled().replace("start_x_var = 0.09\n", "");
+    let s0 = Experiment::from_toml(&original, "original").unwrap().problem.start(&[]).1;
+    assert_eq!(s0, nalgebra::DMatrix::from_diagonal_element(4, 4, 0.01));
     // Bad targets are refused by field.
     for (text, want) in [
         (bundled().replace("train_targets = [-0.5, 0.0, 0.5]", "train_targets = []"), "problem.train_targets"),
@@ -34,8 +36,8 @@ fn every_target_is_a_task_with_its_own_cost() {
             "problem.train_targets[1]",
         ),
         (bundled().replace("basis_functions = 20", "basis_functions = 0"), "problem.basis_functions"),
-        (bundled().replace("policy_seed = 1", "policy_seed = 1\ntarget_as = \"state\""), "target_as"),
-        (bundled().replace("policy_seed = 1", "policy_seed = 1\nstart_x_var = 0.0"), "problem.start_x_var"),
+        (bundled().replace("target_as = \"offset\"", "target_as = \"state\""), "target_as"),
+        (bundled().replace("start_x_var = 0.09", "start_x_var = 0.0"), "problem.start_x_var"),
     ] {
         let err = Experiment::from_toml(&text, "exp.toml").unwrap_err().to_string();
         assert!(err.contains(want), "expected `{want}` in: {err}");
@@ -53,7 +55,7 @@ fn short_session(target_as: &str) {
     let root = std::env::temp_dir().join(format!("mtpilco-targets-{target_as}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&root);
     let small = bundled()
-        .replace("policy_seed = 1", &format!("policy_seed = 1\ntarget_as = \"{target_as}\""))
+        .replace("target_as = \"offset\"", &format!("target_as = \"{target_as}\""))
         .replace("train_targets = [-0.5, 0.0, 0.5]", "train_targets = [-0.5, 0.5]")
         .replace("iterations = 8", "iterations = 1")
         .replace("trial_steps = 40", "trial_steps = 20")
