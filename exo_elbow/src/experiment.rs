@@ -349,7 +349,17 @@ pub fn test_on_task(
     index: usize,
     ctrl: &mut dyn Controller,
 ) -> Result<TaskTest> {
-    let mut sim = task_sim(config, spec)?;
+    test_on_sim(config, task_sim(config, spec)?, index, ctrl)
+}
+
+/// [`test_on_task`] on `sim`, a fresh simulator of that task (a clone of one built once saves
+/// its MVC calibration when many controllers are measured).
+pub fn test_on_sim(
+    config: &ScenarioConfig,
+    mut sim: ExoSim,
+    index: usize,
+    ctrl: &mut dyn Controller,
+) -> Result<TaskTest> {
     let (steps, familiarization, repetitions) =
         (config.horizon_steps, config.familiarization_trials, config.test_repetitions);
     test_controller(ctrl, &mut sim, steps, familiarization, repetitions, test_seed(config, index))

@@ -6,9 +6,10 @@
 //! More assistance lowers the biceps and raises the triceps (arm de-weighting), so a strategy
 //! that wins both cells of a task has to dominate the others, not merely assist more or less.
 
-use crate::experiment::{TaskTest, test_on_task};
+use crate::experiment::{TaskTest, task_sim, test_on_sim};
 use crate::report::Results;
 use crate::scenario::{ScenarioConfig, TaskSpec};
+use crate::sim::ExoSim;
 use mtpilco_core::{Error, Result};
 use nalgebra::DVector;
 use serde::{Deserialize, Serialize};
@@ -72,9 +73,14 @@ impl Default for SearchBudget {
 
 /// Measures `schedule` on task `index` of `config.all_tasks()` as the %MVC table does.
 pub fn measure(config: &ScenarioConfig, spec: &TaskSpec, index: usize, schedule: Vec<f64>) -> Result<Measured> {
+    measure_on(config, &task_sim(config, spec)?, index, schedule)
+}
+
+/// [`measure`] on a clone of `fresh`, a simulator of the task that has run no trial.
+fn measure_on(config: &ScenarioConfig, fresh: &ExoSim, index: usize, schedule: Vec<f64>) -> Result<Measured> {
     let last = schedule.len().saturating_sub(1);
     let mut ctrl = |step: usize, _x: &DVector<f64>| DVector::from_element(1, schedule[step.min(last)]);
-    let t = test_on_task(config, spec, index, &mut ctrl)?;
+    let t = test_on_sim(config, fresh.clone(), index, &mut ctrl)?;
     Ok(Measured::of(schedule, &t))
 }
 
@@ -96,9 +102,10 @@ pub fn best_schedule(
         });
     }
     let grid: Vec<f64> = (0..budget.levels).map(|j| cap * j as f64 / (budget.levels - 1) as f64).collect();
+    let fresh = task_sim(config, spec)?;
     let mut best: Option<Measured> = None;
     for start in [0, budget.levels / 2, budget.levels - 1] {
-        let mut here = measure(config, spec, index, vec![grid[start]; config.horizon_steps])?;
+        let mut here = measure_on(config, &fresh, index, vec![grid[start]; config.horizon_steps])?;
         for _ in 0..budget.sweeps {
             let mut improved = false;
             for step in 0..config.horizon_steps {
@@ -108,7 +115,7 @@ pub fn best_schedule(
                     }
                     let mut schedule = here.schedule.clone();
                     schedule[step] = p;
-                    let candidate = measure(config, spec, index, schedule)?;
+                    let candidate = measure_on(config, &fresh, index, schedule)?;
                     if aim.score(&candidate) < aim.score(&here) {
                         here = candidate;
                         improved = true;
