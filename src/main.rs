@@ -4,7 +4,7 @@ use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use mtpilco::core::exploration::Exploration;
 use mtpilco::core::optim::{Lbfgs, OptimizerChoice};
-use mtpilco::core::session::{LearningSettings, Silent};
+use mtpilco::core::session::{HorizonSchedule, LearningSettings, Silent};
 use mtpilco::core::system::HeldRandomControls;
 use mtpilco::golden::load_objective_cases;
 use mtpilco_classic::{
@@ -181,6 +181,14 @@ struct SearchBudget {
     /// test does not change.
     #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
     exploration: f64,
+    /// Horizon (steps of 0.1 s) the policy is first optimized on; it grows by
+    /// --horizon-step, within the iteration, each time the prediction's last step costs less
+    /// than 0.3, up to the 4 s horizon (40: the original's fixed horizon). The real trials
+    /// stay 4 s long and the success test does not change.
+    #[arg(long, default_value_t = 40)]
+    horizon_start: usize,
+    #[arg(long, default_value_t = 10)]
+    horizon_step: usize,
 }
 
 /// Learns the swing-up for one seed; stops at the first real trial that succeeds. Returns
@@ -194,12 +202,18 @@ fn cartpole_seed(seed: u64, budget: SearchBudget, initial: Option<&Exploration>)
         centers_on_trial,
         explore_hold,
         exploration,
+        horizon_start,
+        horizon_step,
     } = budget;
     let mut sc = CartPoleScenario::new(seed, 0.0)?;
     sc.cost.inner = sc.cost.inner.with_exploration(exploration);
     sc.settings.optimizer = OptimizerChoice::Lbfgs(Lbfgs { max_iters: optimizer_iterations, ..Default::default() });
     sc.settings.restarts = restarts;
     sc.settings.restart_noise = restart_noise;
+    if horizon_start < sc.settings.horizon {
+        sc.settings.horizon_schedule =
+            Some(HorizonSchedule { start: horizon_start, step: horizon_step, grow_below: 0.3 });
+    }
     let u_max = DVector::from_element(1, sc.system.params.u_max);
     let mut learner = sc.learner()?;
     learner.initial_trials_with(

@@ -31,11 +31,26 @@ fn the_bundled_experiment_round_trips_and_errors_name_the_field() {
         (bundled().replace("target_x = 0.0", "target_x = \"left\""), "target_x"),
         (bundled().replace("max_iters = 300", "max_iters = -3"), "max_iters"),
         (bundled().replace("policy_seed = 1", "policy_seed = 1\nexplore_hold = 0"), "problem.explore_hold"),
+        (scheduled("start = 50, step = 10, grow_below = 0.3"), "session.horizon_schedule.start"),
+        (scheduled("start = 30, step = 0, grow_below = 0.3"), "session.horizon_schedule.step"),
+        (scheduled("start = 30, step = 10, grow_below = -1.0"), "session.horizon_schedule.grow_below"),
+        (scheduled("start = 30, step = 10, grow = 0.3"), "grow"),
     ];
     for (text, want) in cases {
         let err = Experiment::from_toml(&text, "exp.toml").unwrap_err().to_string();
         assert!(err.contains(want), "expected `{want}` in: {err}");
     }
+    // A horizon schedule is written back as it ran.
+    let e = Experiment::from_toml(&scheduled("start = 30, step = 10, grow_below = 0.3"), "scheduled").unwrap();
+    let text = e.to_toml().unwrap();
+    let back = Experiment::from_toml(&text, "again").unwrap();
+    let h = back.session.horizon_schedule.expect("the schedule is written back");
+    assert_eq!((h.start, h.step, h.grow_below), (30, 10, 0.3));
+}
+
+/// The bundled experiment with a `horizon_schedule` of these entries.
+fn scheduled(entries: &str) -> String {
+    bundled().replace("horizon = 40\n", &format!("horizon = 40\nhorizon_schedule = {{ {entries} }}\n"))
 }
 
 /// Stops the session when the trial of iteration `stop_at` ends (as a crash would).
@@ -56,24 +71,30 @@ impl Observer for Crash {
 
 #[test]
 fn an_interrupted_session_continues_to_the_same_policy() {
-    let root = std::env::temp_dir().join(format!("mtpilco-experiment-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&root);
-    let exp = Experiment::from_toml(&small(), "small").unwrap();
-    let (straight, crashed) = (root.join("straight"), root.join("crashed"));
-    run_durable(&exp, &straight, &mut Silent).unwrap();
-    // 1 initial trial + the trials of iterations 0 and 1; the crash hits iteration 1's trial.
-    let err = run_durable(&exp, &crashed, &mut Crash { trials: 0, stop_after: 2 }).unwrap_err();
-    assert!(err.to_string().contains("simulated crash"));
-    assert_eq!(read_log(&crashed).unwrap().len(), 1);
-    run_durable(&exp, &crashed, &mut Silent).unwrap();
-    let policy = |d: &std::path::Path| std::fs::read_to_string(d.join("policy.json")).unwrap();
-    assert_eq!(policy(&crashed), policy(&straight));
-    assert_eq!(read_log(&crashed).unwrap().len(), 3);
-    // Another experiment in the same folder is refused.
-    let other = Experiment::from_toml(&small().replace("seed = 1\n", "seed = 2\n"), "other").unwrap();
-    let err = run_durable(&other, &crashed, &mut Silent).unwrap_err().to_string();
-    assert!(err.contains("holds another experiment"), "{err}");
-    std::fs::remove_dir_all(&root).ok();
+    // Also under a horizon schedule that grows at once (every step costs less than 2): a
+    // resumed session must go on at the horizon reached, not optimize from the start again.
+    let scheduled = small()
+        .replace("horizon = 25\n", "horizon = 25\nhorizon_schedule = { start = 10, step = 8, grow_below = 2.0 }\n");
+    for (name, config) in [("plain", small()), ("scheduled", scheduled)] {
+        let root = std::env::temp_dir().join(format!("mtpilco-experiment-{}-{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        let exp = Experiment::from_toml(&config, name).unwrap();
+        let (straight, crashed) = (root.join("straight"), root.join("crashed"));
+        run_durable(&exp, &straight, &mut Silent).unwrap();
+        // 1 initial trial + the trials of iterations 0 and 1; the crash hits iteration 1's trial.
+        let err = run_durable(&exp, &crashed, &mut Crash { trials: 0, stop_after: 2 }).unwrap_err();
+        assert!(err.to_string().contains("simulated crash"));
+        assert_eq!(read_log(&crashed).unwrap().len(), 1);
+        run_durable(&exp, &crashed, &mut Silent).unwrap();
+        let policy = |d: &std::path::Path| std::fs::read_to_string(d.join("policy.json")).unwrap();
+        assert_eq!(policy(&crashed), policy(&straight), "{name}");
+        assert_eq!(read_log(&crashed).unwrap().len(), 3);
+        // Another experiment in the same folder is refused.
+        let other = Experiment::from_toml(&config.replace("seed = 1\n", "seed = 2\n"), "other").unwrap();
+        let err = run_durable(&other, &crashed, &mut Silent).unwrap_err().to_string();
+        assert!(err.contains("holds another experiment"), "{err}");
+        std::fs::remove_dir_all(&root).ok();
+    }
 }
 
 #[test]

@@ -31,6 +31,9 @@ pub struct Checkpoint {
     pub policy_params: Vec<f64>,
     pub m0: DVector<f64>,
     pub s0: DMatrix<f64>,
+    /// The horizon reached under a horizon schedule (absent without one).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub horizon: Option<usize>,
     pub tasks: Vec<TaskCheckpoint>,
 }
 

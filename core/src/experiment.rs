@@ -13,7 +13,9 @@ use crate::exploration::Exploration;
 use crate::optim::OptimizerChoice;
 use crate::policy::{RbfPolicy, TaskParametrization};
 use crate::propagate::StateLayout;
-use crate::session::{IterationReport, Learner, LearningSettings, LearningTask, Observer, TrialWriter};
+use crate::session::{
+    HorizonSchedule, IterationReport, Learner, LearningSettings, LearningTask, Observer, TrialWriter,
+};
 use crate::system::Controller;
 use nalgebra::{DMatrix, DVector};
 use rand::rngs::StdRng;
@@ -72,8 +74,12 @@ pub struct SessionConfig {
     pub iterations: usize,
     /// Control steps of a real trial.
     pub trial_steps: usize,
-    /// Prediction horizon (steps).
+    /// Prediction horizon (steps); under a schedule, the horizon it grows to.
     pub horizon: usize,
+    /// `{ start, step, grow_below }`: optimize on `start` steps first, grow by `step` each
+    /// time the prediction's last step costs less than `grow_below`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub horizon_schedule: Option<HorizonSchedule>,
     #[serde(default = "one")]
     pub restarts: usize,
     #[serde(default = "tenth")]
@@ -175,6 +181,9 @@ impl Experiment {
             ("session.horizon", s.horizon, 1, 10_000),
             ("session.restarts", s.restarts, 1, 100),
         ])?;
+        if let Some(h) = &s.horizon_schedule {
+            h.validate(s.horizon, "session.horizon_schedule")?;
+        }
         if !(s.restart_noise >= 0.0 && s.restart_noise.is_finite()) {
             return Err(field("session.restart_noise", format!("must be ≥ 0, got {}", s.restart_noise)));
         }
@@ -215,6 +224,7 @@ impl Experiment {
             iterations: s.iterations,
             trial_steps: s.trial_steps,
             horizon: s.horizon,
+            horizon_schedule: s.horizon_schedule.clone(),
             restarts: s.restarts,
             optimizer: self.optimizer.clone(),
             restart_noise: s.restart_noise,

@@ -27,8 +27,10 @@ pub struct LearningSettings {
     pub iterations: usize,
     /// Control steps of a real trial.
     pub trial_steps: usize,
-    /// Prediction horizon of the objective (steps).
+    /// Prediction horizon of the objective (steps); with a schedule, the horizon it grows to.
     pub horizon: usize,
+    /// Optimize on a shorter horizon first and grow it as the predictions reach the goal.
+    pub horizon_schedule: Option<HorizonSchedule>,
     /// Policy optimizations per iteration: one from the current θ, the others from θ
     /// perturbed; the best predicted cost wins.
     pub restarts: usize,
@@ -53,6 +55,7 @@ impl Default for LearningSettings {
             iterations: 10,
             trial_steps: 40,
             horizon: 40,
+            horizon_schedule: None,
             restarts: 1,
             optimizer: OptimizerChoice::default(),
             restart_noise: 0.1,
@@ -60,6 +63,41 @@ impl Default for LearningSettings {
             shared_model: false,
             seed: 1,
         }
+    }
+}
+
+/// A horizon that starts short and grows, as PILCO's successors do for long tasks: over a
+/// full horizon, a prediction that has not yet reached the goal spreads into a distribution
+/// that says nothing about what follows, and the optimizer learns little from it. On a shorter
+/// horizon it looks for the part it can predict (the swing-up); once the prediction's last
+/// step is near the goal, the horizon grows (within the same iteration, from the policy just
+/// found) so that the policy also learns to stay there.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HorizonSchedule {
+    /// Horizon of the first optimization (steps).
+    pub start: usize,
+    /// Steps added each time the prediction's last step is cheap enough.
+    pub step: usize,
+    /// The expected cost of the prediction's last step (mean over the tasks) below which the
+    /// horizon grows.
+    pub grow_below: f64,
+}
+
+impl HorizonSchedule {
+    /// Refuses a schedule that cannot run up to `horizon`; errors name `<what>.<field>`.
+    pub fn validate(&self, horizon: usize, what: &str) -> Result<()> {
+        let bad = |field: &str, reason: String| Err(Error::Invalid { what: format!("{what}.{field}"), reason });
+        if self.start == 0 || self.start > horizon {
+            return bad("start", format!("must be in [1, {horizon}] (the horizon it grows to), got {}", self.start));
+        }
+        if self.step == 0 {
+            return bad("step", "must be at least 1".into());
+        }
+        if !(self.grow_below > 0.0 && self.grow_below.is_finite()) {
+            return bad("grow_below", format!("must be a positive cost, got {}", self.grow_below));
+        }
+        Ok(())
     }
 }
 
@@ -152,6 +190,8 @@ pub struct Learner<'a, P: Policy + Clone> {
     /// Hyperparameters to warm-start each task's next fit when it has no model (restored
     /// from a checkpoint).
     warm_start: Vec<Option<DMatrix<f64>>>,
+    /// The horizon the policy is optimized on now (grows under a schedule).
+    horizon: usize,
 }
 
 /// The generator of one phase of a session (0: initial trials, k + 1: iteration k), so that a
@@ -189,9 +229,13 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
             )?;
         }
         check_dim("learning session: start mean m0 vs the cost's state", cost.state_dim(), m0.len())?;
+        if let Some(h) = &settings.horizon_schedule {
+            h.validate(settings.horizon, "learning session: horizon schedule")?;
+        }
         let rng = phase_rng(settings.seed, 0);
         let warm_start = vec![None; tasks.len()];
-        Ok(Self { settings, layout, cost, parametrization, policy, tasks, m0, s0, rng, warm_start })
+        let horizon = settings.horizon_schedule.as_ref().map_or(settings.horizon, |h| h.start);
+        Ok(Self { settings, layout, cost, parametrization, policy, tasks, m0, s0, rng, warm_start, horizon })
     }
 
     /// Seconds of interaction used so far, over all tasks.
@@ -285,8 +329,30 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
             parametrization: self.parametrization,
             m0: self.m0.clone(),
             s0: self.s0.clone(),
-            horizon: self.settings.horizon,
+            horizon: self.horizon,
         }
+    }
+
+    /// The horizon the policy is optimized on now (steps).
+    pub fn current_horizon(&self) -> usize {
+        self.horizon
+    }
+
+    /// Under a horizon schedule, grows the horizon when the current policy's prediction ends
+    /// cheaply enough; returns whether it grew.
+    fn grow_horizon(&mut self) -> Result<bool> {
+        let Some(schedule) = &self.settings.horizon_schedule else { return Ok(false) };
+        if self.horizon >= self.settings.horizon {
+            return Ok(false);
+        }
+        let (_, _, per) = multitask_value(&self.setting(), &self.task_models()?, &self.policy, false)?;
+        let last = per.iter().map(|t| t.prediction.costs.last().copied().unwrap_or(f64::INFINITY)).sum::<f64>()
+            / per.len() as f64;
+        if last >= schedule.grow_below {
+            return Ok(false);
+        }
+        self.horizon = (self.horizon + schedule.step).min(self.settings.horizon);
+        Ok(true)
     }
 
     fn task_models(&self) -> Result<Vec<TaskModel<'_>>> {
@@ -356,11 +422,17 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
         self.record_trial(k, &mut ctrl, observer)
     }
 
-    /// One learning iteration: fit, optimize, one trial per task.
+    /// One learning iteration: fit, optimize (again from the policy found, each time a
+    /// horizon schedule grows the horizon), one trial per task.
     pub fn iterate(&mut self, iteration: usize, observer: &mut dyn Observer) -> Result<IterationReport> {
         self.rng = phase_rng(self.settings.seed, iteration as u64 + 1);
         self.fit_models(observer)?;
-        let (predicted_cost, evaluations) = self.optimize_policy(iteration, observer)?;
+        let (mut predicted_cost, mut evaluations) = self.optimize_policy(iteration, observer)?;
+        while self.grow_horizon()? {
+            let (value, spent) = self.optimize_policy(iteration, observer)?;
+            predicted_cost = value;
+            evaluations += spent;
+        }
         let trial_costs = (0..self.tasks.len()).map(|k| self.policy_trial(k, observer)).collect::<Result<_>>()?;
         Ok(IterationReport { predicted_cost, trial_costs, evaluations })
     }
@@ -373,6 +445,7 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
             policy_params: self.policy.params().as_slice().to_vec(),
             m0: self.m0.clone(),
             s0: self.s0.clone(),
+            horizon: self.settings.horizon_schedule.as_ref().map(|_| self.horizon),
             tasks: self
                 .tasks
                 .iter()
@@ -402,6 +475,15 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
             });
         }
         self.policy.set_params(&DVector::from_column_slice(&c.policy_params))?;
+        if let Some(h) = c.horizon {
+            if h == 0 || h > self.settings.horizon {
+                return Err(Error::Invalid {
+                    what: "checkpoint: horizon".into(),
+                    reason: format!("{h} steps is not within this session's horizon {}", self.settings.horizon),
+                });
+            }
+            self.horizon = h;
+        }
         self.m0 = c.m0.clone();
         self.s0 = c.s0.clone();
         for ((task, warm), saved) in self.tasks.iter_mut().zip(&mut self.warm_start).zip(&c.tasks) {

@@ -7,7 +7,7 @@ use mtpilco_core::gp::TrainOptions;
 use mtpilco_core::optim::{Lbfgs, OptimizerChoice};
 use mtpilco_core::policy::{EtaScaling, RbfPolicy, RbfPolicyData};
 use mtpilco_core::propagate::StateLayout;
-use mtpilco_core::session::{Learner, LearningSettings, LearningTask, Silent, TrialWriter};
+use mtpilco_core::session::{HorizonSchedule, Learner, LearningSettings, LearningTask, Observer, Silent, TrialWriter};
 use mtpilco_core::system::{Controller, System, Trajectory};
 use mtpilco_core::{Error, Result};
 use nalgebra::{DMatrix, DVector};
@@ -42,6 +42,14 @@ impl System for Cart {
 }
 
 fn learner<'a>(cost: &'a SaturatingCost, tasks: Vec<LearningTask>) -> Result<Learner<'a, RbfPolicy>> {
+    scheduled_learner(cost, tasks, None)
+}
+
+fn scheduled_learner<'a>(
+    cost: &'a SaturatingCost,
+    tasks: Vec<LearningTask>,
+    horizon_schedule: Option<HorizonSchedule>,
+) -> Result<Learner<'a, RbfPolicy>> {
     let layout = StateLayout::plain(2);
     let policy = RbfPolicy::new(RbfPolicyData {
         log_ell: DMatrix::from_element(2, 1, 0.0),
@@ -60,6 +68,7 @@ fn learner<'a>(cost: &'a SaturatingCost, tasks: Vec<LearningTask>) -> Result<Lea
             ..Default::default()
         }),
         seed: 3,
+        horizon_schedule,
         ..Default::default()
     };
     Learner::new(
@@ -178,4 +187,66 @@ fn a_shared_model_is_fitted_once_to_the_data_of_every_task() {
     l.fit_models(&mut Silent).unwrap();
     assert_eq!(l.tasks[0].model.as_ref().unwrap().as_gp().unwrap().inputs.nrows(), 60);
     assert!(!std::sync::Arc::ptr_eq(l.tasks[0].model.as_ref().unwrap(), l.tasks[1].model.as_ref().unwrap()));
+}
+
+/// Counts the policy optimizations of a session.
+#[derive(Default)]
+struct Optimizations(usize);
+
+impl Observer for Optimizations {
+    fn optimized(&mut self, _: usize, _: usize, _: f64, _: usize) {
+        self.0 += 1;
+    }
+}
+
+#[test]
+fn a_horizon_schedule_grows_within_the_iteration_and_is_checkpointed() {
+    use mtpilco_core::policy::Policy;
+    let cost = SaturatingCost::new(DMatrix::identity(2, 2), 0.5, DVector::from_vec(vec![1.0, 0.0])).unwrap();
+    let schedule = |grow_below| Some(HorizonSchedule { start: 8, step: 7, grow_below });
+    let u_max = DVector::from_element(1, 2.0);
+    // A threshold no step's cost is below: the horizon stays at its start, and the
+    // objective and the predictions run over it.
+    let mut never = scheduled_learner(&cost, vec![task("cart")], schedule(1e-12)).unwrap();
+    never.initial_trials(&u_max, &mut Silent).unwrap();
+    let mut count = Optimizations::default();
+    let rep = never.iterate(0, &mut count).unwrap();
+    assert_eq!((never.current_horizon(), count.0), (8, 1));
+    let policy = never.policy.clone();
+    assert_eq!(never.predictions(&policy).unwrap()[0].means.len(), 8);
+    assert_eq!(rep.predicted_cost.to_bits(), never.objective(&policy).unwrap().0.to_bits());
+    // A threshold every step's cost is below (a saturating cost is at most 1): the horizon
+    // grows 8 → 15 → 20 (not past the session's 20) within iteration 0, optimizing after
+    // each growth from the policy found.
+    let mut always = scheduled_learner(&cost, vec![task("cart")], schedule(2.0)).unwrap();
+    always.initial_trials(&u_max, &mut Silent).unwrap();
+    let mut count = Optimizations::default();
+    let rep = always.iterate(0, &mut count).unwrap();
+    assert_eq!((always.current_horizon(), count.0), (20, 3));
+    let policy = always.policy.clone();
+    assert_eq!(always.predictions(&policy).unwrap()[0].means.len(), 20);
+    assert_eq!(rep.predicted_cost.to_bits(), always.objective(&policy).unwrap().0.to_bits());
+    // The checkpoint holds the horizon reached; a session restored from it goes on there.
+    let saved = never.checkpoint(1);
+    assert_eq!(saved.horizon, Some(8));
+    let mut restored = scheduled_learner(&cost, vec![task("cart")], schedule(2.0)).unwrap();
+    restored.restore(&always.checkpoint(1)).unwrap();
+    assert_eq!(restored.current_horizon(), 20);
+    assert_eq!(restored.policy.params(), always.policy.params());
+    let mut beyond = always.checkpoint(1);
+    beyond.horizon = Some(21);
+    let err = restored.restore(&beyond).unwrap_err().to_string();
+    assert!(err.contains("checkpoint: horizon") && err.contains("21"), "{err}");
+    // Without a schedule the checkpoint has no horizon (and old checkpoints read as before).
+    assert_eq!(learner(&cost, vec![task("cart")]).unwrap().checkpoint(0).horizon, None);
+    // A schedule that cannot run is refused by field.
+    for (bad, field) in [
+        (HorizonSchedule { start: 0, step: 1, grow_below: 0.3 }, "start"),
+        (HorizonSchedule { start: 21, step: 1, grow_below: 0.3 }, "start"),
+        (HorizonSchedule { start: 8, step: 0, grow_below: 0.3 }, "step"),
+        (HorizonSchedule { start: 8, step: 1, grow_below: f64::NAN }, "grow_below"),
+    ] {
+        let err = scheduled_learner(&cost, vec![task("cart")], Some(bad)).err().expect("refused").to_string();
+        assert!(err.contains(&format!("horizon schedule.{field}")), "{err}");
+    }
 }

@@ -222,6 +222,7 @@ pub fn session_experiment(config: &ScenarioConfig, method: &Method, session: usi
             iterations: config.learning_trials,
             trial_steps: config.horizon_steps,
             horizon: config.horizon_steps,
+            horizon_schedule: None,
             restarts: config.restarts,
             restart_noise: 0.1,
             seed: derived_seed(config.seed, method_tag(method), session as u64),
