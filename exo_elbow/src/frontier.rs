@@ -162,42 +162,23 @@ pub struct TaskFrontier {
 /// parallel, and compares them with the learned strategies.
 pub fn frontier(config: &ScenarioConfig, results: &Results, budget: SearchBudget) -> Result<Vec<TaskFrontier>> {
     use rayon::prelude::*;
-    let method = |name: &str| {
-        results
-            .methods
-            .iter()
-            .find(|m| m.name == name)
-            .ok_or_else(|| Error::Invalid { what: "results.json".into(), reason: format!("has no method {name}") })
-    };
-    let multi = method("multi-task")?;
-    let others: Vec<_> =
-        results.methods.iter().filter(|m| m.name != "multi-task" && m.name != "no-assistance").collect();
-    if others.is_empty() {
-        return Err(Error::Invalid {
-            what: "results.json".into(),
-            reason: "has no learned strategy besides multi-task".into(),
-        });
-    }
+    let comparisons = crate::report::compare_multitask(results)?;
     let tasks = config.all_tasks();
     let limit = config.user_params()?.safety.pressure_limit;
     let mut jobs = vec![];
     let mut rows = vec![];
     for (index, (spec, _)) in tasks.iter().enumerate() {
-        let find = |m: &crate::report::MethodResult| {
-            m.tasks.iter().find(|t| t.name == spec.name).cloned().ok_or_else(|| Error::Invalid {
-                what: "results.json".into(),
-                reason: format!("method {} has no task {}", m.name, spec.name),
-            })
-        };
-        let mine = find(multi)?;
-        let theirs = others.iter().map(|m| find(m)).collect::<Result<Vec<_>>>()?;
-        let low = |f: fn(&crate::report::TaskResult) -> f64| theirs.iter().map(f).fold(f64::INFINITY, f64::min);
-        let (ob, ot) = (low(|t| t.biceps_mvc.mean), low(|t| t.triceps_mvc.mean));
+        let c = comparisons.iter().find(|c| c.multi.name == spec.name).ok_or_else(|| Error::Invalid {
+            what: "results.json".into(),
+            reason: format!("method multi-task has no task {}", spec.name),
+        })?;
+        let (mine, ob, ot) = (c.multi.clone(), c.others_biceps_pct, c.others_triceps_pct);
+        let multi_cells = c.cells_won();
         let cap = (mine.eta * config.u_max).min(limit);
         for aim in [Aim::Biceps, Aim::Triceps, Aim::BicepsWithTricepsBelow(ot), Aim::Cost] {
             jobs.push((index, aim, cap));
         }
-        rows.push((spec.clone(), mine, ob, ot, cap));
+        rows.push((spec.clone(), mine, ob, ot, cap, multi_cells));
     }
     let found: Vec<Measured> = jobs
         .par_iter()
@@ -205,7 +186,7 @@ pub fn frontier(config: &ScenarioConfig, results: &Results, budget: SearchBudget
         .collect::<Result<_>>()?;
     let mut found = found.into_iter();
     let mut out = vec![];
-    for (spec, mine, ob, ot, cap) in rows {
+    for (spec, mine, ob, ot, cap, multi_cells) in rows {
         let mut next = || found.next().expect("four searches per task");
         let (lowest_biceps, lowest_triceps, dominating, lowest_cost) = (next(), next(), next(), next());
         let both = dominating.triceps_pct < ot && dominating.biceps_pct < ob;
@@ -220,7 +201,7 @@ pub fn frontier(config: &ScenarioConfig, results: &Results, budget: SearchBudget
             others_biceps_pct: ob,
             others_triceps_pct: ot,
             winnable_cells: if both { 2 } else { usize::from(one) },
-            multi_cells: usize::from(mine.biceps_mvc.mean < ob) + usize::from(mine.triceps_mvc.mean < ot),
+            multi_cells,
             lowest_biceps,
             lowest_triceps,
             dominating,

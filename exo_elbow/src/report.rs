@@ -63,6 +63,67 @@ pub struct Results {
     pub methods: Vec<MethodResult>,
 }
 
+/// The multi-task strategy on one task against the lowest mean of the other learned
+/// strategies, as the paper compares them (the no-assistance baseline is not among them).
+#[derive(Clone, Debug)]
+pub struct Comparison {
+    pub multi: TaskResult,
+    pub others_biceps_pct: f64,
+    pub others_triceps_pct: f64,
+    pub others_cost: f64,
+}
+
+impl Comparison {
+    /// The task's (biceps, triceps) cells in which the multi-task strategy is lowest.
+    pub fn cells_won(&self) -> usize {
+        usize::from(self.multi.biceps_mvc.mean < self.others_biceps_pct)
+            + usize::from(self.multi.triceps_mvc.mean < self.others_triceps_pct)
+    }
+
+    /// Whether it has the lowest EMG cost (the quantity every method optimizes).
+    pub fn cost_won(&self) -> bool {
+        self.multi.mean_cost < self.others_cost
+    }
+}
+
+/// One comparison per task of the multi-task strategy, in its order; an error names what
+/// the results lack (the multi-task method, another learned one, a task of either).
+pub fn compare_multitask(results: &Results) -> Result<Vec<Comparison>> {
+    let lacks = |reason: String| Error::Invalid { what: "results.json".into(), reason };
+    let multi = results
+        .methods
+        .iter()
+        .find(|m| m.name == "multi-task")
+        .ok_or_else(|| lacks("has no method multi-task".into()))?;
+    let others: Vec<_> =
+        results.methods.iter().filter(|m| m.name != "multi-task" && m.name != "no-assistance").collect();
+    if others.is_empty() {
+        return Err(lacks("has no learned strategy besides multi-task".into()));
+    }
+    multi
+        .tasks
+        .iter()
+        .map(|mine| {
+            let theirs = others
+                .iter()
+                .map(|m| {
+                    m.tasks
+                        .iter()
+                        .find(|t| t.name == mine.name)
+                        .ok_or_else(|| lacks(format!("method {} has no task {}", m.name, mine.name)))
+                })
+                .collect::<Result<Vec<_>>>()?;
+            let low = |f: fn(&TaskResult) -> f64| theirs.iter().map(|t| f(t)).fold(f64::INFINITY, f64::min);
+            Ok(Comparison {
+                multi: mine.clone(),
+                others_biceps_pct: low(|t| t.biceps_mvc.mean),
+                others_triceps_pct: low(|t| t.triceps_mvc.mean),
+                others_cost: low(|t| t.mean_cost),
+            })
+        })
+        .collect()
+}
+
 /// Learns every method's strategy and tests it on every task; trials, strategies, results
 /// and charts go to `out`. `progress` hears one line per finished step.
 pub fn reproduce(config: &ScenarioConfig, out: &Path, progress: &mut dyn FnMut(&str)) -> Result<Results> {
@@ -221,6 +282,32 @@ pub fn table(r: &Results) -> String {
             s.push('\n');
         }
     }
+    let _ = write!(s, "\nEMG cost per repetition{:>5}", "");
+    for t in &first.tasks {
+        let _ = write!(s, "{:>16}", format!("{}{}", t.name, if t.training { "" } else { "*" }));
+    }
+    s.push('\n');
+    for m in &r.methods {
+        let _ = write!(s, "{:<28}", m.name);
+        for t in &m.tasks {
+            let _ = write!(s, "{:>16.3}", t.mean_cost);
+        }
+        s.push('\n');
+    }
+    if let Ok(c) = compare_multitask(r) {
+        let cells: usize = c.iter().map(Comparison::cells_won).sum();
+        let unseen: Vec<_> = c.iter().filter(|c| !c.multi.training).collect();
+        let unseen_cells: usize = unseen.iter().map(|c| c.cells_won()).sum();
+        let costs = c.iter().filter(|c| c.cost_won()).count();
+        let _ = writeln!(
+            s,
+            "\nmulti-task lowest among the learned strategies: {cells} of {} %MVC cells ({unseen_cells} of {} on \
+             unseen tasks); lowest EMG cost on {costs} of {} tasks",
+            2 * c.len(),
+            2 * unseen.len(),
+            c.len()
+        );
+    }
     s.push_str("\nmax tracking error (% of amplitude), interaction (s)\n");
     for m in &r.methods {
         let worst = m.tasks.iter().map(|t| t.max_tracking_error_pct).fold(0.0, f64::max);
@@ -278,4 +365,62 @@ pub fn evaluate(
             }],
         }],
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn task(name: &str, training: bool, biceps: f64, triceps: f64, cost: f64) -> TaskResult {
+        let stat = |mean| Stat { mean, sd: 0.1 };
+        TaskResult {
+            name: name.into(),
+            eta: 1.0,
+            load_kg: Some(2.5),
+            amplitude_rad: None,
+            training,
+            biceps_mvc: stat(biceps),
+            triceps_mvc: stat(triceps),
+            max_tracking_error_pct: 5.0,
+            mean_cost: cost,
+        }
+    }
+
+    fn method(name: &str, tasks: Vec<TaskResult>) -> MethodResult {
+        MethodResult {
+            name: name.into(),
+            interaction_s: 20.0,
+            accumulated_cost: 1.0,
+            session_costs: vec![1.0],
+            chosen_session: 0,
+            tasks,
+        }
+    }
+
+    #[test]
+    fn the_multitask_strategy_is_compared_with_the_lowest_other_learned_strategy_per_cell() {
+        let r = Results {
+            scenario: "weights".into(),
+            seed: 1,
+            user: "default".into(),
+            wall_s: 1.0,
+            methods: vec![
+                method("multi-task", vec![task("a", true, 10.0, 3.0, 0.5), task("b", false, 12.0, 2.0, 0.9)]),
+                method("single-task a", vec![task("a", true, 11.0, 4.0, 0.6), task("b", false, 20.0, 2.5, 1.0)]),
+                method("single-task b", vec![task("a", true, 9.0, 9.0, 0.7), task("b", false, 11.0, 6.0, 0.8)]),
+                // The baseline is reported beside them, not compared: it would win every triceps cell.
+                method("no-assistance", vec![task("a", true, 30.0, 1.0, 0.1), task("b", false, 40.0, 1.0, 0.1)]),
+            ],
+        };
+        let c = compare_multitask(&r).unwrap();
+        // a: biceps 10 vs min(11, 9) lost, triceps 3 vs 4 won, cost 0.5 vs 0.6 won;
+        // b: biceps 12 vs 11 lost, triceps 2 vs 2.5 won, cost 0.9 vs 0.8 lost.
+        assert_eq!(c.iter().map(Comparison::cells_won).collect::<Vec<_>>(), vec![1, 1]);
+        assert_eq!(c.iter().map(Comparison::cost_won).collect::<Vec<_>>(), vec![true, false]);
+        let t = table(&r);
+        assert!(t.contains("2 of 4 %MVC cells (1 of 2 on unseen tasks); lowest EMG cost on 1 of 2 tasks"), "{t}");
+        let mut alone = r.clone();
+        alone.methods.retain(|m| m.name == "multi-task" || m.name == "no-assistance");
+        assert!(compare_multitask(&alone).unwrap_err().to_string().contains("besides multi-task"));
+    }
 }
