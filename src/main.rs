@@ -183,12 +183,17 @@ struct SearchBudget {
     exploration: f64,
     /// Horizon (steps of 0.1 s) the policy is first optimized on; it grows by
     /// --horizon-step, within the iteration, each time the prediction's last step costs less
-    /// than 0.3, up to the 4 s horizon (40: the original's fixed horizon). The real trials
-    /// stay 4 s long and the success test does not change.
-    #[arg(long, default_value_t = 40)]
+    /// than 0.3, up to the 4 s horizon (40: the original's fixed horizon; measured, 10 seeds:
+    /// 30 swings up 8, 40 swings up 7). The real trials stay 4 s long and the success test
+    /// does not change.
+    #[arg(long, default_value_t = 30)]
     horizon_start: usize,
     #[arg(long, default_value_t = 10)]
     horizon_step: usize,
+    /// Policy trials last as long as the horizon they were optimized on (3 s, then 4 s)
+    /// instead of 4 s each; only a 4 s trial can count as a success.
+    #[arg(long)]
+    trials_follow_horizon: bool,
 }
 
 /// Learns the swing-up for one seed; stops at the first real trial that succeeds. Returns
@@ -204,6 +209,7 @@ fn cartpole_seed(seed: u64, budget: SearchBudget, initial: Option<&Exploration>)
         exploration,
         horizon_start,
         horizon_step,
+        trials_follow_horizon,
     } = budget;
     let mut sc = CartPoleScenario::new(seed, 0.0)?;
     sc.cost.inner = sc.cost.inner.with_exploration(exploration);
@@ -211,8 +217,12 @@ fn cartpole_seed(seed: u64, budget: SearchBudget, initial: Option<&Exploration>)
     sc.settings.restarts = restarts;
     sc.settings.restart_noise = restart_noise;
     if horizon_start < sc.settings.horizon {
-        sc.settings.horizon_schedule =
-            Some(HorizonSchedule { start: horizon_start, step: horizon_step, grow_below: 0.3 });
+        sc.settings.horizon_schedule = Some(HorizonSchedule {
+            start: horizon_start,
+            step: horizon_step,
+            grow_below: 0.3,
+            trials_follow: trials_follow_horizon,
+        });
     }
     let u_max = DVector::from_element(1, sc.system.params.u_max);
     let mut learner = sc.learner()?;

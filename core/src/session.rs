@@ -82,6 +82,10 @@ pub struct HorizonSchedule {
     /// The expected cost of the prediction's last step (mean over the tasks) below which the
     /// horizon grows.
     pub grow_below: f64,
+    /// Policy trials last the current horizon (at most `trial_steps`): no interaction is
+    /// spent on what the policy was not optimized for. Initial trials keep `trial_steps`.
+    #[serde(default)]
+    pub trials_follow: bool,
 }
 
 impl HorizonSchedule {
@@ -261,14 +265,19 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
         for k in 0..self.tasks.len() {
             for j in 0..self.settings.initial_trials {
                 let mut ctrl = explore(k, j, StdRng::seed_from_u64(self.rng.next_u64()));
-                self.record_trial(k, ctrl.as_mut(), observer)?;
+                self.record_trial(k, ctrl.as_mut(), self.settings.trial_steps, observer)?;
             }
         }
         Ok(())
     }
 
-    fn record_trial(&mut self, k: usize, controller: &mut dyn Controller, observer: &mut dyn Observer) -> Result<f64> {
-        let steps = self.settings.trial_steps;
+    fn record_trial(
+        &mut self,
+        k: usize,
+        controller: &mut dyn Controller,
+        steps: usize,
+        observer: &mut dyn Observer,
+    ) -> Result<f64> {
         let task = &mut self.tasks[k];
         let trial = task.system.run_trial(controller, steps, &mut self.rng)?;
         let scorer = task.cost.as_deref().unwrap_or(self.cost);
@@ -419,7 +428,11 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
         let policy = self.policy.clone();
         let (layout, eta, par) = (self.layout.clone(), self.tasks[k].eta.clone(), self.parametrization);
         let mut ctrl = |_: usize, x: &DVector<f64>| par.act(&policy, &eta, &policy_input(&layout, x));
-        self.record_trial(k, &mut ctrl, observer)
+        let steps = match &self.settings.horizon_schedule {
+            Some(h) if h.trials_follow => self.horizon.min(self.settings.trial_steps),
+            _ => self.settings.trial_steps,
+        };
+        self.record_trial(k, &mut ctrl, steps, observer)
     }
 
     /// One learning iteration: fit, optimize (again from the policy found, each time a

@@ -203,7 +203,7 @@ impl Observer for Optimizations {
 fn a_horizon_schedule_grows_within_the_iteration_and_is_checkpointed() {
     use mtpilco_core::policy::Policy;
     let cost = SaturatingCost::new(DMatrix::identity(2, 2), 0.5, DVector::from_vec(vec![1.0, 0.0])).unwrap();
-    let schedule = |grow_below| Some(HorizonSchedule { start: 8, step: 7, grow_below });
+    let schedule = |grow_below| Some(HorizonSchedule { start: 8, step: 7, grow_below, trials_follow: false });
     let u_max = DVector::from_element(1, 2.0);
     // A threshold no step's cost is below: the horizon stays at its start, and the
     // objective and the predictions run over it.
@@ -239,12 +239,22 @@ fn a_horizon_schedule_grows_within_the_iteration_and_is_checkpointed() {
     assert!(err.contains("checkpoint: horizon") && err.contains("21"), "{err}");
     // Without a schedule the checkpoint has no horizon (and old checkpoints read as before).
     assert_eq!(learner(&cost, vec![task("cart")]).unwrap().checkpoint(0).horizon, None);
+    // With trials that follow the horizon, a policy trial lasts the horizon it was optimized
+    // on (the initial trials keep the session's length); without, every trial is full length.
+    assert!(never.tasks[0].trials.iter().all(|t| t.steps() == 20));
+    let follow = Some(HorizonSchedule { start: 8, step: 7, grow_below: 1e-12, trials_follow: true });
+    let mut short = scheduled_learner(&cost, vec![task("cart")], follow).unwrap();
+    short.initial_trials(&u_max, &mut Silent).unwrap();
+    short.iterate(0, &mut Silent).unwrap();
+    let steps: Vec<usize> = short.tasks[0].trials.iter().map(|t| t.steps()).collect();
+    assert_eq!(steps, vec![20, 20, 8]);
+    assert!((short.interaction_seconds() - 4.8).abs() < 1e-12);
     // A schedule that cannot run is refused by field.
     for (bad, field) in [
-        (HorizonSchedule { start: 0, step: 1, grow_below: 0.3 }, "start"),
-        (HorizonSchedule { start: 21, step: 1, grow_below: 0.3 }, "start"),
-        (HorizonSchedule { start: 8, step: 0, grow_below: 0.3 }, "step"),
-        (HorizonSchedule { start: 8, step: 1, grow_below: f64::NAN }, "grow_below"),
+        (HorizonSchedule { start: 0, step: 1, grow_below: 0.3, trials_follow: false }, "start"),
+        (HorizonSchedule { start: 21, step: 1, grow_below: 0.3, trials_follow: false }, "start"),
+        (HorizonSchedule { start: 8, step: 0, grow_below: 0.3, trials_follow: false }, "step"),
+        (HorizonSchedule { start: 8, step: 1, grow_below: f64::NAN, trials_follow: false }, "grow_below"),
     ] {
         let err = scheduled_learner(&cost, vec![task("cart")], Some(bad)).err().expect("refused").to_string();
         assert!(err.contains(&format!("horizon schedule.{field}")), "{err}");

@@ -65,9 +65,10 @@ impl CartPoleScenario {
         )
     }
 
-    /// Swing-up success of a real trial (see [`swung_up`]).
+    /// Swing-up success of a real trial of the full length (see [`swung_up`]): a shorter
+    /// trial (under a horizon schedule whose trials follow the horizon) never counts.
     pub fn success(&self, trial: &Trajectory) -> bool {
-        swung_up(trial, self.target_x)
+        trial.steps() >= self.settings.trial_steps && swung_up(trial, self.target_x)
     }
 }
 
@@ -245,5 +246,34 @@ impl mtpilco_core::experiment::Problem for CartPoleSwingUp {
     fn start(&self, _tasks: &[LearningTask]) -> (DVector<f64>, DMatrix<f64>) {
         let sc = self.scenario().expect("validated");
         (sc.m0, sc.s0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A trial of `steps` steps with the pole at `angle` and the cart at `x` throughout.
+    fn held(steps: usize, x: f64, angle: f64) -> Trajectory {
+        Trajectory { states: vec![vec![x, 0.0, 0.0, angle]; steps + 1], controls: vec![vec![0.0]; steps], dt: 0.1 }
+    }
+
+    #[test]
+    fn success_needs_the_pole_up_and_the_cart_near_the_target_for_the_last_1_5_s_of_a_full_trial() {
+        let sc = CartPoleScenario::new(1, 0.0).unwrap();
+        let pi = std::f64::consts::PI;
+        assert!(sc.success(&held(40, 0.2, pi + 0.17)));
+        assert!(sc.success(&held(40, 0.0, -pi)));
+        assert!(!sc.success(&held(40, 0.3, pi)), "cart beyond 0.25 m");
+        assert!(!sc.success(&held(40, 0.0, pi - 0.2)), "pole beyond 10°");
+        // Upright for its whole length, but a 3 s trial is not the 4 s trial the test asks for.
+        assert!(!sc.success(&held(30, 0.0, pi)));
+        // One bad step in the last 1.5 s fails it; one before does not.
+        let mut t = held(40, 0.0, pi);
+        t.states[26][3] = 0.0;
+        assert!(!sc.success(&t));
+        t.states[26][3] = pi;
+        t.states[24][3] = 0.0;
+        assert!(sc.success(&t));
     }
 }
