@@ -263,26 +263,10 @@ pub fn csv(r: &Results) -> String {
     s
 }
 
-/// The printed table: mean ± sd %MVC per method (rows) and task (columns), both muscles.
-pub fn table(r: &Results) -> String {
-    let mut s = format!("scenario {} (seed {}, user {}), wall {:.1} s\n", r.scenario, r.seed, r.user, r.wall_s);
-    let Some(first) = r.methods.first() else { return s };
-    for muscle in ["biceps", "triceps"] {
-        let _ = write!(s, "\n{muscle} %MVC{:>16}", "");
-        for t in &first.tasks {
-            let _ = write!(s, "{:>16}", format!("{}{}", t.name, if t.training { "" } else { "*" }));
-        }
-        s.push('\n');
-        for m in &r.methods {
-            let _ = write!(s, "{:<28}", m.name);
-            for t in &m.tasks {
-                let st = if muscle == "biceps" { t.biceps_mvc } else { t.triceps_mvc };
-                let _ = write!(s, "{:>16}", format!("{:.1} ± {:.1}", st.mean, st.sd));
-            }
-            s.push('\n');
-        }
-    }
-    let _ = write!(s, "\nEMG cost per repetition{:>5}", "");
+/// One block of the table: a row per method, a column per task (unseen ones starred).
+fn block(s: &mut String, title: &str, r: &Results, cell: impl Fn(&TaskResult) -> String) {
+    let Some(first) = r.methods.first() else { return };
+    let _ = write!(s, "\n{title:<28}");
     for t in &first.tasks {
         let _ = write!(s, "{:>16}", format!("{}{}", t.name, if t.training { "" } else { "*" }));
     }
@@ -290,10 +274,22 @@ pub fn table(r: &Results) -> String {
     for m in &r.methods {
         let _ = write!(s, "{:<28}", m.name);
         for t in &m.tasks {
-            let _ = write!(s, "{:>16.3}", t.mean_cost);
+            s.push_str(&cell(t));
         }
         s.push('\n');
     }
+}
+
+/// The printed table: mean ± sd %MVC per method (rows) and task (columns), both muscles.
+pub fn table(r: &Results) -> String {
+    let mut s = format!("scenario {} (seed {}, user {}), wall {:.1} s\n", r.scenario, r.seed, r.user, r.wall_s);
+    if r.methods.is_empty() {
+        return s;
+    }
+    let mvc = |st: Stat| format!("{:>16}", format!("{:.1} ± {:.1}", st.mean, st.sd));
+    block(&mut s, "biceps %MVC", r, |t| mvc(t.biceps_mvc));
+    block(&mut s, "triceps %MVC", r, |t| mvc(t.triceps_mvc));
+    block(&mut s, "EMG cost per repetition", r, |t| format!("{:>16.3}", t.mean_cost));
     if let Ok(c) = compare_multitask(r) {
         let cells: usize = c.iter().map(Comparison::cells_won).sum();
         let unseen: Vec<_> = c.iter().filter(|c| !c.multi.training).collect();
