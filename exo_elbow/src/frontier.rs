@@ -172,13 +172,12 @@ pub fn frontier(config: &ScenarioConfig, results: &Results, budget: SearchBudget
             what: "results.json".into(),
             reason: format!("method multi-task has no task {}", spec.name),
         })?;
-        let (mine, ob, ot) = (c.multi.clone(), c.others_biceps_pct, c.others_triceps_pct);
-        let multi_cells = c.cells_won();
-        let cap = (mine.eta * config.u_max).min(limit);
+        let ot = c.others_triceps_pct;
+        let cap = (c.multi.eta * config.u_max).min(limit);
         for aim in [Aim::Biceps, Aim::Triceps, Aim::BicepsWithTricepsBelow(ot), Aim::Cost] {
             jobs.push((index, aim, cap));
         }
-        rows.push((spec.clone(), mine, ob, ot, cap, multi_cells));
+        rows.push((spec.clone(), c.clone(), cap));
     }
     let found: Vec<Measured> = jobs
         .par_iter()
@@ -186,7 +185,8 @@ pub fn frontier(config: &ScenarioConfig, results: &Results, budget: SearchBudget
         .collect::<Result<_>>()?;
     let mut found = found.into_iter();
     let mut out = vec![];
-    for (spec, mine, ob, ot, cap, multi_cells) in rows {
+    for (spec, c, cap) in rows {
+        let (mine, ob, ot) = (&c.multi, c.others_biceps_pct, c.others_triceps_pct);
         let mut next = || found.next().expect("four searches per task");
         let (lowest_biceps, lowest_triceps, dominating, lowest_cost) = (next(), next(), next(), next());
         let both = dominating.triceps_pct < ot && dominating.biceps_pct < ob;
@@ -201,7 +201,7 @@ pub fn frontier(config: &ScenarioConfig, results: &Results, budget: SearchBudget
             others_biceps_pct: ob,
             others_triceps_pct: ot,
             winnable_cells: if both { 2 } else { usize::from(one) },
-            multi_cells,
+            multi_cells: c.cells_won(),
             lowest_biceps,
             lowest_triceps,
             dominating,
