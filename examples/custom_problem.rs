@@ -8,7 +8,7 @@
 use mtpilco::core::Result;
 use mtpilco::core::cost::{Cost, SaturatingCost};
 use mtpilco::core::experiment::{Experiment, Problem, run_durable};
-use mtpilco::core::policy::{EtaScaling, RbfPolicy, RbfPolicyData, TaskParametrization};
+use mtpilco::core::policy::{EtaScaling, RbfPolicy, RbfPolicyData, Squash, TaskParametrization};
 use mtpilco::core::propagate::StateLayout;
 use mtpilco::core::session::{LearningTask, Silent};
 use mtpilco::core::system::{Controller, System, Trajectory, UniformRandomControls};
@@ -92,6 +92,7 @@ impl Problem for PointMassProblem {
             centers: DMatrix::from_fn(n, 2, |i, k| if k == 0 { i as f64 / n as f64 } else { 0.0 }),
             targets: DMatrix::zeros(n, 1),
             u_max: DVector::from_element(1, 1.0),
+            squash: Squash::Sin,
         })
     }
     fn start(&self, _tasks: &[LearningTask]) -> (DVector<f64>, DMatrix<f64>) {

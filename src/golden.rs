@@ -11,7 +11,7 @@ use mtpilco_core::gp::{Curb, GpPosterior, Variant, nlml, nlml_with_curb};
 use mtpilco_core::linalg::symmetrize_columns;
 use mtpilco_core::objective::{Setting, TaskModel, multitask_value};
 use mtpilco_core::policy::RbfPolicyData;
-use mtpilco_core::policy::{EtaScaling, Policy, RbfPolicy, TaskParametrization, squash_sin};
+use mtpilco_core::policy::{EtaScaling, Policy, RbfPolicy, Squash, TaskParametrization, squash_moments};
 use mtpilco_core::propagate::{GaussianState, StateLayout, propagate_step};
 use mtpilco_core::trig::{TrigOutput, trig_moments_jac};
 use nalgebra::{DMatrix, DVector};
@@ -196,6 +196,7 @@ fn rbf_policy(v: &Value, u_max: DVector<f64>) -> Result<RbfPolicy> {
         centers: mat(v, "inputs")?,
         targets: mat(v, "targets")?,
         u_max,
+        squash: Squash::Sin,
     })?)
 }
 
@@ -322,7 +323,7 @@ fn run_concat(r: &mut FileReport, name: &str, i: &Value, o: &Value) -> Result<()
     let s = mat(i, "s")?;
     let d = m.len();
     let f = policy.control_dim();
-    let out = squash_sin(&policy.unsquashed_moments(&m, &s, true)?, &policy.data().u_max);
+    let out = squash_moments(&policy.unsquashed_moments(&m, &s, true)?, &policy.data().u_max, Squash::Sin);
     r.cmp(name, "M", out.moments.mean.as_slice(), vecf(o, "M")?.as_slice(), COMPONENT);
     r.cmp(name, "S", &flat(&out.moments.cov), &flat(&mat(o, "S")?), COMPONENT);
     r.cmp(name, "C", &flat(&out.moments.cross), &flat(&mat(o, "C")?), COMPONENT);

@@ -35,6 +35,7 @@ fn the_bundled_experiment_round_trips_and_errors_name_the_field() {
         (scheduled("start = 30, step = 0, grow_below = 0.3"), "session.horizon_schedule.step"),
         (scheduled("start = 30, step = 10, grow_below = -1.0"), "session.horizon_schedule.grow_below"),
         (scheduled("start = 30, step = 10, grow = 0.3"), "grow"),
+        (bundled().replace("horizon = 40\n", "horizon = 40\nfresh_restarts = 101\n"), "session.fresh_restarts"),
     ];
     for (text, want) in cases {
         let err = Experiment::from_toml(&text, "exp.toml").unwrap_err().to_string();
@@ -46,6 +47,11 @@ fn the_bundled_experiment_round_trips_and_errors_name_the_field() {
     let back = Experiment::from_toml(&text, "again").unwrap();
     let h = back.session.horizon_schedule.expect("the schedule is written back");
     assert_eq!((h.start, h.step, h.grow_below), (30, 10, 0.3));
+    // So are fresh restarts.
+    let e = Experiment::from_toml(&bundled().replace("horizon = 40\n", "horizon = 40\nfresh_restarts = 2\n"), "fresh")
+        .unwrap();
+    let back = Experiment::from_toml(&e.to_toml().unwrap(), "again").unwrap();
+    assert_eq!(back.session.fresh_restarts, 2);
 }
 
 /// The bundled experiment with a `horizon_schedule` of these entries.
@@ -73,9 +79,11 @@ impl Observer for Crash {
 fn an_interrupted_session_continues_to_the_same_policy() {
     // Also under a horizon schedule that grows at once (every step costs less than 2): a
     // resumed session must go on at the horizon reached, not optimize from the start again.
+    // And with a fresh restart per iteration: a resumed session draws the same policies.
     let scheduled = small()
         .replace("horizon = 25\n", "horizon = 25\nhorizon_schedule = { start = 10, step = 8, grow_below = 2.0 }\n");
-    for (name, config) in [("plain", small()), ("scheduled", scheduled)] {
+    let fresh = small().replace("horizon = 25\n", "horizon = 25\nfresh_restarts = 1\n");
+    for (name, config) in [("plain", small()), ("scheduled", scheduled), ("fresh", fresh)] {
         let root = std::env::temp_dir().join(format!("mtpilco-experiment-{}-{name}", std::process::id()));
         let _ = std::fs::remove_dir_all(&root);
         let exp = Experiment::from_toml(&config, name).unwrap();
@@ -179,10 +187,23 @@ fn an_experiment_names_its_cost_and_parametrization_by_type() {
     let json: serde_json::Value = serde_json::from_str(&policy("sized")).unwrap();
     // nalgebra writes a matrix as [column-major data, rows, columns].
     assert_eq!(json["centers"][1].as_u64(), Some(20), "{}", json["centers"]);
+    // It keeps the problem's squashing (the cart-pole's saturation) unless the file names one.
+    assert_eq!(json["squash"], "sat");
+    let sine =
+        Experiment::from_toml(&sized.replace("basis_functions = 20", "basis_functions = 20\nsquash = \"sin\""), "sine")
+            .unwrap();
+    let one_iteration = Experiment {
+        session: mtpilco::core::experiment::SessionConfig { iterations: 0, ..sine.session.clone() },
+        ..sine
+    };
+    run_durable(&one_iteration, &root.join("sine"), &mut Silent).unwrap();
+    let json: serde_json::Value = serde_json::from_str(&policy("sine")).unwrap();
+    assert_eq!(json["squash"], "sin");
     for (text, want) in [
         (sized.replace("basis_functions = 20", "basis_functions = 0"), "policy.basis_functions"),
         (sized.replace("basis_functions = 20", "basis_functions = 20\ntarget_sd = -1"), "policy.target_sd"),
         (sized.replace("basis_functions = 20", "basis_funcs = 20"), "basis_funcs"),
+        (sized.replace("basis_functions = 20", "basis_functions = 20\nsquash = \"tanh\""), "tanh"),
     ] {
         let err = Experiment::from_toml(&text, "exp.toml").unwrap_err().to_string();
         assert!(err.contains(want), "expected `{want}` in: {err}");

@@ -5,7 +5,7 @@
 
 use crate::cost::{AugmentedSaturatingCost, Cost, QuadraticCost, SaturatingCost};
 use crate::error::{Error, Result};
-use crate::policy::{RbfPolicy, RbfPolicyData, centers_on};
+use crate::policy::{RbfPolicy, RbfPolicyData, Squash, centers_on};
 use crate::system::standard_normal;
 use nalgebra::{DMatrix, DVector};
 use rand::SeedableRng;
@@ -143,13 +143,16 @@ pub trait PolicyConfig: Send + Sync + std::fmt::Debug {
 
 /// `type = "rbf"`: the RBF policy with `basis_functions` centers drawn among the visited
 /// inputs and pseudo-targets ~ N(0, target_sd²) (the original's initialization, 0.1), keeping
-/// the problem's length scales and bounds.
+/// the problem's length scales and bounds, and its squashing unless `squash` ("sin" or "sat")
+/// is given.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Rbf {
     pub basis_functions: usize,
     #[serde(default = "tenth")]
     pub target_sd: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub squash: Option<Squash>,
 }
 
 fn tenth() -> f64 {
@@ -181,7 +184,13 @@ impl PolicyConfig for Rbf {
         let centers = centers_on(visited, self.basis_functions, &mut rng);
         let f = own.u_max.len();
         let targets = DMatrix::from_fn(self.basis_functions, f, |_, _| self.target_sd * standard_normal(&mut rng));
-        RbfPolicy::new(RbfPolicyData { log_ell: own.log_ell.clone(), centers, targets, u_max: own.u_max.clone() })
+        RbfPolicy::new(RbfPolicyData {
+            log_ell: own.log_ell.clone(),
+            centers,
+            targets,
+            u_max: own.u_max.clone(),
+            squash: self.squash.unwrap_or(own.squash),
+        })
     }
 }
 

@@ -120,7 +120,7 @@ impl Problem for DynamicReach {
         // Wide enough to reach from the visited states to the target.
         let log_ell = DMatrix::from_fn(d, 1, |k, _| sd[k].sqrt().max((self.target[k] - mean[k]).abs()).max(1e-3).ln());
         let u_max = DVector::from_vec(self.plugin()?.u_max().to_vec());
-        RbfPolicy::new(RbfPolicyData { log_ell, centers, targets, u_max })
+        RbfPolicy::new(RbfPolicyData { log_ell, centers, targets, u_max, squash: Default::default() })
     }
     fn start(&self, tasks: &[LearningTask]) -> (DVector<f64>, DMatrix<f64>) {
         crate::experiment::start_distribution(tasks)

@@ -39,6 +39,12 @@ pub trait Problem: Send + Sync + std::fmt::Debug {
     fn explore(&self, k: usize, rng: StdRng) -> Box<dyn Controller>;
     /// The policy learning starts from, given the initial trials of every task.
     fn initial_policy(&self, tasks: &[LearningTask], seed: u64) -> Result<RbfPolicy>;
+    /// A policy drawn afresh with `seed`, for the restarts that start over
+    /// (`[session] fresh_restarts`). By default `initial_policy` with that seed; a problem
+    /// whose initial policy has a seed of its own draws with this one instead.
+    fn fresh_policy(&self, tasks: &[LearningTask], seed: u64) -> Result<RbfPolicy> {
+        self.initial_policy(tasks, seed)
+    }
     /// The start distribution of the predictions, given the initial trials.
     fn start(&self, tasks: &[LearningTask]) -> (DVector<f64>, DMatrix<f64>);
     /// Task `k` with another task parameter (an unseen task), for evaluation. By default the
@@ -84,6 +90,10 @@ pub struct SessionConfig {
     pub restarts: usize,
     #[serde(default = "tenth")]
     pub restart_noise: f64,
+    /// Further optimizations per iteration from freshly drawn policies (the problem's
+    /// `fresh_policy`, built by `[policy]` when given).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub fresh_restarts: usize,
     pub seed: u64,
     /// One dynamics model for all tasks, fitted to all their data (for tasks with the same
     /// dynamics).
@@ -93,6 +103,9 @@ pub struct SessionConfig {
 
 fn one() -> usize {
     1
+}
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 fn tenth() -> f64 {
     0.1
@@ -180,6 +193,7 @@ impl Experiment {
             ("session.trial_steps", s.trial_steps, 1, 100_000),
             ("session.horizon", s.horizon, 1, 10_000),
             ("session.restarts", s.restarts, 1, 100),
+            ("session.fresh_restarts", s.fresh_restarts, 0, 100),
         ])?;
         if let Some(h) = &s.horizon_schedule {
             h.validate(s.horizon, "session.horizon_schedule")?;
@@ -228,6 +242,7 @@ impl Experiment {
             restarts: s.restarts,
             optimizer: self.optimizer.clone(),
             restart_noise: s.restart_noise,
+            fresh_restarts: s.fresh_restarts,
             model: std::sync::Arc::from(copy(self.model.as_ref(), "model")?),
             shared_model: s.shared_model,
             seed: s.seed,
@@ -280,7 +295,7 @@ pub const POLICY_FILE: &str = "policy.json";
 /// Builds the learner of an experiment from its problem, after the initial trials or from the
 /// folder's checkpoint: returns it with the iterations already done.
 pub fn learner<'a>(
-    exp: &Experiment,
+    exp: &'a Experiment,
     cost: &'a dyn Cost,
     parametrization: &'a dyn TaskParametrization,
     checkpoint: Option<&Checkpoint>,
@@ -295,6 +310,7 @@ pub fn learner<'a>(
         centers: DMatrix::zeros(1, exp.problem.layout().policy_inputs.len()),
         targets: DMatrix::zeros(1, 1),
         u_max: DVector::from_element(1, 1.0),
+        squash: Default::default(),
     })?;
     let mut l = Learner::new(
         exp.settings()?,
@@ -306,12 +322,14 @@ pub fn learner<'a>(
         DVector::zeros(dim),
         DMatrix::identity(dim, dim),
     )?;
+    let layout = l.layout.clone();
+    l.set_fresh_policy(Box::new(move |tasks, seed| session_policy(exp, tasks, &layout, parametrization, Some(seed))));
     let done = match checkpoint {
         Some(c) => {
             for (task, saved) in l.tasks.iter_mut().zip(&c.tasks) {
                 task.trials = saved.trials.clone();
             }
-            l.policy = initial_policy(exp, &l)?;
+            l.policy = session_policy(exp, &l.tasks, &l.layout, l.parametrization, None)?;
             l.restore(c)?
         }
         None => {
@@ -322,7 +340,7 @@ pub fn learner<'a>(
                 },
                 observer,
             )?;
-            l.policy = initial_policy(exp, &l)?;
+            l.policy = session_policy(exp, &l.tasks, &l.layout, l.parametrization, None)?;
             let (m0, s0) = exp.problem.start(&l.tasks);
             l.m0 = m0;
             l.s0 = s0;
@@ -333,14 +351,25 @@ pub fn learner<'a>(
 }
 
 /// The policy learning starts from, once the initial trials exist: the problem's, or the
-/// `[policy]` table's built on the inputs the trials visited. Refuses a problem's policy
+/// `[policy]` table's built on the inputs the trials visited. With `fresh`, one drawn afresh
+/// for a restart (`[session] fresh_restarts`) with that seed. Refuses a problem's policy
 /// whose inputs are not what the parametrization hands it (built for another
 /// parametrization than the `[parametrization]` chosen).
-fn initial_policy(exp: &Experiment, l: &Learner<'_, RbfPolicy>) -> Result<RbfPolicy> {
+fn session_policy(
+    exp: &Experiment,
+    tasks: &[LearningTask],
+    layout: &StateLayout,
+    parametrization: &dyn TaskParametrization,
+    fresh: Option<u64>,
+) -> Result<RbfPolicy> {
     use crate::policy::Policy;
-    let own = exp.problem.initial_policy(&l.tasks, exp.session.seed)?;
-    for t in &l.tasks {
-        let want = l.parametrization.base_input_dim(l.layout.policy_inputs.len(), t.eta.len())?;
+    let seed = fresh.unwrap_or(exp.session.seed);
+    let own = match fresh {
+        Some(seed) => exp.problem.fresh_policy(tasks, seed)?,
+        None => exp.problem.initial_policy(tasks, seed)?,
+    };
+    for t in tasks {
+        let want = parametrization.base_input_dim(layout.policy_inputs.len(), t.eta.len())?;
         if want != own.input_dim() {
             return Err(field(
                 "parametrization",
@@ -353,17 +382,16 @@ fn initial_policy(exp: &Experiment, l: &Learner<'_, RbfPolicy>) -> Result<RbfPol
         }
     }
     let Some(config) = &exp.policy else { return Ok(own) };
-    let visited: Vec<DVector<f64>> = l
-        .tasks
+    let visited: Vec<DVector<f64>> = tasks
         .iter()
         .flat_map(|t| {
             t.trials.iter().flat_map(|tr| tr.states.iter()).map(|x| {
-                let x = crate::data::policy_input(&l.layout, &DVector::from_column_slice(x));
-                l.parametrization.base_input(&t.eta, &x)
+                let x = crate::data::policy_input(layout, &DVector::from_column_slice(x));
+                parametrization.base_input(&t.eta, &x)
             })
         })
         .collect();
-    config.build(&own, &visited, exp.session.seed)
+    config.build(&own, &visited, seed)
 }
 
 /// Writes `<dir>/experiment.toml`, refusing a folder that holds another experiment.

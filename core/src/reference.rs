@@ -6,9 +6,10 @@ use crate::cost::saturating_moments;
 use crate::error::{Error, Result};
 use crate::gp::{Variant, uncertain_moments};
 use crate::moments::Moments;
+use crate::policy::Squash;
 use crate::propagate::StateLayout;
 use crate::scalar::{Scalar, c};
-use crate::trig::{angle_outputs, sin_outputs, trig_moments};
+use crate::trig::{angle_outputs, trig_moments};
 use nalgebra::{DMatrix, DVector};
 
 /// A GP given by its training set and log-hyperparameters.
@@ -19,7 +20,7 @@ pub struct RawGp<T> {
     pub loghyp: DMatrix<T>,
 }
 
-/// The RBF policy with sine squashing and η-scaling: u = η·u_max·sin(GP mean), with
+/// The RBF policy, squashed and η-scaled: u = η·u_max·squash(GP mean), with
 /// `task_input` appended to the state as exactly known inputs (the task-input
 /// parametrization; empty for η-scaling alone).
 #[derive(Clone, Debug)]
@@ -28,6 +29,7 @@ pub struct RawPolicy<T> {
     pub u_max: Vec<f64>,
     pub eta: f64,
     pub task_input: Vec<f64>,
+    pub squash: Squash,
 }
 
 /// Control moments of the squashed, η-scaled RBF policy; the cross-covariance is with the
@@ -37,10 +39,8 @@ pub fn policy_moments<T: Scalar>(p: &RawPolicy<T>, m: &DVector<T>, s: &DMatrix<T
     let mm = DVector::from_fn(d + e, |i, _| if i < d { m[i] } else { c::<T>(p.task_input[i - d]) });
     let ss = DMatrix::from_fn(d + e, d + e, |i, j| if i < d && j < d { s[(i, j)] } else { T::zero() });
     let inner = uncertain_moments(&p.gp.inputs, &p.gp.targets, &p.gp.loghyp, &mm, &ss, Variant::MeanOnly)?;
-    let f = p.u_max.len();
-    let idx: Vec<usize> = (0..f).collect();
     let scales: Vec<f64> = p.u_max.iter().map(|u| u * p.eta).collect();
-    let sq = trig_moments(&inner.mean, &inner.cov, &sin_outputs(&idx, &scales));
+    let sq = p.squash.moments(&inner.mean, &inner.cov, &scales);
     Ok(Moments { mean: sq.mean, cov: sq.cov, cross: inner.cross.rows(0, d) * &sq.cross })
 }
 

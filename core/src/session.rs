@@ -38,6 +38,11 @@ pub struct LearningSettings {
     pub optimizer: OptimizerChoice,
     /// Standard deviation of the restart perturbation of θ.
     pub restart_noise: f64,
+    /// Further optimizations per iteration, each from a freshly initialized policy (drawn as
+    /// the first one was, with a new seed; needs [`Learner::set_fresh_policy`]): a way out of
+    /// an optimum the current θ is caught in, such as the cart-pole's spinning pole, which
+    /// perturbing θ does not leave. The best predicted cost wins.
+    pub fresh_restarts: usize,
     /// How each task's dynamics model is fitted.
     pub model: Arc<dyn ModelLearner>,
     /// One model for all tasks, fitted to all their data: for tasks whose dynamics are the
@@ -59,6 +64,7 @@ impl Default for LearningSettings {
             restarts: 1,
             optimizer: OptimizerChoice::default(),
             restart_noise: 0.1,
+            fresh_restarts: 0,
             model: Arc::new(GpLearner::default()),
             shared_model: false,
             seed: 1,
@@ -179,6 +185,9 @@ pub struct IterationReport {
     pub evaluations: usize,
 }
 
+/// Draws a freshly initialized policy for the tasks (with their data) from a seed.
+pub type FreshPolicy<'a, P> = Box<dyn Fn(&[LearningTask], u64) -> Result<P> + Send + Sync + 'a>;
+
 /// A multi-task PILCO learner.
 pub struct Learner<'a, P: Policy + Clone> {
     pub settings: LearningSettings,
@@ -196,6 +205,8 @@ pub struct Learner<'a, P: Policy + Clone> {
     warm_start: Vec<Option<DMatrix<f64>>>,
     /// The horizon the policy is optimized on now (grows under a schedule).
     horizon: usize,
+    /// Where the fresh restarts come from.
+    fresh_policy: Option<FreshPolicy<'a, P>>,
 }
 
 /// The generator of one phase of a session (0: initial trials, k + 1: iteration k), so that a
@@ -239,7 +250,26 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
         let rng = phase_rng(settings.seed, 0);
         let warm_start = vec![None; tasks.len()];
         let horizon = settings.horizon_schedule.as_ref().map_or(settings.horizon, |h| h.start);
-        Ok(Self { settings, layout, cost, parametrization, policy, tasks, m0, s0, rng, warm_start, horizon })
+        let fresh_policy = None;
+        Ok(Self {
+            settings,
+            layout,
+            cost,
+            parametrization,
+            policy,
+            tasks,
+            m0,
+            s0,
+            rng,
+            warm_start,
+            horizon,
+            fresh_policy,
+        })
+    }
+
+    /// Sets how the fresh restarts (`settings.fresh_restarts`) draw their policies.
+    pub fn set_fresh_policy(&mut self, draw: FreshPolicy<'a, P>) {
+        self.fresh_policy = Some(draw);
     }
 
     /// Seconds of interaction used so far, over all tasks.
@@ -392,6 +422,7 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
                 }
             })
             .collect();
+        let starts = [starts, self.fresh_starts(iteration)?].concat();
         let setting = self.setting();
         let models = self.task_models()?;
         let base = self.policy.clone();
@@ -421,6 +452,30 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
         let (x, value) = best.expect("the first optimization succeeded");
         self.policy.set_params(&DVector::from_vec(x))?;
         Ok((value, evaluations))
+    }
+
+    /// The parameters of the fresh restarts of `iteration`, each policy drawn with its own
+    /// seed (from the session's seed, the iteration and the restart: a resumed session draws
+    /// the same ones).
+    fn fresh_starts(&self, iteration: usize) -> Result<Vec<Vec<f64>>> {
+        let n = self.settings.fresh_restarts;
+        if n == 0 {
+            return Ok(vec![]);
+        }
+        let Some(draw) = &self.fresh_policy else {
+            return Err(Error::Invalid {
+                what: "learning session: fresh_restarts".into(),
+                reason: format!("{n} fresh restarts asked for, but the session has no way to draw a fresh policy"),
+            });
+        };
+        (0..n)
+            .map(|r| {
+                let seed = phase_rng(self.settings.seed ^ 0xf4e5_4e57, (iteration * 1000 + r) as u64).next_u64();
+                let theta = draw(&self.tasks, seed)?.params();
+                check_dim("learning session: parameters of a fresh policy", self.policy.num_params(), theta.len())?;
+                Ok(theta.as_slice().to_vec())
+            })
+            .collect()
     }
 
     /// One trial of task k with the current policy; returns its real cost.

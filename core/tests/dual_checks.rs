@@ -9,7 +9,7 @@ use mtpilco_core::gp::{
 use mtpilco_core::moments::{Moments, VjpPoint};
 use mtpilco_core::objective::{Setting, TaskModel, multitask_value};
 use mtpilco_core::policy::{
-    EtaScaling, LinearPolicy, Policy, RbfPolicy, RbfPolicyData, TaskInput, TaskOffset, TaskParametrization,
+    EtaScaling, LinearPolicy, Policy, RbfPolicy, RbfPolicyData, Squash, TaskInput, TaskOffset, TaskParametrization,
 };
 use mtpilco_core::propagate::{GaussianState, StateLayout, propagate_step};
 use mtpilco_core::reference::{RawGp, RawPolicy, augmented_cost, policy_moments, step, value};
@@ -182,6 +182,8 @@ fn trig_moments_derivatives() {
         TrigOutput::sin(2, 1.3),
         TrigOutput::cos(1, 2.0),
         TrigOutput::sin(2, 0.4),
+        TrigOutput::sin_of_multiple(1, 0.6, 3.0),
+        TrigOutput::sin_of_multiple(2, 0.9, 3.0),
     ];
     for _ in 0..4 {
         let m = rvec(&mut rng, 3, 2.0);
@@ -248,12 +250,13 @@ fn saturating_and_quadratic_cost_derivatives() {
     }
 }
 
-fn rbf_case(rng: &mut StdRng, n: usize, d: usize, f: usize) -> RbfPolicy {
+fn rbf_case(rng: &mut StdRng, n: usize, d: usize, f: usize, squash: Squash) -> RbfPolicy {
     RbfPolicy::new(RbfPolicyData {
         log_ell: DMatrix::from_fn(d, f, |_, _| 0.3 * rng.random::<f64>() - 0.1),
         centers: rmat(rng, n, d, 1.0),
         targets: rmat(rng, n, f, 1.0),
         u_max: DVector::from_fn(f, |i, _| 0.5 + i as f64),
+        squash,
     })
     .unwrap()
 }
@@ -275,6 +278,7 @@ fn raw_policy(p: &RbfPolicy, theta: &DVector<f64>, dtheta: &DVector<f64>, eta: f
         u_max: data.u_max.as_slice().to_vec(),
         eta,
         task_input: vec![],
+        squash: data.squash,
     }
 }
 
@@ -286,8 +290,15 @@ fn raw_task_policy(p: &RbfPolicy, theta: &DVector<f64>, dtheta: &DVector<f64>, e
 #[test]
 fn rbf_policy_and_eta_scaling_derivatives() {
     let mut rng = StdRng::seed_from_u64(5);
-    for (f, eta) in [(1, 1.0), (2, 1.5), (1, 0.5)] {
-        let pol = rbf_case(&mut rng, 8, 3, f);
+    let cases = [
+        (1, 1.0, Squash::Sin),
+        (2, 1.5, Squash::Sin),
+        (1, 0.5, Squash::Sin),
+        (1, 1.0, Squash::Sat),
+        (2, 0.7, Squash::Sat),
+    ];
+    for (f, eta, squash) in cases {
+        let pol = rbf_case(&mut rng, 8, 3, f, squash);
         let theta = pol.params();
         let m = rvec(&mut rng, 3, 0.5);
         let s = rcov(&mut rng, 3, 0.1);
@@ -303,7 +314,7 @@ fn rbf_policy_and_eta_scaling_derivatives() {
             let j = &out.input;
             let (vm, vs, vp) = (dm.as_slice(), ds.as_slice(), dth.as_slice());
             check_moments(
-                &format!("RBF policy F={f} eta={eta}"),
+                &format!("RBF policy F={f} eta={eta} {squash:?}"),
                 &dual,
                 add(add(jv(&j.mean_m, vm), jv(&j.mean_s, vs)), jv(&p.mean_p, vp)),
                 add(add(jv(&j.cov_m, vm), jv(&j.cov_s, vs)), jv(&p.cov_p, vp)),
@@ -336,7 +347,7 @@ fn rbf_policy_with_task_inputs_derivatives() {
     let mut rng = StdRng::seed_from_u64(15);
     for (f, eta) in [(1, vec![0.4]), (2, vec![-0.3, 0.8])] {
         let d = 3;
-        let pol = rbf_case(&mut rng, 8, d + eta.len(), f);
+        let pol = rbf_case(&mut rng, 8, d + eta.len(), f, Squash::Sin);
         let theta = pol.params();
         let m = rvec(&mut rng, d, 0.5);
         let s = rcov(&mut rng, d, 0.1);
@@ -390,7 +401,7 @@ fn rbf_policy_with_task_inputs_derivatives() {
 fn rbf_policy_with_task_offsets_derivatives() {
     let mut rng = StdRng::seed_from_u64(17);
     let d = 3;
-    let pol = rbf_case(&mut rng, 8, d, 1);
+    let pol = rbf_case(&mut rng, 8, d, 1, Squash::Sin);
     let theta = pol.params();
     let offset = TaskOffset { inputs: vec![0, 2] };
     let eta = DVector::from_vec(vec![0.4, -0.7]);
@@ -504,7 +515,9 @@ fn step_case(rng: &mut StdRng, variant: Layout) -> StepCase {
     let c = gp_case(rng, 14, din, layout.predicted(d0).len());
     let raw_dyn = RawGp { inputs: c.x.clone(), targets: c.y.clone() * 0.3, loghyp: c.h.clone() };
     let dynamics = GpPosterior::new(c.x, &raw_dyn.targets, c.h, Variant::Full, "dynamics").unwrap();
-    let policy = rbf_case(rng, 7, layout.policy_inputs.len(), f);
+    // The angle layout is the cart-pole's, with its saturation.
+    let squash = if matches!(variant, Layout::Angles) { Squash::Sat } else { Squash::Sin };
+    let policy = rbf_case(rng, 7, layout.policy_inputs.len(), f, squash);
     StepCase { layout, dynamics, raw_dyn, policy, m: rvec(rng, d0, 0.4), s: rcov(rng, d0, 0.05) }
 }
 
@@ -619,7 +632,7 @@ fn multitask_gradient_with_task_inputs_and_task_costs() {
     let c = step_case(&mut rng, Layout::Angles);
     let c2 = step_case(&mut rng, Layout::Angles);
     let d = c.m.len();
-    let policy = rbf_case(&mut rng, 7, c.layout.policy_inputs.len() + 1, 1);
+    let policy = rbf_case(&mut rng, 7, c.layout.policy_inputs.len() + 1, 1, Squash::Sin);
     let theta = policy.params();
     let w = DMatrix::from_diagonal(&DVector::from_vec(vec![0.5, 1.0, 2.0]));
     let targets = [-0.3, 0.4];

@@ -5,7 +5,7 @@ use mtpilco_core::cost::SaturatingCost;
 use mtpilco_core::dynamics::GpLearner;
 use mtpilco_core::gp::TrainOptions;
 use mtpilco_core::optim::{Lbfgs, OptimizerChoice};
-use mtpilco_core::policy::{EtaScaling, RbfPolicy, RbfPolicyData};
+use mtpilco_core::policy::{EtaScaling, RbfPolicy, RbfPolicyData, Squash};
 use mtpilco_core::propagate::StateLayout;
 use mtpilco_core::session::{HorizonSchedule, Learner, LearningSettings, LearningTask, Observer, Silent, TrialWriter};
 use mtpilco_core::system::{Controller, System, Trajectory};
@@ -56,6 +56,7 @@ fn scheduled_learner<'a>(
         centers: DMatrix::from_fn(5, 2, |i, k| 0.1 * (i as f64 - 2.0) * (k as f64 + 1.0)),
         targets: DMatrix::from_fn(5, 1, |i, _| 0.01 * i as f64),
         u_max: DVector::from_element(1, 2.0),
+        squash: Squash::Sin,
     })?;
     let settings = LearningSettings {
         initial_trials: 2,
@@ -259,4 +260,69 @@ fn a_horizon_schedule_grows_within_the_iteration_and_is_checkpointed() {
         let err = scheduled_learner(&cost, vec![task("cart")], Some(bad)).err().expect("refused").to_string();
         assert!(err.contains(&format!("horizon schedule.{field}")), "{err}");
     }
+}
+
+/// Records each optimization's restart index and final predicted cost.
+#[derive(Default)]
+struct Restarts(Vec<(usize, f64)>);
+
+impl Observer for Restarts {
+    fn optimized(&mut self, _: usize, restart: usize, value: f64, _: usize) {
+        self.0.push((restart, value));
+    }
+}
+
+/// A policy of the learner's shape with centers and targets drawn from `seed`.
+fn drawn_policy(seed: u64) -> Result<RbfPolicy> {
+    use rand::{Rng, SeedableRng};
+    let mut rng = StdRng::seed_from_u64(seed);
+    RbfPolicy::new(RbfPolicyData {
+        log_ell: DMatrix::from_element(2, 1, 0.0),
+        centers: DMatrix::from_fn(5, 2, |_, _| rng.random_range(-1.0..1.0)),
+        targets: DMatrix::from_fn(5, 1, |_, _| rng.random_range(-0.5..0.5)),
+        u_max: DVector::from_element(1, 2.0),
+        squash: Squash::Sin,
+    })
+}
+
+#[test]
+fn fresh_restarts_start_over_from_drawn_policies_and_the_best_prediction_wins() {
+    use mtpilco_core::policy::Policy;
+    use std::sync::{Arc, Mutex};
+    let cost = SaturatingCost::new(DMatrix::identity(2, 2), 0.5, DVector::from_vec(vec![1.0, 0.0])).unwrap();
+    let u_max = DVector::from_element(1, 2.0);
+    let run = || {
+        let mut l = learner(&cost, vec![task("cart")]).unwrap();
+        l.settings.fresh_restarts = 2;
+        l.initial_trials(&u_max, &mut Silent).unwrap();
+        // Asked for, but no way to draw a policy: refused by name.
+        match l.iterate(0, &mut Silent) {
+            Err(Error::Invalid { what, .. }) => assert!(what.contains("fresh_restarts"), "{what}"),
+            other => panic!("expected a refusal, got {:?}", other.map(|r| r.predicted_cost)),
+        }
+        let seeds = Arc::new(Mutex::new(Vec::new()));
+        let drawn = seeds.clone();
+        l.set_fresh_policy(Box::new(move |tasks, seed| {
+            assert_eq!(tasks[0].trials.len(), 2, "the generator sees the tasks' data");
+            drawn.lock().unwrap().push(seed);
+            drawn_policy(seed)
+        }));
+        let mut seen = Restarts::default();
+        let rep = l.iterate(0, &mut seen).unwrap();
+        let seeds = seeds.lock().unwrap().clone();
+        (seen.0, rep.predicted_cost, l.objective(&l.policy).unwrap().0, l.policy.params(), seeds)
+    };
+    let (optimizations, predicted, objective, params, seeds) = run();
+    // One optimization from the current θ and one from each drawn policy, two distinct seeds.
+    assert_eq!(optimizations.iter().map(|o| o.0).collect::<Vec<_>>(), vec![0, 1, 2]);
+    assert_eq!(seeds.len(), 2);
+    assert_ne!(seeds[0], seeds[1]);
+    // The policy kept is the one with the lowest predicted cost among the three.
+    let best = optimizations.iter().map(|o| o.1).fold(f64::INFINITY, f64::min);
+    assert_eq!(predicted, best);
+    assert!((objective - best).abs() < 1e-9 * best.abs(), "{objective} vs {best}");
+    // The draws follow from the session's seed: a second session makes the same ones.
+    let (again, _, _, params_again, seeds_again) = run();
+    assert_eq!((seeds_again, params_again.as_slice()), (seeds, params.as_slice()));
+    assert_eq!(again, optimizations);
 }

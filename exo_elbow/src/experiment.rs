@@ -110,7 +110,13 @@ fn initial_policy(tasks: &[LearningTask], n: usize, u_max: f64, rng: &mut StdRng
     }
     let targets = DMatrix::from_fn(n, 1, |_, _| 0.1 * standard_normal(rng));
     let log_ell = DMatrix::from_fn(d, 1, |k, _| sd[k].ln());
-    RbfPolicy::new(RbfPolicyData { log_ell, centers, targets, u_max: DVector::from_element(1, u_max) })
+    RbfPolicy::new(RbfPolicyData {
+        log_ell,
+        centers,
+        targets,
+        u_max: DVector::from_element(1, u_max),
+        squash: Default::default(),
+    })
 }
 
 /// A seed for (method, session) derived from the scenario's seed.
@@ -225,6 +231,7 @@ pub fn session_experiment(config: &ScenarioConfig, method: &Method, session: usi
             horizon_schedule: None,
             restarts: config.restarts,
             restart_noise: 0.1,
+            fresh_restarts: 0,
             seed: derived_seed(config.seed, method_tag(method), session as u64),
             shared_model: false,
         },

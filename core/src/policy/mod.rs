@@ -8,7 +8,7 @@ mod task;
 
 pub use linear::LinearPolicy;
 pub use rbf::{RbfPolicy, RbfPolicyData, centers_on};
-pub use squash::{squash_sin, squash_sin_adjoint};
+pub use squash::{Squash, squash_adjoint, squash_moments};
 pub use task::{EtaScaling, TaskInput, TaskOffset, TaskParametrization};
 
 use crate::error::Result;

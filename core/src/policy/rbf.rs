@@ -1,12 +1,12 @@
 //! The RBF policy of PILCO: the posterior mean of a GP with N pseudo-training points
-//! (centers and targets are parameters), squashed by u = u_max·sin(·) (the original's
-//! conCat(congp, gSin)).
+//! (centers and targets are parameters), squashed to ±u_max by a sine (the original's
+//! conCat(congp, gSin)) or by its trigonometric saturation (conCat(congp, gSat)).
 //!
 //! Parameters θ = [vec(log ℓ) (d×F); vec(centers) (N×d); vec(targets) (N×F)], column-major.
 //! The GP's signal and noise are fixed (sf = 1, sn = 0.01) as in the original; its layout kept
 //! them in θ with zero gradient, this one leaves them out.
 
-use super::{Policy, squash_sin, squash_sin_adjoint};
+use super::{Policy, Squash, squash_adjoint, squash_moments};
 use crate::error::{Error, Result, check_dim};
 use crate::gp::{GpPosterior, Variant};
 use crate::moments::{Moments, MomentsWithJacobians, ParamJacobians, VjpPoint};
@@ -18,7 +18,7 @@ pub const LOG_SF: f64 = 0.0;
 /// Fixed log noise standard deviation of the policy GP (sn = 0.01).
 pub const LOG_SN: f64 = -4.605_170_185_988_091;
 
-/// RBF policy with sine squashing.
+/// RBF policy with a bounded (squashed) output.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(try_from = "RbfPolicyData", into = "RbfPolicyData")]
 pub struct RbfPolicy {
@@ -37,6 +37,9 @@ pub struct RbfPolicyData {
     pub targets: DMatrix<f64>,
     /// Control amplitude u_max (F).
     pub u_max: DVector<f64>,
+    /// How the GP mean is bounded to ±u_max (a sine unless said).
+    #[serde(default)]
+    pub squash: Squash,
 }
 
 impl TryFrom<RbfPolicyData> for RbfPolicy {
@@ -179,11 +182,11 @@ impl Policy for RbfPolicy {
 
     fn act(&self, x: &DVector<f64>) -> DVector<f64> {
         let (mean, _) = self.posterior.predict(x);
-        mean.zip_map(&self.data.u_max, |v, um| um * v.sin())
+        mean.zip_map(&self.data.u_max, |v, um| self.data.squash.apply(v, um))
     }
 
     fn moments(&self, m: &DVector<f64>, s: &DMatrix<f64>, params: bool) -> Result<MomentsWithJacobians> {
-        Ok(squash_sin(&self.unsquashed_moments(m, s, params)?, &self.data.u_max))
+        Ok(squash_moments(&self.unsquashed_moments(m, s, params)?, &self.data.u_max, self.data.squash))
     }
 
     /// Reverse through the squashing, then one adjoint product through the GP.
@@ -195,7 +198,8 @@ impl Policy for RbfPolicy {
     /// solve per control for the whole sum.
     fn param_vjp_sum(&self, points: &[VjpPoint]) -> Result<DVector<f64>> {
         let inputs: Vec<(DVector<f64>, DMatrix<f64>)> = points.iter().map(|p| (p.m.clone(), p.s.clone())).collect();
-        let adjoint = |k: usize, inner: &Moments| squash_sin_adjoint(inner, &self.data.u_max, &points[k].bar);
+        let adjoint =
+            |k: usize, inner: &Moments| squash_adjoint(inner, &self.data.u_max, self.data.squash, &points[k].bar);
         let g = self.posterior.param_vjp_sum_with(&inputs, &adjoint)?;
         let row = self.reorder_gp_columns(&DMatrix::from_row_slice(1, g.len(), g.as_slice()));
         Ok(DVector::from_row_slice(row.as_slice()))

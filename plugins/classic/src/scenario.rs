@@ -6,7 +6,7 @@ use crate::cartpole::{CartPole, CartPoleParams};
 use mtpilco_core::Result;
 use mtpilco_core::cost::{AugmentedSaturatingCost, SaturatingCost};
 use mtpilco_core::policy::EtaScaling;
-use mtpilco_core::policy::{RbfPolicy, RbfPolicyData};
+use mtpilco_core::policy::{RbfPolicy, RbfPolicyData, Squash};
 use mtpilco_core::propagate::StateLayout;
 use mtpilco_core::session::{Learner, LearningSettings, LearningTask};
 use mtpilco_core::system::{Trajectory, standard_normal};
@@ -38,7 +38,7 @@ impl CartPoleScenario {
         let cost = tip_cost(&params, target_x)?;
         let m0 = DVector::zeros(4);
         let s0 = DMatrix::from_diagonal_element(4, 4, 0.01);
-        let policy = swingup_policy(seed, BASIS_FUNCTIONS, &[], params.u_max)?;
+        let policy = swingup_policy(seed, BASIS_FUNCTIONS, &[], params.u_max, Squash::Sat)?;
         let settings = LearningSettings {
             initial_trials: 1,
             iterations: 15,
@@ -94,21 +94,28 @@ pub fn tip_cost(params: &CartPoleParams, target_x: f64) -> Result<AugmentedSatur
     Ok(AugmentedSaturatingCost { angles: vec![3], inner: SaturatingCost::new(c.transpose() * &c, 0.25, z_star)? })
 }
 
-/// The original's initial RBF policy: `basis` centers drawn from the start distribution
-/// (augmented), small random targets, length scales (1, 1, 1, 0.7, 0.7). With task inputs
+/// The original's initial cart-pole RBF policy: `basis` centers drawn from the start
+/// distribution (augmented), small random targets, length scales (1, 1, 1, 0.7, 0.7), the
+/// force bounded by `squash` (the original's: its trigonometric saturation). With task inputs
 /// (one list per training task), the policy also sees them: the centers take the tasks'
 /// values in turn, with length scale 1.
-pub fn swingup_policy(seed: u64, basis: usize, task_inputs: &[Vec<f64>], u_max: f64) -> Result<RbfPolicy> {
+pub fn swingup_policy(
+    seed: u64,
+    basis: usize,
+    task_inputs: &[Vec<f64>],
+    u_max: f64,
+    squash: Squash,
+) -> Result<RbfPolicy> {
     let start = |rng: &mut StdRng| {
         let x: Vec<f64> = (0..4).map(|_| 0.1 * standard_normal(rng)).collect();
         vec![x[0], x[1], x[2], x[3].sin(), x[3].cos()]
     };
-    initial_rbf_policy(seed, basis, start, &[1.0, 1.0, 1.0, 0.7, 0.7], task_inputs, u_max)
+    initial_rbf_policy(seed, basis, start, &[1.0, 1.0, 1.0, 0.7, 0.7], task_inputs, u_max, squash)
 }
 
 /// An RBF policy as the original initializes it: `basis` centers drawn by `start` (a policy
 /// input from the start distribution), followed by the task inputs in turn; targets
-/// 0.1·N(0, 1); length scales `ell`, 1 for the task inputs.
+/// 0.1·N(0, 1); length scales `ell`, 1 for the task inputs; outputs bounded by `squash`.
 pub fn initial_rbf_policy(
     seed: u64,
     basis: usize,
@@ -116,6 +123,7 @@ pub fn initial_rbf_policy(
     ell: &[f64],
     task_inputs: &[Vec<f64>],
     u_max: f64,
+    squash: Squash,
 ) -> Result<RbfPolicy> {
     let (d, e) = (ell.len(), task_inputs.first().map_or(0, Vec::len));
     let mut rng = StdRng::seed_from_u64(seed ^ 0x5eed_cafe);
@@ -128,7 +136,7 @@ pub fn initial_rbf_policy(
     }
     let targets = DMatrix::from_fn(basis, 1, |_, _| 0.1 * standard_normal(&mut rng));
     let log_ell = DMatrix::from_iterator(d + e, 1, ell.iter().copied().chain(std::iter::repeat_n(1.0, e)).map(f64::ln));
-    RbfPolicy::new(RbfPolicyData { log_ell, centers, targets, u_max: DVector::from_element(1, u_max) })
+    RbfPolicy::new(RbfPolicyData { log_ell, centers, targets, u_max: DVector::from_element(1, u_max), squash })
 }
 
 /// The policy with its centers moved onto states visited by `trials` (policy inputs of
@@ -237,10 +245,13 @@ impl mtpilco_core::experiment::Problem for CartPoleSwingUp {
         Box::new(mtpilco_core::system::HeldRandomControls::new(u_max, self.explore_hold, rng))
     }
     fn initial_policy(&self, tasks: &[LearningTask], _seed: u64) -> Result<RbfPolicy> {
-        let sc = self.scenario()?;
+        self.fresh_policy(tasks, self.policy_seed)
+    }
+    fn fresh_policy(&self, tasks: &[LearningTask], seed: u64) -> Result<RbfPolicy> {
+        let policy = swingup_policy(seed, BASIS_FUNCTIONS, &[], CartPoleParams::default().u_max, Squash::Sat)?;
         match self.centers {
-            Centers::Start => Ok(sc.policy),
-            Centers::Trials => centers_on_trials(&sc.policy, &sc.layout, &tasks[0].trials, self.policy_seed),
+            Centers::Start => Ok(policy),
+            Centers::Trials => centers_on_trials(&policy, &swingup_layout(), &tasks[0].trials, seed),
         }
     }
     fn start(&self, _tasks: &[LearningTask]) -> (DVector<f64>, DMatrix<f64>) {

@@ -8,7 +8,7 @@ use crate::scenario::{CartPoleScenario, swingup_layout, swingup_policy, swung_up
 use mtpilco_core::cost::Cost;
 use mtpilco_core::error::{Error, Result};
 use mtpilco_core::experiment::Problem;
-use mtpilco_core::policy::{RbfPolicy, TaskInput, TaskOffset, TaskParametrization};
+use mtpilco_core::policy::{RbfPolicy, RbfPolicyData, Squash, TaskInput, TaskOffset, TaskParametrization};
 use mtpilco_core::propagate::StateLayout;
 use mtpilco_core::session::{Learner, LearningSettings, LearningTask, Silent};
 use mtpilco_core::system::{Controller, HeldRandomControls, System, Trajectory};
@@ -134,9 +134,10 @@ impl Problem for CartPoleTargets {
         let inputs: Vec<Vec<f64>> = self.train_targets.iter().map(|&t| vec![t]).collect();
         let u_max = Self::params().u_max;
         match self.target_as {
-            TargetAs::Input => swingup_policy(self.policy_seed, self.basis_functions, &inputs, u_max),
+            TargetAs::Input => swingup_policy(self.policy_seed, self.basis_functions, &inputs, u_max, Squash::Sin),
             TargetAs::Offset => {
-                let mut p = swingup_policy(self.policy_seed, self.basis_functions, &[], u_max)?.data().clone();
+                let mut p =
+                    swingup_policy(self.policy_seed, self.basis_functions, &[], u_max, Squash::Sin)?.data().clone();
                 for i in 0..self.basis_functions {
                     p.centers[(i, 0)] -= self.train_targets[i % self.train_targets.len()];
                 }
@@ -265,6 +266,8 @@ pub fn compare_targets(
     let mut single_interaction_s = 0.0;
     for &target in test_targets {
         let mut sc = CartPoleScenario::new(problem.policy_seed, target)?;
+        // Bounded by the sine, as the multi-target policy is (its figures were measured so).
+        sc.policy = RbfPolicy::new(RbfPolicyData { squash: Squash::Sin, ..sc.policy.data().clone() })?;
         sc.settings = LearningSettings { iterations: budget.iterations, seed, ..budget.settings.clone() };
         let mut single = sc.learner()?;
         single.initial_trials_with(&mut |k, _, rng| problem.explore(k, rng), &mut Silent)?;

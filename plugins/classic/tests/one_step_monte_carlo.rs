@@ -12,7 +12,7 @@
 use mtpilco_classic::{CartPoleScenario, Pendulum};
 use mtpilco_core::data::{augment, policy_input, training_set};
 use mtpilco_core::gp::{GpModel, TrainOptions};
-use mtpilco_core::policy::{EtaScaling, LinearPolicy, Policy, RbfPolicy, RbfPolicyData, TaskParametrization};
+use mtpilco_core::policy::{EtaScaling, LinearPolicy, Policy, RbfPolicy, RbfPolicyData, Squash, TaskParametrization};
 use mtpilco_core::propagate::{GaussianState, StateLayout, propagate_step};
 use mtpilco_core::system::{System, UniformRandomControls, standard_normal};
 use nalgebra::{DMatrix, DVector};
@@ -130,6 +130,7 @@ fn pendulum_step_agrees_with_monte_carlo() {
         centers: DMatrix::from_fn(10, 3, |_, _| 0.5 * standard_normal(&mut rng)),
         targets: DMatrix::from_fn(10, 1, |_, _| 0.5 * standard_normal(&mut rng)),
         u_max: DVector::from_element(1, 2.5),
+        squash: Squash::Sin,
     })
     .unwrap();
     let m = DVector::from_vec(vec![0.3, -0.2]);
