@@ -231,7 +231,7 @@ pub fn session_experiment(config: &ScenarioConfig, method: &Method, session: usi
             horizon_schedule: None,
             restarts: config.restarts,
             restart_noise: 0.1,
-            fresh_restarts: 0,
+            fresh_restarts: config.fresh_restarts,
             seed: derived_seed(config.seed, method_tag(method), session as u64),
             shared_model: false,
         },

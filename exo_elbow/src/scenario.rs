@@ -78,6 +78,10 @@ pub struct ScenarioConfig {
     pub optimizer: OptimizerChoice,
     #[serde(default = "one")]
     pub restarts: usize,
+    /// Further optimizations per iteration from freshly drawn initial policies (the session's
+    /// `fresh_restarts`).
+    #[serde(default)]
+    pub fresh_restarts: usize,
     /// Model the dynamics with the previous pressure command as an extra state entry (the
     /// policy and the cost still see [q, q̇, E_b, E_t] only). See [`crate::sim::ExoSim`].
     #[serde(default)]
@@ -147,6 +151,7 @@ impl ScenarioConfig {
             ("familiarization_trials", self.familiarization_trials, 0, 20),
             ("test_repetitions", self.test_repetitions, 1, 100),
             ("restarts", self.restarts, 1, 20),
+            ("fresh_restarts", self.fresh_restarts, 0, 20),
         ])?;
         if self.train.is_empty() {
             return Err(invalid("train", "needs at least one training task".into()));

@@ -33,6 +33,9 @@ fn config_errors_name_the_field() {
     let bad = weights_text().replace("load_kg = 5.0", "load_kg = 50.0");
     let e = ScenarioConfig::from_toml(&bad, "w.toml").unwrap_err().to_string();
     assert!(e.contains("test[2] (5.0 kg).load_kg"), "{e}");
+    let bad = weights_text().replace("restarts = 1", "restarts = 1\nfresh_restarts = 21");
+    let e = ScenarioConfig::from_toml(&bad, "w.toml").unwrap_err().to_string();
+    assert!(e.contains("fresh_restarts"), "{e}");
     let bad = weights_text().replace("max_evaluations = 300", "max_evaluations = 300\nstep = 1");
     let e = ScenarioConfig::from_toml(&bad, "w.toml").unwrap_err().to_string();
     assert!(e.contains("step"), "{e}");
