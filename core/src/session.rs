@@ -40,8 +40,9 @@ pub struct LearningSettings {
     pub restart_noise: f64,
     /// Further optimizations per iteration, each from a freshly initialized policy (drawn as
     /// the first one was, with a new seed; needs [`Learner::set_fresh_policy`]): a way out of
-    /// an optimum the current θ is caught in, such as the cart-pole's spinning pole, which
-    /// perturbing θ does not leave. The best predicted cost wins.
+    /// an optimum the current θ is caught in, such as the cart-pole's spinning pole (which
+    /// restarts from θ perturbed did not leave when measured). The best predicted cost wins.
+    /// Under a horizon schedule every optimization of the iteration draws the same ones.
     pub fresh_restarts: usize,
     /// How each task's dynamics model is fitted.
     pub model: Arc<dyn ModelLearner>,
@@ -250,7 +251,6 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
         let rng = phase_rng(settings.seed, 0);
         let warm_start = vec![None; tasks.len()];
         let horizon = settings.horizon_schedule.as_ref().map_or(settings.horizon, |h| h.start);
-        let fresh_policy = None;
         Ok(Self {
             settings,
             layout,
@@ -263,7 +263,7 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
             rng,
             warm_start,
             horizon,
-            fresh_policy,
+            fresh_policy: None,
         })
     }
 

@@ -77,7 +77,8 @@ impl Squash {
         // (j, l); cross entry (a, i) ← (a, j); all column-major vecs.
         let mean_rows = |i: usize| (0..r).map(move |q| r * i + q);
         let sum_rows = |src: &DMatrix<f64>, rows: usize, from: &dyn Fn(usize) -> Vec<usize>| {
-            DMatrix::from_fn(rows, src.ncols(), |row, col| from(row).iter().map(|&o| src[(o, col)]).sum())
+            let maps: Vec<Vec<usize>> = (0..rows).map(from).collect();
+            DMatrix::from_fn(rows, src.ncols(), |row, col| maps[row].iter().map(|&o| src[(o, col)]).sum())
         };
         let mean_from = |i: usize| mean_rows(i).collect::<Vec<_>>();
         let cov_from = |row: usize| {
