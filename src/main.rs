@@ -4,13 +4,13 @@ use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use mtpilco::core::exploration::Exploration;
 use mtpilco::core::optim::{Lbfgs, OptimizerChoice};
-use mtpilco::core::policy::{RbfPolicy, RbfPolicyData, Squash};
+use mtpilco::core::policy::Squash;
 use mtpilco::core::session::{HorizonSchedule, LearningSettings, Silent};
 use mtpilco::core::system::HeldRandomControls;
 use mtpilco::golden::load_objective_cases;
 use mtpilco_classic::{
-    BASIS_FUNCTIONS, CartPoleScenario, CartPoleTargets, ComparisonBudget, TargetAs, TargetResult, centers_on_trials,
-    compare_targets, swingup_policy,
+    CartPoleScenario, CartPoleTargets, ComparisonBudget, TargetAs, TargetResult, centers_on_trials, compare_targets,
+    drawn_swingup_policy,
 };
 use nalgebra::DVector;
 use std::path::{Path, PathBuf};
@@ -172,8 +172,8 @@ struct SearchBudget {
     restart_noise: f64,
     /// How the policy bounds the force: `sat`, the original's cart-pole saturation
     /// u_max·(9 sin ũ + sin 3ũ)/8, or `sin`, u_max·sin ũ.
-    #[arg(long, value_enum, default_value_t = SquashArg::Sat)]
-    squash: SquashArg,
+    #[arg(long, default_value = "sat", value_parser = parse_squash)]
+    squash: Squash,
     /// Further policy optimizations per iteration, each from a freshly drawn initial policy
     /// (the original's initialization, a new seed each); the best predicted cost wins. 0 is
     /// the original (measured, seeds 1–10: 2 swings up 10, 0 swings up 6).
@@ -239,14 +239,10 @@ fn cartpole_seed(seed: u64, budget: SearchBudget, initial: Option<&Exploration>)
     }
     let u_max = DVector::from_element(1, sc.system.params.u_max);
     sc.settings.fresh_restarts = fresh_restarts;
-    let squash = squash.into();
-    sc.policy = with_squash(&sc.policy, squash)?;
+    sc.policy = sc.policy.with_squash(squash);
     let mut learner = sc.learner()?;
-    let fresh_u_max = sc.system.params.u_max;
-    let fresh_layout = sc.layout.clone();
     learner.set_fresh_policy(Box::new(move |tasks, seed| {
-        let p = swingup_policy(seed, BASIS_FUNCTIONS, &[], fresh_u_max, squash)?;
-        if centers_on_trial { centers_on_trials(&p, &fresh_layout, &tasks[0].trials, seed) } else { Ok(p) }
+        drawn_swingup_policy(seed, squash, centers_on_trial.then_some(tasks[0].trials.as_slice()))
     }));
     learner.initial_trials_with(
         &mut |_, j, rng| match initial {
@@ -268,24 +264,9 @@ fn cartpole_seed(seed: u64, budget: SearchBudget, initial: Option<&Exploration>)
     Ok((false, learner.interaction_seconds()))
 }
 
-/// A policy's squashing, as `--squash` names it.
-#[derive(Clone, Copy, clap::ValueEnum)]
-enum SquashArg {
-    Sin,
-    Sat,
-}
-
-impl From<SquashArg> for Squash {
-    fn from(s: SquashArg) -> Self {
-        match s {
-            SquashArg::Sin => Squash::Sin,
-            SquashArg::Sat => Squash::Sat,
-        }
-    }
-}
-
-fn with_squash(policy: &RbfPolicy, squash: Squash) -> mtpilco::core::Result<RbfPolicy> {
-    RbfPolicy::new(RbfPolicyData { squash, ..policy.data().clone() })
+/// `--squash`: a squashing by its config name (`sin`, `sat`).
+fn parse_squash(name: &str) -> std::result::Result<Squash, String> {
+    serde_json::from_value(serde_json::Value::String(name.into())).map_err(|_| format!("`{name}`: expected sin or sat"))
 }
 
 fn median(v: &mut [f64]) -> f64 {

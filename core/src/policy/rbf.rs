@@ -81,6 +81,11 @@ impl RbfPolicy {
         Self::try_from(data)
     }
 
+    /// The same policy bounded by another squashing (the GP, solved once, is shared).
+    pub fn with_squash(&self, squash: Squash) -> Self {
+        Self { data: RbfPolicyData { squash, ..self.data.clone() }, posterior: self.posterior.clone() }
+    }
+
     /// The policy's content.
     pub fn data(&self) -> &RbfPolicyData {
         &self.data

@@ -16,8 +16,8 @@ pub use integrate::{Ode, TrialSpec, rk4_hold, simulate};
 pub use pendulum::{Pendulum, PendulumParams};
 pub use pendulum_swingup::{PendulumSwingUp, pendulum_cost, pendulum_layout, pendulum_up};
 pub use scenario::{
-    BASIS_FUNCTIONS, CartPoleScenario, CartPoleSwingUp, Centers, centers_on_trials, initial_rbf_policy, swingup_layout,
-    swingup_policy, swung_up, tip_cost,
+    BASIS_FUNCTIONS, CartPoleScenario, CartPoleSwingUp, Centers, centers_on_trials, drawn_swingup_policy,
+    initial_rbf_policy, swingup_layout, swingup_policy, swung_up, tip_cost,
 };
 pub use targets::{
     CartPoleTargets, ComparisonBudget, TargetAs, TargetResult, TargetsComparison, compare_targets, target_name,

@@ -139,6 +139,17 @@ pub fn initial_rbf_policy(
     RbfPolicy::new(RbfPolicyData { log_ell, centers, targets, u_max: DVector::from_element(1, u_max), squash })
 }
 
+/// The cart-pole's initial policy drawn with `seed` and bounded by `squash`, its centers on
+/// states of `trials` when given (see [`centers_on_trials`]): a session's first policy or a
+/// fresh restart's.
+pub fn drawn_swingup_policy(seed: u64, squash: Squash, trials: Option<&[Trajectory]>) -> Result<RbfPolicy> {
+    let policy = swingup_policy(seed, BASIS_FUNCTIONS, &[], CartPoleParams::default().u_max, squash)?;
+    match trials {
+        None => Ok(policy),
+        Some(trials) => centers_on_trials(&policy, &swingup_layout(), trials, seed),
+    }
+}
+
 /// The policy with its centers moved onto states visited by `trials` (policy inputs of
 /// randomly chosen steps), so that the basis functions cover where the system went rather
 /// than only where it starts.
@@ -248,11 +259,11 @@ impl mtpilco_core::experiment::Problem for CartPoleSwingUp {
         self.fresh_policy(tasks, self.policy_seed)
     }
     fn fresh_policy(&self, tasks: &[LearningTask], seed: u64) -> Result<RbfPolicy> {
-        let policy = swingup_policy(seed, BASIS_FUNCTIONS, &[], CartPoleParams::default().u_max, Squash::Sat)?;
-        match self.centers {
-            Centers::Start => Ok(policy),
-            Centers::Trials => centers_on_trials(&policy, &swingup_layout(), &tasks[0].trials, seed),
-        }
+        let trials = match self.centers {
+            Centers::Start => None,
+            Centers::Trials => Some(tasks[0].trials.as_slice()),
+        };
+        drawn_swingup_policy(seed, Squash::Sat, trials)
     }
     fn start(&self, _tasks: &[LearningTask]) -> (DVector<f64>, DMatrix<f64>) {
         let sc = self.scenario().expect("validated");

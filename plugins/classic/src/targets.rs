@@ -8,7 +8,7 @@ use crate::scenario::{CartPoleScenario, swingup_layout, swingup_policy, swung_up
 use mtpilco_core::cost::Cost;
 use mtpilco_core::error::{Error, Result};
 use mtpilco_core::experiment::Problem;
-use mtpilco_core::policy::{RbfPolicy, RbfPolicyData, Squash, TaskInput, TaskOffset, TaskParametrization};
+use mtpilco_core::policy::{RbfPolicy, Squash, TaskInput, TaskOffset, TaskParametrization};
 use mtpilco_core::propagate::StateLayout;
 use mtpilco_core::session::{Learner, LearningSettings, LearningTask, Silent};
 use mtpilco_core::system::{Controller, HeldRandomControls, System, Trajectory};
@@ -267,7 +267,7 @@ pub fn compare_targets(
     for &target in test_targets {
         let mut sc = CartPoleScenario::new(problem.policy_seed, target)?;
         // Bounded by the sine, as the multi-target policy is (its figures were measured so).
-        sc.policy = RbfPolicy::new(RbfPolicyData { squash: Squash::Sin, ..sc.policy.data().clone() })?;
+        sc.policy = sc.policy.with_squash(Squash::Sin);
         sc.settings = LearningSettings { iterations: budget.iterations, seed, ..budget.settings.clone() };
         let mut single = sc.learner()?;
         single.initial_trials_with(&mut |k, _, rng| problem.explore(k, rng), &mut Silent)?;
