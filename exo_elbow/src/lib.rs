@@ -12,6 +12,7 @@ pub mod plots;
 pub mod reference;
 pub mod safety;
 pub mod sim;
+pub mod validation;
 
 pub use params::ExoParams;
 pub use sim::{CONTROL_PERIOD, ExoSim, ExoTask, TrialLog};

@@ -77,8 +77,6 @@ pub struct Muscles {
     pub tau_deact: f64,
     /// Electromechanical delay between EMG and force (s).
     pub em_delay: f64,
-    /// Short-range stiffness per N·m of muscle force (1/rad).
-    pub intrinsic_stiffness: f64,
     /// Shape factor A of the EMG–activation curve (−3 < A < 0; Lloyd & Besier).
     pub emg_shape: f64,
 }
@@ -105,8 +103,17 @@ pub struct UserController {
     pub surprise_cocontraction: f64,
     /// Extra co-contraction per rad of RMS tracking error in the previous trial.
     pub error_cocontraction: f64,
-    /// Forgetting factor f of the assistance estimate: τ̂ ← f·τ̂ + (1−f)·τ_observed.
-    pub assist_forgetting: f64,
+    /// How much of the difference between the felt and the expected assistance the user
+    /// adopts after a trial whose assistance was consistent with the previous trial's:
+    /// τ̂ ← τ̂ + r·(τ_felt − τ̂) with r = `assist_rate` · exp(−(ρ/`assist_consistency`)²),
+    /// ρ = Σ(τ_i − τ_{i−1})² / (Σ τ_i² + Σ τ_{i−1}²) the relative trial-to-trial change of the
+    /// felt assistance (0 = the same, 1 = unrelated or newly switched on). People adapt fast
+    /// to a consistent perturbation and little to a variable one (Burge, Ernst & Banks 2008;
+    /// Herzfeld et al. 2014), so the exploration's random pressures barely enter the
+    /// expectation while a strategy met trial after trial is adopted within a few trials.
+    pub assist_rate: f64,
+    /// ρ at which the adaptation rate falls to 1/e of `assist_rate`.
+    pub assist_consistency: f64,
     /// Coefficient of variation of the motor noise on the excitations.
     pub motor_noise: f64,
 }
@@ -227,7 +234,6 @@ impl Default for Muscles {
             tau_act: 0.015,
             tau_deact: 0.050,
             em_delay: 0.04,
-            intrinsic_stiffness: 3.0,
             emg_shape: -1.5,
         }
     }
@@ -237,16 +243,17 @@ impl Default for UserController {
     fn default() -> Self {
         Self {
             kp: 10.0,
-            kd: 1.0,
+            kd: 0.5,
             visual_delay: 0.13,
-            anticipation: 0.06,
+            anticipation: 0.05,
             reflex_kp: 20.0,
-            reflex_kd: 3.0,
+            reflex_kd: 4.0,
             reflex_delay: 0.04,
             cocontraction: 0.04,
-            surprise_cocontraction: 0.1,
-            error_cocontraction: 0.2,
-            assist_forgetting: 0.3,
+            surprise_cocontraction: 0.2,
+            error_cocontraction: 0.1,
+            assist_rate: 0.7,
+            assist_consistency: 0.05,
             motor_noise: 0.05,
         }
     }
@@ -265,15 +272,26 @@ impl Default for Pam {
             braid_angle_deg: 25.3,
             k: 1.45,
             dead_pressure: 0.03,
-            rest_length_m: 0.35,
-            mount: Mount::Pulley,
+            // Calibrated to the paper's settings (book: "Calibration"), not to any learning
+            // result: model notes §9 put the muscle on a 3 cm pulley with L0 = 0.35 m, which
+            // gives ≈ 18 N·m near extension at 0.3 MPa but ≈ 6 N·m at the top of the 2π/3
+            // motion, where 2.5 kg needs 12–14 N·m, so u_max bound mid-motion on every task
+            // and random exploratory pressures near extension threw the arm (tracking errors
+            // of 20–40 %). A lever mount (cable from 0.28 m up the upper-arm frame to 0.065 m
+            // along the forearm link) with a 0.5 m muscle (routed off the arm, as the group's
+            // Bowden-cable exoskeletons do) delivers at 0.3 MPa at least the torque the η = 1
+            // task (2.5 kg) needs in every control period (3.9 vs 3.7 N·m in the first,
+            // 15.2 vs 12.1 at the top, 22.8 vs 12.2 mid-motion) and at most 3.9 N·m near
+            // extension; the contraction stays below 0.24 over the range of motion.
+            rest_length_m: 0.5,
+            mount: Mount::Lever,
             pulley_radius_m: 0.03,
-            lever_upper_m: 0.25,
-            lever_forearm_m: 0.05,
+            lever_upper_m: 0.28,
+            lever_forearm_m: 0.065,
             pre_contraction: 0.01,
-            tau_fill: 0.05,
-            tau_exhaust: 0.065,
-            valve_delay: 0.01,
+            tau_fill: 0.10,
+            tau_exhaust: 0.13,
+            valve_delay: 0.02,
             friction: 0.04,
         }
     }
@@ -363,7 +381,8 @@ impl ExoParams {
             ("controller.reflex_kd", c.reflex_kd, 0.0, 50.0),
             ("controller.reflex_delay", c.reflex_delay, 0.0, 0.2),
             ("controller.cocontraction", c.cocontraction, 0.0, 0.5),
-            ("controller.assist_forgetting", c.assist_forgetting, 0.0, 1.0),
+            ("controller.assist_rate", c.assist_rate, 0.0, 1.0),
+            ("controller.assist_consistency", c.assist_consistency, 1e-3, 10.0),
             ("controller.motor_noise", c.motor_noise, 0.0, 0.5),
             ("emg.floor", self.emg.floor, 0.0, 0.5),
             ("emg.drift", self.emg.drift, 0.0, 0.5),
@@ -377,7 +396,6 @@ impl ExoParams {
             ("pam.tau_fill", p.tau_fill, 1e-3, 1.0),
             ("safety.pressure_limit", self.safety.pressure_limit, 0.0, 0.8),
             ("reference.display_gain", self.reference.display_gain, 0.1, 1.0),
-            ("muscles.intrinsic_stiffness", m.intrinsic_stiffness, 0.0, 20.0),
             ("controller.anticipation", c.anticipation, 0.0, 0.3),
             ("pam.tau_exhaust", p.tau_exhaust, 1e-3, 1.0),
             ("pam.valve_delay", p.valve_delay, 0.0, 0.2),

@@ -18,9 +18,15 @@ impl Supervisor {
         Self { limit: safety.pressure_limit, max_step: safety.slew_limit * dt, last: 0.0 }
     }
 
+    /// The set point the supervisor lets through for a request: within [0, limit], 0 for NaN
+    /// (the pressure a trial records as applied; the valve reaches it at the slew limit).
+    pub fn target(&self, requested: f64) -> f64 {
+        if requested.is_finite() { requested.clamp(0.0, self.limit) } else { 0.0 }
+    }
+
     /// The pressure to send for the requested one (NaN or negative requests give 0).
     pub fn command(&mut self, requested: f64) -> f64 {
-        let target = if requested.is_finite() { requested.clamp(0.0, self.limit) } else { 0.0 };
+        let target = self.target(requested);
         let next = target.clamp(self.last - self.max_step, self.last + self.max_step).clamp(0.0, self.limit);
         self.last = next;
         next

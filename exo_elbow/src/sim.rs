@@ -69,6 +69,13 @@ pub struct UserMemory {
     pub assist: Vec<f64>,
     /// Extra co-contraction from the tracking error of recent trials.
     pub cocontraction: f64,
+    /// The assistance torque felt in the last trial, at each integration step (N·m): what the
+    /// next trial's assistance is compared with to judge its consistency.
+    #[serde(default)]
+    pub last_felt: Vec<f64>,
+    /// The adaptation rate applied after the last trial.
+    #[serde(default)]
+    pub last_rate: f64,
 }
 
 /// User + exoskeleton simulator for one task.
@@ -118,12 +125,14 @@ impl ExoSim {
         shown_excursion(&self.params.reference, self.task.amplitude_rad)
     }
 
-    fn inertia(&self) -> f64 {
+    /// Moment of inertia of forearm, exo link and load about the elbow (kg·m²).
+    pub fn inertia(&self) -> f64 {
         let p = &self.params;
         p.body.forearm_inertia + p.exo.inertia + self.task.load_kg * p.body.load_radius_m.powi(2)
     }
 
-    fn gravity(&self, q: f64) -> f64 {
+    /// Gravity torque (N·m) at angle q.
+    pub fn gravity(&self, q: f64) -> f64 {
         let p = &self.params;
         let moment = p.body.forearm_mass_kg * p.body.forearm_com_m
             + p.exo.mass_kg * p.exo.com_m
@@ -132,27 +141,58 @@ impl ExoSim {
     }
 }
 
+/// The rate at which the user adopts the assistance `felt` in a trial, given the assistance
+/// of the trial before (`previous`, empty for a user who has felt none: the user's prior is
+/// no assistance). See [`crate::params::UserController::assist_rate`].
+pub fn adaptation_rate(c: &crate::params::UserController, felt: &[f64], previous: &[f64]) -> f64 {
+    let prev = |i: usize| previous.get(i).copied().unwrap_or(0.0);
+    let change: f64 = felt.iter().enumerate().map(|(i, o)| (o - prev(i)).powi(2)).sum();
+    let size: f64 = felt.iter().map(|o| o * o).sum::<f64>() + (0..felt.len()).map(|i| prev(i).powi(2)).sum::<f64>();
+    // Without assistance in either trial there is nothing to adapt to.
+    let rho = if size > 1e-9 { change / size } else { 0.0 };
+    c.assist_rate * (-(rho / c.assist_consistency).powi(2)).exp()
+}
+
 /// Runs one muscle at maximal excitation for 3 s and processes its EMG: the MVC value.
 fn calibrate_mvc(params: &ExoParams, seed: u64) -> Result<[f64; 2]> {
     let mut rng = StdRng::seed_from_u64(seed);
-    let stride = emg_stride(params);
     let window = (CONTROL_PERIOD * EMG_RATE_HZ).round() as usize;
     let mut out = [0.0; 2];
     for value in &mut out {
-        let mut a = params.controller.cocontraction;
-        let mut drift = 0.0;
-        let n = (3.0 / params.dt_sim) as usize;
-        let mut raw = Vec::with_capacity(n / stride);
-        for i in 0..n {
-            a = activation_step(&params.muscles, a, 1.0, params.dt_sim);
-            if i % stride == 0 {
-                drift = ou_step(drift, params.emg.drift_tau, stride as f64 * params.dt_sim, &mut rng);
-                raw.push(emg_sample(params, a, drift, &mut rng));
-            }
-        }
+        let raw = isometric_emg(params, &|_| 1.0, 3.0, 0.0, &mut rng);
         *value = mvc_from_recording(&raw, EMG_RATE_HZ, window)?;
     }
     Ok(out)
+}
+
+/// The raw EMG (250 Hz) of one muscle held isometric for `seconds` under the excitation
+/// `excitation(t)`, with motor noise of coefficient of variation `motor_noise` on it (held
+/// for each EMG sample, as in a trial), starting at rest co-contraction.
+pub fn isometric_emg(
+    params: &ExoParams,
+    excitation: &dyn Fn(f64) -> f64,
+    seconds: f64,
+    motor_noise: f64,
+    rng: &mut StdRng,
+) -> Vec<f64> {
+    let stride = emg_stride(params);
+    let mut a = params.controller.cocontraction;
+    let mut drift = 0.0;
+    let mut noise = 0.0;
+    let n = (seconds / params.dt_sim) as usize;
+    let mut raw = Vec::with_capacity(n / stride + 1);
+    for i in 0..n {
+        if i % stride == 0 {
+            noise = standard_normal(rng);
+        }
+        let e = (excitation(i as f64 * params.dt_sim) * (1.0 + motor_noise * noise)).clamp(0.0, 1.0);
+        a = activation_step(&params.muscles, a, e, params.dt_sim);
+        if i % stride == 0 {
+            drift = ou_step(drift, params.emg.drift_tau, stride as f64 * params.dt_sim, rng);
+            raw.push(emg_sample(params, a, drift, rng));
+        }
+    }
+    raw
 }
 
 /// An Ornstein–Uhlenbeck step of unit stationary variance.
@@ -251,6 +291,7 @@ impl System for ExoSim {
         let mut controls = Vec::with_capacity(steps);
         let mut emg_state = vec![0.0, 0.0];
         let mut request = 0.0;
+        let mut applied = 0.0;
         let mut sq_err = 0.0;
 
         for i in 0..(n_pre + n_trial) {
@@ -264,7 +305,10 @@ impl System for ExoSim {
                 let x = DVector::from_column_slice(states.last().expect("x_t was recorded"));
                 let u = controller.control(k / per_period, &x);
                 request = u[0];
-                controls.push(vec![request]);
+                // The trajectory records what the supervisor let through, not the request:
+                // a model learns from pressures that happened.
+                applied = supervisor.target(request);
+                controls.push(vec![applied]);
             }
             let t = if in_trial { k as f64 * dt } else { -1.0 };
             let (qr, qdr, _) = reference(&p.reference, self.task.amplitude_rad, t);
@@ -309,11 +353,10 @@ impl System for ExoSim {
             // Mechanics (semi-implicit Euler).
             let (cap_b_now, cap_t_now) = capacities(&p.muscles, q, qd);
             let (tau_b, tau_t) = (force_act[0] * cap_b_now, force_act[1] * cap_t_now);
-            // Short-range stiffness of the active muscles around the planned posture: the
-            // undelayed part of the arm's impedance, growing with muscle force.
-            let stiffness = p.muscles.intrinsic_stiffness * (tau_b + tau_t);
-            let intrinsic = stiffness * ((qr - q) + 0.1 * (qdr - qd));
-            let tau_h = tau_b - tau_t + intrinsic + passive_torque(&p.body, q);
+            // Every active torque comes from an activation, so it shows in the EMG: the arm's
+            // undelayed impedance is the muscles' force–velocity curve, its delayed one the
+            // reflexes and the visual loop.
+            let tau_h = tau_b - tau_t + passive_torque(&p.body, q);
             let limit = if q < p.body.q_min {
                 p.body.limit_stiffness * (p.body.q_min - q) - p.body.limit_damping * qd
             } else if q > p.body.q_max {
@@ -343,7 +386,7 @@ impl System for ExoSim {
                 if let Some(e) = pipe.push(&raw) {
                     emg_state = e;
                     if in_trial {
-                        states.push(self.state(q, qd_measured, &emg_state, request));
+                        states.push(self.state(q, qd_measured, &emg_state, applied));
                     }
                 }
                 if in_trial {
@@ -362,14 +405,17 @@ impl System for ExoSim {
             }
         }
 
-        // Trial-to-trial adaptation: the expected assistance moves toward what was felt, and
-        // tracking errors raise co-contraction, which decays when tracking is good.
-        let f = p.controller.assist_forgetting;
+        // Trial-to-trial adaptation: the expected assistance moves toward what was felt, as
+        // fast as the felt assistance was consistent with the previous trial's; tracking
+        // errors raise co-contraction, which decays when tracking is good.
+        let rate = adaptation_rate(&p.controller, &observed_assist, &self.memory.last_felt);
         for (e, o) in self.memory.assist.iter_mut().zip(&observed_assist) {
-            *e = f * *e + (1.0 - f) * o;
+            *e += rate * (o - *e);
         }
+        self.memory.last_felt = observed_assist;
+        self.memory.last_rate = rate;
         let rms = (sq_err / n_trial.max(1) as f64).sqrt();
-        self.memory.cocontraction = 0.5 * self.memory.cocontraction + p.controller.error_cocontraction * rms;
+        self.memory.cocontraction = 0.3 * self.memory.cocontraction + p.controller.error_cocontraction * rms;
         self.last_log = Some(log);
         Ok(Trajectory { states, controls, dt: CONTROL_PERIOD })
     }

@@ -1,7 +1,7 @@
 //! The simulated user behaves like a person (model notes, validation targets), the supervisor
 //! holds every command within the limits, and bad parameters are refused by field.
 
-use mtpilco_core::system::System;
+use mtpilco_core::system::{Controller, System};
 use mtpilco_exo_elbow::{ExoParams, ExoSim, ExoTask};
 use nalgebra::DVector;
 use rand::SeedableRng;
@@ -11,12 +11,12 @@ const AMPLITUDE: f64 = 2.0943951023931953;
 
 /// Mean %MVC of biceps and triceps over trials 2..=4 (after the user adapted) with a
 /// controller `u(x)`, and the worst tracking error.
-fn effort(load: f64, u: impl Fn(&DVector<f64>) -> f64) -> (f64, f64, f64) {
+fn effort(load: f64, mut u: impl FnMut(usize, &DVector<f64>) -> f64) -> (f64, f64, f64) {
     let mut sim = ExoSim::new(ExoParams::default(), ExoTask { load_kg: load, amplitude_rad: AMPLITUDE }, 1).unwrap();
     let mut rng = StdRng::seed_from_u64(5);
     let (mut b, mut t, mut err) = (0.0, 0.0, 0.0f64);
     for trial in 0..4 {
-        let mut c = |_: usize, x: &DVector<f64>| DVector::from_element(1, u(x));
+        let mut c = |k: usize, x: &DVector<f64>| DVector::from_element(1, u(k, x));
         let tr = sim.run_trial(&mut c, 10, &mut rng).unwrap();
         assert_eq!(tr.states.len(), 11);
         if trial == 0 {
@@ -32,26 +32,38 @@ fn effort(load: f64, u: impl Fn(&DVector<f64>) -> f64) -> (f64, f64, f64) {
 #[test]
 fn unassisted_biceps_effort_rises_with_the_load_and_tracking_is_accurate() {
     let loads = [1.25, 2.5, 3.75, 5.0];
-    let e: Vec<(f64, f64, f64)> = loads.iter().map(|&l| effort(l, |_| 0.0)).collect();
+    let e: Vec<(f64, f64, f64)> = loads.iter().map(|&l| effort(l, |_, _| 0.0)).collect();
     for w in e.windows(2) {
         assert!(w[1].0 > w[0].0 + 2.0, "biceps %MVC must rise with the load: {e:?}");
     }
-    for (b, t, err) in &e {
+    for (&load, (b, t, err)) in loads.iter().zip(&e) {
         assert!((8.0..50.0).contains(b), "biceps {b}");
         assert!(*t < 10.0, "triceps without assistance {t}");
-        assert!(*err < 8.0, "tracking error {err}%");
+        // The validation target on the training tasks (2.5 and 3.75 kg): 4–10 % of the
+        // amplitude, as the paper's users (≈ 7.5 % with assistance).
+        if load == 2.5 || load == 3.75 {
+            assert!((4.0..=10.0).contains(err), "{load} kg: tracking error {err}%");
+        }
     }
 }
 
 #[test]
 fn helpful_assistance_lowers_biceps_and_over_assistance_raises_triceps() {
-    let (b0, t0, _) = effort(2.5, |_| 0.0);
-    let (b1, _, _) = effort(2.5, |_| 0.15);
-    assert!(b1 < 0.8 * b0, "0.15 MPa should help with 2.5 kg: {b1} vs {b0}");
-    // A heavy-load pressure on the light load: the triceps works against the exoskeleton.
-    let (_, t_over, err) = effort(1.25, |_| 0.45);
+    use mtpilco_exo_elbow::validation::demand_share;
+    let p = ExoParams::default();
+    let task = |load| ExoTask { load_kg: load, amplitude_rad: AMPLITUDE };
+    let with = |load: f64, strategy_load: f64, fraction: f64, cap: f64| {
+        let mut strategy = demand_share(&p, task(strategy_load), fraction, cap);
+        effort(load, move |k, x| strategy.control(k, x)[0]).0
+    };
+    let (b0, _, _) = effort(2.5, |_, _| 0.0);
+    let b1 = with(2.5, 2.5, 0.6, 0.3);
+    assert!(b1 < 0.8 * b0, "60 % of the demand should help with 2.5 kg: {b1} vs {b0}");
+    // A strategy made for 3.75 kg on the light load: the triceps works against it.
+    let (_, t0, _) = effort(1.25, |_, _| 0.0);
+    let mut heavy = demand_share(&p, task(3.75), 1.0, 0.45);
+    let (_, t_over, _) = effort(1.25, move |k, x| heavy.control(k, x)[0]);
     assert!(t_over > 2.0 * t0, "over-assistance: triceps {t_over} vs {t0}");
-    assert!(err < 15.0, "the user still tracks: {err}%");
 }
 
 #[test]

@@ -1,0 +1,333 @@
+//! The simulated user measured against targets fixed before any learning ran on it (issue
+//! "a simulated user whose muscles answer the assistance"; model notes §9): how the EMG
+//! depends on the applied pressures and on the user's expectation during exploration, how
+//! fast a consistent strategy is adopted, tracking accuracy, EMG noise and lag, the answer to
+//! an unexpected push, and over-assistance. Each function returns the figure; the tests hold
+//! it to its target and `mtpilco exo validate` prints them all.
+
+use crate::emg::{EMG_RATE_HZ, EmgPipeline};
+use crate::experiment::InitialPressures;
+use crate::pam;
+use crate::params::ExoParams;
+use crate::physiology::emg_amplitude;
+use crate::reference::reference;
+use crate::scenario::{ScenarioConfig, TaskSpec};
+use crate::sim::{CONTROL_PERIOD, ExoSim, ExoTask, isometric_emg};
+use mtpilco_core::Result;
+use mtpilco_core::system::{Controller, System, Trajectory};
+use nalgebra::{DMatrix, DVector};
+use rand::SeedableRng;
+use rand::rngs::StdRng;
+use serde::Serialize;
+
+/// Steps of every trial of the paper (2 s).
+const STEPS: usize = 10;
+
+fn run(sim: &mut ExoSim, ctrl: &mut dyn Controller, rng: &mut StdRng) -> Result<Trajectory> {
+    sim.run_trial(ctrl, STEPS, rng)
+}
+
+fn constant(p: f64) -> impl Controller {
+    move |_: usize, _: &DVector<f64>| DVector::from_element(1, p)
+}
+
+/// The user's expected assistance torque averaged over each control period (N·m).
+fn expectation_per_period(sim: &ExoSim) -> Vec<f64> {
+    let per = sim.memory.assist.len() / STEPS;
+    (0..STEPS)
+        .map(|k| {
+            if per == 0 {
+                0.0
+            } else {
+                sim.memory.assist[k * per..(k + 1) * per].iter().sum::<f64>() / per as f64
+            }
+        })
+        .collect()
+}
+
+/// How the biceps EMG of the exploratory trials depends on what the model can see (the
+/// applied pressures) and on what it cannot (the expectation the user carries over).
+#[derive(Clone, Debug, Serialize)]
+pub struct ExpectationWeight {
+    /// Spread (sd) of the fitted contribution of u_t and u_{t−1} to E_b (%MVC).
+    pub pressures_pct: f64,
+    /// Spread of the fitted contribution of the expected assistance (%MVC).
+    pub expectation_pct: f64,
+    /// Spread of the fitted contribution of the co-contraction the user carries over from the
+    /// tracking errors of earlier trials (the other hidden state; a regressor so that the
+    /// expectation's weight is not confounded with it).
+    pub carried_cocontraction_pct: f64,
+    /// Data points (periods) in the fit.
+    pub points: usize,
+}
+
+impl ExpectationWeight {
+    /// The expectation's weight relative to the applied pressures'.
+    pub fn ratio(&self) -> f64 {
+        self.expectation_pct / self.pressures_pct
+    }
+}
+
+/// Runs `sessions` fresh users through the scenario's initial trials on `task` (the paper's
+/// white-noise exploration, the task's own η) and fits, by least squares with one intercept
+/// per period, E_b of each period on the applied pressure of that period and of the one
+/// before, on the expected assistance the user brought into the trial and on the
+/// co-contraction carried over (the simulator knows both). The spread of each fitted part
+/// says how much of the EMG each explains.
+pub fn expectation_weight(
+    config: &ScenarioConfig,
+    task: &TaskSpec,
+    sessions: usize,
+    seed: u64,
+) -> Result<ExpectationWeight> {
+    let params = config.user_params()?;
+    // Rows: E_b (%MVC), u_t, u_{t−1}, expectation (N·m), carried co-contraction; and the period.
+    const COLS: usize = 5;
+    let mut rows: Vec<[f64; COLS]> = vec![];
+    let mut periods: Vec<usize> = vec![];
+    for s in 0..sessions {
+        let mut sim = ExoSim::new(params.clone(), task.exo_task(), config.seed)?;
+        let mut rng = StdRng::seed_from_u64(seed.wrapping_add(1000 * s as u64));
+        let e = &config.exploration;
+        for trial in 0..config.initial_trials {
+            let expected = expectation_per_period(&sim);
+            let carried = sim.memory.cocontraction;
+            let mut explore = InitialPressures {
+                amplitude: task.eta * e.amplitude,
+                sd: e.sd,
+                correlation: e.correlation,
+                rng: StdRng::seed_from_u64(seed ^ (7919 * (s * 64 + trial) as u64 + 1)),
+                noise: 0.0,
+            };
+            let tr = run(&mut sim, &mut explore, &mut rng)?;
+            for k in 1..STEPS {
+                rows.push([
+                    100.0 * tr.states[k + 1][2],
+                    tr.controls[k][0],
+                    tr.controls[k - 1][0],
+                    expected[k],
+                    carried,
+                ]);
+                periods.push(k);
+            }
+        }
+    }
+    // Remove each period's mean (the intercepts), then least squares on the three regressors.
+    let mut centered = rows.clone();
+    for k in 1..STEPS {
+        let idx: Vec<usize> = (0..rows.len()).filter(|&i| periods[i] == k).collect();
+        for c in 0..COLS {
+            let mean = idx.iter().map(|&i| rows[i][c]).sum::<f64>() / idx.len().max(1) as f64;
+            for &i in &idx {
+                centered[i][c] = rows[i][c] - mean;
+            }
+        }
+    }
+    let n = centered.len();
+    let x = DMatrix::from_fn(n, COLS - 1, |i, j| centered[i][j + 1]);
+    let y = DVector::from_fn(n, |i, _| centered[i][0]);
+    let xtx = x.transpose() * &x + DMatrix::identity(COLS - 1, COLS - 1) * 1e-12;
+    let beta = xtx.cholesky().map(|c| c.solve(&(x.transpose() * &y))).ok_or_else(|| mtpilco_core::Error::Invalid {
+        what: format!("expectation regression on {}", task.name),
+        reason: "the regressors are collinear".into(),
+    })?;
+    let sd = |v: Vec<f64>| {
+        let m = v.iter().sum::<f64>() / v.len() as f64;
+        (v.iter().map(|a| (a - m).powi(2)).sum::<f64>() / v.len() as f64).sqrt()
+    };
+    let pressures = sd((0..n).map(|i| beta[0] * centered[i][1] + beta[1] * centered[i][2]).collect());
+    let expectation = sd((0..n).map(|i| beta[2] * centered[i][3]).collect());
+    let carried = sd((0..n).map(|i| beta[3] * centered[i][4]).collect());
+    Ok(ExpectationWeight {
+        pressures_pct: pressures,
+        expectation_pct: expectation,
+        carried_cocontraction_pct: carried,
+        points: n,
+    })
+}
+
+/// A consistent, helpful strategy for the adaptation figures: in each control period the
+/// pressure that carries `fraction` of the torque the reference needs in the middle of that
+/// period (the calibration's demand), within [0, `cap`]. The same schedule every trial.
+pub fn demand_share(params: &ExoParams, task: ExoTask, fraction: f64, cap: f64) -> impl Controller + use<> {
+    let schedule: Vec<f64> = calibration(params, task, 1.0 + params.pam.dead_pressure)
+        .iter()
+        .map(|r| {
+            let per_mpa = r.deliverable;
+            let u = if per_mpa > 1e-9 { params.pam.dead_pressure + fraction * r.demand.max(0.0) / per_mpa } else { 0.0 };
+            u.clamp(0.0, cap)
+        })
+        .collect();
+    move |k: usize, _: &DVector<f64>| DVector::from_element(1, schedule[k.min(schedule.len() - 1)])
+}
+
+/// EMG cost saved on each of `trials` consecutive trials of one strategy met by a fresh user,
+/// against the same user without assistance (same noise): the adaptation curve.
+#[derive(Clone, Debug, Serialize)]
+pub struct Familiarization {
+    /// Saving of trial i (EMG cost of the trial without assistance minus with it).
+    pub saving: Vec<f64>,
+    /// Familiarization trials of the scenario.
+    pub familiarization: usize,
+}
+
+impl Familiarization {
+    /// The saving once adapted: the mean of the last three trials.
+    pub fn adapted(&self) -> f64 {
+        let n = self.saving.len();
+        self.saving[n.saturating_sub(3)..].iter().sum::<f64>() / 3.0_f64.min(n as f64)
+    }
+    /// The share of the gain from first meeting to adapted that the first recorded trial
+    /// (after the familiarization trials) has.
+    pub fn share_after_familiarization(&self) -> f64 {
+        let first = self.saving[0];
+        (self.saving[self.familiarization] - first) / (self.adapted() - first)
+    }
+}
+
+/// The adaptation curve on `task` with [`demand_share`] (60 % of the torque demand, under
+/// the task's cap η·u_max), averaged over `users` fresh users.
+pub fn familiarization(config: &ScenarioConfig, task: &TaskSpec, users: usize, trials: usize) -> Result<Familiarization> {
+    let params = config.user_params()?;
+    let cost = crate::experiment::emg_cost();
+    let trial_cost = |t: &Trajectory| -> f64 {
+        t.states[1..].iter().map(|x| mtpilco_core::cost::Cost::instant(&cost, &DVector::from_column_slice(&x[..4]))).sum()
+    };
+    let mut saving = vec![0.0; trials];
+    for u in 0..users {
+        let mut assisted = ExoSim::new(params.clone(), task.exo_task(), config.seed)?;
+        let mut alone = assisted.clone();
+        let mut strategy = demand_share(&params, task.exo_task(), 0.6, task.eta * config.u_max);
+        for (i, s) in saving.iter_mut().enumerate() {
+            let seed = 31 * u as u64 + i as u64;
+            let with = run(&mut assisted, &mut strategy, &mut StdRng::seed_from_u64(seed))?;
+            let without = run(&mut alone, &mut constant(0.0), &mut StdRng::seed_from_u64(seed))?;
+            *s += (trial_cost(&without) - trial_cost(&with)) / users as f64;
+        }
+    }
+    Ok(Familiarization { saving, familiarization: config.familiarization_trials })
+}
+
+/// Largest tracking error (% of the shown excursion) of each of `users` fresh users without
+/// assistance, over `trials` trials each.
+pub fn unassisted_tracking_error(params: &ExoParams, task: ExoTask, users: usize, trials: usize) -> Result<Vec<f64>> {
+    (0..users)
+        .map(|u| {
+            let mut sim = ExoSim::new(params.clone(), task, u as u64 + 1)?;
+            let mut rng = StdRng::seed_from_u64(100 + u as u64);
+            let mut worst = 0.0f64;
+            for _ in 0..trials {
+                run(&mut sim, &mut constant(0.0), &mut rng)?;
+                let log = sim.last_log.as_ref().expect("a trial leaves its log");
+                worst = worst.max(log.max_tracking_error_pct(sim.excursion()));
+            }
+            Ok(worst)
+        })
+        .collect()
+}
+
+/// Coefficient of variation of the processed EMG (the state's per-period means) of a muscle
+/// held at constant excitation `excitation` for `seconds`, with the user's motor noise.
+pub fn envelope_cv(params: &ExoParams, excitation: f64, seconds: f64, seed: u64) -> Result<f64> {
+    let mut rng = StdRng::seed_from_u64(seed);
+    let raw = isometric_emg(params, &|_| excitation, seconds + 2.0, params.controller.motor_noise, &mut rng);
+    let window = (CONTROL_PERIOD * EMG_RATE_HZ).round() as usize;
+    let mut pipe = EmgPipeline::new(EMG_RATE_HZ, window, vec![1.0])?;
+    pipe.settle(&[emg_amplitude(&params.muscles, excitation) * (2.0 / std::f64::consts::PI).sqrt()]);
+    let means: Vec<f64> = raw.iter().filter_map(|x| pipe.push(&[*x]).map(|e| e[0])).skip(10).collect();
+    let m = means.iter().sum::<f64>() / means.len() as f64;
+    let sd = (means.iter().map(|e| (e - m).powi(2)).sum::<f64>() / (means.len() - 1) as f64).sqrt();
+    Ok(sd / m)
+}
+
+/// Delay (s) from a step of the excitation (from the rest co-contraction to `to`) to the half
+/// rise of the processed envelope: the 2 Hz filter followed by the 0.2 s mean of a period
+/// (as a moving mean, so the figure does not depend on where the step falls in a period).
+/// Computed on the expected rectified amplitude, which the linear chain maps to the mean
+/// envelope, so noise does not blur it.
+pub fn envelope_delay(params: &ExoParams, to: f64) -> f64 {
+    let dt = 1.0 / EMG_RATE_HZ;
+    let window = (CONTROL_PERIOD * EMG_RATE_HZ).round() as usize;
+    let rect = (2.0 / std::f64::consts::PI).sqrt();
+    let rest = params.controller.cocontraction;
+    let mut filter = crate::emg::Butterworth2::low_pass(crate::emg::CUTOFF_HZ, EMG_RATE_HZ);
+    filter.settle(emg_amplitude(&params.muscles, rest) * rect);
+    let (lo, hi) = (emg_amplitude(&params.muscles, rest) * rect, emg_amplitude(&params.muscles, to) * rect);
+    let mut a = rest;
+    let mut recent = std::collections::VecDeque::from(vec![lo; window]);
+    let steps_per_sample = (dt / params.dt_sim).round() as usize;
+    for i in 0..(2.0 * EMG_RATE_HZ) as usize {
+        for _ in 0..steps_per_sample {
+            a = crate::physiology::activation_step(&params.muscles, a, to, params.dt_sim);
+        }
+        let y = filter.step(emg_amplitude(&params.muscles, a) * rect);
+        recent.pop_front();
+        recent.push_back(y);
+        let mean = recent.iter().sum::<f64>() / window as f64;
+        if mean >= 0.5 * (lo + hi) {
+            return (i + 1) as f64 * dt;
+        }
+    }
+    f64::INFINITY
+}
+
+/// The biceps answer to an unexpected push: mean over `users` fresh users (same seeds with
+/// and without) of the biceps %MVC of states x_2 … x_5 without minus with +`step` MPa held in
+/// periods 1–4 (0.2–1.0 s, the rising phase).
+pub fn unexpected_push(params: &ExoParams, task: ExoTask, step: f64, users: usize) -> Result<Vec<f64>> {
+    let mut drop = vec![0.0; 4];
+    for u in 0..users {
+        let trial = |p: f64| -> Result<Trajectory> {
+            let mut sim = ExoSim::new(params.clone(), task, 1)?;
+            let mut c = move |k: usize, _: &DVector<f64>| DVector::from_element(1, if (1..=4).contains(&k) { p } else { 0.0 });
+            run(&mut sim, &mut c, &mut StdRng::seed_from_u64(500 + u as u64))
+        };
+        let (without, with) = (trial(0.0)?, trial(step)?);
+        for (j, d) in drop.iter_mut().enumerate() {
+            *d += 100.0 * (without.states[j + 2][2] - with.states[j + 2][2]) / users as f64;
+        }
+    }
+    Ok(drop)
+}
+
+/// Mean triceps and biceps %MVC over the trial, adapted user (trials 2–4 of one pressure).
+pub fn effort_with_pressure(params: &ExoParams, task: ExoTask, pressure: f64, seed: u64) -> Result<(f64, f64)> {
+    let mut sim = ExoSim::new(params.clone(), task, 1)?;
+    let mut rng = StdRng::seed_from_u64(seed);
+    let (mut b, mut t) = (0.0, 0.0);
+    for trial in 0..4 {
+        let tr = run(&mut sim, &mut constant(pressure), &mut rng)?;
+        if trial > 0 {
+            b += tr.states[1..].iter().map(|x| x[2]).sum::<f64>() * 100.0 / (3.0 * STEPS as f64);
+            t += tr.states[1..].iter().map(|x| x[3]).sum::<f64>() * 100.0 / (3.0 * STEPS as f64);
+        }
+    }
+    Ok((b, t))
+}
+
+/// One row of the calibration table: a control period of a task's reference.
+#[derive(Clone, Debug, Serialize)]
+pub struct CalibrationRow {
+    /// Time at the middle of the period (s).
+    pub t: f64,
+    pub q_ref: f64,
+    /// Torque the motion needs from user and muscle together (gravity, inertia, damping), N·m.
+    pub demand: f64,
+    /// Torque the muscle gives at the task's cap η·u_max (on the reference, at rest velocity).
+    pub deliverable: f64,
+}
+
+/// Demand against deliverable torque at the middle of each control period of `task` under
+/// the pressure `pressure` (MPa).
+pub fn calibration(params: &ExoParams, task: ExoTask, pressure: f64) -> Vec<CalibrationRow> {
+    let sim = ExoSim::new(params.clone(), task, 1).expect("validated parameters");
+    (0..STEPS)
+        .map(|k| {
+            let t = (k as f64 + 0.5) * CONTROL_PERIOD;
+            let (q, qd, qdd) = reference(&params.reference, task.amplitude_rad, t);
+            let demand = sim.inertia() * qdd + params.body.damping * qd + sim.gravity(q)
+                - crate::physiology::passive_torque(&params.body, q);
+            CalibrationRow { t, q_ref: q, demand, deliverable: pam::torque(&params.pam, &params.body, pressure, q, 0.0) }
+        })
+        .collect()
+}
