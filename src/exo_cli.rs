@@ -32,6 +32,24 @@ pub enum Exo {
         /// Print results.json to standard output instead of the table.
         #[arg(long)]
         json: bool,
+        /// Independent seeds of the whole scenario (two at a time, one per core), each in
+        /// `<out>/seed-<S>/`, summarized in `<out>/summary.{json,txt}` and
+        /// `summary_bars.svg`; 1 keeps the single run in `<out>`.
+        #[arg(long, default_value_t = 1)]
+        seeds: usize,
+        /// The first seed (default: the scenario's).
+        #[arg(long)]
+        first_seed: Option<u64>,
+    },
+    /// Prints the simulated user's validation figures on a scenario's training tasks
+    /// (exploration regression, familiarization, tracking, EMG noise and lag, an unexpected
+    /// push, over-assistance) and the calibration table (torque demand against the muscle's
+    /// torque at η·u_max, per control period).
+    Validate {
+        #[arg(long, default_value = "weights")]
+        scenario: String,
+        #[arg(long)]
+        config: Option<PathBuf>,
     },
     /// One durable learning session of one method: every trial and a checkpoint after each
     /// iteration go to the output folder; run it again on the same folder (or `exo resume`)
@@ -168,6 +186,7 @@ fn learn(config: &ScenarioConfig, method_name: &str, session: usize, out: &Path)
         interaction_s: seconds,
         session_costs: vec![cost],
         chosen_session: session,
+        eta_input: method.eta_input(),
     };
     report::write_json(&out.join("strategy.json"), &strategy)?;
     println!("{method_name}, session {session}: accumulated cost {cost:.4} over {seconds:.0} s of interaction");
@@ -186,8 +205,33 @@ pub fn run(cmd: Exo) -> Result<()> {
             let config = read_config(Some(dir.join("config.toml")), "")?;
             learn(&config, &desc.method, desc.session, &dir)
         }
-        Exo::Reproduce { scenario, config, out, quiet, json } => {
-            let config = read_config(config, &scenario)?;
+        Exo::Validate { scenario, config } => {
+            print!("{}", mtpilco_exo_elbow::validation::report(&read_config(config, &scenario)?)?);
+            Ok(())
+        }
+        Exo::Reproduce { scenario, config, out, quiet, json, seeds, first_seed } => {
+            let mut config = read_config(config, &scenario)?;
+            if seeds == 0 {
+                bail!("--seeds: must be at least 1");
+            }
+            if let Some(s) = first_seed {
+                config.seed = s;
+            }
+            if seeds > 1 {
+                let quiet = quiet || json;
+                let summary = mtpilco_exo_elbow::seeds::reproduce_seeds(&config, config.seed, seeds, &out, &|line| {
+                    if !quiet {
+                        eprintln!("{line}");
+                    }
+                })?;
+                if json {
+                    println!("{}", serde_json::to_string(&summary)?);
+                } else {
+                    print!("{}", mtpilco_exo_elbow::seeds::table(&summary));
+                    println!("written to {}", out.display());
+                }
+                return Ok(());
+            }
             let bar = crate::session_cli::progress_bar(config.methods().len() as u64, "methods", quiet || json);
             bar.set_message(format!("learning {} sessions per method", config.sessions));
             let results = report::reproduce(&config, &out, &mut |line| {

@@ -9,7 +9,8 @@ use mtpilco_core::gp::{
 use mtpilco_core::moments::{Moments, VjpPoint};
 use mtpilco_core::objective::{Setting, TaskModel, multitask_value};
 use mtpilco_core::policy::{
-    EtaScaling, LinearPolicy, Policy, RbfPolicy, RbfPolicyData, Squash, TaskInput, TaskOffset, TaskParametrization,
+    EtaScaling, LinearPolicy, Policy, RbfPolicy, RbfPolicyData, ScaledTaskInput, Squash, TaskInput, TaskOffset,
+    TaskParametrization,
 };
 use mtpilco_core::propagate::{GaussianState, StateLayout, propagate_step};
 use mtpilco_core::reference::{RawGp, RawPolicy, augmented_cost, policy_moments, step, value};
@@ -345,26 +346,33 @@ fn rbf_policy_and_eta_scaling_derivatives() {
 #[test]
 fn rbf_policy_with_task_inputs_derivatives() {
     let mut rng = StdRng::seed_from_u64(15);
-    for (f, eta) in [(1, vec![0.4]), (2, vec![-0.3, 0.8])] {
+    // (controls, η, the parametrization, the scale of the control its reference applies)
+    let cases: [(usize, Vec<f64>, &dyn TaskParametrization, f64); 4] = [
+        (1, vec![0.4], &TaskInput, 1.0),
+        (2, vec![-0.3, 0.8], &TaskInput, 1.0),
+        (1, vec![1.5], &ScaledTaskInput, 1.5),
+        (2, vec![0.7], &ScaledTaskInput, 0.7),
+    ];
+    for (f, eta, par, scale) in cases {
         let d = 3;
         let pol = rbf_case(&mut rng, 8, d + eta.len(), f, Squash::Sin);
         let theta = pol.params();
         let m = rvec(&mut rng, d, 0.5);
         let s = rcov(&mut rng, d, 0.1);
         let eta_v = DVector::from_vec(eta.clone());
-        let out = TaskInput.moments(&pol, &eta_v, &m, &s, true).unwrap();
+        let out = par.moments(&pol, &eta_v, &m, &s, true).unwrap();
         assert_eq!(out.moments.cross.shape(), (d, f), "cross-covariance with the state only");
         let p = out.params.as_ref().unwrap();
         for _ in 0..3 {
             let dm = rvec(&mut rng, d, 1.0);
             let ds = rsym(&mut rng, d, 1.0);
             let dth = rvec(&mut rng, theta.len(), 1.0);
-            let raw = raw_task_policy(&pol, &theta, &dth, &eta);
+            let raw = RawPolicy { eta: scale, ..raw_task_policy(&pol, &theta, &dth, &eta) };
             let dual = policy_moments(&raw, &dual_v(&m, &dm), &dual_m(&s, &ds)).unwrap();
             let j = &out.input;
             let (vm, vs, vp) = (dm.as_slice(), ds.as_slice(), dth.as_slice());
             check_moments(
-                &format!("task-input RBF policy F={f} eta={eta:?}"),
+                &format!("{par:?} RBF policy F={f} eta={eta:?}"),
                 &dual,
                 add(add(jv(&j.mean_m, vm), jv(&j.mean_s, vs)), jv(&p.mean_p, vp)),
                 add(add(jv(&j.cov_m, vm), jv(&j.cov_s, vs)), jv(&p.cov_p, vp)),
@@ -374,7 +382,7 @@ fn rbf_policy_with_task_inputs_derivatives() {
         // The adjoint product at the base point equals bar · (the task's parameter Jacobian).
         let bar =
             Moments { mean: rvec(&mut rng, f, 1.0), cov: rsym(&mut rng, f, 1.0), cross: rmat(&mut rng, d, f, 1.0) };
-        let point = TaskInput.base_point(&eta_v, VjpPoint { m: m.clone(), s: s.clone(), bar: bar.clone() });
+        let point = par.base_point(&eta_v, VjpPoint { m: m.clone(), s: s.clone(), bar: bar.clone() });
         let vjp = pol.param_vjp(&point.m, &point.s, &point.bar).unwrap();
         let direct = p.mean_p.tr_mul(&bar.mean)
             + p.cov_p.tr_mul(&DVector::from_column_slice(bar.cov.as_slice()))
@@ -382,9 +390,9 @@ fn rbf_policy_with_task_inputs_derivatives() {
         assert_close("task-input base point adjoint", vjp.as_slice(), direct.as_slice());
         // act() is the policy at [x; η]
         let x = rvec(&mut rng, d, 0.5);
-        let u = TaskInput.act(&pol, &eta_v, &x);
+        let u = par.act(&pol, &eta_v, &x);
         let det = policy_moments(
-            &raw_task_policy(&pol, &theta, &DVector::zeros(theta.len()), &eta),
+            &RawPolicy { eta: scale, ..raw_task_policy(&pol, &theta, &DVector::zeros(theta.len()), &eta) },
             &x.map(Dual64::from),
             &DMatrix::from_element(d, d, Dual64::from(0.0)),
         )

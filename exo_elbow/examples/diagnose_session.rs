@@ -1,34 +1,55 @@
 //! Learning diagnostics: predicted and real cost per task and iteration of one session.
-//! `cargo run --release -p mtpilco-exo-elbow --example diagnose_session -- weights [0|1|m] [session]`
+//! `cargo run --release -p mtpilco-exo-elbow --example diagnose_session -- weights [0|1|m] [session] [--short]`
+//! (`--short`: one learning iteration on a small policy, as CI runs it).
 use mtpilco_core::session::Silent;
 use mtpilco_exo_elbow::experiment::session_experiment;
 use mtpilco_exo_elbow::{Method, ScenarioConfig};
 
-fn main() {
-    let args: Vec<String> = std::env::args().skip(1).collect();
+fn main() -> mtpilco_core::Result<()> {
+    let short = std::env::args().any(|a| a == "--short");
+    let args: Vec<String> = std::env::args().skip(1).filter(|a| a != "--short").collect();
     let name = args.first().map(String::as_str).unwrap_or("weights");
-    let c = if name.ends_with(".toml") {
-        ScenarioConfig::from_toml(&std::fs::read_to_string(name).unwrap(), name).unwrap()
-    } else {
-        ScenarioConfig::bundled(name).unwrap()
-    };
+    let mut c = ScenarioConfig::bundled_or_file(name)?;
+    if short {
+        shorten(&mut c);
+    }
     let method = match args.get(1).map(String::as_str) {
         Some("0") => Method::SingleTask(0),
         Some("1") => Method::SingleTask(1),
         _ => Method::MultiTask,
     };
-    let session: usize = args.get(2).map(|s| s.parse().unwrap()).unwrap_or(0);
-    let cost = mtpilco_exo_elbow::emg_cost();
+    let session: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(0);
     let exp = session_experiment(&c, &method, session);
-    let par = mtpilco_core::policy::EtaScaling;
-    let (mut learner, _) = mtpilco_core::experiment::learner(&exp, &cost, &par, None, &mut Silent).unwrap();
+    let (cost, par) = (exp.cost()?, exp.parametrization()?);
+    let (mut learner, _) = mtpilco_core::experiment::learner(&exp, cost.as_ref(), par.as_ref(), None, &mut Silent)?;
     for it in 0..c.learning_trials {
-        let r = learner.iterate(it, &mut Silent).unwrap();
-        let pred = learner.predictions(&learner.policy.clone()).unwrap();
+        let r = learner.iterate(it, &mut Silent)?;
+        let pred = learner.predictions(&learner.policy.clone())?;
         let per: Vec<f64> = pred.iter().map(|p| p.costs.iter().sum()).collect();
         println!(
             "it{it}: predicted {:.3} per task {:.2?} real {:.2?} evals {}",
             r.predicted_cost, per, r.trial_costs, r.evaluations
         );
+        for t in &learner.tasks {
+            let u: Vec<String> = t
+                .trials
+                .last()
+                .map(|tr| tr.controls.iter().map(|u| format!("{:.2}", u[0])).collect())
+                .unwrap_or_default();
+            println!("  {} applied pressures: {}", t.name, u.join(" "));
+        }
     }
+    Ok(())
+}
+
+/// The CI budget: two initial trials, one learning iteration, a small policy.
+fn shorten(c: &mut ScenarioConfig) {
+    c.initial_trials = 2;
+    c.learning_trials = 1;
+    c.basis_functions = 10;
+    c.optimizer = mtpilco_core::optim::OptimizerChoice::Lbfgs(mtpilco_core::optim::Lbfgs {
+        max_iters: 10,
+        max_evaluations: 15,
+        memory: 5,
+    });
 }

@@ -7,7 +7,7 @@ use crate::sim::{CONTROL_PERIOD, ExoSim};
 use mtpilco_core::checkpoint::Checkpoint;
 use mtpilco_core::cost::SaturatingCost;
 use mtpilco_core::experiment::{Experiment, Problem, SessionConfig, run_durable, start_distribution};
-use mtpilco_core::policy::{EtaScaling, Policy, RbfPolicy, RbfPolicyData, TaskParametrization};
+use mtpilco_core::policy::{EtaScaling, Policy, RbfPolicy, RbfPolicyData, ScaledTaskInput, TaskParametrization};
 use mtpilco_core::propagate::StateLayout;
 use mtpilco_core::session::{LearningTask, Observer, Silent, file_safe};
 use mtpilco_core::system::{Controller, System, Trajectory, standard_normal};
@@ -75,13 +75,21 @@ pub struct Strategy {
     /// Accumulated cost of every session, in order.
     pub session_costs: Vec<f64>,
     pub chosen_session: usize,
+    /// The base policy also takes η as its last input (u = η·π̄([x; η])).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub eta_input: bool,
 }
 
 impl Strategy {
-    /// The pressure command for task parameter `eta` at state `x`.
+    /// How η enters the policy.
+    fn parametrization(&self) -> &'static dyn TaskParametrization {
+        if self.eta_input { &ScaledTaskInput } else { &EtaScaling }
+    }
+
+    /// The pressure command for task parameter `eta` at state `x` ([q, q̇, E_b, E_t, …]).
     pub fn act(&self, eta: f64, x: &DVector<f64>) -> f64 {
         match &self.policy {
-            Some(p) => EtaScaling.act(p, &DVector::from_element(1, eta), &x.rows(0, p.input_dim()).into_owned())[0],
+            Some(p) => self.parametrization().act(p, &DVector::from_element(1, eta), &x.rows(0, 4).into_owned())[0],
             None => 0.0,
         }
     }
@@ -94,16 +102,34 @@ impl Strategy {
 
 /// Centers at states seen in the initial trials, length scales from their spread, small
 /// random targets: a strategy that starts near zero assistance where the data are.
-fn initial_policy(tasks: &[LearningTask], n: usize, u_max: f64, rng: &mut StdRng) -> Result<RbfPolicy> {
-    let states: Vec<&Vec<f64>> = tasks.iter().flat_map(|t| t.trials.iter().flat_map(|tr| tr.states.iter())).collect();
-    let d = 4;
+fn initial_policy(
+    tasks: &[LearningTask],
+    n: usize,
+    u_max: f64,
+    eta_input: bool,
+    rng: &mut StdRng,
+) -> Result<RbfPolicy> {
+    // Each state seen, with the task's η appended when the policy takes it.
+    let states: Vec<Vec<f64>> = tasks
+        .iter()
+        .flat_map(|t| {
+            t.trials.iter().flat_map(|tr| tr.states.iter()).map(move |x| {
+                let mut v = x[..4].to_vec();
+                if eta_input {
+                    v.push(t.eta[0]);
+                }
+                v
+            })
+        })
+        .collect();
+    let d = if eta_input { 5 } else { 4 };
     let mean: Vec<f64> = (0..d).map(|k| states.iter().map(|x| x[k]).sum::<f64>() / states.len() as f64).collect();
     let sd: Vec<f64> = (0..d)
         .map(|k| (states.iter().map(|x| (x[k] - mean[k]).powi(2)).sum::<f64>() / states.len() as f64).sqrt().max(1e-3))
         .collect();
     let mut centers = DMatrix::zeros(n, d);
     for i in 0..n {
-        let x = states[rng.random_range(0..states.len())];
+        let x = &states[rng.random_range(0..states.len())];
         for k in 0..d {
             centers[(i, k)] = x[k] + 0.05 * sd[k] * standard_normal(rng);
         }
@@ -131,6 +157,7 @@ fn method_tag(method: &Method) -> u64 {
         Method::MultiTask => 1,
         Method::SingleTask(k) => 2 + *k as u64,
         Method::NoAssistance => 1000,
+        Method::MultiTaskEtaInformed => 1001,
     }
 }
 
@@ -148,6 +175,9 @@ pub struct ExoProblem {
     pub training: Vec<usize>,
     /// Task parameter given to the strategy on each training task.
     pub etas: Vec<f64>,
+    /// The base policy also takes η as an input (u = η·π̄([x; η])).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub eta_input: bool,
 }
 
 impl ExoProblem {
@@ -155,7 +185,7 @@ impl ExoProblem {
     pub fn of(config: &ScenarioConfig, method: &Method) -> Self {
         let training = method.training_tasks(config);
         let etas = training.iter().map(|&k| method.eta(&config.train[k])).collect();
-        Self { scenario: config.clone(), training, etas }
+        Self { scenario: config.clone(), training, etas, eta_input: method.eta_input() }
     }
 }
 
@@ -190,7 +220,7 @@ impl Problem for ExoProblem {
         Ok(Box::new(emg_cost_on(if self.scenario.model_previous_pressure { 5 } else { 4 })))
     }
     fn parametrization(&self) -> Box<dyn TaskParametrization> {
-        Box::new(EtaScaling)
+        if self.eta_input { Box::new(ScaledTaskInput) } else { Box::new(EtaScaling) }
     }
     fn tasks(&self) -> Result<Vec<LearningTask>> {
         self.training
@@ -212,7 +242,7 @@ impl Problem for ExoProblem {
     }
     fn initial_policy(&self, tasks: &[LearningTask], seed: u64) -> Result<RbfPolicy> {
         let mut rng = StdRng::seed_from_u64(seed ^ 0x706f_6c69_6379);
-        initial_policy(tasks, self.scenario.basis_functions, self.scenario.u_max, &mut rng)
+        initial_policy(tasks, self.scenario.basis_functions, self.scenario.u_max, self.eta_input, &mut rng)
     }
     fn start(&self, tasks: &[LearningTask]) -> (DVector<f64>, DMatrix<f64>) {
         start_distribution(tasks)
@@ -300,6 +330,7 @@ pub fn learn_strategy(config: &ScenarioConfig, method: &Method, out: Option<&Pat
             interaction_s: 0.0,
             session_costs: vec![],
             chosen_session: 0,
+            eta_input: false,
         });
     }
     let folder = |s: usize| -> Option<PathBuf> { out.map(|o| o.join(file_safe(&name)).join(format!("session-{s}"))) };
@@ -317,6 +348,7 @@ pub fn learn_strategy(config: &ScenarioConfig, method: &Method, out: Option<&Pat
         interaction_s,
         session_costs: costs,
         chosen_session: chosen,
+        eta_input: method.eta_input(),
     })
 }
 
@@ -423,13 +455,14 @@ pub fn test_seed(config: &ScenarioConfig, index: usize) -> u64 {
 
 /// Checks that a learned strategy's policy expects the exoskeleton's state.
 pub fn check_strategy(strategy: &Strategy) -> Result<()> {
+    let inputs = if strategy.eta_input { 5 } else { 4 };
     if let Some(p) = &strategy.policy
-        && (p.input_dim() != 4 || p.control_dim() != 1)
+        && (p.input_dim() != inputs || p.control_dim() != 1)
     {
         return Err(Error::Invalid {
             what: format!("strategy {}", strategy.method),
             reason: format!(
-                "its policy takes {} inputs and gives {} controls; the exoskeleton needs 4 and 1",
+                "its policy takes {} inputs and gives {} controls; the exoskeleton needs {inputs} and 1",
                 p.input_dim(),
                 p.control_dim()
             ),

@@ -6,7 +6,7 @@
 //! More assistance lowers the biceps and raises the triceps (arm de-weighting), so a strategy
 //! that wins both cells of a task has to dominate the others, not merely assist more or less.
 
-use crate::experiment::{TaskTest, task_sim, test_on_sim};
+use crate::experiment::{TaskTest, task_sim, test_controller, test_seed};
 use crate::report::Results;
 use crate::scenario::{ScenarioConfig, TaskSpec};
 use crate::sim::ExoSim;
@@ -71,22 +71,55 @@ impl Default for SearchBudget {
     }
 }
 
-/// Measures `schedule` on task `index` of `config.all_tasks()` as the %MVC table does.
-pub fn measure(config: &ScenarioConfig, spec: &TaskSpec, index: usize, schedule: Vec<f64>) -> Result<Measured> {
-    measure_on(config, &task_sim(config, spec)?, index, schedule)
+/// Which noise a schedule is measured on: the table's (to compare with the strategies), or
+/// noise held out from it (to search on, so that the yardstick is not fitted to the noise it
+/// is compared on).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Noise {
+    Table,
+    HeldOut,
+}
+
+/// The noise seed of task `index` for `noise`.
+pub fn noise_seed(config: &ScenarioConfig, index: usize, noise: Noise) -> u64 {
+    match noise {
+        Noise::Table => test_seed(config, index),
+        Noise::HeldOut => test_seed(config, index) ^ 0x0068_656c_646f_7574,
+    }
+}
+
+/// Measures `schedule` on task `index` of `config.all_tasks()` as the %MVC table does, on
+/// the table's noise or on held-out noise.
+pub fn measure(
+    config: &ScenarioConfig,
+    spec: &TaskSpec,
+    index: usize,
+    schedule: Vec<f64>,
+    noise: Noise,
+) -> Result<Measured> {
+    measure_on(config, &task_sim(config, spec)?, index, schedule, noise)
 }
 
 /// [`measure`] on a clone of `fresh`, a simulator of the task that has run no trial.
-fn measure_on(config: &ScenarioConfig, fresh: &ExoSim, index: usize, schedule: Vec<f64>) -> Result<Measured> {
+fn measure_on(
+    config: &ScenarioConfig,
+    fresh: &ExoSim,
+    index: usize,
+    schedule: Vec<f64>,
+    noise: Noise,
+) -> Result<Measured> {
     let last = schedule.len().saturating_sub(1);
     let mut ctrl = |step: usize, _x: &DVector<f64>| DVector::from_element(1, schedule[step.min(last)]);
-    let t = test_on_sim(config, fresh.clone(), index, &mut ctrl)?;
+    let (steps, familiarization, repetitions) =
+        (config.horizon_steps, config.familiarization_trials, config.test_repetitions);
+    let seed = noise_seed(config, index, noise);
+    let t = test_controller(&mut ctrl, &mut fresh.clone(), steps, familiarization, repetitions, seed)?;
     Ok(Measured::of(schedule, &t))
 }
 
 /// The best schedule for `aim` with every pressure in [0, cap] that coordinate descent on the
-/// grid finds. A local search: what it finds is achievable, what it misses is not proven
-/// impossible.
+/// grid finds, searched on held-out noise and then measured on the table's. A local search:
+/// what it finds is achievable, what it misses is not proven impossible.
 pub fn best_schedule(
     config: &ScenarioConfig,
     spec: &TaskSpec,
@@ -105,7 +138,7 @@ pub fn best_schedule(
     let fresh = task_sim(config, spec)?;
     let mut best: Option<Measured> = None;
     for start in [0, budget.levels / 2, budget.levels - 1] {
-        let mut here = measure_on(config, &fresh, index, vec![grid[start]; config.horizon_steps])?;
+        let mut here = measure_on(config, &fresh, index, vec![grid[start]; config.horizon_steps], Noise::HeldOut)?;
         for _ in 0..budget.sweeps {
             let mut improved = false;
             for step in 0..config.horizon_steps {
@@ -115,7 +148,7 @@ pub fn best_schedule(
                     }
                     let mut schedule = here.schedule.clone();
                     schedule[step] = p;
-                    let candidate = measure_on(config, &fresh, index, schedule)?;
+                    let candidate = measure_on(config, &fresh, index, schedule, Noise::HeldOut)?;
                     if aim.score(&candidate) < aim.score(&here) {
                         here = candidate;
                         improved = true;
@@ -130,7 +163,8 @@ pub fn best_schedule(
             best = Some(here);
         }
     }
-    Ok(best.expect("three starts"))
+    let found = best.expect("three starts");
+    measure_on(config, &fresh, index, found.schedule, Noise::Table)
 }
 
 /// One task of a finished scenario against the best schedules under the multi-task cap.

@@ -20,6 +20,7 @@ pub mod experiment;
 pub mod frontier;
 pub mod report;
 pub mod scenario;
+pub mod seeds;
 
 pub use experiment::{Strategy, emg_cost, exo_layout};
 pub use report::{Results, reproduce};

@@ -250,7 +250,7 @@ impl Default for UserController {
             reflex_kd: 4.0,
             reflex_delay: 0.04,
             cocontraction: 0.04,
-            surprise_cocontraction: 0.2,
+            surprise_cocontraction: 0.1,
             error_cocontraction: 0.1,
             assist_rate: 0.7,
             assist_consistency: 0.05,

@@ -223,9 +223,18 @@ pub fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<()> {
         std::fs::create_dir_all(dir).map_err(|e| err(e.to_string()))?;
     }
     let text = serde_json::to_string_pretty(value).map_err(|e| err(e.to_string()))?;
+    write_text(path, &text)
+}
+
+/// Writes `text` to `path` (temporary file, then rename), naming the file in an error.
+pub fn write_text(path: &Path, text: &str) -> Result<()> {
+    let err = |e: std::io::Error| Error::Invalid { what: path.display().to_string(), reason: e.to_string() };
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).map_err(err)?;
+    }
     let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, text).map_err(|e| err(e.to_string()))?;
-    std::fs::rename(&tmp, path).map_err(|e| err(e.to_string()))
+    std::fs::write(&tmp, text).map_err(err)?;
+    std::fs::rename(&tmp, path).map_err(err)
 }
 
 /// results.json, results.csv, table.txt and the bar chart (mvc_bars.svg and .png).

@@ -86,8 +86,20 @@ pub struct ScenarioConfig {
     /// policy and the cost still see [q, q̇, E_b, E_t] only). See [`crate::sim::ExoSim`].
     #[serde(default)]
     pub model_previous_pressure: bool,
+    /// Methods beyond the paper, reported as extra rows after the paper's (none by default).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub extra_methods: Vec<ExtraMethod>,
     pub train: Vec<TaskSpec>,
     pub test: Vec<TaskSpec>,
+}
+
+/// A method beyond the paper's, named in a scenario's `extra_methods`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ExtraMethod {
+    /// The multi-task strategy with η also among the base policy's inputs:
+    /// u = η·π̄([x; η]) (η-scaled and η-informed).
+    EtaInformed,
 }
 
 fn default_user() -> String {
@@ -116,6 +128,16 @@ impl ScenarioConfig {
             reason: format!("unknown scenario `{name}`; bundled: weights, trajectories"),
         })?;
         Self::from_toml(text, &format!("bundled scenario {name}"))
+    }
+
+    /// A bundled scenario by name, or a scenario file by its path (ending in `.toml`).
+    pub fn bundled_or_file(name: &str) -> Result<Self> {
+        if !name.ends_with(".toml") {
+            return Self::bundled(name);
+        }
+        let text =
+            std::fs::read_to_string(name).map_err(|e| Error::Invalid { what: name.into(), reason: e.to_string() })?;
+        Self::from_toml(&text, name)
     }
 
     /// Parses and validates a config; errors name the field.
@@ -186,11 +208,15 @@ impl ScenarioConfig {
         self.train.iter().map(|t| (t.clone(), true)).chain(self.test.iter().map(|t| (t.clone(), false))).collect()
     }
 
-    /// The methods compared: multi-task, single-task on each training task, no assistance.
+    /// The methods compared: multi-task, single-task on each training task, no assistance,
+    /// then the extra methods beyond the paper.
     pub fn methods(&self) -> Vec<Method> {
         let mut m = vec![Method::MultiTask];
         m.extend((0..self.train.len()).map(Method::SingleTask));
         m.push(Method::NoAssistance);
+        m.extend(self.extra_methods.iter().map(|e| match e {
+            ExtraMethod::EtaInformed => Method::MultiTaskEtaInformed,
+        }));
         m
     }
 }
@@ -205,6 +231,8 @@ pub enum Method {
     SingleTask(usize),
     /// u = 0 (the baseline the paper lacks).
     NoAssistance,
+    /// Beyond the paper: the multi-task strategy with η also a policy input.
+    MultiTaskEtaInformed,
 }
 
 impl Method {
@@ -214,22 +242,28 @@ impl Method {
             Method::MultiTask => "multi-task".into(),
             Method::SingleTask(k) => format!("single-task {}", config.train[*k].name),
             Method::NoAssistance => "no-assistance".into(),
+            Method::MultiTaskEtaInformed => "multi-task eta-informed (beyond the paper)".into(),
         }
     }
 
     /// The training tasks it learns on.
     pub fn training_tasks(&self, config: &ScenarioConfig) -> Vec<usize> {
         match self {
-            Method::MultiTask => (0..config.train.len()).collect(),
+            Method::MultiTask | Method::MultiTaskEtaInformed => (0..config.train.len()).collect(),
             Method::SingleTask(k) => vec![*k],
             Method::NoAssistance => vec![],
         }
     }
 
+    /// Whether its base policy takes η as an input besides the state.
+    pub fn eta_input(&self) -> bool {
+        *self == Method::MultiTaskEtaInformed
+    }
+
     /// The task parameter the strategy is given on a task.
     pub fn eta(&self, task: &TaskSpec) -> f64 {
         match self {
-            Method::MultiTask => task.eta,
+            Method::MultiTask | Method::MultiTaskEtaInformed => task.eta,
             Method::SingleTask(_) | Method::NoAssistance => 1.0,
         }
     }

@@ -35,13 +35,11 @@ fn constant(p: f64) -> impl Controller {
 fn expectation_per_period(sim: &ExoSim) -> Vec<f64> {
     let per = sim.memory.assist.len() / STEPS;
     (0..STEPS)
-        .map(|k| {
-            if per == 0 {
-                0.0
-            } else {
-                sim.memory.assist[k * per..(k + 1) * per].iter().sum::<f64>() / per as f64
-            }
-        })
+        .map(
+            |k| {
+                if per == 0 { 0.0 } else { sim.memory.assist[k * per..(k + 1) * per].iter().sum::<f64>() / per as f64 }
+            },
+        )
         .collect()
 }
 
@@ -100,19 +98,13 @@ pub fn expectation_weight(
                 noise: 0.0,
             };
             let tr = run(&mut sim, &mut explore, &mut rng)?;
-            for k in 1..STEPS {
-                rows.push([
-                    100.0 * tr.states[k + 1][2],
-                    tr.controls[k][0],
-                    tr.controls[k - 1][0],
-                    expected[k],
-                    carried,
-                ]);
+            for (k, expected) in expected.iter().enumerate().skip(1) {
+                rows.push([100.0 * tr.states[k + 1][2], tr.controls[k][0], tr.controls[k - 1][0], *expected, carried]);
                 periods.push(k);
             }
         }
     }
-    // Remove each period's mean (the intercepts), then least squares on the three regressors.
+    // Remove each period's mean (the intercepts), then least squares on the four regressors.
     let mut centered = rows.clone();
     for k in 1..STEPS {
         let idx: Vec<usize> = (0..rows.len()).filter(|&i| periods[i] == k).collect();
@@ -154,7 +146,8 @@ pub fn demand_share(params: &ExoParams, task: ExoTask, fraction: f64, cap: f64) 
         .iter()
         .map(|r| {
             let per_mpa = r.deliverable;
-            let u = if per_mpa > 1e-9 { params.pam.dead_pressure + fraction * r.demand.max(0.0) / per_mpa } else { 0.0 };
+            let u =
+                if per_mpa > 1e-9 { params.pam.dead_pressure + fraction * r.demand.max(0.0) / per_mpa } else { 0.0 };
             u.clamp(0.0, cap)
         })
         .collect();
@@ -187,11 +180,19 @@ impl Familiarization {
 
 /// The adaptation curve on `task` with [`demand_share`] (60 % of the torque demand, under
 /// the task's cap η·u_max), averaged over `users` fresh users.
-pub fn familiarization(config: &ScenarioConfig, task: &TaskSpec, users: usize, trials: usize) -> Result<Familiarization> {
+pub fn familiarization(
+    config: &ScenarioConfig,
+    task: &TaskSpec,
+    users: usize,
+    trials: usize,
+) -> Result<Familiarization> {
     let params = config.user_params()?;
     let cost = crate::experiment::emg_cost();
     let trial_cost = |t: &Trajectory| -> f64 {
-        t.states[1..].iter().map(|x| mtpilco_core::cost::Cost::instant(&cost, &DVector::from_column_slice(&x[..4]))).sum()
+        t.states[1..]
+            .iter()
+            .map(|x| mtpilco_core::cost::Cost::instant(&cost, &DVector::from_column_slice(&x[..4])))
+            .sum()
     };
     let mut saving = vec![0.0; trials];
     for u in 0..users {
@@ -279,7 +280,8 @@ pub fn unexpected_push(params: &ExoParams, task: ExoTask, step: f64, users: usiz
     for u in 0..users {
         let trial = |p: f64| -> Result<Trajectory> {
             let mut sim = ExoSim::new(params.clone(), task, 1)?;
-            let mut c = move |k: usize, _: &DVector<f64>| DVector::from_element(1, if (1..=4).contains(&k) { p } else { 0.0 });
+            let mut c =
+                move |k: usize, _: &DVector<f64>| DVector::from_element(1, if (1..=4).contains(&k) { p } else { 0.0 });
             run(&mut sim, &mut c, &mut StdRng::seed_from_u64(500 + u as u64))
         };
         let (without, with) = (trial(0.0)?, trial(step)?);
@@ -327,7 +329,138 @@ pub fn calibration(params: &ExoParams, task: ExoTask, pressure: f64) -> Vec<Cali
             let (q, qd, qdd) = reference(&params.reference, task.amplitude_rad, t);
             let demand = sim.inertia() * qdd + params.body.damping * qd + sim.gravity(q)
                 - crate::physiology::passive_torque(&params.body, q);
-            CalibrationRow { t, q_ref: q, demand, deliverable: pam::torque(&params.pam, &params.body, pressure, q, 0.0) }
+            CalibrationRow {
+                t,
+                q_ref: q,
+                demand,
+                deliverable: pam::torque(&params.pam, &params.body, pressure, q, 0.0),
+            }
         })
         .collect()
+}
+
+/// Every validation figure of `config`'s training tasks, and the calibration table, as text.
+pub fn report(config: &ScenarioConfig) -> Result<String> {
+    use std::fmt::Write as _;
+    let p = config.user_params()?;
+    let mut s = format!("simulated user `{}` on scenario {}\n", config.user, config.name);
+    for t in &config.train {
+        let w = expectation_weight(config, t, 20, 1)?;
+        let f = familiarization(config, t, 10, 10)?;
+        let track = unassisted_tracking_error(&p, t.exo_task(), 10, 3)?;
+        let push = unexpected_push(&p, t.exo_task(), 0.1, 20)?;
+        let (b0, t0) = effort_with_pressure(&p, t.exo_task(), 0.0, 3)?;
+        let (b1, t1) = effort_with_pressure(&p, t.exo_task(), 2.0 * t.eta * config.u_max, 3)?;
+        let _ = writeln!(s, "\n{} (η = {})", t.name, t.eta);
+        let _ = writeln!(
+            s,
+            "  exploration, E_b fit: spread of the applied pressures' part {:.2} %MVC, of the carried expectation {:.2} \
+             (ratio {:.2}), of the carried co-contraction {:.2}; {} periods",
+            w.pressures_pct,
+            w.expectation_pct,
+            w.ratio(),
+            w.carried_cocontraction_pct,
+            w.points
+        );
+        let curve: Vec<String> = f.saving.iter().map(|x| format!("{x:.2}")).collect();
+        let _ = writeln!(
+            s,
+            "  EMG cost saved by one schedule, trials 1–{}: {} (adapted {:.2}; first recorded after {} familiarization trials: {:.2})",
+            f.saving.len(),
+            curve.join(" "),
+            f.adapted(),
+            f.familiarization,
+            f.saving[f.familiarization]
+        );
+        let track: Vec<String> = track.iter().map(|x| format!("{x:.1}")).collect();
+        let _ = writeln!(s, "  unassisted max tracking error per user (% of the amplitude): {}", track.join(" "));
+        let push: Vec<String> = push.iter().map(|x| format!("{x:.1}")).collect();
+        let _ =
+            writeln!(s, "  +0.1 MPa unexpected in periods 1–4: biceps lower by {} %MVC in x_2..x_5", push.join(" / "));
+        let _ = writeln!(
+            s,
+            "  adapted user, biceps/triceps %MVC: {b0:.1}/{t0:.1} without, {b1:.1}/{t1:.1} at {:.2} MPa (twice the cap)",
+            2.0 * t.eta * config.u_max
+        );
+        let _ = writeln!(
+            s,
+            "  calibration at η·u_max = {:.2} MPa: period, q_ref, demand, deliverable (N·m)",
+            t.eta * config.u_max
+        );
+        for (k, r) in calibration(&p, t.exo_task(), t.eta * config.u_max).iter().enumerate() {
+            let _ = writeln!(s, "    {k}  {:.2}  {:6.1}  {:6.1}", r.q_ref, r.demand, r.deliverable);
+        }
+    }
+    let cv: Vec<String> = [(0.1, 1), (0.25, 2), (0.4, 3)]
+        .iter()
+        .map(|&(e, seed)| envelope_cv(&p, e, 60.0, seed).map(|c| format!("{:.1} %", 100.0 * c)))
+        .collect::<Result<_>>()?;
+    let _ = writeln!(s, "\nprocessed EMG per period, CV at excitation 0.1 / 0.25 / 0.4: {}", cv.join(" / "));
+    let _ = writeln!(
+        s,
+        "half-rise delay of the processed envelope after an excitation step: {:.3} s",
+        envelope_delay(&p, 0.3)
+    );
+    Ok(s)
+}
+
+/// A fitted model's answer to a pressure change against the simulator's.
+#[derive(Clone, Debug, Serialize)]
+pub struct ControlSensitivity {
+    /// Mean over the steps of a trial of the change of E_b over the next two steps (%MVC).
+    pub model_pct: f64,
+    pub simulator_pct: f64,
+}
+
+impl ControlSensitivity {
+    /// Model over simulator: 1 = the model knows what pressure does.
+    pub fn ratio(&self) -> f64 {
+        self.model_pct / self.simulator_pct
+    }
+}
+
+/// For each step k of an unassisted trial of `task` (a fresh user), the change of E_b over the
+/// next two steps when the pressure of step k alone is `du` MPa instead of 0: by the
+/// simulator (the same noise with and without), and by `model` (its predicted means, two
+/// steps, the model state's previous pressure following the control when the scenario keeps
+/// it). Both averaged over the steps.
+pub fn control_sensitivity(
+    config: &ScenarioConfig,
+    task: &TaskSpec,
+    model: &mtpilco_core::gp::GpPosterior,
+    du: f64,
+) -> Result<ControlSensitivity> {
+    let params = config.user_params()?;
+    let with_previous = config.model_previous_pressure;
+    let trial = |k_on: Option<usize>| -> Result<Trajectory> {
+        let mut sim = ExoSim::new(params.clone(), task.exo_task(), config.seed)?;
+        sim.previous_control_in_state = with_previous;
+        let mut c = move |k: usize, _: &DVector<f64>| DVector::from_element(1, if Some(k) == k_on { du } else { 0.0 });
+        run(&mut sim, &mut c, &mut StdRng::seed_from_u64(config.seed ^ 0x5e75))
+    };
+    let base = trial(None)?;
+    // Two model steps from x_k with controls (u_k, 0): the predicted E_b at k + 2.
+    let predict = |x: &[f64], u: f64| -> f64 {
+        let step = |x: &[f64], u: f64| -> Vec<f64> {
+            let mut input = x.to_vec();
+            input.push(u);
+            let (m, _) = model.predict(&DVector::from_vec(input));
+            let mut next: Vec<f64> = (0..4).map(|d| x[d] + m[d]).collect();
+            if with_previous {
+                next.push(u);
+            }
+            next
+        };
+        step(&step(x, u), 0.0)[2]
+    };
+    let (mut m, mut s) = (0.0, 0.0);
+    let steps = STEPS - 1;
+    for k in 0..steps {
+        let x = &base.states[k];
+        m += 100.0 * (predict(x, du) - predict(x, 0.0)) / steps as f64;
+        let on = trial(Some(k))?;
+        let end = (k + 2).min(STEPS);
+        s += 100.0 * (on.states[end][2] - base.states[end][2]) / steps as f64;
+    }
+    Ok(ControlSensitivity { model_pct: m, simulator_pct: s })
 }

@@ -3,7 +3,7 @@
 
 use mtpilco_exo_elbow::ScenarioConfig;
 use mtpilco_exo_elbow::experiment::{Strategy, task_sim, test_seed, test_strategy};
-use mtpilco_exo_elbow::frontier::{Aim, SearchBudget, best_schedule, frontier, measure};
+use mtpilco_exo_elbow::frontier::{Aim, Noise, SearchBudget, best_schedule, frontier, measure};
 use mtpilco_exo_elbow::report::{MethodResult, Results};
 
 fn small() -> ScenarioConfig {
@@ -23,11 +23,14 @@ fn no_pressure_measures_what_the_no_assistance_strategy_measures() {
         interaction_s: 0.0,
         session_costs: vec![],
         chosen_session: 0,
+        eta_input: false,
     };
     let mut sim = task_sim(&c, &spec).unwrap();
     let t =
         test_strategy(&none, 1.0, &mut sim, c.horizon_steps, c.familiarization_trials, 2, test_seed(&c, 1)).unwrap();
-    let m = measure(&c, &spec, 1, vec![0.0; c.horizon_steps]).unwrap();
+    let m = measure(&c, &spec, 1, vec![0.0; c.horizon_steps], Noise::Table).unwrap();
+    let held_out = measure(&c, &spec, 1, vec![0.0; c.horizon_steps], Noise::HeldOut).unwrap();
+    assert_ne!(m.biceps_pct, held_out.biceps_pct, "the search's noise is not the table's");
     assert_eq!(m.biceps_pct, (t.biceps_pct[0] + t.biceps_pct[1]) / 2.0);
     assert_eq!(m.triceps_pct, (t.triceps_pct[0] + t.triceps_pct[1]) / 2.0);
 }
@@ -38,7 +41,7 @@ fn searches_keep_the_cap_and_the_triceps_bound() {
     let (spec, _) = c.all_tasks()[0].clone();
     let budget = SearchBudget { levels: 5, sweeps: 2 };
     let cap = 0.3;
-    let unassisted = measure(&c, &spec, 0, vec![0.0; c.horizon_steps]).unwrap();
+    let unassisted = measure(&c, &spec, 0, vec![0.0; c.horizon_steps], Noise::Table).unwrap();
     let biceps = best_schedule(&c, &spec, 0, cap, Aim::Biceps, budget).unwrap();
     assert!(biceps.schedule.iter().all(|&p| (0.0..=cap).contains(&p)), "{:?}", biceps.schedule);
     // Assistance carries part of the load: far less biceps effort, more triceps.

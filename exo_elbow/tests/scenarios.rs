@@ -104,3 +104,69 @@ fn a_scenario_reproduces_from_its_seed_with_every_trial_on_disk() {
     assert_eq!(toml::to_string(&back).unwrap(), toml::to_string(&small()).unwrap());
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn the_eta_informed_multitask_strategy_is_an_extra_row_beyond_the_papers() {
+    let text = weights_text().replace("restarts = 1", "restarts = 1\nextra_methods = [\"eta-informed\"]");
+    let mut c = ScenarioConfig::from_toml(&text, "w.toml").unwrap();
+    let names: Vec<String> = c.methods().iter().map(|m| m.name(&c)).collect();
+    assert_eq!(names[..4], ["multi-task", "single-task 2.5 kg", "single-task 3.75 kg", "no-assistance"]);
+    assert_eq!(names[4], "multi-task eta-informed (beyond the paper)");
+    let back = ScenarioConfig::from_toml(&toml::to_string(&c).unwrap(), "written").unwrap();
+    assert_eq!(back.extra_methods, c.extra_methods);
+    let bad = weights_text().replace("restarts = 1", "restarts = 1\nextra_methods = [\"telepathy\"]");
+    assert!(ScenarioConfig::from_toml(&bad, "w.toml").unwrap_err().to_string().contains("telepathy"));
+    let small = small();
+    c.initial_trials = small.initial_trials;
+    c.learning_trials = small.learning_trials;
+    c.basis_functions = small.basis_functions;
+    c.sessions = 1;
+    c.optimizer = small.optimizer.clone();
+    let method = mtpilco_exo_elbow::Method::MultiTaskEtaInformed;
+    let s = mtpilco_exo_elbow::experiment::learn_strategy(&c, &method, None).unwrap();
+    let p = s.policy.as_ref().unwrap();
+    assert!(s.eta_input);
+    assert_eq!(mtpilco_core::policy::Policy::input_dim(p), 5, "[q, q̇, E_b, E_t, η]");
+    mtpilco_exo_elbow::experiment::check_strategy(&s).unwrap();
+    // η scales the control and is an input: doubling it changes the command by more than a factor.
+    let x = nalgebra::DVector::from_vec(vec![1.0, 0.5, 0.2, 0.03, 0.1]);
+    let (a, b) = (s.act(1.0, &x), s.act(2.0, &x));
+    assert!(a.is_finite() && b.is_finite());
+    let base = mtpilco_core::policy::Policy::act(p, &nalgebra::DVector::from_vec(vec![1.0, 0.5, 0.2, 0.03, 2.0]))[0];
+    assert!((b - 2.0 * base).abs() < 1e-12, "u = η·π̄([x; η]): {b} vs {}", 2.0 * base);
+}
+
+#[test]
+fn seeds_are_run_apart_and_summarized_the_same_way_twice() {
+    let dir = std::env::temp_dir().join(format!("mtpilco-exo-seeds-{}", std::process::id()));
+    let run = || mtpilco_exo_elbow::seeds::reproduce_seeds(&small(), 3, 2, &dir, &|_| {}).unwrap();
+    let a = run();
+    assert_eq!(a.seeds, [3, 4]);
+    for f in [
+        "seed-3/results.json",
+        "seed-4/table.txt",
+        "summary.json",
+        "summary.txt",
+        "summary_bars.svg",
+        "summary_bars.png",
+    ] {
+        assert!(dir.join(f).exists(), "{f} missing");
+    }
+    // Each seed's results are those of a single run with that seed.
+    let one: mtpilco_exo_elbow::Results =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("seed-4/results.json")).unwrap()).unwrap();
+    assert_eq!(one.seed, 4);
+    // Per cell: the seeds' counts of lowest learned strategy add up to the seeds.
+    let task = &a.cells[0].task;
+    let lowest: usize =
+        a.cells.iter().filter(|c| &c.task == task && c.method != "no-assistance").map(|c| c.cost_lowest).sum();
+    assert_eq!(lowest, 2);
+    let strip = |s: &mtpilco_exo_elbow::seeds::Summary| {
+        let mut s = s.clone();
+        s.wall_s = 0.0;
+        s.per_seed.iter_mut().for_each(|p| p.wall_s = 0.0);
+        serde_json::to_string(&s).unwrap()
+    };
+    assert_eq!(strip(&run()), strip(&a), "the same command twice gives the same summary");
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -30,7 +30,13 @@ fn a_consistent_strategy_is_adopted_within_the_familiarization_trials() {
             assert!(f.adapted() > f.saving[0], "{} {}: adapted saves no more than first meeting {f:?}", c.name, t.name);
             // The first recorded trial saves at least 80 % of what the adapted user saves.
             let recorded = f.saving[f.familiarization];
-            assert!(recorded >= 0.8 * f.adapted(), "{} {}: {recorded:.3} vs adapted {:.3} {f:?}", c.name, t.name, f.adapted());
+            assert!(
+                recorded >= 0.8 * f.adapted(),
+                "{} {}: {recorded:.3} vs adapted {:.3} {f:?}",
+                c.name,
+                t.name,
+                f.adapted()
+            );
         }
     }
 }

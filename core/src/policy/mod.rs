@@ -9,7 +9,7 @@ mod task;
 pub use linear::LinearPolicy;
 pub use rbf::{RbfPolicy, RbfPolicyData, centers_on};
 pub use squash::{Squash, squash_adjoint, squash_moments};
-pub use task::{EtaScaling, TaskInput, TaskOffset, TaskParametrization};
+pub use task::{EtaScaling, ScaledTaskInput, TaskInput, TaskOffset, TaskParametrization};
 
 use crate::error::Result;
 use crate::moments::{Moments, MomentsWithJacobians, VjpPoint};

@@ -75,23 +75,29 @@ impl TaskParametrization for EtaScaling {
         params: bool,
     ) -> Result<MomentsWithJacobians> {
         let mut out = policy.moments(m, s, params)?;
-        let (e1, e2) = (eta[0], eta[0] * eta[0]);
-        out.moments.mean *= e1;
-        out.moments.cov *= e2;
-        out.moments.cross *= e1;
-        let j = &mut out.input;
-        j.mean_m *= e1;
-        j.mean_s *= e1;
-        j.cov_m *= e2;
-        j.cov_s *= e2;
-        j.cross_m *= e1;
-        j.cross_s *= e1;
-        if let Some(p) = out.params.as_mut() {
-            p.mean_p *= e1;
-            p.cov_p *= e2;
-            p.cross_p *= e1;
-        }
+        scale_moments(&mut out, eta[0]);
         Ok(out)
+    }
+}
+
+/// The moments of e·u and their Jacobians from those of u: mean and cross scale by e, the
+/// covariance by e².
+fn scale_moments(out: &mut MomentsWithJacobians, e: f64) {
+    let (e1, e2) = (e, e * e);
+    out.moments.mean *= e1;
+    out.moments.cov *= e2;
+    out.moments.cross *= e1;
+    let j = &mut out.input;
+    j.mean_m *= e1;
+    j.mean_s *= e1;
+    j.cov_m *= e2;
+    j.cov_s *= e2;
+    j.cross_m *= e1;
+    j.cross_s *= e1;
+    if let Some(p) = out.params.as_mut() {
+        p.mean_p *= e1;
+        p.cov_p *= e2;
+        p.cross_p *= e1;
     }
 }
 
@@ -182,6 +188,45 @@ impl TaskParametrization for TaskInput {
         let moments =
             Moments { mean: out.moments.mean, cov: out.moments.cov, cross: out.moments.cross.rows(0, d).into_owned() };
         Ok(MomentsWithJacobians { moments, input, params })
+    }
+}
+
+/// Both at once: u = η · π̄([x; η], θ) with a scalar η — the paper's scaling, and the base
+/// policy told which task it acts in, so that it can shape its assistance per task beyond
+/// the scale (an extension beyond the paper).
+#[derive(Clone, Copy, Debug, Default, serde::Serialize, serde::Deserialize)]
+pub struct ScaledTaskInput;
+
+#[typetag::serde(name = "eta-scaling-with-input")]
+impl TaskParametrization for ScaledTaskInput {
+    fn base_input_dim(&self, state_inputs: usize, eta_dim: usize) -> Result<usize> {
+        EtaScaling.base_input_dim(state_inputs, eta_dim)?;
+        TaskInput.base_input_dim(state_inputs, eta_dim)
+    }
+
+    fn base_input(&self, eta: &DVector<f64>, x: &DVector<f64>) -> DVector<f64> {
+        TaskInput.base_input(eta, x)
+    }
+
+    fn act(&self, policy: &dyn Policy, eta: &DVector<f64>, x: &DVector<f64>) -> DVector<f64> {
+        TaskInput.act(policy, eta, x) * eta[0]
+    }
+
+    fn base_point(&self, eta: &DVector<f64>, point: VjpPoint) -> VjpPoint {
+        TaskInput.base_point(eta, EtaScaling.base_point(eta, point))
+    }
+
+    fn moments(
+        &self,
+        policy: &dyn Policy,
+        eta: &DVector<f64>,
+        m: &DVector<f64>,
+        s: &DMatrix<f64>,
+        params: bool,
+    ) -> Result<MomentsWithJacobians> {
+        let mut out = TaskInput.moments(policy, eta, m, s, params)?;
+        scale_moments(&mut out, eta[0]);
+        Ok(out)
     }
 }
 

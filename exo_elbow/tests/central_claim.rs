@@ -1,0 +1,35 @@
+//! The claim the plugin exists for, on a budget the test suite affords: a strategy learned
+//! from the user's EMG alone lowers the EMG cost against no assistance on its training task.
+
+use mtpilco_exo_elbow::experiment::{learn_strategy, test_on_task};
+use mtpilco_exo_elbow::{Method, ScenarioConfig};
+
+fn small(seed: u64) -> ScenarioConfig {
+    let mut c = ScenarioConfig::bundled("weights").unwrap();
+    c.seed = seed;
+    c.sessions = 1;
+    c.learning_trials = 3;
+    c.basis_functions = 20;
+    c.test_repetitions = 3;
+    c.optimizer = mtpilco_core::optim::OptimizerChoice::Lbfgs(mtpilco_core::optim::Lbfgs {
+        max_iters: 60,
+        max_evaluations: 90,
+        memory: 7,
+    });
+    c
+}
+
+#[test]
+fn a_learned_strategy_lowers_the_emg_cost_on_its_training_task() {
+    for seed in [1, 2, 3] {
+        let c = small(seed);
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+        let (spec, _) = c.all_tasks()[0].clone();
+        let learned = learn_strategy(&c, &Method::SingleTask(0), None).unwrap();
+        let none = learn_strategy(&c, &Method::NoAssistance, None).unwrap();
+        let with = test_on_task(&c, &spec, 0, &mut learned.controller(1.0)).unwrap();
+        let without = test_on_task(&c, &spec, 0, &mut none.controller(1.0)).unwrap();
+        let (a, b) = (mean(&with.costs), mean(&without.costs));
+        assert!(a < b, "seed {seed}, {}: EMG cost {a:.3} with the learned strategy, {b:.3} without", spec.name);
+    }
+}
