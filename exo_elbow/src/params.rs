@@ -90,7 +90,7 @@ pub struct UserController {
     pub kd: f64,
     pub visual_delay: f64,
     /// How far ahead the feedforward command is planned (s): the neuromechanical delay the
-    /// internal model compensates.
+    /// internal model compensates (a departure from §9, see the default).
     pub anticipation: f64,
     /// Reflex feedback gains and delay (s).
     pub reflex_kp: f64,
@@ -240,18 +240,38 @@ impl Default for Muscles {
 }
 
 impl Default for UserController {
+    /// Model notes §9 where no validation target argued otherwise; each departure says
+    /// which target did and what was measured (`mtpilco exo validate` prints the figures).
     fn default() -> Self {
         Self {
+            // Visual PD 10 / 0.5 instead of §9's 40 / 3: with the 0.13 s visual delay the
+            // spec's gains oscillate (unassisted max tracking error 16–18 % at 2.5 kg and
+            // 31–32 % at 3.75 kg over 10 users, target 4–10 %); K_d 1 and 2 let the unloaded
+            // arm ring at the end of the return (errors 10–17 %).
             kp: 10.0,
             kd: 0.5,
             visual_delay: 0.13,
+            // §9 has no lead; without one the feedforward lags by the electromechanical
+            // delay and activation (unassisted errors 12–20 %); 0.05 s ≈ the 0.04 s EMD
+            // plus activation gives 4.0–4.8 % on the training tasks.
             anticipation: 0.05,
+            // §9 gives no reflex gains ([D]); K_d 4 damps the unloaded landing best of 2–4.
             reflex_kp: 20.0,
             reflex_kd: 4.0,
             reflex_delay: 0.04,
             cocontraction: 0.04,
+            // §3.3's extra co-contraction for unexpected assistance; 0.2 and more made an
+            // unexpected +0.1 MPa push raise the biceps (target: lower by ≥ 2 %MVC).
             surprise_cocontraction: 0.1,
+            // A simpler form of §3.1's V-shaped rule (error raises co-contraction, which
+            // decays): 0.1 per rad of RMS error, 0.3 of it kept per trial (0.2 / 0.5 before:
+            // a strategy's first meetings then cost for 5–6 trials, against Lenzi et al.'s
+            // near-instant adaptation).
             error_cocontraction: 0.1,
+            // §3.2's correction: the rate depends on consistency. 0.7 is the fast end of the
+            // notes' forgetting range (f = 0.3); at ρ0 = 0.05 the exploration's white noise
+            // (ρ ≈ 0.1–0.5 between trials) is barely adopted while a learned strategy met
+            // again (ρ ≤ 0.03 measured on the bundled scenarios' test trials) is.
             assist_rate: 0.7,
             assist_consistency: 0.05,
             motor_noise: 0.05,
@@ -289,6 +309,8 @@ impl Default for Pam {
             lever_upper_m: 0.28,
             lever_forearm_m: 0.065,
             pre_contraction: 0.01,
+            // §9's valve (τ_p 0.10 s, exhaust 1.3× slower, 0.02 s delay); an earlier version
+            // ran it twice as fast.
             tau_fill: 0.10,
             tau_exhaust: 0.13,
             valve_delay: 0.02,

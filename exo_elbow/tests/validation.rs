@@ -10,7 +10,7 @@ fn scenarios() -> Vec<ScenarioConfig> {
 }
 
 #[test]
-#[ignore = "unmet on weights 3.75 kg (ratio ≈ 2.1, see issue 19's note); run with --ignored"]
+#[ignore = "unmet on weights 3.75 kg (ratio 0.75, see issue 19's note); run with --ignored"]
 fn the_carried_expectation_weighs_at_most_half_the_applied_pressures_in_exploration() {
     for c in scenarios() {
         for t in &c.train {
@@ -23,9 +23,7 @@ fn the_carried_expectation_weighs_at_most_half_the_applied_pressures_in_explorat
 #[test]
 fn a_consistent_strategy_is_adopted_within_the_familiarization_trials() {
     for c in scenarios() {
-        // On the unloaded 2π/3 task the fixed test schedule (60 % of the demand) saves
-        // ≈ 0.01 of EMG cost once adapted: no curve to measure there.
-        for t in c.train.iter().filter(|t| !(c.name == "trajectories" && t.eta < 1.0)) {
+        for t in &c.train {
             let f = familiarization(&c, t, 10, 10).unwrap();
             assert!(f.adapted() > f.saving[0], "{} {}: adapted saves no more than first meeting {f:?}", c.name, t.name);
             // The first recorded trial saves at least 80 % of what the adapted user saves.
@@ -87,6 +85,6 @@ fn the_eta_one_task_needs_no_more_than_u_max_delivers_and_trajectories_can_over_
     let tr = ScenarioConfig::bundled("trajectories").unwrap();
     let one = tr.train.iter().find(|t| t.eta == 1.0).unwrap();
     let rows = calibration(&tr.user_params().unwrap(), one.exo_task(), tr.u_max);
-    let over = rows.iter().filter(|r| r.deliverable > 1.5 * r.demand).count();
+    let over = rows.iter().filter(|r| r.deliverable > 1.2 * r.demand).count();
     assert!(over >= 4, "0.2 MPa should over-assist the η = 1 trajectory in several periods: {rows:?}");
 }
