@@ -172,21 +172,23 @@ fn learn(config: &ScenarioConfig, method_name: &str, session: usize, out: &Path)
         }
     }
     std::fs::write(&file, serde_json::to_string(&desc)?)?;
-    let (policy, cost, seconds) = mtpilco_exo_elbow::experiment::learn_session(
+    let outcome = mtpilco_exo_elbow::experiment::learn_session(
         config,
         &method,
         session,
         Some(out),
         &mut mtpilco_core::session::Silent,
     )?;
+    let (cost, seconds) = (outcome.accumulated_cost, outcome.interaction_s);
     let strategy = Strategy {
         method: method_name.to_string(),
-        policy: Some(policy),
+        policy: Some(outcome.policy),
         accumulated_cost: cost,
         interaction_s: seconds,
         session_costs: vec![cost],
         chosen_session: session,
         eta_input: method.eta_input(),
+        sensitivity: vec![outcome.sensitivity],
     };
     report::write_json(&out.join("strategy.json"), &strategy)?;
     println!("{method_name}, session {session}: accumulated cost {cost:.4} over {seconds:.0} s of interaction");

@@ -78,6 +78,10 @@ pub struct Strategy {
     /// The base policy also takes η as its last input (u = η·π̄([x; η])).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub eta_input: bool,
+    /// Per session, per training task: the final model's answer to pressure against the
+    /// simulator's.
+    #[serde(default)]
+    pub sensitivity: Vec<Vec<TaskSensitivity>>,
 }
 
 impl Strategy {
@@ -274,47 +278,93 @@ pub fn session_experiment(config: &ScenarioConfig, method: &Method, session: usi
     }
 }
 
+/// What one learning session gives.
+#[derive(Clone, Debug)]
+pub struct SessionOutcome {
+    pub policy: RbfPolicy,
+    /// The real cost of the learning trials (those after the initial ones).
+    pub accumulated_cost: f64,
+    /// Seconds of interaction.
+    pub interaction_s: f64,
+    /// Per training task, the model fitted to all the session's trials against the simulator
+    /// (does the model know what pressure does?).
+    pub sensitivity: Vec<TaskSensitivity>,
+}
+
+/// A session's model of one task against the simulator's answer to pressure.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct TaskSensitivity {
+    pub task: String,
+    /// Change of E_b over two steps for +0.1 MPa, %MVC: the model's and the simulator's.
+    pub model_pct: f64,
+    pub simulator_pct: f64,
+}
+
+impl TaskSensitivity {
+    /// Model over simulator: the acceptance wants ≥ 0.5 (same sign, at least half the size).
+    pub fn ratio(&self) -> f64 {
+        self.model_pct / self.simulator_pct
+    }
+}
+
 /// One learning session of a method. With `dir`, it is durable (the generic runner: the
 /// experiment as run, every trial as it ends, a checkpoint after each iteration, the policy):
 /// started again on the same folder it continues from its checkpoint and ends exactly as if it
-/// had never stopped. Returns the learned policy, the accumulated real cost of the learning
-/// trials and the interaction seconds.
+/// had never stopped.
 pub fn learn_session(
     config: &ScenarioConfig,
     method: &Method,
     session: usize,
     dir: Option<&Path>,
     observer: &mut dyn Observer,
-) -> Result<(RbfPolicy, f64, f64)> {
+) -> Result<SessionOutcome> {
     let exp = session_experiment(config, method, session);
     let cost = exp.cost()?;
-    let (policy, trials) = match dir {
+    let par = exp.parametrization()?;
+    let (policy, mut learner) = match dir {
         Some(d) => {
             let (policy, _) = run_durable(&exp, d, observer)?;
             let c = Checkpoint::load(d)?.ok_or_else(|| Error::Invalid {
                 what: format!("session {}", d.display()),
                 reason: "finished without a checkpoint".into(),
             })?;
-            (policy, c.tasks.into_iter().map(|t| t.trials).collect::<Vec<_>>())
+            let (l, _) = mtpilco_core::experiment::learner(&exp, cost.as_ref(), par.as_ref(), Some(&c), observer)?;
+            (policy, l)
         }
         None => {
-            let par = exp.parametrization()?;
             let (mut l, _) = mtpilco_core::experiment::learner(&exp, cost.as_ref(), par.as_ref(), None, observer)?;
             for it in 0..config.learning_trials {
                 l.iterate(it, observer)?;
             }
-            (l.policy.clone(), l.tasks.into_iter().map(|t| t.trials).collect())
+            (l.policy.clone(), l)
         }
     };
-    let interaction = trials.iter().flatten().map(|t| t.duration()).sum();
-    // The real cost of the learning trials (those after the initial ones).
-    let accumulated = trials
+    let interaction = learner.tasks.iter().flat_map(|t| &t.trials).map(|t| t.duration()).sum();
+    let accumulated = learner
+        .tasks
         .iter()
-        .flat_map(|t| t.iter().skip(config.initial_trials))
+        .flat_map(|t| t.trials.iter().skip(config.initial_trials))
         .flat_map(|tr| tr.states[1..].iter())
         .map(|x| cost.instant(&DVector::from_column_slice(x)))
         .sum();
-    Ok((policy, accumulated, interaction))
+    // The models fitted to every trial of the session, against the simulator.
+    learner.fit_models(&mut Silent)?;
+    let mut sensitivity = vec![];
+    for task in &learner.tasks {
+        let spec = config.train.iter().find(|t| t.name == task.name).ok_or_else(|| Error::Invalid {
+            what: format!("session of {}", method.name(config)),
+            reason: format!("task {} is not a training task", task.name),
+        })?;
+        if let Some(gp) = task.model.as_ref().and_then(|m| m.as_gp()) {
+            let r = crate::validation::control_sensitivity(config, spec, gp, 0.1)?;
+            sensitivity.push(TaskSensitivity {
+                task: task.name.clone(),
+                model_pct: r.model_pct,
+                simulator_pct: r.simulator_pct,
+            });
+        }
+    }
+    Ok(SessionOutcome { policy, accumulated_cost: accumulated, interaction_s: interaction, sensitivity })
 }
 
 /// Learns a method's strategy: `config.sessions` sessions (in parallel), keeping the one with
@@ -331,24 +381,26 @@ pub fn learn_strategy(config: &ScenarioConfig, method: &Method, out: Option<&Pat
             session_costs: vec![],
             chosen_session: 0,
             eta_input: false,
+            sensitivity: vec![],
         });
     }
     let folder = |s: usize| -> Option<PathBuf> { out.map(|o| o.join(file_safe(&name)).join(format!("session-{s}"))) };
-    let sessions: Vec<(RbfPolicy, f64, f64)> = (0..config.sessions)
+    let sessions: Vec<SessionOutcome> = (0..config.sessions)
         .into_par_iter()
         .map(|s| learn_session(config, method, s, folder(s).as_deref(), &mut Silent))
         .collect::<Result<_>>()?;
-    let costs: Vec<f64> = sessions.iter().map(|s| s.1).collect();
+    let costs: Vec<f64> = sessions.iter().map(|s| s.accumulated_cost).collect();
     let chosen = (0..costs.len()).min_by(|&a, &b| costs[a].total_cmp(&costs[b])).expect("at least one session");
-    let (policy, accumulated_cost, interaction_s) = sessions[chosen].clone();
+    let best = &sessions[chosen];
     Ok(Strategy {
         method: name,
-        policy: Some(policy),
-        accumulated_cost,
-        interaction_s,
+        policy: Some(best.policy.clone()),
+        accumulated_cost: best.accumulated_cost,
+        interaction_s: best.interaction_s,
         session_costs: costs,
         chosen_session: chosen,
         eta_input: method.eta_input(),
+        sensitivity: sessions.into_iter().map(|s| s.sensitivity).collect(),
     })
 }
 

@@ -51,6 +51,10 @@ pub struct MethodResult {
     pub session_costs: Vec<f64>,
     pub chosen_session: usize,
     pub tasks: Vec<TaskResult>,
+    /// Per session, per training task: the final model's answer to pressure against the
+    /// simulator's (absent for no assistance).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub sensitivity: Vec<Vec<crate::experiment::TaskSensitivity>>,
 }
 
 /// The whole scenario (the `results.json` of `mtpilco exo reproduce`).
@@ -165,6 +169,7 @@ pub fn reproduce(config: &ScenarioConfig, out: &Path, progress: &mut dyn FnMut(&
             session_costs: strategy.session_costs.clone(),
             chosen_session: strategy.chosen_session,
             tasks,
+            sensitivity: strategy.sensitivity.clone(),
         });
     }
     let results = Results {
@@ -318,6 +323,25 @@ pub fn table(r: &Results) -> String {
         let worst = m.tasks.iter().map(|t| t.max_tracking_error_pct).fold(0.0, f64::max);
         let _ = writeln!(s, "{:<28}{:>8.1}{:>8.0}", m.name, worst, m.interaction_s);
     }
+    let models: Vec<String> = r
+        .methods
+        .iter()
+        .filter(|m| !m.sensitivity.is_empty())
+        .map(|m| {
+            let per: Vec<String> = m
+                .sensitivity
+                .iter()
+                .map(|session| session.iter().map(|t| format!("{:.2}", t.ratio())).collect::<Vec<_>>().join("/"))
+                .collect();
+            format!("{:<28}{}", m.name, per.join("  "))
+        })
+        .collect();
+    if !models.is_empty() {
+        s.push_str("\nfinal models' change of E_b for +0.1 MPa over the simulator's, per session (tasks /)\n");
+        for line in models {
+            let _ = writeln!(s, "{line}");
+        }
+    }
     s.push_str("(* = unseen by every learned strategy)\n");
     s
 }
@@ -357,6 +381,7 @@ pub fn evaluate(
             accumulated_cost: strategy.accumulated_cost,
             session_costs: strategy.session_costs.clone(),
             chosen_session: strategy.chosen_session,
+            sensitivity: vec![],
             tasks: vec![TaskResult {
                 name: task.name.clone(),
                 eta: task.eta,
@@ -399,6 +424,7 @@ mod tests {
             session_costs: vec![1.0],
             chosen_session: 0,
             tasks,
+            sensitivity: vec![],
         }
     }
 

@@ -41,6 +41,9 @@ pub struct SeedComparison {
     /// Learned (method, training task) pairs whose EMG cost is below no assistance's.
     pub below_no_assistance: usize,
     pub learned_pairs: usize,
+    /// The final models' answer to pressure over the simulator's, every session and
+    /// training task of every learned method ("method / session / task" and the ratio).
+    pub sensitivity: Vec<(String, f64)>,
     pub wall_s: f64,
 }
 
@@ -167,7 +170,16 @@ pub fn summarize(scenario: &str, results: &[Results], wall_s: f64) -> Result<Sum
                 }
             }
         }
+        let mut sensitivity = vec![];
+        for m in r.methods.iter().filter(|m| learned(m)) {
+            for (k, session) in m.sensitivity.iter().enumerate() {
+                for t in session {
+                    sensitivity.push((format!("{} / {k} / {}", m.name, t.task), t.ratio()));
+                }
+            }
+        }
         per_seed.push(SeedComparison {
+            sensitivity,
             seed: r.seed,
             multi_cells: c.iter().map(|c| c.cells_won()).sum(),
             cells: 2 * c.len(),
@@ -213,6 +225,7 @@ pub fn means(s: &Summary) -> Results {
                 session_costs: vec![],
                 chosen_session: 0,
                 tasks: vec![task],
+                sensitivity: vec![],
             }),
         }
     }
@@ -289,8 +302,19 @@ pub fn table(s: &Summary) -> String {
     }
     let _ = writeln!(
         out,
-        "median seed: multi-task lowest in {} cells, lowest EMG cost on {} tasks\n(* = unseen by every learned strategy)",
+        "median seed: multi-task lowest in {} cells, lowest EMG cost on {} tasks",
         s.median_multi_cells, s.median_multi_cost_tasks
     );
+    let ratios: Vec<f64> = s.per_seed.iter().flat_map(|p| p.sensitivity.iter().map(|x| x.1)).collect();
+    if !ratios.is_empty() {
+        let seeing = ratios.iter().filter(|r| **r >= 0.5).count();
+        let _ = writeln!(
+            out,
+            "final models' change of E_b for +0.1 MPa over the simulator's: ≥ 0.5 in {seeing} of {} sessions × tasks, median {:.2}",
+            ratios.len(),
+            median(ratios.clone())
+        );
+    }
+    out.push_str("(* = unseen by every learned strategy)\n");
     out
 }

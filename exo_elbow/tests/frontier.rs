@@ -24,6 +24,7 @@ fn no_pressure_measures_what_the_no_assistance_strategy_measures() {
         session_costs: vec![],
         chosen_session: 0,
         eta_input: false,
+        sensitivity: vec![],
     };
     let mut sim = task_sim(&c, &spec).unwrap();
     let t =
@@ -69,6 +70,7 @@ fn a_results_file_without_the_methods_is_refused_by_name() {
         session_costs: vec![1.0],
         chosen_session: 0,
         tasks: vec![],
+        sensitivity: vec![],
     });
     let e = frontier(&c, &r, SearchBudget::default()).unwrap_err().to_string();
     assert!(e.contains("besides multi-task"), "{e}");
