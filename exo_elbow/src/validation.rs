@@ -227,6 +227,30 @@ pub fn unassisted_tracking_error(params: &ExoParams, task: ExoTask, users: usize
         .collect()
 }
 
+/// Largest tracking error (% of the shown excursion) of each of `users` fresh users assisted
+/// by [`demand_share`] (all of the demand, under the task's cap η·u_max), over the scenario's
+/// test repetitions after its familiarization trials: good assistance keeps the error within
+/// the unassisted band (model notes §3.4).
+pub fn assisted_tracking_error(config: &ScenarioConfig, task: &TaskSpec, users: usize) -> Result<Vec<f64>> {
+    let params = config.user_params()?;
+    (0..users)
+        .map(|u| {
+            let mut sim = ExoSim::new(params.clone(), task.exo_task(), u as u64 + 1)?;
+            let mut strategy = demand_share(&params, task.exo_task(), 1.0, task.eta * config.u_max);
+            let mut rng = StdRng::seed_from_u64(200 + u as u64);
+            let mut worst = 0.0f64;
+            for trial in 0..config.familiarization_trials + config.test_repetitions {
+                run(&mut sim, &mut strategy, &mut rng)?;
+                if trial >= config.familiarization_trials {
+                    let log = sim.last_log.as_ref().expect("a trial leaves its log");
+                    worst = worst.max(log.max_tracking_error_pct(sim.excursion()));
+                }
+            }
+            Ok(worst)
+        })
+        .collect()
+}
+
 /// Coefficient of variation of the processed EMG (the state's per-period means) of a muscle
 /// held at constant excitation `excitation` for `seconds`, with the user's motor noise.
 pub fn envelope_cv(params: &ExoParams, excitation: f64, seconds: f64, seed: u64) -> Result<f64> {
@@ -374,6 +398,13 @@ pub fn report(config: &ScenarioConfig) -> Result<String> {
         );
         let track: Vec<String> = track.iter().map(|x| format!("{x:.1}")).collect();
         let _ = writeln!(s, "  unassisted max tracking error per user (% of the amplitude): {}", track.join(" "));
+        let assisted: Vec<String> = assisted_tracking_error(config, t, 10)?.iter().map(|x| format!("{x:.1}")).collect();
+        let _ = writeln!(
+            s,
+            "  assisted by the whole demand, after {} familiarization trials: {}",
+            config.familiarization_trials,
+            assisted.join(" ")
+        );
         let push: Vec<String> = push.iter().map(|x| format!("{x:.1}")).collect();
         let _ =
             writeln!(s, "  +0.1 MPa unexpected in periods 1–4: biceps lower by {} %MVC in x_2..x_5", push.join(" / "));

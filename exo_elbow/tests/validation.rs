@@ -40,6 +40,24 @@ fn a_consistent_strategy_is_adopted_within_the_familiarization_trials() {
 }
 
 #[test]
+fn tracking_stays_within_four_to_ten_percent_with_and_without_good_assistance() {
+    for c in scenarios() {
+        let p = c.user_params().unwrap();
+        for t in &c.train {
+            // The default user over ten noise draws: the median in the band (the draws of
+            // 3.75 kg span 3.9–4.5 %).
+            let mut e = unassisted_tracking_error(&p, t.exo_task(), 10, 3).unwrap();
+            e.sort_by(f64::total_cmp);
+            let median = 0.5 * (e[4] + e[5]);
+            assert!((4.0..=10.0).contains(&median), "{} {}: unassisted {e:?}%", c.name, t.name);
+            for e in assisted_tracking_error(&c, t, 10).unwrap() {
+                assert!(e <= 10.0, "{} {}: assisted {e}%", c.name, t.name);
+            }
+        }
+    }
+}
+
+#[test]
 fn emg_noise_and_lag_are_a_persons() {
     let p = ScenarioConfig::bundled("weights").unwrap().user_params().unwrap();
     for (e, seed) in [(0.1, 1), (0.25, 2), (0.4, 3)] {
