@@ -101,7 +101,8 @@ pub enum Exo {
     /// triceps, lowest biceps with the triceps below every other learned strategy's, lowest
     /// EMG cost), searched on the simulated user and measured as the table is; how many of
     /// the task's two cells any such assistance could win. Writes frontier.json and
-    /// frontier.txt to the folder.
+    /// frontier.txt to the folder; on a folder of `reproduce --seeds N`, to every seed's
+    /// folder and, with the counts over seeds, to the folder itself.
     Frontier {
         /// The output folder of `mtpilco exo reproduce`.
         session: PathBuf,
@@ -114,6 +115,19 @@ pub enum Exo {
         #[arg(long)]
         json: bool,
     },
+}
+
+/// The frontier of one `reproduce` folder, written to its frontier.json and frontier.txt.
+fn frontier_of(folder: &Path, budget: frontier::SearchBudget) -> Result<Vec<frontier::TaskFrontier>> {
+    let config = folder_config(folder)?;
+    let path = folder.join("results.json");
+    let results: mtpilco_exo_elbow::Results =
+        serde_json::from_str(&std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?)
+            .with_context(|| format!("{}", path.display()))?;
+    let rows = frontier::frontier(&config, &results, budget)?;
+    report::write_json(&folder.join("frontier.json"), &rows)?;
+    report::write_text(&folder.join("frontier.txt"), &frontier::table(&rows))?;
+    Ok(rows)
 }
 
 /// The config of a `reproduce` output folder.
@@ -277,20 +291,38 @@ pub fn run(cmd: Exo) -> Result<()> {
             Ok(())
         }
         Exo::Frontier { session, levels, sweeps, json } => {
-            let config = folder_config(&session)?;
-            let path = session.join("results.json");
-            let results: mtpilco_exo_elbow::Results = serde_json::from_str(
-                &std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?,
-            )
-            .with_context(|| format!("{}", path.display()))?;
-            let rows = frontier::frontier(&config, &results, frontier::SearchBudget { levels, sweeps })?;
-            report::write_json(&session.join("frontier.json"), &rows)?;
-            let table = frontier::table(&rows);
-            std::fs::write(session.join("frontier.txt"), &table)?;
+            let budget = frontier::SearchBudget { levels, sweeps };
+            // A folder of `reproduce --seeds N`: every seed's folder, then the counts over seeds.
+            let seeds: Vec<PathBuf> = match std::fs::read_dir(&session) {
+                Ok(entries) => {
+                    let mut v: Vec<PathBuf> = entries
+                        .filter_map(|e| e.ok().map(|e| e.path()))
+                        .filter(|p| {
+                            p.is_dir() && p.file_name().is_some_and(|n| n.to_string_lossy().starts_with("seed-"))
+                        })
+                        .collect();
+                    v.sort();
+                    v
+                }
+                Err(e) => bail!("{}: {e}", session.display()),
+            };
+            let folders = if seeds.is_empty() { vec![session.clone()] } else { seeds };
+            let mut all = vec![];
+            let mut text = String::new();
+            for folder in &folders {
+                let rows = frontier_of(folder, budget)?;
+                text.push_str(&format!("{}\n{}\n", folder.display(), frontier::table(&rows)));
+                all.push((folder.display().to_string(), rows));
+            }
+            if folders.len() > 1 {
+                text.push_str(&frontier::over_seeds(&all.iter().map(|(_, r)| r.clone()).collect::<Vec<_>>()));
+                report::write_json(&session.join("frontier.json"), &all)?;
+                report::write_text(&session.join("frontier.txt"), &text)?;
+            }
             if json {
-                println!("{}", serde_json::to_string(&rows)?);
+                println!("{}", serde_json::to_string(&all)?);
             } else {
-                print!("{table}");
+                print!("{text}");
             }
             Ok(())
         }

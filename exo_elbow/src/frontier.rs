@@ -289,3 +289,20 @@ pub fn table(rows: &[TaskFrontier]) -> String {
     );
     s
 }
+
+/// The frontier over seeds: per task, in how many seeds any assistance under the cap could
+/// win each number of cells, and how many the multi-task strategy won.
+pub fn over_seeds(seeds: &[Vec<TaskFrontier>]) -> String {
+    let mut s = format!("over {} seeds: cells (of 2) winnable under the cap / won by multi-task\n", seeds.len());
+    let Some(first) = seeds.first() else { return s };
+    for (k, row) in first.iter().enumerate() {
+        let winnable: Vec<String> =
+            seeds.iter().filter_map(|r| r.get(k)).map(|r| r.winnable_cells.to_string()).collect();
+        let won: Vec<String> = seeds.iter().filter_map(|r| r.get(k)).map(|r| r.multi_cells.to_string()).collect();
+        let _ = writeln!(s, "{:<12} winnable {}   won {}", row.task, winnable.join(" "), won.join(" "));
+    }
+    let total = |f: fn(&TaskFrontier) -> usize| -> Vec<usize> { seeds.iter().map(|r| r.iter().map(f).sum()).collect() };
+    let (w, m) = (total(|r| r.winnable_cells), total(|r| r.multi_cells));
+    let _ = writeln!(s, "per seed, winnable cells: {w:?}; won by multi-task: {m:?} (of {})", 2 * first.len());
+    s
+}
