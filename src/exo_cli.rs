@@ -319,7 +319,9 @@ pub fn run(cmd: Exo) -> Result<()> {
                 report::write_json(&session.join("frontier.json"), &all)?;
                 report::write_text(&session.join("frontier.txt"), &text)?;
             }
-            if json {
+            if json && all.len() == 1 {
+                println!("{}", serde_json::to_string(&all[0].1)?);
+            } else if json {
                 println!("{}", serde_json::to_string(&all)?);
             } else {
                 print!("{text}");

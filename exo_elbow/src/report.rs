@@ -277,21 +277,31 @@ pub fn csv(r: &Results) -> String {
     s
 }
 
-/// One block of the table: a row per method, a column per task (unseen ones starred).
-fn block(s: &mut String, title: &str, r: &Results, cell: impl Fn(&TaskResult) -> String) {
-    let Some(first) = r.methods.first() else { return };
-    let _ = write!(s, "\n{title:<28}");
-    for t in &first.tasks {
-        let _ = write!(s, "{:>16}", format!("{}{}", t.name, if t.training { "" } else { "*" }));
+/// One block of a table: a title over the task columns (unseen ones starred), then a row
+/// per method with its cells; the first column is as wide as the longest method name.
+pub fn grid(s: &mut String, title: &str, tasks: &[(String, bool)], rows: &[(String, Vec<String>)]) {
+    let width = rows.iter().map(|(m, _)| m.chars().count() + 2).chain([28]).max().unwrap_or(28);
+    let _ = write!(s, "\n{title:<width$}");
+    for (t, training) in tasks {
+        let _ = write!(s, "{:>16}", format!("{t}{}", if *training { "" } else { "*" }));
     }
     s.push('\n');
-    for m in &r.methods {
-        let _ = write!(s, "{:<28}", m.name);
-        for t in &m.tasks {
-            s.push_str(&cell(t));
+    for (m, cells) in rows {
+        let _ = write!(s, "{m:<width$}");
+        for c in cells {
+            let _ = write!(s, "{c:>16}");
         }
         s.push('\n');
     }
+}
+
+/// One block of the table: a row per method, a column per task.
+fn block(s: &mut String, title: &str, r: &Results, cell: impl Fn(&TaskResult) -> String) {
+    let Some(first) = r.methods.first() else { return };
+    let tasks: Vec<(String, bool)> = first.tasks.iter().map(|t| (t.name.clone(), t.training)).collect();
+    let rows: Vec<(String, Vec<String>)> =
+        r.methods.iter().map(|m| (m.name.clone(), m.tasks.iter().map(&cell).collect())).collect();
+    grid(s, title, &tasks, &rows);
 }
 
 /// The printed table: mean ± sd %MVC per method (rows) and task (columns), both muscles.
@@ -300,10 +310,10 @@ pub fn table(r: &Results) -> String {
     if r.methods.is_empty() {
         return s;
     }
-    let mvc = |st: Stat| format!("{:>16}", format!("{:.1} ± {:.1}", st.mean, st.sd));
+    let mvc = |st: Stat| format!("{:.1} ± {:.1}", st.mean, st.sd);
     block(&mut s, "biceps %MVC", r, |t| mvc(t.biceps_mvc));
     block(&mut s, "triceps %MVC", r, |t| mvc(t.triceps_mvc));
-    block(&mut s, "EMG cost per repetition", r, |t| format!("{:>16.3}", t.mean_cost));
+    block(&mut s, "EMG cost per repetition", r, |t| format!("{:.3}", t.mean_cost));
     if let Ok(c) = compare_multitask(r) {
         let cells: usize = c.iter().map(Comparison::cells_won).sum();
         let unseen: Vec<_> = c.iter().filter(|c| !c.multi.training).collect();

@@ -266,19 +266,17 @@ pub fn table(s: &Summary) -> String {
         v
     };
     let block = |out: &mut String, title: &str, cell: &dyn Fn(&CellSummary) -> String| {
-        let _ = write!(out, "\n{title:<28}");
-        for (t, train) in &tasks {
-            let _ = write!(out, "{:>16}", format!("{t}{}", if *train { "" } else { "*" }));
-        }
-        out.push('\n');
-        for m in &methods {
-            let _ = write!(out, "{m:<28}");
-            for (t, _) in &tasks {
-                let c = s.cells.iter().find(|c| c.method == *m && c.task == *t);
-                let _ = write!(out, "{:>16}", c.map(cell).unwrap_or_default());
-            }
-            out.push('\n');
-        }
+        let rows: Vec<(String, Vec<String>)> = methods
+            .iter()
+            .map(|m| {
+                let cells = tasks
+                    .iter()
+                    .map(|(t, _)| s.cells.iter().find(|c| c.method == *m && c.task == *t).map(cell).unwrap_or_default())
+                    .collect();
+                (m.clone(), cells)
+            })
+            .collect();
+        crate::report::grid(out, title, &tasks, &rows);
     };
     let n = |k: usize, m: &str| if m == "no-assistance" { String::new() } else { format!(" ({k})") };
     block(&mut out, "biceps %MVC", &|c| format!("{:.1}{}", c.biceps_mvc.mean, n(c.biceps_lowest, &c.method)));
