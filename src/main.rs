@@ -137,8 +137,7 @@ fn bench_objective(file: &Path, runs: usize) -> Result<()> {
             times.push(t0.elapsed().as_secs_f64() * 1e3);
             std::hint::black_box(out);
         }
-        times.sort_by(f64::total_cmp);
-        let median = if runs % 2 == 1 { times[runs / 2] } else { 0.5 * (times[runs / 2 - 1] + times[runs / 2]) };
+        let median = mtpilco_core::stats::median(&mut times);
         let line = serde_json::json!({
             "file": file.display().to_string(),
             "case": case.name,
@@ -269,18 +268,6 @@ fn parse_squash(name: &str) -> std::result::Result<Squash, String> {
     serde_json::from_value(serde_json::Value::String(name.into())).map_err(|_| format!("`{name}`: expected sin or sat"))
 }
 
-fn median(v: &mut [f64]) -> f64 {
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n == 0 {
-        f64::NAN
-    } else if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
-}
-
 /// The `[exploration]` table of a TOML file, checked against the cart-pole's one control.
 fn read_exploration(path: &Path) -> Result<Exploration> {
     let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
@@ -313,7 +300,7 @@ fn bench_cartpole(
     let summary = serde_json::json!({
         "seeds": seeds,
         "successes": successes,
-        "median_interaction_s": median(&mut inter),
+        "median_interaction_s": mtpilco_core::stats::median(&mut inter),
         "wall_s": t0.elapsed().as_secs_f64(),
         "runs": runs,
     });

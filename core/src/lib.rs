@@ -30,6 +30,7 @@ pub mod reference;
 pub mod registry;
 pub mod scalar;
 pub mod session;
+pub mod stats;
 pub mod system;
 pub mod trig;
 pub mod vexp;

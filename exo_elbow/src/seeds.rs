@@ -61,15 +61,7 @@ pub struct Summary {
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n == 0 {
-        f64::NAN
-    } else if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
+    mtpilco_core::stats::median(&mut v)
 }
 
 /// The folder of seed `seed` under `out`.
