@@ -301,7 +301,11 @@ pub fn run(cmd: Exo) -> Result<()> {
                             p.is_dir() && p.file_name().is_some_and(|n| n.to_string_lossy().starts_with("seed-"))
                         })
                         .collect();
-                    v.sort();
+                    // In seed order (seed-2 before seed-10).
+                    v.sort_by_key(|p| {
+                        let name = p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+                        (name.trim_start_matches("seed-").parse::<u64>().unwrap_or(u64::MAX), name)
+                    });
                     v
                 }
                 Err(e) => bail!("{}: {e}", session.display()),
