@@ -271,7 +271,8 @@ impl Default for UserController {
             // §3.2's correction: the rate depends on consistency. 0.7 is the fast end of the
             // notes' forgetting range (f = 0.3); at ρ0 = 0.05 the exploration's white noise
             // (ρ ≈ 0.1–0.5 between trials) is barely adopted while a learned strategy met
-            // again (ρ ≤ 0.03 measured on the bundled scenarios' test trials) is.
+            // again (ρ of consecutive test repetitions: median 0.002, 90 % below 0.03, over both
+            // bundled scenarios and ten seeds) is.
             assist_rate: 0.7,
             assist_consistency: 0.05,
             motor_noise: 0.05,
