@@ -291,20 +291,12 @@ pub struct SessionOutcome {
     pub sensitivity: Vec<TaskSensitivity>,
 }
 
-/// A session's model of one task against the simulator's answer to pressure.
+/// A session's model of one task against the simulator's answer to pressure (+0.1 MPa).
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct TaskSensitivity {
     pub task: String,
-    /// Change of E_b over two steps for +0.1 MPa, %MVC: the model's and the simulator's.
-    pub model_pct: f64,
-    pub simulator_pct: f64,
-}
-
-impl TaskSensitivity {
-    /// Model over simulator: the acceptance wants ≥ 0.5 (same sign, at least half the size).
-    pub fn ratio(&self) -> f64 {
-        self.model_pct / self.simulator_pct
-    }
+    #[serde(flatten)]
+    pub response: crate::validation::ControlSensitivity,
 }
 
 /// One learning session of a method. With `dir`, it is durable (the generic runner: the
@@ -356,12 +348,8 @@ pub fn learn_session(
             reason: format!("task {} is not a training task", task.name),
         })?;
         if let Some(gp) = task.model.as_ref().and_then(|m| m.as_gp()) {
-            let r = crate::validation::control_sensitivity(config, spec, gp, 0.1)?;
-            sensitivity.push(TaskSensitivity {
-                task: task.name.clone(),
-                model_pct: r.model_pct,
-                simulator_pct: r.simulator_pct,
-            });
+            let response = crate::validation::control_sensitivity(config, spec, gp, 0.1)?;
+            sensitivity.push(TaskSensitivity { task: task.name.clone(), response });
         }
     }
     Ok(SessionOutcome { policy, accumulated_cost: accumulated, interaction_s: interaction, sensitivity })

@@ -341,7 +341,9 @@ pub fn table(r: &Results) -> String {
             let per: Vec<String> = m
                 .sensitivity
                 .iter()
-                .map(|session| session.iter().map(|t| format!("{:.2}", t.ratio())).collect::<Vec<_>>().join("/"))
+                .map(|session| {
+                    session.iter().map(|t| format!("{:.2}", t.response.ratio())).collect::<Vec<_>>().join("/")
+                })
                 .collect();
             format!("{:<28}{}", m.name, per.join("  "))
         })

@@ -166,7 +166,7 @@ pub fn summarize(scenario: &str, results: &[Results], wall_s: f64) -> Result<Sum
         for m in r.methods.iter().filter(|m| learned(m)) {
             for (k, session) in m.sensitivity.iter().enumerate() {
                 for t in session {
-                    sensitivity.push((format!("{} / {k} / {}", m.name, t.task), t.ratio()));
+                    sensitivity.push((format!("{} / {k} / {}", m.name, t.task), t.response.ratio()));
                 }
             }
         }

@@ -33,6 +33,19 @@ pub struct ExoTask {
 }
 
 impl ExoTask {
+    /// Moment of inertia of forearm, exo link and load about the elbow (kg·m²).
+    pub fn inertia(&self, p: &ExoParams) -> f64 {
+        p.body.forearm_inertia + p.exo.inertia + self.load_kg * p.body.load_radius_m.powi(2)
+    }
+
+    /// Gravity torque (N·m) at angle q.
+    pub fn gravity(&self, p: &ExoParams, q: f64) -> f64 {
+        let moment = p.body.forearm_mass_kg * p.body.forearm_com_m
+            + p.exo.mass_kg * p.exo.com_m
+            + self.load_kg * p.body.load_radius_m;
+        G * q.sin() * moment
+    }
+
     /// Refuses loads and amplitudes the simulated user cannot do.
     pub fn validate(&self, params: &ExoParams, what: &str) -> Result<()> {
         in_range(&format!("{what}.load_kg"), self.load_kg, 0.0, 10.0)?;
@@ -127,17 +140,12 @@ impl ExoSim {
 
     /// Moment of inertia of forearm, exo link and load about the elbow (kg·m²).
     pub fn inertia(&self) -> f64 {
-        let p = &self.params;
-        p.body.forearm_inertia + p.exo.inertia + self.task.load_kg * p.body.load_radius_m.powi(2)
+        self.task.inertia(&self.params)
     }
 
     /// Gravity torque (N·m) at angle q.
     pub fn gravity(&self, q: f64) -> f64 {
-        let p = &self.params;
-        let moment = p.body.forearm_mass_kg * p.body.forearm_com_m
-            + p.exo.mass_kg * p.exo.com_m
-            + self.task.load_kg * p.body.load_radius_m;
-        G * q.sin() * moment
+        self.task.gravity(&self.params, q)
     }
 }
 

@@ -346,12 +346,11 @@ pub struct CalibrationRow {
 /// Demand against deliverable torque at the middle of each control period of `task` under
 /// the pressure `pressure` (MPa).
 pub fn calibration(params: &ExoParams, task: ExoTask, pressure: f64) -> Vec<CalibrationRow> {
-    let sim = ExoSim::new(params.clone(), task, 1).expect("validated parameters");
     (0..STEPS)
         .map(|k| {
             let t = (k as f64 + 0.5) * CONTROL_PERIOD;
             let (q, qd, qdd) = reference(&params.reference, task.amplitude_rad, t);
-            let demand = sim.inertia() * qdd + params.body.damping * qd + sim.gravity(q)
+            let demand = task.inertia(params) * qdd + params.body.damping * qd + task.gravity(params, q)
                 - crate::physiology::passive_torque(&params.body, q);
             CalibrationRow {
                 t,
@@ -436,7 +435,7 @@ pub fn report(config: &ScenarioConfig) -> Result<String> {
 }
 
 /// A fitted model's answer to a pressure change against the simulator's.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, serde::Deserialize)]
 pub struct ControlSensitivity {
     /// Mean over the steps of a trial of the change of E_b over the next two steps (%MVC).
     pub model_pct: f64,
@@ -444,7 +443,8 @@ pub struct ControlSensitivity {
 }
 
 impl ControlSensitivity {
-    /// Model over simulator: 1 = the model knows what pressure does.
+    /// Model over simulator: 1 = the model knows what pressure does (the acceptance wants
+    /// ≥ 0.5: the same sign and at least half the size).
     pub fn ratio(&self) -> f64 {
         self.model_pct / self.simulator_pct
     }
