@@ -423,6 +423,8 @@ impl System for ExoSim {
         self.memory.last_felt = observed_assist;
         self.memory.last_rate = rate;
         let rms = (sq_err / n_trial.max(1) as f64).sqrt();
+        // 0.3 of the carried co-contraction is kept per trial (0.5 before: a strategy's first
+        // meetings then cost for 5–6 trials; see `UserController::error_cocontraction`).
         self.memory.cocontraction = 0.3 * self.memory.cocontraction + p.controller.error_cocontraction * rms;
         self.last_log = Some(log);
         Ok(Trajectory { states, controls, dt: CONTROL_PERIOD })
