@@ -4,6 +4,7 @@
 //! pneumatic artificial muscle, the paper's EMG processing chain and cost, the η-scaled
 //! assistive strategy, and the two scenarios of Hamaya et al. (ICRA 2017).
 
+pub mod device;
 pub mod emg;
 pub mod pam;
 pub mod params;

@@ -1,0 +1,655 @@
+//! The host's safety supervisor (layer L2 of the book's hardware chapter): the only path from
+//! any policy to the valve. It is a deterministic function of what it is given and the time
+//! (no I/O, no clock of its own): the same inputs give the same verdicts, so it is tested
+//! exhaustively and the simulator goes through the very same clamp as the hardware.
+//!
+//! A [`ValveCommand`] can only be made here: a driver or a simulator that wants pressure must
+//! ask the supervisor for it.
+
+use super::emg_monitor::{EmgMonitor, EmgProblem};
+use serde::{Deserialize, Serialize};
+
+/// The paper's absolute pressure limit (MPa); no configuration can raise it.
+pub const ABSOLUTE_PRESSURE_CAP: f64 = 0.8;
+
+/// The supervisor's limits. Each default is a ceiling: a configuration may lower it, never
+/// raise it ([`SafetyLimits::lowered`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SafetyLimits {
+    /// Pressure cap (MPa): min(0.8, the muscle's rating, this).
+    pub pressure_cap: f64,
+    /// Largest rise and fall of the commanded pressure in normal operation (MPa/s). 8 MPa/s is
+    /// the simulator's slew since the start; the valve's own lag (τ 0.10–0.13 s) is slower.
+    pub slew: f64,
+    /// Rate of a soft stop and of a policy stall's ramp to 0 (MPa/s): from the cap to 0 in
+    /// 0.4 s, so that a flexion-assisting muscle does not drop the forearm at once, and a stall
+    /// detected after `policy_timeout` is vented within 1 s of the last action.
+    pub stop_rate: f64,
+    /// No new policy action for this long is a stall (s).
+    pub policy_timeout: f64,
+    /// A sensor batch older than this at a decision is stale (s).
+    pub sensor_max_age: f64,
+    /// More sensor batches lost than this over the last second is a lossy link.
+    pub max_lost_per_second: u32,
+    /// Range of motion (rad): pressure tapers to 0 over the last `rom_taper` before the upper
+    /// limit (the muscle only flexes), and beyond either limit the muscle is vented. The
+    /// defaults, −5° and 150°, sit outside the bundled tasks' references (0.1–2.40 rad) so that
+    /// the taper never shapes a trial that goes as asked.
+    pub rom_min: f64,
+    pub rom_max: f64,
+    pub rom_taper: f64,
+    /// Filtered speed above this while pressurised is a soft stop (rad/s): 7 rad/s ≈ 400°/s,
+    /// against 4.3 rad/s at the peak of the largest bundled reference.
+    pub max_velocity: f64,
+    /// Measured pressure away from the expected one by more than this (MPa) for longer than
+    /// `leak_time` (s) is a valve, leak or supply fault.
+    pub leak_tolerance: f64,
+    pub leak_time: f64,
+    /// Time constant of the expected pressure's response to the target (s): the slower of the
+    /// valve's fill and exhaust.
+    pub valve_tau: f64,
+    /// Measured pressure above the cap by this much (MPa) is a regulator failure.
+    pub regulator_margin: f64,
+    /// This many late control ticks in a row is a soft stop.
+    pub late_ticks: u32,
+    /// A joint angle change per tick above this (rad) is an encoder jump; an angle that does
+    /// not move for `encoder_stuck_time` (s) while the measured pressure changes by more than
+    /// `encoder_stuck_pressure` (MPa) is a stuck encoder.
+    pub encoder_jump: f64,
+    pub encoder_stuck_time: f64,
+    pub encoder_stuck_pressure: f64,
+}
+
+impl Default for SafetyLimits {
+    fn default() -> Self {
+        Self {
+            pressure_cap: ABSOLUTE_PRESSURE_CAP,
+            slew: 8.0,
+            stop_rate: 2.0,
+            policy_timeout: 0.5,
+            sensor_max_age: 0.06,
+            max_lost_per_second: 5,
+            rom_min: (-5.0f64).to_radians(),
+            rom_max: 150.0f64.to_radians(),
+            rom_taper: 10.0f64.to_radians(),
+            max_velocity: 7.0,
+            leak_tolerance: 0.1,
+            leak_time: 0.3,
+            valve_tau: 0.13,
+            regulator_margin: 0.05,
+            late_ticks: 3,
+            encoder_jump: 0.2,
+            encoder_stuck_time: 0.5,
+            encoder_stuck_pressure: 0.1,
+        }
+    }
+}
+
+/// A limit that a configuration asked to raise, or that makes no sense.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LimitError {
+    pub field: &'static str,
+    pub value: f64,
+    pub reason: String,
+}
+
+impl std::fmt::Display for LimitError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "safety.{} = {}: {}", self.field, self.value, self.reason)
+    }
+}
+
+impl std::error::Error for LimitError {}
+
+impl SafetyLimits {
+    /// These limits checked against the defaults: every limit may only be tightened (a lower
+    /// cap, slew, range, timeout…), never loosened; `muscle_rating` (MPa) caps the pressure too.
+    pub fn lowered(&self, muscle_rating: f64) -> Result<SafetyLimits, LimitError> {
+        let d = SafetyLimits::default();
+        let mut out = self.clone();
+        let not_above = |field: &'static str, value: f64, ceiling: f64| {
+            if !value.is_finite() || value <= 0.0 {
+                Err(LimitError { field, value, reason: "must be a positive number".into() })
+            } else if value > ceiling {
+                Err(LimitError { field, value, reason: format!("may be lowered, never raised above {ceiling}") })
+            } else {
+                Ok(())
+            }
+        };
+        not_above("pressure_cap", self.pressure_cap, d.pressure_cap)?;
+        not_above("slew", self.slew, d.slew)?;
+        not_above("policy_timeout", self.policy_timeout, d.policy_timeout)?;
+        not_above("sensor_max_age", self.sensor_max_age, d.sensor_max_age)?;
+        not_above("rom_max", self.rom_max, d.rom_max)?;
+        not_above("max_velocity", self.max_velocity, d.max_velocity)?;
+        not_above("leak_tolerance", self.leak_tolerance, d.leak_tolerance)?;
+        not_above("leak_time", self.leak_time, d.leak_time)?;
+        not_above("regulator_margin", self.regulator_margin, d.regulator_margin)?;
+        not_above("encoder_jump", self.encoder_jump, d.encoder_jump)?;
+        not_above("encoder_stuck_time", self.encoder_stuck_time, d.encoder_stuck_time)?;
+        not_above("encoder_stuck_pressure", self.encoder_stuck_pressure, d.encoder_stuck_pressure)?;
+        // A faster stop is tighter; a slower one leaves pressure up for longer.
+        if !(self.stop_rate.is_finite() && self.stop_rate >= d.stop_rate) {
+            return Err(LimitError {
+                field: "stop_rate",
+                value: self.stop_rate,
+                reason: format!("may be raised (a faster stop), never lowered below {}", d.stop_rate),
+            });
+        }
+        if !(self.rom_min.is_finite() && self.rom_min >= d.rom_min && self.rom_min < self.rom_max) {
+            return Err(LimitError {
+                field: "rom_min",
+                value: self.rom_min,
+                reason: format!("must lie in [{}, rom_max)", d.rom_min),
+            });
+        }
+        if !(self.rom_taper.is_finite()
+            && self.rom_taper >= d.rom_taper
+            && self.rom_taper < self.rom_max - self.rom_min)
+        {
+            return Err(LimitError {
+                field: "rom_taper",
+                value: self.rom_taper,
+                reason: format!("must be at least {} and less than the range of motion", d.rom_taper),
+            });
+        }
+        if self.max_lost_per_second > d.max_lost_per_second {
+            return Err(LimitError {
+                field: "max_lost_per_second",
+                value: self.max_lost_per_second as f64,
+                reason: format!("may be lowered, never raised above {}", d.max_lost_per_second),
+            });
+        }
+        if self.late_ticks == 0 || self.late_ticks > d.late_ticks {
+            return Err(LimitError {
+                field: "late_ticks",
+                value: self.late_ticks as f64,
+                reason: format!("must be in 1..={}", d.late_ticks),
+            });
+        }
+        if !(self.valve_tau.is_finite() && self.valve_tau > 0.0 && self.valve_tau < 1.0) {
+            return Err(LimitError { field: "valve_tau", value: self.valve_tau, reason: "must be in (0, 1) s".into() });
+        }
+        if !(muscle_rating.is_finite() && muscle_rating > 0.0) {
+            return Err(LimitError {
+                field: "muscle_rating",
+                value: muscle_rating,
+                reason: "must be a positive pressure".into(),
+            });
+        }
+        out.pressure_cap = self.pressure_cap.min(muscle_rating).min(ABSOLUTE_PRESSURE_CAP);
+        Ok(out)
+    }
+}
+
+/// The pressure the valve may be driven to. Only the supervisor makes one.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ValveCommand {
+    mpa: f64,
+    vent: bool,
+}
+
+impl ValveCommand {
+    /// The target pressure (MPa), within [0, cap].
+    pub fn mpa(&self) -> f64 {
+        self.mpa
+    }
+    /// Whether the muscle must be vented now (dump valve open, target 0).
+    pub fn vent(&self) -> bool {
+        self.vent
+    }
+    fn vented() -> Self {
+        Self { mpa: 0.0, vent: true }
+    }
+}
+
+/// The lifecycle the supervisor enforces.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SupervisorState {
+    /// No device configuration accepted yet: vented.
+    Unconfigured,
+    /// Configured and streaming, no pressure.
+    Inactive,
+    /// Pressure follows the policy within the limits.
+    Active,
+    /// Ramping down after a soft fault, then latched.
+    Stopping,
+    /// Vented until an operator clears the fault; then inactive, never straight back to active.
+    FaultLatched,
+}
+
+/// What went wrong. Each fault names its cause; soft faults ramp down, hard faults vent at once.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", tag = "fault")]
+pub enum Fault {
+    PolicyOutput { value: f64 },
+    PolicyStall { seconds: f64 },
+    StaleSensors { age: f64 },
+    LossySensors { lost: u32 },
+    LinkLost { why: String },
+    RangeOfMotion { angle: f64 },
+    Velocity { velocity: f64 },
+    PressureMismatch { measured: f64, expected: f64 },
+    RegulatorFailure { measured: f64 },
+    Encoder { why: String },
+    Emg { channel: usize, why: String },
+    LateTicks { count: u32 },
+    Device { bits: u32 },
+}
+
+impl Fault {
+    /// Hard faults vent at once; soft faults ramp down at the stop rate first.
+    pub fn is_hard(&self) -> bool {
+        matches!(
+            self,
+            Fault::LinkLost { .. }
+                | Fault::RangeOfMotion { .. }
+                | Fault::RegulatorFailure { .. }
+                | Fault::Device { .. }
+        )
+    }
+}
+
+impl std::fmt::Display for Fault {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Fault::PolicyOutput { value } => write!(f, "policy output {value} is not a pressure"),
+            Fault::PolicyStall { seconds } => write!(f, "no policy action for {seconds:.3} s"),
+            Fault::StaleSensors { age } => write!(f, "sensor batch {:.1} ms old at a decision", age * 1e3),
+            Fault::LossySensors { lost } => write!(f, "{lost} sensor batches lost in the last second"),
+            Fault::LinkLost { why } => write!(f, "link lost: {why}"),
+            Fault::RangeOfMotion { angle } => {
+                write!(f, "joint angle {:.1}° beyond the range of motion", angle.to_degrees())
+            }
+            Fault::Velocity { velocity } => write!(f, "joint speed {velocity:.2} rad/s while pressurised"),
+            Fault::PressureMismatch { measured, expected } => {
+                write!(f, "measured pressure {measured:.3} MPa against {expected:.3} expected (valve, leak or supply)")
+            }
+            Fault::RegulatorFailure { measured } => write!(f, "measured pressure {measured:.3} MPa above the cap"),
+            Fault::Encoder { why } => write!(f, "encoder: {why}"),
+            Fault::Emg { channel, why } => write!(f, "EMG channel {channel}: {why}"),
+            Fault::LateTicks { count } => write!(f, "{count} late control ticks in a row"),
+            Fault::Device { bits } => write!(f, "device reports fault bits 0x{bits:08x}"),
+        }
+    }
+}
+
+/// The policy's latest wish and when it was computed (s, the supervisor's time base).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PolicyTarget {
+    pub mpa: f64,
+    pub at: f64,
+}
+
+/// The latest sensor reading as the driver (or the simulator) sees it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SensorReading {
+    /// When the batch was received (s).
+    pub received_at: f64,
+    pub angle: f64,
+    pub velocity: f64,
+    pub p_measured: f64,
+    /// Latched fault bits the device reports (0 when none).
+    pub device_faults: u32,
+    /// The batch's new EMG samples (biceps, triceps), `emg_count` of them.
+    pub emg: [[f64; 2]; 5],
+    pub emg_count: usize,
+}
+
+/// The health of the link.
+#[derive(Clone, Debug, PartialEq, Default)]
+pub struct LinkHealth {
+    /// Why the link is down (EOF, I/O error, session mismatch, a BOOT seen), if it is.
+    pub lost: Option<String>,
+    /// Sensor batches lost over the last second.
+    pub lost_last_second: u32,
+}
+
+/// Everything one tick of the supervisor looks at.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TickInput {
+    /// Now (s).
+    pub now: f64,
+    pub policy: Option<PolicyTarget>,
+    pub sensors: Option<SensorReading>,
+    pub link: LinkHealth,
+    /// This tick started after its deadline.
+    pub late: bool,
+}
+
+/// One tick's decision.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Verdict {
+    pub command: ValveCommand,
+    pub state: SupervisorState,
+    /// The fault raised at this tick, if any.
+    pub fault: Option<Fault>,
+    /// The policy's target was above the cap (or below 0) and was clamped.
+    pub clamped: bool,
+}
+
+/// A self-test's outcome as the supervisor needs it to allow arming.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ArmPermit {
+    /// The self-test passed every check.
+    pub passed: bool,
+    /// The hash of the device configuration it was run with.
+    pub config_crc: u32,
+    /// The fault epoch it was run in (a fault or clear after it voids it).
+    pub epoch: u64,
+}
+
+/// Why activation was refused.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Refusal {
+    NotConfigured,
+    FaultLatched,
+    SelfTestFailed,
+    SelfTestStale,
+    ConfigChanged,
+}
+
+impl std::fmt::Display for Refusal {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Refusal::NotConfigured => "the device configuration was not read back and accepted",
+            Refusal::FaultLatched => "a fault is latched: clear it and run the self-test first",
+            Refusal::SelfTestFailed => "the self-test failed",
+            Refusal::SelfTestStale => "the self-test predates the last fault or clear: run it again",
+            Refusal::ConfigChanged => "the self-test ran with another device configuration",
+        })
+    }
+}
+
+impl std::error::Error for Refusal {}
+
+/// The supervisor.
+#[derive(Clone, Debug)]
+pub struct SafetySupervisor {
+    limits: SafetyLimits,
+    state: SupervisorState,
+    config_crc: Option<u32>,
+    epoch: u64,
+    last_now: Option<f64>,
+    /// The last commanded pressure (MPa).
+    last: f64,
+    expected_pressure: f64,
+    mismatch_since: Option<f64>,
+    late_in_row: u32,
+    last_angle: Option<(f64, f64)>,
+    stuck: Option<(f64, f64, f64)>,
+    emg: [EmgMonitor; 2],
+    latched: Option<Fault>,
+}
+
+impl SafetySupervisor {
+    /// A supervisor with checked limits ([`SafetyLimits::lowered`]); `emg_rate` is the EMG
+    /// sample rate (Hz) its EMG monitor runs at.
+    pub fn new(limits: SafetyLimits, emg_rate: f64) -> Self {
+        Self {
+            limits,
+            state: SupervisorState::Unconfigured,
+            config_crc: None,
+            epoch: 0,
+            last_now: None,
+            last: 0.0,
+            expected_pressure: 0.0,
+            mismatch_since: None,
+            late_in_row: 0,
+            last_angle: None,
+            stuck: None,
+            emg: [EmgMonitor::new(emg_rate), EmgMonitor::new(emg_rate)],
+            latched: None,
+        }
+    }
+
+    pub fn limits(&self) -> &SafetyLimits {
+        &self.limits
+    }
+    pub fn state(&self) -> SupervisorState {
+        self.state
+    }
+    /// The fault that is latched, if any.
+    pub fn latched(&self) -> Option<&Fault> {
+        self.latched.as_ref()
+    }
+    /// The fault epoch: it changes at every fault and clear, voiding earlier self-tests.
+    pub fn epoch(&self) -> u64 {
+        self.epoch
+    }
+
+    /// The device's configuration was read back equal to what was sent (its CRC).
+    pub fn configured(&mut self, config_crc: u32) {
+        self.config_crc = Some(config_crc);
+        if self.state == SupervisorState::Unconfigured {
+            self.state = SupervisorState::Inactive;
+        }
+    }
+
+    /// Arms, if the self-test `permit` passed in this epoch with this configuration: the
+    /// pressure then ramps in from 0.
+    pub fn activate(&mut self, permit: &ArmPermit) -> Result<(), Refusal> {
+        match self.state {
+            SupervisorState::Unconfigured => return Err(Refusal::NotConfigured),
+            SupervisorState::FaultLatched | SupervisorState::Stopping => return Err(Refusal::FaultLatched),
+            SupervisorState::Inactive | SupervisorState::Active => {}
+        }
+        if !permit.passed {
+            return Err(Refusal::SelfTestFailed);
+        }
+        if permit.epoch != self.epoch {
+            return Err(Refusal::SelfTestStale);
+        }
+        if Some(permit.config_crc) != self.config_crc {
+            return Err(Refusal::ConfigChanged);
+        }
+        if self.state == SupervisorState::Inactive {
+            self.state = SupervisorState::Active;
+            self.last = 0.0;
+            self.late_in_row = 0;
+            self.mismatch_since = None;
+        }
+        Ok(())
+    }
+
+    /// Back to inactive: the pressure is vented at the stop rate by the following ticks.
+    pub fn deactivate(&mut self) {
+        if self.state == SupervisorState::Active {
+            self.state = SupervisorState::Inactive;
+        }
+    }
+
+    /// An operator's clear: from a latched fault to inactive (a new self-test is needed to
+    /// arm). Refused while the supervisor is still ramping down.
+    pub fn clear(&mut self) -> bool {
+        if self.state != SupervisorState::FaultLatched {
+            return false;
+        }
+        self.state = if self.config_crc.is_some() { SupervisorState::Inactive } else { SupervisorState::Unconfigured };
+        self.latched = None;
+        self.epoch += 1;
+        self.emg = [self.emg[0].reset(), self.emg[1].reset()];
+        self.stuck = None;
+        true
+    }
+
+    /// One control tick.
+    pub fn tick(&mut self, input: &TickInput) -> Verdict {
+        let dt = match self.last_now {
+            Some(t) if input.now > t => input.now - t,
+            _ => 0.0,
+        };
+        self.last_now = Some(input.now.max(self.last_now.unwrap_or(f64::NEG_INFINITY)));
+        let mut clamped = false;
+        let fault = self.check(input, dt);
+        if let Some(f) = &fault {
+            self.raise(f.clone());
+        }
+        let command = match self.state {
+            SupervisorState::Unconfigured | SupervisorState::FaultLatched => {
+                self.last = 0.0;
+                ValveCommand::vented()
+            }
+            SupervisorState::Inactive | SupervisorState::Stopping => {
+                let next = (self.last - self.limits.stop_rate * dt).max(0.0);
+                self.last = next;
+                if next == 0.0 && self.state == SupervisorState::Stopping {
+                    self.state = SupervisorState::FaultLatched;
+                }
+                ValveCommand { mpa: next, vent: next == 0.0 }
+            }
+            SupervisorState::Active => {
+                let wish = input.policy.map(|p| p.mpa).unwrap_or(0.0);
+                let cap = self.rom_cap(input.sensors.as_ref().map(|s| s.angle));
+                let target = wish.clamp(0.0, cap);
+                clamped = target != wish;
+                let step = self.limits.slew * dt;
+                let next = target.clamp(self.last - step, self.last + step).clamp(0.0, self.limits.pressure_cap);
+                self.last = next;
+                ValveCommand { mpa: next, vent: false }
+            }
+        };
+        let tau = self.limits.valve_tau;
+        self.expected_pressure = command.mpa + (self.expected_pressure - command.mpa) * (-dt / tau).exp();
+        Verdict { command, state: self.state, fault, clamped }
+    }
+
+    /// The cap at this angle: the full cap below the taper zone, falling linearly to 0 at the
+    /// upper limit of the range of motion.
+    fn rom_cap(&self, angle: Option<f64>) -> f64 {
+        let l = &self.limits;
+        match angle {
+            Some(q) if q > l.rom_max - l.rom_taper => l.pressure_cap * ((l.rom_max - q) / l.rom_taper).clamp(0.0, 1.0),
+            _ => l.pressure_cap,
+        }
+    }
+
+    fn raise(&mut self, fault: Fault) {
+        self.epoch += 1;
+        if self.latched.is_none() {
+            self.latched = Some(fault.clone());
+        }
+        let ramping =
+            matches!(self.state, SupervisorState::Active | SupervisorState::Stopping | SupervisorState::Inactive);
+        self.state = if fault.is_hard() || !ramping || self.last == 0.0 {
+            self.last = 0.0;
+            SupervisorState::FaultLatched
+        } else {
+            SupervisorState::Stopping
+        };
+    }
+
+    /// The first fault this tick's input shows, if any.
+    fn check(&mut self, input: &TickInput, dt: f64) -> Option<Fault> {
+        let l = self.limits.clone();
+        if let Some(why) = &input.link.lost {
+            return Some(Fault::LinkLost { why: why.clone() });
+        }
+        let watching = matches!(self.state, SupervisorState::Active | SupervisorState::Stopping);
+        self.late_in_row = if input.late { self.late_in_row + 1 } else { 0 };
+        if let Some(s) = &input.sensors {
+            if s.device_faults != 0 {
+                return Some(Fault::Device { bits: s.device_faults });
+            }
+            if s.p_measured > l.pressure_cap + l.regulator_margin {
+                return Some(Fault::RegulatorFailure { measured: s.p_measured });
+            }
+            if s.angle < l.rom_min || s.angle > l.rom_max {
+                return Some(Fault::RangeOfMotion { angle: s.angle });
+            }
+            for (channel, monitor) in self.emg.iter_mut().enumerate() {
+                for sample in &s.emg[..s.emg_count.min(5)] {
+                    if let Some(problem) = monitor.push(sample[channel])
+                        && watching
+                    {
+                        let why = match problem {
+                            EmgProblem::FlatLine => "flat line for 0.5 s",
+                            EmgProblem::Clipping => "clipping for 0.5 s",
+                            EmgProblem::Mains => "dominated by mains interference for 0.5 s",
+                            EmgProblem::NotFinite => "a sample that is not a number",
+                        };
+                        return Some(Fault::Emg { channel, why: why.into() });
+                    }
+                }
+            }
+            if let Some(f) = self.encoder_check(s, input.now) {
+                return Some(f);
+            }
+        }
+        if !watching {
+            return None;
+        }
+        if self.state == SupervisorState::Active {
+            match input.policy {
+                Some(p) if !p.mpa.is_finite() || p.mpa.abs() > 10.0 * l.pressure_cap => {
+                    return Some(Fault::PolicyOutput { value: p.mpa });
+                }
+                Some(p) if input.now - p.at > l.policy_timeout => {
+                    return Some(Fault::PolicyStall { seconds: input.now - p.at });
+                }
+                None => {}
+                _ => {}
+            }
+        }
+        if self.late_in_row >= l.late_ticks {
+            return Some(Fault::LateTicks { count: self.late_in_row });
+        }
+        if input.link.lost_last_second > l.max_lost_per_second {
+            return Some(Fault::LossySensors { lost: input.link.lost_last_second });
+        }
+        let Some(s) = &input.sensors else {
+            return Some(Fault::StaleSensors { age: f64::INFINITY });
+        };
+        let age = input.now - s.received_at;
+        if age > l.sensor_max_age {
+            return Some(Fault::StaleSensors { age });
+        }
+        if self.last > 0.0 && s.velocity.abs() > l.max_velocity {
+            return Some(Fault::Velocity { velocity: s.velocity });
+        }
+        // The expected pressure is updated after the command; compare with the previous one.
+        if (s.p_measured - self.expected_pressure).abs() > l.leak_tolerance {
+            let since = *self.mismatch_since.get_or_insert(input.now - dt);
+            if input.now - since > l.leak_time {
+                return Some(Fault::PressureMismatch { measured: s.p_measured, expected: self.expected_pressure });
+            }
+        } else {
+            self.mismatch_since = None;
+        }
+        None
+    }
+
+    fn encoder_check(&mut self, s: &SensorReading, now: f64) -> Option<Fault> {
+        let l = &self.limits;
+        if !(s.angle.is_finite() && s.velocity.is_finite()) {
+            return Some(Fault::Encoder { why: "reading is not a number".into() });
+        }
+        if let Some((_, q)) = self.last_angle
+            && (s.angle - q).abs() > l.encoder_jump
+        {
+            let jump = (s.angle - q).abs();
+            self.last_angle = Some((now, s.angle));
+            return Some(Fault::Encoder { why: format!("jumped {:.1}° in one tick", jump.to_degrees()) });
+        }
+        self.last_angle = Some((now, s.angle));
+        // Stuck: the angle exactly unchanged while the pressure moves.
+        match self.stuck {
+            Some((since, q, p)) if q == s.angle => {
+                if now - since > l.encoder_stuck_time && (s.p_measured - p).abs() > l.encoder_stuck_pressure {
+                    return Some(Fault::Encoder {
+                        why: format!(
+                            "stuck at {:.2}° for {:.2} s while the pressure changed by {:.3} MPa",
+                            q.to_degrees(),
+                            now - since,
+                            (s.p_measured - p).abs()
+                        ),
+                    });
+                }
+            }
+            _ => self.stuck = Some((now, s.angle, s.p_measured)),
+        }
+        None
+    }
+}
