@@ -11,7 +11,6 @@ pub mod params;
 pub mod physiology;
 pub mod plots;
 pub mod reference;
-pub mod safety;
 pub mod sim;
 pub mod validation;
 
@@ -19,6 +18,7 @@ pub use params::ExoParams;
 pub use sim::{CONTROL_PERIOD, ExoSim, ExoTask, TrialLog};
 pub mod experiment;
 pub mod frontier;
+pub mod host;
 pub mod report;
 pub mod scenario;
 pub mod seeds;

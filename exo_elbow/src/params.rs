@@ -211,8 +211,12 @@ impl Default for Body {
             damping: 0.2,
             q_min: 0.0,
             q_max: 2.5,
-            limit_stiffness: 50.0,
-            limit_damping: 1.0,
+            // A bony end stop, not a soft spring: 50 N·m/rad and 1 N·m·s/rad (the values
+            // before the supervisor wrapped the simulator) let a forearm dropped at the end of
+            // a trial reach −16° of hyperextension (a frontier schedule, tests/exo_cli.rs),
+            // which no elbow does; 500 / 5 stop it within a few degrees (ζ ≈ 0.3).
+            limit_stiffness: 500.0,
+            limit_damping: 5.0,
             load_radius_m: 0.32,
         }
     }
@@ -336,6 +340,20 @@ impl Default for Reference {
 pub const PRESETS: [&str; 4] = ["default", "weak", "strong", "slow-feedback"];
 
 impl ExoParams {
+    /// The host supervisor's limits for this exoskeleton: the pressure limit and slew set
+    /// here, everything else at the supervisor's defaults (which no setting can loosen).
+    pub fn supervisor_limits(&self) -> Result<crate::device::supervisor::SafetyLimits> {
+        let limits = crate::device::supervisor::SafetyLimits {
+            pressure_cap: self.safety.pressure_limit,
+            slew: self.safety.slew_limit,
+            ..Default::default()
+        };
+        limits.lowered(crate::device::supervisor::ABSOLUTE_PRESSURE_CAP).map_err(|e| Error::Invalid {
+            what: format!("user_params.safety.{}", e.field),
+            reason: format!("{}: {}", e.value, e.reason),
+        })
+    }
+
     /// A bundled user: `default` (average adult male), `weak` (0.6× strength), `strong`
     /// (1.3×), `slow-feedback` (visual delay 0.2 s, lower gains).
     pub fn preset(name: &str) -> Result<Self> {

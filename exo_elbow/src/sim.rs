@@ -4,17 +4,17 @@
 //! that adapts from trial to trial, one PAM behind the safety supervisor, and surface EMG
 //! through the paper's processing chain. State every control period: x = [q, q̇, E_b, E_t].
 
-use crate::emg::{Butterworth2, EMG_RATE_HZ, EmgPipeline, mvc_from_recording};
+use crate::device::supervisor::{ArmPermit, SafetySupervisor};
+use crate::emg::{Butterworth2, EMG_RATE_HZ, mvc_from_recording};
+use crate::host::{SimulatedDevice, host_trial};
 use crate::pam::{self, PamState};
 use crate::params::{ExoParams, in_range};
 use crate::physiology::{activation_step, capacities, emg_amplitude, passive_torque};
 use crate::reference::{reference, shown_excursion};
-use crate::safety::Supervisor;
 use mtpilco_core::Result;
 use mtpilco_core::system::{Controller, System, Trajectory, standard_normal};
-use nalgebra::DVector;
-use rand::SeedableRng;
 use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
 
@@ -24,6 +24,8 @@ const G: f64 = 9.81;
 pub const CONTROL_PERIOD: f64 = 0.2;
 /// Rest before each trial, so that the EMG filters start settled (s).
 const PRE_ROLL: f64 = 1.0;
+/// The device's tick: one sensor batch and one valve command (s).
+pub const TICK: f64 = 0.02;
 
 /// What a trial asks of the user: the load in the hand and the amplitude of the reference.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -123,14 +125,6 @@ impl ExoSim {
         task.validate(&params, "task")?;
         let mvc = calibrate_mvc(&params, calibration_seed)?;
         Ok(Self { params, task, mvc, memory: UserMemory::default(), last_log: None, previous_control_in_state: false })
-    }
-
-    fn state(&self, q: f64, qd: f64, emg: &[f64], previous: f64) -> Vec<f64> {
-        let mut x = vec![q, qd, emg[0], emg[1]];
-        if self.previous_control_in_state {
-            x.push(previous);
-        }
-        x
     }
 
     /// The excursion of the reference shown for this task (rad).
@@ -235,6 +229,313 @@ impl History {
     }
 }
 
+/// Integration steps per 20 ms device tick.
+fn tick_steps(params: &ExoParams) -> usize {
+    delay_steps(TICK, params.dt_sim)
+}
+
+/// One trial of the simulated user, arm and muscle, stepped one 20 ms device tick at a time:
+/// what a device would measure, given the valve target it is sent. The simulator's host loop
+/// and the device emulator both drive it, so a trial on either is the same physics.
+pub struct TrialPlant {
+    p: ExoParams,
+    task: ExoTask,
+    /// The user's expected assistance at each integration step (N·m), as carried in.
+    expected: Vec<f64>,
+    rng: StdRng,
+    /// Integration step since the start of the pre-roll.
+    i: usize,
+    n_pre: usize,
+    n_trial: usize,
+    stride: usize,
+    d_vis: usize,
+    d_ref: usize,
+    d_lead: usize,
+    inertia: f64,
+    q: f64,
+    qd: f64,
+    c0: f64,
+    act: [f64; 2],
+    act_hist: VecDeque<[f64; 2]>,
+    hist: History,
+    pam: PamState,
+    valve: ValveStage,
+    velocity_filter: Butterworth2,
+    qd_measured: f64,
+    drift: [f64; 2],
+    noise: [f64; 2],
+    observed_assist: Vec<f64>,
+    sq_err: f64,
+    log: TrialLog,
+}
+
+/// What the device measures over one tick.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TickSample {
+    /// Raw EMG (mV), biceps and triceps, at 250 Hz.
+    pub emg: [[f64; 2]; 5],
+    pub emg_count: usize,
+    /// Joint angle (rad) and the device's filtered velocity (rad/s) at the last EMG sample.
+    pub angle: f64,
+    pub velocity: f64,
+    /// Pressure in the muscle at the end of the tick (MPa).
+    pub pressure: f64,
+}
+
+/// The firmware's last stage before the valve: its own clamp and a fine slew at the
+/// integration rate, so a coarse 50 Hz target reaches the valve as a ramp.
+#[derive(Clone, Debug)]
+pub struct ValveStage {
+    cap: f64,
+    max_step: f64,
+    last: f64,
+}
+
+impl ValveStage {
+    /// Clamp at `cap` (MPa), slew `slew` (MPa/s), for steps of `dt` (s).
+    pub fn new(cap: f64, slew: f64, dt: f64) -> Self {
+        Self { cap, max_step: slew * dt, last: 0.0 }
+    }
+    /// The valve set point this step for the target `target` (0 for anything not a number).
+    pub fn step(&mut self, target: f64) -> f64 {
+        let t = if target.is_finite() { target.clamp(0.0, self.cap) } else { 0.0 };
+        self.last = t.clamp(self.last - self.max_step, self.last + self.max_step);
+        self.last
+    }
+    /// Vents at once (the dump valve).
+    pub fn vent(&mut self) {
+        self.last = 0.0;
+    }
+}
+
+impl ExoSim {
+    /// Starts a trial of `steps` control periods whose noise comes from `noise_seed`: the plant
+    /// first runs `PRE_ROLL` seconds at rest ([`TrialPlant::pre_roll_ticks`]), then the trial.
+    pub fn begin_trial(&mut self, steps: usize, noise_seed: u64) -> Result<TrialPlant> {
+        let p = self.params.clone();
+        let dt = p.dt_sim;
+        let stride = emg_stride(&p);
+        if !tick_steps(&p).is_multiple_of(stride) || tick_steps(&p) / stride != crate::device::protocol::BATCH_SAMPLES {
+            return Err(mtpilco_core::Error::Invalid {
+                what: "user_params.dt_sim".into(),
+                reason: format!("{dt} s does not give 5 EMG samples of 4 ms per 20 ms tick"),
+            });
+        }
+        let n_trial = steps * delay_steps(CONTROL_PERIOD, dt);
+        if self.memory.assist.len() != n_trial {
+            self.memory.assist.resize(n_trial, 0.0);
+        }
+        let mut rng = StdRng::seed_from_u64(noise_seed);
+        let start = p.reference.start_rad;
+        let c0 = p.controller.cocontraction + self.memory.cocontraction;
+        let act = [c0, c0];
+        let (d_vis, d_ref) = (delay_steps(p.controller.visual_delay, dt), delay_steps(p.controller.reflex_delay, dt));
+        let mut velocity_filter = Butterworth2::low_pass(p.exo.velocity_cutoff_hz, 1.0 / dt);
+        velocity_filter.settle(0.0);
+        let drift = [standard_normal(&mut rng), standard_normal(&mut rng)];
+        Ok(TrialPlant {
+            inertia: self.inertia(),
+            n_pre: delay_steps(PRE_ROLL, dt),
+            n_trial,
+            stride,
+            d_vis,
+            d_ref,
+            d_lead: delay_steps(p.controller.anticipation, dt),
+            q: start,
+            qd: 0.0,
+            c0,
+            act,
+            act_hist: VecDeque::from(vec![act; delay_steps(p.muscles.em_delay, dt) + 1]),
+            hist: History::new(d_vis.max(d_ref), [start, 0.0, start, 0.0, 0.0]),
+            pam: PamState::vented(delay_steps(p.pam.valve_delay, dt)),
+            valve: ValveStage::new(p.safety.pressure_limit, p.safety.slew_limit, dt),
+            velocity_filter,
+            qd_measured: 0.0,
+            drift,
+            noise: [0.0; 2],
+            observed_assist: vec![0.0; n_trial],
+            sq_err: 0.0,
+            log: TrialLog::default(),
+            i: 0,
+            rng,
+            p,
+            task: self.task,
+            expected: self.memory.assist.clone(),
+        })
+    }
+}
+
+impl TrialPlant {
+    /// Ticks of rest before the trial proper.
+    pub fn pre_roll_ticks(&self) -> usize {
+        self.n_pre / tick_steps(&self.p)
+    }
+    /// Ticks of the trial proper.
+    pub fn trial_ticks(&self) -> usize {
+        self.n_trial / tick_steps(&self.p)
+    }
+
+    /// What the device reads before the first tick: the arm at rest, no EMG yet.
+    pub fn at_rest(&self) -> TickSample {
+        TickSample {
+            emg: [[0.0; 2]; 5],
+            emg_count: 0,
+            angle: self.q,
+            velocity: self.qd_measured,
+            pressure: self.pam.pressure,
+        }
+    }
+
+    /// Advances one 20 ms tick with the valve driven toward `valve` (MPa; `vent` opens the
+    /// dump valve): the samples the device measures meanwhile.
+    pub fn tick(&mut self, valve: f64, vent: bool) -> Result<TickSample> {
+        let mut out = TickSample { emg: [[0.0; 2]; 5], emg_count: 0, angle: self.q, velocity: 0.0, pressure: 0.0 };
+        for _ in 0..tick_steps(&self.p) {
+            if vent {
+                self.valve.vent();
+            }
+            let cmd = if vent { 0.0 } else { self.valve.step(valve) };
+            if let Some(raw) = self.step(cmd)? {
+                if out.emg_count < out.emg.len() {
+                    out.emg[out.emg_count] = raw;
+                }
+                out.emg_count += 1;
+                out.angle = self.q;
+                out.velocity = self.qd_measured;
+            }
+        }
+        out.pressure = self.pam.pressure;
+        Ok(out)
+    }
+
+    /// One integration step with valve set point `cmd`; the raw EMG when a sample is taken.
+    fn step(&mut self, cmd: f64) -> Result<Option<[f64; 2]>> {
+        let p = &self.p;
+        let dt = p.dt_sim;
+        let i = self.i;
+        self.i += 1;
+        let in_trial = i >= self.n_pre;
+        let k = i.saturating_sub(self.n_pre);
+        if in_trial && k >= self.n_trial {
+            return Err(mtpilco_core::Error::Invalid {
+                what: "exo simulation".into(),
+                reason: "ticked past the end of the trial".into(),
+            });
+        }
+        let t = if in_trial { k as f64 * dt } else { -1.0 };
+        let (qr, qdr, _) = reference(&p.reference, self.task.amplitude_rad, t);
+        // The feedforward is planned ahead by the neuromechanical delay.
+        let lead = if in_trial { t + p.controller.anticipation } else { t };
+        let (qf, qdf, qddf) = reference(&p.reference, self.task.amplitude_rad, lead);
+        let lead_k = (k + self.d_lead).min(self.n_trial - 1);
+        let expected = if in_trial { self.expected[lead_k] } else { 0.0 };
+
+        // The user's command: internal model of arm, load and expected assistance, plus
+        // delayed visual and reflex feedback, allocated to the two muscle groups.
+        let vis = self.hist.ago(self.d_vis);
+        let refl = self.hist.ago(self.d_ref);
+        let tau_ff = self.inertia * qddf + p.body.damping * qdf + self.task.gravity(p, qf)
+            - passive_torque(&p.body, qf)
+            + p.exo.coulomb * (qdf / 0.05).tanh()
+            - expected;
+        let tau_des = tau_ff
+            + p.controller.kp * (vis[2] - vis[0])
+            + p.controller.kd * (vis[3] - vis[1])
+            + p.controller.reflex_kp * (refl[2] - refl[0])
+            + p.controller.reflex_kd * (refl[3] - refl[1]);
+        let (cap_b, cap_t) = capacities(&p.muscles, qf, qdf);
+        let surprise = (refl[4] - expected).abs() / (p.muscles.strength * p.muscles.extensor_max_torque);
+        let c = self.c0 + p.controller.surprise_cocontraction * surprise;
+        let net = tau_des - c * (cap_b - cap_t);
+        if i.is_multiple_of(self.stride) {
+            self.noise = [standard_normal(&mut self.rng), standard_normal(&mut self.rng)];
+        }
+        let cv = p.controller.motor_noise;
+        let e_b = ((c + net.max(0.0) / cap_b.max(1e-6)) * (1.0 + cv * self.noise[0])).clamp(0.0, 1.0);
+        let e_t = ((c + (-net).max(0.0) / cap_t.max(1e-6)) * (1.0 + cv * self.noise[1])).clamp(0.0, 1.0);
+        self.act =
+            [activation_step(&p.muscles, self.act[0], e_b, dt), activation_step(&p.muscles, self.act[1], e_t, dt)];
+        self.act_hist.pop_front();
+        self.act_hist.push_back(self.act);
+        let force_act = self.act_hist[0];
+
+        // The exoskeleton's muscle.
+        self.pam.step(&p.pam, cmd, dt);
+        let (q, qd) = (self.q, self.qd);
+        let tau_pam = pam::torque(&p.pam, &p.body, self.pam.pressure, q, qd);
+
+        // Mechanics (semi-implicit Euler).
+        let (cap_b_now, cap_t_now) = capacities(&p.muscles, q, qd);
+        let (tau_b, tau_t) = (force_act[0] * cap_b_now, force_act[1] * cap_t_now);
+        // Every active torque comes from an activation, so it shows in the EMG: the arm's
+        // undelayed impedance is the muscles' force–velocity curve, its delayed one the
+        // reflexes and the visual loop.
+        let tau_h = tau_b - tau_t + passive_torque(&p.body, q);
+        let limit = if q < p.body.q_min {
+            p.body.limit_stiffness * (p.body.q_min - q) - p.body.limit_damping * qd
+        } else if q > p.body.q_max {
+            -p.body.limit_stiffness * (q - p.body.q_max) - p.body.limit_damping * qd
+        } else {
+            0.0
+        };
+        let qdd =
+            (tau_h + tau_pam - self.task.gravity(p, q) - p.body.damping * qd - p.exo.coulomb * (qd / 0.05).tanh()
+                + limit)
+                / self.inertia;
+        self.qd += qdd * dt;
+        self.q += self.qd * dt;
+        self.hist.push([self.q, self.qd, qr, qdr, tau_pam]);
+        self.qd_measured = self.velocity_filter.step(self.qd);
+        if in_trial {
+            self.observed_assist[k] = tau_pam;
+            self.sq_err += (self.q - qr).powi(2);
+        }
+        if !(self.q.is_finite() && self.qd.is_finite()) {
+            return Err(mtpilco_core::Error::NotFinite { what: format!("exo simulation at t = {t:.3} s") });
+        }
+        if !i.is_multiple_of(self.stride) {
+            return Ok(None);
+        }
+        let mut raw = [0.0; 2];
+        for (m, r) in raw.iter_mut().enumerate() {
+            self.drift[m] = ou_step(self.drift[m], p.emg.drift_tau, self.stride as f64 * dt, &mut self.rng);
+            *r = emg_sample(p, self.act[m], self.drift[m], &mut self.rng);
+        }
+        if in_trial {
+            self.log.t.push(t);
+            self.log.q.push(self.q);
+            self.log.q_ref.push(qr);
+            self.log.pressure.push(self.pam.pressure);
+            self.log.pam_torque.push(tau_pam);
+        }
+        Ok(Some(raw))
+    }
+
+    /// Ends the trial: the user adapts, and the simulator keeps the fine log, with the
+    /// envelopes the host computed (`biceps`, `triceps`, one per EMG sample of the trial).
+    pub fn finish(self, sim: &mut ExoSim, biceps: Vec<f64>, triceps: Vec<f64>) {
+        let p = &self.p;
+        // Trial-to-trial adaptation: the expected assistance moves toward what was felt, as
+        // fast as the felt assistance was consistent with the previous trial's; tracking
+        // errors raise co-contraction, which decays when tracking is good.
+        let memory = &mut sim.memory;
+        let rate = adaptation_rate(&p.controller, &self.observed_assist, &memory.last_felt);
+        for (e, o) in memory.assist.iter_mut().zip(&self.observed_assist) {
+            *e += rate * (o - *e);
+        }
+        memory.last_felt = self.observed_assist;
+        memory.last_rate = rate;
+        let rms = (self.sq_err / self.n_trial.max(1) as f64).sqrt();
+        // 0.3 of the carried co-contraction is kept per trial (0.5 before: a strategy's first
+        // meetings then cost for 5–6 trials; see `UserController::error_cocontraction`).
+        memory.cocontraction = 0.3 * memory.cocontraction + p.controller.error_cocontraction * rms;
+        let mut log = self.log;
+        log.biceps = biceps;
+        log.triceps = triceps;
+        sim.last_log = Some(log);
+    }
+}
+
 impl System for ExoSim {
     fn state_dim(&self) -> usize {
         if self.previous_control_in_state { 5 } else { 4 }
@@ -259,174 +560,26 @@ impl System for ExoSim {
     }
 
     fn run_trial(&mut self, controller: &mut dyn Controller, steps: usize, rng: &mut StdRng) -> Result<Trajectory> {
-        let p = self.params.clone();
-        let dt = p.dt_sim;
-        let per_period = delay_steps(CONTROL_PERIOD, dt);
-        let stride = emg_stride(&p);
-        let window = per_period / stride;
-        let n_trial = steps * per_period;
-        let n_pre = delay_steps(PRE_ROLL, dt);
-        if self.memory.assist.len() != n_trial {
-            self.memory.assist.resize(n_trial, 0.0);
+        let noise_seed = rng.random::<u64>();
+        let mvc = self.mvc;
+        let with_previous = self.previous_control_in_state;
+        let limits = self.params.supervisor_limits()?;
+        let mut plant = self.begin_trial(steps, noise_seed)?;
+        let mut supervisor = SafetySupervisor::new(limits, EMG_RATE_HZ);
+        supervisor.configured(0);
+        // No device to test: the simulator's permit.
+        supervisor.activate(&ArmPermit { passed: true, config_crc: 0, epoch: supervisor.epoch() }).map_err(|e| {
+            mtpilco_core::Error::Invalid { what: "exo simulator's supervisor".into(), reason: e.to_string() }
+        })?;
+        let mut device = SimulatedDevice { plant: &mut plant, supervisor, now: 0.0 };
+        let trial = host_trial(&mut device, controller, steps, mvc, with_previous)?;
+        plant.finish(self, trial.biceps, trial.triceps);
+        if let Some(f) = trial.interrupted {
+            return Err(mtpilco_core::Error::Invalid {
+                what: "exo simulator's safety supervisor".into(),
+                reason: format!("stopped the trial at {:.2} s: {f}", trial.stopped_at),
+            });
         }
-        let (d_vis, d_ref) = (delay_steps(p.controller.visual_delay, dt), delay_steps(p.controller.reflex_delay, dt));
-        let d_em = delay_steps(p.muscles.em_delay, dt);
-        let d_lead = delay_steps(p.controller.anticipation, dt);
-        let start = p.reference.start_rad;
-        let inertia = self.inertia();
-
-        let mut q = start;
-        let mut qd = 0.0;
-        let c0 = p.controller.cocontraction + self.memory.cocontraction;
-        let mut act = [c0, c0];
-        let mut act_hist: VecDeque<[f64; 2]> = VecDeque::from(vec![act; d_em + 1]);
-        let mut hist = History::new(d_vis.max(d_ref), [start, 0.0, start, 0.0, 0.0]);
-        let mut pamst = PamState::vented(delay_steps(p.pam.valve_delay, dt));
-        let mut supervisor = Supervisor::new(&p.safety, dt);
-        let mut pipe = EmgPipeline::new(EMG_RATE_HZ, window, self.mvc.to_vec())?;
-        let rest_level = [emg_amplitude(&p.muscles, c0) * 0.798, emg_amplitude(&p.muscles, c0) * 0.798];
-        pipe.settle(&rest_level);
-        // The device's velocity estimate: the encoder's velocity through a low-pass filter.
-        let mut velocity_filter = Butterworth2::low_pass(p.exo.velocity_cutoff_hz, 1.0 / dt);
-        velocity_filter.settle(0.0);
-        let mut qd_measured = 0.0;
-        let mut drift = [standard_normal(rng), standard_normal(rng)];
-        let mut noise = [0.0; 2];
-
-        let mut log = TrialLog::default();
-        let mut observed_assist = vec![0.0; n_trial];
-        let mut states = Vec::with_capacity(steps + 1);
-        let mut controls = Vec::with_capacity(steps);
-        let mut emg_state = vec![0.0, 0.0];
-        let mut request = 0.0;
-        let mut applied = 0.0;
-        let mut sq_err = 0.0;
-
-        for i in 0..(n_pre + n_trial) {
-            let in_trial = i >= n_pre;
-            let k = i.saturating_sub(n_pre);
-            if in_trial && k % per_period == 0 {
-                if k == 0 {
-                    // The pre-roll's last window is the EMG of x_0.
-                    states.push(self.state(q, qd_measured, &emg_state, 0.0));
-                }
-                let x = DVector::from_column_slice(states.last().expect("x_t was recorded"));
-                let u = controller.control(k / per_period, &x);
-                request = u[0];
-                // The trajectory records what the supervisor let through, not the request:
-                // a model learns from pressures that happened.
-                applied = supervisor.target(request);
-                controls.push(vec![applied]);
-            }
-            let t = if in_trial { k as f64 * dt } else { -1.0 };
-            let (qr, qdr, _) = reference(&p.reference, self.task.amplitude_rad, t);
-            // The feedforward is planned ahead by the neuromechanical delay.
-            let lead = if in_trial { t + p.controller.anticipation } else { t };
-            let (qf, qdf, qddf) = reference(&p.reference, self.task.amplitude_rad, lead);
-            let lead_k = (k + d_lead).min(n_trial - 1);
-            let expected = if in_trial { self.memory.assist[lead_k] } else { 0.0 };
-
-            // The user's command: internal model of arm, load and expected assistance, plus
-            // delayed visual and reflex feedback, allocated to the two muscle groups.
-            let vis = hist.ago(d_vis);
-            let refl = hist.ago(d_ref);
-            let tau_ff = inertia * qddf + p.body.damping * qdf + self.gravity(qf) - passive_torque(&p.body, qf)
-                + p.exo.coulomb * (qdf / 0.05).tanh()
-                - expected;
-            let tau_des = tau_ff
-                + p.controller.kp * (vis[2] - vis[0])
-                + p.controller.kd * (vis[3] - vis[1])
-                + p.controller.reflex_kp * (refl[2] - refl[0])
-                + p.controller.reflex_kd * (refl[3] - refl[1]);
-            let (cap_b, cap_t) = capacities(&p.muscles, qf, qdf);
-            let surprise = (refl[4] - expected).abs() / (p.muscles.strength * p.muscles.extensor_max_torque);
-            let c = c0 + p.controller.surprise_cocontraction * surprise;
-            let net = tau_des - c * (cap_b - cap_t);
-            if i % stride == 0 {
-                noise = [standard_normal(rng), standard_normal(rng)];
-            }
-            let cv = p.controller.motor_noise;
-            let e_b = ((c + net.max(0.0) / cap_b.max(1e-6)) * (1.0 + cv * noise[0])).clamp(0.0, 1.0);
-            let e_t = ((c + (-net).max(0.0) / cap_t.max(1e-6)) * (1.0 + cv * noise[1])).clamp(0.0, 1.0);
-            act = [activation_step(&p.muscles, act[0], e_b, dt), activation_step(&p.muscles, act[1], e_t, dt)];
-            act_hist.pop_front();
-            act_hist.push_back(act);
-            let force_act = act_hist[0];
-
-            // The exoskeleton's muscle, behind the supervisor.
-            let cmd = if in_trial { supervisor.command(request) } else { supervisor.vent() };
-            pamst.step(&p.pam, cmd, dt);
-            let tau_pam = pam::torque(&p.pam, &p.body, pamst.pressure, q, qd);
-
-            // Mechanics (semi-implicit Euler).
-            let (cap_b_now, cap_t_now) = capacities(&p.muscles, q, qd);
-            let (tau_b, tau_t) = (force_act[0] * cap_b_now, force_act[1] * cap_t_now);
-            // Every active torque comes from an activation, so it shows in the EMG: the arm's
-            // undelayed impedance is the muscles' force–velocity curve, its delayed one the
-            // reflexes and the visual loop.
-            let tau_h = tau_b - tau_t + passive_torque(&p.body, q);
-            let limit = if q < p.body.q_min {
-                p.body.limit_stiffness * (p.body.q_min - q) - p.body.limit_damping * qd
-            } else if q > p.body.q_max {
-                -p.body.limit_stiffness * (q - p.body.q_max) - p.body.limit_damping * qd
-            } else {
-                0.0
-            };
-            let qdd = (tau_h + tau_pam - self.gravity(q) - p.body.damping * qd - p.exo.coulomb * (qd / 0.05).tanh()
-                + limit)
-                / inertia;
-            qd += qdd * dt;
-            q += qd * dt;
-            hist.push([q, qd, qr, qdr, tau_pam]);
-            qd_measured = velocity_filter.step(qd);
-            if in_trial {
-                observed_assist[k] = tau_pam;
-                sq_err += (q - qr).powi(2);
-            }
-
-            if i % stride == 0 {
-                let raw: Vec<f64> = (0..2)
-                    .map(|m| {
-                        drift[m] = ou_step(drift[m], p.emg.drift_tau, stride as f64 * dt, rng);
-                        emg_sample(&p, act[m], drift[m], rng)
-                    })
-                    .collect();
-                if let Some(e) = pipe.push(&raw) {
-                    emg_state = e;
-                    if in_trial {
-                        states.push(self.state(q, qd_measured, &emg_state, applied));
-                    }
-                }
-                if in_trial {
-                    let env = pipe.envelope();
-                    log.t.push(t);
-                    log.q.push(q);
-                    log.q_ref.push(qr);
-                    log.pressure.push(pamst.pressure);
-                    log.pam_torque.push(tau_pam);
-                    log.biceps.push(env[0]);
-                    log.triceps.push(env[1]);
-                }
-            }
-            if !(q.is_finite() && qd.is_finite()) {
-                return Err(mtpilco_core::Error::NotFinite { what: format!("exo simulation at t = {t:.3} s") });
-            }
-        }
-
-        // Trial-to-trial adaptation: the expected assistance moves toward what was felt, as
-        // fast as the felt assistance was consistent with the previous trial's; tracking
-        // errors raise co-contraction, which decays when tracking is good.
-        let rate = adaptation_rate(&p.controller, &observed_assist, &self.memory.last_felt);
-        for (e, o) in self.memory.assist.iter_mut().zip(&observed_assist) {
-            *e += rate * (o - *e);
-        }
-        self.memory.last_felt = observed_assist;
-        self.memory.last_rate = rate;
-        let rms = (sq_err / n_trial.max(1) as f64).sqrt();
-        // 0.3 of the carried co-contraction is kept per trial (0.5 before: a strategy's first
-        // meetings then cost for 5–6 trials; see `UserController::error_cocontraction`).
-        self.memory.cocontraction = 0.3 * self.memory.cocontraction + p.controller.error_cocontraction * rms;
-        self.last_log = Some(log);
-        Ok(Trajectory { states, controls, dt: CONTROL_PERIOD })
+        Ok(trial.trajectory)
     }
 }

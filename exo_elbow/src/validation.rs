@@ -27,7 +27,8 @@ fn run(sim: &mut ExoSim, ctrl: &mut dyn Controller, rng: &mut StdRng) -> Result<
     sim.run_trial(ctrl, STEPS, rng)
 }
 
-fn constant(p: f64) -> impl Controller {
+/// The same pressure (MPa) in every period.
+pub fn constant(p: f64) -> impl Controller {
     move |_: usize, _: &DVector<f64>| DVector::from_element(1, p)
 }
 
@@ -316,13 +317,22 @@ pub fn unexpected_push(params: &ExoParams, task: ExoTask, step: f64, users: usiz
     Ok(drop)
 }
 
-/// Mean triceps and biceps %MVC over the trial, adapted user (trials 2–4 of one pressure).
-pub fn effort_with_pressure(params: &ExoParams, task: ExoTask, pressure: f64, seed: u64) -> Result<(f64, f64)> {
+/// The assistance of the over-assistance probe: in every period twice the pressure that
+/// carries the whole demand, within the 0.8 MPa cap. Shaped like the demand, as a strategy
+/// trained on a heavier task is; the probe before the safety supervisor wrapped the
+/// simulator, a constant twice the cap held from rest, threw the arm up at 7–10 rad/s at
+/// first meeting.
+pub fn over_assistance(params: &ExoParams, task: ExoTask) -> impl Controller + use<> {
+    demand_share(params, task, 2.0, crate::device::supervisor::ABSOLUTE_PRESSURE_CAP)
+}
+
+/// Mean biceps and triceps %MVC over the trial, adapted user (trials 2–4 of one strategy).
+pub fn effort_with(params: &ExoParams, task: ExoTask, ctrl: &mut dyn Controller, seed: u64) -> Result<(f64, f64)> {
     let mut sim = ExoSim::new(params.clone(), task, 1)?;
     let mut rng = StdRng::seed_from_u64(seed);
     let (mut b, mut t) = (0.0, 0.0);
     for trial in 0..4 {
-        let tr = run(&mut sim, &mut constant(pressure), &mut rng)?;
+        let tr = run(&mut sim, ctrl, &mut rng)?;
         if trial > 0 {
             b += tr.states[1..].iter().map(|x| x[2]).sum::<f64>() * 100.0 / (3.0 * STEPS as f64);
             t += tr.states[1..].iter().map(|x| x[3]).sum::<f64>() * 100.0 / (3.0 * STEPS as f64);
@@ -372,8 +382,8 @@ pub fn report(config: &ScenarioConfig) -> Result<String> {
         let f = familiarization(config, t, 10, 10)?;
         let track = unassisted_tracking_error(&p, t.exo_task(), 10, 3)?;
         let push = unexpected_push(&p, t.exo_task(), 0.1, 20)?;
-        let (b0, t0) = effort_with_pressure(&p, t.exo_task(), 0.0, 3)?;
-        let (b1, t1) = effort_with_pressure(&p, t.exo_task(), 2.0 * t.eta * config.u_max, 3)?;
+        let (b0, t0) = effort_with(&p, t.exo_task(), &mut constant(0.0), 3)?;
+        let (b1, t1) = effort_with(&p, t.exo_task(), &mut over_assistance(&p, t.exo_task()), 3)?;
         let _ = writeln!(s, "\n{} (η = {})", t.name, t.eta);
         let _ = writeln!(
             s,
@@ -409,8 +419,7 @@ pub fn report(config: &ScenarioConfig) -> Result<String> {
             writeln!(s, "  +0.1 MPa unexpected in periods 1–4: biceps lower by {} %MVC in x_2..x_5", push.join(" / "));
         let _ = writeln!(
             s,
-            "  adapted user, biceps/triceps %MVC: {b0:.1}/{t0:.1} without, {b1:.1}/{t1:.1} at {:.2} MPa (twice the cap)",
-            2.0 * t.eta * config.u_max
+            "  adapted user, biceps/triceps %MVC: {b0:.1}/{t0:.1} without, {b1:.1}/{t1:.1} with twice the demand's pressure"
         );
         let _ = writeln!(
             s,

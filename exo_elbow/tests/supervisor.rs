@@ -270,7 +270,7 @@ fn every_fault_class_gets_its_reaction_within_its_deadline() {
     // Lossy: 6 batches lost over the last second.
     soft(|i| i.link.lost_last_second = 6, 1, |f| matches!(f, Fault::LossySensors { lost: 6 }));
     // Excess velocity while pressurised.
-    soft(|i| i.sensors.as_mut().unwrap().velocity = 7.5, 1, |f| matches!(f, Fault::Velocity { .. }));
+    soft(|i| i.sensors.as_mut().unwrap().velocity = 15.5, 1, |f| matches!(f, Fault::Velocity { .. }));
     // Three late ticks in a row (deadline: the third).
     soft(|i| i.late = true, 3, |f| matches!(f, Fault::LateTicks { count: 3 }));
     // Leak: the measured pressure stays 0.2 MPa under the expected one for > 0.3 s.
@@ -306,7 +306,7 @@ fn every_fault_class_gets_its_reaction_within_its_deadline() {
 
     hard(|i| i.link.lost = Some("EOF on /dev/ttyACM0".into()), |f| matches!(f, Fault::LinkLost { .. }));
     hard(|i| i.sensors.as_mut().unwrap().angle = 2.7, |f| matches!(f, Fault::RangeOfMotion { .. }));
-    hard(|i| i.sensors.as_mut().unwrap().angle = -0.2, |f| matches!(f, Fault::RangeOfMotion { .. }));
+    hard(|i| i.sensors.as_mut().unwrap().angle = -0.3, |f| matches!(f, Fault::RangeOfMotion { .. }));
     hard(|i| i.sensors.as_mut().unwrap().p_measured = 0.86, |f| matches!(f, Fault::RegulatorFailure { .. }));
     hard(|i| i.sensors.as_mut().unwrap().device_faults = 1, |f| matches!(f, Fault::Device { bits: 1 }));
 }
@@ -315,7 +315,7 @@ fn every_fault_class_gets_its_reaction_within_its_deadline() {
 fn an_encoder_jump_stops_and_the_range_of_motion_tapers_the_pressure() {
     let mut b = Bench::armed();
     b.pressurise(0.5);
-    b.angle = 1.3;
+    b.angle = 1.6;
     let v = b.tick(Some(0.5));
     assert!(matches!(v.fault, Some(Fault::Encoder { .. })), "{:?}", v.fault);
 

@@ -85,9 +85,9 @@ fn pressure_well_above_the_demand_raises_the_triceps() {
     for c in scenarios() {
         let p = c.user_params().unwrap();
         for t in &c.train {
-            let (_, t0) = effort_with_pressure(&p, t.exo_task(), 0.0, 3).unwrap();
-            let (_, t1) = effort_with_pressure(&p, t.exo_task(), 2.0 * t.eta * c.u_max, 3).unwrap();
-            assert!(t1 > t0 + 5.0, "{} {}: triceps {t1} with twice the cap vs {t0} without", c.name, t.name);
+            let (_, t0) = effort_with(&p, t.exo_task(), &mut constant(0.0), 3).unwrap();
+            let (_, t1) = effort_with(&p, t.exo_task(), &mut over_assistance(&p, t.exo_task()), 3).unwrap();
+            assert!(t1 > t0 + 5.0, "{} {}: triceps {t1} with twice the demand vs {t0} without", c.name, t.name);
         }
     }
 }

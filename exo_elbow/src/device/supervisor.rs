@@ -34,13 +34,19 @@ pub struct SafetyLimits {
     pub max_lost_per_second: u32,
     /// Range of motion (rad): pressure tapers to 0 over the last `rom_taper` before the upper
     /// limit (the muscle only flexes), and beyond either limit the muscle is vented. The
-    /// defaults, −5° and 150°, sit outside the bundled tasks' references (0.1–2.40 rad) so that
-    /// the taper never shapes a trial that goes as asked.
+    /// defaults, −15° and 150°, sit outside the bundled tasks' references (0.1–2.40 rad) so that
+    /// the taper never shapes a trial that goes as asked, and outside the simulated elbow's
+    /// soft stop at 0 rad (a fast return presses the arm up to 5.3° past it, measured on
+    /// `exo validate --scenario weights`). A lab sets its own, inside its mechanical stops.
     pub rom_min: f64,
     pub rom_max: f64,
     pub rom_taper: f64,
-    /// Filtered speed above this while pressurised is a soft stop (rad/s): 7 rad/s ≈ 400°/s,
-    /// against 4.3 rad/s at the peak of the largest bundled reference.
+    /// Filtered speed above this while pressurised is a soft stop (rad/s): 15 rad/s ≈ 860°/s,
+    /// about a person's fastest voluntary elbow flexion. The bundled references peak at
+    /// 4.3 rad/s, but pressure the user does not expect throws the simulated arm faster: while
+    /// pressurised, at most 9.4 / 11.4 rad/s over the 976 trials of `exo validate` (weights /
+    /// trajectories; 99th percentile 7.6 / 8.3) and 9.8 rad/s over the 460 trials of one
+    /// trajectories `exo reproduce`. A lab lowers it to what its users and device allow.
     pub max_velocity: f64,
     /// Measured pressure away from the expected one by more than this (MPa) for longer than
     /// `leak_time` (s) is a valve, leak or supply fault.
@@ -53,7 +59,8 @@ pub struct SafetyLimits {
     pub regulator_margin: f64,
     /// This many late control ticks in a row is a soft stop.
     pub late_ticks: u32,
-    /// A joint angle change per tick above this (rad) is an encoder jump; an angle that does
+    /// A joint angle change per tick above this (rad) is an encoder jump (0.5 rad in 20 ms is
+    /// 25 rad/s, beyond any elbow: a glitch, not a movement); an angle that does
     /// not move for `encoder_stuck_time` (s) while the measured pressure changes by more than
     /// `encoder_stuck_pressure` (MPa) is a stuck encoder.
     pub encoder_jump: f64,
@@ -70,16 +77,16 @@ impl Default for SafetyLimits {
             policy_timeout: 0.5,
             sensor_max_age: 0.06,
             max_lost_per_second: 5,
-            rom_min: (-5.0f64).to_radians(),
+            rom_min: (-15.0f64).to_radians(),
             rom_max: 150.0f64.to_radians(),
             rom_taper: 10.0f64.to_radians(),
-            max_velocity: 7.0,
+            max_velocity: 15.0,
             leak_tolerance: 0.1,
             leak_time: 0.3,
             valve_tau: 0.13,
             regulator_margin: 0.05,
             late_ticks: 3,
-            encoder_jump: 0.2,
+            encoder_jump: 0.5,
             encoder_stuck_time: 0.5,
             encoder_stuck_pressure: 0.1,
         }
@@ -323,6 +330,9 @@ pub struct TickInput {
 #[derive(Clone, Debug, PartialEq)]
 pub struct Verdict {
     pub command: ValveCommand,
+    /// The pressure the supervisor is heading for (MPa): the policy's wish within [0, cap] and
+    /// the range-of-motion taper while active, 0 otherwise. A trial records it as applied.
+    pub target: f64,
     pub state: SupervisorState,
     /// The fault raised at this tick, if any.
     pub fault: Option<Fault>,
@@ -483,6 +493,7 @@ impl SafetySupervisor {
         };
         self.last_now = Some(input.now.max(self.last_now.unwrap_or(f64::NEG_INFINITY)));
         let mut clamped = false;
+        let mut target = 0.0;
         let fault = self.check(input, dt);
         if let Some(f) = &fault {
             self.raise(f.clone());
@@ -503,7 +514,7 @@ impl SafetySupervisor {
             SupervisorState::Active => {
                 let wish = input.policy.map(|p| p.mpa).unwrap_or(0.0);
                 let cap = self.rom_cap(input.sensors.as_ref().map(|s| s.angle));
-                let target = wish.clamp(0.0, cap);
+                target = wish.clamp(0.0, cap);
                 clamped = target != wish;
                 let step = self.limits.slew * dt;
                 let next = target.clamp(self.last - step, self.last + step).clamp(0.0, self.limits.pressure_cap);
@@ -513,7 +524,7 @@ impl SafetySupervisor {
         };
         let tau = self.limits.valve_tau;
         self.expected_pressure = command.mpa + (self.expected_pressure - command.mpa) * (-dt / tau).exp();
-        Verdict { command, state: self.state, fault, clamped }
+        Verdict { command, target, state: self.state, fault, clamped }
     }
 
     /// The cap at this angle: the full cap below the taper zone, falling linearly to 0 at the

@@ -1,0 +1,203 @@
+//! The host's side of one trial, the same for the simulator and the real device: every 20 ms
+//! the supervisor decides the valve command from the policy's latest wish and the latest
+//! sensors, the device answers with a sensor batch, the EMG chain turns the samples into the
+//! paper's envelopes, and every 0.2 s the policy is asked for the next pressure.
+
+use crate::device::supervisor::{
+    Fault, LinkHealth, PolicyTarget, SafetySupervisor, SensorReading, TickInput, ValveCommand,
+};
+use crate::emg::{EMG_RATE_HZ, EmgPipeline};
+use crate::sim::{CONTROL_PERIOD, TICK, TickSample, TrialPlant};
+use mtpilco_core::Result;
+use mtpilco_core::system::{Controller, Trajectory};
+use nalgebra::DVector;
+
+/// What a device answered over one tick, as the host saw it.
+#[derive(Clone, Debug)]
+pub struct DeviceTick {
+    pub sample: TickSample,
+    /// When the batch arrived (s, host clock).
+    pub received_at: f64,
+    /// Fault bits the device latched (0: none).
+    pub device_faults: u32,
+    pub link: LinkHealth,
+    /// The tick started after its deadline.
+    pub late: bool,
+}
+
+/// Something that takes a valve command per tick and answers with what it measured.
+pub trait TickDevice {
+    /// Host time now (s).
+    fn now(&self) -> f64;
+    /// Ticks of rest before a trial, while the EMG filters settle.
+    fn pre_roll_ticks(&self) -> usize;
+    /// The latest measurements before the next exchange (what the first decision sees).
+    fn latest(&self) -> DeviceTick;
+    /// The supervisor every command of this device comes from.
+    fn supervisor(&mut self) -> &mut SafetySupervisor;
+    /// Sends `command` for the next tick and waits for that tick's measurements.
+    fn exchange(&mut self, command: ValveCommand) -> Result<DeviceTick>;
+}
+
+/// The simulated plant as a device: no wire, no latency.
+pub struct SimulatedDevice<'a> {
+    pub plant: &'a mut TrialPlant,
+    pub supervisor: SafetySupervisor,
+    pub now: f64,
+}
+
+impl TickDevice for SimulatedDevice<'_> {
+    fn now(&self) -> f64 {
+        self.now
+    }
+    fn pre_roll_ticks(&self) -> usize {
+        self.plant.pre_roll_ticks()
+    }
+    fn supervisor(&mut self) -> &mut SafetySupervisor {
+        &mut self.supervisor
+    }
+    fn latest(&self) -> DeviceTick {
+        let sample = self.plant.at_rest();
+        DeviceTick { sample, received_at: self.now, device_faults: 0, link: LinkHealth::default(), late: false }
+    }
+    fn exchange(&mut self, command: ValveCommand) -> Result<DeviceTick> {
+        let sample = self.plant.tick(command.mpa(), command.vent())?;
+        self.now += TICK;
+        Ok(DeviceTick { sample, received_at: self.now, device_faults: 0, link: LinkHealth::default(), late: false })
+    }
+}
+
+/// A trial as the host recorded it.
+#[derive(Clone, Debug)]
+pub struct HostTrial {
+    pub trajectory: Trajectory,
+    /// The fault that stopped the trial, if one did (the trajectory then ends there).
+    pub interrupted: Option<Fault>,
+    /// Seconds into the trial when it stopped (the whole trial when it did not).
+    pub stopped_at: f64,
+    /// Filtered envelopes (fraction of MVC) at every EMG sample of the trial.
+    pub biceps: Vec<f64>,
+    pub triceps: Vec<f64>,
+    /// Joint angle and measured pressure at the end of every tick of the trial.
+    pub angle: Vec<f64>,
+    pub pressure: Vec<f64>,
+}
+
+/// Runs one trial of `steps` control periods on `device` behind its supervisor (active), with
+/// the MVC values `mvc`; `with_previous` appends the last applied pressure to the state.
+pub fn host_trial(
+    device: &mut dyn TickDevice,
+    controller: &mut dyn Controller,
+    steps: usize,
+    mvc: [f64; 2],
+    with_previous: bool,
+) -> Result<HostTrial> {
+    let per_period = (CONTROL_PERIOD / TICK).round() as usize;
+    let window = (CONTROL_PERIOD * EMG_RATE_HZ).round() as usize;
+    let pre = device.pre_roll_ticks();
+    let mut pipe = EmgPipeline::new(EMG_RATE_HZ, window, mvc.to_vec())?;
+    let state = |angle: f64, velocity: f64, emg: &[f64], previous: f64| {
+        let mut x = vec![angle, velocity, emg[0], emg[1]];
+        if with_previous {
+            x.push(previous);
+        }
+        x
+    };
+    let mut out = HostTrial {
+        trajectory: Trajectory {
+            states: Vec::with_capacity(steps + 1),
+            controls: Vec::with_capacity(steps),
+            dt: CONTROL_PERIOD,
+        },
+        interrupted: None,
+        stopped_at: steps as f64 * CONTROL_PERIOD,
+        biceps: vec![],
+        triceps: vec![],
+        angle: vec![],
+        pressure: vec![],
+    };
+    let mut last: Option<DeviceTick> = Some(device.latest());
+    let mut policy: Option<PolicyTarget> = None;
+    let mut emg_state = vec![0.0, 0.0];
+    let mut applied = 0.0;
+    for j in 0..pre + steps * per_period {
+        let now = device.now();
+        let in_trial = j >= pre;
+        let k = j.saturating_sub(pre);
+        let period_start = in_trial && k % per_period == 0;
+        if period_start {
+            let reading = last.as_ref().map(|t| t.sample);
+            let (angle, velocity) = reading.map(|s| (s.angle, s.velocity)).unwrap_or((0.0, 0.0));
+            if k == 0 {
+                // The pre-roll's last window is the EMG of x_0.
+                out.trajectory.states.push(state(angle, velocity, &emg_state, 0.0));
+            }
+            let x = DVector::from_column_slice(out.trajectory.states.last().expect("x_t was recorded"));
+            let u = controller.control(k / per_period, &x);
+            policy = Some(PolicyTarget { mpa: u[0], at: now });
+        }
+        let input = TickInput {
+            now,
+            policy,
+            sensors: last.as_ref().map(reading),
+            link: last.as_ref().map(|t| t.link.clone()).unwrap_or_default(),
+            late: last.as_ref().is_some_and(|t| t.late),
+        };
+        let verdict = device.supervisor().tick(&input);
+        if let Some(f) = verdict.fault {
+            out.interrupted = Some(f);
+            out.stopped_at = k as f64 * TICK;
+        }
+        if period_start {
+            // The trajectory records what the supervisor let through, not the request: a
+            // model learns from pressures that happened.
+            applied = verdict.target;
+            out.trajectory.controls.push(vec![applied]);
+        }
+        if out.interrupted.is_some() {
+            // Stop here; the trajectory keeps only the periods that ended. The supervisor is
+            // ramping down or vented; the caller keeps ticking it until it is.
+            out.trajectory.controls.truncate(out.trajectory.states.len().saturating_sub(1));
+            return Ok(out);
+        }
+        let tick = device.exchange(verdict.command)?;
+        let s = &tick.sample;
+        if j == 0 {
+            // Settle the filters on the first batch's rectified level.
+            let n = s.emg_count.clamp(1, 5) as f64;
+            let level = [0, 1].map(|m| s.emg[..s.emg_count.min(5)].iter().map(|e| e[m].abs()).sum::<f64>() / n);
+            pipe.settle(&level);
+        }
+        for raw in &s.emg[..s.emg_count.min(5)] {
+            if let Some(e) = pipe.push(raw) {
+                emg_state = e;
+                if in_trial {
+                    out.trajectory.states.push(state(s.angle, s.velocity, &emg_state, applied));
+                }
+            }
+            if in_trial {
+                let env = pipe.envelope();
+                out.biceps.push(env[0]);
+                out.triceps.push(env[1]);
+            }
+        }
+        if in_trial {
+            out.angle.push(s.angle);
+            out.pressure.push(s.pressure);
+        }
+        last = Some(tick);
+    }
+    Ok(out)
+}
+
+fn reading(t: &DeviceTick) -> SensorReading {
+    SensorReading {
+        received_at: t.received_at,
+        angle: t.sample.angle,
+        velocity: t.sample.velocity,
+        p_measured: t.sample.pressure,
+        device_faults: t.device_faults,
+        emg: t.sample.emg,
+        emg_count: t.sample.emg_count.min(5),
+    }
+}
