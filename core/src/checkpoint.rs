@@ -41,16 +41,12 @@ pub struct Checkpoint {
 pub const CHECKPOINT_FILE: &str = "checkpoint.json";
 
 impl Checkpoint {
-    /// Writes `<dir>/checkpoint.json` atomically (temporary file, then rename): a crash leaves
-    /// the previous checkpoint intact.
+    /// Writes `<dir>/checkpoint.json` durably ([`crate::persist::write_durably`]): a crash
+    /// leaves the previous checkpoint intact.
     pub fn save(&self, dir: &Path) -> Result<()> {
         let err = |e: String| Error::Invalid { what: format!("checkpoint in {}", dir.display()), reason: e };
-        std::fs::create_dir_all(dir).map_err(|e| err(e.to_string()))?;
         let text = serde_json::to_string(self).map_err(|e| err(e.to_string()))?;
-        let path = dir.join(CHECKPOINT_FILE);
-        let tmp = dir.join(format!("{CHECKPOINT_FILE}.tmp"));
-        std::fs::write(&tmp, text).map_err(|e| err(e.to_string()))?;
-        std::fs::rename(&tmp, &path).map_err(|e| err(e.to_string()))
+        crate::persist::write_durably(&dir.join(CHECKPOINT_FILE), text.as_bytes())
     }
 
     /// Reads `<dir>/checkpoint.json`; `None` when the session has none yet.

@@ -24,6 +24,7 @@ pub mod linalg;
 pub mod moments;
 pub mod objective;
 pub mod optim;
+pub mod persist;
 pub mod policy;
 pub mod propagate;
 pub mod reference;

@@ -587,7 +587,7 @@ pub fn file_safe(name: &str) -> String {
 }
 
 /// An observer that writes every trial to `<dir>/<task>-<index>.json` the moment it ends
-/// (written to a temporary file, then renamed, so that a crash never leaves half a trial),
+/// (durably: a crash never leaves half a trial),
 /// and with `export`, also as `.npy` arrays and CSV for other tools.
 pub struct TrialWriter {
     pub dir: std::path::PathBuf,
@@ -603,11 +603,9 @@ impl Observer for TrialWriter {
         std::fs::create_dir_all(&self.dir).map_err(io)?;
         let stem = format!("{}-{index:04}", file_safe(task));
         let path = self.dir.join(format!("{stem}.json"));
-        let tmp = path.with_extension("json.tmp");
         let text = serde_json::to_string(trial)
             .map_err(|e| Error::Invalid { what: format!("trial {index} of task {task}"), reason: e.to_string() })?;
-        std::fs::write(&tmp, text).map_err(io)?;
-        std::fs::rename(&tmp, &path).map_err(io)?;
+        crate::persist::write_durably(&path, text.as_bytes())?;
         if self.export {
             crate::export::write_trial_npy(&self.dir, &stem, trial)?;
             crate::export::write_trial_csv(&self.dir, &stem, trial)?;

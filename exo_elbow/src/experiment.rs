@@ -170,6 +170,22 @@ pub fn task_sim(config: &ScenarioConfig, task: &TaskSpec) -> Result<ExoSim> {
     ExoSim::new(config.user_params()?, task.exo_task(), config.seed)
 }
 
+/// A device to learn on instead of the simulator: its driver (shared by the tasks: one wearer,
+/// one exoskeleton) and the MVC values recorded on it.
+#[derive(Clone)]
+pub struct DeviceBinding {
+    pub driver: crate::device::system::SharedDriver,
+    pub mvc: [f64; 2],
+    /// Where trials the supervisor interrupts are kept.
+    pub incomplete_dir: Option<PathBuf>,
+}
+
+impl std::fmt::Debug for DeviceBinding {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("DeviceBinding").field("mvc", &self.mvc).finish_non_exhaustive()
+    }
+}
+
 /// One method's learning problem in a scenario: its training tasks, each with the task
 /// parameter the strategy is given (the task's η for multi-task, 1 for single-task).
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -182,6 +198,9 @@ pub struct ExoProblem {
     /// The base policy also takes η as an input (u = η·π̄([x; η])).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub eta_input: bool,
+    /// Learn on this device rather than the simulator (bound at run time, never written).
+    #[serde(skip)]
+    pub device: Option<DeviceBinding>,
 }
 
 impl ExoProblem {
@@ -189,7 +208,7 @@ impl ExoProblem {
     pub fn of(config: &ScenarioConfig, method: &Method) -> Self {
         let training = method.training_tasks(config);
         let etas = training.iter().map(|&k| method.eta(&config.train[k])).collect();
-        Self { scenario: config.clone(), training, etas, eta_input: method.eta_input() }
+        Self { scenario: config.clone(), training, etas, eta_input: method.eta_input(), device: None }
     }
 }
 
@@ -232,9 +251,22 @@ impl Problem for ExoProblem {
             .zip(&self.etas)
             .map(|(&k, &eta)| {
                 let spec = &self.scenario.train[k];
+                let eta = DVector::from_element(1, eta);
+                let previous = self.scenario.model_previous_pressure;
+                if let Some(d) = &self.device {
+                    let mut system = crate::device::system::DeviceSystem::new(
+                        d.driver.clone(),
+                        &spec.name,
+                        spec.exo_task(),
+                        d.mvc,
+                        previous,
+                    );
+                    system.incomplete_dir = d.incomplete_dir.clone();
+                    return Ok(LearningTask::new(spec.name.clone(), eta, Box::new(system)));
+                }
                 let mut sim = task_sim(&self.scenario, spec)?;
-                sim.previous_control_in_state = self.scenario.model_previous_pressure;
-                Ok(LearningTask::new(spec.name.clone(), DVector::from_element(1, eta), Box::new(sim)))
+                sim.previous_control_in_state = previous;
+                Ok(LearningTask::new(spec.name.clone(), eta, Box::new(sim)))
             })
             .collect()
     }
@@ -255,8 +287,18 @@ impl Problem for ExoProblem {
 
 /// Session `session` of `method` as an experiment (its own seed, the scenario's budgets).
 pub fn session_experiment(config: &ScenarioConfig, method: &Method, session: usize) -> Experiment {
+    session_experiment_on(config, method, session, None)
+}
+
+/// [`session_experiment`] on a device (`None`: the simulator).
+pub fn session_experiment_on(
+    config: &ScenarioConfig,
+    method: &Method,
+    session: usize,
+    device: Option<DeviceBinding>,
+) -> Experiment {
     Experiment {
-        problem: Box::new(ExoProblem::of(config, method)),
+        problem: Box::new(ExoProblem { device, ..ExoProblem::of(config, method) }),
         session: SessionConfig {
             initial_trials: config.initial_trials,
             iterations: config.learning_trials,
@@ -310,7 +352,21 @@ pub fn learn_session(
     dir: Option<&Path>,
     observer: &mut dyn Observer,
 ) -> Result<SessionOutcome> {
-    let exp = session_experiment(config, method, session);
+    learn_session_on(config, method, session, dir, observer, None)
+}
+
+/// [`learn_session`] on a device (`None`: the simulator): the same session code, trial by
+/// trial. On a device the models are not compared with the simulator.
+pub fn learn_session_on(
+    config: &ScenarioConfig,
+    method: &Method,
+    session: usize,
+    dir: Option<&Path>,
+    observer: &mut dyn Observer,
+    device: Option<DeviceBinding>,
+) -> Result<SessionOutcome> {
+    let on_device = device.is_some();
+    let exp = session_experiment_on(config, method, session, device);
     let cost = exp.cost()?;
     let par = exp.parametrization()?;
     let (policy, mut learner) = match dir {
@@ -340,8 +396,11 @@ pub fn learn_session(
         .map(|x| cost.instant(&DVector::from_column_slice(x)))
         .sum();
     // The models fitted to every trial of the session, against the simulator.
-    learner.fit_models(&mut Silent)?;
     let mut sensitivity = vec![];
+    if on_device {
+        return Ok(SessionOutcome { policy, accumulated_cost: accumulated, interaction_s: interaction, sensitivity });
+    }
+    learner.fit_models(&mut Silent)?;
     for task in &learner.tasks {
         let spec = config.train.iter().find(|t| t.name == task.name).ok_or_else(|| Error::Invalid {
             what: format!("session of {}", method.name(config)),

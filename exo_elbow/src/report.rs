@@ -231,15 +231,9 @@ pub fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<()> {
     write_text(path, &text)
 }
 
-/// Writes `text` to `path` (temporary file, then rename), naming the file in an error.
+/// Writes `text` to `path` durably, naming the file in an error.
 pub fn write_text(path: &Path, text: &str) -> Result<()> {
-    let err = |e: std::io::Error| Error::Invalid { what: path.display().to_string(), reason: e.to_string() };
-    if let Some(dir) = path.parent() {
-        std::fs::create_dir_all(dir).map_err(err)?;
-    }
-    let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, text).map_err(err)?;
-    std::fs::rename(&tmp, path).map_err(err)
+    mtpilco_core::persist::write_durably(path, text.as_bytes())
 }
 
 /// results.json, results.csv, table.txt and the bar chart (mvc_bars.svg and .png).

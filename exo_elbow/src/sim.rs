@@ -27,6 +27,11 @@ const PRE_ROLL: f64 = 1.0;
 /// The device's tick: one sensor batch and one valve command (s).
 pub const TICK: f64 = 0.02;
 
+/// Ticks of rest before every trial.
+pub fn pre_roll_ticks() -> usize {
+    (PRE_ROLL / TICK).round() as usize
+}
+
 /// What a trial asks of the user: the load in the hand and the amplitude of the reference.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ExoTask {

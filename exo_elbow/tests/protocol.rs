@@ -32,9 +32,14 @@ fn message(kind: u8, v: [u64; 8]) -> Message {
         5 => Message::ClearFault { mask: w32(2) },
         6 => Message::SelfTest { kind: v[0] as u8 },
         7 => Message::TimeSync { t1: v[4] },
-        8 => {
-            Message::Mark { kind: v[0] as u8, trial: w32(1), load_g: w16(2), amplitude_mrad: w16(3), noise_seed: v[4] }
-        }
+        8 => Message::Mark {
+            kind: v[0] as u8,
+            trial: w32(1),
+            steps: w16(5),
+            load_g: w16(2),
+            amplitude_urad: w32(3),
+            noise_seed: v[4],
+        },
         9 => Message::Boot { boot_id: w32(0), fw_hash: w32(1) },
         10 => Message::HelloAck { nonce: w32(0), fw_version: w16(1), device_id: w32(2), hw_p_cap: w16(3) },
         11 => Message::ConfigAck { config, config_crc: w32(7) },

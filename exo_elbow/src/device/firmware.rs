@@ -9,7 +9,7 @@
 
 use super::gate::SequenceGate;
 use super::protocol::{
-    self, BATCH_SAMPLES, Decoder, DeviceConfig, Frame, MAX_WIRE, Message, SensorBatch, fault, mark, selftest, status,
+    self, BATCH_SAMPLES, Decoder, DeviceConfig, Frame, MAX_WIRE, Message, SensorBatch, fault, selftest, status,
 };
 use crate::sim::TickSample;
 
@@ -25,7 +25,7 @@ pub trait Plant {
     /// One tick with the valve driven toward `target` (MPa), or vented.
     fn tick(&mut self, target: f64, vent: bool) -> TickSample;
     /// A session mark from the host (a trial starts or ends, an MVC recording).
-    fn mark(&mut self, kind: u8, trial: u32, load_g: u16, amplitude_mrad: u16, noise_seed: u64);
+    fn mark(&mut self, mark: &Mark);
     /// Whether a trial or a recording is running.
     fn busy(&self) -> bool;
 }
@@ -207,7 +207,9 @@ impl<P: Plant> Firmware<P> {
             }
             Message::Command { cmd_id, p_target, ttl_ms, .. } => {
                 self.last_command_at = Some(now_us);
-                if self.armed && let Some(c) = self.config {
+                if self.armed
+                    && let Some(c) = self.config
+                {
                     self.clamped = p_target > c.p_cap;
                     self.target = if self.defects.clamp_missing { p_target } else { p_target.min(c.p_cap) };
                     self.ttl_ms = ttl_ms.min(c.ttl_ms);
@@ -227,8 +229,8 @@ impl<P: Plant> Firmware<P> {
             }
             Message::SelfTest { kind } => self.self_test(kind),
             Message::TimeSync { t1 } => self.send(Message::TimeSyncReply { t1, t2: now_us, t3: now_us }),
-            Message::Mark { kind, trial, load_g, amplitude_mrad, noise_seed } => {
-                self.plant.mark(kind, trial, load_g, amplitude_mrad, noise_seed);
+            Message::Mark { kind, trial, steps, load_g, amplitude_urad, noise_seed } => {
+                self.plant.mark(&Mark { kind, trial, steps, load_g, amplitude_urad, noise_seed });
             }
             // Device-to-host messages sent to a device are ignored.
             _ => {}
@@ -252,7 +254,11 @@ impl<P: Plant> Firmware<P> {
             selftest::CLAMP => {
                 let cap = self.config.map(|c| c.p_cap).unwrap_or(0);
                 let would = if self.defects.clamp_missing { u16::MAX } else { u16::MAX.min(cap) };
-                self.send(Message::SelfTestResult { kind, pass: would <= cap, values: [would as i32, cap as i32, 0, 0] });
+                self.send(Message::SelfTestResult {
+                    kind,
+                    pass: would <= cap,
+                    values: [would as i32, cap as i32, 0, 0],
+                });
             }
             _ => self.send(Message::SelfTestResult { kind, pass: false, values: [0; 4] }),
         }
@@ -360,5 +366,13 @@ impl<P: Plant> Firmware<P> {
     }
 }
 
-/// Mark kinds re-exported for plants.
-pub use mark::{TRIAL_END, TRIAL_START};
+/// A session mark as a plant receives it (see [`Message::Mark`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Mark {
+    pub kind: u8,
+    pub trial: u32,
+    pub steps: u16,
+    pub load_g: u16,
+    pub amplitude_urad: u32,
+    pub noise_seed: u64,
+}

@@ -5,7 +5,14 @@
 
 pub mod cobs;
 pub mod crc32c;
+pub mod driver;
 pub mod emg_monitor;
+pub mod emulator;
+pub mod faults;
+pub mod firmware;
 pub mod gate;
 pub mod protocol;
 pub mod supervisor;
+pub mod system;
+pub mod timing;
+pub mod transport;

@@ -151,6 +151,8 @@ pub mod selftest {
 pub mod mark {
     pub const TRIAL_START: u8 = 1;
     pub const TRIAL_END: u8 = 2;
+    /// 3 s of maximal biceps contraction, then 3 s of maximal triceps contraction.
+    pub const MVC: u8 = 3;
 }
 
 /// Every message of protocol v1.
@@ -180,13 +182,15 @@ pub enum Message {
     TimeSync {
         t1: u64,
     },
-    /// A trial starts or ends: its number, load (g), amplitude (mrad) and, for an emulator,
-    /// the seed of the simulated user's noise in that trial.
+    /// A trial starts or ends, or an MVC recording starts: the trial's number, its control
+    /// periods, load (g), amplitude (µrad) and, for an emulator, the seed of the simulated
+    /// user's noise.
     Mark {
         kind: u8,
         trial: u32,
+        steps: u16,
         load_g: u16,
-        amplitude_mrad: u16,
+        amplitude_urad: u32,
         noise_seed: u64,
     },
     // Device → host.
@@ -255,7 +259,7 @@ impl Message {
             0x06 => 4,
             0x07 => 1,
             0x08 => 8,
-            0x09 => 17,
+            0x09 => 21,
             0x81 => 8,
             0x82 => 12,
             0x83 => 20,
@@ -282,11 +286,12 @@ impl Message {
             Message::ClearFault { mask } => w.u32(mask),
             Message::SelfTest { kind } => w.u8(kind),
             Message::TimeSync { t1 } => w.u64(t1),
-            Message::Mark { kind, trial, load_g, amplitude_mrad, noise_seed } => {
+            Message::Mark { kind, trial, steps, load_g, amplitude_urad, noise_seed } => {
                 w.u8(kind);
                 w.u32(trial);
+                w.u16(steps);
                 w.u16(load_g);
-                w.u16(amplitude_mrad);
+                w.u32(amplitude_urad);
                 w.u64(noise_seed);
             }
             Message::Boot { boot_id, fw_hash } => {
@@ -346,8 +351,9 @@ impl Message {
             0x09 => Message::Mark {
                 kind: r.u8(),
                 trial: r.u32(),
+                steps: r.u16(),
                 load_g: r.u16(),
-                amplitude_mrad: r.u16(),
+                amplitude_urad: r.u32(),
                 noise_seed: r.u64(),
             },
             0x81 => Message::Boot { boot_id: r.u32(), fw_hash: r.u32() },

@@ -1,0 +1,774 @@
+//! The host's driver: the device lifecycle (unconfigured → inactive → active, faults latched,
+//! operator clear, re-arm only after a passed self-test, bumpless ramp-in), the 50 Hz fast loop
+//! against absolute deadlines that feeds the device watchdog with a command every tick, and
+//! the sensor stream turned into what the supervisor and the EMG chain read.
+
+use super::gate::{LinkCounters, SequenceGate};
+use super::protocol::{
+    self, BATCH_SAMPLES, Decoder, DeviceConfig, Frame, MAX_WIRE, Message, SensorBatch, fault, mark, selftest, status,
+};
+use super::supervisor::{
+    ArmPermit, LinkHealth, SafetyLimits, SafetySupervisor, SupervisorState, TickInput, ValveCommand,
+};
+use super::timing::Timing;
+use super::transport::Transport;
+use crate::emg::{EMG_RATE_HZ, mvc_from_recording};
+use crate::host::{DeviceTick, TickDevice};
+use crate::sim::{TICK, TickSample};
+use mtpilco_core::{Error, Result};
+use serde::{Deserialize, Serialize};
+use std::collections::VecDeque;
+use std::io::Write;
+
+/// How the host drives a device.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DriverConfig {
+    /// The supervisor's limits (checked: may only be lowered).
+    pub limits: SafetyLimits,
+    /// The muscle's rated pressure (MPa): the cap is min(0.8, this, `limits.pressure_cap`).
+    pub muscle_rating: f64,
+    /// The device's communication watchdog (ms): within [40, 100], never off.
+    pub watchdog_ms: u16,
+    /// Life of a command on the device (ms); below the watchdog.
+    pub ttl_ms: u16,
+    /// Firmware hashes this host accepts (empty: any, with a warning in the self-test report).
+    pub firmware_hashes: Vec<u32>,
+    /// The self-test's link check: round-trip p99 at most this (s), over `pings` pings.
+    pub max_round_trip: f64,
+    pub pings: usize,
+}
+
+impl Default for DriverConfig {
+    fn default() -> Self {
+        Self {
+            limits: SafetyLimits::default(),
+            muscle_rating: super::supervisor::ABSOLUTE_PRESSURE_CAP,
+            watchdog_ms: 100,
+            ttl_ms: 60,
+            firmware_hashes: vec![],
+            max_round_trip: 0.010,
+            pings: 200,
+        }
+    }
+}
+
+/// What the device said about itself.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DeviceInfo {
+    pub fw_version: u16,
+    pub fw_hash: u32,
+    pub device_id: u32,
+    pub boot_id: u32,
+    /// The device's hardware pressure cap (MPa).
+    pub hw_p_cap: f64,
+}
+
+/// One check of the self-test.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Check {
+    pub name: String,
+    pub passed: bool,
+    pub detail: String,
+}
+
+/// The self-test's report, logged with every session.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SelfTestReport {
+    pub passed: bool,
+    pub checks: Vec<Check>,
+    pub device: Option<DeviceInfo>,
+    pub config_crc: u32,
+    pub software: String,
+    /// Host time when it finished (s).
+    pub at: f64,
+    pub permit: ArmPermit,
+}
+
+/// The driver of one device.
+pub struct Driver {
+    transport: Box<dyn Transport>,
+    decoder: Decoder,
+    rx: SequenceGate,
+    session: u32,
+    tx_seq: u32,
+    supervisor: SafetySupervisor,
+    config: DriverConfig,
+    device_config: DeviceConfig,
+    device: Option<DeviceInfo>,
+    latest: Option<(SensorBatch, f64)>,
+    samples: VecDeque<[f64; 2]>,
+    expected_counter: Option<u32>,
+    lost_at: VecDeque<f64>,
+    replies: VecDeque<(Message, f64)>,
+    cmd_id: u32,
+    sent_at: VecDeque<(u32, f64)>,
+    last_applied_id: u32,
+    next_tick: f64,
+    link_lost: Option<String>,
+    feeding: bool,
+    permit: Option<ArmPermit>,
+    pub timing: Timing,
+    log: Option<std::io::BufWriter<std::fs::File>>,
+}
+
+fn link_error(what: &str, e: impl std::fmt::Display) -> Error {
+    Error::Invalid { what: format!("device link: {what}"), reason: e.to_string() }
+}
+
+impl Driver {
+    /// Connects: a new session (HELLO with a fresh session id), the device's identity, and its
+    /// configuration sent and read back. The device is then inactive: streaming, vented.
+    pub fn connect(transport: Box<dyn Transport>, config: DriverConfig, session: u32) -> Result<Self> {
+        let limits = config.limits.lowered(config.muscle_rating).map_err(|e| Error::Invalid {
+            what: format!("driver.{}", e.field),
+            reason: format!("{}: {}", e.value, e.reason),
+        })?;
+        if !(super::firmware::WATCHDOG_MIN_MS..=super::firmware::WATCHDOG_MAX_MS).contains(&config.watchdog_ms) {
+            return Err(Error::Invalid {
+                what: "driver.watchdog_ms".into(),
+                reason: format!(
+                    "{} ms: the device watchdog must be on, at least twice the 20 ms command period and at most {} ms",
+                    config.watchdog_ms,
+                    super::firmware::WATCHDOG_MAX_MS
+                ),
+            });
+        }
+        if config.ttl_ms == 0 || config.ttl_ms >= config.watchdog_ms {
+            return Err(Error::Invalid {
+                what: "driver.ttl_ms".into(),
+                reason: format!(
+                    "{} ms: must be positive and below the watchdog ({} ms)",
+                    config.ttl_ms, config.watchdog_ms
+                ),
+            });
+        }
+        let device_config = DeviceConfig {
+            p_cap: protocol::pressure_to_wire(limits.pressure_cap),
+            rom_min: protocol::angle_to_wire(limits.rom_min),
+            rom_max: protocol::angle_to_wire(limits.rom_max),
+            watchdog_ms: config.watchdog_ms,
+            ttl_ms: config.ttl_ms,
+            slew_kpa_s: (limits.slew * 1000.0).round().min(u16::MAX as f64) as u16,
+        };
+        let now = transport.now();
+        let mut d = Self {
+            transport,
+            decoder: Decoder::default(),
+            rx: SequenceGate::default(),
+            session,
+            tx_seq: 0,
+            supervisor: SafetySupervisor::new(limits, EMG_RATE_HZ),
+            config,
+            device_config,
+            device: None,
+            latest: None,
+            samples: VecDeque::new(),
+            expected_counter: None,
+            lost_at: VecDeque::new(),
+            replies: VecDeque::new(),
+            cmd_id: 0,
+            sent_at: VecDeque::new(),
+            last_applied_id: 0,
+            next_tick: now,
+            link_lost: None,
+            feeding: true,
+            permit: None,
+            timing: Timing::default(),
+            log: None,
+        };
+        d.rx.open(session);
+        let nonce = session.rotate_left(13) ^ 0x5eed_1234;
+        d.send(Message::Hello { nonce })?;
+        let ack = d.await_reply(1.0, |m| matches!(m, Message::HelloAck { nonce: n, .. } if *n == nonce))?;
+        let Message::HelloAck { fw_version, device_id, hw_p_cap, .. } = ack else { unreachable!() };
+        let boot = d.device.as_ref().map(|i| (i.fw_hash, i.boot_id)).unwrap_or((0, 0));
+        d.device = Some(DeviceInfo {
+            fw_version,
+            fw_hash: boot.0,
+            device_id,
+            boot_id: boot.1,
+            hw_p_cap: protocol::pressure_from_wire(hw_p_cap),
+        });
+        d.configure()?;
+        Ok(d)
+    }
+
+    /// Sends the configuration and accepts it only if the device reads it back equal.
+    pub fn configure(&mut self) -> Result<()> {
+        let sent = self.device_config;
+        if let Some(info) = &self.device
+            && protocol::pressure_from_wire(sent.p_cap) > info.hw_p_cap + 1e-9
+        {
+            self.device_config.p_cap = protocol::pressure_to_wire(info.hw_p_cap);
+        }
+        let sent = self.device_config;
+        self.send(Message::Config(sent))?;
+        let reply = self.await_reply(0.5, |m| matches!(m, Message::ConfigAck { .. }))?;
+        let Message::ConfigAck { config, config_crc } = reply else { unreachable!() };
+        if config != sent || config_crc != sent.crc() {
+            return Err(Error::Invalid {
+                what: "device configuration".into(),
+                reason: format!("read back {config:?} (CRC {config_crc:08x}), sent {sent:?} (CRC {:08x})", sent.crc()),
+            });
+        }
+        self.supervisor.configured(config_crc);
+        Ok(())
+    }
+
+    /// Writes every sensor batch, as it arrives, to `path` (CSV, one line per batch).
+    pub fn log_batches_to(&mut self, path: &std::path::Path) -> Result<()> {
+        let f = std::fs::File::create(path).map_err(|e| link_error("batch log", format!("{}: {e}", path.display())))?;
+        let mut w = std::io::BufWriter::new(f);
+        let header = "host_time_s,sample_counter,device_time_us,angle_cdeg,velocity_cdeg_s,p_measured_dkpa,p_applied_dkpa,last_cmd_id,status,faults,emg_b0,emg_b1,emg_b2,emg_b3,emg_b4,emg_t0,emg_t1,emg_t2,emg_t3,emg_t4";
+        writeln!(w, "{header}").map_err(|e| link_error("batch log", e))?;
+        self.log = Some(w);
+        Ok(())
+    }
+
+    pub fn supervisor_state(&self) -> SupervisorState {
+        self.supervisor.state()
+    }
+    pub fn device(&self) -> Option<&DeviceInfo> {
+        self.device.as_ref()
+    }
+    pub fn counters(&self) -> LinkCounters {
+        self.rx.counters
+    }
+    pub fn now(&self) -> f64 {
+        self.transport.now()
+    }
+    pub fn describe(&self) -> String {
+        self.transport.describe()
+    }
+
+    fn send(&mut self, message: Message) -> Result<()> {
+        let mut buf = [0u8; MAX_WIRE];
+        let n = protocol::encode(&Frame { session: self.session, seq: self.tx_seq, message }, &mut buf);
+        self.tx_seq = self.tx_seq.wrapping_add(1);
+        if let Err(e) = self.transport.send(&buf[..n]) {
+            self.link_lost.get_or_insert(format!("send failed: {e}"));
+        }
+        Ok(())
+    }
+
+    /// Reads and handles everything that arrives until `deadline`.
+    fn pump(&mut self, deadline: f64) {
+        let mut buf = [0u8; 4096];
+        loop {
+            match self.transport.recv_until(&mut buf, deadline) {
+                Ok(0) => return,
+                Ok(n) => {
+                    let now = self.transport.now();
+                    let mut frames = Vec::new();
+                    let mut errors = Vec::new();
+                    self.decoder.feed(&buf[..n], |r| match r {
+                        Ok(f) => frames.push(f),
+                        Err(e) => errors.push(e),
+                    });
+                    for e in errors {
+                        self.rx.counters.count_error(e);
+                    }
+                    for f in frames {
+                        self.handle(f, now);
+                    }
+                }
+                Err(e) => {
+                    self.link_lost.get_or_insert(format!("{}: {e}", self.transport.describe()));
+                    return;
+                }
+            }
+        }
+    }
+
+    fn handle(&mut self, frame: Frame, now: f64) {
+        if let Message::Boot { boot_id, fw_hash } = frame.message {
+            match &mut self.device {
+                // A BOOT after the handshake: the device reset under us.
+                Some(info) if info.boot_id != 0 || self.rx.counters.accepted > 0 => {
+                    info.boot_id = boot_id;
+                    self.link_lost.get_or_insert(format!("device reset (boot id {boot_id:08x})"));
+                }
+                Some(info) => {
+                    info.boot_id = boot_id;
+                    info.fw_hash = fw_hash;
+                }
+                None => {
+                    self.device = Some(DeviceInfo { fw_version: 0, fw_hash, device_id: 0, boot_id, hw_p_cap: 0.0 });
+                }
+            }
+            return;
+        }
+        if let Err(e) = self.rx.admit(&frame) {
+            if let super::gate::GateRefusal::StaleSession { got, .. } = e
+                && got != self.session
+                && self.supervisor.state() == SupervisorState::Active
+                && self.rx.counters.stale_session > 2
+            {
+                self.link_lost.get_or_insert(format!("frames of another session ({got:08x})"));
+            }
+            return;
+        }
+        match frame.message {
+            Message::Sensors(b) => self.on_batch(b, now),
+            other => self.replies.push_back((other, now)),
+        }
+    }
+
+    fn on_batch(&mut self, b: SensorBatch, now: f64) {
+        if let Some(expected) = self.expected_counter {
+            let ahead = b.sample_counter.wrapping_sub(expected) as i32;
+            if ahead > 0 {
+                for _ in 0..(ahead as usize).div_ceil(BATCH_SAMPLES) {
+                    self.lost_at.push_back(now);
+                }
+            }
+        }
+        self.expected_counter = Some(b.sample_counter.wrapping_add(BATCH_SAMPLES as u32));
+        for k in 0..BATCH_SAMPLES {
+            self.samples
+                .push_back([protocol::emg_from_wire(b.emg_biceps[k]), protocol::emg_from_wire(b.emg_triceps[k])]);
+        }
+        // Never let a backlog grow without bound: keep the newest second.
+        while self.samples.len() > 250 {
+            self.samples.pop_front();
+        }
+        if b.last_cmd_id != self.last_applied_id {
+            self.last_applied_id = b.last_cmd_id;
+            if let Some(&(_, at)) = self.sent_at.iter().find(|(id, _)| *id == b.last_cmd_id) {
+                self.timing.command_to_apply.push(now - at);
+            }
+        }
+        if let Some((_, prev)) = self.latest {
+            self.timing.batch_interval.push(now - prev);
+        }
+        if let Some(w) = &mut self.log {
+            let emg: Vec<String> = b.emg_biceps.iter().chain(&b.emg_triceps).map(|v| v.to_string()).collect();
+            let line = writeln!(
+                w,
+                "{now:.6},{},{},{},{},{},{},{},{},{},{}",
+                b.sample_counter,
+                b.device_time_us,
+                b.angle,
+                b.velocity,
+                b.p_measured,
+                b.p_applied,
+                b.last_cmd_id,
+                b.status,
+                b.faults,
+                emg.join(",")
+            )
+            .and_then(|_| w.flush());
+            if let Err(e) = line {
+                self.link_lost.get_or_insert(format!("cannot write the batch log: {e}"));
+            }
+        }
+        self.latest = Some((b, now));
+    }
+
+    /// Waits up to `seconds` for a reply `want`, ticking (and feeding the watchdog) meanwhile.
+    fn await_reply(&mut self, seconds: f64, want: impl Fn(&Message) -> bool) -> Result<Message> {
+        let until = self.transport.now() + seconds;
+        loop {
+            if let Some(i) = self.replies.iter().position(|(m, _)| want(m)) {
+                return Ok(self.replies.remove(i).map(|r| r.0).expect("found"));
+            }
+            if let Some(why) = &self.link_lost {
+                return Err(link_error("lost", why));
+            }
+            if self.transport.now() >= until {
+                return Err(link_error(
+                    "timeout",
+                    format!("no answer within {seconds} s from {}", self.transport.describe()),
+                ));
+            }
+            self.idle_tick()?;
+        }
+    }
+
+    /// One tick with the supervisor deciding (no policy): vented or ramping down.
+    fn idle_tick(&mut self) -> Result<ValveCommand> {
+        let input = self.tick_input(None);
+        let v = self.supervisor.tick(&input);
+        self.exchange_inner(v.command)?;
+        Ok(v.command)
+    }
+
+    fn tick_input(&mut self, policy: Option<super::supervisor::PolicyTarget>) -> TickInput {
+        let now = self.transport.now();
+        while self.lost_at.front().is_some_and(|&t| now - t > 1.0) {
+            self.lost_at.pop_front();
+        }
+        let tick = self.device_tick(false);
+        TickInput { now, policy, sensors: Some(reading_of(&tick)), link: tick.link.clone(), late: tick.late }
+    }
+
+    /// Sends `command` (or nothing while the watchdog proof starves the device) and waits
+    /// until the next absolute tick deadline, reading what arrives.
+    fn exchange_inner(&mut self, command: ValveCommand) -> Result<bool> {
+        if self.feeding {
+            self.cmd_id = self.cmd_id.wrapping_add(1);
+            let now = self.transport.now();
+            let p_target = if command.vent() { 0 } else { protocol::pressure_to_wire(command.mpa()) };
+            let msg = Message::Command {
+                cmd_id: self.cmd_id,
+                p_target,
+                ttl_ms: self.config.ttl_ms,
+                host_time_us: (now * 1e6) as u64,
+            };
+            self.send(msg)?;
+            self.sent_at.push_back((self.cmd_id, now));
+            while self.sent_at.len() > 64 {
+                self.sent_at.pop_front();
+            }
+        }
+        let start = self.transport.now();
+        // Absolute deadlines: a late tick does not push the schedule back.
+        self.next_tick += TICK;
+        if self.next_tick < start - 5.0 * TICK {
+            self.next_tick = start + TICK;
+        }
+        let late = start > self.next_tick;
+        self.pump(self.next_tick);
+        let end = self.transport.now();
+        self.timing.tick_period.push(end - self.timing.last_tick_end.unwrap_or(end - TICK));
+        self.timing.last_tick_end = Some(end);
+        if late {
+            self.timing.overruns += 1;
+        }
+        Ok(late)
+    }
+
+    fn device_tick(&self, late: bool) -> DeviceTick {
+        let mut sample = TickSample { emg: [[0.0; 2]; 5], emg_count: 0, angle: 0.0, velocity: 0.0, pressure: 0.0 };
+        let (mut received_at, mut faults) = (f64::NEG_INFINITY, 0);
+        if let Some((b, at)) = &self.latest {
+            sample.angle = protocol::angle_from_wire(b.angle);
+            sample.velocity = protocol::angle_from_wire(b.velocity);
+            sample.pressure = protocol::pressure_from_wire(b.p_measured);
+            received_at = *at;
+            faults = b.faults;
+            if b.status & status::ESTOP != 0 {
+                faults |= fault::ESTOP;
+            }
+        }
+        DeviceTick {
+            sample,
+            received_at,
+            device_faults: faults,
+            link: LinkHealth { lost: self.link_lost.clone(), lost_last_second: self.lost_at.len() as u32 },
+            late,
+        }
+    }
+
+    /// The self-test before arming: handshake, configuration read back, sensors at rest, a
+    /// watchdog proof, a clamp test and the link's round trip. Its permit arms the supervisor.
+    pub fn self_test(&mut self) -> Result<SelfTestReport> {
+        let mut checks = vec![];
+        let mut check =
+            |name: &str, passed: bool, detail: String| checks.push(Check { name: name.into(), passed, detail });
+        // Handshake and identity.
+        let info = self.device.clone();
+        match &info {
+            Some(i) => {
+                let known = self.config.firmware_hashes.is_empty() || self.config.firmware_hashes.contains(&i.fw_hash);
+                check(
+                    "handshake",
+                    i.fw_version == protocol::VERSION as u16 && known,
+                    format!(
+                        "firmware v{} hash {:08x}{}, device {:08x}, boot {:08x}, hardware cap {:.3} MPa",
+                        i.fw_version,
+                        i.fw_hash,
+                        if self.config.firmware_hashes.is_empty() {
+                            " (no list of accepted hashes configured)"
+                        } else {
+                            ""
+                        },
+                        i.device_id,
+                        i.boot_id,
+                        i.hw_p_cap
+                    ),
+                );
+            }
+            None => check("handshake", false, "no HELLO_ACK".into()),
+        }
+        // The configuration read back again.
+        let config = match self.configure() {
+            Ok(()) => {
+                check("configuration read back", true, format!("{:?}", self.device_config));
+                true
+            }
+            Err(e) => {
+                check("configuration read back", false, e.to_string());
+                false
+            }
+        };
+        let watchdog_on = self.latest.as_ref().is_some_and(|(b, _)| b.status & status::WATCHDOG_ENABLED != 0);
+        check("device watchdog enabled", watchdog_on, format!("{} ms", self.device_config.watchdog_ms));
+        // Sensors at rest.
+        self.send(Message::SelfTest { kind: selftest::SENSORS_AT_REST })?;
+        match self.await_reply(0.5, |m| matches!(m, Message::SelfTestResult { kind: selftest::SENSORS_AT_REST, .. })) {
+            Ok(Message::SelfTestResult { values, .. }) => {
+                let p = protocol::pressure_from_wire(values[0].clamp(0, u16::MAX as i32) as u16);
+                let q = protocol::angle_from_wire(values[1]);
+                let (b, t) = (protocol::emg_from_wire(values[2]), protocol::emg_from_wire(values[3]));
+                let l = self.supervisor.limits();
+                let ok =
+                    p <= 0.02 && q >= l.rom_min && q <= l.rom_max && [b, t].iter().all(|r| (0.001..0.5).contains(r));
+                check(
+                    "sensors at rest",
+                    ok,
+                    format!("vented pressure {p:.4} MPa, angle {:.2}°, EMG RMS {:.4} / {:.4} mV", q.to_degrees(), b, t),
+                );
+            }
+            Ok(_) => unreachable!(),
+            Err(e) => check("sensors at rest", false, e.to_string()),
+        }
+        // Watchdog proof: stop feeding it; the device must latch it within 100 ± 20 ms (one
+        // 20 ms batch of granularity more) and vent.
+        let proof = self.watchdog_proof();
+        check("watchdog proof", proof.is_ok(), proof.unwrap_or_else(|e| e));
+        // Clamp test.
+        self.send(Message::SelfTest { kind: selftest::CLAMP })?;
+        match self.await_reply(0.5, |m| matches!(m, Message::SelfTestResult { kind: selftest::CLAMP, .. })) {
+            Ok(Message::SelfTestResult { values, pass, .. }) => {
+                let cap = self.device_config.p_cap as i32;
+                check(
+                    "clamp",
+                    pass && values[0] <= cap,
+                    format!("asked {} (0.1 kPa), the device would apply {}; cap {cap}", u16::MAX, values[0]),
+                );
+            }
+            Ok(_) => unreachable!(),
+            Err(e) => check("clamp", false, e.to_string()),
+        }
+        // Link round trip.
+        let mut rtt = vec![];
+        for k in 0..self.config.pings {
+            let t1 = (self.transport.now() * 1e6) as u64 ^ k as u64;
+            let sent = self.transport.now();
+            self.send(Message::TimeSync { t1 })?;
+            if self.await_reply(0.2, |m| matches!(m, Message::TimeSyncReply { t1: r, .. } if *r == t1)).is_ok() {
+                rtt.push(self.transport.now() - sent);
+            }
+        }
+        self.timing.round_trip.extend(&rtt);
+        let p99 = super::timing::percentile(&rtt, 0.99);
+        let all = rtt.len() == self.config.pings;
+        check(
+            "link round trip",
+            all && p99 <= self.config.max_round_trip,
+            format!(
+                "{} of {} pings answered, p99 {:.3} ms (limit {:.1} ms)",
+                rtt.len(),
+                self.config.pings,
+                p99 * 1e3,
+                self.config.max_round_trip * 1e3
+            ),
+        );
+        let passed = config && checks.iter().all(|c| c.passed);
+        let permit = ArmPermit { passed, config_crc: self.device_config.crc(), epoch: self.supervisor.epoch() };
+        self.permit = Some(permit.clone());
+        Ok(SelfTestReport {
+            passed,
+            checks,
+            device: self.device.clone(),
+            config_crc: self.device_config.crc(),
+            software: format!("mtpilco {}", env!("CARGO_PKG_VERSION")),
+            at: self.transport.now(),
+            permit,
+        })
+    }
+
+    fn watchdog_proof(&mut self) -> std::result::Result<String, String> {
+        // Feed it once more, then starve it.
+        self.idle_tick().map_err(|e| e.to_string())?;
+        let last_command = self.sent_at.back().map(|s| s.1).unwrap_or(self.transport.now());
+        self.feeding = false;
+        let mut seen = None;
+        let until = last_command + 0.3;
+        while self.transport.now() < until {
+            if let Err(e) = self.idle_tick() {
+                self.feeding = true;
+                return Err(e.to_string());
+            }
+            let tripped = self.latest.as_ref().is_some_and(|(b, _)| b.faults & fault::WATCHDOG != 0);
+            if tripped {
+                seen = Some(self.latest.as_ref().map(|l| l.1).unwrap_or(0.0) - last_command);
+                break;
+            }
+        }
+        self.feeding = true;
+        let vented = self.latest.as_ref().is_some_and(|(b, _)| b.status & status::VENTED != 0 && b.p_applied == 0);
+        // The watchdog fault is ours: clear it on the device.
+        self.send(Message::ClearFault { mask: fault::WATCHDOG }).map_err(|e| e.to_string())?;
+        for _ in 0..3 {
+            self.idle_tick().map_err(|e| e.to_string())?;
+        }
+        self.replies.retain(|(m, _)| !matches!(m, Message::Fault { code: fault::WATCHDOG, .. }));
+        match seen {
+            Some(dt) if (0.080..=0.140).contains(&dt) && vented => {
+                Ok(format!("latched {:.0} ms after the last command, vented", dt * 1e3))
+            }
+            Some(dt) => Err(format!(
+                "latched {:.0} ms after the last command (expected 100 ± 20 ms + one batch), vented: {vented}",
+                dt * 1e3
+            )),
+            None => Err("the device did not latch its watchdog within 300 ms without commands".into()),
+        }
+    }
+
+    /// Arms with the last self-test's permit: the supervisor refuses unless it passed in this
+    /// fault epoch with this configuration; the device is armed, and the pressure ramps in.
+    pub fn arm(&mut self) -> Result<()> {
+        let permit = self.permit.clone().ok_or_else(|| Error::Invalid {
+            what: "arm".into(),
+            reason: "no self-test has run on this connection".into(),
+        })?;
+        self.supervisor.activate(&permit).map_err(|r| Error::Invalid { what: "arm".into(), reason: r.to_string() })?;
+        self.send(Message::Arm { config_crc: self.device_config.crc() })?;
+        for _ in 0..5 {
+            self.idle_tick()?;
+            if self.latest.as_ref().is_some_and(|(b, _)| b.status & status::ARMED != 0) {
+                return Ok(());
+            }
+        }
+        self.supervisor.deactivate();
+        let why = self.replies.iter().find_map(|(m, _)| match m {
+            Message::Fault { code, detail } => Some(format!("device fault 0x{code:x} (detail {detail})")),
+            _ => None,
+        });
+        Err(Error::Invalid {
+            what: "arm".into(),
+            reason: why.unwrap_or_else(|| "the device did not report armed".into()),
+        })
+    }
+
+    /// The supervisor's permit is still valid (no fault or clear since the self-test).
+    pub fn permit_valid(&self) -> bool {
+        self.permit.as_ref().is_some_and(|p| p.passed && p.epoch == self.supervisor.epoch())
+    }
+
+    /// Ramps down and disarms: ticks until the supervisor's command is 0, then DISARM.
+    pub fn disarm(&mut self) -> Result<()> {
+        self.supervisor.deactivate();
+        for _ in 0..100 {
+            if self.idle_tick()?.mpa() == 0.0 {
+                break;
+            }
+        }
+        self.send(Message::Disarm)?;
+        self.idle_tick()?;
+        Ok(())
+    }
+
+    /// Keeps the link alive for `seconds` (commands at 50 Hz, no pressure unless active).
+    pub fn idle(&mut self, seconds: f64) -> Result<()> {
+        let until = self.transport.now() + seconds;
+        while self.transport.now() < until {
+            self.idle_tick()?;
+        }
+        Ok(())
+    }
+
+    /// The operator's clear: the device's latched faults and the supervisor's. A self-test is
+    /// needed before the next arm.
+    pub fn clear(&mut self) -> Result<()> {
+        self.send(Message::ClearFault { mask: u32::MAX })?;
+        self.idle(0.1)?;
+        self.supervisor.clear();
+        self.permit = None;
+        Ok(())
+    }
+
+    /// Sends a session mark.
+    pub fn mark(
+        &mut self,
+        kind: u8,
+        trial: u32,
+        steps: u16,
+        load_kg: f64,
+        amplitude_rad: f64,
+        seed: u64,
+    ) -> Result<()> {
+        self.send(Message::Mark {
+            kind,
+            trial,
+            steps,
+            load_g: (load_kg * 1000.0).round().clamp(0.0, u16::MAX as f64) as u16,
+            amplitude_urad: (amplitude_rad * 1e6).round().clamp(0.0, u32::MAX as f64) as u32,
+            noise_seed: seed,
+        })
+    }
+
+    /// The MVC calibration: 3 s of maximal biceps, then 3 s of maximal triceps contraction
+    /// (the operator asks the wearer; the emulator's user does it), processed by the paper's
+    /// chain: the MVC value of each channel.
+    pub fn calibrate_mvc(&mut self, seed: u64) -> Result<[f64; 2]> {
+        self.samples.clear();
+        self.mark(mark::MVC, 0, 0, 0.0, 0.0, seed)?;
+        let n = (3.0 * EMG_RATE_HZ) as usize;
+        let mut recorded: Vec<[f64; 2]> = Vec::with_capacity(2 * n);
+        let until = self.transport.now() + 6.5;
+        while recorded.len() < 2 * n && self.transport.now() < until {
+            self.idle_tick()?;
+            recorded.extend(self.samples.drain(..));
+            if let Some(why) = &self.link_lost {
+                return Err(link_error("lost during the MVC calibration", why));
+            }
+        }
+        if recorded.len() < 2 * n {
+            return Err(link_error("MVC calibration", format!("{} of {} samples arrived", recorded.len(), 2 * n)));
+        }
+        let window = (crate::sim::CONTROL_PERIOD * EMG_RATE_HZ).round() as usize;
+        let biceps: Vec<f64> = recorded[..n].iter().map(|s| s[0]).collect();
+        let triceps: Vec<f64> = recorded[n..2 * n].iter().map(|s| s[1]).collect();
+        Ok([mvc_from_recording(&biceps, EMG_RATE_HZ, window)?, mvc_from_recording(&triceps, EMG_RATE_HZ, window)?])
+    }
+
+    /// Starts the fast loop's clock at the next tick (call before a trial).
+    pub fn align(&mut self) {
+        self.next_tick = self.transport.now();
+        self.samples.clear();
+    }
+}
+
+fn reading_of(t: &DeviceTick) -> super::supervisor::SensorReading {
+    super::supervisor::SensorReading {
+        received_at: t.received_at,
+        angle: t.sample.angle,
+        velocity: t.sample.velocity,
+        p_measured: t.sample.pressure,
+        device_faults: t.device_faults,
+        emg: t.sample.emg,
+        emg_count: t.sample.emg_count,
+    }
+}
+
+impl TickDevice for Driver {
+    fn now(&self) -> f64 {
+        self.transport.now()
+    }
+    fn pre_roll_ticks(&self) -> usize {
+        crate::sim::pre_roll_ticks()
+    }
+    fn latest(&self) -> DeviceTick {
+        self.device_tick(false)
+    }
+    fn supervisor(&mut self) -> &mut SafetySupervisor {
+        &mut self.supervisor
+    }
+    fn exchange(&mut self, command: ValveCommand) -> Result<DeviceTick> {
+        let late = self.exchange_inner(command)?;
+        let mut t = self.device_tick(late);
+        let n = self.samples.len().min(BATCH_SAMPLES);
+        for (k, s) in self.samples.drain(..n).enumerate() {
+            t.sample.emg[k] = s;
+        }
+        t.sample.emg_count = n;
+        if let Some((_, at)) = self.latest {
+            self.timing.sensor_age.push(self.transport.now() - at);
+        }
+        Ok(t)
+    }
+}

@@ -1,0 +1,204 @@
+//! The device emulator: the firmware's rules around the project's simulated user and muscle,
+//! speaking the protocol's bytes. Time is given to it (virtual in tests, the wall clock behind
+//! a pseudo-terminal or a UDP socket), so the same seed gives the same bytes.
+
+use super::faults::{FaultPlan, Faulty, Injector};
+use super::firmware::{Firmware, Mark, Plant};
+use super::protocol::mark;
+use crate::pam::PamState;
+use crate::params::ExoParams;
+use crate::sim::{ExoSim, ExoTask, TICK, TickSample, TrialPlant, isometric_emg};
+use mtpilco_core::Result;
+use rand::SeedableRng;
+use rand::rngs::StdRng;
+use std::collections::VecDeque;
+
+/// Device tick (µs).
+pub const TICK_US: u64 = 20_000;
+
+/// The simulated user and muscle as the firmware's plant.
+pub struct EmulatedUser {
+    sim: ExoSim,
+    trial: Option<(TrialPlant, usize)>,
+    mvc: VecDeque<[f64; 2]>,
+    rest: PamState,
+    rng: StdRng,
+    /// Messages about marks the plant could not follow (an emulator prints them).
+    pub complaints: Vec<String>,
+}
+
+impl EmulatedUser {
+    /// A user with `params`; the rest-time noise comes from `seed`.
+    pub fn new(params: ExoParams, seed: u64) -> Result<Self> {
+        let task = ExoTask { load_kg: 0.0, amplitude_rad: 1.0 };
+        let sim = ExoSim::new(params.clone(), task, seed)?;
+        let delay = (params.pam.valve_delay / params.dt_sim).round() as usize;
+        Ok(Self {
+            sim,
+            trial: None,
+            mvc: VecDeque::new(),
+            rest: PamState::vented(delay),
+            rng: StdRng::seed_from_u64(seed ^ 0x7265_7374),
+            complaints: vec![],
+        })
+    }
+
+    /// The simulated user (its memory of earlier trials included).
+    pub fn sim(&self) -> &ExoSim {
+        &self.sim
+    }
+
+    fn finish_trial(&mut self) {
+        if let Some((plant, _)) = self.trial.take() {
+            plant.finish(&mut self.sim, vec![], vec![]);
+        }
+    }
+
+    fn rest_tick(&mut self, target: f64, vent: bool) -> TickSample {
+        let p = &self.sim.params;
+        let steps = (TICK / p.dt_sim).round() as usize;
+        let stride = steps / 5;
+        let mut out =
+            TickSample { emg: [[0.0; 2]; 5], emg_count: 5, angle: p.reference.start_rad, velocity: 0.0, pressure: 0.0 };
+        let calibration: Vec<[f64; 2]> = (0..5).filter_map(|_| self.mvc.pop_front()).collect();
+        for k in 0..steps {
+            self.rest.step(&p.pam, if vent { 0.0 } else { target.clamp(0.0, p.safety.pressure_limit) }, p.dt_sim);
+            if k % stride == 0 {
+                let n = k / stride;
+                out.emg[n] = match calibration.get(n) {
+                    Some(s) => *s,
+                    None => {
+                        let level = crate::physiology::emg_amplitude(&p.muscles, p.controller.cocontraction);
+                        [0, 1].map(|_| {
+                            level * mtpilco_core::system::standard_normal(&mut self.rng)
+                                + p.emg.floor * mtpilco_core::system::standard_normal(&mut self.rng)
+                        })
+                    }
+                };
+            }
+        }
+        out.pressure = self.rest.pressure;
+        out
+    }
+}
+
+impl Plant for EmulatedUser {
+    fn tick(&mut self, target: f64, vent: bool) -> TickSample {
+        if let Some((plant, left)) = &mut self.trial {
+            match plant.tick(target, vent) {
+                Ok(s) => {
+                    *left -= 1;
+                    if *left == 0 {
+                        self.finish_trial();
+                    }
+                    return s;
+                }
+                Err(e) => {
+                    self.complaints.push(format!("trial stopped: {e}"));
+                    self.finish_trial();
+                }
+            }
+        }
+        self.rest_tick(target, vent)
+    }
+
+    fn mark(&mut self, m: &Mark) {
+        match m.kind {
+            mark::TRIAL_START => {
+                self.finish_trial();
+                let task = ExoTask { load_kg: m.load_g as f64 / 1000.0, amplitude_rad: m.amplitude_urad as f64 * 1e-6 };
+                if let Err(e) = task.validate(&self.sim.params, "mark") {
+                    self.complaints.push(format!("trial {}: {e}", m.trial));
+                    return;
+                }
+                self.sim.task = task;
+                match self.sim.begin_trial(m.steps as usize, m.noise_seed) {
+                    Ok(plant) => {
+                        let ticks = plant.pre_roll_ticks() + plant.trial_ticks();
+                        self.trial = Some((plant, ticks));
+                    }
+                    Err(e) => self.complaints.push(format!("trial {}: {e}", m.trial)),
+                }
+            }
+            mark::TRIAL_END => self.finish_trial(),
+            mark::MVC => {
+                // The simulator's calibration, sample for sample: 3 s of each muscle at full
+                // excitation from one noise stream, biceps first.
+                let mut rng = StdRng::seed_from_u64(m.noise_seed);
+                let p = &self.sim.params;
+                let biceps = isometric_emg(p, &|_| 1.0, 3.0, 0.0, &mut rng);
+                let triceps = isometric_emg(p, &|_| 1.0, 3.0, 0.0, &mut rng);
+                let mut rest = StdRng::seed_from_u64(m.noise_seed ^ 0x6d76_63);
+                let level = crate::physiology::emg_amplitude(&p.muscles, p.controller.cocontraction);
+                let mut quiet = || level * mtpilco_core::system::standard_normal(&mut rest);
+                self.mvc.clear();
+                self.mvc.extend(biceps.iter().map(|&b| [b, quiet()]));
+                self.mvc.extend(triceps.iter().map(|&t| [quiet(), t]));
+            }
+            _ => self.complaints.push(format!("unknown mark kind {}", m.kind)),
+        }
+    }
+
+    fn busy(&self) -> bool {
+        self.trial.is_some() || !self.mvc.is_empty()
+    }
+}
+
+/// The emulated device: firmware, plant and fault plan on a clock of device ticks.
+pub struct Emulator {
+    pub firmware: Firmware<Faulty<EmulatedUser>>,
+    next_tick_us: u64,
+    injector: Injector,
+    to_host: Vec<u8>,
+}
+
+impl Emulator {
+    /// A device that boots at time 0 with the user `params`, the fault plan `plan` (empty for
+    /// none) and the seed of its noise.
+    pub fn new(params: ExoParams, plan: FaultPlan, seed: u64) -> Result<Self> {
+        let cap = params.safety.pressure_limit;
+        let user = EmulatedUser::new(params, seed)?;
+        let mut firmware = Firmware::boot(Faulty::new(user), (seed as u32) | 1, 0x4558_4f31, cap);
+        let to_host = firmware.take_output();
+        Ok(Self { firmware, next_tick_us: TICK_US, injector: Injector::new(plan, seed), to_host })
+    }
+
+    /// When the next tick ends (µs): the next moment the device sends anything by itself.
+    pub fn next_event_us(&self) -> u64 {
+        self.next_tick_us.min(self.injector.next_event_us())
+    }
+
+    /// Bytes from the host arriving at `now_us`.
+    pub fn receive(&mut self, bytes: &[u8], now_us: u64) {
+        if let Some(bytes) = self.injector.to_device(bytes, now_us) {
+            self.firmware.receive(&bytes, now_us);
+        }
+    }
+
+    /// Runs every tick that ends at or before `now_us`.
+    pub fn advance_to(&mut self, now_us: u64) {
+        while self.next_tick_us <= now_us {
+            let t = self.next_tick_us;
+            self.injector.before_tick(&mut self.firmware, t);
+            self.firmware.tick(t);
+            let out = self.firmware.take_output();
+            self.to_host.extend(self.injector.to_host(&out, t));
+            self.next_tick_us += TICK_US;
+        }
+        self.to_host.extend(self.injector.release(now_us));
+    }
+
+    /// What the device has sent (taken).
+    pub fn take_output(&mut self) -> Vec<u8> {
+        let direct = self.firmware.take_output();
+        let now = self.next_tick_us.saturating_sub(TICK_US);
+        let mangled = self.injector.to_host(&direct, now);
+        self.to_host.extend(mangled);
+        std::mem::take(&mut self.to_host)
+    }
+
+    /// Whether the link is unplugged now (the fault plan's `unplug`).
+    pub fn unplugged(&self, now_us: u64) -> bool {
+        self.injector.unplugged(now_us)
+    }
+}

@@ -1,0 +1,117 @@
+//! A task on the device as a [`System`]: the learning session's code runs unchanged on the
+//! real exoskeleton (or its emulator). Each trial: self-test if the permit is void, arm, mark
+//! the trial, the host loop, disarm; every trial's samples go to disk as they arrive, and a
+//! trial a fault interrupts is kept, marked incomplete.
+
+use super::driver::Driver;
+use super::protocol::mark;
+use crate::host::host_trial;
+use crate::sim::{CONTROL_PERIOD, ExoTask};
+use mtpilco_core::system::{Controller, System, Trajectory};
+use mtpilco_core::{Error, Result};
+use rand::Rng;
+use rand::rngs::StdRng;
+use serde::Serialize;
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
+
+/// One device shared by the tasks of a session (one wearer, one exoskeleton).
+pub type SharedDriver = Arc<Mutex<Driver>>;
+
+/// A trial the supervisor stopped: kept on disk, never learned from.
+#[derive(Clone, Debug, Serialize)]
+pub struct IncompleteTrial {
+    pub task: String,
+    pub trial: u32,
+    pub fault: String,
+    pub stopped_at: f64,
+    pub trajectory: Trajectory,
+}
+
+/// A task of the device.
+pub struct DeviceSystem {
+    pub driver: SharedDriver,
+    pub task: ExoTask,
+    pub name: String,
+    pub mvc: [f64; 2],
+    pub previous_control_in_state: bool,
+    /// Where incomplete trials are written (none: only the error says what happened).
+    pub incomplete_dir: Option<PathBuf>,
+    trials: u32,
+}
+
+impl DeviceSystem {
+    pub fn new(
+        driver: SharedDriver,
+        name: &str,
+        task: ExoTask,
+        mvc: [f64; 2],
+        previous_control_in_state: bool,
+    ) -> Self {
+        Self { driver, task, name: name.into(), mvc, previous_control_in_state, incomplete_dir: None, trials: 0 }
+    }
+}
+
+impl System for DeviceSystem {
+    fn state_dim(&self) -> usize {
+        if self.previous_control_in_state { 5 } else { 4 }
+    }
+    fn control_dim(&self) -> usize {
+        1
+    }
+    fn dt(&self) -> f64 {
+        CONTROL_PERIOD
+    }
+
+    fn run_trial(&mut self, controller: &mut dyn Controller, steps: usize, rng: &mut StdRng) -> Result<Trajectory> {
+        let noise_seed = rng.random::<u64>();
+        self.trials += 1;
+        let trial = self.trials;
+        let mut driver = self.driver.lock().map_err(|_| Error::Invalid {
+            what: "device driver".into(),
+            reason: "a thread panicked while driving the device".into(),
+        })?;
+        if !driver.permit_valid() {
+            let report = driver.self_test()?;
+            if !report.passed {
+                let failed: Vec<String> =
+                    report.checks.iter().filter(|c| !c.passed).map(|c| format!("{}: {}", c.name, c.detail)).collect();
+                return Err(Error::Invalid { what: "device self-test".into(), reason: failed.join("; ") });
+            }
+        }
+        driver.arm()?;
+        let steps_u16 = u16::try_from(steps)
+            .map_err(|_| Error::Invalid { what: "trial steps".into(), reason: format!("{steps} is too many") })?;
+        driver.mark(mark::TRIAL_START, trial, steps_u16, self.task.load_kg, self.task.amplitude_rad, noise_seed)?;
+        let result = host_trial(&mut *driver, controller, steps, self.mvc, self.previous_control_in_state);
+        let end =
+            driver.mark(mark::TRIAL_END, trial, steps_u16, self.task.load_kg, self.task.amplitude_rad, noise_seed);
+        let disarmed = driver.disarm();
+        let out = result?;
+        end?;
+        disarmed?;
+        if let Some(f) = out.interrupted {
+            let record = IncompleteTrial {
+                task: self.name.clone(),
+                trial,
+                fault: f.to_string(),
+                stopped_at: out.stopped_at,
+                trajectory: out.trajectory,
+            };
+            let mut saved = String::new();
+            if let Some(dir) = &self.incomplete_dir {
+                let path =
+                    dir.join(format!("incomplete-{}-{trial:03}.json", mtpilco_core::session::file_safe(&self.name)));
+                let json = serde_json::to_vec_pretty(&record)
+                    .map_err(|e| Error::Invalid { what: "incomplete trial".into(), reason: e.to_string() })?;
+                mtpilco_core::persist::write_durably(&path, &json)?;
+                saved = format!(" (kept in {})", path.display());
+            }
+            return Err(Error::Invalid {
+                what: format!("device trial {trial} of task {}", self.name),
+                reason: format!("stopped by the supervisor at {:.2} s: {}{saved}", out.stopped_at, record.fault),
+            });
+        }
+        Ok(out.trajectory)
+    }
+}

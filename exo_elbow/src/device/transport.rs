@@ -1,0 +1,196 @@
+//! How the host's bytes reach a device: in process with a virtual clock (deterministic and
+//! instant, the default for tests), a serial port (a real device, or the emulator behind a
+//! pseudo-terminal), or UDP on the loopback. CAN or EtherCAT adapters would implement the
+//! same trait.
+
+use super::emulator::Emulator;
+use std::collections::VecDeque;
+use std::io::{self, ErrorKind};
+use std::time::{Duration, Instant};
+
+/// A byte link with its clock.
+pub trait Transport: Send {
+    /// Seconds on this link's clock (monotonic).
+    fn now(&self) -> f64;
+    /// Sends bytes.
+    fn send(&mut self, bytes: &[u8]) -> io::Result<()>;
+    /// Waits for bytes until `deadline` (s); `Ok(0)` when it passes with nothing received,
+    /// `Err(UnexpectedEof)` when the other side is gone (never a spin on zero-byte reads).
+    fn recv_until(&mut self, buf: &mut [u8], deadline: f64) -> io::Result<usize>;
+    /// What this link is, for logs and errors.
+    fn describe(&self) -> String;
+}
+
+/// The emulator in this process, on a virtual clock that jumps to the next event.
+pub struct InProcess {
+    pub emulator: Emulator,
+    now_us: u64,
+    inbox: VecDeque<u8>,
+}
+
+impl InProcess {
+    pub fn new(emulator: Emulator) -> Self {
+        let mut link = Self { emulator, now_us: 0, inbox: VecDeque::new() };
+        let boot = link.emulator.take_output();
+        link.inbox.extend(boot);
+        link
+    }
+
+    /// Lets `seconds` pass with nothing read (a host preempted, say).
+    pub fn stall(&mut self, seconds: f64) {
+        let until = self.now_us + (seconds * 1e6).round() as u64;
+        self.emulator.advance_to(until);
+        let out = self.emulator.take_output();
+        self.inbox.extend(out);
+        self.now_us = until;
+    }
+}
+
+impl Transport for InProcess {
+    fn now(&self) -> f64 {
+        self.now_us as f64 * 1e-6
+    }
+    fn send(&mut self, bytes: &[u8]) -> io::Result<()> {
+        if self.emulator.unplugged(self.now_us) {
+            return Err(io::Error::new(ErrorKind::BrokenPipe, "emulated device unplugged"));
+        }
+        self.emulator.receive(bytes, self.now_us);
+        let out = self.emulator.take_output();
+        self.inbox.extend(out);
+        Ok(())
+    }
+    fn recv_until(&mut self, buf: &mut [u8], deadline: f64) -> io::Result<usize> {
+        let deadline_us = (deadline * 1e6).round().max(0.0) as u64;
+        loop {
+            if !self.inbox.is_empty() {
+                let n = buf.len().min(self.inbox.len());
+                for (b, x) in buf.iter_mut().zip(self.inbox.drain(..n)) {
+                    *b = x;
+                }
+                return Ok(n);
+            }
+            if self.emulator.unplugged(self.now_us) {
+                return Err(io::Error::new(ErrorKind::UnexpectedEof, "emulated device unplugged"));
+            }
+            let next = self.emulator.next_event_us();
+            if next > deadline_us {
+                self.now_us = self.now_us.max(deadline_us);
+                return Ok(0);
+            }
+            self.now_us = self.now_us.max(next);
+            self.emulator.advance_to(self.now_us);
+            let out = self.emulator.take_output();
+            self.inbox.extend(out);
+        }
+    }
+    fn describe(&self) -> String {
+        "in-process emulator (virtual clock)".into()
+    }
+}
+
+/// UDP to a device (or the emulator) at `peer`.
+pub struct Udp {
+    socket: std::net::UdpSocket,
+    start: Instant,
+    peer: std::net::SocketAddr,
+    pending: VecDeque<u8>,
+}
+
+impl Udp {
+    /// Binds an ephemeral loopback port and talks to `peer` (e.g. 127.0.0.1:7000).
+    pub fn connect(peer: &str) -> io::Result<Self> {
+        let peer: std::net::SocketAddr =
+            peer.parse().map_err(|e| io::Error::new(ErrorKind::InvalidInput, format!("{peer}: {e}")))?;
+        let socket = std::net::UdpSocket::bind("127.0.0.1:0")?;
+        socket.connect(peer)?;
+        Ok(Self { socket, start: Instant::now(), peer, pending: VecDeque::new() })
+    }
+}
+
+impl Transport for Udp {
+    fn now(&self) -> f64 {
+        self.start.elapsed().as_secs_f64()
+    }
+    fn send(&mut self, bytes: &[u8]) -> io::Result<()> {
+        self.socket.send(bytes).map(|_| ())
+    }
+    fn recv_until(&mut self, buf: &mut [u8], deadline: f64) -> io::Result<usize> {
+        if self.pending.is_empty() {
+            let wait = deadline - self.now();
+            if wait <= 0.0 {
+                return Ok(0);
+            }
+            self.socket.set_read_timeout(Some(Duration::from_secs_f64(wait.max(1e-4))))?;
+            let mut datagram = [0u8; 65536];
+            match self.socket.recv(&mut datagram) {
+                Ok(n) => self.pending.extend(&datagram[..n]),
+                Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => return Ok(0),
+                // Nobody listens on the peer's port (ICMP port unreachable).
+                Err(e) if e.kind() == ErrorKind::ConnectionRefused => {
+                    return Err(io::Error::new(ErrorKind::UnexpectedEof, format!("no device at {}", self.peer)));
+                }
+                Err(e) => return Err(e),
+            }
+        }
+        let n = buf.len().min(self.pending.len());
+        for (b, x) in buf.iter_mut().zip(self.pending.drain(..n)) {
+            *b = x;
+        }
+        Ok(n)
+    }
+    fn describe(&self) -> String {
+        format!("udp:{}", self.peer)
+    }
+}
+
+/// A serial port: the real device's USB-serial link, or the emulator's pseudo-terminal.
+pub struct Serial {
+    port: Box<dyn serialport::SerialPort>,
+    path: String,
+    start: Instant,
+}
+
+impl Serial {
+    /// Opens `path` (1 Mbaud, 8N1; a pseudo-terminal ignores the rate).
+    pub fn open(path: &str) -> io::Result<Self> {
+        let port = serialport::new(path, 1_000_000)
+            .timeout(Duration::from_millis(1))
+            .open()
+            .map_err(|e| io::Error::other(format!("{path}: {e}")))?;
+        Ok(Self { port, path: path.into(), start: Instant::now() })
+    }
+}
+
+impl Transport for Serial {
+    fn now(&self) -> f64 {
+        self.start.elapsed().as_secs_f64()
+    }
+    fn send(&mut self, bytes: &[u8]) -> io::Result<()> {
+        io::Write::write_all(&mut self.port, bytes)
+    }
+    fn recv_until(&mut self, buf: &mut [u8], deadline: f64) -> io::Result<usize> {
+        let wait = deadline - self.now();
+        if wait <= 0.0 {
+            return Ok(0);
+        }
+        self.port.set_timeout(Duration::from_secs_f64(wait.max(1e-4))).map_err(io::Error::other)?;
+        match io::Read::read(&mut self.port, buf) {
+            // A serial read of zero bytes with time left is end of file: the device is gone.
+            Ok(0) => Err(io::Error::new(ErrorKind::UnexpectedEof, format!("{}: end of file", self.path))),
+            Ok(n) => Ok(n),
+            Err(e) if e.kind() == ErrorKind::TimedOut || e.kind() == ErrorKind::WouldBlock => Ok(0),
+            Err(e) => Err(e),
+        }
+    }
+    fn describe(&self) -> String {
+        self.path.clone()
+    }
+}
+
+/// Opens `device`: `udp:HOST:PORT` or a serial path.
+pub fn open(device: &str) -> io::Result<Box<dyn Transport>> {
+    match device.strip_prefix("udp:") {
+        Some(peer) => Ok(Box::new(Udp::connect(peer)?)),
+        None => Ok(Box::new(Serial::open(device)?)),
+    }
+}

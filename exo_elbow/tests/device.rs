@@ -1,0 +1,183 @@
+//! The driver against the device emulator in process (virtual clock): the lifecycle and the
+//! self-test, and the same code path as the simulator: the same trials within the wire's
+//! quantisation, the same learned strategy.
+
+use mtpilco_core::session::Silent;
+use mtpilco_core::system::{System, Trajectory};
+use mtpilco_exo_elbow::device::driver::{Driver, DriverConfig};
+use mtpilco_exo_elbow::device::emulator::Emulator;
+use mtpilco_exo_elbow::device::faults::FaultPlan;
+use mtpilco_exo_elbow::device::supervisor::SupervisorState;
+use mtpilco_exo_elbow::device::system::DeviceSystem;
+use mtpilco_exo_elbow::device::transport::InProcess;
+use mtpilco_exo_elbow::experiment::{DeviceBinding, InitialPressures, learn_session, learn_session_on, test_on_task};
+use mtpilco_exo_elbow::{ExoParams, ExoSim, ExoTask, Method, ScenarioConfig};
+use nalgebra::DVector;
+use rand::SeedableRng;
+use rand::rngs::StdRng;
+use std::sync::{Arc, Mutex};
+
+fn emulated(params: &ExoParams, plan: FaultPlan) -> Driver {
+    let emulator = Emulator::new(params.clone(), plan, 11).unwrap();
+    let config = DriverConfig { pings: 20, ..DriverConfig::default() };
+    Driver::connect(Box::new(InProcess::new(emulator)), config, 0x1234_5678).unwrap()
+}
+
+#[test]
+fn a_connected_device_is_inactive_and_a_passed_self_test_arms_it() {
+    let mut d = emulated(&ExoParams::default(), FaultPlan::default());
+    assert_eq!(d.supervisor_state(), SupervisorState::Inactive);
+    let e = d.arm().unwrap_err().to_string();
+    assert!(e.contains("no self-test"), "{e}");
+    let report = d.self_test().unwrap();
+    for c in &report.checks {
+        eprintln!("{:<26} {} {}", c.name, if c.passed { "pass" } else { "FAIL" }, c.detail);
+    }
+    assert!(report.passed);
+    d.arm().unwrap();
+    assert_eq!(d.supervisor_state(), SupervisorState::Active);
+    d.disarm().unwrap();
+    assert_eq!(d.supervisor_state(), SupervisorState::Inactive);
+}
+
+/// Largest difference of each state entry and of the controls between two trials.
+fn differences(a: &Trajectory, b: &Trajectory) -> ([f64; 5], f64) {
+    assert_eq!(a.states.len(), b.states.len());
+    assert_eq!(a.controls.len(), b.controls.len());
+    let mut d = [0.0f64; 5];
+    for (x, y) in a.states.iter().zip(&b.states) {
+        for k in 0..x.len() {
+            d[k] = d[k].max((x[k] - y[k]).abs());
+        }
+    }
+    let u = a.controls.iter().zip(&b.controls).map(|(x, y)| (x[0] - y[0]).abs()).fold(0.0, f64::max);
+    (d, u)
+}
+
+/// The wire's resolution: 0.01° for angle and velocity (a rounding: half of it either way, and
+/// a little more where a 0.1 kPa rounding of the command moves the arm), 0.1 kPa for pressure.
+const ANGLE: f64 = 0.01 * std::f64::consts::PI / 180.0;
+const PRESSURE: f64 = 1e-4;
+
+fn assert_within_quantisation(a: &Trajectory, b: &Trajectory, what: &str) {
+    let (d, u) = differences(a, b);
+    assert!(d[0] <= ANGLE, "{what}: angle differs by {:.4}°", d[0].to_degrees());
+    assert!(d[1] <= ANGLE, "{what}: velocity differs by {:.4}°/s", d[1].to_degrees());
+    assert!(d[2] <= 1e-4 && d[3] <= 1e-4, "{what}: EMG differs by {:.2e} / {:.2e} MVC", d[2], d[3]);
+    assert!(d[4] <= PRESSURE, "{what}: the previous pressure differs by {:.2e} MPa", d[4]);
+    assert!(u <= PRESSURE, "{what}: the applied pressure differs by {u:.2e} MPa");
+}
+
+#[test]
+fn trials_on_the_emulator_equal_the_simulators_within_the_wire_quantisation() {
+    let params = ExoParams::default();
+    let task = ExoTask { load_kg: 2.5, amplitude_rad: 2.0 * std::f64::consts::PI / 3.0 };
+    let seed = 5;
+    let mut sim = ExoSim::new(params.clone(), task, seed).unwrap();
+    sim.previous_control_in_state = true;
+    let mut driver = emulated(&params, FaultPlan::default());
+    let mvc = driver.calibrate_mvc(seed).unwrap();
+    for k in 0..2 {
+        let rel = (mvc[k] - sim.mvc[k]).abs() / sim.mvc[k];
+        assert!(rel < 1e-5, "MVC of channel {k}: {} on the device, {} in the simulator", mvc[k], sim.mvc[k]);
+    }
+    let shared = Arc::new(Mutex::new(driver));
+    let mut device = DeviceSystem::new(shared.clone(), "2.5 kg", task, mvc, true);
+    let (mut rng_sim, mut rng_dev) = (StdRng::seed_from_u64(3), StdRng::seed_from_u64(3));
+    for trial in 0..4 {
+        // Exploration first, then a controller that reads the state.
+        let explore = |seed| InitialPressures {
+            amplitude: 0.3,
+            sd: 0.2,
+            correlation: 0.0,
+            rng: StdRng::seed_from_u64(seed),
+            noise: 0.0,
+        };
+        let (a, b) = if trial < 2 {
+            (
+                sim.run_trial(&mut explore(trial), 10, &mut rng_sim).unwrap(),
+                device.run_trial(&mut explore(trial), 10, &mut rng_dev).unwrap(),
+            )
+        } else {
+            let mut feedback = |_: usize, x: &DVector<f64>| DVector::from_element(1, 0.05 + 0.1 * x[0] + 0.5 * x[2]);
+            let a = sim.run_trial(&mut feedback, 10, &mut rng_sim).unwrap();
+            let mut feedback = |_: usize, x: &DVector<f64>| DVector::from_element(1, 0.05 + 0.1 * x[0] + 0.5 * x[2]);
+            (a, device.run_trial(&mut feedback, 10, &mut rng_dev).unwrap())
+        };
+        let (d, u) = differences(&a, &b);
+        eprintln!(
+            "trial {trial}: angle {:.5}°, velocity {:.5}°/s, EMG {:.1e}/{:.1e}, pressure {:.1e} MPa",
+            d[0].to_degrees(),
+            d[1].to_degrees(),
+            d[2],
+            d[3],
+            u
+        );
+        assert_within_quantisation(&a, &b, &format!("trial {trial}"));
+    }
+    let d = shared.lock().unwrap();
+    let t = d.timing.summary(d.counters());
+    eprintln!("{t}");
+    assert_eq!(t.link.refused(), 0);
+}
+
+#[test]
+fn a_learning_session_on_the_emulator_gives_the_simulators_trials_and_strategy() {
+    let mut config = ScenarioConfig::bundled("weights").unwrap();
+    config.initial_trials = 2;
+    config.learning_trials = 2;
+    config.basis_functions = 20;
+    config.sessions = 1;
+    config.familiarization_trials = 2;
+    config.test_repetitions = 2;
+    let method = Method::SingleTask(0);
+    let root = std::env::temp_dir().join(format!("mtpilco-device-session-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    let (dir_sim, dir_dev) = (root.join("sim"), root.join("device"));
+    let on_sim = learn_session(&config, &method, 0, Some(&dir_sim), &mut Silent).unwrap();
+
+    let mut driver = emulated(&config.user_params().unwrap(), FaultPlan::default());
+    let mvc = driver.calibrate_mvc(config.seed).unwrap();
+    let binding = DeviceBinding { driver: Arc::new(Mutex::new(driver)), mvc, incomplete_dir: Some(dir_dev.clone()) };
+    let on_device = learn_session_on(&config, &method, 0, Some(&dir_dev), &mut Silent, Some(binding)).unwrap();
+
+    let trials = |dir: &std::path::Path| -> Vec<Trajectory> {
+        let mut files: Vec<_> = std::fs::read_dir(dir.join("trials"))
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .filter(|p| p.extension().is_some_and(|x| x == "json"))
+            .collect();
+        files.sort();
+        files.iter().map(|p| serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()).collect()
+    };
+    let (a, b) = (trials(&dir_sim), trials(&dir_dev));
+    assert_eq!(a.len(), 4);
+    assert_eq!(a.len(), b.len());
+    for (k, (x, y)) in a.iter().zip(&b).enumerate() {
+        assert_within_quantisation(x, y, &format!("session trial {k}"));
+    }
+    // The learned strategies meet the same simulated user on the training task.
+    let spec = &config.train[0];
+    let pct = |policy: &mtpilco_core::policy::RbfPolicy| {
+        let strategy = mtpilco_exo_elbow::Strategy {
+            method: "single-task".into(),
+            policy: Some(policy.clone()),
+            accumulated_cost: 0.0,
+            interaction_s: 0.0,
+            session_costs: vec![],
+            chosen_session: 0,
+            eta_input: false,
+            sensitivity: vec![],
+        };
+        let t = test_on_task(&config, spec, 0, &mut strategy.controller(1.0)).unwrap();
+        let n = t.biceps_pct.len() as f64;
+        (t.biceps_pct.iter().sum::<f64>() / n, t.triceps_pct.iter().sum::<f64>() / n)
+    };
+    let (s, d) = (pct(&on_sim.policy), pct(&on_device.policy));
+    eprintln!(
+        "learned on the simulator: biceps {:.2} / triceps {:.2} %MVC; on the emulator {:.2} / {:.2}",
+        s.0, s.1, d.0, d.1
+    );
+    assert!((s.0 - d.0).abs() <= 1.0 && (s.1 - d.1).abs() <= 1.0);
+    std::fs::remove_dir_all(&root).unwrap();
+}
