@@ -61,7 +61,11 @@ impl TickDevice for SimulatedDevice<'_> {
         DeviceTick { sample, received_at: self.now, device_faults: 0, link: LinkHealth::default(), late: false }
     }
     fn exchange(&mut self, command: ValveCommand) -> Result<DeviceTick> {
-        let sample = self.plant.tick(command.mpa(), command.vent())?;
+        // The valve's set point has the wire's resolution (0.1 kPa) here too, so that the
+        // simulator and a device differ only by the rounding of what the sensors report.
+        let set_point =
+            crate::device::protocol::pressure_from_wire(crate::device::protocol::pressure_to_wire(command.mpa()));
+        let sample = self.plant.tick(set_point, command.vent())?;
         self.now += TICK;
         Ok(DeviceTick { sample, received_at: self.now, device_faults: 0, link: LinkHealth::default(), late: false })
     }

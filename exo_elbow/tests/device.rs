@@ -54,16 +54,22 @@ fn differences(a: &Trajectory, b: &Trajectory) -> ([f64; 5], f64) {
     (d, u)
 }
 
-/// The wire's resolution: 0.01° for angle and velocity (a rounding: half of it either way, and
-/// a little more where a 0.1 kPa rounding of the command moves the arm), 0.1 kPa for pressure.
+/// The wire's resolution: 0.01° for angle and velocity, 0.1 kPa for pressure (the valve's set
+/// point has it on both paths). What differs is the sensors' rounding as the policy reads it:
+/// measured, the angle within 0.005°, the velocity within 0.011°/s (a rounded state moves a
+/// feedback policy's command by a 0.1 kPa step now and then), so velocity is held to 0.02°/s.
 const ANGLE: f64 = 0.01 * std::f64::consts::PI / 180.0;
+const VELOCITY: f64 = 0.02 * std::f64::consts::PI / 180.0;
 const PRESSURE: f64 = 1e-4;
+/// EMG on the wire has 1 nV of resolution (about 1e-6 of an MVC); measured at most 1e-5,
+/// held to 1e-4 (0.01 %MVC).
+const EMG: f64 = 1e-4;
 
 fn assert_within_quantisation(a: &Trajectory, b: &Trajectory, what: &str) {
     let (d, u) = differences(a, b);
     assert!(d[0] <= ANGLE, "{what}: angle differs by {:.4}°", d[0].to_degrees());
-    assert!(d[1] <= ANGLE, "{what}: velocity differs by {:.4}°/s", d[1].to_degrees());
-    assert!(d[2] <= 1e-4 && d[3] <= 1e-4, "{what}: EMG differs by {:.2e} / {:.2e} MVC", d[2], d[3]);
+    assert!(d[1] <= VELOCITY, "{what}: velocity differs by {:.4}°/s", d[1].to_degrees());
+    assert!(d[2] <= EMG && d[3] <= EMG, "{what}: EMG differs by {:.2e} / {:.2e} MVC", d[2], d[3]);
     assert!(d[4] <= PRESSURE, "{what}: the previous pressure differs by {:.2e} MPa", d[4]);
     assert!(u <= PRESSURE, "{what}: the applied pressure differs by {u:.2e} MPa");
 }
@@ -77,9 +83,9 @@ fn trials_on_the_emulator_equal_the_simulators_within_the_wire_quantisation() {
     sim.previous_control_in_state = true;
     let mut driver = emulated(&params, FaultPlan::default());
     let mvc = driver.calibrate_mvc(seed).unwrap();
-    for k in 0..2 {
-        let rel = (mvc[k] - sim.mvc[k]).abs() / sim.mvc[k];
-        assert!(rel < 1e-5, "MVC of channel {k}: {} on the device, {} in the simulator", mvc[k], sim.mvc[k]);
+    for (k, (device, simulated)) in mvc.iter().zip(&sim.mvc).enumerate() {
+        let rel = (device - simulated).abs() / simulated;
+        assert!(rel < 1e-5, "MVC of channel {k}: {device} on the device, {simulated} in the simulator");
     }
     let shared = Arc::new(Mutex::new(driver));
     let mut device = DeviceSystem::new(shared.clone(), "2.5 kg", task, mvc, true);

@@ -368,10 +368,15 @@ impl Driver {
 
     /// Waits up to `seconds` for a reply `want`, ticking (and feeding the watchdog) meanwhile.
     fn await_reply(&mut self, seconds: f64, want: impl Fn(&Message) -> bool) -> Result<Message> {
+        self.await_reply_at(seconds, want).map(|r| r.0)
+    }
+
+    /// [`Driver::await_reply`] with the reply's arrival time (host clock).
+    fn await_reply_at(&mut self, seconds: f64, want: impl Fn(&Message) -> bool) -> Result<(Message, f64)> {
         let until = self.transport.now() + seconds;
         loop {
             if let Some(i) = self.replies.iter().position(|(m, _)| want(m)) {
-                return Ok(self.replies.remove(i).map(|r| r.0).expect("found"));
+                return Ok(self.replies.remove(i).expect("found"));
             }
             if let Some(why) = &self.link_lost {
                 return Err(link_error("lost", why));
@@ -548,8 +553,10 @@ impl Driver {
             let t1 = (self.transport.now() * 1e6) as u64 ^ k as u64;
             let sent = self.transport.now();
             self.send(Message::TimeSync { t1 })?;
-            if self.await_reply(0.2, |m| matches!(m, Message::TimeSyncReply { t1: r, .. } if *r == t1)).is_ok() {
-                rtt.push(self.transport.now() - sent);
+            if let Ok((_, at)) =
+                self.await_reply_at(0.2, |m| matches!(m, Message::TimeSyncReply { t1: r, .. } if *r == t1))
+            {
+                rtt.push(at - sent);
             }
         }
         self.timing.round_trip.extend(&rtt);
@@ -566,6 +573,12 @@ impl Driver {
                 self.config.max_round_trip * 1e3
             ),
         );
+        let faults = self.latest.as_ref().map(|(b, _)| b.faults).unwrap_or(u32::MAX);
+        checks.push(Check {
+            name: "no latched device faults".into(),
+            passed: faults == 0,
+            detail: format!("fault bits 0x{faults:08x}"),
+        });
         let passed = config && checks.iter().all(|c| c.passed);
         let permit = ArmPermit { passed, config_crc: self.device_config.crc(), epoch: self.supervisor.epoch() };
         self.permit = Some(permit.clone());
@@ -726,9 +739,9 @@ impl Driver {
         Ok([mvc_from_recording(&biceps, EMG_RATE_HZ, window)?, mvc_from_recording(&triceps, EMG_RATE_HZ, window)?])
     }
 
-    /// Starts the fast loop's clock at the next tick (call before a trial).
+    /// Drops the EMG samples received so far: the next exchange's samples are the first of
+    /// what follows (call right after a trial's mark).
     pub fn align(&mut self) {
-        self.next_tick = self.transport.now();
         self.samples.clear();
     }
 }

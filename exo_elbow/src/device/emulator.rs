@@ -128,7 +128,7 @@ impl Plant for EmulatedUser {
                 let p = &self.sim.params;
                 let biceps = isometric_emg(p, &|_| 1.0, 3.0, 0.0, &mut rng);
                 let triceps = isometric_emg(p, &|_| 1.0, 3.0, 0.0, &mut rng);
-                let mut rest = StdRng::seed_from_u64(m.noise_seed ^ 0x6d76_63);
+                let mut rest = StdRng::seed_from_u64(m.noise_seed ^ 0x006d_7663);
                 let level = crate::physiology::emg_amplitude(&p.muscles, p.controller.cocontraction);
                 let mut quiet = || level * mtpilco_core::system::standard_normal(&mut rest);
                 self.mvc.clear();

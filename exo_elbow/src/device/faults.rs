@@ -130,7 +130,7 @@ impl Injector {
     pub fn new(plan: FaultPlan, seed: u64) -> Self {
         Self {
             plan,
-            rng: StdRng::seed_from_u64(seed ^ 0x6661_756c_74),
+            rng: StdRng::seed_from_u64(seed ^ 0x0066_6175_6c74),
             delayed: VecDeque::new(),
             held: None,
             resets_done: 0,

@@ -253,7 +253,7 @@ impl<P: Plant> Firmware<P> {
             }
             selftest::CLAMP => {
                 let cap = self.config.map(|c| c.p_cap).unwrap_or(0);
-                let would = if self.defects.clamp_missing { u16::MAX } else { u16::MAX.min(cap) };
+                let would = if self.defects.clamp_missing { u16::MAX } else { cap };
                 self.send(Message::SelfTestResult {
                     kind,
                     pass: would <= cap,

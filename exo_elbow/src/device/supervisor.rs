@@ -561,13 +561,16 @@ impl SafetySupervisor {
         let watching = matches!(self.state, SupervisorState::Active | SupervisorState::Stopping);
         self.late_in_row = if input.late { self.late_in_row + 1 } else { 0 };
         if let Some(s) = &input.sensors {
-            if s.device_faults != 0 {
-                return Some(Fault::Device { bits: s.device_faults });
-            }
+            // Pressure above the cap is a hazard whatever the state.
             if s.p_measured > l.pressure_cap + l.regulator_margin {
                 return Some(Fault::RegulatorFailure { measured: s.p_measured });
             }
-            if s.angle < l.rom_min || s.angle > l.rom_max {
+            // While inactive the device is vented and refuses to arm with a fault latched on
+            // it; the self-test provokes and clears one (the watchdog proof).
+            if watching && s.device_faults != 0 {
+                return Some(Fault::Device { bits: s.device_faults });
+            }
+            if watching && (s.angle < l.rom_min || s.angle > l.rom_max) {
                 return Some(Fault::RangeOfMotion { angle: s.angle });
             }
             for (channel, monitor) in self.emg.iter_mut().enumerate() {

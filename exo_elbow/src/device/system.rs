@@ -83,6 +83,8 @@ impl System for DeviceSystem {
         let steps_u16 = u16::try_from(steps)
             .map_err(|_| Error::Invalid { what: "trial steps".into(), reason: format!("{steps} is too many") })?;
         driver.mark(mark::TRIAL_START, trial, steps_u16, self.task.load_kg, self.task.amplitude_rad, noise_seed)?;
+        // The trial's samples start with the trial's first tick.
+        driver.align();
         let result = host_trial(&mut *driver, controller, steps, self.mvc, self.previous_control_in_state);
         let end =
             driver.mark(mark::TRIAL_END, trial, steps_u16, self.task.load_kg, self.task.amplitude_rad, noise_seed);
