@@ -67,9 +67,82 @@ pub enum Exo {
         session: usize,
         #[arg(long)]
         out: PathBuf,
+        /// Learn on a device instead of the simulator: a serial path (the exoskeleton, or the
+        /// emulator's pseudo-terminal) or udp:HOST:PORT. Self-test before every arm; sensor
+        /// batches, self-test reports, incomplete trials and timing under `<out>/device/`.
+        #[arg(long)]
+        device: Option<String>,
     },
     /// Continues a session of `exo learn` from its folder.
-    Resume { dir: PathBuf },
+    Resume {
+        dir: PathBuf,
+        /// The device the session was learning on, if it was.
+        #[arg(long)]
+        device: Option<String>,
+    },
+    /// Serves an emulated exoskeleton: the firmware's rules (boots vented, 100 ms watchdog,
+    /// command time-to-live, its own clamp, latched faults) around the simulated user and
+    /// muscle. Prints the device to connect to (a pseudo-terminal path or udp:…), then serves
+    /// until killed; its events go to standard error with their times.
+    Emulate {
+        /// pty, or udp:127.0.0.1:PORT.
+        #[arg(long, default_value = "pty")]
+        link: String,
+        /// A user preset or a user TOML file.
+        #[arg(long, default_value = "default")]
+        user: String,
+        /// A fault plan (TOML) to inject.
+        #[arg(long)]
+        faults: Option<PathBuf>,
+        /// Seed of the emulator's noise and faults.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Stop after this many seconds.
+        #[arg(long)]
+        seconds: Option<f64>,
+    },
+    /// Runs the self-test on a device and prints its report (handshake, configuration read
+    /// back, sensors at rest, watchdog proof, clamp, link round trip).
+    Selftest {
+        /// A serial path or udp:HOST:PORT.
+        #[arg(long)]
+        device: String,
+        /// Also write selftest.json here.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Runs a learned strategy (a strategy.json of `exo learn`, or `<method>.strategy.json`
+    /// of `exo reproduce`) on a device, without learning.
+    Run {
+        #[arg(long)]
+        device: String,
+        strategy: PathBuf,
+        /// Task parameter η given to the strategy.
+        #[arg(long)]
+        eta: f64,
+        /// Load in the hand (kg) and amplitude of the reference (rad): what the display shows.
+        #[arg(long, default_value_t = 2.5)]
+        load: f64,
+        #[arg(long, default_value_t = 2.0943951023931953)]
+        amplitude: f64,
+        #[arg(long, default_value_t = 5)]
+        trials: usize,
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Measures the host–device loop at 50 Hz for a while (armed, a constant low pressure):
+    /// round trip, tick period, sensor age, command to apply, with p50 / p99 / max.
+    Timing {
+        #[arg(long)]
+        device: String,
+        #[arg(long, default_value_t = 600.0)]
+        seconds: f64,
+        /// The pressure held (MPa).
+        #[arg(long, default_value_t = 0.05)]
+        pressure: f64,
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Runs a learned strategy (from a `reproduce` output folder) on any task and any
     /// simulated user, without learning.
     Evaluate {
@@ -167,7 +240,7 @@ struct SessionFile {
     session: usize,
 }
 
-fn learn(config: &ScenarioConfig, method_name: &str, session: usize, out: &Path) -> Result<()> {
+fn learn(config: &ScenarioConfig, method_name: &str, session: usize, out: &Path, device: Option<&str>) -> Result<()> {
     let method = config
         .methods()
         .into_iter()
@@ -185,14 +258,19 @@ fn learn(config: &ScenarioConfig, method_name: &str, session: usize, out: &Path)
             bail!("{} holds session {} of {}; choose another --out", out.display(), old.session, old.method);
         }
     }
-    std::fs::write(&file, serde_json::to_string(&desc)?)?;
-    let outcome = mtpilco_exo_elbow::experiment::learn_session(
+    mtpilco_core::persist::write_durably(&file, serde_json::to_string(&desc)?.as_bytes())?;
+    let binding = device.map(|d| crate::exo_device_cli::binding(d, out, config.seed)).transpose()?;
+    let outcome = mtpilco_exo_elbow::experiment::learn_session_on(
         config,
         &method,
         session,
         Some(out),
         &mut mtpilco_core::session::Silent,
+        binding.clone(),
     )?;
+    if let Some(b) = &binding {
+        crate::exo_device_cli::finish(b, out)?;
+    }
     let (cost, seconds) = (outcome.accumulated_cost, outcome.interaction_s);
     let strategy = Strategy {
         method: method_name.to_string(),
@@ -211,15 +289,33 @@ fn learn(config: &ScenarioConfig, method_name: &str, session: usize, out: &Path)
 
 pub fn run(cmd: Exo) -> Result<()> {
     match cmd {
-        Exo::Learn { scenario, config, method, session, out } => {
-            learn(&read_config(config, &scenario)?, &method, session, &out)
+        Exo::Learn { scenario, config, method, session, out, device } => {
+            learn(&read_config(config, &scenario)?, &method, session, &out, device.as_deref())
         }
-        Exo::Resume { dir } => {
+        Exo::Resume { dir, device } => {
             let text = std::fs::read_to_string(dir.join("session.json"))
                 .with_context(|| format!("{}: not a folder of `mtpilco exo learn`", dir.display()))?;
             let desc: SessionFile = serde_json::from_str(&text)?;
             let config = read_config(Some(dir.join("config.toml")), "")?;
-            learn(&config, &desc.method, desc.session, &dir)
+            learn(&config, &desc.method, desc.session, &dir, device.as_deref())
+        }
+        Exo::Emulate { link, user, faults, seed, seconds } => {
+            crate::exo_device_cli::emulate(&link, load_user(&user)?, faults.as_deref(), seed, seconds)
+        }
+        Exo::Selftest { device, out } => crate::exo_device_cli::selftest(&device, out.as_deref()),
+        Exo::Run { device, strategy, eta, load, amplitude, trials, out } => {
+            let task = mtpilco_exo_elbow::ExoTask { load_kg: load, amplitude_rad: amplitude };
+            task.validate(&ExoParams::default(), "--load/--amplitude")?;
+            crate::exo_device_cli::run(&device, &strategy, eta, task, trials, &out)
+        }
+        Exo::Timing { device, seconds, pressure, out } => {
+            if !(seconds.is_finite() && seconds > 0.0) {
+                bail!("--seconds {seconds}: must be a positive number");
+            }
+            if !(0.0..=0.8).contains(&pressure) {
+                bail!("--pressure {pressure}: must be within [0, 0.8] MPa");
+            }
+            crate::exo_device_cli::timing(&device, seconds, pressure, &out)
         }
         Exo::Validate { scenario, config } => {
             print!("{}", mtpilco_exo_elbow::validation::report(&read_config(config, &scenario)?)?);

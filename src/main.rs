@@ -24,6 +24,7 @@ struct Cli {
 }
 
 mod exo_cli;
+mod exo_device_cli;
 mod session_cli;
 mod session_plots;
 

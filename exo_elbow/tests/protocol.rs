@@ -41,7 +41,14 @@ fn message(kind: u8, v: [u64; 8]) -> Message {
             noise_seed: v[4],
         },
         9 => Message::Boot { boot_id: w32(0), fw_hash: w32(1) },
-        10 => Message::HelloAck { nonce: w32(0), fw_version: w16(1), device_id: w32(2), hw_p_cap: w16(3) },
+        10 => Message::HelloAck {
+            nonce: w32(0),
+            fw_version: w16(1),
+            device_id: w32(2),
+            hw_p_cap: w16(3),
+            boot_id: w32(4),
+            fw_hash: w32(5),
+        },
         11 => Message::ConfigAck { config, config_crc: w32(7) },
         12 => {
             let mut emg = [0i32; 2 * BATCH_SAMPLES];

@@ -181,13 +181,12 @@ impl Driver {
         let nonce = session.rotate_left(13) ^ 0x5eed_1234;
         d.send(Message::Hello { nonce })?;
         let ack = d.await_reply(1.0, |m| matches!(m, Message::HelloAck { nonce: n, .. } if *n == nonce))?;
-        let Message::HelloAck { fw_version, device_id, hw_p_cap, .. } = ack else { unreachable!() };
-        let boot = d.device.as_ref().map(|i| (i.fw_hash, i.boot_id)).unwrap_or((0, 0));
+        let Message::HelloAck { fw_version, device_id, hw_p_cap, boot_id, fw_hash, .. } = ack else { unreachable!() };
         d.device = Some(DeviceInfo {
             fw_version,
-            fw_hash: boot.0,
+            fw_hash,
             device_id,
-            boot_id: boot.1,
+            boot_id,
             hw_p_cap: protocol::pressure_from_wire(hw_p_cap),
         });
         d.configure()?;
@@ -282,20 +281,12 @@ impl Driver {
     }
 
     fn handle(&mut self, frame: Frame, now: f64) {
-        if let Message::Boot { boot_id, fw_hash } = frame.message {
-            match &mut self.device {
-                // A BOOT after the handshake: the device reset under us.
-                Some(info) if info.boot_id != 0 || self.rx.counters.accepted > 0 => {
-                    info.boot_id = boot_id;
-                    self.link_lost.get_or_insert(format!("device reset (boot id {boot_id:08x})"));
-                }
-                Some(info) => {
-                    info.boot_id = boot_id;
-                    info.fw_hash = fw_hash;
-                }
-                None => {
-                    self.device = Some(DeviceInfo { fw_version: 0, fw_hash, device_id: 0, boot_id, hw_p_cap: 0.0 });
-                }
+        if let Message::Boot { boot_id, .. } = frame.message {
+            // Before the handshake, the boot of a device just powered (its HELLO_ACK says the
+            // same); after it, the device reset under us.
+            if let Some(info) = &mut self.device {
+                info.boot_id = boot_id;
+                self.link_lost.get_or_insert(format!("device reset (boot id {boot_id:08x})"));
             }
             return;
         }

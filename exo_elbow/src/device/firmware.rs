@@ -66,6 +66,7 @@ pub struct Firmware<P: Plant> {
     angle: f64,
     rest_emg: [Vec<f64>; 2],
     out: Vec<u8>,
+    events: Vec<String>,
 }
 
 /// CRC-32C of the emulator's identity: the firmware hash it reports.
@@ -99,9 +100,15 @@ impl<P: Plant> Firmware<P> {
             angle: 0.0,
             rest_emg: [Vec::new(), Vec::new()],
             out: Vec::new(),
+            events: vec![format!("boot {boot_id:08x}: vented")],
         };
         fw.send(Message::Boot { boot_id, fw_hash: emulator_fw_hash() });
         fw
+    }
+
+    /// What happened since the last call (boot, arm, watchdog, faults), for the emulator's log.
+    pub fn take_events(&mut self) -> Vec<String> {
+        std::mem::take(&mut self.events)
     }
 
     /// Bytes to send to the host (taken).
@@ -134,6 +141,8 @@ impl<P: Plant> Firmware<P> {
     fn latch(&mut self, bits: u32, detail: u32) {
         if self.faults & bits != bits {
             self.send(Message::Fault { code: bits, detail });
+            let p = protocol::pressure_from_wire(self.target);
+            self.events.push(format!("fault 0x{bits:02x} latched (detail {detail}); vented, target was {p:.4} MPa"));
         }
         self.faults |= bits;
         self.armed = false;
@@ -167,11 +176,14 @@ impl<P: Plant> Firmware<P> {
             self.armed = false;
             self.target = 0;
             self.last_command_at = None;
+            self.events.push(format!("session {:08x}", frame.session));
             self.send(Message::HelloAck {
                 nonce,
                 fw_version: FW_VERSION,
                 device_id: self.device_id,
                 hw_p_cap: self.hw_p_cap,
+                boot_id: self.boot_id,
+                fw_hash: emulator_fw_hash(),
             });
             return;
         }
@@ -201,6 +213,7 @@ impl<P: Plant> Firmware<P> {
                 if ok {
                     self.armed = true;
                     self.target = 0;
+                    self.events.push("armed".into());
                 } else {
                     self.send(Message::Fault { code: fault::CONFIG, detail: config_crc });
                 }
@@ -219,6 +232,7 @@ impl<P: Plant> Firmware<P> {
             Message::Disarm => {
                 self.armed = false;
                 self.target = 0;
+                self.events.push("disarmed".into());
             }
             Message::ClearFault { mask } => {
                 let mut clear = mask;
@@ -358,6 +372,7 @@ impl<P: Plant> Firmware<P> {
         self.target = 0;
         self.faults = 0;
         self.last_command_at = None;
+        self.events.push(format!("reset: boot {boot_id:08x}, vented"));
         self.send(Message::Boot { boot_id, fw_hash: emulator_fw_hash() });
     }
 

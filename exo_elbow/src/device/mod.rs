@@ -12,6 +12,7 @@ pub mod faults;
 pub mod firmware;
 pub mod gate;
 pub mod protocol;
+pub mod serve;
 pub mod supervisor;
 pub mod system;
 pub mod timing;

@@ -198,11 +198,14 @@ pub enum Message {
         boot_id: u32,
         fw_hash: u32,
     },
+    /// The device's identity (also after a BOOT the host missed).
     HelloAck {
         nonce: u32,
         fw_version: u16,
         device_id: u32,
         hw_p_cap: u16,
+        boot_id: u32,
+        fw_hash: u32,
     },
     ConfigAck {
         config: DeviceConfig,
@@ -261,7 +264,7 @@ impl Message {
             0x08 => 8,
             0x09 => 21,
             0x81 => 8,
-            0x82 => 12,
+            0x82 => 20,
             0x83 => 20,
             0x84 => 4 + 8 + 40 + 8 + 4 + 4 + 2 + 4,
             0x85 => 8,
@@ -298,11 +301,13 @@ impl Message {
                 w.u32(boot_id);
                 w.u32(fw_hash);
             }
-            Message::HelloAck { nonce, fw_version, device_id, hw_p_cap } => {
+            Message::HelloAck { nonce, fw_version, device_id, hw_p_cap, boot_id, fw_hash } => {
                 w.u32(nonce);
                 w.u16(fw_version);
                 w.u32(device_id);
                 w.u16(hw_p_cap);
+                w.u32(boot_id);
+                w.u32(fw_hash);
             }
             Message::ConfigAck { config, config_crc } => {
                 config.write(w);
@@ -357,7 +362,14 @@ impl Message {
                 noise_seed: r.u64(),
             },
             0x81 => Message::Boot { boot_id: r.u32(), fw_hash: r.u32() },
-            0x82 => Message::HelloAck { nonce: r.u32(), fw_version: r.u16(), device_id: r.u32(), hw_p_cap: r.u16() },
+            0x82 => Message::HelloAck {
+                nonce: r.u32(),
+                fw_version: r.u16(),
+                device_id: r.u32(),
+                hw_p_cap: r.u16(),
+                boot_id: r.u32(),
+                fw_hash: r.u32(),
+            },
             0x83 => Message::ConfigAck { config: DeviceConfig::read(r), config_crc: r.u32() },
             0x84 => {
                 let sample_counter = r.u32();

@@ -1,0 +1,134 @@
+//! The emulator as a device on a real link, in real time: a pseudo-terminal (the serial code
+//! path) or UDP on the loopback. Its events (boot, armed, watchdog, faults) go to standard
+//! error with their time, so a test can see how fast it vented.
+
+use super::emulator::Emulator;
+use std::io::{self, ErrorKind, Read, Write};
+use std::time::{Duration, Instant};
+
+/// Where the emulator listens.
+pub enum ServeLink {
+    /// A pseudo-terminal pair: the emulator keeps the master, a host opens the slave's path.
+    Pty { master: serialport::TTYPort, path: String },
+    /// A UDP socket; the emulator answers the address it last heard from.
+    Udp { socket: std::net::UdpSocket, peer: Option<std::net::SocketAddr> },
+}
+
+impl ServeLink {
+    /// A new pseudo-terminal pair.
+    pub fn pty() -> io::Result<Self> {
+        use serialport::SerialPort;
+        let (master, slave) = serialport::TTYPort::pair().map_err(io::Error::other)?;
+        let path = slave.name().ok_or_else(|| io::Error::other("the pseudo-terminal has no name"))?;
+        // The slave is the host's to open (and lock); while no host has it open the master
+        // reads fail with EIO, which is a host gone, not an emulator error.
+        drop(slave);
+        Ok(Self::Pty { master, path })
+    }
+
+    /// A UDP socket bound to `addr` (e.g. 127.0.0.1:7000).
+    pub fn udp(addr: &str) -> io::Result<Self> {
+        let socket = std::net::UdpSocket::bind(addr)?;
+        Ok(Self::Udp { socket, peer: None })
+    }
+
+    /// What a host passes as `--device`.
+    pub fn device(&self) -> String {
+        match self {
+            Self::Pty { path, .. } => path.clone(),
+            Self::Udp { socket, .. } => {
+                format!("udp:{}", socket.local_addr().map(|a| a.to_string()).unwrap_or_default())
+            }
+        }
+    }
+
+    fn read(&mut self, buf: &mut [u8], timeout: Duration) -> io::Result<usize> {
+        let timeout = timeout.max(Duration::from_micros(100));
+        match self {
+            Self::Pty { master, .. } => {
+                use serialport::SerialPort;
+                master.set_timeout(timeout).map_err(io::Error::other)?;
+                match master.read(buf) {
+                    Ok(n) => Ok(n),
+                    Err(e) if matches!(e.kind(), ErrorKind::TimedOut | ErrorKind::WouldBlock) => Ok(0),
+                    // No host on the other end (EIO): wait as a device would.
+                    Err(e) if host_gone(&e) => {
+                        std::thread::sleep(timeout);
+                        Ok(0)
+                    }
+                    Err(e) => Err(e),
+                }
+            }
+            Self::Udp { socket, peer } => {
+                socket.set_read_timeout(Some(timeout))?;
+                match socket.recv_from(buf) {
+                    Ok((n, from)) => {
+                        *peer = Some(from);
+                        Ok(n)
+                    }
+                    Err(e) if matches!(e.kind(), ErrorKind::TimedOut | ErrorKind::WouldBlock) => Ok(0),
+                    Err(e) => Err(e),
+                }
+            }
+        }
+    }
+
+    fn write(&mut self, bytes: &[u8]) -> io::Result<()> {
+        if bytes.is_empty() {
+            return Ok(());
+        }
+        match self {
+            Self::Pty { master, .. } => match master.write_all(bytes) {
+                // No host on the other end (EIO, EPIPE): a device keeps sending into the void.
+                Err(e) if host_gone(&e) => Ok(()),
+                other => other,
+            },
+            Self::Udp { socket, peer } => match peer {
+                // Datagrams of at most a few frames, as a device would send them.
+                Some(p) => bytes.chunks(1024).try_for_each(|c| socket.send_to(c, *p).map(|_| ())),
+                None => Ok(()),
+            },
+        }
+    }
+}
+
+/// Whether an I/O error on the pseudo-terminal's master only says no host has the slave open
+/// (EIO, or a broken pipe).
+fn host_gone(e: &io::Error) -> bool {
+    matches!(e.raw_os_error(), Some(5) | Some(32)) || e.kind() == ErrorKind::BrokenPipe
+}
+
+/// Serves `emulator` on `link` until `seconds` pass (forever with `None`), logging its events.
+pub fn serve(mut emulator: Emulator, mut link: ServeLink, seconds: Option<f64>) -> io::Result<()> {
+    let start = Instant::now();
+    let mut buf = [0u8; 4096];
+    let mut log = io::stderr();
+    loop {
+        let now = start.elapsed();
+        if seconds.is_some_and(|s| now.as_secs_f64() >= s) {
+            return Ok(());
+        }
+        let next = Duration::from_micros(emulator.next_event_us());
+        if now >= next {
+            emulator.advance_to(now.as_micros() as u64);
+            let out = emulator.take_output();
+            if !emulator.unplugged(now.as_micros() as u64) {
+                link.write(&out)?;
+            }
+            for e in emulator.firmware.take_events() {
+                writeln!(log, "t={:.4} {e}", now.as_secs_f64())?;
+            }
+            continue;
+        }
+        let n = link.read(&mut buf, next - now)?;
+        if n > 0 {
+            let at = start.elapsed().as_micros() as u64;
+            emulator.receive(&buf[..n], at);
+            let out = emulator.take_output();
+            link.write(&out)?;
+            for e in emulator.firmware.take_events() {
+                writeln!(log, "t={:.4} {e}", at as f64 * 1e-6)?;
+            }
+        }
+    }
+}
