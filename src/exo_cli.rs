@@ -3,10 +3,10 @@
 use anyhow::{Context, Result, bail};
 use clap::Subcommand;
 use mtpilco_core::session::file_safe;
-use mtpilco_exo_elbow::experiment::Strategy;
-use mtpilco_exo_elbow::frontier;
-use mtpilco_exo_elbow::report::{self, write_outputs};
-use mtpilco_exo_elbow::scenario::TaskSpec;
+use mtpilco_exo_elbow::reports::report::{self, write_outputs};
+use mtpilco_exo_elbow::scenarios::experiment::Strategy;
+use mtpilco_exo_elbow::scenarios::frontier;
+use mtpilco_exo_elbow::scenarios::scenario::TaskSpec;
 use mtpilco_exo_elbow::{ExoParams, ScenarioConfig};
 use std::path::{Path, PathBuf};
 
@@ -212,12 +212,12 @@ fn folder_config(folder: &Path) -> Result<ScenarioConfig> {
 }
 
 fn load_user(user: &str) -> Result<ExoParams> {
-    if mtpilco_exo_elbow::params::PRESETS.contains(&user) {
+    if mtpilco_exo_elbow::user::params::PRESETS.contains(&user) {
         return Ok(ExoParams::preset(user)?);
     }
     let path = Path::new(user);
     if !path.exists() {
-        bail!("--user {user}: neither a preset ({}) nor a file", mtpilco_exo_elbow::params::PRESETS.join(", "));
+        bail!("--user {user}: neither a preset ({}) nor a file", mtpilco_exo_elbow::user::params::PRESETS.join(", "));
     }
     let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
     Ok(ExoParams::from_toml(&text, &path.display().to_string())?)
@@ -249,7 +249,7 @@ fn learn(config: &ScenarioConfig, method_name: &str, session: usize, out: &Path,
             let names: Vec<String> = config.methods().iter().map(|m| m.name(config)).collect();
             format!("--method {method_name}: not a learned method of this scenario ({})", names.join(", "))
         })?;
-    mtpilco_exo_elbow::report::claim_folder(config, out)?;
+    mtpilco_exo_elbow::reports::report::claim_folder(config, out)?;
     let file = out.join("session.json");
     let desc = SessionFile { method: method_name.to_string(), session };
     if let Ok(text) = std::fs::read_to_string(&file) {
@@ -260,7 +260,7 @@ fn learn(config: &ScenarioConfig, method_name: &str, session: usize, out: &Path,
     }
     mtpilco_core::persist::write_durably(&file, serde_json::to_string(&desc)?.as_bytes())?;
     let binding = device.map(|d| crate::exo_device_cli::binding(d, out, config.seed)).transpose()?;
-    let outcome = mtpilco_exo_elbow::experiment::learn_session_on(
+    let outcome = mtpilco_exo_elbow::scenarios::experiment::learn_session_on(
         config,
         &method,
         session,
@@ -318,7 +318,7 @@ pub fn run(cmd: Exo) -> Result<()> {
             crate::exo_device_cli::timing(&device, seconds, pressure, &out)
         }
         Exo::Validate { scenario, config } => {
-            print!("{}", mtpilco_exo_elbow::validation::report(&read_config(config, &scenario)?)?);
+            print!("{}", mtpilco_exo_elbow::user::validation::report(&read_config(config, &scenario)?)?);
             Ok(())
         }
         Exo::Reproduce { scenario, config, out, quiet, json, seeds, first_seed } => {
@@ -331,15 +331,16 @@ pub fn run(cmd: Exo) -> Result<()> {
             }
             if seeds > 1 {
                 let quiet = quiet || json;
-                let summary = mtpilco_exo_elbow::seeds::reproduce_seeds(&config, config.seed, seeds, &out, &|line| {
-                    if !quiet {
-                        eprintln!("{line}");
-                    }
-                })?;
+                let summary =
+                    mtpilco_exo_elbow::scenarios::seeds::reproduce_seeds(&config, config.seed, seeds, &out, &|line| {
+                        if !quiet {
+                            eprintln!("{line}");
+                        }
+                    })?;
                 if json {
                     println!("{}", serde_json::to_string(&summary)?);
                 } else {
-                    print!("{}", mtpilco_exo_elbow::seeds::table(&summary));
+                    print!("{}", mtpilco_exo_elbow::scenarios::seeds::table(&summary));
                     println!("written to {}", out.display());
                 }
                 return Ok(());

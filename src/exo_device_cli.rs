@@ -10,7 +10,7 @@ use mtpilco_exo_elbow::device::faults::FaultPlan;
 use mtpilco_exo_elbow::device::serve::{ServeLink, serve};
 use mtpilco_exo_elbow::device::system::{DeviceSystem, SharedDriver};
 use mtpilco_exo_elbow::device::transport;
-use mtpilco_exo_elbow::experiment::{DeviceBinding, Strategy};
+use mtpilco_exo_elbow::scenarios::experiment::{DeviceBinding, Strategy};
 use mtpilco_exo_elbow::{ExoParams, ExoTask};
 use rand::SeedableRng;
 use std::path::Path;
@@ -111,7 +111,7 @@ pub fn run(device: &str, strategy: &Path, eta: f64, task: ExoTask, trials: usize
         &std::fs::read_to_string(strategy).with_context(|| format!("reading {}", strategy.display()))?,
     )
     .with_context(|| format!("{}", strategy.display()))?;
-    mtpilco_exo_elbow::experiment::check_strategy(&s)?;
+    mtpilco_exo_elbow::scenarios::experiment::check_strategy(&s)?;
     let mut d = prepare(device, out)?;
     let mvc = mvc_of(&mut d, out, 0)?;
     let driver: SharedDriver = Arc::new(Mutex::new(d));

@@ -7,7 +7,7 @@ use mtpilco::core::experiment::{self, Experiment, POLICY_FILE};
 use mtpilco::core::policy::RbfPolicy;
 use mtpilco::core::session::{Observer, Silent};
 use mtpilco::core::system::{System, Trajectory};
-use mtpilco_exo_elbow::plots::svg_and_png;
+use mtpilco_exo_elbow::reports::plots::svg_and_png;
 use nalgebra::DVector;
 use std::path::{Path, PathBuf};
 

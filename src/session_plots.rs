@@ -4,7 +4,7 @@
 use mtpilco::core::experiment::IterationLog;
 use mtpilco::core::objective::Prediction;
 use mtpilco::core::system::Trajectory;
-use mtpilco_exo_elbow::plots::{COLORS, Draw, FONT, legend};
+use mtpilco_exo_elbow::reports::plots::{COLORS, Draw, FONT, legend};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 

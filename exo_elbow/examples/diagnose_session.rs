@@ -2,7 +2,7 @@
 //! `cargo run --release -p mtpilco-exo-elbow --example diagnose_session -- weights [0|1|m] [session] [--short]`
 //! (`--short`: one learning iteration on a small policy, as CI runs it).
 use mtpilco_core::session::Silent;
-use mtpilco_exo_elbow::experiment::session_experiment;
+use mtpilco_exo_elbow::scenarios::experiment::session_experiment;
 use mtpilco_exo_elbow::{Method, ScenarioConfig};
 
 fn main() -> mtpilco_core::Result<()> {

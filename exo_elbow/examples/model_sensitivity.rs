@@ -4,8 +4,8 @@
 //! is +0.1 MPa, against the simulator's (same noise, the pressure applied in that step only).
 //! `cargo run --release -p mtpilco-exo-elbow --example model_sensitivity -- [weights|trajectories|file.toml] [sessions] [--short]`
 use mtpilco_core::session::Silent;
-use mtpilco_exo_elbow::experiment::session_experiment;
-use mtpilco_exo_elbow::validation::control_sensitivity;
+use mtpilco_exo_elbow::scenarios::experiment::session_experiment;
+use mtpilco_exo_elbow::user::validation::control_sensitivity;
 use mtpilco_exo_elbow::{Method, ScenarioConfig};
 
 fn main() -> mtpilco_core::Result<()> {

@@ -6,26 +6,15 @@
 
 pub mod device;
 pub mod emg;
-pub mod pam;
-pub mod params;
-pub mod physiology;
-pub mod plots;
-pub mod reference;
-pub mod sim;
-pub mod validation;
+pub mod reports;
+pub mod scenarios;
+pub mod user;
 
-pub use params::ExoParams;
-pub use sim::{CONTROL_PERIOD, ExoSim, ExoTask, TrialLog};
-pub mod experiment;
-pub mod frontier;
-pub mod host;
-pub mod report;
-pub mod scenario;
-pub mod seeds;
-
-pub use experiment::{Strategy, emg_cost, exo_layout};
-pub use report::{Results, reproduce};
-pub use scenario::{Method, ScenarioConfig};
+pub use reports::report::{Results, reproduce};
+pub use scenarios::experiment::{Strategy, emg_cost, exo_layout};
+pub use scenarios::scenario::{Method, ScenarioConfig};
+pub use user::params::ExoParams;
+pub use user::sim::{CONTROL_PERIOD, ExoSim, ExoTask, TrialLog};
 
 /// The elbow-exoskeleton plugin.
 pub struct ExoPlugin;
@@ -44,6 +33,6 @@ impl mtpilco_core::registry::Plugin for ExoPlugin {
         &[("exo-sim", "simulated user + exoskeleton, x = [q, q̇, E_b, E_t] every 0.2 s, u = PAM pressure (MPa)")]
     }
     fn configs(&self) -> &'static [(&'static str, &'static str)] {
-        &scenario::BUNDLED
+        &scenarios::scenario::BUNDLED
     }
 }

@@ -1,7 +1,7 @@
 //! The claim the plugin exists for, on a budget the test suite affords: a strategy learned
 //! from the user's EMG alone lowers the EMG cost against no assistance on its training task.
 
-use mtpilco_exo_elbow::experiment::{learn_strategy, test_on_task};
+use mtpilco_exo_elbow::scenarios::experiment::{learn_strategy, test_on_task};
 use mtpilco_exo_elbow::{Method, ScenarioConfig};
 
 fn small(seed: u64) -> ScenarioConfig {

@@ -10,7 +10,9 @@ use mtpilco_exo_elbow::device::faults::FaultPlan;
 use mtpilco_exo_elbow::device::supervisor::SupervisorState;
 use mtpilco_exo_elbow::device::system::DeviceSystem;
 use mtpilco_exo_elbow::device::transport::InProcess;
-use mtpilco_exo_elbow::experiment::{DeviceBinding, InitialPressures, learn_session, learn_session_on, test_on_task};
+use mtpilco_exo_elbow::scenarios::experiment::{
+    DeviceBinding, InitialPressures, learn_session, learn_session_on, test_on_task,
+};
 use mtpilco_exo_elbow::{ExoParams, ExoSim, ExoTask, Method, ScenarioConfig};
 use nalgebra::DVector;
 use rand::SeedableRng;

@@ -2,9 +2,9 @@
 //! cap and the triceps bound, and errors that name what a results file lacks.
 
 use mtpilco_exo_elbow::ScenarioConfig;
-use mtpilco_exo_elbow::experiment::{Strategy, task_sim, test_seed, test_strategy};
-use mtpilco_exo_elbow::frontier::{Aim, Noise, SearchBudget, best_schedule, frontier, measure};
-use mtpilco_exo_elbow::report::{MethodResult, Results};
+use mtpilco_exo_elbow::reports::report::{MethodResult, Results};
+use mtpilco_exo_elbow::scenarios::experiment::{Strategy, task_sim, test_seed, test_strategy};
+use mtpilco_exo_elbow::scenarios::frontier::{Aim, Noise, SearchBudget, best_schedule, frontier, measure};
 
 fn small() -> ScenarioConfig {
     let mut c = ScenarioConfig::bundled("weights").unwrap();

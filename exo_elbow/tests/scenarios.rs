@@ -16,7 +16,7 @@ fn bundled_scenarios_are_the_papers() {
 }
 
 fn weights_text() -> String {
-    mtpilco_exo_elbow::scenario::BUNDLED[0].1.to_string()
+    mtpilco_exo_elbow::scenarios::scenario::BUNDLED[0].1.to_string()
 }
 
 #[test]
@@ -123,11 +123,11 @@ fn the_eta_informed_multitask_strategy_is_an_extra_row_beyond_the_papers() {
     c.sessions = 1;
     c.optimizer = small.optimizer.clone();
     let method = mtpilco_exo_elbow::Method::MultiTaskEtaInformed;
-    let s = mtpilco_exo_elbow::experiment::learn_strategy(&c, &method, None).unwrap();
+    let s = mtpilco_exo_elbow::scenarios::experiment::learn_strategy(&c, &method, None).unwrap();
     let p = s.policy.as_ref().unwrap();
     assert!(s.eta_input);
     assert_eq!(mtpilco_core::policy::Policy::input_dim(p), 5, "[q, q̇, E_b, E_t, η]");
-    mtpilco_exo_elbow::experiment::check_strategy(&s).unwrap();
+    mtpilco_exo_elbow::scenarios::experiment::check_strategy(&s).unwrap();
     // η scales the control and is an input: doubling it changes the command by more than a factor.
     let x = nalgebra::DVector::from_vec(vec![1.0, 0.5, 0.2, 0.03, 0.1]);
     let (a, b) = (s.act(1.0, &x), s.act(2.0, &x));
@@ -139,7 +139,7 @@ fn the_eta_informed_multitask_strategy_is_an_extra_row_beyond_the_papers() {
 #[test]
 fn seeds_are_run_apart_and_summarized_the_same_way_twice() {
     let dir = std::env::temp_dir().join(format!("mtpilco-exo-seeds-{}", std::process::id()));
-    let run = || mtpilco_exo_elbow::seeds::reproduce_seeds(&small(), 3, 2, &dir, &|_| {}).unwrap();
+    let run = || mtpilco_exo_elbow::scenarios::seeds::reproduce_seeds(&small(), 3, 2, &dir, &|_| {}).unwrap();
     let a = run();
     assert_eq!(a.seeds, [3, 4]);
     for f in [
@@ -161,7 +161,7 @@ fn seeds_are_run_apart_and_summarized_the_same_way_twice() {
     let lowest: usize =
         a.cells.iter().filter(|c| &c.task == task && c.method != "no-assistance").map(|c| c.cost_lowest).sum();
     assert_eq!(lowest, 2);
-    let strip = |s: &mtpilco_exo_elbow::seeds::Summary| {
+    let strip = |s: &mtpilco_exo_elbow::scenarios::seeds::Summary| {
         let mut s = s.clone();
         s.wall_s = 0.0;
         s.per_seed.iter_mut().for_each(|p| p.wall_s = 0.0);

@@ -3,7 +3,7 @@
 //! `mtpilco exo validate` prints the same figures.
 
 use mtpilco_exo_elbow::ScenarioConfig;
-use mtpilco_exo_elbow::validation::*;
+use mtpilco_exo_elbow::user::validation::*;
 
 fn scenarios() -> Vec<ScenarioConfig> {
     ["weights", "trajectories"].map(|n| ScenarioConfig::bundled(n).unwrap()).to_vec()

@@ -12,9 +12,9 @@ use super::supervisor::{
 };
 use super::timing::Timing;
 use super::transport::Transport;
+use crate::device::host::{DeviceTick, TickDevice};
 use crate::emg::{EMG_RATE_HZ, mvc_from_recording};
-use crate::host::{DeviceTick, TickDevice};
-use crate::sim::{TICK, TickSample};
+use crate::user::sim::{TICK, TickSample};
 use mtpilco_core::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
@@ -724,7 +724,7 @@ impl Driver {
         if recorded.len() < 2 * n {
             return Err(link_error("MVC calibration", format!("{} of {} samples arrived", recorded.len(), 2 * n)));
         }
-        let window = (crate::sim::CONTROL_PERIOD * EMG_RATE_HZ).round() as usize;
+        let window = (crate::user::sim::CONTROL_PERIOD * EMG_RATE_HZ).round() as usize;
         let biceps: Vec<f64> = recorded[..n].iter().map(|s| s[0]).collect();
         let triceps: Vec<f64> = recorded[n..2 * n].iter().map(|s| s[1]).collect();
         Ok([mvc_from_recording(&biceps, EMG_RATE_HZ, window)?, mvc_from_recording(&triceps, EMG_RATE_HZ, window)?])
@@ -754,7 +754,7 @@ impl TickDevice for Driver {
         self.transport.now()
     }
     fn pre_roll_ticks(&self) -> usize {
-        crate::sim::pre_roll_ticks()
+        crate::user::sim::pre_roll_ticks()
     }
     fn latest(&self) -> DeviceTick {
         self.device_tick(false)

@@ -5,9 +5,9 @@
 use super::faults::{FaultPlan, Faulty, Injector};
 use super::firmware::{Firmware, Mark, Plant};
 use super::protocol::mark;
-use crate::pam::PamState;
-use crate::params::ExoParams;
-use crate::sim::{ExoSim, ExoTask, TICK, TickSample, TrialPlant, isometric_emg};
+use crate::device::pam::PamState;
+use crate::user::params::ExoParams;
+use crate::user::sim::{ExoSim, ExoTask, TICK, TickSample, TrialPlant, isometric_emg};
 use mtpilco_core::Result;
 use rand::SeedableRng;
 use rand::rngs::StdRng;
@@ -68,7 +68,7 @@ impl EmulatedUser {
                 out.emg[n] = match calibration.get(n) {
                     Some(s) => *s,
                     None => {
-                        let level = crate::physiology::emg_amplitude(&p.muscles, p.controller.cocontraction);
+                        let level = crate::user::physiology::emg_amplitude(&p.muscles, p.controller.cocontraction);
                         [0, 1].map(|_| {
                             level * mtpilco_core::system::standard_normal(&mut self.rng)
                                 + p.emg.floor * mtpilco_core::system::standard_normal(&mut self.rng)
@@ -129,7 +129,7 @@ impl Plant for EmulatedUser {
                 let biceps = isometric_emg(p, &|_| 1.0, 3.0, 0.0, &mut rng);
                 let triceps = isometric_emg(p, &|_| 1.0, 3.0, 0.0, &mut rng);
                 let mut rest = StdRng::seed_from_u64(m.noise_seed ^ 0x006d_7663);
-                let level = crate::physiology::emg_amplitude(&p.muscles, p.controller.cocontraction);
+                let level = crate::user::physiology::emg_amplitude(&p.muscles, p.controller.cocontraction);
                 let mut quiet = || level * mtpilco_core::system::standard_normal(&mut rest);
                 self.mvc.clear();
                 self.mvc.extend(biceps.iter().map(|&b| [b, quiet()]));

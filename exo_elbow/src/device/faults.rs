@@ -12,7 +12,7 @@
 //! ```
 
 use super::firmware::{Firmware, Mark, Plant};
-use crate::sim::TickSample;
+use crate::user::sim::TickSample;
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
@@ -313,7 +313,8 @@ impl<P: Plant> Plant for Faulty<P> {
                 *e = [0.0, 0.0];
             }
             if a.emg_clipping {
-                *e = e.map(|v| (20.0 * v).clamp(-super::emg_monitor::FULL_SCALE_MV, super::emg_monitor::FULL_SCALE_MV));
+                // A saturated amplifier (an electrode's DC offset, a lead off): every sample at a rail.
+                *e = e.map(|v| v.signum() * crate::emg::monitor::FULL_SCALE_MV);
             }
             if a.emg_mains {
                 let hum = 2.0 * (2.0 * std::f64::consts::PI * 50.0 * (t + k as f64 * 0.004)).sin();

@@ -11,7 +11,7 @@ use super::gate::SequenceGate;
 use super::protocol::{
     self, BATCH_SAMPLES, Decoder, DeviceConfig, Frame, MAX_WIRE, Message, SensorBatch, fault, selftest, status,
 };
-use crate::sim::TickSample;
+use crate::user::sim::TickSample;
 
 /// The firmware version the emulator reports.
 pub const FW_VERSION: u16 = 1;

@@ -6,7 +6,7 @@
 //! A [`ValveCommand`] can only be made here: a driver or a simulator that wants pressure must
 //! ask the supervisor for it.
 
-use super::emg_monitor::{EmgMonitor, EmgProblem};
+use crate::emg::monitor::{EmgMonitor, EmgProblem};
 use serde::{Deserialize, Serialize};
 
 /// The paper's absolute pressure limit (MPa); no configuration can raise it.

@@ -5,8 +5,8 @@
 
 use super::driver::Driver;
 use super::protocol::mark;
-use crate::host::host_trial;
-use crate::sim::{CONTROL_PERIOD, ExoTask};
+use crate::device::host::host_trial;
+use crate::user::sim::{CONTROL_PERIOD, ExoTask};
 use mtpilco_core::system::{Controller, System, Trajectory};
 use mtpilco_core::{Error, Result};
 use rand::Rng;
@@ -37,6 +37,8 @@ pub struct DeviceSystem {
     pub previous_control_in_state: bool,
     /// Where incomplete trials are written (none: only the error says what happened).
     pub incomplete_dir: Option<PathBuf>,
+    /// When the last trial's first tick came (host clock, s).
+    pub last_trial_started_at: Option<f64>,
     trials: u32,
 }
 
@@ -48,7 +50,16 @@ impl DeviceSystem {
         mvc: [f64; 2],
         previous_control_in_state: bool,
     ) -> Self {
-        Self { driver, task, name: name.into(), mvc, previous_control_in_state, incomplete_dir: None, trials: 0 }
+        Self {
+            driver,
+            task,
+            name: name.into(),
+            mvc,
+            previous_control_in_state,
+            incomplete_dir: None,
+            last_trial_started_at: None,
+            trials: 0,
+        }
     }
 }
 
@@ -85,6 +96,7 @@ impl System for DeviceSystem {
         driver.mark(mark::TRIAL_START, trial, steps_u16, self.task.load_kg, self.task.amplitude_rad, noise_seed)?;
         // The trial's samples start with the trial's first tick.
         driver.align();
+        self.last_trial_started_at = Some(driver.now());
         let result = host_trial(&mut *driver, controller, steps, self.mvc, self.previous_control_in_state);
         let end =
             driver.mark(mark::TRIAL_END, trial, steps_u16, self.task.load_kg, self.task.amplitude_rad, noise_seed);

@@ -7,7 +7,7 @@ use crate::device::supervisor::{
     Fault, LinkHealth, PolicyTarget, SafetySupervisor, SensorReading, TickInput, ValveCommand,
 };
 use crate::emg::{EMG_RATE_HZ, EmgPipeline};
-use crate::sim::{CONTROL_PERIOD, TICK, TickSample, TrialPlant};
+use crate::user::sim::{CONTROL_PERIOD, TICK, TickSample, TrialPlant};
 use mtpilco_core::Result;
 use mtpilco_core::system::{Controller, Trajectory};
 use nalgebra::DVector;

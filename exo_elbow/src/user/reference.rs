@@ -1,7 +1,7 @@
 //! The bell-shaped reference on the monitor: a minimum-jerk excursion up by the displayed
 //! amplitude and back, then a hold (model notes §5).
 
-use crate::params::Reference;
+use crate::user::params::Reference;
 
 /// Reference angle, velocity and acceleration at time t (s) for task amplitude `amplitude`.
 pub fn reference(r: &Reference, amplitude: f64, t: f64) -> (f64, f64, f64) {

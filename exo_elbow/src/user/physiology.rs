@@ -1,7 +1,7 @@
 //! The user's lumped elbow muscles: force–length and force–velocity curves, passive torque,
 //! activation dynamics, and the EMG–activation relation (model notes §2).
 
-use crate::params::{Body, Muscles};
+use crate::user::params::{Body, Muscles};
 
 /// Flexor force–length factor: broad around 1.4 rad, never below 0.3 in the range of motion.
 pub fn flexor_length_factor(q: f64) -> f64 {

@@ -4,13 +4,13 @@
 //! that adapts from trial to trial, one PAM behind the safety supervisor, and surface EMG
 //! through the paper's processing chain. State every control period: x = [q, q̇, E_b, E_t].
 
+use crate::device::host::{SimulatedDevice, host_trial};
+use crate::device::pam::{self, PamState};
 use crate::device::supervisor::{ArmPermit, SafetySupervisor};
 use crate::emg::{Butterworth2, EMG_RATE_HZ, mvc_from_recording};
-use crate::host::{SimulatedDevice, host_trial};
-use crate::pam::{self, PamState};
-use crate::params::{ExoParams, in_range};
-use crate::physiology::{activation_step, capacities, emg_amplitude, passive_torque};
-use crate::reference::{reference, shown_excursion};
+use crate::user::params::{ExoParams, in_range};
+use crate::user::physiology::{activation_step, capacities, emg_amplitude, passive_torque};
+use crate::user::reference::{reference, shown_excursion};
 use mtpilco_core::Result;
 use mtpilco_core::system::{Controller, System, Trajectory, standard_normal};
 use rand::rngs::StdRng;
@@ -150,8 +150,8 @@ impl ExoSim {
 
 /// The rate at which the user adopts the assistance `felt` in a trial, given the assistance
 /// of the trial before (`previous`, empty for a user who has felt none: the user's prior is
-/// no assistance). See [`crate::params::UserController::assist_rate`].
-pub fn adaptation_rate(c: &crate::params::UserController, felt: &[f64], previous: &[f64]) -> f64 {
+/// no assistance). See [`crate::user::params::UserController::assist_rate`].
+pub fn adaptation_rate(c: &crate::user::params::UserController, felt: &[f64], previous: &[f64]) -> f64 {
     let prev = |i: usize| previous.get(i).copied().unwrap_or(0.0);
     let change: f64 = felt.iter().enumerate().map(|(i, o)| (o - prev(i)).powi(2)).sum();
     let size: f64 = felt.iter().map(|o| o * o).sum::<f64>() + (0..felt.len()).map(|i| prev(i).powi(2)).sum::<f64>();

@@ -2,8 +2,8 @@
 //! Fig. 5/6, and per-trial plots of the arm, the pressure and the EMG of a strategy on a task.
 //! PNG text uses DejaVu Sans from the `dejavu` crate, so no system font is needed.
 
-use crate::experiment::TaskTest;
-use crate::report::Results;
+use crate::reports::report::Results;
+use crate::scenarios::experiment::TaskTest;
 use mtpilco_core::{Error, Result};
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -189,17 +189,21 @@ pub fn trial_panels<DB: DrawingBackend>(
     root.fill(&WHITE).map_err(s)?;
     let t_end = test.logs.iter().flat_map(|l| l.t.last().copied()).fold(0.2, f64::max);
     let panels = root.split_evenly((3, 1));
-    type Series<'a> = Vec<(&'a str, RGBColor, Box<dyn Fn(&crate::sim::TrialLog) -> Vec<f64> + 'a>)>;
+    type Series<'a> = Vec<(&'a str, RGBColor, Box<dyn Fn(&crate::user::sim::TrialLog) -> Vec<f64> + 'a>)>;
     let rows: [(&str, &str, Series); 3] = [
         (
             "joint angle",
             "rad",
             vec![
-                ("q", COLORS[0], Box::new(|l: &crate::sim::TrialLog| l.q.clone())),
-                ("reference", BLACK, Box::new(|l: &crate::sim::TrialLog| l.q_ref.clone())),
+                ("q", COLORS[0], Box::new(|l: &crate::user::sim::TrialLog| l.q.clone())),
+                ("reference", BLACK, Box::new(|l: &crate::user::sim::TrialLog| l.q_ref.clone())),
             ],
         ),
-        ("PAM pressure", "MPa", vec![("pressure", COLORS[2], Box::new(|l: &crate::sim::TrialLog| l.pressure.clone()))]),
+        (
+            "PAM pressure",
+            "MPa",
+            vec![("pressure", COLORS[2], Box::new(|l: &crate::user::sim::TrialLog| l.pressure.clone()))],
+        ),
         (
             "EMG envelope",
             "%MVC",
@@ -207,12 +211,12 @@ pub fn trial_panels<DB: DrawingBackend>(
                 (
                     "biceps",
                     COLORS[1],
-                    Box::new(|l: &crate::sim::TrialLog| l.biceps.iter().map(|v| 100.0 * v).collect()),
+                    Box::new(|l: &crate::user::sim::TrialLog| l.biceps.iter().map(|v| 100.0 * v).collect()),
                 ),
                 (
                     "triceps",
                     COLORS[4],
-                    Box::new(|l: &crate::sim::TrialLog| l.triceps.iter().map(|v| 100.0 * v).collect()),
+                    Box::new(|l: &crate::user::sim::TrialLog| l.triceps.iter().map(|v| 100.0 * v).collect()),
                 ),
             ],
         ),

@@ -3,8 +3,8 @@
 //! muscle) cell and per task's EMG cost, the mean over seeds and in how many seeds each
 //! learned method is lowest; per seed, what the paper's comparison gives.
 
-use crate::report::{MethodResult, Results, Stat, TaskResult, compare_multitask, reproduce, write_json};
-use crate::scenario::ScenarioConfig;
+use crate::reports::report::{MethodResult, Results, Stat, TaskResult, compare_multitask, reproduce, write_json};
+use crate::scenarios::scenario::ScenarioConfig;
 use mtpilco_core::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
@@ -93,8 +93,12 @@ pub fn reproduce_seeds(
         .collect::<Result<_>>()?;
     let s = summarize(&config.name, &results, t0.elapsed().as_secs_f64())?;
     write_json(&out.join("summary.json"), &s)?;
-    crate::report::write_text(&out.join("summary.txt"), &table(&s))?;
-    crate::plots::svg_and_png(&out.join("summary_bars"), (1100, 850), &crate::plots::Chart::MvcBars(&means(&s)))?;
+    crate::reports::report::write_text(&out.join("summary.txt"), &table(&s))?;
+    crate::reports::plots::svg_and_png(
+        &out.join("summary_bars"),
+        (1100, 850),
+        &crate::reports::plots::Chart::MvcBars(&means(&s)),
+    )?;
     Ok(s)
 }
 
@@ -268,7 +272,7 @@ pub fn table(s: &Summary) -> String {
                 (m.clone(), cells)
             })
             .collect();
-        crate::report::grid(out, title, &tasks, &rows);
+        crate::reports::report::grid(out, title, &tasks, &rows);
     };
     let n = |k: usize, m: &str| if m == "no-assistance" { String::new() } else { format!(" ({k})") };
     block(&mut out, "biceps %MVC", &|c| format!("{:.1}{}", c.biceps_mvc.mean, n(c.biceps_lowest, &c.method)));

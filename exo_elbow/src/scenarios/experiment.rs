@@ -2,8 +2,8 @@
 //! written to disk as it ends), the choice of the best session, and the test repetitions of
 //! every strategy on every task.
 
-use crate::scenario::{Method, ScenarioConfig, TaskSpec};
-use crate::sim::{CONTROL_PERIOD, ExoSim};
+use crate::scenarios::scenario::{Method, ScenarioConfig, TaskSpec};
+use crate::user::sim::{CONTROL_PERIOD, ExoSim};
 use mtpilco_core::checkpoint::Checkpoint;
 use mtpilco_core::cost::SaturatingCost;
 use mtpilco_core::experiment::{Experiment, Problem, SessionConfig, run_durable, start_distribution};
@@ -338,7 +338,7 @@ pub struct SessionOutcome {
 pub struct TaskSensitivity {
     pub task: String,
     #[serde(flatten)]
-    pub response: crate::validation::ControlSensitivity,
+    pub response: crate::user::validation::ControlSensitivity,
 }
 
 /// One learning session of a method. With `dir`, it is durable (the generic runner: the
@@ -407,7 +407,7 @@ pub fn learn_session_on(
             reason: format!("task {} is not a training task", task.name),
         })?;
         if let Some(gp) = task.model.as_ref().and_then(|m| m.as_gp()) {
-            let response = crate::validation::control_sensitivity(config, spec, gp, 0.1)?;
+            let response = crate::user::validation::control_sensitivity(config, spec, gp, 0.1)?;
             sensitivity.push(TaskSensitivity { task: task.name.clone(), response });
         }
     }
@@ -463,7 +463,7 @@ pub struct TaskTest {
     pub costs: Vec<f64>,
     /// The repetitions' trajectories and fine logs (for plots).
     pub trials: Vec<Trajectory>,
-    pub logs: Vec<crate::sim::TrialLog>,
+    pub logs: Vec<crate::user::sim::TrialLog>,
 }
 
 /// Runs `familiarization` unrecorded trials and then `repetitions` test trials of a strategy

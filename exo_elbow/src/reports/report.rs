@@ -1,8 +1,8 @@
 //! The results of a scenario: the %MVC table per method × task × muscle, tracking errors,
 //! interaction and wall time, as JSON, CSV, a printed table and grouped bar charts (SVG).
 
-use crate::experiment::{TaskTest, learn_strategy, test_on_task, test_seed, test_strategy};
-use crate::scenario::{ScenarioConfig, TaskVariable};
+use crate::scenarios::experiment::{TaskTest, learn_strategy, test_on_task, test_seed, test_strategy};
+use crate::scenarios::scenario::{ScenarioConfig, TaskVariable};
 use mtpilco_core::session::file_safe;
 use mtpilco_core::{Error, Result};
 use serde::{Deserialize, Serialize};
@@ -54,7 +54,7 @@ pub struct MethodResult {
     /// Per session, per training task: the final model's answer to pressure against the
     /// simulator's (absent for no assistance).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub sensitivity: Vec<Vec<crate::experiment::TaskSensitivity>>,
+    pub sensitivity: Vec<Vec<crate::scenarios::experiment::TaskSensitivity>>,
 }
 
 /// The whole scenario (the `results.json` of `mtpilco exo reproduce`).
@@ -156,10 +156,10 @@ pub fn reproduce(config: &ScenarioConfig, out: &Path, progress: &mut dyn FnMut(&
             let stem = format!("{}--{}", file_safe(&name), file_safe(&spec.name));
             write_json(&out.join("tests").join(format!("{stem}.json")), &test)?;
             let title = format!("{name} on {} (η = {eta})", spec.name);
-            crate::plots::svg_and_png(
+            crate::reports::plots::svg_and_png(
                 &out.join("plots").join(stem),
                 (900, 900),
-                &crate::plots::Chart::Trials(&title, &test),
+                &crate::reports::plots::Chart::Trials(&title, &test),
             )?;
         }
         methods.push(MethodResult {
@@ -185,7 +185,7 @@ pub fn reproduce(config: &ScenarioConfig, out: &Path, progress: &mut dyn FnMut(&
 
 fn task_result(
     config: &ScenarioConfig,
-    spec: &crate::scenario::TaskSpec,
+    spec: &crate::scenarios::scenario::TaskSpec,
     eta: f64,
     training: bool,
     t: &TaskTest,
@@ -242,7 +242,11 @@ pub fn write_outputs(results: &Results, out: &Path) -> Result<()> {
     write_json(&out.join("results.json"), results)?;
     std::fs::write(out.join("results.csv"), csv(results)).map_err(err)?;
     std::fs::write(out.join("table.txt"), table(results)).map_err(err)?;
-    crate::plots::svg_and_png(&out.join("mvc_bars"), (1100, 850), &crate::plots::Chart::MvcBars(results))
+    crate::reports::plots::svg_and_png(
+        &out.join("mvc_bars"),
+        (1100, 850),
+        &crate::reports::plots::Chart::MvcBars(results),
+    )
 }
 
 /// One row per method × task × muscle.
@@ -356,13 +360,13 @@ pub fn table(r: &Results) -> String {
 /// `params` (any preset or a user's own parameter file), with the budgets of `config`.
 pub fn evaluate(
     config: &ScenarioConfig,
-    strategy: &crate::experiment::Strategy,
-    task: &crate::scenario::TaskSpec,
+    strategy: &crate::scenarios::experiment::Strategy,
+    task: &crate::scenarios::scenario::TaskSpec,
     params: crate::ExoParams,
     user: &str,
 ) -> Result<Results> {
     let t0 = std::time::Instant::now();
-    crate::experiment::check_strategy(strategy)?;
+    crate::scenarios::experiment::check_strategy(strategy)?;
     params.validate()?;
     task.exo_task().validate(&params, "task")?;
     let mut sim = crate::ExoSim::new(params, task.exo_task(), config.seed)?;

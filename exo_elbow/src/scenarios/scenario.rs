@@ -2,8 +2,8 @@
 //! parameters, the learning budgets, and the methods compared (multi-task, single-task on
 //! each training task, no assistance).
 
-use crate::params::{ExoParams, in_range, invalid};
-use crate::sim::ExoTask;
+use crate::user::params::{ExoParams, in_range, invalid};
+use crate::user::sim::ExoTask;
 use mtpilco_core::optim::{Lbfgs, OptimizerChoice};
 use mtpilco_core::{Error, Result};
 use serde::{Deserialize, Serialize};
@@ -53,7 +53,7 @@ pub struct Exploration {
 pub struct ScenarioConfig {
     pub name: String,
     pub task_variable: TaskVariable,
-    /// The simulated user: a preset name (see [`crate::params::PRESETS`]).
+    /// The simulated user: a preset name (see [`crate::user::params::PRESETS`]).
     #[serde(default = "default_user")]
     pub user: String,
     /// Parameters replacing the preset entirely (a `[user_params]` table; absent fields keep
@@ -83,7 +83,7 @@ pub struct ScenarioConfig {
     #[serde(default)]
     pub fresh_restarts: usize,
     /// Model the dynamics with the previous pressure command as an extra state entry (the
-    /// policy and the cost still see [q, q̇, E_b, E_t] only). See [`crate::sim::ExoSim`].
+    /// policy and the cost still see [q, q̇, E_b, E_t] only). See [`crate::user::sim::ExoSim`].
     #[serde(default)]
     pub model_previous_pressure: bool,
     /// Methods beyond the paper, reported as extra rows after the paper's (none by default).
@@ -116,8 +116,8 @@ fn default_optimizer() -> OptimizerChoice {
 
 /// The bundled scenarios, by name.
 pub const BUNDLED: [(&str, &str); 2] = [
-    ("weights", include_str!("../scenarios/weights.toml")),
-    ("trajectories", include_str!("../scenarios/trajectories.toml")),
+    ("weights", include_str!("../../scenarios/weights.toml")),
+    ("trajectories", include_str!("../../scenarios/trajectories.toml")),
 ];
 
 impl ScenarioConfig {

@@ -4,6 +4,8 @@
 
 use mtpilco_core::{Error, Result};
 
+pub mod monitor;
+
 /// Second-order Butterworth low-pass in direct form II transposed (f64: the poles sit close
 /// to 1 at 2 Hz / 250 Hz).
 #[derive(Clone, Debug)]

@@ -5,14 +5,14 @@
 //! an unexpected push, and over-assistance. Each function returns the figure; the tests hold
 //! it to its target and `mtpilco exo validate` prints them all.
 
+use crate::device::pam;
 use crate::emg::{EMG_RATE_HZ, EmgPipeline};
-use crate::experiment::InitialPressures;
-use crate::pam;
-use crate::params::ExoParams;
-use crate::physiology::emg_amplitude;
-use crate::reference::reference;
-use crate::scenario::{ScenarioConfig, TaskSpec};
-use crate::sim::{CONTROL_PERIOD, ExoSim, ExoTask, isometric_emg};
+use crate::scenarios::experiment::InitialPressures;
+use crate::scenarios::scenario::{ScenarioConfig, TaskSpec};
+use crate::user::params::ExoParams;
+use crate::user::physiology::emg_amplitude;
+use crate::user::reference::reference;
+use crate::user::sim::{CONTROL_PERIOD, ExoSim, ExoTask, isometric_emg};
 use mtpilco_core::Result;
 use mtpilco_core::system::{Controller, System, Trajectory};
 use nalgebra::{DMatrix, DVector};
@@ -188,7 +188,7 @@ pub fn familiarization(
     trials: usize,
 ) -> Result<Familiarization> {
     let params = config.user_params()?;
-    let cost = crate::experiment::emg_cost();
+    let cost = crate::scenarios::experiment::emg_cost();
     let trial_cost = |t: &Trajectory| -> f64 {
         t.states[1..]
             .iter()
@@ -284,7 +284,7 @@ pub fn envelope_delay(params: &ExoParams, to: f64) -> f64 {
     let steps_per_sample = (dt / params.dt_sim).round() as usize;
     for i in 0..(2.0 * EMG_RATE_HZ) as usize {
         for _ in 0..steps_per_sample {
-            a = crate::physiology::activation_step(&params.muscles, a, to, params.dt_sim);
+            a = crate::user::physiology::activation_step(&params.muscles, a, to, params.dt_sim);
         }
         let y = filter.step(emg_amplitude(&params.muscles, a) * rect);
         recent.pop_front();
@@ -361,7 +361,7 @@ pub fn calibration(params: &ExoParams, task: ExoTask, pressure: f64) -> Vec<Cali
             let t = (k as f64 + 0.5) * CONTROL_PERIOD;
             let (q, qd, qdd) = reference(&params.reference, task.amplitude_rad, t);
             let demand = task.inertia(params) * qdd + params.body.damping * qd + task.gravity(params, q)
-                - crate::physiology::passive_torque(&params.body, q);
+                - crate::user::physiology::passive_torque(&params.body, q);
             CalibrationRow {
                 t,
                 q_ref: q,

@@ -1,7 +1,7 @@
 //! The pneumatic artificial muscle: pressure dynamics behind a valve delay, and the
 //! Tondu–Lopez static force on a pulley, flexion only (model notes §4).
 
-use crate::params::{Body, Mount, Pam};
+use crate::user::params::{Body, Mount, Pam};
 use std::collections::VecDeque;
 
 /// Pressure state of the muscle with its valve delay line.

@@ -6,10 +6,10 @@
 //! More assistance lowers the biceps and raises the triceps (arm de-weighting), so a strategy
 //! that wins both cells of a task has to dominate the others, not merely assist more or less.
 
-use crate::experiment::{TaskTest, task_sim, test_controller, test_seed};
-use crate::report::Results;
-use crate::scenario::{ScenarioConfig, TaskSpec};
-use crate::sim::ExoSim;
+use crate::reports::report::Results;
+use crate::scenarios::experiment::{TaskTest, task_sim, test_controller, test_seed};
+use crate::scenarios::scenario::{ScenarioConfig, TaskSpec};
+use crate::user::sim::ExoSim;
 use mtpilco_core::{Error, Result};
 use nalgebra::DVector;
 use serde::{Deserialize, Serialize};
@@ -196,7 +196,7 @@ pub struct TaskFrontier {
 /// parallel, and compares them with the learned strategies.
 pub fn frontier(config: &ScenarioConfig, results: &Results, budget: SearchBudget) -> Result<Vec<TaskFrontier>> {
     use rayon::prelude::*;
-    let comparisons = crate::report::compare_multitask(results)?;
+    let comparisons = crate::reports::report::compare_multitask(results)?;
     let tasks = config.all_tasks();
     let limit = config.user_params()?.safety.pressure_limit;
     let mut jobs = vec![];

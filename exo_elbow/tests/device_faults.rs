@@ -1,0 +1,149 @@
+//! Every fault class of the emulator's plan, end to end on the in-process emulator: the
+//! reaction the host takes, within its deadline, and the device left vented. The link faults
+//! that lose nothing real (duplicates, reordering, garbage, oversize frames) are refused,
+//! counted, and leave the trial intact.
+
+use mtpilco_core::system::System;
+use mtpilco_exo_elbow::device::driver::{Driver, DriverConfig};
+use mtpilco_exo_elbow::device::emulator::Emulator;
+use mtpilco_exo_elbow::device::faults::{FaultKind, FaultPlan, PlannedFault};
+use mtpilco_exo_elbow::device::system::DeviceSystem;
+use mtpilco_exo_elbow::device::transport::InProcess;
+use mtpilco_exo_elbow::{ExoParams, ExoTask};
+use nalgebra::DVector;
+use rand::SeedableRng;
+use rand::rngs::StdRng;
+use std::sync::{Arc, Mutex};
+
+fn setup(plan: FaultPlan) -> (DeviceSystem, Arc<Mutex<Driver>>) {
+    let emulator = Emulator::new(ExoParams::default(), plan, 3).unwrap();
+    let config = DriverConfig { pings: 10, ..DriverConfig::default() };
+    let driver = Driver::connect(Box::new(InProcess::new(emulator)), config, 0xABCD_0001).unwrap();
+    let shared = Arc::new(Mutex::new(driver));
+    let task = ExoTask { load_kg: 2.5, amplitude_rad: 2.0 * std::f64::consts::PI / 3.0 };
+    (DeviceSystem::new(shared.clone(), "2.5 kg", task, [0.3, 0.3], false), shared)
+}
+
+/// What a case expects.
+enum Expect {
+    /// The trial is stopped with an error containing this, at most `within` s after onset.
+    Stop(&'static str, f64),
+    /// The trial completes; the link counters show the frames refused.
+    Intact,
+}
+
+/// Runs one 2 s trial (alternating 0.1 / 0.3 MPa per period) with `fault` starting 1.6 s after
+/// the trial's first tick (0.6 s into the motion).
+fn case(fault: FaultKind, value: f64, p: f64, expect: Expect) {
+    let onset = 1.6;
+    let mut ctrl = |k: usize, _: &DVector<f64>| DVector::from_element(1, if k.is_multiple_of(2) { 0.1 } else { 0.3 });
+    // Virtual time is deterministic: a dry run tells when the trial's first tick comes.
+    let (mut dry, _) = setup(FaultPlan::default());
+    dry.run_trial(&mut ctrl, 10, &mut StdRng::seed_from_u64(2)).unwrap();
+    let at = dry.last_trial_started_at.unwrap() + onset;
+    let plan = FaultPlan { fault: vec![PlannedFault { at, duration: 1.0, fault, p, value }] };
+    let (mut system, driver) = setup(plan);
+    let result = system.run_trial(&mut ctrl, 10, &mut StdRng::seed_from_u64(2));
+    let d = driver.lock().unwrap();
+    match expect {
+        Expect::Stop(what, within) => {
+            let e = result.expect_err(&format!("{fault:?}: the trial went on")).to_string();
+            assert!(e.contains(what), "{fault:?}: {e}");
+            if let Some(s) = e.split("stopped by the supervisor at ").nth(1) {
+                let stopped: f64 = s.split(' ').next().unwrap().parse().unwrap();
+                // Trial time counts from the end of the 1 s pre-roll.
+                let reaction = stopped - (onset - 1.0);
+                assert!(
+                    reaction <= within + 0.02,
+                    "{fault:?}: stopped {reaction:.2} s after onset (deadline {within} s)"
+                );
+                eprintln!("{fault:?}: stopped {reaction:.2} s after onset: {e}");
+            } else {
+                eprintln!("{fault:?}: {e}");
+            }
+        }
+        Expect::Intact => {
+            result.unwrap_or_else(|e| panic!("{fault:?}: {e}"));
+            let c = d.counters();
+            assert!(c.refused() > 0, "{fault:?}: nothing refused: {c:?}");
+            eprintln!("{fault:?}: trial intact, refused {} frames", c.refused());
+        }
+    }
+    // Whatever happened, no pressure is left on.
+    assert_ne!(d.supervisor_state(), mtpilco_exo_elbow::device::supervisor::SupervisorState::Active);
+}
+
+#[test]
+fn link_faults_that_lose_data_stop_the_trial_and_those_that_do_not_are_counted() {
+    case(FaultKind::Unplug, 0.0, 1.0, Expect::Stop("link lost", 0.04));
+    case(FaultKind::Stall, 0.0, 1.0, Expect::Stop("sensor batch", 0.1));
+    case(FaultKind::Drop, 0.0, 1.0, Expect::Stop("sensor batch", 0.1));
+    case(FaultKind::Delay, 0.1, 1.0, Expect::Stop("sensor batch", 0.1));
+    case(FaultKind::WrongSession, 0.0, 1.0, Expect::Stop("another session", 0.1));
+    case(FaultKind::Bitflip, 0.0, 0.4, Expect::Stop("lost in the last second", 1.0));
+    case(FaultKind::Duplicate, 0.0, 0.5, Expect::Intact);
+    case(FaultKind::Garbage, 0.0, 0.5, Expect::Intact);
+    case(FaultKind::Oversize, 0.0, 0.5, Expect::Intact);
+}
+
+#[test]
+fn device_faults_stop_at_once() {
+    case(FaultKind::Reset, 0.0, 1.0, Expect::Stop("device reset", 0.04));
+    case(FaultKind::Estop, 0.0, 1.0, Expect::Stop("device reports fault", 0.04));
+}
+
+#[test]
+fn sensor_and_pneumatic_faults_stop_within_their_deadlines() {
+    case(FaultKind::EmgFlat, 0.0, 1.0, Expect::Stop("EMG channel", 1.0));
+    case(FaultKind::EmgClipping, 0.0, 1.0, Expect::Stop("EMG channel", 1.0));
+    case(FaultKind::EmgMains, 0.0, 1.0, Expect::Stop("EMG channel", 1.0));
+    case(FaultKind::EncoderJump, 0.6, 1.0, Expect::Stop("encoder", 0.04));
+    case(FaultKind::EncoderStuck, 0.0, 1.0, Expect::Stop("encoder", 0.6));
+    case(FaultKind::PressureOffset, 0.3, 1.0, Expect::Stop("measured pressure", 0.35));
+    case(FaultKind::PressureOffset, 0.9, 1.0, Expect::Stop("above the cap", 0.04));
+    case(FaultKind::Leak, 0.2, 1.0, Expect::Stop("measured pressure", 0.35));
+    // 0.3 s once the expected pressure has risen 0.1 MPa above what the supply still gives.
+    case(FaultKind::SupplyLoss, 0.02, 1.0, Expect::Stop("measured pressure", 0.45));
+}
+
+#[test]
+fn a_device_without_watchdog_or_clamp_fails_its_self_test() {
+    for (fault, check) in [(FaultKind::WatchdogDisabled, "watchdog"), (FaultKind::ClampMissing, "clamp")] {
+        let plan = FaultPlan { fault: vec![PlannedFault { at: 0.0, duration: 1e6, fault, p: 1.0, value: 0.0 }] };
+        let (_, driver) = setup(plan);
+        let mut d = driver.lock().unwrap();
+        let report = d.self_test().unwrap();
+        assert!(!report.passed, "{fault:?}: self-test passed");
+        let failed: Vec<&str> = report.checks.iter().filter(|c| !c.passed).map(|c| c.name.as_str()).collect();
+        assert!(failed.iter().any(|n| n.contains(check)), "{fault:?}: failed {failed:?}");
+        let e = d.arm().unwrap_err().to_string();
+        assert!(e.contains("self-test failed"), "{fault:?}: {e}");
+    }
+}
+
+#[test]
+fn a_policy_that_outputs_nan_is_stopped_and_the_trial_kept_incomplete() {
+    let (mut system, _) = setup(FaultPlan::default());
+    let dir = std::env::temp_dir().join(format!("mtpilco-incomplete-{}", std::process::id()));
+    system.incomplete_dir = Some(dir.clone());
+    let mut ctrl = |k: usize, _: &DVector<f64>| DVector::from_element(1, if k == 4 { f64::NAN } else { 0.2 });
+    let e = system.run_trial(&mut ctrl, 10, &mut StdRng::seed_from_u64(2)).unwrap_err().to_string();
+    assert!(e.contains("policy output NaN") && e.contains("kept in"), "{e}");
+    let kept: Vec<_> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().path()).collect();
+    assert_eq!(kept.len(), 1);
+    let record: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&kept[0]).unwrap()).unwrap();
+    assert_eq!(record["trajectory"]["controls"].as_array().unwrap().len(), 4, "the four periods that ended are kept");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn fault_plans_name_what_is_wrong() {
+    let e = FaultPlan::from_toml("[[fault]]\nat = 1.0\nfault = \"dropp\"\n").unwrap_err().to_string();
+    assert!(e.contains("dropp"), "{e}");
+    let e = FaultPlan::from_toml("[[fault]]\nat = -1.0\nfault = \"drop\"\n").unwrap_err().to_string();
+    assert!(e.contains("fault[0].at"), "{e}");
+    let e = FaultPlan::from_toml("[[fault]]\nat = 1.0\nfault = \"drop\"\np = 2\n").unwrap_err().to_string();
+    assert!(e.contains("fault[0].p"), "{e}");
+    let ok = FaultPlan::from_toml("[[fault]]\nat = 12.0\nfor = 2.0\nfault = \"drop\"\np = 0.3\n").unwrap();
+    assert_eq!(ok.fault[0].duration, 2.0);
+}

@@ -1,0 +1,97 @@
+//! The host process killed (SIGKILL) while it drives the emulator over a pseudo-terminal with
+//! pressure on: the emulated device vents within its watchdog time, every time. CI runs 5
+//! kills; `MTPILCO_KILL_RUNS=100 cargo test --release --test device_kill -- --nocapture`
+//! runs the full count.
+
+use rand::{Rng, SeedableRng};
+use std::io::{BufRead, BufReader};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn mtpilco() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_mtpilco"))
+}
+
+/// The emulator's event lines: (time, text).
+fn events(path: &std::path::Path) -> Vec<(f64, String)> {
+    std::fs::read_to_string(path)
+        .unwrap_or_default()
+        .lines()
+        .filter_map(|l| {
+            let rest = l.strip_prefix("t=")?;
+            let (t, text) = rest.split_once(' ')?;
+            Some((t.parse().ok()?, text.to_string()))
+        })
+        .collect()
+}
+
+#[test]
+fn a_killed_host_leaves_the_emulated_device_vented_within_its_watchdog() {
+    let runs: usize = std::env::var("MTPILCO_KILL_RUNS").ok().and_then(|v| v.parse().ok()).unwrap_or(5);
+    let dir = std::env::temp_dir().join(format!("mtpilco-kill-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+    let mut latencies = vec![];
+    for run in 0..runs {
+        let log = dir.join(format!("emulator-{run}.log"));
+        let mut emulator = mtpilco()
+            .args(["exo", "emulate", "--link", "pty", "--seconds", "60"])
+            .stdout(Stdio::piped())
+            .stderr(std::fs::File::create(&log).unwrap())
+            .spawn()
+            .unwrap();
+        let mut device = String::new();
+        BufReader::new(emulator.stdout.take().unwrap()).read_line(&mut device).unwrap();
+        let device = device.trim().to_string();
+        let out = dir.join(format!("host-{run}"));
+        let mut host = mtpilco()
+            .args(["exo", "timing", "--device", &device, "--seconds", "60", "--pressure", "0.2", "--out"])
+            .arg(&out)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        // Wait until the device is armed and pressurising, then kill the host at a random moment.
+        let start = Instant::now();
+        while !events(&log).iter().any(|(_, e)| e == "armed") {
+            assert!(start.elapsed() < Duration::from_secs(20), "run {run}: the device never armed");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        std::thread::sleep(Duration::from_millis(rng.random_range(300..2500)));
+        host.kill().unwrap(); // SIGKILL
+        host.wait().unwrap();
+        let killed_at = Instant::now();
+        // The device latches its watchdog and vents.
+        let vent = loop {
+            let ev = events(&log);
+            let armed = ev.iter().rposition(|(_, e)| e == "armed");
+            let latch = ev.iter().skip(armed.unwrap_or(0)).find(|(_, e)| e.starts_with("fault 0x01 latched")).cloned();
+            if let Some(l) = latch {
+                break l;
+            }
+            assert!(killed_at.elapsed() < Duration::from_secs(2), "run {run}: no watchdog 2 s after the kill: {ev:?}");
+            std::thread::sleep(Duration::from_millis(10));
+        };
+        emulator.kill().unwrap();
+        emulator.wait().unwrap();
+        let detail: u64 = vent
+            .1
+            .split("detail ")
+            .nth(1)
+            .and_then(|s| s.split(')').next())
+            .and_then(|s| s.parse().ok())
+            .unwrap_or(u64::MAX);
+        assert!(vent.1.contains("vented"), "run {run}: {}", vent.1);
+        // The watchdog is checked every 20 ms tick: latched 100–120 ms after the last command.
+        assert!((100..=120).contains(&detail), "run {run}: latched {detail} ms after the last command");
+        latencies.push(detail);
+    }
+    latencies.sort();
+    eprintln!(
+        "{runs} kills: vented {}–{} ms after the last command (median {})",
+        latencies[0],
+        latencies[runs - 1],
+        latencies[runs / 2]
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
