@@ -9,7 +9,8 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 fn mtpilco() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_mtpilco"))
+    // MTPILCO_BIN: a copy of the binary, for a long run while the tree is rebuilt.
+    Command::new(std::env::var("MTPILCO_BIN").unwrap_or_else(|_| env!("CARGO_BIN_EXE_mtpilco").into()))
 }
 
 /// The emulator's event lines: (time, text).
@@ -32,6 +33,7 @@ fn a_killed_host_leaves_the_emulated_device_vented_within_its_watchdog() {
     std::fs::create_dir_all(&dir).unwrap();
     let mut rng = rand::rngs::StdRng::seed_from_u64(7);
     let mut latencies = vec![];
+    let mut pressurised = 0;
     for run in 0..runs {
         let log = dir.join(format!("emulator-{run}.log"));
         let mut emulator = mtpilco()
@@ -44,20 +46,31 @@ fn a_killed_host_leaves_the_emulated_device_vented_within_its_watchdog() {
         BufReader::new(emulator.stdout.take().unwrap()).read_line(&mut device).unwrap();
         let device = device.trim().to_string();
         let out = dir.join(format!("host-{run}"));
+        let host_log = dir.join(format!("host-{run}.log"));
         let mut host = mtpilco()
             .args(["exo", "timing", "--device", &device, "--seconds", "60", "--pressure", "0.2", "--out"])
             .arg(&out)
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
+            .stdout(std::fs::File::create(&host_log).unwrap())
+            .stderr(Stdio::piped())
             .spawn()
             .unwrap();
         // Wait until the device is armed and pressurising, then kill the host at a random moment.
         let start = Instant::now();
         while !events(&log).iter().any(|(_, e)| e == "armed") {
-            assert!(start.elapsed() < Duration::from_secs(20), "run {run}: the device never armed");
+            if start.elapsed() > Duration::from_secs(20) || host.try_wait().unwrap().is_some() {
+                let _ = host.kill();
+                let out = host.wait_with_output().unwrap();
+                panic!(
+                    "run {run}: the device never armed; host: {} {}; emulator: {:?}",
+                    std::fs::read_to_string(&host_log).unwrap_or_default(),
+                    String::from_utf8_lossy(&out.stderr),
+                    events(&log)
+                );
+            }
             std::thread::sleep(Duration::from_millis(20));
         }
-        std::thread::sleep(Duration::from_millis(rng.random_range(300..2500)));
+        // The first second of a trial is its pre-roll at rest; the muscle is pressurised after it.
+        std::thread::sleep(Duration::from_millis(rng.random_range(1300..6000)));
         host.kill().unwrap(); // SIGKILL
         host.wait().unwrap();
         let killed_at = Instant::now();
@@ -82,16 +95,26 @@ fn a_killed_host_leaves_the_emulated_device_vented_within_its_watchdog() {
             .and_then(|s| s.parse().ok())
             .unwrap_or(u64::MAX);
         assert!(vent.1.contains("vented"), "run {run}: {}", vent.1);
-        // The watchdog is checked every 20 ms tick: latched 100–120 ms after the last command.
-        assert!((100..=120).contains(&detail), "run {run}: latched {detail} ms after the last command");
+        // The watchdog fires at its deadline, 100 ms after the last valid command (the
+        // emulator's loop wakes for it; a few ms of scheduling on a loaded machine allowed).
+        assert!((100..=105).contains(&detail), "run {run}: latched {detail} ms after the last command");
         latencies.push(detail);
+        let target: f64 = vent
+            .1
+            .split("target was ")
+            .nth(1)
+            .and_then(|s| s.split(' ').next())
+            .and_then(|s| s.parse().ok())
+            .unwrap_or(0.0);
+        pressurised += (target > 0.0) as usize;
     }
     latencies.sort();
     eprintln!(
-        "{runs} kills: vented {}–{} ms after the last command (median {})",
+        "{runs} kills ({pressurised} with pressure on): vented {}–{} ms after the last command (median {})",
         latencies[0],
         latencies[runs - 1],
         latencies[runs / 2]
     );
+    assert!(pressurised * 2 >= runs, "most kills should land while the muscle is pressurised: {pressurised} of {runs}");
     std::fs::remove_dir_all(&dir).unwrap();
 }

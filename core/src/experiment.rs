@@ -408,7 +408,7 @@ pub fn claim_folder(exp: &Experiment, dir: &Path) -> Result<()> {
         ));
     }
     std::fs::create_dir_all(dir).map_err(io)?;
-    std::fs::write(&path, text).map_err(io)
+    crate::persist::write_durably(&path, text.as_bytes())
 }
 
 /// Runs an experiment in `dir`, durably; returns the final policy and the iteration reports of
@@ -442,7 +442,7 @@ pub fn run_durable(
         reports.push(r);
     }
     let text = serde_json::to_string(&l.policy).map_err(|e| field(POLICY_FILE, e.to_string()))?;
-    std::fs::write(dir.join(POLICY_FILE), text).map_err(|e| field(POLICY_FILE, e.to_string()))?;
+    crate::persist::write_durably(&dir.join(POLICY_FILE), text.as_bytes())?;
     Ok((l.policy.clone(), reports))
 }
 

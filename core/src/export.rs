@@ -53,8 +53,7 @@ pub fn write_trial_csv(dir: &Path, stem: &str, trial: &Trajectory) -> Result<()>
         }
         text.push('\n');
     }
-    let path = dir.join(format!("{stem}.csv"));
-    std::fs::write(&path, text).map_err(|e| io(&path, e))
+    crate::persist::write_durably(&dir.join(format!("{stem}.csv")), text.as_bytes())
 }
 
 #[cfg(test)]

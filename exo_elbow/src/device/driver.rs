@@ -604,12 +604,20 @@ impl Driver {
         }
         self.feeding = true;
         let vented = self.latest.as_ref().is_some_and(|(b, _)| b.status & status::VENTED != 0 && b.p_applied == 0);
-        // The watchdog fault is ours: clear it on the device.
+        // The watchdog fault is ours: clear it on the device, and wait until it reports clear.
         self.send(Message::ClearFault { mask: fault::WATCHDOG }).map_err(|e| e.to_string())?;
-        for _ in 0..3 {
+        let mut cleared = false;
+        for _ in 0..10 {
             self.idle_tick().map_err(|e| e.to_string())?;
+            if self.latest.as_ref().is_some_and(|(b, _)| b.faults & fault::WATCHDOG == 0) {
+                cleared = true;
+                break;
+            }
         }
         self.replies.retain(|(m, _)| !matches!(m, Message::Fault { code: fault::WATCHDOG, .. }));
+        if !cleared {
+            return Err("the device did not clear its watchdog fault within 200 ms".into());
+        }
         match seen {
             Some(dt) if (0.080..=0.140).contains(&dt) && vented => {
                 Ok(format!("latched {:.0} ms after the last command, vented", dt * 1e3))
@@ -630,6 +638,8 @@ impl Driver {
             reason: "no self-test has run on this connection".into(),
         })?;
         self.supervisor.activate(&permit).map_err(|r| Error::Invalid { what: "arm".into(), reason: r.to_string() })?;
+        // Faults reported before this arm are the self-test's, already handled.
+        self.replies.retain(|(m, _)| !matches!(m, Message::Fault { .. }));
         self.send(Message::Arm { config_crc: self.device_config.crc() })?;
         for _ in 0..5 {
             self.idle_tick()?;
@@ -761,6 +771,13 @@ impl TickDevice for Driver {
     }
     fn supervisor(&mut self) -> &mut SafetySupervisor {
         &mut self.supervisor
+    }
+    fn policy_answered(&mut self, seconds: f64) {
+        self.timing.policy_time.push(seconds);
+        // The command of this tick is due before the tick's deadline.
+        if self.transport.now() > self.next_tick + TICK {
+            self.timing.missed_policy_deadlines += 1;
+        }
     }
     fn exchange(&mut self, command: ValveCommand) -> Result<DeviceTick> {
         let late = self.exchange_inner(command)?;

@@ -165,7 +165,8 @@ impl Emulator {
 
     /// When the next tick ends (µs): the next moment the device sends anything by itself.
     pub fn next_event_us(&self) -> u64 {
-        self.next_tick_us.min(self.injector.next_event_us())
+        let watchdog = self.firmware.watchdog_deadline().unwrap_or(u64::MAX);
+        self.next_tick_us.min(self.injector.next_event_us()).min(watchdog)
     }
 
     /// Bytes from the host arriving at `now_us`.
@@ -177,7 +178,20 @@ impl Emulator {
 
     /// Runs every tick that ends at or before `now_us`.
     pub fn advance_to(&mut self, now_us: u64) {
-        while self.next_tick_us <= now_us {
+        loop {
+            // The watchdog fires at its deadline, between ticks.
+            if let Some(w) = self.firmware.watchdog_deadline()
+                && w <= now_us
+                && w < self.next_tick_us
+            {
+                self.firmware.check_watchdog(w);
+                let out = self.firmware.take_output();
+                self.to_host.extend(self.injector.to_host(&out, w));
+                continue;
+            }
+            if self.next_tick_us > now_us {
+                break;
+            }
             let t = self.next_tick_us;
             self.injector.before_tick(&mut self.firmware, t);
             self.firmware.tick(t);

@@ -239,7 +239,12 @@ impl<P: Plant> Firmware<P> {
                 if self.defects.estop {
                     clear &= !fault::ESTOP;
                 }
+                if clear & self.faults & fault::WATCHDOG != 0 {
+                    // The watchdog's window starts again now, or it would fire again at once.
+                    self.last_command_at = Some(now_us);
+                }
                 self.faults &= !clear;
+                self.events.push(format!("faults cleared (0x{clear:02x})"));
             }
             Message::SelfTest { kind } => self.self_test(kind),
             Message::TimeSync { t1 } => self.send(Message::TimeSyncReply { t1, t2: now_us, t3: now_us }),
@@ -278,17 +283,29 @@ impl<P: Plant> Firmware<P> {
         }
     }
 
-    /// One 20 ms tick ending at device time `now_us`: the watchdog, the TTL, the plant, and
-    /// the sensor batch.
-    pub fn tick(&mut self, now_us: u64) {
-        if let Some(c) = self.config
-            && c.watchdog_ms > 0
-            && !self.defects.watchdog_disabled
-            && let Some(at) = self.last_command_at
-            && now_us.saturating_sub(at) >= c.watchdog_ms as u64 * 1000
+    /// When the watchdog will fire if no valid command comes first (µs), while it is armed
+    /// and not yet fired. A firmware checks it at its control rate, not only per batch.
+    pub fn watchdog_deadline(&self) -> Option<u64> {
+        let c = self.config?;
+        if c.watchdog_ms == 0 || self.defects.watchdog_disabled || self.faults & fault::WATCHDOG != 0 {
+            return None;
+        }
+        self.last_command_at.map(|at| at + c.watchdog_ms as u64 * 1000)
+    }
+
+    /// Fires the watchdog if its deadline has passed at `now_us`: vent and latch.
+    pub fn check_watchdog(&mut self, now_us: u64) {
+        if let (Some(deadline), Some(at)) = (self.watchdog_deadline(), self.last_command_at)
+            && now_us >= deadline
         {
             self.latch(fault::WATCHDOG, (now_us.saturating_sub(at) / 1000) as u32);
         }
+    }
+
+    /// One 20 ms tick ending at device time `now_us`: the watchdog, the TTL, the plant, and
+    /// the sensor batch.
+    pub fn tick(&mut self, now_us: u64) {
+        self.check_watchdog(now_us);
         if self.defects.estop {
             self.latch(fault::ESTOP, 0);
         }

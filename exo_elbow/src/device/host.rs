@@ -37,6 +37,8 @@ pub trait TickDevice {
     fn supervisor(&mut self) -> &mut SafetySupervisor;
     /// Sends `command` for the next tick and waits for that tick's measurements.
     fn exchange(&mut self, command: ValveCommand) -> Result<DeviceTick>;
+    /// The policy took `seconds` (wall clock) to answer at a period's first tick.
+    fn policy_answered(&mut self, _seconds: f64) {}
 }
 
 /// The simulated plant as a device: no wire, no latency.
@@ -137,7 +139,9 @@ pub fn host_trial(
                 out.trajectory.states.push(state(angle, velocity, &emg_state, 0.0));
             }
             let x = DVector::from_column_slice(out.trajectory.states.last().expect("x_t was recorded"));
+            let asked = std::time::Instant::now();
             let u = controller.control(k / per_period, &x);
+            device.policy_answered(asked.elapsed().as_secs_f64());
             policy = Some(PolicyTarget { mpa: u[0], at: now });
         }
         let input = TickInput {

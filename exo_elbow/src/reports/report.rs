@@ -134,9 +134,8 @@ pub fn reproduce(config: &ScenarioConfig, out: &Path, progress: &mut dyn FnMut(&
     let t0 = std::time::Instant::now();
     let io = |what: &str, e: std::io::Error| Error::Invalid { what: what.to_string(), reason: e.to_string() };
     std::fs::create_dir_all(out).map_err(|e| io(&out.display().to_string(), e))?;
-    let config_text =
-        toml::to_string(config).map_err(|e| Error::Invalid { what: "config".into(), reason: e.to_string() })?;
-    std::fs::write(out.join("config.toml"), config_text).map_err(|e| io("config.toml", e))?;
+    // A folder of another experiment is refused before anything in it is written.
+    claim_folder(config, out)?;
     let mut methods = vec![];
     for method in config.methods() {
         let strategy = learn_strategy(config, &method, Some(out))?;
@@ -218,7 +217,7 @@ pub fn claim_folder(config: &ScenarioConfig, out: &Path) -> Result<()> {
         });
     }
     std::fs::create_dir_all(out).map_err(err)?;
-    std::fs::write(&path, text).map_err(err)
+    write_text(&path, &text)
 }
 
 /// Writes `value` as pretty JSON (temporary file, then rename).
@@ -238,10 +237,9 @@ pub fn write_text(path: &Path, text: &str) -> Result<()> {
 
 /// results.json, results.csv, table.txt and the bar chart (mvc_bars.svg and .png).
 pub fn write_outputs(results: &Results, out: &Path) -> Result<()> {
-    let err = |e: std::io::Error| Error::Invalid { what: out.display().to_string(), reason: e.to_string() };
     write_json(&out.join("results.json"), results)?;
-    std::fs::write(out.join("results.csv"), csv(results)).map_err(err)?;
-    std::fs::write(out.join("table.txt"), table(results)).map_err(err)?;
+    write_text(&out.join("results.csv"), &csv(results))?;
+    write_text(&out.join("table.txt"), &table(results))?;
     crate::reports::plots::svg_and_png(
         &out.join("mvc_bars"),
         (1100, 850),
