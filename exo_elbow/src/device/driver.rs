@@ -396,7 +396,7 @@ impl Driver {
             self.lost_at.pop_front();
         }
         let tick = self.device_tick(false);
-        TickInput { now, policy, sensors: Some(reading_of(&tick)), link: tick.link.clone(), late: tick.late }
+        TickInput { now, policy, sensors: Some(tick.reading()), link: tick.link.clone(), late: tick.late }
     }
 
     /// Sends `command` (or nothing while the watchdog proof starves the device) and waits
@@ -744,18 +744,6 @@ impl Driver {
     /// what follows (call right after a trial's mark).
     pub fn align(&mut self) {
         self.samples.clear();
-    }
-}
-
-fn reading_of(t: &DeviceTick) -> super::supervisor::SensorReading {
-    super::supervisor::SensorReading {
-        received_at: t.received_at,
-        angle: t.sample.angle,
-        velocity: t.sample.velocity,
-        p_measured: t.sample.pressure,
-        device_faults: t.device_faults,
-        emg: t.sample.emg,
-        emg_count: t.sample.emg_count,
     }
 }
 

@@ -147,7 +147,7 @@ pub fn host_trial(
         let input = TickInput {
             now,
             policy,
-            sensors: last.as_ref().map(reading),
+            sensors: last.as_ref().map(DeviceTick::reading),
             link: last.as_ref().map(|t| t.link.clone()).unwrap_or_default(),
             late: last.as_ref().is_some_and(|t| t.late),
         };
@@ -198,14 +198,17 @@ pub fn host_trial(
     Ok(out)
 }
 
-fn reading(t: &DeviceTick) -> SensorReading {
-    SensorReading {
-        received_at: t.received_at,
-        angle: t.sample.angle,
-        velocity: t.sample.velocity,
-        p_measured: t.sample.pressure,
-        device_faults: t.device_faults,
-        emg: t.sample.emg,
-        emg_count: t.sample.emg_count.min(5),
+impl DeviceTick {
+    /// What the supervisor reads of this tick.
+    pub fn reading(&self) -> SensorReading {
+        SensorReading {
+            received_at: self.received_at,
+            angle: self.sample.angle,
+            velocity: self.sample.velocity,
+            p_measured: self.sample.pressure,
+            device_faults: self.device_faults,
+            emg: self.sample.emg,
+            emg_count: self.sample.emg_count.min(5),
+        }
     }
 }
