@@ -115,7 +115,7 @@ impl Bench {
 fn no_policy_output_leaves_the_cap_or_the_slew_limit_and_garbage_latches_until_rearmed() {
     let mut rng = StdRng::seed_from_u64(17);
     let mut b = Bench::armed();
-    let limits = b.sup.limits().clone();
+    let limits = *b.sup.limits();
     let (cap, step) = (limits.pressure_cap, limits.slew * DT);
     let mut last = 0.0;
     let (mut faults, mut rearms, mut clamped) = (0, 0, 0);
@@ -320,7 +320,7 @@ fn an_encoder_jump_stops_and_the_range_of_motion_tapers_the_pressure() {
     assert!(matches!(v.fault, Some(Fault::Encoder { .. })), "{:?}", v.fault);
 
     let mut b = Bench::armed();
-    let limits = b.sup.limits().clone();
+    let limits = *b.sup.limits();
     b.angle = limits.rom_max - limits.rom_taper / 4.0;
     for _ in 0..50 {
         b.tick(Some(0.8));

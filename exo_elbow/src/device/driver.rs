@@ -243,8 +243,7 @@ impl Driver {
 
     fn send(&mut self, message: Message) -> Result<()> {
         let mut buf = [0u8; MAX_WIRE];
-        let n = protocol::encode(&Frame { session: self.session, seq: self.tx_seq, message }, &mut buf);
-        self.tx_seq = self.tx_seq.wrapping_add(1);
+        let n = protocol::encode_next(self.session, &mut self.tx_seq, message, &mut buf);
         if let Err(e) = self.transport.send(&buf[..n]) {
             self.link_lost.get_or_insert(format!("send failed: {e}"));
         }

@@ -133,8 +133,7 @@ impl<P: Plant> Firmware<P> {
 
     fn send(&mut self, message: Message) {
         let mut buf = [0u8; MAX_WIRE];
-        let n = protocol::encode(&Frame { session: self.session, seq: self.tx_seq, message }, &mut buf);
-        self.tx_seq = self.tx_seq.wrapping_add(1);
+        let n = protocol::encode_next(self.session, &mut self.tx_seq, message, &mut buf);
         self.out.extend_from_slice(&buf[..n]);
     }
 

@@ -84,9 +84,6 @@ pub struct HostTrial {
     /// Filtered envelopes (fraction of MVC) at every EMG sample of the trial.
     pub biceps: Vec<f64>,
     pub triceps: Vec<f64>,
-    /// Joint angle and measured pressure at the end of every tick of the trial.
-    pub angle: Vec<f64>,
-    pub pressure: Vec<f64>,
 }
 
 /// Runs one trial of `steps` control periods on `device` behind its supervisor (active), with
@@ -119,8 +116,6 @@ pub fn host_trial(
         stopped_at: steps as f64 * CONTROL_PERIOD,
         biceps: vec![],
         triceps: vec![],
-        angle: vec![],
-        pressure: vec![],
     };
     let mut last: Option<DeviceTick> = Some(device.latest());
     let mut policy: Option<PolicyTarget> = None;
@@ -188,10 +183,6 @@ pub fn host_trial(
                 out.biceps.push(env[0]);
                 out.triceps.push(env[1]);
             }
-        }
-        if in_trial {
-            out.angle.push(s.angle);
-            out.pressure.push(s.pressure);
         }
         last = Some(tick);
     }

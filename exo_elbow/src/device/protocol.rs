@@ -469,6 +469,14 @@ pub fn encode(frame: &Frame, out: &mut [u8; MAX_WIRE]) -> usize {
     n + 1
 }
 
+/// Encodes `message` as the next frame of a stream: `session`, the sequence number `*seq`
+/// (then advanced, wrapping). Both sides of the link send through it.
+pub fn encode_next(session: u32, seq: &mut u32, message: Message, out: &mut [u8; MAX_WIRE]) -> usize {
+    let n = encode(&Frame { session, seq: *seq, message }, out);
+    *seq = seq.wrapping_add(1);
+    n
+}
+
 /// Parses one body (COBS already removed).
 pub fn parse_body(body: &[u8]) -> Result<Frame, FrameError> {
     if body.len() < HEADER_LEN + 4 {

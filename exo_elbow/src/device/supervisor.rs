@@ -14,7 +14,7 @@ pub const ABSOLUTE_PRESSURE_CAP: f64 = 0.8;
 
 /// The supervisor's limits. Each default is a ceiling: a configuration may lower it, never
 /// raise it ([`SafetyLimits::lowered`]).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SafetyLimits {
     /// Pressure cap (MPa): min(0.8, the muscle's rating, this).
@@ -114,7 +114,7 @@ impl SafetyLimits {
     /// cap, slew, range, timeout…), never loosened; `muscle_rating` (MPa) caps the pressure too.
     pub fn lowered(&self, muscle_rating: f64) -> Result<SafetyLimits, LimitError> {
         let d = SafetyLimits::default();
-        let mut out = self.clone();
+        let mut out = *self;
         let not_above = |field: &'static str, value: f64, ceiling: f64| {
             if !value.is_finite() || value <= 0.0 {
                 Err(LimitError { field, value, reason: "must be a positive number".into() })
@@ -554,7 +554,7 @@ impl SafetySupervisor {
 
     /// The first fault this tick's input shows, if any.
     fn check(&mut self, input: &TickInput, dt: f64) -> Option<Fault> {
-        let l = self.limits.clone();
+        let l = self.limits;
         if let Some(why) = &input.link.lost {
             return Some(Fault::LinkLost { why: why.clone() });
         }

@@ -35,15 +35,6 @@ impl InProcess {
         link.inbox.extend(boot);
         link
     }
-
-    /// Lets `seconds` pass with nothing read (a host preempted, say).
-    pub fn stall(&mut self, seconds: f64) {
-        let until = self.now_us + (seconds * 1e6).round() as u64;
-        self.emulator.advance_to(until);
-        let out = self.emulator.take_output();
-        self.inbox.extend(out);
-        self.now_us = until;
-    }
 }
 
 impl Transport for InProcess {
