@@ -166,7 +166,9 @@ pub fn host_trial(
         let tick = device.exchange(verdict.command)?;
         let s = &tick.sample;
         if j == 0 {
-            // Settle the filters on the first batch's rectified level.
+            // Settle the filters on the first batch's rectified level: a host cannot know the
+            // user's rest level (the simulator used to settle on its true value); the 1 s
+            // pre-roll lets the 2 Hz filter forget the guess.
             let n = s.emg_count.clamp(1, 5) as f64;
             let level = [0, 1].map(|m| s.emg[..s.emg_count.min(5)].iter().map(|e| e[m].abs()).sum::<f64>() / n);
             pipe.settle(&level);

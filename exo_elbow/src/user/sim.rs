@@ -565,6 +565,10 @@ impl System for ExoSim {
     }
 
     fn run_trial(&mut self, controller: &mut dyn Controller, steps: usize, rng: &mut StdRng) -> Result<Trajectory> {
+        // The trial's noise has a seed of its own, drawn from the session's generator: what a
+        // device emulator receives in the trial's mark, so both paths meet the same noise.
+        // (Before the device path, the noise was drawn from the session's generator directly;
+        // the validation figures were re-measured after the change, book: Validation.)
         let noise_seed = rng.random::<u64>();
         let mvc = self.mvc;
         let with_previous = self.previous_control_in_state;
