@@ -82,8 +82,8 @@ impl Problem for PointMassProblem {
         let system = Box::new(PointMass { damping: self.damping });
         Ok(vec![LearningTask::new("reach", DVector::from_element(1, 1.0), system)])
     }
-    fn explore(&self, _k: usize, rng: StdRng) -> Box<dyn Controller> {
-        Box::new(UniformRandomControls { u_max: DVector::from_element(1, 1.0), rng })
+    fn explore(&self, _k: usize, rng: StdRng) -> Result<Box<dyn Controller>> {
+        Ok(Box::new(UniformRandomControls { u_max: DVector::from_element(1, 1.0), rng }))
     }
     fn initial_policy(&self, _tasks: &[LearningTask], _seed: u64) -> Result<RbfPolicy> {
         let n = 10;

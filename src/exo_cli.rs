@@ -300,6 +300,9 @@ pub fn run(cmd: Exo) -> Result<()> {
             learn(&config, &desc.method, desc.session, &dir, device.as_deref())
         }
         Exo::Emulate { link, user, faults, seed, seconds } => {
+            if let Some(s) = seconds.filter(|s| !(s.is_finite() && *s > 0.0)) {
+                bail!("--seconds {s}: must be a positive number");
+            }
             crate::exo_device_cli::emulate(&link, load_user(&user)?, faults.as_deref(), seed, seconds)
         }
         Exo::Selftest { device, out } => crate::exo_device_cli::selftest(&device, out.as_deref()),

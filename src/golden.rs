@@ -357,8 +357,8 @@ fn run_losssat(r: &mut FileReport, name: &str, i: &Value, o: &Value) -> Result<(
     let m = vecf(i, "m")?;
     let s = mat(i, "s")?;
     let d = m.len();
-    let (cm, cj) = cost.moments_jac(&m, &s);
-    let e = cost.expected(&m, &s);
+    let (cm, cj) = cost.moments_jac(&m, &s).unwrap();
+    let e = cost.expected(&m, &s).unwrap();
     r.cmp(name, "L", &[cm.mean], &[num(o, "L")?], COMPONENT);
     r.cmp(name, "L (expected)", &[e.value], &[num(o, "L")?], COMPONENT);
     r.cmp(name, "dLdm", cj.mean_m.as_slice(), vecf(o, "dLdm")?.as_slice(), COMPONENT);

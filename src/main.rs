@@ -246,8 +246,8 @@ fn cartpole_seed(seed: u64, budget: SearchBudget, initial: Option<&Exploration>)
     }));
     learner.initial_trials_with(
         &mut |_, j, rng| match initial {
-            Some(e) => e.controller(j, rng),
-            None => Box::new(HeldRandomControls::new(u_max.clone(), explore_hold, rng)),
+            Some(e) => Ok(e.controller(j, rng)),
+            None => Ok(Box::new(HeldRandomControls::new(u_max.clone(), explore_hold, rng))),
         },
         &mut Silent,
     )?;

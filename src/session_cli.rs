@@ -4,6 +4,7 @@ use crate::session_plots::{CostChart, PredictionChart};
 use anyhow::{Context, Result, bail};
 use mtpilco::core::checkpoint::Checkpoint;
 use mtpilco::core::experiment::{self, Experiment, POLICY_FILE};
+use mtpilco::core::optim::Minimum;
 use mtpilco::core::policy::RbfPolicy;
 use mtpilco::core::session::{Observer, Silent};
 use mtpilco::core::system::{System, Trajectory};
@@ -21,11 +22,16 @@ impl Observer for Progress {
         self.bar.set_message(format!("trial {index} of {task} ({:.1} s)", trial.duration()));
         Ok(())
     }
-    fn optimized(&mut self, iteration: usize, restart: usize, value: f64, evaluations: usize) {
+    fn optimized(&mut self, iteration: usize, restart: usize, m: &Minimum) {
         self.bar.set_position(iteration as u64 + 1);
+        let failed = if m.failed_probes > 0 { format!(", {} failed probes", m.failed_probes) } else { String::new() };
         self.bar.set_message(format!(
-            "iteration {iteration}, restart {restart}: J = {value:.4} ({evaluations} evaluations)"
+            "iteration {iteration}, restart {restart}: J = {:.4} ({} evaluations{failed})",
+            m.value, m.evaluations
         ));
+    }
+    fn restart_failed(&mut self, iteration: usize, restart: usize, error: &mtpilco::core::Error) {
+        self.bar.println(format!("iteration {iteration}: restart {restart} could not run: {error}"));
     }
 }
 

@@ -8,25 +8,10 @@ use mtpilco::core::system::System;
 use nalgebra::DVector;
 use rand::SeedableRng;
 use rand::rngs::StdRng;
-use std::path::PathBuf;
 use std::sync::Arc;
 
-/// Builds the example plugin in a target folder of its own (the outer build's folder may be
-/// locked while tests run) and returns the library's path.
-fn build_plugin() -> PathBuf {
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-    let target = root.join("target").join("plugin-test");
-    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-    let status = std::process::Command::new(cargo)
-        .args(["build", "--release", "--quiet", "-p", "mtpilco-dynamic-example", "--target-dir"])
-        .arg(&target)
-        .current_dir(&root)
-        .status()
-        .expect("cargo runs");
-    assert!(status.success(), "building the example plugin failed");
-    let file = format!("{}mtpilco_dynamic_example{}", std::env::consts::DLL_PREFIX, std::env::consts::DLL_SUFFIX);
-    target.join("release").join(file)
-}
+mod common;
+use common::build_plugin;
 
 fn plugin() -> Arc<SystemPlugin> {
     SystemPlugin::load(&build_plugin()).unwrap()

@@ -44,27 +44,47 @@ pub struct SystemTableV1 {
     /// `control_dim` bounds: every command is clamped into [−u_max, u_max] before `step`.
     pub u_max: *const f64,
     /// Creates an instance from a JSON config; on failure returns null and writes a
-    /// NUL-terminated message of at most `err_len` bytes into `err`.
-    pub create: extern "C" fn(config: *const c_char, err: *mut c_char, err_len: usize) -> *mut c_void,
-    pub destroy: extern "C" fn(instance: *mut c_void),
+    /// NUL-terminated message of at most `err_len` bytes into `err`. (The functions are
+    /// `Option`s, the C ABI's nullable function pointers: a table with a null one is refused
+    /// at load instead of being called.)
+    pub create: Option<extern "C" fn(config: *const c_char, err: *mut c_char, err_len: usize) -> *mut c_void>,
+    pub destroy: Option<extern "C" fn(instance: *mut c_void)>,
     /// Starts a trial from randomness `seed`; writes the start state (`state_dim` values).
-    pub reset: extern "C" fn(instance: *mut c_void, seed: u64, x0: *mut f64) -> i32,
+    pub reset: Option<extern "C" fn(instance: *mut c_void, seed: u64, x0: *mut f64) -> i32>,
     /// Applies `u` (`control_dim` values) for one control period; writes the next state.
-    pub step: extern "C" fn(instance: *mut c_void, u: *const f64, x: *mut f64) -> i32,
+    pub step: Option<extern "C" fn(instance: *mut c_void, u: *const f64, x: *mut f64) -> i32>,
+}
+
+/// The functions of a table, checked non-null at load.
+#[derive(Clone, Copy)]
+struct Functions {
+    create: extern "C" fn(*const c_char, *mut c_char, usize) -> *mut c_void,
+    destroy: extern "C" fn(*mut c_void),
+    reset: extern "C" fn(*mut c_void, u64, *mut f64) -> i32,
+    step: extern "C" fn(*mut c_void, *const f64, *mut f64) -> i32,
 }
 
 type TableFn = unsafe extern "C" fn() -> *const SystemTableV1;
 
 /// A system plugin library, loaded and checked.
 pub struct SystemPlugin {
-    // The table points into the library: it must outlive every use of the table.
-    table: *const SystemTableV1,
+    // The functions point into the library: it must outlive every call (it is dropped last).
+    functions: Functions,
     name: String,
+    state_dim: usize,
+    control_dim: usize,
+    dt: f64,
     u_max: Vec<f64>,
     _library: libloading::Library,
 }
 
-// SAFETY: the table is immutable data and functions of a loaded library; an instance made
+impl std::fmt::Debug for SystemPlugin {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SystemPlugin").field("name", &self.name).field("u_max", &self.u_max).finish_non_exhaustive()
+    }
+}
+
+// SAFETY: the functions and numbers are immutable, from a loaded library; an instance made
 // from it is used by one thread at a time (`System` takes `&mut self`).
 unsafe impl Send for SystemPlugin {}
 unsafe impl Sync for SystemPlugin {}
@@ -88,14 +108,29 @@ impl SystemPlugin {
         if table.is_null() {
             return Err(plugin_error(&what, "mtpilco_system_v1 returned null"));
         }
-        // SAFETY: non-null, and the version field is first, whatever the version.
-        let t = unsafe { &*table };
-        if t.api_version != SYSTEM_API_VERSION {
+        // SAFETY: non-null, and every version's table starts with its u32 version: read that
+        // alone, since a table of another version may be shorter than this one.
+        let version = unsafe { std::ptr::read(table.cast::<u32>()) };
+        if version != SYSTEM_API_VERSION {
             return Err(plugin_error(
                 &what,
-                format!("speaks system API version {}, this build speaks {SYSTEM_API_VERSION}", t.api_version),
+                format!("speaks system API version {version}, this build speaks {SYSTEM_API_VERSION}"),
             ));
         }
+        // SAFETY: a version-1 table, by its version.
+        let t = unsafe { &*table };
+        let (Some(create), Some(destroy), Some(reset), Some(step)) = (t.create, t.destroy, t.reset, t.step) else {
+            let missing: Vec<&str> = [
+                ("create", t.create.is_none()),
+                ("destroy", t.destroy.is_none()),
+                ("reset", t.reset.is_none()),
+                ("step", t.step.is_none()),
+            ]
+            .into_iter()
+            .filter_map(|(n, null)| null.then_some(n))
+            .collect();
+            return Err(plugin_error(&what, format!("its table has null functions: {}", missing.join(", "))));
+        };
         if t.state_dim == 0 || t.control_dim == 0 || !(t.dt.is_finite() && t.dt > 0.0) || t.u_max.is_null() {
             return Err(plugin_error(
                 &what,
@@ -116,12 +151,15 @@ impl SystemPlugin {
         if u_max.iter().any(|u| !(u.is_finite() && *u >= 0.0)) {
             return Err(plugin_error(&what, format!("declares bounds u_max {u_max:?}: need finite values ≥ 0")));
         }
-        Ok(Arc::new(Self { table, name, u_max, _library: library }))
-    }
-
-    fn table(&self) -> &SystemTableV1 {
-        // SAFETY: checked non-null at load; the library is alive as long as `self`.
-        unsafe { &*self.table }
+        Ok(Arc::new(Self {
+            functions: Functions { create, destroy, reset, step },
+            name,
+            state_dim: t.state_dim,
+            control_dim: t.control_dim,
+            dt: t.dt,
+            u_max,
+            _library: library,
+        }))
     }
 
     /// The plugin's name.
@@ -134,11 +172,16 @@ impl SystemPlugin {
         &self.u_max
     }
 
+    /// The state dimension the table declares.
+    pub fn state_dim(&self) -> usize {
+        self.state_dim
+    }
+
     /// A new instance of the plugin's system, configured by `config` (JSON).
     pub fn system(self: &Arc<Self>, config: &serde_json::Value) -> Result<DynamicSystem> {
         let text = CString::new(config.to_string()).map_err(|e| plugin_error(&self.name, e.to_string()))?;
         let mut err = vec![0 as c_char; 1024];
-        let instance = (self.table().create)(text.as_ptr(), err.as_mut_ptr(), err.len());
+        let instance = (self.functions.create)(text.as_ptr(), err.as_mut_ptr(), err.len());
         if instance.is_null() {
             let last = err.len() - 1;
             err[last] = 0;
@@ -161,7 +204,7 @@ unsafe impl Send for DynamicSystem {}
 
 impl Drop for DynamicSystem {
     fn drop(&mut self) {
-        (self.plugin.table().destroy)(self.instance);
+        (self.plugin.functions.destroy)(self.instance);
     }
 }
 
@@ -184,35 +227,41 @@ impl DynamicSystem {
 
 impl System for DynamicSystem {
     fn state_dim(&self) -> usize {
-        self.plugin.table().state_dim
+        self.plugin.state_dim
     }
     fn control_dim(&self) -> usize {
-        self.plugin.table().control_dim
+        self.plugin.control_dim
     }
     fn dt(&self) -> f64 {
-        self.plugin.table().dt
+        self.plugin.dt
     }
 
     fn run_trial(&mut self, controller: &mut dyn Controller, steps: usize, rng: &mut StdRng) -> Result<Trajectory> {
-        let t = self.plugin.table();
-        let mut x = vec![0.0; t.state_dim];
-        let code = (t.reset)(self.instance, rng.next_u64(), x.as_mut_ptr());
+        let p = &self.plugin;
+        let mut x = vec![0.0; p.state_dim];
+        let code = (p.functions.reset)(self.instance, rng.next_u64(), x.as_mut_ptr());
         self.check(code, "reset", &x)?;
         let mut states = vec![x.clone()];
         let mut controls = Vec::with_capacity(steps);
         for k in 0..steps {
             let u = controller.control(k, &DVector::from_column_slice(&x));
-            let safe: Vec<f64> = (0..t.control_dim)
-                .map(|j| {
-                    let v = u.get(j).copied().unwrap_or(0.0);
-                    if v.is_nan() { 0.0 } else { v.clamp(-self.plugin.u_max[j], self.plugin.u_max[j]) }
-                })
+            if u.len() != p.control_dim {
+                return Err(Error::Dimension {
+                    what: format!("system plugin {}: the controller's command at step {}", p.name, k + 1),
+                    expected: p.control_dim,
+                    got: u.len(),
+                });
+            }
+            let safe: Vec<f64> = u
+                .iter()
+                .zip(&p.u_max)
+                .map(|(&v, &bound)| if v.is_nan() { 0.0 } else { v.clamp(-bound, bound) })
                 .collect();
-            let code = (t.step)(self.instance, safe.as_ptr(), x.as_mut_ptr());
+            let code = (p.functions.step)(self.instance, safe.as_ptr(), x.as_mut_ptr());
             self.check(code, &format!("step {}", k + 1), &x)?;
             controls.push(safe);
             states.push(x.clone());
         }
-        Ok(Trajectory { states, controls, dt: t.dt })
+        Ok(Trajectory { states, controls, dt: p.dt })
     }
 }

@@ -38,6 +38,27 @@ pub struct DynamicReach {
     /// Seed of the policy's initial centers and targets.
     #[serde(default = "one")]
     pub policy_seed: u64,
+    /// The library, loaded once (validation, tasks, exploration and the policy all read the
+    /// same table; a device behind it is opened by `create` only when a task needs it).
+    #[serde(skip)]
+    loaded: LoadedPlugin,
+}
+
+/// A problem's plugin once loaded; not part of the config (equal, cloned and printed as
+/// nothing).
+#[derive(Clone, Default)]
+struct LoadedPlugin(std::sync::OnceLock<Arc<SystemPlugin>>);
+
+impl PartialEq for LoadedPlugin {
+    fn eq(&self, _: &Self) -> bool {
+        true
+    }
+}
+
+impl std::fmt::Debug for LoadedPlugin {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("LoadedPlugin")
+    }
 }
 
 fn empty() -> serde_json::Value {
@@ -55,8 +76,12 @@ fn one() -> u64 {
 
 impl DynamicReach {
     fn plugin(&self) -> Result<Arc<SystemPlugin>> {
-        SystemPlugin::load(&self.library)
-            .map_err(|e| Error::Invalid { what: "problem.library".into(), reason: e.to_string() })
+        if let Some(p) = self.loaded.0.get() {
+            return Ok(p.clone());
+        }
+        let p = SystemPlugin::load(&self.library)
+            .map_err(|e| Error::Invalid { what: "problem.library".into(), reason: e.to_string() })?;
+        Ok(self.loaded.0.get_or_init(|| p).clone())
     }
 
     fn state_dim(&self) -> usize {
@@ -76,9 +101,7 @@ fn visited(tasks: &[LearningTask]) -> Vec<DVector<f64>> {
 #[typetag::serde(name = "dynamic-reach")]
 impl Problem for DynamicReach {
     fn validate(&self) -> Result<()> {
-        let plugin = self.plugin()?;
-        let sys = plugin.system(&self.config)?;
-        let d = crate::system::System::state_dim(&sys);
+        let d = self.plugin()?.state_dim();
         check_dim("problem.target (one entry per state of the plugin's system)", d, self.target.len())?;
         check_dim("problem.weights (one entry per state of the plugin's system)", d, self.weights.len())?;
         for (i, w) in self.weights.iter().enumerate() {
@@ -103,9 +126,9 @@ impl Problem for DynamicReach {
         Ok(vec![LearningTask::new(name, DVector::from_element(1, 1.0), Box::new(plugin.system(&self.config)?))])
     }
     /// Uniform controls within the plugin's bounds.
-    fn explore(&self, _k: usize, rng: StdRng) -> Box<dyn Controller> {
-        let u_max = self.plugin().map(|p| p.u_max().to_vec()).unwrap_or_default();
-        Box::new(UniformRandomControls { u_max: DVector::from_vec(u_max), rng })
+    fn explore(&self, _k: usize, rng: StdRng) -> Result<Box<dyn Controller>> {
+        let u_max = DVector::from_column_slice(self.plugin()?.u_max());
+        Ok(Box::new(UniformRandomControls { u_max, rng }))
     }
     /// Centers on visited states, length scales at the states' spreads or their distance to
     /// the target, whichever is larger, small targets.

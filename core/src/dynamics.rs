@@ -47,6 +47,11 @@ pub trait FittedModel: DynamicsModel {
     fn as_gp(&self) -> Option<&GpPosterior> {
         None
     }
+    /// The largest jitter (relative to the mean diagonal) the fit needed to factor its kernel
+    /// matrices; 0 when they factored as they are. Sessions log it.
+    fn jitter(&self) -> f64 {
+        self.as_gp().map_or(0.0, GpPosterior::jitter)
+    }
 }
 
 impl FittedModel for GpPosterior {

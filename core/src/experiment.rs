@@ -14,7 +14,7 @@ use crate::optim::OptimizerChoice;
 use crate::policy::{RbfPolicy, TaskParametrization};
 use crate::propagate::StateLayout;
 use crate::session::{
-    HorizonSchedule, IterationReport, Learner, LearningSettings, LearningTask, Observer, TrialWriter,
+    HorizonSchedule, IterationHealth, IterationReport, Learner, LearningSettings, LearningTask, Observer, TrialWriter,
 };
 use crate::system::Controller;
 use nalgebra::{DMatrix, DVector};
@@ -35,8 +35,9 @@ pub trait Problem: Send + Sync + std::fmt::Debug {
     fn parametrization(&self) -> Box<dyn TaskParametrization>;
     /// The training tasks, without trials.
     fn tasks(&self) -> Result<Vec<LearningTask>>;
-    /// The exploratory controller of the initial trials of task `k`.
-    fn explore(&self, k: usize, rng: StdRng) -> Box<dyn Controller>;
+    /// The exploratory controller of the initial trials of task `k` (an error when the
+    /// problem cannot say how to explore, e.g. a plugin whose bounds cannot be read).
+    fn explore(&self, k: usize, rng: StdRng) -> Result<Box<dyn Controller>>;
     /// The policy learning starts from, given the initial trials of every task.
     fn initial_policy(&self, tasks: &[LearningTask], seed: u64) -> Result<RbfPolicy>;
     /// A policy drawn afresh with `seed`, for the restarts that start over
@@ -255,6 +256,10 @@ impl Experiment {
 /// its key. Finds the key by parsing without each key in turn: the key whose removal turns the
 /// error into a missing field (or no error) is the culprit.
 fn with_problem_field(text: &str, reason: String) -> String {
+    // A missing field names itself; removing any other key would then look like the culprit.
+    if reason.contains("missing field") {
+        return reason;
+    }
     let Ok(doc) = text.parse::<toml::Table>() else { return reason };
     for table in ["problem", "optimizer", "model", "cost", "policy", "parametrization", "exploration"] {
         let Some(entries) = doc.get(table).and_then(|p| p.as_table()) else { continue };
@@ -285,6 +290,10 @@ pub struct IterationLog {
     pub predicted_cost: f64,
     pub trial_costs: Vec<f64>,
     pub evaluations: usize,
+    /// Failed probes (with causes), failed restarts and the models' jitter (absent in logs
+    /// written before they were recorded).
+    #[serde(default)]
+    pub health: IterationHealth,
 }
 
 /// The files of a session folder.
@@ -335,7 +344,7 @@ pub fn learner<'a>(
         None => {
             l.initial_trials_with(
                 &mut |k, j, rng| match &exp.exploration {
-                    Some(e) => e.controller(j, rng),
+                    Some(e) => Ok(e.controller(j, rng)),
                     None => exp.problem.explore(k, rng),
                 },
                 observer,
@@ -436,6 +445,7 @@ pub fn run_durable(
             predicted_cost: r.predicted_cost,
             trial_costs: r.trial_costs.clone(),
             evaluations: r.evaluations,
+            health: r.health.clone(),
         };
         append_line(&dir.join(LOG_FILE), &line)?;
         l.checkpoint(it + 1).save(dir)?;
@@ -458,7 +468,11 @@ fn append_line<T: Serialize>(path: &Path, value: &T) -> Result<()> {
 /// iteration is logged again).
 pub fn read_log(dir: &Path) -> Result<Vec<IterationLog>> {
     let path = dir.join(LOG_FILE);
-    let text = std::fs::read_to_string(&path).unwrap_or_default();
+    let text = match std::fs::read_to_string(&path) {
+        Ok(text) => text,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => String::new(),
+        Err(e) => return Err(field(&path.display().to_string(), e.to_string())),
+    };
     let mut by_iteration = std::collections::BTreeMap::new();
     for (n, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
         let entry: IterationLog = serde_json::from_str(line)

@@ -10,6 +10,12 @@ pub const JITTERS: [f64; 6] = [0.0, 1e-10, 1e-8, 1e-6, 1e-4, 1e-2];
 /// Cholesky factor of `k`, adding escalating jitter (relative to the mean diagonal) when the
 /// plain factorization fails. The error names `model` and `output`.
 pub fn cholesky_jitter<T: Scalar>(k: &DMatrix<T>, model: &str, output: usize) -> Result<Cholesky<T, Dyn>> {
+    Ok(cholesky_jitter_used(k, model, output)?.0)
+}
+
+/// [`cholesky_jitter`] with the jitter it needed (relative to the mean diagonal; 0 when the
+/// plain factorization worked), so that a model can report it.
+pub fn cholesky_jitter_used<T: Scalar>(k: &DMatrix<T>, model: &str, output: usize) -> Result<(Cholesky<T, Dyn>, f64)> {
     let n = k.nrows();
     let scale = (0..n).map(|i| k[(i, i)].value().abs()).sum::<f64>() / n.max(1) as f64;
     for &j in &JITTERS {
@@ -20,7 +26,7 @@ pub fn cholesky_jitter<T: Scalar>(k: &DMatrix<T>, model: &str, output: usize) ->
             }
         }
         if let Some(ch) = kj.cholesky() {
-            return Ok(ch);
+            return Ok((ch, j));
         }
     }
     Err(Error::NotPositiveDefinite { model: model.to_string(), output, jitter: JITTERS[JITTERS.len() - 1] * scale })

@@ -55,6 +55,34 @@ pub struct TaskValue {
     pub prediction: Prediction,
 }
 
+/// How negative, relative to the largest variance, a predicted covariance's smallest
+/// eigenvalue may be before it is an error: moment matching is PSD in exact arithmetic, and
+/// rounding leaves eigenvalues of about 1e-16 of the largest; 1e-9 is far above rounding and
+/// far below anything that would change a cost.
+pub const PSD_TOLERANCE: f64 = 1e-9;
+
+/// Refuses a predicted covariance whose smallest eigenvalue is below −PSD_TOLERANCE times its
+/// largest variance, naming `what` (the task and step).
+pub fn check_psd(what: &str, cov: &DMatrix<f64>) -> Result<()> {
+    let scale = cov.diagonal().iter().fold(0.0f64, |a, v| a.max(v.abs()));
+    let sym = (cov + cov.transpose()) * 0.5;
+    let min_eig = sym.symmetric_eigenvalues().iter().fold(f64::INFINITY, |a, &v| a.min(v));
+    if min_eig < -PSD_TOLERANCE * scale.max(f64::MIN_POSITIVE) {
+        return Err(Error::NotPsd { what: what.to_string(), min_eig });
+    }
+    Ok(())
+}
+
+/// An error of a prediction step, named by its task and step.
+fn at_step(e: Error, task: &str, step: usize) -> Error {
+    match e {
+        Error::Singular { what } => Error::Singular { what: format!("task {task}, step {step}: {what}") },
+        Error::NotFinite { what } => Error::NotFinite { what: format!("task {task}, step {step}: {what}") },
+        Error::Invalid { what, reason } => Error::Invalid { what: format!("task {task}, step {step}: {what}"), reason },
+        other => other,
+    }
+}
+
 /// J_m(θ) and dJ_m/dθ for one task.
 ///
 /// The gradient is computed backward over the horizon (adjoint): the forward pass carries
@@ -107,16 +135,15 @@ pub fn task_value(setting: &Setting, task: &TaskModel, policy: &dyn Policy, grad
                 x.tcov[(d + a, a)] = 1.0;
             }
         }
-        let next = propagate_step(&x, setting.layout, task.dynamics, &control).map_err(|e| match e {
-            Error::Singular { what } => Error::Singular { what: format!("task {}, step {}: {what}", task.name, t + 1) },
-            other => other,
-        })?;
+        let next =
+            propagate_step(&x, setting.layout, task.dynamics, &control).map_err(|e| at_step(e, &task.name, t + 1))?;
         if let Some(i) = next.mean.iter().chain(next.cov.iter()).position(|v| !v.is_finite()) {
             return Err(Error::NotFinite {
                 what: format!("task {}: predicted state moment {i} at step {}", task.name, t + 1),
             });
         }
-        let c = cost.expected(&next.mean, &next.cov);
+        check_psd(&format!("task {}: step {}", task.name, t + 1), &next.cov)?;
+        let c = cost.expected(&next.mean, &next.cov).map_err(|e| at_step(e, &task.name, t + 1))?;
         value += c.value;
         pred.means.push(next.mean.clone());
         pred.covs.push(next.cov.clone());

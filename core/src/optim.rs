@@ -89,7 +89,21 @@ pub struct Minimum {
     pub evaluations: usize,
     /// Why the solver stopped.
     pub status: String,
+    /// Probes where the objective could not be evaluated (the line search backed off from
+    /// them), with the causes seen, most frequent first.
+    pub failed_probes: usize,
+    pub probe_failures: Vec<ProbeFailure>,
 }
+
+/// One cause of failed probes and how often it was seen.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ProbeFailure {
+    pub cause: String,
+    pub count: usize,
+}
+
+/// Distinct causes kept per minimization (the rest are counted in `failed_probes` only).
+const PROBE_CAUSES_KEPT: usize = 8;
 
 /// The last point evaluated with its value and gradient (argmin asks for them separately).
 type Evaluation = (Vec<f64>, f64, Vec<f64>);
@@ -101,9 +115,20 @@ struct Problem<'a> {
     best_gradient: RefCell<Option<Vec<f64>>>,
     evaluations: RefCell<usize>,
     max_evaluations: usize,
+    failed: RefCell<usize>,
+    failures: RefCell<Vec<ProbeFailure>>,
 }
 
 impl Problem<'_> {
+    fn record_failure(&self, cause: String) {
+        let mut failures = self.failures.borrow_mut();
+        if let Some(f) = failures.iter_mut().find(|f| f.cause == cause) {
+            f.count += 1;
+        } else if failures.len() < PROBE_CAUSES_KEPT {
+            failures.push(ProbeFailure { cause, count: 1 });
+        }
+    }
+
     fn eval(&self, x: &[f64]) -> std::result::Result<(f64, Vec<f64>), argmin::core::Error> {
         if let Some((cx, v, g)) = self.cache.borrow().as_ref()
             && cx.as_slice() == x
@@ -121,12 +146,15 @@ impl Problem<'_> {
                 // A probe where the objective cannot be evaluated (a policy far from anything
                 // the model knows): report a value well above the best seen, with the best
                 // point's gradient, so that the line search backs off instead of stopping.
-                let Some((best_v, best_g)) = self.best_value_and_gradient() else {
-                    return Err(argmin::core::Error::msg(match failed {
-                        Err(e) => e.to_string(),
-                        Ok(_) => "the objective is not finite at the starting point".into(),
-                    }));
+                let cause = match failed {
+                    Err(e) => e.to_string(),
+                    Ok(_) => "the objective or its gradient is not finite".into(),
                 };
+                let Some((best_v, best_g)) = self.best_value_and_gradient() else {
+                    return Err(argmin::core::Error::msg(cause));
+                };
+                *self.failed.borrow_mut() += 1;
+                self.record_failure(cause);
                 (best_v + 10.0 * (1.0 + best_v.abs()), best_g)
             }
         };
@@ -214,6 +242,8 @@ fn minimize_with(f: &Objective, x0: Vec<f64>, max_iters: u64, max_evaluations: u
         best_gradient: RefCell::new(None),
         evaluations: RefCell::new(0),
         max_evaluations,
+        failed: RefCell::new(0),
+        failures: RefCell::new(vec![]),
     };
     let first = problem.eval(&x0).map_err(|e| Error::Optimizer(e.to_string()))?;
     if !first.0.is_finite() {
@@ -252,8 +282,17 @@ fn minimize_with(f: &Objective, x0: Vec<f64>, max_iters: u64, max_evaluations: u
         start = best_x;
     }
     let evaluations = *problem.evaluations.borrow();
+    let failed_probes = problem.failed.into_inner();
+    let mut probe_failures = problem.failures.into_inner();
+    probe_failures.sort_by_key(|f| std::cmp::Reverse(f.count));
+    if 2 * failed_probes > evaluations {
+        status = format!(
+            "{status}; most probes failed ({failed_probes} of {evaluations} evaluations), mostly: {}",
+            probe_failures.first().map_or("unknown", |f| f.cause.as_str())
+        );
+    }
     let (x, value) = problem.best.into_inner().expect("the starting point was evaluated");
-    Ok(Minimum { x, value, evaluations, status })
+    Ok(Minimum { x, value, evaluations, status, failed_probes, probe_failures })
 }
 
 /// The optimizers a session can be configured with.
@@ -352,5 +391,24 @@ mod tests {
         };
         let m = Lbfgs::default().minimize(&f, vec![2.5]).unwrap();
         assert!((m.x[0] - 1.0).abs() < 1e-6, "x {}, status {}", m.x[0], m.status);
+        // Every failed probe is counted, with its cause.
+        assert!(m.failed_probes >= 1, "{m:?}");
+        assert_eq!(m.probe_failures.iter().map(|p| p.count).sum::<usize>(), m.failed_probes);
+        assert_eq!(m.probe_failures[0].cause, "test objective is not finite");
+    }
+
+    #[test]
+    fn an_optimization_where_most_probes_fail_says_so() {
+        // Defined only on a narrow band around the start: nearly every probe fails.
+        let f = |x: &[f64]| -> Result<(f64, Vec<f64>)> {
+            if (x[0] - 2.0).abs() > 1e-9 {
+                return Err(Error::NotPsd { what: "test step".into(), min_eig: -1.0 });
+            }
+            Ok((x[0] * x[0], vec![2.0 * x[0]]))
+        };
+        let m = Lbfgs { max_iters: 20, max_evaluations: 40, memory: 7 }.minimize(&f, vec![2.0]).unwrap();
+        assert!(2 * m.failed_probes > m.evaluations, "{m:?}");
+        assert!(m.status.contains("most probes failed"), "{}", m.status);
+        assert!(m.status.contains("not positive semi-definite"), "{}", m.status);
     }
 }

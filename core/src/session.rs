@@ -9,13 +9,14 @@ use crate::data::{policy_input, training_set};
 use crate::dynamics::{FittedModel, GpLearner, ModelLearner};
 use crate::error::{Error, Result, check_dim};
 use crate::objective::{Setting, TaskModel, multitask_value};
-use crate::optim::{Optimizer, OptimizerChoice};
+use crate::optim::{Minimum, Optimizer, OptimizerChoice, ProbeFailure};
 use crate::policy::{Policy, TaskParametrization};
 use crate::propagate::StateLayout;
 use crate::system::{Controller, System, Trajectory, UniformRandomControls, standard_normal};
 use nalgebra::{DMatrix, DVector};
 use rand::rngs::StdRng;
 use rand::{RngCore, SeedableRng};
+use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
 /// Budgets and seeds of a session.
@@ -146,8 +147,12 @@ pub trait Observer {
     }
     /// The dynamics model of `task` was fitted.
     fn model_fitted(&mut self, _task: &str, _model: &dyn FittedModel) {}
-    /// A policy optimization ended with this predicted cost.
-    fn optimized(&mut self, _iteration: usize, _restart: usize, _value: f64, _evaluations: usize) {}
+    /// A policy optimization (one restart of an iteration) ended: its best predicted cost,
+    /// evaluations, why it stopped and the probes it could not evaluate.
+    fn optimized(&mut self, _iteration: usize, _restart: usize, _minimum: &Minimum) {}
+    /// A restart after the first could not run at all (the first one failing stops the
+    /// session with its error instead).
+    fn restart_failed(&mut self, _iteration: usize, _restart: usize, _error: &Error) {}
 }
 
 /// Passes every event to two observers (e.g. a progress display and a trial writer).
@@ -165,9 +170,13 @@ impl Observer for Tee<'_> {
         self.first.model_fitted(task, model);
         self.second.model_fitted(task, model);
     }
-    fn optimized(&mut self, iteration: usize, restart: usize, value: f64, evaluations: usize) {
-        self.first.optimized(iteration, restart, value, evaluations);
-        self.second.optimized(iteration, restart, value, evaluations);
+    fn optimized(&mut self, iteration: usize, restart: usize, minimum: &Minimum) {
+        self.first.optimized(iteration, restart, minimum);
+        self.second.optimized(iteration, restart, minimum);
+    }
+    fn restart_failed(&mut self, iteration: usize, restart: usize, error: &Error) {
+        self.first.restart_failed(iteration, restart, error);
+        self.second.restart_failed(iteration, restart, error);
     }
 }
 
@@ -184,6 +193,35 @@ pub struct IterationReport {
     pub trial_costs: Vec<f64>,
     /// Objective evaluations spent by the optimizer.
     pub evaluations: usize,
+    /// What went wrong without stopping the iteration.
+    pub health: IterationHealth,
+}
+
+/// The failures an iteration survived, so that a log shows them: probes the line searches
+/// backed off from, restarts that could not run, the jitter the models needed.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct IterationHealth {
+    pub failed_probes: usize,
+    /// Their causes with counts, most frequent first.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub probe_failures: Vec<ProbeFailure>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub restart_errors: Vec<String>,
+    /// The largest jitter (relative to the mean diagonal) a task model's fit needed.
+    pub model_jitter: f64,
+}
+
+impl IterationHealth {
+    fn add_minimum(&mut self, m: &Minimum) {
+        self.failed_probes += m.failed_probes;
+        for f in &m.probe_failures {
+            match self.probe_failures.iter_mut().find(|p| p.cause == f.cause) {
+                Some(p) => p.count += f.count,
+                None => self.probe_failures.push(f.clone()),
+            }
+        }
+        self.probe_failures.sort_by_key(|f| std::cmp::Reverse(f.count));
+    }
 }
 
 /// Draws a freshly initialized policy for the tasks (with their data) from a seed.
@@ -245,6 +283,21 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
             )?;
         }
         check_dim("learning session: start mean m0 vs the cost's state", cost.state_dim(), m0.len())?;
+        // Trials are written to files named after their task: distinct names must stay
+        // distinct as file names, or one task's trials would overwrite another's.
+        for (i, a) in tasks.iter().enumerate() {
+            if let Some(b) = tasks[..i].iter().find(|b| file_safe(&b.name) == file_safe(&a.name)) {
+                return Err(Error::Invalid {
+                    what: "learning session: tasks".into(),
+                    reason: format!(
+                        "task names `{}` and `{}` give the same file name `{}`",
+                        b.name,
+                        a.name,
+                        file_safe(&a.name)
+                    ),
+                });
+            }
+        }
         if let Some(h) = &settings.horizon_schedule {
             h.validate(settings.horizon, "learning session: horizon schedule")?;
         }
@@ -280,7 +333,7 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
     /// Runs the initial trials of every task with uniformly random controls in [−u_max, u_max].
     pub fn initial_trials(&mut self, u_max: &DVector<f64>, observer: &mut dyn Observer) -> Result<()> {
         self.initial_trials_with(
-            &mut |_, _, rng| Box::new(UniformRandomControls { u_max: u_max.clone(), rng }),
+            &mut |_, _, rng| Ok(Box::new(UniformRandomControls { u_max: u_max.clone(), rng })),
             observer,
         )
     }
@@ -289,12 +342,12 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
     /// makes for task k and trial j from a generator seeded by the session.
     pub fn initial_trials_with(
         &mut self,
-        explore: &mut dyn FnMut(usize, usize, StdRng) -> Box<dyn Controller>,
+        explore: &mut dyn FnMut(usize, usize, StdRng) -> Result<Box<dyn Controller>>,
         observer: &mut dyn Observer,
     ) -> Result<()> {
         for k in 0..self.tasks.len() {
             for j in 0..self.settings.initial_trials {
-                let mut ctrl = explore(k, j, StdRng::seed_from_u64(self.rng.next_u64()));
+                let mut ctrl = explore(k, j, StdRng::seed_from_u64(self.rng.next_u64()))?;
                 self.record_trial(k, ctrl.as_mut(), self.settings.trial_steps, observer)?;
             }
         }
@@ -410,7 +463,12 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
 
     /// Optimizes θ on the average long-term cost (with restarts); returns the best predicted
     /// cost and the evaluations spent.
-    pub fn optimize_policy(&mut self, iteration: usize, observer: &mut dyn Observer) -> Result<(f64, usize)> {
+    pub fn optimize_policy(
+        &mut self,
+        iteration: usize,
+        observer: &mut dyn Observer,
+        health: &mut IterationHealth,
+    ) -> Result<(f64, usize)> {
         let theta0 = self.policy.params();
         let noise = self.settings.restart_noise;
         let starts: Vec<Vec<f64>> = (0..self.settings.restarts.max(1))
@@ -438,15 +496,19 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
             match self.settings.optimizer.minimize(&objective, start) {
                 Ok(m) => {
                     evaluations += m.evaluations;
-                    observer.optimized(iteration, r, m.value, m.evaluations);
+                    observer.optimized(iteration, r, &m);
+                    health.add_minimum(&m);
                     if best.as_ref().is_none_or(|(_, b)| m.value < *b) {
                         best = Some((m.x, m.value));
                     }
                 }
-                // A restart that cannot even start (non-finite objective) is skipped; the
-                // first one failing is an error.
+                // A restart that cannot even start (non-finite objective) is skipped and
+                // reported; the first one failing is an error.
                 Err(e) if r == 0 => return Err(e),
-                Err(_) => {}
+                Err(e) => {
+                    observer.restart_failed(iteration, r, &e);
+                    health.restart_errors.push(format!("restart {r}: {e}"));
+                }
             }
         }
         let (x, value) = best.expect("the first optimization succeeded");
@@ -495,14 +557,18 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
     pub fn iterate(&mut self, iteration: usize, observer: &mut dyn Observer) -> Result<IterationReport> {
         self.rng = phase_rng(self.settings.seed, iteration as u64 + 1);
         self.fit_models(observer)?;
-        let (mut predicted_cost, mut evaluations) = self.optimize_policy(iteration, observer)?;
+        let mut health = IterationHealth {
+            model_jitter: self.tasks.iter().filter_map(|t| t.model.as_ref()).fold(0.0, |a, m| a.max(m.jitter())),
+            ..Default::default()
+        };
+        let (mut predicted_cost, mut evaluations) = self.optimize_policy(iteration, observer, &mut health)?;
         while self.grow_horizon()? {
-            let (value, spent) = self.optimize_policy(iteration, observer)?;
+            let (value, spent) = self.optimize_policy(iteration, observer, &mut health)?;
             predicted_cost = value;
             evaluations += spent;
         }
         let trial_costs = (0..self.tasks.len()).map(|k| self.policy_trial(k, observer)).collect::<Result<_>>()?;
-        Ok(IterationReport { predicted_cost, trial_costs, evaluations })
+        Ok(IterationReport { predicted_cost, trial_costs, evaluations, health })
     }
 
     /// The state to save after `iterations_done` iterations.

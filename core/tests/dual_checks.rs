@@ -215,8 +215,8 @@ fn saturating_and_quadratic_cost_derivatives() {
         let s = rcov(&mut rng, 4, 0.05);
         let dm = rvec(&mut rng, 4, 1.0);
         let ds = rsym(&mut rng, 4, 1.0);
-        let (_, cj) = cost.moments_jac(&m, &s);
-        let e = cost.expected(&m, &s);
+        let (_, cj) = cost.moments_jac(&m, &s).unwrap();
+        let e = cost.expected(&m, &s).unwrap();
         let dual = saturating_moments(
             &cost.w.map(Dual64::from),
             &cost.z.map(Dual64::from),
@@ -231,7 +231,7 @@ fn saturating_and_quadratic_cost_derivatives() {
         assert_close("saturating variance", &[dot(&cj.var_m, &dm) + fro(&cj.var_s, &ds)], &[dual.var.eps]);
         // The original's exploration term: E[c] + b·sd[c].
         let b = -0.3;
-        let explored = cost.clone().with_exploration(b).expected(&m, &s);
+        let explored = cost.clone().with_exploration(b).expected(&m, &s).unwrap();
         let want = dual.mean + nalgebra::ComplexField::sqrt(dual.var) * b;
         assert!((explored.value - want.re).abs() < 1e-12, "exploring value {} vs {}", explored.value, want.re);
         assert_close("saturating E + b·sd", &[dot(&explored.d_m, &dm) + fro(&explored.d_s, &ds)], &[want.eps]);
@@ -242,7 +242,7 @@ fn saturating_and_quadratic_cost_derivatives() {
         );
 
         let quad = QuadraticCost { w: rcov(&mut rng, 4, 1.0), z: rvec(&mut rng, 4, 0.3) };
-        let qe = quad.expected(&m, &s);
+        let qe = quad.expected(&m, &s).unwrap();
         let (md, sd) = (dual_v(&m, &dm), dual_m(&s, &ds));
         let (w, z) = (quad.w.map(Dual64::from), quad.z.map(Dual64::from));
         let u = &md - &z;
@@ -752,7 +752,7 @@ fn augmented_saturating_cost_derivatives() {
     for _ in 0..4 {
         let m = rvec(&mut rng, 4, 1.5);
         let s = rcov(&mut rng, 4, 0.1);
-        let e = cost.expected(&m, &s);
+        let e = cost.expected(&m, &s).unwrap();
         let dm = rvec(&mut rng, 4, 1.0);
         let ds = rsym(&mut rng, 4, 1.0);
         let dual = augmented_cost(

@@ -82,7 +82,7 @@ fn saturating_cost_expectation_agrees_with_monte_carlo() {
     let m = DVector::from_vec(vec![0.5, -0.1, 0.2, 0.15]);
     let s = DMatrix::from_fn(4, 4, |i, j| if i == j { 0.01 + 0.005 * i as f64 } else { 0.002 });
     let chol = s.clone().cholesky().unwrap().l();
-    let (cm, _) = cost.moments_jac(&m, &s);
+    let (cm, _) = cost.moments_jac(&m, &s).unwrap();
     let k = 200_000;
     let vals: Vec<f64> = (0..k).map(|_| cost.instant(&sample(&mut rng, &m, &chol))).collect();
     let mean = vals.iter().sum::<f64>() / k as f64;

@@ -137,7 +137,7 @@ fn a_session_without_tasks_or_models_is_refused() {
     let err = learner(&cost, vec![]).err().expect("no tasks");
     assert!(err.to_string().contains("tasks"), "{err}");
     let mut l = learner(&cost, vec![task("light")]).unwrap();
-    let err = l.optimize_policy(0, &mut Silent).unwrap_err();
+    let err = l.optimize_policy(0, &mut Silent, &mut Default::default()).unwrap_err();
     assert!(matches!(err, Error::Invalid { .. }) && err.to_string().contains("task light"), "{err}");
     // A cost on another state than the system's is refused up front, naming the task.
     let cost3 = SaturatingCost::new(DMatrix::identity(3, 3), 1.0, DVector::zeros(3)).unwrap();
@@ -195,7 +195,7 @@ fn a_shared_model_is_fitted_once_to_the_data_of_every_task() {
 struct Optimizations(usize);
 
 impl Observer for Optimizations {
-    fn optimized(&mut self, _: usize, _: usize, _: f64, _: usize) {
+    fn optimized(&mut self, _: usize, _: usize, _: &mtpilco_core::optim::Minimum) {
         self.0 += 1;
     }
 }
@@ -267,8 +267,8 @@ fn a_horizon_schedule_grows_within_the_iteration_and_is_checkpointed() {
 struct Restarts(Vec<(usize, f64)>);
 
 impl Observer for Restarts {
-    fn optimized(&mut self, _: usize, restart: usize, value: f64, _: usize) {
-        self.0.push((restart, value));
+    fn optimized(&mut self, _: usize, restart: usize, m: &mtpilco_core::optim::Minimum) {
+        self.0.push((restart, m.value));
     }
 }
 
@@ -325,4 +325,41 @@ fn fresh_restarts_start_over_from_drawn_policies_and_the_best_prediction_wins() 
     let (again, _, _, params_again, seeds_again) = run();
     assert_eq!((seeds_again, params_again.as_slice()), (seeds, params.as_slice()));
     assert_eq!(again, optimizations);
+}
+
+/// Records the restarts that could not run.
+#[derive(Default)]
+struct FailedRestarts(Vec<(usize, String)>);
+
+impl Observer for FailedRestarts {
+    fn restart_failed(&mut self, _: usize, restart: usize, error: &Error) {
+        self.0.push((restart, error.to_string()));
+    }
+}
+
+#[test]
+fn a_restart_that_cannot_run_reaches_the_observer_and_the_iteration_report() {
+    let cost = SaturatingCost::new(DMatrix::identity(2, 2), 0.5, DVector::from_vec(vec![1.0, 0.0])).unwrap();
+    let mut l = learner(&cost, vec![task("cart")]).unwrap();
+    l.settings.fresh_restarts = 1;
+    l.initial_trials(&DVector::from_element(1, 2.0), &mut Silent).unwrap();
+    // A drawn policy whose targets are so large that its predicted control is not finite:
+    // that restart cannot start.
+    l.set_fresh_policy(Box::new(|_, _| {
+        RbfPolicy::new(RbfPolicyData {
+            log_ell: DMatrix::zeros(2, 1),
+            centers: DMatrix::from_fn(5, 2, |i, k| 0.1 * (i + k) as f64),
+            targets: DMatrix::from_element(5, 1, 1e200),
+            u_max: DVector::from_element(1, 2.0),
+            squash: Squash::Sin,
+        })
+    }));
+    let mut seen = FailedRestarts::default();
+    let report = l.iterate(0, &mut seen).unwrap();
+    assert_eq!(seen.0.len(), 1, "{:?}", seen.0);
+    assert_eq!(seen.0[0].0, 1);
+    assert!(seen.0[0].1.contains("not finite"), "{}", seen.0[0].1);
+    assert_eq!(report.health.restart_errors.len(), 1);
+    assert!(report.health.restart_errors[0].starts_with("restart 1:"), "{:?}", report.health.restart_errors);
+    assert!(report.predicted_cost.is_finite());
 }

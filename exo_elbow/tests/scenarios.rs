@@ -39,6 +39,41 @@ fn config_errors_name_the_field() {
     let bad = weights_text().replace("max_evaluations = 300", "max_evaluations = 300\nstep = 1");
     let e = ScenarioConfig::from_toml(&bad, "w.toml").unwrap_err().to_string();
     assert!(e.contains("step"), "{e}");
+    // Names that differ only by what a file name cannot hold would share files.
+    let bad = weights_text().replace("name = \"3.0 kg\"", "name = \"2.5/kg\"");
+    let e = ScenarioConfig::from_toml(&bad, "w.toml").unwrap_err().to_string();
+    assert!(e.contains("same file name") && e.contains("2.5_kg"), "{e}");
+    // An integration step the EMG chain was not designed for.
+    let bad = weights_text().replace("user = \"default\"", "user = \"default\"\n[user_params]\ndt_sim = 0.0003");
+    let e = ScenarioConfig::from_toml(&bad, "w.toml").unwrap_err().to_string();
+    assert!(e.contains("dt_sim") && e.contains("4 ms"), "{e}");
+}
+
+#[test]
+fn an_evaluated_task_parameter_that_is_not_a_number_is_refused_by_name() {
+    let config = ScenarioConfig::bundled("weights").unwrap();
+    let strategy = mtpilco_exo_elbow::scenarios::experiment::Strategy {
+        method: "no-assistance".into(),
+        policy: None,
+        accumulated_cost: 0.0,
+        interaction_s: 0.0,
+        session_costs: vec![],
+        chosen_session: 0,
+        eta_input: false,
+        sensitivity: vec![],
+    };
+    for (eta, word) in [(f64::NAN, "NaN"), (-1.0, "-1"), (20.0, "20")] {
+        let task = mtpilco_exo_elbow::scenarios::scenario::TaskSpec {
+            name: "probe".into(),
+            load_kg: 2.5,
+            amplitude_rad: 2.0,
+            eta,
+        };
+        let e = mtpilco_exo_elbow::reports::report::evaluate(&config, &strategy, &task, Default::default(), "default")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("evaluated task.eta") && e.contains(word), "{e}");
+    }
 }
 
 fn small() -> ScenarioConfig {

@@ -1,4 +1,5 @@
-//! Helpers shared by the integration tests.
+//! Helpers shared by the integration tests (each test binary uses some of them).
+#![allow(dead_code)]
 
 use std::path::{Path, PathBuf};
 
@@ -18,4 +19,21 @@ pub fn small_weights(dir: &Path, adjust: impl FnOnce(&mut mtpilco_exo_elbow::Sce
 /// An L-BFGS budget.
 pub fn lbfgs(max_iters: u64, max_evaluations: usize) -> mtpilco_core::optim::OptimizerChoice {
     mtpilco_core::optim::OptimizerChoice::Lbfgs(mtpilco_core::optim::Lbfgs { max_iters, max_evaluations, memory: 7 })
+}
+
+/// Builds the example system plugin in a target folder of its own (the outer build's folder
+/// may be locked while tests run) and returns the library's path.
+pub fn build_plugin() -> PathBuf {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let target = root.join("target").join("plugin-test");
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let status = std::process::Command::new(cargo)
+        .args(["build", "--release", "--quiet", "-p", "mtpilco-dynamic-example", "--target-dir"])
+        .arg(&target)
+        .current_dir(&root)
+        .status()
+        .expect("cargo runs");
+    assert!(status.success(), "building the example plugin failed");
+    let file = format!("{}mtpilco_dynamic_example{}", std::env::consts::DLL_PREFIX, std::env::consts::DLL_SUFFIX);
+    target.join("release").join(file)
 }

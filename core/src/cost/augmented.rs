@@ -5,6 +5,7 @@
 
 use super::{Cost, ExpectedCost, SaturatingCost};
 use crate::data::augment;
+use crate::error::Result;
 use crate::propagate::{GaussianState, StateLayout, augment_gaussian};
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
@@ -29,7 +30,7 @@ impl Cost for AugmentedSaturatingCost {
         self.inner.z.len() - 2 * self.angles.len()
     }
 
-    fn expected(&self, m: &DVector<f64>, s: &DMatrix<f64>) -> ExpectedCost {
+    fn expected(&self, m: &DVector<f64>, s: &DMatrix<f64>) -> Result<ExpectedCost> {
         let d = m.len();
         let k = d + d * d;
         let mut x = GaussianState::fixed(m.clone(), s.clone(), k);
@@ -39,11 +40,11 @@ impl Cost for AugmentedSaturatingCost {
         for a in 0..d * d {
             x.tcov[(d + a, a)] = 1.0;
         }
-        let z = augment_gaussian(&x, &self.angles).expect("angle indices were checked when the cost was built");
-        let e = self.inner.expected(&z.mean, &z.cov);
+        let z = augment_gaussian(&x, &self.angles)?;
+        let e = self.inner.expected(&z.mean, &z.cov)?;
         let g = &z.tmean * &e.d_m + &z.tcov * DVector::from_column_slice(e.d_s.as_slice());
         let d_s = DMatrix::from_column_slice(d, d, g.rows(d, d * d).as_slice());
-        ExpectedCost { value: e.value, d_m: g.rows(0, d).into_owned(), d_s: (&d_s + d_s.transpose()) * 0.5 }
+        Ok(ExpectedCost { value: e.value, d_m: g.rows(0, d).into_owned(), d_s: (&d_s + d_s.transpose()) * 0.5 })
     }
 
     fn instant(&self, x: &DVector<f64>) -> f64 {

@@ -9,6 +9,7 @@ pub use augmented::AugmentedSaturatingCost;
 pub use quadratic::QuadraticCost;
 pub use saturating::{CostMoments, SaturatingCost, saturating_moments};
 
+use crate::error::Result;
 use nalgebra::{DMatrix, DVector};
 
 /// Expected cost under x ~ N(m, s) with its derivatives.
@@ -26,8 +27,9 @@ pub struct ExpectedCost {
 pub trait Cost: Send + Sync {
     /// The state dimension the cost expects.
     fn state_dim(&self) -> usize;
-    /// E[c(x)] under x ~ N(m, s), with derivatives w.r.t. m and s.
-    fn expected(&self, m: &DVector<f64>, s: &DMatrix<f64>) -> ExpectedCost;
+    /// E[c(x)] under x ~ N(m, s), with derivatives w.r.t. m and s; an error when it cannot
+    /// be computed at this distribution (the objective names the task and step).
+    fn expected(&self, m: &DVector<f64>, s: &DMatrix<f64>) -> Result<ExpectedCost>;
     /// c(x) at a deterministic state (for real trials).
     fn instant(&self, x: &DVector<f64>) -> f64;
 }

@@ -1,6 +1,7 @@
 //! The quadratic cost c(x) = (x−z)ᵀ W (x−z).
 
 use super::{Cost, ExpectedCost};
+use crate::error::Result;
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
@@ -17,14 +18,14 @@ impl Cost for QuadraticCost {
     }
 
     /// E[c] = tr(W s) + (m−z)ᵀ W (m−z).
-    fn expected(&self, m: &DVector<f64>, s: &DMatrix<f64>) -> ExpectedCost {
+    fn expected(&self, m: &DVector<f64>, s: &DMatrix<f64>) -> Result<ExpectedCost> {
         let u = m - &self.z;
         let wu = &self.w * &u;
-        ExpectedCost {
+        Ok(ExpectedCost {
             value: (&self.w * s).trace() + u.dot(&wu),
             d_m: &wu * 2.0,
             d_s: (&self.w + self.w.transpose()) * 0.5,
-        }
+        })
     }
 
     fn instant(&self, x: &DVector<f64>) -> f64 {

@@ -92,30 +92,37 @@ pub struct CostMomentJacobians {
 }
 
 impl SaturatingCost {
-    fn factors(&self, m: &DVector<f64>, s: &DMatrix<f64>) -> (DVector<f64>, DMatrix<f64>, f64) {
-        let d = m.len();
+    /// W(I + k·sW)⁻¹ (symmetric; symmetrized against rounding) and det(I + k·sW), or an
+    /// error when I + k·sW cannot be inverted (s far from a covariance).
+    fn weighted_inverse(&self, s: &DMatrix<f64>, k: f64) -> Result<(DMatrix<f64>, f64)> {
+        let d = s.nrows();
+        let b = DMatrix::identity(d, d) + s * &self.w * k;
+        let det = b.determinant();
+        let inv = b.try_inverse().filter(|_| det > 0.0).ok_or_else(|| Error::Singular {
+            what: format!("saturating cost: I + {k}·ΣW (determinant {det:.3e}) at this predicted covariance"),
+        })?;
+        let isw = &self.w * inv;
+        Ok(((&isw + isw.transpose()) * 0.5, det))
+    }
+
+    fn factors(&self, m: &DVector<f64>, s: &DMatrix<f64>) -> Result<(DVector<f64>, DMatrix<f64>, f64)> {
         let u = m - &self.z;
-        let b1 = DMatrix::identity(d, d) + s * &self.w;
-        // W(I + sW)⁻¹ is symmetric; symmetrize against rounding.
-        let isw = &self.w * b1.clone().try_inverse().unwrap_or_else(|| DMatrix::identity(d, d));
-        let isw = (&isw + isw.transpose()) * 0.5;
-        let e1 = (-0.5 * (u.transpose() * &isw * &u)[(0, 0)]).exp() / b1.determinant().sqrt();
-        (u, isw, e1)
+        let (isw, det) = self.weighted_inverse(s, 1.0)?;
+        let e1 = (-0.5 * (u.transpose() * &isw * &u)[(0, 0)]).exp() / det.sqrt();
+        Ok((u, isw, e1))
     }
 
     /// Mean, variance and cross-covariance of the cost with analytic derivatives.
-    pub fn moments_jac(&self, m: &DVector<f64>, s: &DMatrix<f64>) -> (CostMoments, CostMomentJacobians) {
+    pub fn moments_jac(&self, m: &DVector<f64>, s: &DMatrix<f64>) -> Result<(CostMoments, CostMomentJacobians)> {
         let d = m.len();
-        let (u, isw, e1) = self.factors(m, s);
+        let (u, isw, e1) = self.factors(m, s)?;
         let g = &isw * &u;
         // mean = 1 − e1
         let mean_m = &g * e1;
         let mean_s = (&g * g.transpose() - &isw) * (-0.5 * e1);
         // second moment of exp(−½ uᵀWu): W → 2W
-        let b2 = DMatrix::identity(d, d) + s * &self.w * 2.0;
-        let i2sw = &self.w * b2.clone().try_inverse().unwrap_or_else(|| DMatrix::identity(d, d));
-        let i2sw = (&i2sw + i2sw.transpose()) * 0.5;
-        let e2 = (-(u.transpose() * &i2sw * &u)[(0, 0)]).exp() / b2.determinant().sqrt();
+        let (i2sw, det2) = self.weighted_inverse(s, 2.0)?;
+        let e2 = (-(u.transpose() * &i2sw * &u)[(0, 0)]).exp() / det2.sqrt();
         let g2 = &i2sw * &u;
         let mut var = e2 - e1 * e1;
         let de1_dm = -&mean_m;
@@ -140,24 +147,24 @@ impl SaturatingCost {
             }
             put_sym_row(&mut cross_s, r, &gr);
         }
-        (
+        Ok((
             CostMoments { mean: 1.0 - e1, var, cross },
             CostMomentJacobians { mean_m, mean_s, var_m, var_s, cross_m, cross_s },
-        )
+        ))
     }
 }
 
 impl SaturatingCost {
     /// E[c] + b·sd[c] with its derivatives (sd's taken as 0 where the variance vanishes).
-    fn explored(&self, m: &DVector<f64>, s: &DMatrix<f64>) -> ExpectedCost {
-        let (mo, jac) = self.moments_jac(m, s);
+    fn explored(&self, m: &DVector<f64>, s: &DMatrix<f64>) -> Result<ExpectedCost> {
+        let (mo, jac) = self.moments_jac(m, s)?;
         let b = self.exploration;
         if mo.var <= 0.0 {
-            return ExpectedCost { value: mo.mean, d_m: jac.mean_m, d_s: jac.mean_s };
+            return Ok(ExpectedCost { value: mo.mean, d_m: jac.mean_m, d_s: jac.mean_s });
         }
         let sd = mo.var.sqrt();
         let k = b / (2.0 * sd);
-        ExpectedCost { value: mo.mean + b * sd, d_m: jac.mean_m + jac.var_m * k, d_s: jac.mean_s + jac.var_s * k }
+        Ok(ExpectedCost { value: mo.mean + b * sd, d_m: jac.mean_m + jac.var_m * k, d_s: jac.mean_s + jac.var_s * k })
     }
 }
 
@@ -166,13 +173,13 @@ impl Cost for SaturatingCost {
         self.z.len()
     }
 
-    fn expected(&self, m: &DVector<f64>, s: &DMatrix<f64>) -> ExpectedCost {
+    fn expected(&self, m: &DVector<f64>, s: &DMatrix<f64>) -> Result<ExpectedCost> {
         if self.exploration != 0.0 {
             return self.explored(m, s);
         }
-        let (u, isw, e1) = self.factors(m, s);
+        let (u, isw, e1) = self.factors(m, s)?;
         let g = &isw * &u;
-        ExpectedCost { value: 1.0 - e1, d_m: &g * e1, d_s: (&g * g.transpose() - &isw) * (-0.5 * e1) }
+        Ok(ExpectedCost { value: 1.0 - e1, d_m: &g * e1, d_s: (&g * g.transpose() - &isw) * (-0.5 * e1) })
     }
 
     fn instant(&self, x: &DVector<f64>) -> f64 {

@@ -10,7 +10,7 @@ use super::kernel::{SeHyper, se_kernel};
 use super::train::{GpModel, TrainOptions, check_training_data};
 use super::uncertain_jac::GpPosterior;
 use crate::error::{Error, Result, check_dim};
-use crate::linalg::{cholesky_inverse, cholesky_jitter};
+use crate::linalg::{cholesky_inverse, cholesky_jitter_used};
 use crate::optim::minimize_lbfgs;
 use nalgebra::{DMatrix, DVector};
 
@@ -126,10 +126,11 @@ impl SparseGpModel {
         let e = targets.ncols();
         let mut beta = DMatrix::zeros(m, e);
         let mut kinv = Vec::with_capacity(e);
+        let mut jitter = 0.0f64;
         for a in 0..e {
             let h = SeHyper::from_log(&loghyp, a);
             let kuu = kuu_jittered(&xu, &h);
-            let luu = cholesky_jitter(&kuu, name, a)?;
+            let (luu, used_uu) = cholesky_jitter_used(&kuu, name, a)?;
             let kuf = se_kernel(&xu, inputs, &h.inv_ell2, h.sf2);
             let v = luu
                 .l()
@@ -139,10 +140,11 @@ impl SparseGpModel {
             let lam = DVector::from_fn(n, |i, _| (h.sf2 - v.column(i).norm_squared()).max(0.0) + h.sn2);
             let kuf_l = DMatrix::from_fn(m, n, |r, i| kuf[(r, i)] / lam[i]);
             let a_mat = &kuu + &kuf_l * kuf.transpose();
-            let la = cholesky_jitter(&a_mat, name, a)?;
+            let (la, used_a) = cholesky_jitter_used(&a_mat, name, a)?;
+            jitter = jitter.max(used_uu).max(used_a);
             beta.set_column(a, &la.solve(&(&kuf_l * targets.column(a))));
             kinv.push(cholesky_inverse(&luu) - cholesky_inverse(&la));
         }
-        Ok(Self { posterior: GpPosterior::from_solution(xu, beta, loghyp, kinv)? })
+        Ok(Self { posterior: GpPosterior::from_solution(xu, beta, loghyp, kinv)?.with_jitter(jitter) })
     }
 }

@@ -14,7 +14,7 @@ use super::kernel::{SeHyper, se_kernel};
 use super::pair_kernel::{PairExtra, PairInputs, pair_sums};
 use super::uncertain::{MEAN_ONLY_JITTER, Variant};
 use crate::error::{Result, check_dim};
-use crate::linalg::{cholesky_inverse, cholesky_jitter, inverse, matmul, matmul_tn, put_sym_row, sum};
+use crate::linalg::{cholesky_inverse, cholesky_jitter_used, inverse, matmul, matmul_tn, put_sym_row, sum};
 use crate::moments::{InputJacobians, Moments, MomentsWithJacobians, ParamJacobians, VjpPoint};
 use crate::vexp::exp_in_place;
 use nalgebra::{DMatrix, DVector};
@@ -39,6 +39,8 @@ pub struct GpPosterior {
     /// Noise-free kernel matrix per output (needed for derivatives w.r.t. the training set).
     kse: Vec<DMatrix<f64>>,
     variant: Variant,
+    /// The largest jitter (relative to the mean diagonal) its factorizations needed.
+    jitter: f64,
 }
 
 /// Per-output quantities of the mean and input–output covariance at N(m, s).
@@ -97,6 +99,17 @@ impl Partials {
 }
 
 impl GpPosterior {
+    /// The largest jitter (relative to the mean diagonal) its factorizations needed: 0 when
+    /// the kernel matrices factored as they are.
+    pub fn jitter(&self) -> f64 {
+        self.jitter
+    }
+
+    /// The same posterior, recording the jitter the solution it was built from needed.
+    pub(crate) fn with_jitter(self, jitter: f64) -> Self {
+        Self { jitter, ..self }
+    }
+
     /// Solves the training system for every output. `name` is used in errors.
     pub fn new(
         inputs: DMatrix<f64>,
@@ -114,18 +127,20 @@ impl GpPosterior {
         let mut beta = DMatrix::zeros(n, e);
         let mut kinv = Vec::with_capacity(e);
         let mut kse = Vec::with_capacity(e);
+        let mut jitter = 0.0f64;
         for (a, h) in hyp.iter().enumerate() {
             let k = se_kernel(&inputs, &inputs, &h.inv_ell2, h.sf2);
             let mut kn = k.clone();
             for i in 0..n {
                 kn[(i, i)] += h.sn2;
             }
-            let ch = cholesky_jitter(&kn, name, a)?;
+            let (ch, used) = cholesky_jitter_used(&kn, name, a)?;
+            jitter = jitter.max(used);
             beta.set_column(a, &ch.solve(&targets.column(a).into_owned()));
             kinv.push(cholesky_inverse(&ch));
             kse.push(k);
         }
-        Ok(Self { inputs, beta, loghyp, hyp, kinv, kse, variant })
+        Ok(Self { inputs, beta, loghyp, hyp, kinv, kse, variant, jitter })
     }
 
     /// A latent-function posterior given by its support points, β and the matrix that
@@ -145,7 +160,7 @@ impl GpPosterior {
         check_dim("GP posterior: variance matrices (outputs)", e, kinv.len())?;
         let hyp: Vec<SeHyper<f64>> = (0..e).map(|a| SeHyper::from_log(&loghyp, a)).collect();
         let kse = hyp.iter().map(|h| se_kernel(&inputs, &inputs, &h.inv_ell2, h.sf2)).collect();
-        Ok(Self { inputs, beta, loghyp, hyp, kinv, kse, variant: Variant::Full })
+        Ok(Self { inputs, beta, loghyp, hyp, kinv, kse, variant: Variant::Full, jitter: 0.0 })
     }
 
     /// Input dimension D.

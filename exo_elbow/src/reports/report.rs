@@ -366,7 +366,7 @@ pub fn evaluate(
     let t0 = std::time::Instant::now();
     crate::scenarios::experiment::check_strategy(strategy)?;
     params.validate()?;
-    task.exo_task().validate(&params, "task")?;
+    task.validate(&params, config.u_max, "evaluated task")?;
     let mut sim = crate::ExoSim::new(params, task.exo_task(), config.seed)?;
     let test = test_strategy(
         strategy,

@@ -270,11 +270,11 @@ impl Problem for ExoProblem {
             })
             .collect()
     }
-    fn explore(&self, k: usize, rng: StdRng) -> Box<dyn Controller> {
+    fn explore(&self, k: usize, rng: StdRng) -> Result<Box<dyn Controller>> {
         let e = &self.scenario.exploration;
         // The exploratory pressures use the task's own η, whatever the strategy is given.
         let amplitude = self.scenario.train[self.training[k]].eta * e.amplitude;
-        Box::new(InitialPressures { amplitude, sd: e.sd, correlation: e.correlation, rng, noise: 0.0 })
+        Ok(Box::new(InitialPressures { amplitude, sd: e.sd, correlation: e.correlation, rng, noise: 0.0 }))
     }
     fn initial_policy(&self, tasks: &[LearningTask], seed: u64) -> Result<RbfPolicy> {
         let mut rng = StdRng::seed_from_u64(seed ^ 0x706f_6c69_6379);

@@ -32,6 +32,27 @@ impl TaskSpec {
     pub fn exo_task(&self) -> ExoTask {
         ExoTask { load_kg: self.load_kg, amplitude_rad: self.amplitude_rad }
     }
+
+    /// Refuses an η outside [0, 10] or whose cap η·u_max exceeds the pressure limit, and a
+    /// task the user cannot do; errors name the field under `what`.
+    pub fn validate(&self, params: &ExoParams, u_max: f64, what: &str) -> Result<()> {
+        if self.name.trim().is_empty() {
+            return Err(invalid(&format!("{what}.name"), "must not be empty".into()));
+        }
+        in_range(&format!("{what}.eta"), self.eta, 0.0, 10.0)?;
+        self.exo_task().validate(params, what)?;
+        if self.eta * u_max > params.safety.pressure_limit {
+            return Err(invalid(
+                &format!("{what}.eta"),
+                format!(
+                    "η·u_max = {} MPa exceeds the pressure limit {} MPa",
+                    self.eta * u_max,
+                    params.safety.pressure_limit
+                ),
+            ));
+        }
+        Ok(())
+    }
 }
 
 /// The exploratory pressures of the initial trials: u ~ N(η·A·sin(0.5π t), sd²).
@@ -180,25 +201,24 @@ impl ScenarioConfig {
         }
         for (list, tasks) in [("train", &self.train), ("test", &self.test)] {
             for (i, t) in tasks.iter().enumerate() {
-                let what = format!("{list}[{i}] ({})", t.name);
-                in_range(&format!("{what}.eta"), t.eta, 0.0, 10.0)?;
-                t.exo_task().validate(&params, &what)?;
-                if t.eta * self.u_max > params.safety.pressure_limit {
-                    return Err(invalid(
-                        &format!("{what}.eta"),
-                        format!(
-                            "η·u_max = {} MPa exceeds the pressure limit {} MPa",
-                            t.eta * self.u_max,
-                            params.safety.pressure_limit
-                        ),
-                    ));
-                }
+                t.validate(&params, self.u_max, &format!("{list}[{i}] ({})", t.name))?;
             }
         }
-        let mut names: Vec<&str> = self.train.iter().chain(&self.test).map(|t| t.name.as_str()).collect();
+        // Names become file names (strategies, session folders): distinct after that too.
+        let mut names: Vec<(String, &str)> = self
+            .train
+            .iter()
+            .chain(&self.test)
+            .map(|t| (mtpilco_core::session::file_safe(&t.name), t.name.as_str()))
+            .collect();
         names.sort_unstable();
-        if let Some(w) = names.windows(2).find(|w| w[0] == w[1]) {
-            return Err(invalid("test", format!("task name `{}` is used twice", w[0])));
+        if let Some(w) = names.windows(2).find(|w| w[0].0 == w[1].0) {
+            let reason = if w[0].1 == w[1].1 {
+                format!("task name `{}` is used twice", w[0].1)
+            } else {
+                format!("task names `{}` and `{}` give the same file name `{}`", w[0].1, w[1].1, w[0].0)
+            };
+            return Err(invalid("test", reason));
         }
         Ok(())
     }

@@ -456,6 +456,19 @@ impl ExoParams {
         if b.q_max <= b.q_min {
             return Err(invalid("body.q_max", format!("must exceed body.q_min ({})", b.q_min)));
         }
+        // The EMG chain (2 Hz Butterworth at 250 Hz, 5 samples per 20 ms device tick) is
+        // designed for one rate: the integration step must divide its 4 ms sample evenly.
+        let sample = 1.0 / crate::emg::EMG_RATE_HZ;
+        let per_sample = (sample / self.dt_sim).round();
+        if (per_sample * self.dt_sim - sample).abs() > 1e-9 * sample {
+            return Err(invalid(
+                "dt_sim",
+                format!(
+                    "{} s does not divide the EMG's 4 ms sample (250 Hz) evenly; e.g. 0.001 or 0.0005",
+                    self.dt_sim
+                ),
+            ));
+        }
         Ok(())
     }
 }

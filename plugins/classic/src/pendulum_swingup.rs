@@ -84,8 +84,8 @@ impl Problem for PendulumSwingUp {
     fn tasks(&self) -> Result<Vec<LearningTask>> {
         Ok(vec![LearningTask::new("pendulum", DVector::from_element(1, 1.0), Box::new(Pendulum::default()))])
     }
-    fn explore(&self, _k: usize, rng: StdRng) -> Box<dyn Controller> {
-        Box::new(UniformRandomControls { u_max: DVector::from_element(1, PendulumParams::default().u_max), rng })
+    fn explore(&self, _k: usize, rng: StdRng) -> Result<Box<dyn Controller>> {
+        Ok(Box::new(UniformRandomControls { u_max: DVector::from_element(1, PendulumParams::default().u_max), rng }))
     }
     /// Centers from the start distribution N(0, 0.1²) (augmented), length scales (1, 0.7, 0.7).
     fn initial_policy(&self, tasks: &[LearningTask], _seed: u64) -> Result<RbfPolicy> {

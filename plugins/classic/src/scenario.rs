@@ -251,9 +251,9 @@ impl mtpilco_core::experiment::Problem for CartPoleSwingUp {
         let sc = self.scenario()?;
         Ok(vec![LearningTask::new("cartpole", DVector::from_element(1, 1.0), Box::new(sc.system.clone()))])
     }
-    fn explore(&self, _k: usize, rng: StdRng) -> Box<dyn mtpilco_core::system::Controller> {
+    fn explore(&self, _k: usize, rng: StdRng) -> Result<Box<dyn mtpilco_core::system::Controller>> {
         let u_max = DVector::from_element(1, CartPoleParams::default().u_max);
-        Box::new(mtpilco_core::system::HeldRandomControls::new(u_max, self.explore_hold, rng))
+        Ok(Box::new(mtpilco_core::system::HeldRandomControls::new(u_max, self.explore_hold, rng)))
     }
     fn initial_policy(&self, tasks: &[LearningTask], _seed: u64) -> Result<RbfPolicy> {
         self.fresh_policy(tasks, self.policy_seed)

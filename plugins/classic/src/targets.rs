@@ -125,8 +125,8 @@ impl Problem for CartPoleTargets {
     fn tasks(&self) -> Result<Vec<LearningTask>> {
         self.train_targets.iter().map(|&t| Self::task(t)).collect()
     }
-    fn explore(&self, _k: usize, rng: StdRng) -> Box<dyn Controller> {
-        Box::new(HeldRandomControls::new(DVector::from_element(1, Self::params().u_max), self.explore_hold, rng))
+    fn explore(&self, _k: usize, rng: StdRng) -> Result<Box<dyn Controller>> {
+        Ok(Box::new(HeldRandomControls::new(DVector::from_element(1, Self::params().u_max), self.explore_hold, rng)))
     }
     /// The swing-up policy's initialization; with offsets, the centers' cart positions are
     /// those of the start seen from each target in turn.

@@ -19,10 +19,10 @@ pub struct SystemTableV1 {
     control_dim: usize,
     dt: f64,
     u_max: *const f64,
-    create: extern "C" fn(*const c_char, *mut c_char, usize) -> *mut c_void,
-    destroy: extern "C" fn(*mut c_void),
-    reset: extern "C" fn(*mut c_void, u64, *mut f64) -> i32,
-    step: extern "C" fn(*mut c_void, *const f64, *mut f64) -> i32,
+    create: Option<extern "C" fn(*const c_char, *mut c_char, usize) -> *mut c_void>,
+    destroy: Option<extern "C" fn(*mut c_void)>,
+    reset: Option<extern "C" fn(*mut c_void, u64, *mut f64) -> i32>,
+    step: Option<extern "C" fn(*mut c_void, *const f64, *mut f64) -> i32>,
 }
 
 // SAFETY: the table is immutable and its pointers point to statics.
@@ -142,14 +142,30 @@ static TABLE: SystemTableV1 = SystemTableV1 {
     control_dim: 1,
     dt: DT,
     u_max: U_MAX.as_ptr(),
-    create,
-    destroy,
-    reset,
-    step,
+    create: Some(create),
+    destroy: Some(destroy),
+    reset: Some(reset),
+    step: Some(step),
 };
 
-/// The entry point mtpilco looks up.
+/// A table with a null function, as a careless C plugin might hand out.
+static NULL_STEP: SystemTableV1 = SystemTableV1 { step: None, ..TABLE };
+
+/// The start of a table of a later API version, shorter than version 1's: a loader must read
+/// the version alone before anything else.
+#[repr(C)]
+pub struct VersionOnly {
+    api_version: u32,
+}
+static VERSION_2: VersionOnly = VersionOnly { api_version: 2 };
+
+/// The entry point mtpilco looks up. `MTPILCO_EXAMPLE_TABLE=null-step` or `version-2` hands
+/// out one of the broken tables above instead, so that the loader's refusals are tested.
 #[unsafe(no_mangle)]
 pub extern "C" fn mtpilco_system_v1() -> *const SystemTableV1 {
-    &TABLE
+    match std::env::var("MTPILCO_EXAMPLE_TABLE").as_deref() {
+        Ok("null-step") => &NULL_STEP,
+        Ok("version-2") => (&raw const VERSION_2).cast(),
+        _ => &TABLE,
+    }
 }
