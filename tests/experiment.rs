@@ -89,6 +89,12 @@ fn an_interrupted_session_continues_to_the_same_policy() {
         let exp = Experiment::from_toml(&config, name).unwrap();
         let (straight, crashed) = (root.join("straight"), root.join("crashed"));
         run_durable(&exp, &straight, &mut Silent).unwrap();
+        // Every iteration's line carries what the optimizations survived and the jitter used.
+        let log = std::fs::read_to_string(straight.join("iterations.jsonl")).unwrap();
+        for line in log.lines() {
+            let v: serde_json::Value = serde_json::from_str(line).unwrap();
+            assert!(v["health"]["failed_probes"].is_u64() && v["health"]["model_jitter"].is_f64(), "{line}");
+        }
         // 1 initial trial + the trials of iterations 0 and 1; the crash hits iteration 1's trial.
         let err = run_durable(&exp, &crashed, &mut Crash { trials: 0, stop_after: 2 }).unwrap_err();
         assert!(err.to_string().contains("simulated crash"));
