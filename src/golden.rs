@@ -152,6 +152,24 @@ fn mat(v: &Value, key: &str) -> Result<DMatrix<f64>> {
     Ok(DMatrix::from_fn(parsed.len(), nc, |r, c| parsed[r][c]))
 }
 
+/// A Gaussian's mean (`mkey`) and covariance (`skey`), checked to agree in size.
+fn gaussian(v: &Value, mkey: &str, skey: &str) -> Result<(DVector<f64>, DMatrix<f64>)> {
+    let (m, s) = (vecf(v, mkey)?, mat(v, skey)?);
+    if s.shape() != (m.len(), m.len()) {
+        bail!("`{skey}` is {}×{}, `{mkey}` has {} entries", s.nrows(), s.ncols(), m.len());
+    }
+    Ok((m, s))
+}
+
+/// 1-based indices (`key`) into a vector of `len` entries, made 0-based.
+fn indices_within(v: &Value, key: &str, len: usize) -> Result<Vec<usize>> {
+    let idx = indices(v, key)?;
+    if let Some(i) = idx.iter().find(|&&i| i >= len) {
+        bail!("`{key}`: index {} is beyond the {len} entries", i + 1);
+    }
+    Ok(idx)
+}
+
 fn indices(v: &Value, key: &str) -> Result<Vec<usize>> {
     let x = vecf(v, key)?;
     x.iter()
@@ -169,13 +187,20 @@ fn flat(m: &DMatrix<f64>) -> Vec<f64> {
     m.as_slice().to_vec()
 }
 
+/// Symmetrizes the vec(s) columns of an expected Jacobian; one of another shape is left as it
+/// is for the comparison to report.
 fn sym_cols(mut j: DMatrix<f64>, d: usize, offset: usize) -> DMatrix<f64> {
-    symmetrize_columns(&mut j, d, offset);
+    if j.ncols() >= offset + d * d {
+        symmetrize_columns(&mut j, d, offset);
+    }
     j
 }
 
 /// Symmetrizes a D×D matrix of derivatives dX/ds_ij.
 fn sym(m: &DMatrix<f64>) -> DMatrix<f64> {
+    if !m.is_square() {
+        return m.clone(); // the comparison reports the shape
+    }
     (m + m.transpose()) * 0.5
 }
 
@@ -190,7 +215,7 @@ fn gp_posterior(v: &Value, variant: Variant, name: &str) -> Result<GpPosterior> 
 
 fn rbf_policy(v: &Value, u_max: DVector<f64>) -> Result<RbfPolicy> {
     let hyp = mat(v, "hyp")?;
-    let d = hyp.nrows() - 2;
+    let Some(d) = hyp.nrows().checked_sub(2) else { bail!("`hyp` has {} rows, needs D + 2", hyp.nrows()) };
     Ok(RbfPolicy::new(RbfPolicyData {
         log_ell: hyp.rows(0, d).into_owned(),
         centers: mat(v, "inputs")?,
@@ -280,10 +305,12 @@ fn run_gp(r: &mut FileReport, name: &str, i: &Value, o: &Value, variant: Variant
 }
 
 fn run_trig(r: &mut FileReport, name: &str, i: &Value, o: &Value, cosines: bool) -> Result<()> {
-    let m = vecf(i, "m")?;
-    let v = mat(i, "v")?;
-    let idx = indices(i, "i")?;
+    let (m, v) = gaussian(i, "m", "v")?;
+    let idx = indices_within(i, "i", m.len())?;
     let e = vecf(i, "e")?;
+    if e.len() != idx.len() {
+        bail!("`e` has {} entries, `i` {}", e.len(), idx.len());
+    }
     let outs: Vec<TrigOutput> = idx
         .iter()
         .zip(e.iter())
@@ -351,14 +378,17 @@ fn run_concat(r: &mut FileReport, name: &str, i: &Value, o: &Value) -> Result<()
 }
 
 fn run_losssat(r: &mut FileReport, name: &str, i: &Value, o: &Value) -> Result<()> {
-    let cost = SaturatingCost { w: mat(i, "W")?, z: vecf(i, "z")?, exploration: 0.0 };
+    let (m, s) = gaussian(i, "m", "s")?;
+    let d = m.len();
+    let w = mat(i, "W")?;
+    if w.shape() != (d, d) {
+        bail!("`W` is {}×{}, the state has {d} entries", w.nrows(), w.ncols());
+    }
+    let cost = SaturatingCost::new(w, 1.0, vecf(i, "z")?)?;
     let from_q = SaturatingCost::new(mat(i, "Q")?, num(i, "width")?, vecf(i, "z")?)?;
     r.cmp(name, "W = Q/width²", &flat(&from_q.w), &flat(&cost.w), COMPONENT);
-    let m = vecf(i, "m")?;
-    let s = mat(i, "s")?;
-    let d = m.len();
-    let (cm, cj) = cost.moments_jac(&m, &s).unwrap();
-    let e = cost.expected(&m, &s).unwrap();
+    let (cm, cj) = cost.moments_jac(&m, &s)?;
+    let e = cost.expected(&m, &s)?;
     r.cmp(name, "L", &[cm.mean], &[num(o, "L")?], COMPONENT);
     r.cmp(name, "L (expected)", &[e.value], &[num(o, "L")?], COMPONENT);
     r.cmp(name, "dLdm", cj.mean_m.as_slice(), vecf(o, "dLdm")?.as_slice(), COMPONENT);

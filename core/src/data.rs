@@ -45,6 +45,7 @@ pub fn training_set(layout: &StateLayout, trials: &[Trajectory]) -> Result<(DMat
         check_dim(&format!("trial {k}: number of states (steps + 1)"), trial.steps() + 1, trial.states.len())?;
         for t in 0..trial.steps() {
             check_dim(&format!("trial {k}, step {t}: state dimension"), d, trial.states[t].len())?;
+            check_dim(&format!("trial {k}, step {}: state dimension", t + 1), d, trial.states[t + 1].len())?;
             check_dim(&format!("trial {k}, step {t}: control dimension"), f, trial.controls[t].len())?;
             let (x, u, next) = (trial.state(t), trial.control(t), trial.state(t + 1));
             if x.iter().chain(u.iter()).chain(next.iter()).any(|v| !v.is_finite()) {

@@ -210,10 +210,17 @@ impl Gradient for ProblemRef<'_, '_> {
     }
 }
 
+/// Evaluations allowed per iteration by [`minimize_lbfgs`]: L-BFGS needs one or two an
+/// iteration; a line search that never ends (probes that all fail, as on absurd data) must
+/// still stop.
+pub const EVALUATIONS_PER_ITERATION: usize = 20;
+
 /// Minimizes `f` (value and gradient) from `x0` with L-BFGS for at most `max_iters`
-/// iterations. Returns the best point evaluated, whatever stopped the solver.
+/// iterations (and [`EVALUATIONS_PER_ITERATION`] times as many evaluations). Returns the best
+/// point evaluated, whatever stopped the solver.
 pub fn minimize_lbfgs(f: &Objective, x0: Vec<f64>, max_iters: u64) -> Result<Minimum> {
-    Lbfgs { max_iters, max_evaluations: usize::MAX, ..Default::default() }.minimize(f, x0)
+    let max_evaluations = (max_iters as usize).saturating_mul(EVALUATIONS_PER_ITERATION).max(100);
+    Lbfgs { max_iters, max_evaluations, ..Default::default() }.minimize(f, x0)
 }
 
 /// How an argmin run ended: its iterations, and why it stopped.

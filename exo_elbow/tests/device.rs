@@ -40,6 +40,13 @@ fn a_connected_device_is_inactive_and_a_passed_self_test_arms_it() {
     assert_eq!(d.supervisor_state(), SupervisorState::Active);
     d.disarm().unwrap();
     assert_eq!(d.supervisor_state(), SupervisorState::Inactive);
+    // A host quiet for longer than the watchdog (busy between trials) finds the watchdog
+    // latched on the vented device: the arm runs the self-test again instead of refusing.
+    d.pause(0.3).unwrap();
+    assert_eq!(d.device_faults(), mtpilco_exo_elbow::device::protocol::fault::WATCHDOG);
+    d.arm().unwrap();
+    assert_eq!(d.supervisor_state(), SupervisorState::Active);
+    d.disarm().unwrap();
 }
 
 /// Largest difference of each state entry and of the controls between two trials.

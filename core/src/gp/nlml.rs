@@ -2,7 +2,7 @@
 //! original PILCO's penalty (hypCurb) on extreme length scales and signal-to-noise ratios.
 
 use super::kernel::se_kernel;
-use crate::error::Result;
+use crate::error::{Result, check_dim};
 use crate::linalg::{cholesky_inverse, cholesky_jitter};
 use crate::scalar::{Scalar, c};
 use nalgebra::{DMatrix, DVector};
@@ -21,9 +21,22 @@ pub struct Curb {
 
 const CURB_POWER: i32 = 30;
 
+/// Refuses targets and hyperparameters that do not fit the n×D inputs (and a curb that does
+/// not have D input spreads).
+fn check_args(x_shape: (usize, usize), y_len: usize, h_len: usize, curb: Option<&Curb>) -> Result<()> {
+    let (n, d) = x_shape;
+    check_dim("GP training: targets (one per input row)", n, y_len)?;
+    check_dim("GP training: log-hyperparameters (D + 2)", d + 2, h_len)?;
+    if let Some(cb) = curb {
+        check_dim("GP training: curb input spreads (D)", d, cb.std.len())?;
+    }
+    Ok(())
+}
+
 /// Generic forward code: NLML of targets `y` at inputs `x` with log-hyperparameters
 /// `[log ℓ_1..D, log sf, log sn]`, plus the curb penalty when given.
 pub fn nlml_generic<T: Scalar>(x: &DMatrix<T>, y: &DVector<T>, loghyp: &DVector<T>, curb: Option<&Curb>) -> Result<T> {
+    check_args(x.shape(), y.len(), loghyp.len(), curb)?;
     let (n, d) = x.shape();
     let inv_ell2 = DVector::from_fn(d, |k, _| (loghyp[k] * c::<T>(-2.0)).exp());
     let sf2 = (loghyp[d] * c::<T>(2.0)).exp();
@@ -47,6 +60,7 @@ pub fn nlml_generic<T: Scalar>(x: &DMatrix<T>, y: &DVector<T>, loghyp: &DVector<
 
 /// NLML and its analytic gradient w.r.t. the log-hyperparameters.
 pub fn nlml(x: &DMatrix<f64>, y: &DVector<f64>, loghyp: &DVector<f64>) -> Result<(f64, DVector<f64>)> {
+    check_args(x.shape(), y.len(), loghyp.len(), None)?;
     let (n, d) = x.shape();
     let inv_ell2 = DVector::from_fn(d, |k, _| (-2.0 * loghyp[k]).exp());
     let sf2 = (2.0 * loghyp[d]).exp();
@@ -83,6 +97,7 @@ pub fn nlml_with_curb(
     loghyp: &DVector<f64>,
     curb: &Curb,
 ) -> Result<(f64, DVector<f64>)> {
+    check_args(x.shape(), y.len(), loghyp.len(), Some(curb))?;
     let d = x.ncols();
     let (mut f, mut g) = nlml(x, y, loghyp)?;
     let p = CURB_POWER as f64;

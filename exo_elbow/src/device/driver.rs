@@ -231,6 +231,10 @@ impl Driver {
     pub fn device(&self) -> Option<&DeviceInfo> {
         self.device.as_ref()
     }
+    /// The fault bits of the latest sensor batch (0 before any).
+    pub fn device_faults(&self) -> u32 {
+        self.latest.as_ref().map_or(0, |(b, _)| b.faults)
+    }
     pub fn counters(&self) -> LinkCounters {
         self.rx.counters
     }
@@ -583,6 +587,22 @@ impl Driver {
         })
     }
 
+    /// Clears a watchdog fault the host caused itself (by starving the device on purpose, or
+    /// by going quiet while disarmed) and waits until the device reports it clear.
+    fn clear_own_watchdog_fault(&mut self) -> std::result::Result<(), String> {
+        self.send(Message::ClearFault { mask: fault::WATCHDOG }).map_err(|e| e.to_string())?;
+        let mut cleared = false;
+        for _ in 0..10 {
+            self.idle_tick().map_err(|e| e.to_string())?;
+            if self.latest.as_ref().is_some_and(|(b, _)| b.faults & fault::WATCHDOG == 0) {
+                cleared = true;
+                break;
+            }
+        }
+        self.replies.retain(|(m, _)| !matches!(m, Message::Fault { code: fault::WATCHDOG, .. }));
+        if cleared { Ok(()) } else { Err("the device did not clear its watchdog fault within 200 ms".into()) }
+    }
+
     fn watchdog_proof(&mut self) -> std::result::Result<String, String> {
         // Feed it once more, then starve it.
         self.idle_tick().map_err(|e| e.to_string())?;
@@ -603,20 +623,8 @@ impl Driver {
         }
         self.feeding = true;
         let vented = self.latest.as_ref().is_some_and(|(b, _)| b.status & status::VENTED != 0 && b.p_applied == 0);
-        // The watchdog fault is ours: clear it on the device, and wait until it reports clear.
-        self.send(Message::ClearFault { mask: fault::WATCHDOG }).map_err(|e| e.to_string())?;
-        let mut cleared = false;
-        for _ in 0..10 {
-            self.idle_tick().map_err(|e| e.to_string())?;
-            if self.latest.as_ref().is_some_and(|(b, _)| b.faults & fault::WATCHDOG == 0) {
-                cleared = true;
-                break;
-            }
-        }
-        self.replies.retain(|(m, _)| !matches!(m, Message::Fault { code: fault::WATCHDOG, .. }));
-        if !cleared {
-            return Err("the device did not clear its watchdog fault within 200 ms".into());
-        }
+        // The watchdog fault is ours: clear it.
+        self.clear_own_watchdog_fault()?;
         match seen {
             Some(dt) if (0.080..=0.140).contains(&dt) && vented => {
                 Ok(format!("latched {:.0} ms after the last command, vented", dt * 1e3))
@@ -632,6 +640,24 @@ impl Driver {
     /// Arms with the last self-test's permit: the supervisor refuses unless it passed in this
     /// fault epoch with this configuration; the device is armed, and the pressure ramps in.
     pub fn arm(&mut self) -> Result<()> {
+        // A host that went quiet for longer than the watchdog while disarmed (a busy or
+        // descheduled process between the self-test and this arm) finds the watchdog latched
+        // on a vented device: its own doing, so the self-test runs again (and clears it as its
+        // watchdog proof does) before the arm, instead of refusing.
+        self.idle_tick()?;
+        let quiet_latch = self.latest.as_ref().is_some_and(|(b, _)| {
+            b.faults == fault::WATCHDOG && b.status & status::ARMED == 0 && b.status & status::VENTED != 0
+        });
+        if quiet_latch {
+            self.clear_own_watchdog_fault().map_err(|reason| Error::Invalid { what: "arm".into(), reason })?;
+            let report = self.self_test()?;
+            if !report.passed {
+                return Err(Error::Invalid {
+                    what: "arm".into(),
+                    reason: "the watchdog latched while the host was quiet, and the self-test run again failed".into(),
+                });
+            }
+        }
         let permit = self.permit.clone().ok_or_else(|| Error::Invalid {
             what: "arm".into(),
             reason: "no self-test has run on this connection".into(),
@@ -673,6 +699,19 @@ impl Driver {
         self.send(Message::Disarm)?;
         self.idle_tick()?;
         Ok(())
+    }
+
+    /// Sends nothing for `seconds` while reading the device (an operator's pause, or a host
+    /// busy elsewhere): past its watchdog time the device vents and latches its watchdog.
+    pub fn pause(&mut self, seconds: f64) -> Result<()> {
+        let until = self.transport.now() + seconds;
+        self.feeding = false;
+        let mut outcome = Ok(());
+        while outcome.is_ok() && self.transport.now() < until {
+            outcome = self.idle_tick().map(drop);
+        }
+        self.feeding = true;
+        outcome
     }
 
     /// Keeps the link alive for `seconds` (commands at 50 Hz, no pressure unless active).
