@@ -84,6 +84,8 @@ fn short_session(target_as: &str) {
     assert_ne!(other[0].0.controls, runs[0].0.controls);
     let err = evaluate(&exp, &policy, 0, Some(&DVector::from_vec(vec![0.1, 0.2])), 1, 3).unwrap_err().to_string();
     assert!(err.contains("--eta"), "{err}");
+    let err = evaluate(&exp, &policy, 0, Some(&DVector::from_element(1, f64::NAN)), 1, 3).unwrap_err().to_string();
+    assert!(err.contains("--eta") && err.contains("NaN"), "{err}");
     let err = evaluate(&exp, &policy, 5, Some(&eta), 1, 3).unwrap_err().to_string();
     assert!(err.contains("--task") && err.contains("2 tasks, not 6"), "{err}");
     std::fs::remove_dir_all(&root).ok();

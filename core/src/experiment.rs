@@ -8,7 +8,7 @@ use crate::checkpoint::Checkpoint;
 use crate::components::{CostConfig, PolicyConfig};
 use crate::cost::Cost;
 use crate::dynamics::{GpLearner, ModelLearner};
-use crate::error::{Error, Result};
+use crate::error::{Error, Result, check_dim};
 use crate::exploration::Exploration;
 use crate::optim::OptimizerChoice;
 use crate::policy::{RbfPolicy, TaskParametrization};
@@ -508,6 +508,12 @@ pub fn evaluate(
     let own = tasks
         .get(k)
         .ok_or_else(|| field("--task", format!("the experiment has {} tasks, not {}", tasks.len(), k + 1)))?;
+    if let Some(e) = eta {
+        check_dim(&format!("--eta (task parameters of task {})", own.name), own.eta.len(), e.len())?;
+        if let Some(v) = e.iter().find(|v| !v.is_finite()) {
+            return Err(field("--eta", format!("{v} is not a number")));
+        }
+    }
     let mut task = exp.problem.task_with(k, eta.unwrap_or(&own.eta))?;
     let eta = task.eta.clone();
     let cost = task.cost.take().unwrap_or(shared);

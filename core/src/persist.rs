@@ -8,6 +8,17 @@ use std::path::Path;
 
 /// Writes `bytes` to `path` durably, creating its folder; errors name the file.
 pub fn write_durably(path: &Path, bytes: &[u8]) -> Result<()> {
+    write_durably_with(path, &mut |tmp| {
+        let mut f = std::fs::File::create(tmp)?;
+        f.write_all(bytes)
+    })
+}
+
+/// Durably writes `path` with a writer that only knows how to write a whole file at a path
+/// (a plotting backend, say): `write` makes a temporary file beside it (hidden, with the same
+/// extension, so format detection still works), which is then synced and renamed over
+/// `path`. Errors name the file.
+pub fn write_durably_with(path: &Path, write: &mut dyn FnMut(&Path) -> std::io::Result<()>) -> Result<()> {
     let err = |e: std::io::Error| Error::Invalid {
         what: path.display().to_string(),
         reason: format!("could not be written: {e}"),
@@ -18,11 +29,10 @@ pub fn write_durably(path: &Path, bytes: &[u8]) -> Result<()> {
     };
     std::fs::create_dir_all(dir).map_err(err)?;
     let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let tmp = dir.join(format!(".{name}.tmp"));
-    let mut f = std::fs::File::create(&tmp).map_err(err)?;
-    f.write_all(bytes).map_err(err)?;
-    f.sync_all().map_err(err)?;
-    drop(f);
+    let ext = path.extension().map(|e| format!(".{}", e.to_string_lossy())).unwrap_or_default();
+    let tmp = dir.join(format!(".{name}.tmp{ext}"));
+    write(&tmp).map_err(err)?;
+    std::fs::File::open(&tmp).and_then(|f| f.sync_all()).map_err(err)?;
     std::fs::rename(&tmp, path).map_err(err)?;
     // The rename itself is durable once the folder is synced.
     if let Ok(d) = std::fs::File::open(dir) {

@@ -205,3 +205,17 @@ fn seeds_are_run_apart_and_summarized_the_same_way_twice() {
     assert_eq!(strip(&run()), strip(&a), "the same command twice gives the same summary");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn a_refused_reproduce_leaves_no_config_beside_results_it_did_not_make() {
+    let out = std::env::temp_dir().join(format!("mtpilco-refused-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    // A session folder of another experiment, and no config.toml (removed by hand, say).
+    let session = out.join("multi-task").join("session-0");
+    std::fs::create_dir_all(&session).unwrap();
+    std::fs::write(session.join("experiment.toml"), "[problem]\ntype = \"other\"\n").unwrap();
+    let e = mtpilco_exo_elbow::reports::report::reproduce(&small(), &out, &mut |_| {}).unwrap_err().to_string();
+    assert!(e.contains("holds another experiment"), "{e}");
+    assert!(!out.join("config.toml").exists(), "a config was written beside another experiment's sessions");
+    std::fs::remove_dir_all(&out).ok();
+}

@@ -70,16 +70,19 @@ pub fn svg_and_png<C: Draw>(stem: &Path, size: (u32, u32), chart: &C) -> Result<
         p.push(ext);
         std::path::PathBuf::from(p)
     };
-    let svg = named(".svg");
-    {
-        let root = SVGBackend::new(&svg, size).into_drawing_area();
-        chart.draw(&root).map_err(|e| plot_error(&svg, e))?;
-        root.present().map_err(|e| plot_error(&svg, e))?;
-    }
-    let png = named(".png");
-    let root = BitMapBackend::new(&png, size).into_drawing_area();
-    chart.draw(&root).map_err(|e| plot_error(&png, e))?;
-    root.present().map_err(|e| plot_error(&png, e))
+    // Each file drawn beside its name and renamed when whole (a killed report leaves no
+    // half-drawn chart).
+    let drawn = |e: String| std::io::Error::other(e);
+    mtpilco_core::persist::write_durably_with(&named(".svg"), &mut |tmp| {
+        let root = SVGBackend::new(tmp, size).into_drawing_area();
+        chart.draw(&root).map_err(drawn)?;
+        root.present().map_err(|e| drawn(e.to_string()))
+    })?;
+    mtpilco_core::persist::write_durably_with(&named(".png"), &mut |tmp| {
+        let root = BitMapBackend::new(tmp, size).into_drawing_area();
+        chart.draw(&root).map_err(drawn)?;
+        root.present().map_err(|e| drawn(e.to_string()))
+    })
 }
 
 /// Draws the legend of a chart's labelled series.

@@ -134,8 +134,11 @@ pub fn reproduce(config: &ScenarioConfig, out: &Path, progress: &mut dyn FnMut(&
     let t0 = std::time::Instant::now();
     let io = |what: &str, e: std::io::Error| Error::Invalid { what: what.to_string(), reason: e.to_string() };
     std::fs::create_dir_all(out).map_err(|e| io(&out.display().to_string(), e))?;
-    // A folder of another experiment is refused before anything in it is written.
-    claim_folder(config, out)?;
+    // A folder of another experiment is refused before anything in it is written; the
+    // config is written last, once every session in the folder has agreed with it (each
+    // session refuses a folder of another experiment), so that `evaluate` and `frontier`
+    // never read a config beside results it did not make.
+    check_folder(config, out)?;
     let mut methods = vec![];
     for method in config.methods() {
         let strategy = learn_strategy(config, &method, Some(out))?;
@@ -179,6 +182,7 @@ pub fn reproduce(config: &ScenarioConfig, out: &Path, progress: &mut dyn FnMut(&
         methods,
     };
     write_outputs(&results, out)?;
+    claim_folder(config, out)?;
     Ok(results)
 }
 
@@ -205,10 +209,17 @@ fn task_result(
 /// Writes `config` to `<out>/config.toml`, refusing a folder that holds another experiment
 /// (its checkpoints would otherwise be continued with the wrong settings).
 pub fn claim_folder(config: &ScenarioConfig, out: &Path) -> Result<()> {
-    let text = toml::to_string(config).map_err(|e| Error::Invalid { what: "config".into(), reason: e.to_string() })?;
+    let text = check_folder(config, out)?;
     let path = out.join("config.toml");
-    let err = |e: std::io::Error| Error::Invalid { what: path.display().to_string(), reason: e.to_string() };
-    if let Ok(old) = std::fs::read_to_string(&path)
+    std::fs::create_dir_all(out)
+        .map_err(|e| Error::Invalid { what: path.display().to_string(), reason: e.to_string() })?;
+    write_text(&path, &text)
+}
+
+/// Refuses a folder whose `config.toml` is another experiment's; returns the config's text.
+pub fn check_folder(config: &ScenarioConfig, out: &Path) -> Result<String> {
+    let text = toml::to_string(config).map_err(|e| Error::Invalid { what: "config".into(), reason: e.to_string() })?;
+    if let Ok(old) = std::fs::read_to_string(out.join("config.toml"))
         && old != text
     {
         return Err(Error::Invalid {
@@ -216,8 +227,7 @@ pub fn claim_folder(config: &ScenarioConfig, out: &Path) -> Result<()> {
             reason: "holds another experiment (its config.toml differs); choose another folder or remove it".into(),
         });
     }
-    std::fs::create_dir_all(out).map_err(err)?;
-    write_text(&path, &text)
+    Ok(text)
 }
 
 /// Writes `value` as pretty JSON (temporary file, then rename).
