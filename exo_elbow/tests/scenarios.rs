@@ -44,7 +44,7 @@ fn config_errors_name_the_field() {
     let e = ScenarioConfig::from_toml(&bad, "w.toml").unwrap_err().to_string();
     assert!(e.contains("same file name") && e.contains("2.5_kg"), "{e}");
     // An integration step the EMG chain was not designed for.
-    let bad = weights_text().replace("user = \"default\"", "user = \"default\"\n[user_params]\ndt_sim = 0.0003");
+    let bad = weights_text() + "\n[user_params]\ndt_sim = 0.0003\n";
     let e = ScenarioConfig::from_toml(&bad, "w.toml").unwrap_err().to_string();
     assert!(e.contains("dt_sim") && e.contains("4 ms"), "{e}");
 }
