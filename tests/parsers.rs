@@ -278,3 +278,38 @@ fn golden_files_and_plugin_configs() {
         plugin.system(&v).map(drop).map_err(err)
     });
 }
+
+#[test]
+fn strategy_files_and_iteration_logs() {
+    use mtpilco::core::policy::{RbfPolicy, RbfPolicyData};
+    use mtpilco_exo_elbow::scenarios::experiment::{Strategy, check_strategy};
+    use nalgebra::{DMatrix, DVector};
+    // A strategy as `exo learn` writes it (a small policy on the exoskeleton's four inputs):
+    // read, checked and asked for a pressure, as `exo evaluate` and `exo run` do.
+    let policy = RbfPolicy::new(RbfPolicyData {
+        log_ell: DMatrix::zeros(4, 1),
+        centers: DMatrix::from_fn(3, 4, |i, k| 0.1 * (i + k) as f64),
+        targets: DMatrix::from_fn(3, 1, |i, _| 0.2 * i as f64),
+        u_max: DVector::from_element(1, 0.3),
+        squash: Default::default(),
+    })
+    .unwrap();
+    let text = serde_json::to_string(&Strategy::fixed("multi-task", Some(policy))).unwrap();
+    fuzz("strategy JSON", &text, 9, &|t| {
+        let s: Strategy = serde_json::from_str(t).map_err(err)?;
+        check_strategy(&s).map_err(err)?;
+        let u = s.act(1.2, &DVector::from_vec(vec![0.5, 0.1, 0.2, 0.05]));
+        if u.is_finite() { Ok(()) } else { Err(format!("a pressure that is not a number: {u}")) }
+    });
+    // An iteration log as sessions append it.
+    let dir = std::env::temp_dir().join(format!("mtpilco-parsers-log-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let log = r#"{"iteration":0,"predicted_cost":5.04,"trial_costs":[1.43,2.37],"evaluations":246,"health":{"failed_probes":2,"probe_failures":[{"cause":"x","count":2}],"model_jitter":0.0}}
+{"iteration":1,"predicted_cost":4.41,"trial_costs":[1.35,2.43],"evaluations":240}
+"#;
+    fuzz("iterations.jsonl", log, 10, &|t| {
+        std::fs::write(dir.join("iterations.jsonl"), t).unwrap();
+        mtpilco::core::experiment::read_log(&dir).map(drop).map_err(err)
+    });
+    std::fs::remove_dir_all(&dir).ok();
+}

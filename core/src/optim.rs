@@ -102,8 +102,19 @@ pub struct ProbeFailure {
     pub count: usize,
 }
 
-/// Distinct causes kept per minimization (the rest are counted in `failed_probes` only).
+/// Distinct causes kept (the rest are counted in `failed_probes` only).
 const PROBE_CAUSES_KEPT: usize = 8;
+
+/// Adds `count` failures of `cause` to `list` (a new cause only while fewer than
+/// [`PROBE_CAUSES_KEPT`] are kept), most frequent first.
+pub fn count_failures(list: &mut Vec<ProbeFailure>, cause: &str, count: usize) {
+    if let Some(f) = list.iter_mut().find(|f| f.cause == cause) {
+        f.count += count;
+    } else if list.len() < PROBE_CAUSES_KEPT {
+        list.push(ProbeFailure { cause: cause.to_string(), count });
+    }
+    list.sort_by_key(|f| std::cmp::Reverse(f.count));
+}
 
 /// The last point evaluated with its value and gradient (argmin asks for them separately).
 type Evaluation = (Vec<f64>, f64, Vec<f64>);
@@ -120,15 +131,6 @@ struct Problem<'a> {
 }
 
 impl Problem<'_> {
-    fn record_failure(&self, cause: String) {
-        let mut failures = self.failures.borrow_mut();
-        if let Some(f) = failures.iter_mut().find(|f| f.cause == cause) {
-            f.count += 1;
-        } else if failures.len() < PROBE_CAUSES_KEPT {
-            failures.push(ProbeFailure { cause, count: 1 });
-        }
-    }
-
     fn eval(&self, x: &[f64]) -> std::result::Result<(f64, Vec<f64>), argmin::core::Error> {
         if let Some((cx, v, g)) = self.cache.borrow().as_ref()
             && cx.as_slice() == x
@@ -154,7 +156,7 @@ impl Problem<'_> {
                     return Err(argmin::core::Error::msg(cause));
                 };
                 *self.failed.borrow_mut() += 1;
-                self.record_failure(cause);
+                count_failures(&mut self.failures.borrow_mut(), &cause, 1);
                 (best_v + 10.0 * (1.0 + best_v.abs()), best_g)
             }
         };
@@ -290,8 +292,7 @@ fn minimize_with(f: &Objective, x0: Vec<f64>, max_iters: u64, max_evaluations: u
     }
     let evaluations = *problem.evaluations.borrow();
     let failed_probes = problem.failed.into_inner();
-    let mut probe_failures = problem.failures.into_inner();
-    probe_failures.sort_by_key(|f| std::cmp::Reverse(f.count));
+    let probe_failures = problem.failures.into_inner();
     if 2 * failed_probes > evaluations {
         status = format!(
             "{status}; most probes failed ({failed_probes} of {evaluations} evaluations), mostly: {}",

@@ -215,12 +215,8 @@ impl IterationHealth {
     fn add_minimum(&mut self, m: &Minimum) {
         self.failed_probes += m.failed_probes;
         for f in &m.probe_failures {
-            match self.probe_failures.iter_mut().find(|p| p.cause == f.cause) {
-                Some(p) => p.count += f.count,
-                None => self.probe_failures.push(f.clone()),
-            }
+            crate::optim::count_failures(&mut self.probe_failures, &f.cause, f.count);
         }
-        self.probe_failures.sort_by_key(|f| std::cmp::Reverse(f.count));
     }
 }
 

@@ -174,16 +174,7 @@ fn a_learning_session_on_the_emulator_gives_the_simulators_trials_and_strategy()
     // The learned strategies meet the same simulated user on the training task.
     let spec = &config.train[0];
     let pct = |policy: &mtpilco_core::policy::RbfPolicy| {
-        let strategy = mtpilco_exo_elbow::Strategy {
-            method: "single-task".into(),
-            policy: Some(policy.clone()),
-            accumulated_cost: 0.0,
-            interaction_s: 0.0,
-            session_costs: vec![],
-            chosen_session: 0,
-            eta_input: false,
-            sensitivity: vec![],
-        };
+        let strategy = mtpilco_exo_elbow::Strategy::fixed("single-task", Some(policy.clone()));
         let t = test_on_task(&config, spec, 0, &mut strategy.controller(1.0)).unwrap();
         let n = t.biceps_pct.len() as f64;
         (t.biceps_pct.iter().sum::<f64>() / n, t.triceps_pct.iter().sum::<f64>() / n)

@@ -16,16 +16,7 @@ fn small() -> ScenarioConfig {
 fn no_pressure_measures_what_the_no_assistance_strategy_measures() {
     let c = small();
     let (spec, _) = c.all_tasks()[1].clone();
-    let none = Strategy {
-        method: "no-assistance".into(),
-        policy: None,
-        accumulated_cost: 0.0,
-        interaction_s: 0.0,
-        session_costs: vec![],
-        chosen_session: 0,
-        eta_input: false,
-        sensitivity: vec![],
-    };
+    let none = Strategy::fixed("no-assistance", None);
     let mut sim = task_sim(&c, &spec).unwrap();
     let t =
         test_strategy(&none, 1.0, &mut sim, c.horizon_steps, c.familiarization_trials, 2, test_seed(&c, 1)).unwrap();

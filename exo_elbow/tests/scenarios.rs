@@ -52,16 +52,7 @@ fn config_errors_name_the_field() {
 #[test]
 fn an_evaluated_task_parameter_that_is_not_a_number_is_refused_by_name() {
     let config = ScenarioConfig::bundled("weights").unwrap();
-    let strategy = mtpilco_exo_elbow::scenarios::experiment::Strategy {
-        method: "no-assistance".into(),
-        policy: None,
-        accumulated_cost: 0.0,
-        interaction_s: 0.0,
-        session_costs: vec![],
-        chosen_session: 0,
-        eta_input: false,
-        sensitivity: vec![],
-    };
+    let strategy = mtpilco_exo_elbow::scenarios::experiment::Strategy::fixed("no-assistance", None);
     for (eta, word) in [(f64::NAN, "NaN"), (-1.0, "-1"), (20.0, "20")] {
         let task = mtpilco_exo_elbow::scenarios::scenario::TaskSpec {
             name: "probe".into(),

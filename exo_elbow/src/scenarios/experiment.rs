@@ -85,6 +85,21 @@ pub struct Strategy {
 }
 
 impl Strategy {
+    /// A strategy named `method` that gives `policy` (none: no assistance), learned in no
+    /// session (for tests, tools and the no-assistance row).
+    pub fn fixed(method: &str, policy: Option<RbfPolicy>) -> Self {
+        Self {
+            method: method.to_string(),
+            policy,
+            accumulated_cost: 0.0,
+            interaction_s: 0.0,
+            session_costs: vec![],
+            chosen_session: 0,
+            eta_input: false,
+            sensitivity: vec![],
+        }
+    }
+
     /// How η enters the policy.
     fn parametrization(&self) -> &'static dyn TaskParametrization {
         if self.eta_input { &ScaledTaskInput } else { &EtaScaling }
@@ -420,16 +435,7 @@ pub fn learn_strategy(config: &ScenarioConfig, method: &Method, out: Option<&Pat
     use rayon::prelude::*;
     let name = method.name(config);
     if *method == Method::NoAssistance {
-        return Ok(Strategy {
-            method: name,
-            policy: None,
-            accumulated_cost: 0.0,
-            interaction_s: 0.0,
-            session_costs: vec![],
-            chosen_session: 0,
-            eta_input: false,
-            sensitivity: vec![],
-        });
+        return Ok(Strategy::fixed(&name, None));
     }
     let folder = |s: usize| -> Option<PathBuf> { out.map(|o| o.join(file_safe(&name)).join(format!("session-{s}"))) };
     let sessions: Vec<SessionOutcome> = (0..config.sessions)
