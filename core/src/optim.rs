@@ -95,6 +95,14 @@ pub struct Minimum {
     pub probe_failures: Vec<ProbeFailure>,
 }
 
+impl Minimum {
+    /// Most of its evaluations were probes the objective could not be evaluated at: its
+    /// result says little, and its status says so.
+    pub fn mostly_failed(&self) -> bool {
+        2 * self.failed_probes > self.evaluations
+    }
+}
+
 /// One cause of failed probes and how often it was seen.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ProbeFailure {
@@ -293,14 +301,16 @@ fn minimize_with(f: &Objective, x0: Vec<f64>, max_iters: u64, max_evaluations: u
     let evaluations = *problem.evaluations.borrow();
     let failed_probes = problem.failed.into_inner();
     let probe_failures = problem.failures.into_inner();
-    if 2 * failed_probes > evaluations {
-        status = format!(
-            "{status}; most probes failed ({failed_probes} of {evaluations} evaluations), mostly: {}",
-            probe_failures.first().map_or("unknown", |f| f.cause.as_str())
+    let (x, value) = problem.best.into_inner().expect("the starting point was evaluated");
+    let mut m = Minimum { x, value, evaluations, status, failed_probes, probe_failures };
+    if m.mostly_failed() {
+        m.status = format!(
+            "{}; most probes failed ({failed_probes} of {evaluations} evaluations), mostly: {}",
+            m.status,
+            m.probe_failures.first().map_or("unknown", |f| f.cause.as_str())
         );
     }
-    let (x, value) = problem.best.into_inner().expect("the starting point was evaluated");
-    Ok(Minimum { x, value, evaluations, status, failed_probes, probe_failures })
+    Ok(m)
 }
 
 /// The optimizers a session can be configured with.
@@ -415,7 +425,7 @@ mod tests {
             Ok((x[0] * x[0], vec![2.0 * x[0]]))
         };
         let m = Lbfgs { max_iters: 20, max_evaluations: 40, memory: 7 }.minimize(&f, vec![2.0]).unwrap();
-        assert!(2 * m.failed_probes > m.evaluations, "{m:?}");
+        assert!(m.mostly_failed(), "{m:?}");
         assert!(m.status.contains("most probes failed"), "{}", m.status);
         assert!(m.status.contains("not positive semi-definite"), "{}", m.status);
     }

@@ -207,6 +207,9 @@ pub struct IterationHealth {
     pub probe_failures: Vec<ProbeFailure>,
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub restart_errors: Vec<String>,
+    /// The optimizations whose probes mostly failed, with their status.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub warnings: Vec<String>,
     /// The largest jitter (relative to the mean diagonal) a task model's fit needed.
     pub model_jitter: f64,
 }
@@ -494,6 +497,9 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
                     evaluations += m.evaluations;
                     observer.optimized(iteration, r, &m);
                     health.add_minimum(&m);
+                    if m.mostly_failed() {
+                        health.warnings.push(format!("restart {r}: {}", m.status));
+                    }
                     if best.as_ref().is_none_or(|(_, b)| m.value < *b) {
                         best = Some((m.x, m.value));
                     }
