@@ -127,8 +127,8 @@ fn trials(dir: &Path) -> std::collections::BTreeMap<String, Vec<u8>> {
 
 /// Kills `learn` (SIGKILL) at `kills` random moments and starts it again on the same folder
 /// each time: a moment is drawn uniformly within what is left of the run (a straight run's
-/// duration times the share of iterations not yet checkpointed), so the kills fall across
-/// the whole session. A session that finishes before its kill ends a round, and the next
+/// duration times the share of iterations not yet checkpointed), and no phase of the session
+/// takes more than its share of the kills, so they fall across the whole session. A session that finishes before its kill ends a round, and the next
 /// round starts on a fresh folder. After every kill no file may be truncated; at the end of
 /// every round the policy files, every trial and the log must be byte for byte those of a run
 /// straight through. Returns the straight run's duration and the rounds.
@@ -158,7 +158,15 @@ fn killed_at_random_moments(
                 assert!(child.wait().unwrap().success(), "the last run after {hits} kills failed");
                 break;
             }
-            let left = 1.0 - iterations_done(&killed).unwrap_or(0) as f64 / iterations as f64;
+            // No phase (before the first checkpoint, or within an iteration) takes more than
+            // its share of the kills: once it has, the run goes on past its next checkpoint.
+            let share = kills.div_ceil(iterations + 1);
+            let mut phase = iterations_done(&killed).unwrap_or(0);
+            while at[phase.min(iterations)] >= share && child.try_wait().unwrap().is_none() {
+                std::thread::sleep(Duration::from_millis(5));
+                phase = iterations_done(&killed).unwrap_or(0);
+            }
+            let left = 1.0 - phase as f64 / iterations as f64;
             std::thread::sleep(duration.mul_f64(rng.random_range(0.0..left.max(0.1))));
             if child.try_wait().unwrap().is_some() {
                 break;
