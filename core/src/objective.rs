@@ -64,11 +64,17 @@ pub const PSD_TOLERANCE: f64 = 1e-9;
 /// Refuses a predicted covariance whose smallest eigenvalue is below −PSD_TOLERANCE times its
 /// largest variance, naming `what` (the task and step).
 pub fn check_psd(what: &str, cov: &DMatrix<f64>) -> Result<()> {
+    checked_psd(cov, || what.to_string())
+}
+
+/// [`check_psd`] that names the covariance only when it is refused (the prediction loop
+/// checks every step and must not build a name each time).
+fn checked_psd(cov: &DMatrix<f64>, what: impl FnOnce() -> String) -> Result<()> {
     let scale = cov.diagonal().iter().fold(0.0f64, |a, v| a.max(v.abs()));
     let sym = (cov + cov.transpose()) * 0.5;
     let min_eig = sym.symmetric_eigenvalues().iter().fold(f64::INFINITY, |a, &v| a.min(v));
     if min_eig < -PSD_TOLERANCE * scale.max(f64::MIN_POSITIVE) {
-        return Err(Error::NotPsd { what: what.to_string(), min_eig });
+        return Err(Error::NotPsd { what: what(), min_eig });
     }
     Ok(())
 }
@@ -142,7 +148,7 @@ pub fn task_value(setting: &Setting, task: &TaskModel, policy: &dyn Policy, grad
                 what: format!("task {}: predicted state moment {i} at step {}", task.name, t + 1),
             });
         }
-        check_psd(&format!("task {}: step {}", task.name, t + 1), &next.cov)?;
+        checked_psd(&next.cov, || format!("task {}: step {}", task.name, t + 1))?;
         let c = cost.expected(&next.mean, &next.cov).map_err(|e| at_step(e, &task.name, t + 1))?;
         value += c.value;
         pred.means.push(next.mean.clone());
