@@ -5,7 +5,7 @@
 //! Run: `cargo run --release --example cartpole_swingup -- [seed] [iterations] [optimizer iterations] [restarts] [restart noise]`
 
 use anyhow::Result;
-use mtpilco::core::optim::{Lbfgs, OptimizerChoice};
+use mtpilco::core::optim::Lbfgs;
 use mtpilco::core::session::Silent;
 use mtpilco_classic::CartPoleScenario;
 use nalgebra::DVector;
@@ -17,7 +17,7 @@ fn main() -> Result<()> {
     let iterations: usize = args.get(2).map_or(Ok(8), |s| s.parse())?;
     let mut sc = CartPoleScenario::new(seed, 0.0)?;
     if let Some(v) = args.get(3) {
-        sc.settings.optimizer = OptimizerChoice::Lbfgs(Lbfgs { max_iters: v.parse()?, ..Default::default() });
+        sc.settings.optimizer = std::sync::Arc::new(Lbfgs { max_iters: v.parse()?, ..Default::default() });
     }
     if let Some(v) = args.get(4) {
         sc.settings.restarts = v.parse()?;

@@ -8,7 +8,7 @@
 use mtpilco::core::Result;
 use mtpilco::core::cost::{Cost, SaturatingCost};
 use mtpilco::core::experiment::{Experiment, Problem, run_durable};
-use mtpilco::core::policy::{EtaScaling, RbfPolicy, RbfPolicyData, Squash, TaskParametrization};
+use mtpilco::core::policy::{EtaScaling, LearnablePolicy, RbfPolicy, RbfPolicyData, Squash, TaskParametrization};
 use mtpilco::core::propagate::StateLayout;
 use mtpilco::core::session::{LearningTask, Silent};
 use mtpilco::core::system::{Controller, System, Trajectory, UniformRandomControls};
@@ -85,15 +85,16 @@ impl Problem for PointMassProblem {
     fn explore(&self, _k: usize, rng: StdRng) -> Result<Box<dyn Controller>> {
         Ok(Box::new(UniformRandomControls { u_max: DVector::from_element(1, 1.0), rng }))
     }
-    fn initial_policy(&self, _tasks: &[LearningTask], _seed: u64) -> Result<RbfPolicy> {
+    fn initial_policy(&self, _tasks: &[LearningTask], _seed: u64) -> Result<Box<dyn LearnablePolicy>> {
         let n = 10;
-        RbfPolicy::new(RbfPolicyData {
+        let policy = RbfPolicy::new(RbfPolicyData {
             log_ell: DMatrix::from_element(2, 1, 0.0),
             centers: DMatrix::from_fn(n, 2, |i, k| if k == 0 { i as f64 / n as f64 } else { 0.0 }),
             targets: DMatrix::zeros(n, 1),
             u_max: DVector::from_element(1, 1.0),
             squash: Squash::Sin,
-        })
+        })?;
+        Ok(Box::new(policy))
     }
     fn start(&self, _tasks: &[LearningTask]) -> (DVector<f64>, DMatrix<f64>) {
         (DVector::zeros(2), DMatrix::identity(2, 2) * 1e-4)

@@ -3,7 +3,7 @@
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use mtpilco::core::exploration::Exploration;
-use mtpilco::core::optim::{Lbfgs, OptimizerChoice};
+use mtpilco::core::optim::Lbfgs;
 use mtpilco::core::policy::Squash;
 use mtpilco::core::session::{HorizonSchedule, LearningSettings, Silent};
 use mtpilco::core::system::HeldRandomControls;
@@ -209,7 +209,7 @@ struct SearchBudget {
 
 /// Learns the swing-up for one seed; stops at the first real trial that succeeds. Returns
 /// (success, seconds of interaction used).
-fn cartpole_seed(seed: u64, budget: SearchBudget, initial: Option<&Exploration>) -> Result<(bool, f64)> {
+fn cartpole_seed(seed: u64, budget: SearchBudget, initial: Option<&dyn Exploration>) -> Result<(bool, f64)> {
     let SearchBudget {
         iterations,
         optimizer_iterations,
@@ -226,7 +226,7 @@ fn cartpole_seed(seed: u64, budget: SearchBudget, initial: Option<&Exploration>)
     } = budget;
     let mut sc = CartPoleScenario::new(seed, 0.0)?;
     sc.cost.inner = sc.cost.inner.with_exploration(exploration);
-    sc.settings.optimizer = OptimizerChoice::Lbfgs(Lbfgs { max_iters: optimizer_iterations, ..Default::default() });
+    sc.settings.optimizer = std::sync::Arc::new(Lbfgs { max_iters: optimizer_iterations, ..Default::default() });
     sc.settings.restarts = restarts;
     sc.settings.restart_noise = restart_noise;
     if horizon_start < sc.settings.horizon {
@@ -270,16 +270,17 @@ fn parse_squash(name: &str) -> std::result::Result<Squash, String> {
 }
 
 /// The `[exploration]` table of a TOML file, checked against the cart-pole's one control.
-fn read_exploration(path: &Path) -> Result<Exploration> {
+fn read_exploration(path: &Path) -> Result<Box<dyn Exploration>> {
     let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    Exploration::from_toml(&text, &path.display().to_string(), 1).with_context(|| format!("{}", path.display()))
+    mtpilco::core::exploration::from_toml(&text, &path.display().to_string(), 1)
+        .with_context(|| format!("{}", path.display()))
 }
 
 fn bench_cartpole(
     first_seed: u64,
     seeds: u64,
     budget: SearchBudget,
-    exploration: Option<&Exploration>,
+    exploration: Option<&dyn Exploration>,
     json: bool,
 ) -> Result<()> {
     let t0 = Instant::now();
@@ -396,7 +397,7 @@ fn bench_cartpole_targets(
         start_x_var,
     };
     let settings = CartPoleScenario::new(seed, 0.0)?.settings;
-    let optimizer = OptimizerChoice::Lbfgs(Lbfgs { max_iters: optimizer_iterations, ..Default::default() });
+    let optimizer = std::sync::Arc::new(Lbfgs { max_iters: optimizer_iterations, ..Default::default() });
     let settings = LearningSettings { optimizer, shared_model, ..settings };
     let budget = ComparisonBudget { iterations, repetitions, settings };
     let r = compare_targets(&problem, &test, &budget, seed)?;
@@ -451,7 +452,7 @@ fn main() -> Result<()> {
         Command::Bench { what: Bench::CartpoleTargets(bench) } => bench_cartpole_targets(bench),
         Command::Bench { what: Bench::Cartpole { seeds, first_seed, budget, explore_with, json } } => {
             let exploration = explore_with.as_deref().map(read_exploration).transpose()?;
-            bench_cartpole(first_seed, seeds, budget, exploration.as_ref(), json)
+            bench_cartpole(first_seed, seeds, budget, exploration.as_deref(), json)
         }
     }
 }

@@ -5,7 +5,7 @@ use anyhow::{Context, Result, bail};
 use mtpilco::core::checkpoint::Checkpoint;
 use mtpilco::core::experiment::{self, Experiment, POLICY_FILE};
 use mtpilco::core::optim::Minimum;
-use mtpilco::core::policy::RbfPolicy;
+use mtpilco::core::policy::{LearnablePolicy, TaskParametrization, policy_from_json};
 use mtpilco::core::session::{Observer, Silent};
 use mtpilco::core::system::{System, Trajectory};
 use mtpilco_exo_elbow::reports::plots::svg_and_png;
@@ -42,8 +42,13 @@ fn read_experiment(config: &str) -> Result<Experiment> {
         let text = std::fs::read_to_string(path).with_context(|| format!("reading {config}"))?;
         return Ok(Experiment::from_toml(&text, config)?);
     }
-    match mtpilco::registry().config(config) {
-        Some((_, text)) => Ok(Experiment::from_toml(text, &format!("bundled config {config}"))?),
+    let registry = mtpilco::registry();
+    if let Some((_, text)) = registry.config(config) {
+        return Ok(Experiment::from_toml(text, &format!("bundled config {config}"))?);
+    }
+    let scenario = registry.plugins().iter().find_map(|p| p.scenarios().iter().find(|(n, _)| *n == config));
+    match scenario {
+        Some((_, command)) => bail!("{config} is a bundled scenario, not an experiment: run `{command}`"),
         None => bail!("{config}: neither a file nor a bundled experiment (see `mtpilco list`)"),
     }
 }
@@ -83,11 +88,12 @@ fn run(exp: &Experiment, dir: &Path, quiet: bool, json: bool) -> Result<()> {
     Ok(())
 }
 
-fn load_policy(dir: &Path) -> Result<RbfPolicy> {
+fn load_policy(dir: &Path) -> Result<Box<dyn LearnablePolicy>> {
     let path = dir.join(POLICY_FILE);
     let text =
         std::fs::read_to_string(&path).with_context(|| format!("{}: the session has not finished", path.display()))?;
-    serde_json::from_str(&text).with_context(|| format!("{}", path.display()))
+    let value = serde_json::from_str(&text).with_context(|| format!("{}", path.display()))?;
+    policy_from_json(value).with_context(|| format!("{}", path.display()))
 }
 
 pub fn learn(config: &str, out: &Path, quiet: bool, json: bool) -> Result<()> {
@@ -153,20 +159,28 @@ pub fn list(libraries: &[PathBuf]) -> Result<()> {
             println!("    problem type = \"{name}\"");
         }
         for (name, _) in p.configs() {
-            println!("    bundled config {name}");
+            println!("    bundled config {name} (mtpilco learn {name})");
+        }
+        for (name, command) in p.scenarios() {
+            println!("    bundled scenario {name} ({command})");
         }
     }
-    println!("optimizers: lbfgs, conjugate-gradient ([optimizer] type = …)");
-    println!("dynamics models ([model] type = …): gp (full GP; FITC past `sparse_above` points)");
-    println!(
-        "policies ([policy] type = …, replaces the problem's): rbf (sine-squashed RBF network, any number of basis functions)"
-    );
-    println!(
-        "costs ([cost] type = …, replaces the problem's): saturating (with `angles`: on sin/cos-augmented states), quadratic"
-    );
-    println!(
-        "task parametrizations ([parametrization] type = …): eta-scaling (u = η·π̄), task-input (u = π̄([x; η])), task-offset (u = π̄(x − η))"
-    );
+    // What this build registered (typetag), plugins included: the names a config can give.
+    use mtpilco::core::registry::registered;
+    let points = [
+        ("problems ([problem] type = …)", registered::<dyn mtpilco::core::experiment::Problem>()),
+        ("costs ([cost] type = …)", registered::<dyn mtpilco::core::components::CostConfig>()),
+        ("policies ([policy] type = …)", registered::<dyn mtpilco::core::components::PolicyConfig>()),
+        ("saved policies (policy.json type)", registered::<dyn LearnablePolicy>()),
+        ("task parametrizations ([parametrization] type = …)", registered::<dyn TaskParametrization>()),
+        ("dynamics models ([model] type = …)", registered::<dyn mtpilco::core::dynamics::ModelLearner>()),
+        ("optimizers ([optimizer] type = …)", registered::<dyn mtpilco::core::optim::Optimizer>()),
+        ("explorations ([exploration] type = …)", registered::<dyn mtpilco::core::exploration::Exploration>()),
+    ];
+    println!("registered components:");
+    for (point, names) in points {
+        println!("  {point}: {}", names.join(", "));
+    }
     for path in libraries {
         let plugin = mtpilco::core::dynamic::SystemPlugin::load(path)?;
         let sys = plugin.system(&serde_json::json!({}))?;

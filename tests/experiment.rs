@@ -116,9 +116,43 @@ fn list_shows_the_plugins_and_their_configs() {
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_mtpilco")).arg("list").output().unwrap();
     assert!(out.status.success());
     let text = String::from_utf8(out.stdout).unwrap();
-    for want in ["classic", "exo-elbow", "cartpole-swingup", "bundled config weights"] {
+    for want in [
+        "classic",
+        "exo-elbow",
+        "cartpole-swingup",
+        "bundled scenario weights",
+        "optimizers ([optimizer] type = …): conjugate-gradient, lbfgs",
+    ] {
         assert!(text.contains(want), "`{want}` missing from:\n{text}");
     }
+    // What a plugin says it registers is what typetag registered, and every bundled
+    // experiment it lists is one `mtpilco learn` parses.
+    let problems = mtpilco::core::registry::registered::<dyn mtpilco::core::experiment::Problem>();
+    for plugin in mtpilco::registry().plugins() {
+        for name in plugin.problems() {
+            assert!(problems.iter().any(|p| p == name), "{}: {name} is not registered ({problems:?})", plugin.name());
+        }
+        for (name, text) in plugin.configs() {
+            Experiment::from_toml(text, name).unwrap_or_else(|e| panic!("bundled config {name}: {e}"));
+        }
+    }
+}
+
+/// A cost registered by a test (outside every plugin) is listed with the others.
+#[derive(Debug, serde::Serialize, serde::Deserialize)]
+struct ListedCost {}
+
+#[typetag::serde(name = "listed-by-a-test")]
+impl mtpilco::core::components::CostConfig for ListedCost {
+    fn build(&self, _: usize) -> mtpilco::core::Result<Box<dyn mtpilco::core::cost::Cost>> {
+        unreachable!("only listed")
+    }
+}
+
+#[test]
+fn a_component_registered_outside_core_is_listed() {
+    let costs = mtpilco::core::registry::registered::<dyn mtpilco::core::components::CostConfig>();
+    assert!(costs.iter().any(|c| c == "listed-by-a-test") && costs.iter().any(|c| c == "saturating"), "{costs:?}");
 }
 
 /// The cart-pole's own tip cost (pole length 0.5) written as a `[cost]` table.
@@ -222,6 +256,48 @@ fn an_experiment_names_its_cost_and_parametrization_by_type() {
     std::fs::remove_dir_all(&root).ok();
 }
 
+/// The policy and the optimizer are named in the file like every other component: a squashed
+/// linear policy optimized by nonlinear CG runs a whole session, resumes to the same policy,
+/// saves it with its type, and is evaluated from the folder.
+#[test]
+fn a_linear_policy_and_another_optimizer_run_a_whole_experiment_from_toml() {
+    let root = std::env::temp_dir().join(format!("mtpilco-linear-{}", std::process::id()));
+    std::fs::remove_dir_all(&root).ok();
+    let text = format!("{}\n[policy]\ntype = \"linear\"\n", small())
+        .replace("type = \"lbfgs\"", "type = \"conjugate-gradient\"")
+        .replace("memory = 7\n", "restart_iters = 20\n");
+    let exp = Experiment::from_toml(&text, "linear").unwrap();
+    let written = exp.to_toml().unwrap();
+    assert!(written.contains("type = \"conjugate-gradient\"") && written.contains("type = \"linear\""), "{written}");
+    let (policy, reports) = run_durable(&exp, &root.join("straight"), &mut Silent).unwrap();
+    assert_eq!(policy.num_params(), 5 + 1, "A (1×5 policy inputs) and b");
+    assert!(reports.iter().all(|r| r.evaluations > 1 && r.predicted_cost.is_finite()));
+    let err = run_durable(&exp, &root.join("crash"), &mut Crash { trials: 0, stop_after: 2 }).unwrap_err();
+    assert!(err.to_string().contains("simulated crash"));
+    run_durable(&exp, &root.join("crash"), &mut Silent).unwrap();
+    let saved = |d: &str| std::fs::read_to_string(root.join(d).join("policy.json")).unwrap();
+    assert_eq!(saved("crash"), saved("straight"));
+    let json: serde_json::Value = serde_json::from_str(&saved("straight")).unwrap();
+    assert_eq!((json["type"].as_str(), json["squash"].as_str()), (Some("linear"), Some("sat")), "{json}");
+    let back = mtpilco::core::policy::policy_from_json(json).unwrap();
+    assert_eq!(back.params(), policy.params());
+    // Evaluated from the folder as `mtpilco evaluate` does; its controls keep the bounds.
+    let runs = mtpilco::core::experiment::evaluate(&exp, &back, 0, None, 2, 3).unwrap();
+    for (trial, cost) in &runs {
+        assert!(cost.is_finite() && trial.controls.iter().flatten().all(|u| u.abs() <= 10.0));
+    }
+    for (bad, want) in [
+        (text.replace("type = \"linear\"", "type = \"linear\"\nweight_sd = -1"), "policy.weight_sd"),
+        (text.replace("type = \"linear\"", "type = \"linear\"\nsquash = \"tanh\""), "tanh"),
+        (text.replace("restart_iters = 20", "restart_iters = 0"), "optimizer.restart_iters"),
+        (text.replace("type = \"conjugate-gradient\"", "type = \"newton\""), "newton"),
+    ] {
+        let err = Experiment::from_toml(&bad, "exp.toml").unwrap_err().to_string();
+        assert!(err.contains(want), "expected `{want}` in: {err}");
+    }
+    std::fs::remove_dir_all(&root).ok();
+}
+
 /// A dynamics-model learner defined outside the core: the GP, counting its fits.
 #[derive(Debug, serde::Serialize, serde::Deserialize)]
 struct CountingGp {
@@ -310,7 +386,7 @@ fn prescribed_exploration_drives_the_initial_trials_and_is_written_back() {
     assert!(first[2..].iter().all(|&u| u == -2.0));
     assert!(controls(1).iter().all(|&u| u == 3.0));
     let again = Experiment::from_toml(&exp.to_toml().unwrap(), "again").unwrap();
-    assert_eq!(again.exploration, exp.exploration);
+    assert_eq!(format!("{:?}", again.exploration), format!("{:?}", exp.exploration));
     // Uniform exploration within the given bound, held for the given steps.
     let held = small() + "\n[exploration]\ntype = \"uniform\"\nu_max = [2.0]\nhold = 5\n";
     let exp = Experiment::from_toml(&held, "held").unwrap();

@@ -224,7 +224,7 @@ fn experiment_and_scenario_files_and_their_tables() {
     let exploration =
         "[exploration]\ntype = \"prescribed\"\ntrials = [[[0.5], [-0.5], [1.0]], [[0.0], [0.2], [0.1]]]\n";
     fuzz("exploration TOML", exploration, 5, &|t| {
-        mtpilco::core::exploration::Exploration::from_toml(t, "x.toml", 1).map(drop).map_err(err)
+        mtpilco::core::exploration::from_toml(t, "x.toml", 1).map(drop).map_err(err)
     });
 }
 
@@ -294,7 +294,7 @@ fn strategy_files_and_iteration_logs() {
         squash: Default::default(),
     })
     .unwrap();
-    let text = serde_json::to_string(&Strategy::fixed("multi-task", Some(policy))).unwrap();
+    let text = serde_json::to_string(&Strategy::fixed("multi-task", Some(Box::new(policy)))).unwrap();
     fuzz("strategy JSON", &text, 9, &|t| {
         let s: Strategy = serde_json::from_str(t).map_err(err)?;
         check_strategy(&s).map_err(err)?;

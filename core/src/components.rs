@@ -5,7 +5,7 @@
 
 use crate::cost::{AugmentedSaturatingCost, Cost, QuadraticCost, SaturatingCost};
 use crate::error::{Error, Result};
-use crate::policy::{RbfPolicy, RbfPolicyData, Squash, centers_on};
+use crate::policy::{BoundedLinearPolicy, LearnablePolicy, LinearPolicy, RbfPolicy, RbfPolicyData, Squash, centers_on};
 use crate::system::standard_normal;
 use nalgebra::{DMatrix, DVector};
 use rand::SeedableRng;
@@ -132,19 +132,53 @@ impl CostConfig for Quadratic {
 }
 
 /// A policy described in a config. It is built once the initial trials exist, from the
-/// problem's own policy (which fixes the inputs, their length scales and the control bounds)
-/// and the base-policy inputs the trials visited.
+/// problem's own policy (which fixes the inputs and the control bounds, and may carry what the
+/// problem knows of the inputs, such as an RBF's length scales) and the base-policy inputs the
+/// trials visited.
 #[typetag::serde(tag = "type")]
 pub trait PolicyConfig: Send + Sync + std::fmt::Debug {
     /// Refuses bad settings; errors name the field as `policy.<field>`.
     fn validate(&self) -> Result<()>;
-    fn build(&self, problem_policy: &RbfPolicy, visited: &[DVector<f64>], seed: u64) -> Result<RbfPolicy>;
+    fn build(
+        &self,
+        problem_policy: &dyn LearnablePolicy,
+        visited: &[DVector<f64>],
+        seed: u64,
+    ) -> Result<Box<dyn LearnablePolicy>>;
+}
+
+fn policy_field(field: &str, reason: String) -> Error {
+    Error::Invalid { what: format!("policy.{field}"), reason }
+}
+
+fn non_negative(field: &str, value: f64) -> Result<()> {
+    if value >= 0.0 && value.is_finite() {
+        Ok(())
+    } else {
+        Err(policy_field(field, format!("must be ≥ 0, got {value}")))
+    }
+}
+
+fn some_visited(visited: &[DVector<f64>]) -> Result<()> {
+    match visited.is_empty() {
+        true => Err(Error::Invalid { what: "policy".into(), reason: "no visited states to start from".into() }),
+        false => Ok(()),
+    }
+}
+
+/// The standard deviation of each entry of the visited inputs (at least 1e-3, so that an
+/// input the trials held constant still has a scale).
+fn input_spread(visited: &[DVector<f64>]) -> DVector<f64> {
+    let n = visited.len() as f64;
+    let mean = visited.iter().fold(DVector::zeros(visited[0].len()), |a, x| a + x) / n;
+    let var = visited.iter().fold(DVector::zeros(mean.len()), |a, x| a + (x - &mean).map(|v| v * v)) / n;
+    var.map(|v| v.sqrt().max(1e-3))
 }
 
 /// `type = "rbf"`: the RBF policy with `basis_functions` centers drawn among the visited
 /// inputs and pseudo-targets ~ N(0, target_sd²) (the original's initialization, 0.1), keeping
-/// the problem's length scales and bounds, and its squashing unless `squash` ("sin" or "sat")
-/// is given.
+/// the problem's bounds, its length scales when the problem's policy is an RBF (else the
+/// spread of the visited inputs), and its squashing unless `squash` ("sin" or "sat") is given.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Rbf {
@@ -163,34 +197,75 @@ fn tenth() -> f64 {
 impl PolicyConfig for Rbf {
     fn validate(&self) -> Result<()> {
         crate::error::counts_in_range(&[("policy.basis_functions", self.basis_functions, 1, 2000)])?;
-        if !(self.target_sd >= 0.0 && self.target_sd.is_finite()) {
-            return Err(Error::Invalid {
-                what: "policy.target_sd".into(),
-                reason: format!("must be ≥ 0, got {}", self.target_sd),
-            });
-        }
-        Ok(())
+        non_negative("target_sd", self.target_sd)
     }
 
-    fn build(&self, problem_policy: &RbfPolicy, visited: &[DVector<f64>], seed: u64) -> Result<RbfPolicy> {
-        if visited.is_empty() {
-            return Err(Error::Invalid {
-                what: "policy".into(),
-                reason: "no visited states to place centers on".into(),
-            });
-        }
+    fn build(
+        &self,
+        problem_policy: &dyn LearnablePolicy,
+        visited: &[DVector<f64>],
+        seed: u64,
+    ) -> Result<Box<dyn LearnablePolicy>> {
+        some_visited(visited)?;
         let mut rng = rand::rngs::StdRng::seed_from_u64(seed ^ 0x7262_6670);
-        let own = problem_policy.data();
+        let u_max = problem_policy.control_bounds();
+        let f = u_max.len();
+        let own = problem_policy.as_any().downcast_ref::<RbfPolicy>().map(|p| p.data());
+        let log_ell = match own {
+            Some(own) => own.log_ell.clone(),
+            None => {
+                let spread = input_spread(visited);
+                DMatrix::from_fn(spread.len(), f, |i, _| spread[i].ln())
+            }
+        };
         let centers = centers_on(visited, self.basis_functions, &mut rng);
-        let f = own.u_max.len();
         let targets = DMatrix::from_fn(self.basis_functions, f, |_, _| self.target_sd * standard_normal(&mut rng));
-        RbfPolicy::new(RbfPolicyData {
-            log_ell: own.log_ell.clone(),
-            centers,
-            targets,
-            u_max: own.u_max.clone(),
-            squash: self.squash.unwrap_or(own.squash),
-        })
+        let squash = self.squash.or(own.map(|o| o.squash)).unwrap_or_default();
+        Ok(Box::new(RbfPolicy::new(RbfPolicyData { log_ell, centers, targets, u_max, squash })?))
+    }
+}
+
+/// `type = "linear"`: u = squash(A x + b) within the problem's bounds, the original's
+/// conCat(conlin, gSat) by default (`squash = "sin"` for gSin). A starts at
+/// N(0, weight_sd²) per entry divided by the spread of its input over the visited states (so
+/// every input moves the control alike), b at 0.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Linear {
+    #[serde(default = "hundredth")]
+    pub weight_sd: f64,
+    #[serde(default = "saturation")]
+    pub squash: Squash,
+}
+
+fn hundredth() -> f64 {
+    0.01
+}
+
+fn saturation() -> Squash {
+    Squash::Sat
+}
+
+#[typetag::serde(name = "linear")]
+impl PolicyConfig for Linear {
+    fn validate(&self) -> Result<()> {
+        non_negative("weight_sd", self.weight_sd)
+    }
+
+    fn build(
+        &self,
+        problem_policy: &dyn LearnablePolicy,
+        visited: &[DVector<f64>],
+        seed: u64,
+    ) -> Result<Box<dyn LearnablePolicy>> {
+        some_visited(visited)?;
+        let mut rng = rand::rngs::StdRng::seed_from_u64(seed ^ 0x6c69_6e65);
+        let u_max = problem_policy.control_bounds();
+        let spread = input_spread(visited);
+        let a =
+            DMatrix::from_fn(u_max.len(), spread.len(), |_, j| self.weight_sd * standard_normal(&mut rng) / spread[j]);
+        let linear = LinearPolicy { a, b: DVector::zeros(u_max.len()) };
+        Ok(Box::new(BoundedLinearPolicy::new(linear, u_max, self.squash)?))
     }
 }
 

@@ -6,7 +6,7 @@ use crate::cost::{Cost, SaturatingCost};
 use crate::dynamic::SystemPlugin;
 use crate::error::{Error, Result, check_dim};
 use crate::experiment::Problem;
-use crate::policy::{EtaScaling, RbfPolicy, RbfPolicyData, TaskParametrization};
+use crate::policy::{EtaScaling, LearnablePolicy, RbfPolicy, RbfPolicyData, TaskParametrization};
 use crate::propagate::StateLayout;
 use crate::session::LearningTask;
 use crate::system::{Controller, UniformRandomControls, standard_normal};
@@ -132,7 +132,7 @@ impl Problem for DynamicReach {
     }
     /// Centers on visited states, length scales at the states' spreads or their distance to
     /// the target, whichever is larger, small targets.
-    fn initial_policy(&self, tasks: &[LearningTask], _seed: u64) -> Result<RbfPolicy> {
+    fn initial_policy(&self, tasks: &[LearningTask], _seed: u64) -> Result<Box<dyn LearnablePolicy>> {
         let states = visited(tasks);
         let (n, d) = (states.len().max(1) as f64, self.state_dim());
         let mean = states.iter().fold(DVector::zeros(d), |a, x| a + x) / n;
@@ -143,7 +143,7 @@ impl Problem for DynamicReach {
         // Wide enough to reach from the visited states to the target.
         let log_ell = DMatrix::from_fn(d, 1, |k, _| sd[k].sqrt().max((self.target[k] - mean[k]).abs()).max(1e-3).ln());
         let u_max = DVector::from_vec(self.plugin()?.u_max().to_vec());
-        RbfPolicy::new(RbfPolicyData { log_ell, centers, targets, u_max, squash: Default::default() })
+        Ok(Box::new(RbfPolicy::new(RbfPolicyData { log_ell, centers, targets, u_max, squash: Default::default() })?))
     }
     fn start(&self, tasks: &[LearningTask]) -> (DVector<f64>, DMatrix<f64>) {
         crate::experiment::start_distribution(tasks)

@@ -10,8 +10,8 @@ use crate::cost::Cost;
 use crate::dynamics::{GpLearner, ModelLearner};
 use crate::error::{Error, Result, check_dim};
 use crate::exploration::Exploration;
-use crate::optim::OptimizerChoice;
-use crate::policy::{RbfPolicy, TaskParametrization};
+use crate::optim::Optimizer;
+use crate::policy::{LearnablePolicy, Policy, RbfPolicy, TaskParametrization};
 use crate::propagate::StateLayout;
 use crate::session::{
     HorizonSchedule, IterationHealth, IterationReport, Learner, LearningSettings, LearningTask, Observer, TrialWriter,
@@ -38,12 +38,13 @@ pub trait Problem: Send + Sync + std::fmt::Debug {
     /// The exploratory controller of the initial trials of task `k` (an error when the
     /// problem cannot say how to explore, e.g. a plugin whose bounds cannot be read).
     fn explore(&self, k: usize, rng: StdRng) -> Result<Box<dyn Controller>>;
-    /// The policy learning starts from, given the initial trials of every task.
-    fn initial_policy(&self, tasks: &[LearningTask], seed: u64) -> Result<RbfPolicy>;
+    /// The policy learning starts from, given the initial trials of every task (a
+    /// `[policy]` table builds another from it: it fixes the inputs and the bounds).
+    fn initial_policy(&self, tasks: &[LearningTask], seed: u64) -> Result<Box<dyn LearnablePolicy>>;
     /// A policy drawn afresh with `seed`, for the restarts that start over
     /// (`[session] fresh_restarts`). By default `initial_policy` with that seed; a problem
     /// whose initial policy has a seed of its own draws with this one instead.
-    fn fresh_policy(&self, tasks: &[LearningTask], seed: u64) -> Result<RbfPolicy> {
+    fn fresh_policy(&self, tasks: &[LearningTask], seed: u64) -> Result<Box<dyn LearnablePolicy>> {
         self.initial_policy(tasks, seed)
     }
     /// The start distribution of the predictions, given the initial trials.
@@ -119,8 +120,9 @@ fn tenth() -> f64 {
 pub struct Experiment {
     pub problem: Box<dyn Problem>,
     pub session: SessionConfig,
-    #[serde(default)]
-    pub optimizer: OptimizerChoice,
+    /// The policy optimizer (`[optimizer]`; L-BFGS by default).
+    #[serde(default = "crate::optim::default_optimizer")]
+    pub optimizer: std::sync::Arc<dyn Optimizer>,
     /// How each task's dynamics model is fitted (`[model]`; a GP by default).
     #[serde(default = "gp_model")]
     pub model: Box<dyn ModelLearner>,
@@ -132,7 +134,7 @@ pub struct Experiment {
     pub parametrization: Option<Box<dyn TaskParametrization>>,
     /// The initial trials' controls (`[exploration]`), instead of the problem's own.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub exploration: Option<Exploration>,
+    pub exploration: Option<Box<dyn Exploration>>,
 }
 
 fn gp_model() -> Box<dyn ModelLearner> {
@@ -204,6 +206,7 @@ impl Experiment {
         }
         self.problem.validate()?;
         self.model.validate()?;
+        self.optimizer.validate()?;
         if let Some(p) = &self.policy {
             p.validate()?;
         }
@@ -309,18 +312,18 @@ pub fn learner<'a>(
     parametrization: &'a dyn TaskParametrization,
     checkpoint: Option<&Checkpoint>,
     observer: &mut dyn Observer,
-) -> Result<(Learner<'a, RbfPolicy>, usize)> {
+) -> Result<(Learner<'a, Box<dyn LearnablePolicy>>, usize)> {
     let tasks = exp.problem.tasks()?;
     let dim = cost.state_dim();
     // The policy's shape comes from the problem once trials exist; a one-center placeholder
     // until then.
-    let placeholder = crate::policy::RbfPolicy::new(crate::policy::RbfPolicyData {
+    let placeholder: Box<dyn LearnablePolicy> = Box::new(RbfPolicy::new(crate::policy::RbfPolicyData {
         log_ell: DMatrix::zeros(exp.problem.layout().policy_inputs.len(), 1),
         centers: DMatrix::zeros(1, exp.problem.layout().policy_inputs.len()),
         targets: DMatrix::zeros(1, 1),
         u_max: DVector::from_element(1, 1.0),
         squash: Default::default(),
-    })?;
+    })?);
     let mut l = Learner::new(
         exp.settings()?,
         exp.problem.layout(),
@@ -370,8 +373,7 @@ fn session_policy(
     layout: &StateLayout,
     parametrization: &dyn TaskParametrization,
     fresh: Option<u64>,
-) -> Result<RbfPolicy> {
-    use crate::policy::Policy;
+) -> Result<Box<dyn LearnablePolicy>> {
     let seed = fresh.unwrap_or(exp.session.seed);
     let own = match fresh {
         Some(seed) => exp.problem.fresh_policy(tasks, seed)?,
@@ -400,7 +402,7 @@ fn session_policy(
             })
         })
         .collect();
-    config.build(&own, &visited, seed)
+    config.build(own.as_ref(), &visited, seed)
 }
 
 /// Writes `<dir>/experiment.toml`, refusing a folder that holds another experiment.
@@ -426,7 +428,7 @@ pub fn run_durable(
     exp: &Experiment,
     dir: &Path,
     observer: &mut dyn Observer,
-) -> Result<(RbfPolicy, Vec<IterationReport>)> {
+) -> Result<(Box<dyn LearnablePolicy>, Vec<IterationReport>)> {
     claim_folder(exp, dir)?;
     let cost = exp.cost()?;
     let parametrization = exp.parametrization()?;
@@ -494,7 +496,7 @@ pub fn read_experiment(dir: &Path) -> Result<Experiment> {
 /// task parameter `eta` (the task's own when `None`); returns the trials and their real costs.
 pub fn evaluate(
     exp: &Experiment,
-    policy: &RbfPolicy,
+    policy: &dyn Policy,
     k: usize,
     eta: Option<&DVector<f64>>,
     repetitions: usize,

@@ -15,10 +15,33 @@ use std::cell::RefCell;
 /// An objective: value and gradient at θ.
 pub type Objective<'a> = dyn Fn(&[f64]) -> Result<(f64, Vec<f64>)> + 'a;
 
-/// Minimizes a value-and-gradient objective.
-pub trait Optimizer: Send + Sync {
-    /// The best point found from `x0`.
+/// Minimizes a value-and-gradient objective: the policy optimizer of a session, named in a
+/// config's `[optimizer]` by `type`. A plugin adds one by implementing this trait with
+/// `#[typetag::serde(name = "…")]` (see `examples/custom_optimizer.rs`).
+#[typetag::serde(tag = "type")]
+pub trait Optimizer: Send + Sync + std::fmt::Debug {
+    /// The best point found from `x0`; a point where `f` fails is a probe to back off from,
+    /// not the end (see [`Minimum::failed_probes`]).
     fn minimize(&self, f: &Objective, x0: Vec<f64>) -> Result<Minimum>;
+    /// Refuses bad settings; errors name the field as `optimizer.<field>`.
+    fn validate(&self) -> Result<()> {
+        Ok(())
+    }
+}
+
+/// The optimizer of a session that names none: L-BFGS with its default budgets.
+pub fn default_optimizer() -> std::sync::Arc<dyn Optimizer> {
+    std::sync::Arc::new(Lbfgs::default())
+}
+
+/// Refuses budgets of zero, naming the field.
+fn budgets_positive(fields: &[(&str, u64)]) -> Result<()> {
+    match fields.iter().find(|(_, v)| *v == 0) {
+        Some((name, _)) => {
+            Err(Error::Invalid { what: format!("optimizer.{name}"), reason: "must be at least 1".into() })
+        }
+        None => Ok(()),
+    }
 }
 
 /// L-BFGS with More–Thuente line search.
@@ -39,7 +62,16 @@ impl Default for Lbfgs {
     }
 }
 
+#[typetag::serde(name = "lbfgs")]
 impl Optimizer for Lbfgs {
+    fn validate(&self) -> Result<()> {
+        budgets_positive(&[
+            ("max_iters", self.max_iters),
+            ("max_evaluations", self.max_evaluations as u64),
+            ("memory", self.memory as u64),
+        ])
+    }
+
     fn minimize(&self, f: &Objective, x0: Vec<f64>) -> Result<Minimum> {
         let memory = self.memory.max(1);
         minimize_with(f, x0, self.max_iters, self.max_evaluations, &|problem, start, budget| {
@@ -67,7 +99,16 @@ impl Default for ConjugateGradient {
     }
 }
 
+#[typetag::serde(name = "conjugate-gradient")]
 impl Optimizer for ConjugateGradient {
+    fn validate(&self) -> Result<()> {
+        budgets_positive(&[
+            ("max_iters", self.max_iters),
+            ("max_evaluations", self.max_evaluations as u64),
+            ("restart_iters", self.restart_iters),
+        ])
+    }
+
     fn minimize(&self, f: &Objective, x0: Vec<f64>) -> Result<Minimum> {
         let restart = self.restart_iters.max(1);
         minimize_with(f, x0, self.max_iters, self.max_evaluations, &|problem, start, budget| {
@@ -313,29 +354,6 @@ fn minimize_with(f: &Objective, x0: Vec<f64>, max_iters: u64, max_evaluations: u
     Ok(m)
 }
 
-/// The optimizers a session can be configured with.
-#[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(tag = "type", rename_all = "kebab-case")]
-pub enum OptimizerChoice {
-    Lbfgs(Lbfgs),
-    ConjugateGradient(ConjugateGradient),
-}
-
-impl Default for OptimizerChoice {
-    fn default() -> Self {
-        Self::Lbfgs(Lbfgs::default())
-    }
-}
-
-impl Optimizer for OptimizerChoice {
-    fn minimize(&self, f: &Objective, x0: Vec<f64>) -> Result<Minimum> {
-        match self {
-            Self::Lbfgs(o) => o.minimize(f, x0),
-            Self::ConjugateGradient(o) => o.minimize(f, x0),
-        }
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -357,14 +375,8 @@ mod tests {
     #[test]
     fn both_optimizers_find_the_rosenbrock_minimum() {
         let x0 = vec![-1.2, 1.0, -1.2, 1.0, -1.2, 1.0];
-        for opt in [
-            OptimizerChoice::default(),
-            OptimizerChoice::ConjugateGradient(ConjugateGradient {
-                max_iters: 2000,
-                max_evaluations: 20000,
-                restart_iters: 20,
-            }),
-        ] {
+        let cg = ConjugateGradient { max_iters: 2000, max_evaluations: 20000, restart_iters: 20 };
+        for opt in [default_optimizer(), std::sync::Arc::new(cg)] {
             let m = opt.minimize(&rosenbrock, x0.clone()).unwrap();
             assert!(m.value < 1e-8, "{opt:?}: value {} ({})", m.value, m.status);
         }

@@ -10,8 +10,13 @@ pub trait Plugin: Sync {
     fn problems(&self) -> &'static [&'static str];
     /// Its systems, by name, with a line each.
     fn systems(&self) -> &'static [(&'static str, &'static str)];
-    /// Bundled config files: (name, TOML text).
+    /// Bundled experiment files (`mtpilco learn <name>`): (name, TOML text).
     fn configs(&self) -> &'static [(&'static str, &'static str)];
+    /// Bundled files its own subcommand runs, not experiments: (name, the command that
+    /// runs it), e.g. the exoskeleton's scenarios.
+    fn scenarios(&self) -> &'static [(&'static str, &'static str)] {
+        &[]
+    }
 }
 
 /// The plugins of a build.
@@ -44,5 +49,42 @@ impl Registry {
     /// A bundled config by name, with the plugin that ships it.
     pub fn config(&self, name: &str) -> Option<(&'static dyn Plugin, &'static str)> {
         self.plugins.iter().find_map(|p| p.configs().iter().find(|(n, _)| *n == name).map(|(_, text)| (*p, *text)))
+    }
+}
+
+/// The names registered for a typetag trait (`T` = `dyn CostConfig`, `dyn Problem`, …): what
+/// this build actually links, plugins included. typetag keeps its registry private; serde's
+/// refusal of an unknown name lists the known ones, so that list is read.
+pub fn registered<T: ?Sized>() -> Vec<String>
+where
+    Box<T>: serde::de::DeserializeOwned,
+{
+    let probe = serde_json::json!({ "type": "\u{1}" });
+    match serde_json::from_value::<Box<T>>(probe) {
+        Ok(_) => vec![],
+        Err(e) => names_in_refusal(&e.to_string()),
+    }
+}
+
+/// The names between backticks after the first (the unknown name itself) in serde's
+/// "unknown variant `x`, expected `a` or `b`" / "expected one of `a`, `b`, `c`".
+fn names_in_refusal(message: &str) -> Vec<String> {
+    message.split('`').skip(1).step_by(2).skip(1).map(str::to_string).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_registered_names_are_read_from_serdes_refusal() {
+        assert_eq!(names_in_refusal("unknown variant `\u{1}`, expected `a` or `b-c`"), ["a", "b-c"]);
+        assert_eq!(names_in_refusal("unknown variant `\u{1}`, expected one of `a`, `b`, `c`"), ["a", "b", "c"]);
+        assert_eq!(names_in_refusal("unknown variant `\u{1}`, expected `only`"), ["only"]);
+        assert!(names_in_refusal("unknown variant `\u{1}`, there are no variants").is_empty());
+        let costs = registered::<dyn crate::components::CostConfig>();
+        assert!(costs.contains(&"saturating".to_string()) && costs.contains(&"quadratic".to_string()), "{costs:?}");
+        let optimizers = registered::<dyn crate::optim::Optimizer>();
+        assert_eq!(optimizers, ["conjugate-gradient", "lbfgs"]);
     }
 }

@@ -9,7 +9,7 @@ use crate::data::{policy_input, training_set};
 use crate::dynamics::{FittedModel, GpLearner, ModelLearner};
 use crate::error::{Error, Result, check_dim};
 use crate::objective::{Setting, TaskModel, multitask_value};
-use crate::optim::{Minimum, Optimizer, OptimizerChoice, ProbeFailure};
+use crate::optim::{Minimum, Optimizer, ProbeFailure};
 use crate::policy::{Policy, TaskParametrization};
 use crate::propagate::StateLayout;
 use crate::system::{Controller, System, Trajectory, UniformRandomControls, standard_normal};
@@ -36,7 +36,7 @@ pub struct LearningSettings {
     /// perturbed; the best predicted cost wins.
     pub restarts: usize,
     /// The policy optimizer and its budgets.
-    pub optimizer: OptimizerChoice,
+    pub optimizer: Arc<dyn Optimizer>,
     /// Standard deviation of the restart perturbation of θ.
     pub restart_noise: f64,
     /// Further optimizations per iteration, each from a freshly initialized policy (drawn as
@@ -64,7 +64,7 @@ impl Default for LearningSettings {
             horizon: 40,
             horizon_schedule: None,
             restarts: 1,
-            optimizer: OptimizerChoice::default(),
+            optimizer: crate::optim::default_optimizer(),
             restart_noise: 0.1,
             fresh_restarts: 0,
             model: Arc::new(GpLearner::default()),

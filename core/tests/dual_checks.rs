@@ -9,8 +9,8 @@ use mtpilco_core::gp::{
 use mtpilco_core::moments::{Moments, VjpPoint};
 use mtpilco_core::objective::{Setting, TaskModel, multitask_value};
 use mtpilco_core::policy::{
-    EtaScaling, LinearPolicy, Policy, RbfPolicy, RbfPolicyData, ScaledTaskInput, Squash, TaskInput, TaskOffset,
-    TaskParametrization,
+    BoundedLinearPolicy, EtaScaling, LinearPolicy, Policy, RbfPolicy, RbfPolicyData, ScaledTaskInput, Squash,
+    TaskInput, TaskOffset, TaskParametrization,
 };
 use mtpilco_core::propagate::{GaussianState, StateLayout, propagate_step};
 use mtpilco_core::reference::{RawGp, RawPolicy, augmented_cost, policy_moments, step, value};
@@ -473,6 +473,45 @@ fn linear_policy_derivatives() {
         add(add(jv(&j.cov_m, vm), jv(&j.cov_s, vs)), jv(&p.cov_p, vp)),
         add(add(jv(&j.cross_m, vm), jv(&j.cross_s, vs)), jv(&p.cross_p, vp)),
     );
+}
+
+#[test]
+fn bounded_linear_policy_derivatives() {
+    let mut rng = StdRng::seed_from_u64(7);
+    for squash in [Squash::Sin, Squash::Sat] {
+        let linear = LinearPolicy { a: rmat(&mut rng, 2, 3, 1.0), b: rvec(&mut rng, 2, 1.0) };
+        let u_max = DVector::from_vec(vec![0.5, 2.0]);
+        let pol = BoundedLinearPolicy::new(linear, u_max.clone(), squash).unwrap();
+        let theta = pol.params();
+        let m = rvec(&mut rng, 3, 0.5);
+        let s = rcov(&mut rng, 3, 0.1);
+        let out = pol.moments(&m, &s, true).unwrap();
+        let p = out.params.as_ref().unwrap();
+        let (dm, ds, dth) = (rvec(&mut rng, 3, 1.0), rsym(&mut rng, 3, 1.0), rvec(&mut rng, 8, 1.0));
+        let t = dual_v(&theta, &dth);
+        let a = DMatrix::from_fn(2, 3, |i, k| t[i + 2 * k]);
+        let b = DVector::from_fn(2, |i, _| t[6 + i]);
+        let (md, sd) = (dual_v(&m, &dm), dual_m(&s, &ds));
+        let (mean, cov) = (&a * &md + &b, &a * &sd * a.transpose());
+        let sq = squash.moments(&mean, &cov, u_max.as_slice());
+        let dual = Moments { mean: sq.mean, cov: sq.cov, cross: a.transpose() * &sq.cross };
+        let j = &out.input;
+        let (vm, vs, vp) = (dm.as_slice(), ds.as_slice(), dth.as_slice());
+        check_moments(
+            &format!("bounded linear policy {squash:?}"),
+            &dual,
+            add(add(jv(&j.mean_m, vm), jv(&j.mean_s, vs)), jv(&p.mean_p, vp)),
+            add(add(jv(&j.cov_m, vm), jv(&j.cov_s, vs)), jv(&p.cov_p, vp)),
+            add(add(jv(&j.cross_m, vm), jv(&j.cross_s, vs)), jv(&p.cross_p, vp)),
+        );
+        // act() is the squashed linear control within the bounds.
+        let x = rvec(&mut rng, 3, 3.0);
+        let u = pol.act(&x);
+        let raw = pol.linear.act(&x);
+        for i in 0..2 {
+            assert!((u[i] - squash.apply(raw[i], u_max[i])).abs() < 1e-15 && u[i].abs() <= u_max[i]);
+        }
+    }
 }
 
 struct StepCase {

@@ -4,7 +4,7 @@
 use mtpilco_core::cost::SaturatingCost;
 use mtpilco_core::dynamics::GpLearner;
 use mtpilco_core::gp::TrainOptions;
-use mtpilco_core::optim::{Lbfgs, OptimizerChoice};
+use mtpilco_core::optim::Lbfgs;
 use mtpilco_core::policy::{EtaScaling, RbfPolicy, RbfPolicyData, Squash};
 use mtpilco_core::propagate::StateLayout;
 use mtpilco_core::session::{HorizonSchedule, Learner, LearningSettings, LearningTask, Observer, Silent, TrialWriter};
@@ -63,7 +63,7 @@ fn scheduled_learner<'a>(
         iterations: 2,
         trial_steps: 20,
         horizon: 20,
-        optimizer: OptimizerChoice::Lbfgs(Lbfgs { max_iters: 30, ..Default::default() }),
+        optimizer: std::sync::Arc::new(Lbfgs { max_iters: 30, ..Default::default() }),
         model: std::sync::Arc::new(GpLearner {
             train: TrainOptions { max_iters: 60, ..Default::default() },
             ..Default::default()

@@ -33,6 +33,12 @@ impl mtpilco_core::registry::Plugin for ExoPlugin {
         &[("exo-sim", "simulated user + exoskeleton, x = [q, q̇, E_b, E_t] every 0.2 s, u = PAM pressure (MPa)")]
     }
     fn configs(&self) -> &'static [(&'static str, &'static str)] {
-        &scenarios::scenario::BUNDLED
+        &[]
+    }
+    fn scenarios(&self) -> &'static [(&'static str, &'static str)] {
+        &[
+            ("weights", "mtpilco exo reproduce --scenario weights"),
+            ("trajectories", "mtpilco exo reproduce --scenario trajectories"),
+        ]
     }
 }

@@ -173,13 +173,13 @@ fn a_learning_session_on_the_emulator_gives_the_simulators_trials_and_strategy()
     }
     // The learned strategies meet the same simulated user on the training task.
     let spec = &config.train[0];
-    let pct = |policy: &mtpilco_core::policy::RbfPolicy| {
-        let strategy = mtpilco_exo_elbow::Strategy::fixed("single-task", Some(policy.clone()));
+    let pct = |policy: &dyn mtpilco_core::policy::LearnablePolicy| {
+        let strategy = mtpilco_exo_elbow::Strategy::fixed("single-task", Some(policy.boxed_clone()));
         let t = test_on_task(&config, spec, 0, &mut strategy.controller(1.0)).unwrap();
         let n = t.biceps_pct.len() as f64;
         (t.biceps_pct.iter().sum::<f64>() / n, t.triceps_pct.iter().sum::<f64>() / n)
     };
-    let (s, d) = (pct(&on_sim.policy), pct(&on_device.policy));
+    let (s, d) = (pct(on_sim.policy.as_ref()), pct(on_device.policy.as_ref()));
     eprintln!(
         "learned on the simulator: biceps {:.2} / triceps {:.2} %MVC; on the emulator {:.2} / {:.2}",
         s.0, s.1, d.0, d.1

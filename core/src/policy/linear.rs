@@ -1,6 +1,6 @@
-//! Linear policy u = A x + b (unsquashed), θ = [vec(A); b].
+//! Linear policies: u = A x + b (unsquashed), θ = [vec(A); b], and the same squashed to ±u_max.
 
-use super::Policy;
+use super::{Policy, Squash, squash_moments};
 use crate::error::{Result, check_dim};
 use crate::moments::{InputJacobians, Moments, MomentsWithJacobians, ParamJacobians};
 use nalgebra::{DMatrix, DVector};
@@ -80,5 +80,64 @@ impl Policy for LinearPolicy {
             pj.mean_p[(i, f * d + i)] = 1.0;
         }
         Ok(MomentsWithJacobians { moments, input: jac, params: params.then_some(pj) })
+    }
+}
+
+/// A linear policy squashed to ±u_max, u = squash(A x + b): the original's
+/// conCat(conlin, gSat) (or gSin), so that a linear policy a session runs on a system keeps
+/// its bounds. θ is the linear policy's.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BoundedLinearPolicy {
+    pub linear: LinearPolicy,
+    /// Control amplitude u_max (F).
+    pub u_max: DVector<f64>,
+    #[serde(default)]
+    pub squash: Squash,
+}
+
+impl BoundedLinearPolicy {
+    /// Refuses a bound per control that does not match the gain's rows.
+    pub fn new(linear: LinearPolicy, u_max: DVector<f64>, squash: Squash) -> Result<Self> {
+        check_dim("bounded linear policy: u_max (controls)", linear.a.nrows(), u_max.len())?;
+        check_dim("bounded linear policy: b (controls)", linear.a.nrows(), linear.b.len())?;
+        Ok(Self { linear, u_max, squash })
+    }
+}
+
+impl Policy for BoundedLinearPolicy {
+    fn input_dim(&self) -> usize {
+        self.linear.input_dim()
+    }
+    fn control_dim(&self) -> usize {
+        self.linear.control_dim()
+    }
+    fn num_params(&self) -> usize {
+        self.linear.num_params()
+    }
+    fn params(&self) -> DVector<f64> {
+        self.linear.params()
+    }
+    fn set_params(&mut self, theta: &DVector<f64>) -> Result<()> {
+        self.linear.set_params(theta)
+    }
+    fn act(&self, x: &DVector<f64>) -> DVector<f64> {
+        self.linear.act(x).zip_map(&self.u_max, |v, um| self.squash.apply(v, um))
+    }
+    fn moments(&self, m: &DVector<f64>, s: &DMatrix<f64>, params: bool) -> Result<MomentsWithJacobians> {
+        Ok(squash_moments(&self.linear.moments(m, s, params)?, &self.u_max, self.squash))
+    }
+}
+
+#[typetag::serde(name = "linear")]
+impl super::LearnablePolicy for BoundedLinearPolicy {
+    fn boxed_clone(&self) -> Box<dyn super::LearnablePolicy> {
+        Box::new(self.clone())
+    }
+    fn control_bounds(&self) -> DVector<f64> {
+        self.u_max.clone()
+    }
+    fn as_any(&self) -> &dyn std::any::Any {
+        self
     }
 }

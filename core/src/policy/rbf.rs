@@ -210,3 +210,16 @@ impl Policy for RbfPolicy {
         Ok(DVector::from_row_slice(row.as_slice()))
     }
 }
+
+#[typetag::serde(name = "rbf")]
+impl super::LearnablePolicy for RbfPolicy {
+    fn boxed_clone(&self) -> Box<dyn super::LearnablePolicy> {
+        Box::new(self.clone())
+    }
+    fn control_bounds(&self) -> DVector<f64> {
+        self.data.u_max.clone()
+    }
+    fn as_any(&self) -> &dyn std::any::Any {
+        self
+    }
+}

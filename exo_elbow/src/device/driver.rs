@@ -116,6 +116,11 @@ fn link_error(what: &str, e: impl std::fmt::Display) -> Error {
     Error::Invalid { what: format!("device link: {what}"), reason: e.to_string() }
 }
 
+/// Only the watchdog latched, on a disarmed and vented device: what a quiet host causes.
+fn quiet_latch(faults: u32, device_status: u16) -> bool {
+    faults == fault::WATCHDOG && device_status & status::ARMED == 0 && device_status & status::VENTED != 0
+}
+
 impl Driver {
     /// Connects: a new session (HELLO with a fresh session id), the device's identity, and its
     /// configuration sent and read back. The device is then inactive: streaming, vented.
@@ -641,46 +646,70 @@ impl Driver {
     /// fault epoch with this configuration; the device is armed, and the pressure ramps in.
     pub fn arm(&mut self) -> Result<()> {
         // A host that went quiet for longer than the watchdog while disarmed (a busy or
-        // descheduled process between the self-test and this arm) finds the watchdog latched
-        // on a vented device: its own doing, so the self-test runs again (and clears it as its
-        // watchdog proof does) before the arm, instead of refusing.
-        self.idle_tick()?;
-        let quiet_latch = self.latest.as_ref().is_some_and(|(b, _)| {
-            b.faults == fault::WATCHDOG && b.status & status::ARMED == 0 && b.status & status::VENTED != 0
-        });
-        if quiet_latch {
-            self.clear_own_watchdog_fault().map_err(|reason| Error::Invalid { what: "arm".into(), reason })?;
-            let report = self.self_test()?;
-            if !report.passed {
-                return Err(Error::Invalid {
-                    what: "arm".into(),
-                    reason: "the watchdog latched while the host was quiet, and the self-test run again failed".into(),
-                });
-            }
-        }
-        let permit = self.permit.clone().ok_or_else(|| Error::Invalid {
-            what: "arm".into(),
-            reason: "no self-test has run on this connection".into(),
-        })?;
-        self.supervisor.activate(&permit).map_err(|r| Error::Invalid { what: "arm".into(), reason: r.to_string() })?;
-        // Faults reported before this arm are the self-test's, already handled.
-        self.replies.retain(|(m, _)| !matches!(m, Message::Fault { .. }));
-        self.send(Message::Arm { config_crc: self.device_config.crc() })?;
-        for _ in 0..5 {
+        // descheduled process between the self-test and this arm, a report written to disk)
+        // finds the watchdog latched on a vented device: its own doing, so the self-test runs
+        // again (and clears it as its watchdog proof does) before the arm, instead of
+        // refusing. The latch may also come after the last batch was read and be reported as
+        // the refusal of the arm: then the same, once.
+        for attempt in 0..2 {
             self.idle_tick()?;
-            if self.latest.as_ref().is_some_and(|(b, _)| b.status & status::ARMED != 0) {
-                return Ok(());
+            if attempt == 0 && self.latest.as_ref().is_some_and(|(b, _)| quiet_latch(b.faults, b.status)) {
+                self.recover_quiet_latch()?;
             }
+            let permit = self.permit.clone().ok_or_else(|| Error::Invalid {
+                what: "arm".into(),
+                reason: "no self-test has run on this connection".into(),
+            })?;
+            self.supervisor
+                .activate(&permit)
+                .map_err(|r| Error::Invalid { what: "arm".into(), reason: r.to_string() })?;
+            // Faults reported before this arm are the self-test's, already handled.
+            self.replies.retain(|(m, _)| !matches!(m, Message::Fault { .. }));
+            self.send(Message::Arm { config_crc: self.device_config.crc() })?;
+            for _ in 0..5 {
+                self.idle_tick()?;
+                if self.latest.as_ref().is_some_and(|(b, _)| b.status & status::ARMED != 0) {
+                    return Ok(());
+                }
+            }
+            self.supervisor.deactivate();
+            let refusal = self.replies.iter().find_map(|(m, _)| match m {
+                Message::Fault { code, detail } => Some((*code, *detail)),
+                _ => None,
+            });
+            // A watchdog refusal of an arm that never took: the host was quiet (the device
+            // vents on the latch). The supervisor latched it too once active; no pressure was
+            // applied yet, so it is cleared there as on the device, once.
+            let refused_by_watchdog = refusal.is_some_and(|(code, _)| code == fault::WATCHDOG);
+            let own_watchdog = match self.supervisor.latched() {
+                Some(super::supervisor::Fault::Device { bits }) => *bits == fault::WATCHDOG,
+                None => true,
+                Some(_) => false,
+            };
+            if attempt == 0 && refused_by_watchdog && own_watchdog {
+                self.supervisor.clear();
+                self.recover_quiet_latch()?;
+                continue;
+            }
+            let why = refusal.map(|(code, detail)| format!("device fault 0x{code:x} (detail {detail})"));
+            return Err(Error::Invalid {
+                what: "arm".into(),
+                reason: why.unwrap_or_else(|| "the device did not report armed".into()),
+            });
         }
-        self.supervisor.deactivate();
-        let why = self.replies.iter().find_map(|(m, _)| match m {
-            Message::Fault { code, detail } => Some(format!("device fault 0x{code:x} (detail {detail})")),
-            _ => None,
-        });
-        Err(Error::Invalid {
-            what: "arm".into(),
-            reason: why.unwrap_or_else(|| "the device did not report armed".into()),
-        })
+        unreachable!("the second attempt returns")
+    }
+
+    /// Clears a watchdog latch the host's own quietness caused and runs the self-test again.
+    fn recover_quiet_latch(&mut self) -> Result<()> {
+        self.clear_own_watchdog_fault().map_err(|reason| Error::Invalid { what: "arm".into(), reason })?;
+        if !self.self_test()?.passed {
+            return Err(Error::Invalid {
+                what: "arm".into(),
+                reason: "the watchdog latched while the host was quiet, and the self-test run again failed".into(),
+            });
+        }
+        Ok(())
     }
 
     /// The supervisor's permit is still valid (no fault or clear since the self-test).

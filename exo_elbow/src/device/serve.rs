@@ -103,6 +103,7 @@ pub fn serve(mut emulator: Emulator, mut link: ServeLink, seconds: Option<f64>) 
     let start = Instant::now();
     let mut buf = [0u8; 4096];
     let mut log = io::stderr();
+    let mut received_at = 0u64;
     loop {
         let now = start.elapsed();
         if seconds.is_some_and(|s| now.as_secs_f64() >= s) {
@@ -110,6 +111,15 @@ pub fn serve(mut emulator: Emulator, mut link: ServeLink, seconds: Option<f64>) 
         }
         let next = Duration::from_micros(emulator.next_event_us());
         if now >= next {
+            // Woken late (this process was not scheduled in time): bytes already waiting came
+            // before the event that is due, as a device's UART would have taken them, so they
+            // are taken at its time before it runs; else a late wake-up latches the watchdog
+            // on a host that fed it (seen as rare arm refusals in tests/device_kill.rs).
+            let n = link.read(&mut buf, Duration::ZERO)?;
+            if n > 0 {
+                received_at = received_at.max(next.as_micros() as u64);
+                emulator.receive(&buf[..n], received_at);
+            }
             emulator.advance_to(now.as_micros() as u64);
             let out = emulator.take_output();
             if !emulator.unplugged(now.as_micros() as u64) {
@@ -123,6 +133,7 @@ pub fn serve(mut emulator: Emulator, mut link: ServeLink, seconds: Option<f64>) 
         let n = link.read(&mut buf, next - now)?;
         if n > 0 {
             let at = start.elapsed().as_micros() as u64;
+            received_at = at;
             emulator.receive(&buf[..n], at);
             let out = emulator.take_output();
             link.write(&out)?;

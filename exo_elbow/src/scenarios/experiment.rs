@@ -7,7 +7,9 @@ use crate::user::sim::{CONTROL_PERIOD, ExoSim};
 use mtpilco_core::checkpoint::Checkpoint;
 use mtpilco_core::cost::SaturatingCost;
 use mtpilco_core::experiment::{Experiment, Problem, SessionConfig, run_durable, start_distribution};
-use mtpilco_core::policy::{EtaScaling, Policy, RbfPolicy, RbfPolicyData, ScaledTaskInput, TaskParametrization};
+use mtpilco_core::policy::{
+    EtaScaling, LearnablePolicy, Policy, RbfPolicy, RbfPolicyData, ScaledTaskInput, TaskParametrization,
+};
 use mtpilco_core::propagate::StateLayout;
 use mtpilco_core::session::{LearningTask, Observer, Silent, file_safe};
 use mtpilco_core::system::{Controller, System, Trajectory, standard_normal};
@@ -67,7 +69,9 @@ impl Controller for InitialPressures {
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Strategy {
     pub method: String,
-    pub policy: Option<RbfPolicy>,
+    /// Strategy files written before policies were named by `type` hold an RBF policy.
+    #[serde(deserialize_with = "mtpilco_core::policy::deserialize_optional_policy")]
+    pub policy: Option<Box<dyn LearnablePolicy>>,
     /// Sum of the real costs of the learning trials of the chosen session.
     pub accumulated_cost: f64,
     /// Seconds of interaction the chosen session used.
@@ -87,7 +91,7 @@ pub struct Strategy {
 impl Strategy {
     /// A strategy named `method` that gives `policy` (none: no assistance), learned in no
     /// session (for tests, tools and the no-assistance row).
-    pub fn fixed(method: &str, policy: Option<RbfPolicy>) -> Self {
+    pub fn fixed(method: &str, policy: Option<Box<dyn LearnablePolicy>>) -> Self {
         Self {
             method: method.to_string(),
             policy,
@@ -291,9 +295,15 @@ impl Problem for ExoProblem {
         let amplitude = self.scenario.train[self.training[k]].eta * e.amplitude;
         Ok(Box::new(InitialPressures { amplitude, sd: e.sd, correlation: e.correlation, rng, noise: 0.0 }))
     }
-    fn initial_policy(&self, tasks: &[LearningTask], seed: u64) -> Result<RbfPolicy> {
+    fn initial_policy(&self, tasks: &[LearningTask], seed: u64) -> Result<Box<dyn LearnablePolicy>> {
         let mut rng = StdRng::seed_from_u64(seed ^ 0x706f_6c69_6379);
-        initial_policy(tasks, self.scenario.basis_functions, self.scenario.u_max, self.eta_input, &mut rng)
+        Ok(Box::new(initial_policy(
+            tasks,
+            self.scenario.basis_functions,
+            self.scenario.u_max,
+            self.eta_input,
+            &mut rng,
+        )?))
     }
     fn start(&self, tasks: &[LearningTask]) -> (DVector<f64>, DMatrix<f64>) {
         start_distribution(tasks)
@@ -338,7 +348,7 @@ pub fn session_experiment_on(
 /// What one learning session gives.
 #[derive(Clone, Debug)]
 pub struct SessionOutcome {
-    pub policy: RbfPolicy,
+    pub policy: Box<dyn LearnablePolicy>,
     /// The real cost of the learning trials (those after the initial ones).
     pub accumulated_cost: f64,
     /// Seconds of interaction.

@@ -4,7 +4,7 @@
 
 use crate::user::params::{ExoParams, in_range, invalid};
 use crate::user::sim::ExoTask;
-use mtpilco_core::optim::{Lbfgs, OptimizerChoice};
+use mtpilco_core::optim::{Lbfgs, Optimizer};
 use mtpilco_core::{Error, Result};
 use serde::{Deserialize, Serialize};
 
@@ -96,7 +96,7 @@ pub struct ScenarioConfig {
     pub familiarization_trials: usize,
     pub test_repetitions: usize,
     #[serde(default = "default_optimizer")]
-    pub optimizer: OptimizerChoice,
+    pub optimizer: std::sync::Arc<dyn Optimizer>,
     #[serde(default = "one")]
     pub restarts: usize,
     /// Further optimizations per iteration from freshly drawn initial policies (the session's
@@ -131,8 +131,8 @@ fn one() -> usize {
     1
 }
 
-fn default_optimizer() -> OptimizerChoice {
-    OptimizerChoice::Lbfgs(Lbfgs { max_iters: 200, max_evaluations: 300, memory: 7 })
+fn default_optimizer() -> std::sync::Arc<dyn Optimizer> {
+    std::sync::Arc::new(Lbfgs { max_iters: 200, max_evaluations: 300, memory: 7 })
 }
 
 /// The bundled scenarios, by name.

@@ -7,7 +7,7 @@ use crate::scenario::initial_rbf_policy;
 use mtpilco_core::cost::{AugmentedSaturatingCost, Cost, SaturatingCost};
 use mtpilco_core::error::Result;
 use mtpilco_core::experiment::Problem;
-use mtpilco_core::policy::{EtaScaling, RbfPolicy, Squash, TaskParametrization};
+use mtpilco_core::policy::{EtaScaling, LearnablePolicy, Squash, TaskParametrization};
 use mtpilco_core::propagate::StateLayout;
 use mtpilco_core::session::LearningTask;
 use mtpilco_core::system::{Controller, Trajectory, UniformRandomControls, standard_normal};
@@ -88,16 +88,16 @@ impl Problem for PendulumSwingUp {
         Ok(Box::new(UniformRandomControls { u_max: DVector::from_element(1, PendulumParams::default().u_max), rng }))
     }
     /// Centers from the start distribution N(0, 0.1²) (augmented), length scales (1, 0.7, 0.7).
-    fn initial_policy(&self, tasks: &[LearningTask], _seed: u64) -> Result<RbfPolicy> {
+    fn initial_policy(&self, tasks: &[LearningTask], _seed: u64) -> Result<Box<dyn LearnablePolicy>> {
         self.fresh_policy(tasks, self.policy_seed)
     }
-    fn fresh_policy(&self, _tasks: &[LearningTask], seed: u64) -> Result<RbfPolicy> {
+    fn fresh_policy(&self, _tasks: &[LearningTask], seed: u64) -> Result<Box<dyn LearnablePolicy>> {
         let start = |rng: &mut StdRng| {
             let (th, thd) = (0.1 * standard_normal(rng), 0.1 * standard_normal(rng));
             vec![thd, th.sin(), th.cos()]
         };
         let u_max = PendulumParams::default().u_max;
-        initial_rbf_policy(seed, self.basis_functions, start, &[1.0, 0.7, 0.7], &[], u_max, Squash::Sin)
+        Ok(Box::new(initial_rbf_policy(seed, self.basis_functions, start, &[1.0, 0.7, 0.7], &[], u_max, Squash::Sin)?))
     }
     fn start(&self, _tasks: &[LearningTask]) -> (DVector<f64>, DMatrix<f64>) {
         (DVector::zeros(2), DMatrix::from_diagonal_element(2, 2, 0.01))

@@ -255,15 +255,23 @@ impl mtpilco_core::experiment::Problem for CartPoleSwingUp {
         let u_max = DVector::from_element(1, CartPoleParams::default().u_max);
         Ok(Box::new(mtpilco_core::system::HeldRandomControls::new(u_max, self.explore_hold, rng)))
     }
-    fn initial_policy(&self, tasks: &[LearningTask], _seed: u64) -> Result<RbfPolicy> {
+    fn initial_policy(
+        &self,
+        tasks: &[LearningTask],
+        _seed: u64,
+    ) -> Result<Box<dyn mtpilco_core::policy::LearnablePolicy>> {
         self.fresh_policy(tasks, self.policy_seed)
     }
-    fn fresh_policy(&self, tasks: &[LearningTask], seed: u64) -> Result<RbfPolicy> {
+    fn fresh_policy(
+        &self,
+        tasks: &[LearningTask],
+        seed: u64,
+    ) -> Result<Box<dyn mtpilco_core::policy::LearnablePolicy>> {
         let trials = match self.centers {
             Centers::Start => None,
             Centers::Trials => Some(tasks[0].trials.as_slice()),
         };
-        drawn_swingup_policy(seed, Squash::Sat, trials)
+        Ok(Box::new(drawn_swingup_policy(seed, Squash::Sat, trials)?))
     }
     fn start(&self, _tasks: &[LearningTask]) -> (DVector<f64>, DMatrix<f64>) {
         let sc = self.scenario().expect("validated");

@@ -130,10 +130,14 @@ impl Problem for CartPoleTargets {
     }
     /// The swing-up policy's initialization; with offsets, the centers' cart positions are
     /// those of the start seen from each target in turn.
-    fn initial_policy(&self, _tasks: &[LearningTask], _seed: u64) -> Result<RbfPolicy> {
+    fn initial_policy(
+        &self,
+        _tasks: &[LearningTask],
+        _seed: u64,
+    ) -> Result<Box<dyn mtpilco_core::policy::LearnablePolicy>> {
         let inputs: Vec<Vec<f64>> = self.train_targets.iter().map(|&t| vec![t]).collect();
         let u_max = Self::params().u_max;
-        match self.target_as {
+        let policy = match self.target_as {
             TargetAs::Input => swingup_policy(self.policy_seed, self.basis_functions, &inputs, u_max, Squash::Sin),
             TargetAs::Offset => {
                 let mut p =
@@ -143,7 +147,8 @@ impl Problem for CartPoleTargets {
                 }
                 RbfPolicy::new(p)
             }
-        }
+        }?;
+        Ok(Box::new(policy))
     }
     fn start(&self, _tasks: &[LearningTask]) -> (DVector<f64>, DMatrix<f64>) {
         (DVector::zeros(4), DMatrix::from_diagonal(&DVector::from_vec(vec![self.start_x_var, 0.01, 0.01, 0.01])))
@@ -178,7 +183,7 @@ pub struct TargetResult {
 /// Runs `repetitions` trials of `policy` toward `target` with `eta` (the task parameter the
 /// policy is given) and summarizes their real costs.
 pub fn test_target(
-    policy: &RbfPolicy,
+    policy: &dyn mtpilco_core::policy::Policy,
     parametrization: &dyn TaskParametrization,
     eta: &DVector<f64>,
     target: f64,
