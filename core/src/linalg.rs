@@ -207,6 +207,11 @@ fn dot_columns_avx2(c: &mut DMatrix<f64>, a: &DMatrix<f64>, b: &DMatrix<f64>) {
 /// small matrices of moment matching stay in nalgebra.
 pub const FAER_FROM: usize = 150;
 
+/// From this size on, K⁻¹ from its Cholesky factor goes through faer: at the size of a GP's
+/// training set (n = 100) it takes about half of nalgebra's solves (one NLML and its gradient,
+/// the inverse included: 0.65 → 0.44 ms, `examples/bench_pieces.rs`).
+pub const INVERSE_FAER_FROM: usize = 64;
+
 /// Runs a faer computation, then clears the upper halves of the vector registers. faer's x86
 /// kernels return with them dirty (no `vzeroupper`), which makes every later SSE instruction
 /// wait on them: glibc's `exp` ran 16× slower after one faer product (measured: a 300×300 SE
@@ -241,7 +246,7 @@ fn from_faer(a: faer::MatRef<'_, f64>) -> DMatrix<f64> {
 /// L⁻¹ of a lower-triangular `l` with a nonzero diagonal (a Cholesky factor).
 pub fn lower_inverse(l: &DMatrix<f64>) -> DMatrix<f64> {
     let n = l.nrows();
-    if n < FAER_FROM {
+    if n < INVERSE_FAER_FROM {
         return l.solve_lower_triangular(&DMatrix::identity(n, n)).expect("a Cholesky factor is invertible");
     }
     let mut inv = faer::Mat::zeros(n, n);
@@ -281,11 +286,14 @@ pub fn mul_tr(a: &DMatrix<f64>, b: &DMatrix<f64>) -> DMatrix<f64> {
 
 /// K⁻¹ from the Cholesky factorization of K (L⁻ᵀ L⁻¹ through faer when large).
 pub fn cholesky_inverse(ch: &Cholesky<f64, Dyn>) -> DMatrix<f64> {
-    if ch.l_dirty().nrows() < FAER_FROM {
+    let n = ch.l_dirty().nrows();
+    if n < INVERSE_FAER_FROM {
         return ch.inverse();
     }
-    let li = lower_inverse(&ch.l());
-    tr_mul(&li, &li)
+    let li = to_faer(&lower_inverse(&ch.l()));
+    let inverse = with_faer(|| from_faer((li.transpose() * &li).as_ref()));
+    // Exactly symmetric, as nalgebra's is.
+    DMatrix::from_fn(n, n, |i, j| if i >= j { inverse[(i, j)] } else { inverse[(j, i)] })
 }
 
 #[cfg(test)]

@@ -78,10 +78,11 @@ pub fn nlml(x: &DMatrix<f64>, y: &DVector<f64>, loghyp: &DVector<f64>) -> Result
     let w = cholesky_inverse(&ch) - &alpha * alpha.transpose();
     let wk = w.component_mul(&kse);
     let mut g = DVector::zeros(d + 2);
+    // Row sums of W∘K, the same for every input dimension.
+    let r = DVector::from_fn(n, |i, _| wk.row(i).sum());
     for kk in 0..d {
         let xd = x.column(kk);
         // Σ_ij W_ij K_ij (x_i − x_j)² / ℓ²
-        let r = DVector::from_fn(n, |i, _| wk.row(i).sum());
         let quad: f64 = 2.0 * (0..n).map(|i| xd[i] * xd[i] * r[i]).sum::<f64>() - 2.0 * xd.dot(&(&wk * xd));
         g[kk] = 0.5 * quad * inv_ell2[kk];
     }

@@ -116,6 +116,9 @@ fn link_error(what: &str, e: impl std::fmt::Display) -> Error {
     Error::Invalid { what: format!("device link: {what}"), reason: e.to_string() }
 }
 
+/// Ticks an arm first runs, reading what queued while the host was quiet (60 ms).
+const CATCH_UP_TICKS: usize = 3;
+
 /// Only the watchdog latched, on a disarmed and vented device: what a quiet host causes.
 fn quiet_latch(faults: u32, device_status: u16) -> bool {
     faults == fault::WATCHDOG && device_status & status::ARMED == 0 && device_status & status::VENTED != 0
@@ -652,7 +655,11 @@ impl Driver {
         // refusing. The latch may also come after the last batch was read and be reported as
         // the refusal of the arm: then the same, once.
         for attempt in 0..2 {
-            self.idle_tick()?;
+            // Batches queued while the host was quiet are read first, so that the latest
+            // shows the device as it is now.
+            for _ in 0..CATCH_UP_TICKS {
+                self.idle_tick()?;
+            }
             if attempt == 0 && self.latest.as_ref().is_some_and(|(b, _)| quiet_latch(b.faults, b.status)) {
                 self.recover_quiet_latch()?;
             }
@@ -678,20 +685,18 @@ impl Driver {
                 _ => None,
             });
             // A watchdog refusal of an arm that never took: the host was quiet (the device
-            // vents on the latch). The supervisor latched it too once active; no pressure was
-            // applied yet, so it is cleared there as on the device, once.
+            // vents on the latch). Once active, the supervisor latched what the stale link
+            // showed; no pressure was applied, and the self-test run again checks sensors,
+            // clamp and link before the one more attempt.
             let refused_by_watchdog = refusal.is_some_and(|(code, _)| code == fault::WATCHDOG);
-            let own_watchdog = match self.supervisor.latched() {
-                Some(super::supervisor::Fault::Device { bits }) => *bits == fault::WATCHDOG,
-                None => true,
-                Some(_) => false,
-            };
-            if attempt == 0 && refused_by_watchdog && own_watchdog {
+            if attempt == 0 && refused_by_watchdog {
                 self.supervisor.clear();
                 self.recover_quiet_latch()?;
                 continue;
             }
-            let why = refusal.map(|(code, detail)| format!("device fault 0x{code:x} (detail {detail})"));
+            let supervisor =
+                self.supervisor.latched().map(|f| format!("; the supervisor latched {f:?}")).unwrap_or_default();
+            let why = refusal.map(|(code, detail)| format!("device fault 0x{code:x} (detail {detail}){supervisor}"));
             return Err(Error::Invalid {
                 what: "arm".into(),
                 reason: why.unwrap_or_else(|| "the device did not report armed".into()),
