@@ -7,6 +7,8 @@
 //! `cargo run --release --example custom_cost` runs `examples/custom_cost.toml`;
 //! `cargo test --release --example custom_cost` checks it.
 
+mod common;
+
 use mtpilco::core::components::CostConfig;
 use mtpilco::core::cost::{Cost, ExpectedCost, SaturatingCost};
 use mtpilco::core::{Error, Result};
@@ -80,16 +82,7 @@ impl CostConfig for ReachAvoidConfig {
 const CONFIG: &str = include_str!("custom_cost.toml");
 
 fn main() -> anyhow::Result<()> {
-    // The classic plugin's problems are registered by linking it; naming the crate links it.
-    let _ = mtpilco::registry();
-    let experiment = mtpilco::core::experiment::Experiment::from_toml(CONFIG, "examples/custom_cost.toml")?;
-    let dir = std::env::temp_dir().join("mtpilco-custom-cost");
-    let _ = std::fs::remove_dir_all(&dir);
-    let (_, reports) = mtpilco::core::experiment::run_durable(&experiment, &dir, &mut mtpilco::core::session::Silent)?;
-    for (i, r) in reports.iter().enumerate() {
-        println!("iteration {i}: predicted {:.3}, real {:.3}", r.predicted_cost, r.trial_costs[0]);
-    }
-    println!("session folder: {}", dir.display());
+    common::run(CONFIG, "examples/custom_cost.toml", "mtpilco-custom-cost")?;
     Ok(())
 }
 
@@ -97,8 +90,7 @@ fn main() -> anyhow::Result<()> {
 mod tests {
     use super::*;
     use mtpilco::core::cost::saturating_moments;
-    use mtpilco::core::experiment::{Experiment, learner};
-    use mtpilco::core::session::Silent;
+    use mtpilco::core::experiment::Experiment;
     use num_dual::Dual64;
 
     /// The expected cost's derivatives along random directions of (m, s), against the same
@@ -141,18 +133,13 @@ mod tests {
 
     #[test]
     fn a_session_of_its_toml_file_is_scored_by_it() {
-        let _ = mtpilco::registry();
-        let exp = Experiment::from_toml(CONFIG, "examples/custom_cost.toml").unwrap();
+        let exp = common::experiment(CONFIG, "examples/custom_cost.toml").unwrap();
         let cost = exp.cost().unwrap();
         // Fast through the bottom costs the avoid weight on top of being far from upright.
         let spin = cost.instant(&DVector::from_vec(vec![0.0, 8.0]));
         let up = cost.instant(&DVector::from_vec(vec![std::f64::consts::PI, 0.0]));
         assert!(up < 1e-5 && spin > 1.45, "up {up}, spinning {spin}");
-        let par = exp.parametrization().unwrap();
-        let (mut l, _) = learner(&exp, cost.as_ref(), par.as_ref(), None, &mut Silent).unwrap();
-        l.fit_models(&mut Silent).unwrap();
-        let (before, _) = l.objective(&l.policy).unwrap();
-        let report = l.iterate(0, &mut Silent).unwrap();
+        let (before, report) = common::first_iteration(&exp, |_| ());
         assert!(report.predicted_cost < before, "{} from {before}", report.predicted_cost);
         let bad = CONFIG.replace("avoid_width = [1.0, 2.0]", "avoid_width = [1.0]");
         let err = Experiment::from_toml(&bad, "bad").unwrap_err().to_string();

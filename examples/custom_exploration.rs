@@ -6,6 +6,8 @@
 //! `cargo run --release --example custom_exploration` runs `examples/custom_exploration.toml`;
 //! `cargo test --release --example custom_exploration` checks it.
 
+mod common;
+
 use mtpilco::core::exploration::Exploration;
 use mtpilco::core::system::Controller;
 use mtpilco::core::{Error, Result};
@@ -85,46 +87,33 @@ impl Controller for ChirpControls {
 const CONFIG: &str = include_str!("custom_exploration.toml");
 
 fn main() -> anyhow::Result<()> {
-    // The classic plugin's problems are registered by linking it; naming the crate links it.
-    let _ = mtpilco::registry();
-    let experiment = mtpilco::core::experiment::Experiment::from_toml(CONFIG, "examples/custom_exploration.toml")?;
-    let dir = std::env::temp_dir().join("mtpilco-custom-exploration");
-    let _ = std::fs::remove_dir_all(&dir);
-    let (_, reports) = mtpilco::core::experiment::run_durable(&experiment, &dir, &mut mtpilco::core::session::Silent)?;
-    for (i, r) in reports.iter().enumerate() {
-        println!("iteration {i}: predicted {:.3}, real {:.3}", r.predicted_cost, r.trial_costs[0]);
-    }
-    println!("session folder (the sweep is trials/): {}", dir.display());
+    common::run(CONFIG, "examples/custom_exploration.toml", "mtpilco-custom-exploration")?;
     Ok(())
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use mtpilco::core::experiment::{Experiment, learner};
-    use mtpilco::core::session::Silent;
+    use mtpilco::core::experiment::Experiment;
+
+    /// The first controls of a trial are the sweep at some phase (its sine's two solutions).
+    fn is_the_sweep(controls: &[f64]) -> bool {
+        let sweep = |phase: f64, k: f64| 2.0 * (phase + std::f64::consts::TAU * (0.02 * k + 0.18 * k * k / 80.0)).sin();
+        let first = (controls[0] / 2.0).clamp(-1.0, 1.0).asin();
+        [first, std::f64::consts::PI - first]
+            .iter()
+            .any(|&phase| controls.iter().take(3).enumerate().all(|(k, u)| (u - sweep(phase, k as f64)).abs() < 1e-9))
+    }
 
     #[test]
     fn the_initial_trial_of_its_toml_file_is_the_sweep() {
-        let _ = mtpilco::registry();
-        let exp = Experiment::from_toml(CONFIG, "examples/custom_exploration.toml").unwrap();
-        let cost = exp.cost().unwrap();
-        let par = exp.parametrization().unwrap();
-        let (mut l, _) = learner(&exp, cost.as_ref(), par.as_ref(), None, &mut Silent).unwrap();
-        let controls: Vec<f64> = l.tasks[0].trials[0].controls.iter().map(|u| u[0]).collect();
-        // The first steps sweep slowly: the control's sign changes only a few times, and the
-        // applied torque is the sweep's (within the pendulum's 2.5 N·m).
-        let phase = controls[0].clamp(-2.0, 2.0) / 2.0;
-        assert!(controls.iter().all(|u| u.abs() <= 2.0 + 1e-12), "{controls:?}");
-        let want = |k: f64| 2.0 * (phase.asin() + std::f64::consts::TAU * (0.02 * k + 0.18 * k * k / 80.0)).sin();
-        let near = controls.iter().enumerate().take(3).all(|(k, u)| (u - want(k as f64)).abs() < 1e-9);
-        let mirrored = {
-            let phase = std::f64::consts::PI - phase.asin();
-            let want = |k: f64| 2.0 * (phase + std::f64::consts::TAU * (0.02 * k + 0.18 * k * k / 80.0)).sin();
-            controls.iter().enumerate().take(3).all(|(k, u)| (u - want(k as f64)).abs() < 1e-9)
-        };
-        assert!(near || mirrored, "{controls:?}");
-        let report = l.iterate(0, &mut Silent).unwrap();
+        let exp = common::experiment(CONFIG, "examples/custom_exploration.toml").unwrap();
+        let (_, report) = common::first_iteration(&exp, |l| {
+            let controls: Vec<f64> = l.tasks[0].trials[0].controls.iter().map(|u| u[0]).collect();
+            // Within the sweep's amplitude (and the pendulum's 2.5 N·m).
+            assert!(controls.iter().all(|u| u.abs() <= 2.0 + 1e-12), "{controls:?}");
+            assert!(is_the_sweep(&controls), "{controls:?}");
+        });
         assert!(report.predicted_cost.is_finite());
         for (bad, want) in [
             (CONFIG.replace("amplitude = [2.0]", "amplitude = [2.0, 1.0]"), "exploration.amplitude"),

@@ -7,6 +7,8 @@
 //! `cargo run --release --example custom_model` runs `examples/custom_model.toml`;
 //! `cargo test --release --example custom_model` checks it.
 
+mod common;
+
 use mtpilco::core::dynamics::{DynamicsModel, FittedModel, ModelLearner};
 use mtpilco::core::moments::MomentsWithJacobians;
 use mtpilco::core::policy::{LinearPolicy, Policy};
@@ -94,24 +96,14 @@ impl FittedModel for LinearModel {
 const CONFIG: &str = include_str!("custom_model.toml");
 
 fn main() -> anyhow::Result<()> {
-    // The classic plugin's problems are registered by linking it; naming the crate links it.
-    let _ = mtpilco::registry();
-    let experiment = mtpilco::core::experiment::Experiment::from_toml(CONFIG, "examples/custom_model.toml")?;
-    let dir = std::env::temp_dir().join("mtpilco-custom-model");
-    let _ = std::fs::remove_dir_all(&dir);
-    let (_, reports) = mtpilco::core::experiment::run_durable(&experiment, &dir, &mut mtpilco::core::session::Silent)?;
-    for (i, r) in reports.iter().enumerate() {
-        println!("iteration {i}: predicted {:.3}, real {:.3}", r.predicted_cost, r.trial_costs[0]);
-    }
-    println!("session folder: {}", dir.display());
+    common::run(CONFIG, "examples/custom_model.toml", "mtpilco-custom-model")?;
     Ok(())
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use mtpilco::core::experiment::{Experiment, learner};
-    use mtpilco::core::session::Silent;
+    use mtpilco::core::experiment::Experiment;
 
     #[test]
     fn it_recovers_a_linear_map_and_its_noise() {
@@ -141,15 +133,10 @@ mod tests {
 
     #[test]
     fn a_session_of_its_toml_file_learns_on_it() {
-        let _ = mtpilco::registry();
-        let exp = Experiment::from_toml(CONFIG, "examples/custom_model.toml").unwrap();
-        let cost = exp.cost().unwrap();
-        let par = exp.parametrization().unwrap();
-        let (mut l, _) = learner(&exp, cost.as_ref(), par.as_ref(), None, &mut Silent).unwrap();
-        l.fit_models(&mut Silent).unwrap();
-        assert!(l.tasks[0].model.as_ref().unwrap().as_gp().is_none(), "the model is the linear one");
-        let (before, _) = l.objective(&l.policy).unwrap();
-        let report = l.iterate(0, &mut Silent).unwrap();
+        let exp = common::experiment(CONFIG, "examples/custom_model.toml").unwrap();
+        let (before, report) = common::first_iteration(&exp, |l| {
+            assert!(l.tasks[0].model.as_ref().unwrap().as_gp().is_none(), "the model is the linear one")
+        });
         assert!(report.predicted_cost < before, "{} from {before}", report.predicted_cost);
     }
 }

@@ -5,6 +5,8 @@
 //! `cargo run --release --example custom_optimizer` runs `examples/custom_optimizer.toml`;
 //! `cargo test --release --example custom_optimizer` checks it.
 
+mod common;
+
 use mtpilco::core::optim::{Minimum, Objective, Optimizer, ProbeFailure, count_failures};
 use mtpilco::core::{Error, Result};
 use serde::{Deserialize, Serialize};
@@ -90,32 +92,17 @@ impl Optimizer for Adam {
 }
 // ANCHOR_END: optimizer
 
-// ANCHOR: run
 const CONFIG: &str = include_str!("custom_optimizer.toml");
 
 fn main() -> anyhow::Result<()> {
-    // The classic plugin's problems are registered by linking it; naming the crate links it.
-    let _ = mtpilco::registry();
-    let experiment = mtpilco::core::experiment::Experiment::from_toml(CONFIG, "examples/custom_optimizer.toml")?;
-    let dir = std::env::temp_dir().join("mtpilco-custom-optimizer");
-    let _ = std::fs::remove_dir_all(&dir);
-    let (_, reports) = mtpilco::core::experiment::run_durable(&experiment, &dir, &mut mtpilco::core::session::Silent)?;
-    for (i, r) in reports.iter().enumerate() {
-        println!(
-            "iteration {i}: predicted {:.3}, real {:.3}, {} evaluations",
-            r.predicted_cost, r.trial_costs[0], r.evaluations
-        );
-    }
-    println!("session folder: {}", dir.display());
+    common::run(CONFIG, "examples/custom_optimizer.toml", "mtpilco-custom-optimizer")?;
     Ok(())
 }
-// ANCHOR_END: run
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use mtpilco::core::experiment::{Experiment, learner};
-    use mtpilco::core::session::Silent;
+    use mtpilco::core::experiment::Experiment;
 
     #[test]
     fn it_finds_the_minimum_of_a_bowl_and_refuses_bad_settings() {
@@ -130,15 +117,9 @@ mod tests {
 
     #[test]
     fn a_session_of_its_toml_file_runs_on_it_and_lowers_the_predicted_cost() {
-        let _ = mtpilco::registry();
-        let exp = Experiment::from_toml(CONFIG, "examples/custom_optimizer.toml").unwrap();
+        let exp = common::experiment(CONFIG, "examples/custom_optimizer.toml").unwrap();
         assert!(exp.to_toml().unwrap().contains("type = \"adam\""));
-        let cost = exp.cost().unwrap();
-        let par = exp.parametrization().unwrap();
-        let (mut l, _) = learner(&exp, cost.as_ref(), par.as_ref(), None, &mut Silent).unwrap();
-        l.fit_models(&mut Silent).unwrap();
-        let (before, _) = l.objective(&l.policy).unwrap();
-        let report = l.iterate(0, &mut Silent).unwrap();
+        let (before, report) = common::first_iteration(&exp, |_| ());
         assert!(report.predicted_cost < before - 0.01 * before.abs(), "{} from {before}", report.predicted_cost);
         assert!(report.evaluations > 1);
     }

@@ -7,6 +7,8 @@
 //! `cargo run --release --example custom_policy` runs `examples/custom_policy.toml`;
 //! `cargo test --release --example custom_policy` checks it.
 
+mod common;
+
 use mtpilco::core::components::PolicyConfig;
 use mtpilco::core::moments::MomentsWithJacobians;
 use mtpilco::core::policy::{BoundedLinearPolicy, LearnablePolicy, LinearPolicy, Policy, Squash};
@@ -132,24 +134,15 @@ impl PolicyConfig for SetPoint {
 const CONFIG: &str = include_str!("custom_policy.toml");
 
 fn main() -> anyhow::Result<()> {
-    // The classic plugin's problems are registered by linking it; naming the crate links it.
-    let _ = mtpilco::registry();
-    let experiment = mtpilco::core::experiment::Experiment::from_toml(CONFIG, "examples/custom_policy.toml")?;
-    let dir = std::env::temp_dir().join("mtpilco-custom-policy");
-    let _ = std::fs::remove_dir_all(&dir);
-    let (policy, reports) =
-        mtpilco::core::experiment::run_durable(&experiment, &dir, &mut mtpilco::core::session::Silent)?;
-    for (i, r) in reports.iter().enumerate() {
-        println!("iteration {i}: predicted {:.3}, real {:.3}", r.predicted_cost, r.trial_costs[0]);
-    }
-    println!("gain K = {:?}; session folder: {}", policy.params().as_slice(), dir.display());
+    let policy = common::run(CONFIG, "examples/custom_policy.toml", "mtpilco-custom-policy")?;
+    println!("gain K = {:?}", policy.params().as_slice());
     Ok(())
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use mtpilco::core::experiment::{Experiment, learner, run_durable};
+    use mtpilco::core::experiment::{Experiment, run_durable};
     use mtpilco::core::moments::Moments;
     use mtpilco::core::session::Silent;
     use num_dual::Dual64;
@@ -212,15 +205,9 @@ mod tests {
 
     #[test]
     fn a_session_of_its_toml_file_learns_and_saves_it() {
-        let _ = mtpilco::registry();
-        let exp = Experiment::from_toml(CONFIG, "examples/custom_policy.toml").unwrap();
-        let cost = exp.cost().unwrap();
-        let par = exp.parametrization().unwrap();
-        let (mut l, _) = learner(&exp, cost.as_ref(), par.as_ref(), None, &mut Silent).unwrap();
-        assert_eq!(l.policy.num_params(), 3, "one gain per policy input");
-        l.fit_models(&mut Silent).unwrap();
-        let (before, _) = l.objective(&l.policy).unwrap();
-        let report = l.iterate(0, &mut Silent).unwrap();
+        let exp = common::experiment(CONFIG, "examples/custom_policy.toml").unwrap();
+        let (before, report) =
+            common::first_iteration(&exp, |l| assert_eq!(l.policy.num_params(), 3, "one gain per policy input"));
         assert!(report.predicted_cost < before - 0.01 * before.abs(), "{} from {before}", report.predicted_cost);
         let dir = std::env::temp_dir().join(format!("mtpilco-custom-policy-{}", std::process::id()));
         std::fs::remove_dir_all(&dir).ok();
