@@ -1,0 +1,134 @@
+//! A system written in C (`plugins/c_example/spring_mass.c`), compiled by this test with the
+//! `cc` crate into a shared library, loaded through the v1 table, checked against the same
+//! dynamics integrated here, and learned on from a TOML file.
+
+use mtpilco::core::dynamic::SystemPlugin;
+use mtpilco::core::experiment::{Experiment, run_durable};
+use mtpilco::core::session::Silent;
+use mtpilco::core::system::System;
+use nalgebra::DVector;
+use std::path::PathBuf;
+
+/// The target triple of this build, for the `cc` crate outside a build script.
+fn target() -> String {
+    match std::env::consts::OS {
+        "linux" => format!("{}-unknown-linux-gnu", std::env::consts::ARCH),
+        "macos" => format!("{}-apple-darwin", std::env::consts::ARCH),
+        other => panic!("this test compiles a shared library with the C compiler; no recipe for {other}"),
+    }
+}
+
+/// Compiles the C plugin into `target/c-plugin-test/`, returning the library's path.
+fn build_c_plugin() -> PathBuf {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let out = root.join("target").join("c-plugin-test");
+    std::fs::create_dir_all(&out).unwrap();
+    let source = root.join("plugins").join("c_example").join("spring_mass.c");
+    let lib = out.join(format!("{}spring_mass{}", std::env::consts::DLL_PREFIX, std::env::consts::DLL_SUFFIX));
+    let compiler = cc::Build::new()
+        .target(&target())
+        .host(&target())
+        .opt_level(2)
+        .cargo_metadata(false)
+        .warnings(true)
+        .get_compiler();
+    let shared = if std::env::consts::OS == "macos" { "-dynamiclib" } else { "-shared" };
+    let status = compiler
+        .to_command()
+        .args([shared, "-fPIC", "-Wall", "-Werror", "-o"])
+        .arg(&lib)
+        .arg(&source)
+        .status()
+        .expect("the C compiler runs");
+    assert!(status.success(), "compiling {} failed", source.display());
+    lib
+}
+
+/// The plugin's dynamics, integrated here the same way (RK4, 10 substeps of 0.01 s).
+fn reference_step(x: [f64; 2], u: f64, (m, k, c): (f64, f64, f64)) -> [f64; 2] {
+    let f = |x: [f64; 2]| [x[1], (u - k * x[0] - c * x[1]) / m];
+    let h = 0.01;
+    let mut x = x;
+    for _ in 0..10 {
+        let k1 = f(x);
+        let k2 = f([x[0] + 0.5 * h * k1[0], x[1] + 0.5 * h * k1[1]]);
+        let k3 = f([x[0] + 0.5 * h * k2[0], x[1] + 0.5 * h * k2[1]]);
+        let k4 = f([x[0] + h * k3[0], x[1] + h * k3[1]]);
+        for j in 0..2 {
+            x[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j]);
+        }
+    }
+    x
+}
+
+#[test]
+fn a_system_written_in_c_is_loaded_checked_and_learned_on() {
+    let lib = build_c_plugin();
+    let plugin = SystemPlugin::load(&lib).unwrap();
+    assert_eq!((plugin.name(), plugin.u_max()), ("spring-mass", &[3.0][..]));
+    // Its trials are its dynamics; commands beyond ±3 are clamped before C sees them.
+    let mut system = plugin.system(&serde_json::json!({"mass": 2.0, "stiffness": 1.0, "damping": 0.3})).unwrap();
+    let commands = [1.0, 5.0, -2.0, -9.0, 0.5];
+    let mut k = 0;
+    let mut ctrl = |_: usize, _: &DVector<f64>| {
+        k += 1;
+        DVector::from_element(1, commands[(k - 1) % commands.len()])
+    };
+    let mut rng: rand::rngs::StdRng = rand::SeedableRng::seed_from_u64(1);
+    let trial = system.run_trial(&mut ctrl, 10, &mut rng).unwrap();
+    let mut x = [0.0, 0.0];
+    for (t, u) in trial.controls.iter().enumerate() {
+        assert!(u[0].abs() <= 3.0, "step {t}: {u:?} not clamped");
+        x = reference_step(x, u[0], (2.0, 1.0, 0.3));
+        let got = &trial.states[t + 1];
+        assert!((got[0] - x[0]).abs() < 1e-12 && (got[1] - x[1]).abs() < 1e-12, "step {t}: {got:?} vs {x:?}");
+    }
+    // Its own config errors come back with its name.
+    let err = plugin.system(&serde_json::json!({"stifness": 1.0})).err().expect("refused").to_string();
+    assert!(err.contains("spring-mass") && err.contains("stifness"), "{err}");
+
+    // Learned on from a TOML file: from rest at 0 to rest at 1 against the spring.
+    let text = format!(
+        r#"
+[problem]
+type = "dynamic-reach"
+library = "{}"
+target = [1.0, 0.0]
+weights = [1.0, 0.1]
+width = 1.0
+basis_functions = 10
+
+[problem.config]
+mass = 1.0
+stiffness = 1.0
+damping = 0.5
+
+[session]
+initial_trials = 1
+iterations = 3
+trial_steps = 25
+horizon = 25
+seed = 3
+
+[optimizer]
+type = "lbfgs"
+max_iters = 50
+max_evaluations = 200
+
+# Random forces held for half a second, so that the first trial leaves the spring's rest.
+[exploration]
+type = "uniform"
+u_max = [3.0]
+hold = 5
+"#,
+        lib.display()
+    );
+    let exp = Experiment::from_toml(&text, "spring.toml").unwrap();
+    let root = std::env::temp_dir().join(format!("mtpilco-c-plugin-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    let (_, reports) = run_durable(&exp, &root, &mut Silent).unwrap();
+    let rest = exp.problem.cost().unwrap().instant(&DVector::zeros(2));
+    let last = reports.last().unwrap().trial_costs[0];
+    assert!(last < 0.7 * 25.0 * rest, "last trial cost {last} vs staying at rest {}", 25.0 * rest);
+    std::fs::remove_dir_all(&root).ok();
+}
