@@ -263,10 +263,8 @@ fn an_experiment_names_its_cost_and_parametrization_by_type() {
 fn a_linear_policy_and_another_optimizer_run_a_whole_experiment_from_toml() {
     let root = std::env::temp_dir().join(format!("mtpilco-linear-{}", std::process::id()));
     std::fs::remove_dir_all(&root).ok();
-    let text = format!("{}\n[policy]\ntype = \"linear\"\n", small())
-        .replace("type = \"lbfgs\"", "type = \"conjugate-gradient\"")
-        .replace("memory = 7\n", "restart_iters = 20\n");
-    let exp = Experiment::from_toml(&text, "linear").unwrap();
+    let text = include_str!("configs/cartpole-linear-cg.toml");
+    let exp = Experiment::from_toml(text, "linear").unwrap();
     let written = exp.to_toml().unwrap();
     assert!(written.contains("type = \"conjugate-gradient\"") && written.contains("type = \"linear\""), "{written}");
     let (policy, reports) = run_durable(&exp, &root.join("straight"), &mut Silent).unwrap();
@@ -287,7 +285,7 @@ fn a_linear_policy_and_another_optimizer_run_a_whole_experiment_from_toml() {
         assert!(cost.is_finite() && trial.controls.iter().flatten().all(|u| u.abs() <= 10.0));
     }
     for (bad, want) in [
-        (text.replace("type = \"linear\"", "type = \"linear\"\nweight_sd = -1"), "policy.weight_sd"),
+        (text.replace("weight_sd = 0.01", "weight_sd = -1"), "policy.weight_sd"),
         (text.replace("type = \"linear\"", "type = \"linear\"\nsquash = \"tanh\""), "tanh"),
         (text.replace("restart_iters = 20", "restart_iters = 0"), "optimizer.restart_iters"),
         (text.replace("type = \"conjugate-gradient\"", "type = \"newton\""), "newton"),
