@@ -249,12 +249,25 @@ pub fn lower_inverse(l: &DMatrix<f64>) -> DMatrix<f64> {
     if n < INVERSE_FAER_FROM {
         return l.solve_lower_triangular(&DMatrix::identity(n, n)).expect("a Cholesky factor is invertible");
     }
+    from_faer(faer_lower_inverse(l).as_ref())
+}
+
+/// L⁻¹ through faer from the lower triangle of `l` (the upper is not read), its upper
+/// triangle 0.
+fn faer_lower_inverse(l: &DMatrix<f64>) -> faer::Mat<f64> {
+    let n = l.nrows();
+    let lower = faer::Mat::from_fn(n, n, |i, j| if i >= j { l[(i, j)] } else { 0.0 });
     let mut inv = faer::Mat::zeros(n, n);
     with_faer(|| {
-        faer::linalg::triangular_inverse::invert_lower_triangular(inv.as_mut(), to_faer(l).as_ref(), faer::Par::Seq)
+        faer::linalg::triangular_inverse::invert_lower_triangular(inv.as_mut(), lower.as_ref(), faer::Par::Seq)
     });
-    // Only the lower triangle is written.
-    DMatrix::from_fn(n, n, |i, j| if i >= j { inv[(i, j)] } else { 0.0 })
+    // Only the lower triangle is written; the upper is held at 0 whatever faer leaves there.
+    for j in 1..n {
+        for i in 0..j {
+            inv[(i, j)] = 0.0;
+        }
+    }
+    inv
 }
 
 /// `aᵀ b`, through faer for large operands.
@@ -290,9 +303,9 @@ pub fn cholesky_inverse(ch: &Cholesky<f64, Dyn>) -> DMatrix<f64> {
     if n < INVERSE_FAER_FROM {
         return ch.inverse();
     }
-    let li = to_faer(&lower_inverse(&ch.l()));
-    let inverse = with_faer(|| from_faer((li.transpose() * &li).as_ref()));
-    // Exactly symmetric, as nalgebra's is.
+    // L⁻¹ and the product stay in faer; one conversion back, exactly symmetric as nalgebra's is.
+    let li = faer_lower_inverse(ch.l_dirty());
+    let inverse = with_faer(|| li.transpose() * &li);
     DMatrix::from_fn(n, n, |i, j| if i >= j { inverse[(i, j)] } else { inverse[(j, i)] })
 }
 
