@@ -66,9 +66,12 @@ fn differences(a: &Trajectory, b: &Trajectory) -> ([f64; 5], f64) {
 /// The wire's resolution: 0.01° for angle and velocity, 0.1 kPa for pressure (the valve's set
 /// point has it on both paths). What differs is the sensors' rounding as the policy reads it:
 /// measured, the angle within 0.005°, the velocity within 0.011°/s (a rounded state moves a
-/// feedback policy's command by a 0.1 kPa step now and then), so velocity is held to 0.02°/s.
+/// feedback policy's command by a 0.1 kPa step now and then). The user's adaptation carries
+/// such differences into the next trial: since its rate follows a memory of consistency (a
+/// steeper function of the trial-to-trial change), trial 3's velocity differs by 0.038°/s
+/// with pressures still within 1e-5 MPa, so velocity is held to 0.05°/s (five quanta).
 const ANGLE: f64 = 0.01 * std::f64::consts::PI / 180.0;
-const VELOCITY: f64 = 0.02 * std::f64::consts::PI / 180.0;
+const VELOCITY: f64 = 0.05 * std::f64::consts::PI / 180.0;
 const PRESSURE: f64 = 1e-4;
 /// EMG on the wire has 1 nV of resolution (about 1e-6 of an MVC); measured at most 1e-5,
 /// held to 1e-4 (0.01 %MVC).

@@ -104,16 +104,21 @@ pub struct UserController {
     /// Extra co-contraction per rad of RMS tracking error in the previous trial.
     pub error_cocontraction: f64,
     /// How much of the difference between the felt and the expected assistance the user
-    /// adopts after a trial whose assistance was consistent with the previous trial's:
-    /// τ̂ ← τ̂ + r·(τ_felt − τ̂) with r = `assist_rate` · exp(−(ρ/`assist_consistency`)²),
-    /// ρ = Σ(τ_i − τ_{i−1})² / (Σ τ_i² + Σ τ_{i−1}²) the relative trial-to-trial change of the
-    /// felt assistance (0 = the same, 1 = unrelated or newly switched on). People adapt fast
-    /// to a consistent perturbation and little to a variable one (Burge, Ernst & Banks 2008;
-    /// Herzfeld et al. 2014), so the exploration's random pressures barely enter the
-    /// expectation while a strategy met trial after trial is adopted within a few trials.
+    /// adopts after trials whose assistance was consistent: τ̂ ← τ̂ + r·(τ_felt − τ̂) with
+    /// r = `assist_rate` · m, m the consistency memory (below), fed by each trial's
+    /// consistency c = exp(−(ρ/`assist_consistency`)²), ρ = Σ(τ_i − τ_{i−1})² / (Σ τ_i² +
+    /// Σ τ_{i−1}²) the relative trial-to-trial change of the felt assistance (0 = the same,
+    /// 1 = unrelated or newly switched on). People adapt fast to a consistent perturbation and
+    /// little to a variable one (Burge, Ernst & Banks 2008), and their sensitivity to errors
+    /// grows with a history of consistent errors and falls with a switching one (Herzfeld et
+    /// al. 2014), so the exploration's random pressures barely enter the expectation while a
+    /// strategy met trial after trial is adopted within a few trials.
     pub assist_rate: f64,
-    /// ρ at which the adaptation rate falls to 1/e of `assist_rate`.
+    /// ρ at which a trial's consistency falls to 1/e.
     pub assist_consistency: f64,
+    /// How fast the consistency memory follows each trial's consistency: m ← m + k·(c − m),
+    /// from m = 0 for a user who has felt no assistance (Herzfeld et al.'s memory of errors).
+    pub assist_memory: f64,
     /// Coefficient of variation of the motor noise on the excitations.
     pub motor_noise: f64,
 }
@@ -273,12 +278,18 @@ impl Default for UserController {
             // near-instant adaptation).
             error_cocontraction: 0.1,
             // §3.2's correction: the rate depends on consistency. 0.7 is the fast end of the
-            // notes' forgetting range (f = 0.3); at ρ0 = 0.05 the exploration's white noise
-            // (ρ ≈ 0.1–0.5 between trials) is barely adopted while a learned strategy met
-            // again (ρ of consecutive test repetitions: median 0.002, 90 % below 0.03, over both
-            // bundled scenarios and ten seeds) is.
+            // notes' forgetting range (f = 0.3). ρ between consecutive trials, measured on the
+            // default user over 100 sessions of the bundled exploration: 2.5 kg p5 0.074 /
+            // median 0.22, 3.75 kg p5 0.038 / median 0.14 (its pressures often at the
+            // η·u_max clamp), trajectories p5 0.10–0.14; a learned strategy met again: median
+            // 0.002, 90 % below 0.03. With ρ0 = 0.05 and no memory the odd consistent pair of
+            // exploratory trials at 3.75 kg was adopted at up to 0.4, and the carried
+            // expectation weighed 0.75 of the applied pressures (target ≤ 0.5); ρ0 = 0.025
+            // with memory 0.3 gives 0.22–0.34 (100 sessions, seeds 1–4) while a repeated
+            // strategy is still adopted within the familiarization trials (≥ 99 %).
             assist_rate: 0.7,
-            assist_consistency: 0.05,
+            assist_consistency: 0.025,
+            assist_memory: 0.3,
             motor_noise: 0.05,
         }
     }
@@ -424,6 +435,7 @@ impl ExoParams {
             ("controller.cocontraction", c.cocontraction, 0.0, 0.5),
             ("controller.assist_rate", c.assist_rate, 0.0, 1.0),
             ("controller.assist_consistency", c.assist_consistency, 1e-3, 10.0),
+            ("controller.assist_memory", c.assist_memory, 0.0, 1.0),
             ("controller.motor_noise", c.motor_noise, 0.0, 0.5),
             ("emg.floor", self.emg.floor, 0.0, 0.5),
             ("emg.drift", self.emg.drift, 0.0, 0.5),

@@ -96,6 +96,11 @@ pub struct UserMemory {
     /// The adaptation rate applied after the last trial.
     #[serde(default)]
     pub last_rate: f64,
+    /// How consistent the assistance of recent trials was (0 = variable or none, 1 = the same
+    /// trial after trial): the user's sensitivity to what it felt. See
+    /// [`crate::user::params::UserController::assist_memory`].
+    #[serde(default)]
+    pub consistency: f64,
 }
 
 /// User + exoskeleton simulator for one task.
@@ -148,16 +153,23 @@ impl ExoSim {
     }
 }
 
-/// The rate at which the user adopts the assistance `felt` in a trial, given the assistance
-/// of the trial before (`previous`, empty for a user who has felt none: the user's prior is
-/// no assistance). See [`crate::user::params::UserController::assist_rate`].
-pub fn adaptation_rate(c: &crate::user::params::UserController, felt: &[f64], previous: &[f64]) -> f64 {
+/// How consistent the assistance `felt` in a trial was with that of the trial before
+/// (`previous`, empty for a user who has felt none: the user's prior is no assistance), in
+/// [0, 1]. See [`crate::user::params::UserController::assist_rate`].
+pub fn consistency(c: &crate::user::params::UserController, felt: &[f64], previous: &[f64]) -> f64 {
     let prev = |i: usize| previous.get(i).copied().unwrap_or(0.0);
     let change: f64 = felt.iter().enumerate().map(|(i, o)| (o - prev(i)).powi(2)).sum();
     let size: f64 = felt.iter().map(|o| o * o).sum::<f64>() + (0..felt.len()).map(|i| prev(i).powi(2)).sum::<f64>();
     // Without assistance in either trial there is nothing to adapt to.
     let rho = if size > 1e-9 { change / size } else { 0.0 };
-    c.assist_rate * (-(rho / c.assist_consistency).powi(2)).exp()
+    (-(rho / c.assist_consistency).powi(2)).exp()
+}
+
+/// The user's consistency memory after a trial whose own consistency was `latest`, and the
+/// rate at which that trial's assistance is adopted: `assist_rate` times the memory.
+pub fn adaptation_rate(c: &crate::user::params::UserController, memory: f64, latest: f64) -> (f64, f64) {
+    let memory = memory + c.assist_memory * (latest - memory);
+    (c.assist_rate * memory, memory)
 }
 
 /// Runs one muscle at maximal excitation for 3 s and processes its EMG: the MVC value.
@@ -524,7 +536,9 @@ impl TrialPlant {
         // fast as the felt assistance was consistent with the previous trial's; tracking
         // errors raise co-contraction, which decays when tracking is good.
         let memory = &mut sim.memory;
-        let rate = adaptation_rate(&p.controller, &self.observed_assist, &memory.last_felt);
+        let latest = consistency(&p.controller, &self.observed_assist, &memory.last_felt);
+        let (rate, sensitivity) = adaptation_rate(&p.controller, memory.consistency, latest);
+        memory.consistency = sensitivity;
         for (e, o) in memory.assist.iter_mut().zip(&self.observed_assist) {
             *e += rate * (o - *e);
         }

@@ -44,6 +44,10 @@ fn expectation_per_period(sim: &ExoSim) -> Vec<f64> {
         .collect()
 }
 
+/// Sessions of initial trials the exploration regression pools: a population figure, not a
+/// few sessions' luck.
+pub const EXPECTATION_SESSIONS: usize = 100;
+
 /// How the biceps EMG of the exploratory trials depends on what the model can see (the
 /// applied pressures) and on what it cannot (the expectation the user carries over).
 #[derive(Clone, Debug, Serialize)]
@@ -378,7 +382,7 @@ pub fn report(config: &ScenarioConfig) -> Result<String> {
     let p = config.user_params()?;
     let mut s = format!("simulated user `{}` on scenario {}\n", config.user, config.name);
     for t in &config.train {
-        let w = expectation_weight(config, t, 20, 1)?;
+        let w = expectation_weight(config, t, EXPECTATION_SESSIONS, 1)?;
         let f = familiarization(config, t, 10, 10)?;
         let track = unassisted_tracking_error(&p, t.exo_task(), 10, 3)?;
         let push = unexpected_push(&p, t.exo_task(), 0.1, 20)?;
