@@ -46,8 +46,10 @@ pub enum Exo {
     /// push, over-assistance) and the calibration table (torque demand against the muscle's
     /// torque at η·u_max, per control period).
     Validate {
+        /// A bundled scenario: weights or trajectories.
         #[arg(long, default_value = "weights")]
         scenario: String,
+        /// A scenario TOML file instead of a bundled one.
         #[arg(long)]
         config: Option<PathBuf>,
     },
@@ -55,8 +57,10 @@ pub enum Exo {
     /// iteration go to the output folder; run it again on the same folder (or `exo resume`)
     /// after a crash and it continues exactly where the checkpoint left it.
     Learn {
+        /// A bundled scenario: weights or trajectories.
         #[arg(long, default_value = "weights")]
         scenario: String,
+        /// A scenario TOML file instead of a bundled one.
         #[arg(long)]
         config: Option<PathBuf>,
         /// multi-task or "single-task <task>".
@@ -65,6 +69,7 @@ pub enum Exo {
         /// Session index (seeds differ per session).
         #[arg(long, default_value_t = 0)]
         session: usize,
+        /// The session folder.
         #[arg(long)]
         out: PathBuf,
         /// Learn on a device instead of the simulator: a serial path (the exoskeleton, or the
@@ -75,6 +80,7 @@ pub enum Exo {
     },
     /// Continues a session of `exo learn` from its folder.
     Resume {
+        /// The session folder of `exo learn`.
         dir: PathBuf,
         /// The device the session was learning on, if it was.
         #[arg(long)]
@@ -114,8 +120,10 @@ pub enum Exo {
     /// Runs a learned strategy (a strategy.json of `exo learn`, or `<method>.strategy.json`
     /// of `exo reproduce`) on a device, without learning.
     Run {
+        /// A serial path or udp:HOST:PORT.
         #[arg(long)]
         device: String,
+        /// The strategy file.
         strategy: PathBuf,
         /// Task parameter η given to the strategy.
         #[arg(long)]
@@ -123,23 +131,29 @@ pub enum Exo {
         /// Load in the hand (kg) and amplitude of the reference (rad): what the display shows.
         #[arg(long, default_value_t = 2.5)]
         load: f64,
+        /// Amplitude of the reference (rad).
         #[arg(long, default_value_t = 2.0943951023931953)]
         amplitude: f64,
+        /// Recorded trials.
         #[arg(long, default_value_t = 5)]
         trials: usize,
+        /// Output folder: every trial, the device's sensor batches, self-tests and timing.
         #[arg(long)]
         out: PathBuf,
     },
     /// Measures the host–device loop at 50 Hz for a while (armed, a constant low pressure):
     /// round trip, tick period, sensor age, command to apply, with p50 / p99 / max.
     Timing {
+        /// A serial path or udp:HOST:PORT.
         #[arg(long)]
         device: String,
+        /// How long to measure.
         #[arg(long, default_value_t = 600.0)]
         seconds: f64,
         /// The pressure held (MPa).
         #[arg(long, default_value_t = 0.05)]
         pressure: f64,
+        /// Output folder (timing.json and the sensor batches).
         #[arg(long)]
         out: PathBuf,
     },
@@ -166,6 +180,7 @@ pub enum Exo {
         /// Output folder (results.json, table.txt, mvc_bars.svg).
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Print results.json to standard output instead of the table.
         #[arg(long)]
         json: bool,
     },
@@ -185,6 +200,7 @@ pub enum Exo {
         /// Passes of coordinate descent per start.
         #[arg(long, default_value_t = 6)]
         sweeps: usize,
+        /// Print frontier.json to standard output instead of the table.
         #[arg(long)]
         json: bool,
     },

@@ -23,8 +23,10 @@ struct Cli {
     command: Command,
 }
 
+mod cli_reference;
 mod exo_cli;
 mod exo_device_cli;
+mod scaling;
 mod session_cli;
 mod session_plots;
 
@@ -33,24 +35,32 @@ enum Command {
     /// Runs an experiment (a TOML file or a bundled name) in a session folder, durably: every
     /// trial, a checkpoint after each iteration, the final policy.
     Learn {
+        /// An experiment TOML file, or the name of a bundled one (`mtpilco list`).
         config: String,
+        /// The session folder (created; a folder of another experiment is refused).
         #[arg(long)]
         out: PathBuf,
+        /// No progress lines.
         #[arg(long)]
         quiet: bool,
+        /// One JSON line per iteration instead of the progress lines.
         #[arg(long)]
         json: bool,
     },
     /// Continues a session folder from its checkpoint.
     Resume {
+        /// The session folder of `mtpilco learn`.
         session: PathBuf,
+        /// No progress lines.
         #[arg(long)]
         quiet: bool,
+        /// One JSON line per iteration instead of the progress lines.
         #[arg(long)]
         json: bool,
     },
     /// Runs the learned policy of a session on one of its tasks, with any task parameter.
     Evaluate {
+        /// The session folder of `mtpilco learn`.
         session: PathBuf,
         /// Task index (0-based).
         #[arg(long, default_value_t = 0)]
@@ -58,14 +68,19 @@ enum Command {
         /// Task parameter η (the task's own if absent).
         #[arg(long, num_args = 1..)]
         eta: Option<Vec<f64>>,
+        /// Real trials of the policy.
         #[arg(long, default_value_t = 5)]
         repetitions: usize,
+        /// One JSON line instead of the sentence.
         #[arg(long)]
         json: bool,
     },
     /// Plots a session: cost per iteration, and the predicted state distribution against the
     /// last trial (SVG and PNG in <session>/plots).
-    Plot { session: PathBuf },
+    Plot {
+        /// The session folder of `mtpilco learn`.
+        session: PathBuf,
+    },
     /// The registered plugins, their systems, problem types and bundled configs.
     List {
         /// System plugins to load at run time (shared libraries exporting mtpilco_system_v1).
@@ -82,6 +97,17 @@ enum Command {
         #[command(subcommand)]
         what: Bench,
     },
+    /// Prints a reference page of the book, generated from the binary.
+    Reference {
+        #[command(subcommand)]
+        what: Reference,
+    },
+}
+
+#[derive(Subcommand)]
+enum Reference {
+    /// The command line, every subcommand and argument, as Markdown.
+    Cli,
 }
 
 #[derive(Subcommand)]
@@ -117,6 +143,23 @@ enum Bench {
         /// Timed runs after one warm-up run.
         #[arg(long, default_value_t = 30)]
         runs: usize,
+    },
+    /// How the time of J(θ) + dJ/dθ and of GP training grows with the training points n,
+    /// the tasks M, the basis functions N and the horizon H, each varied alone from the
+    /// paper-size case of a golden value.json; prints medians and the fitted exponent of
+    /// each (the slope of log time on log size).
+    Scaling {
+        /// The golden file with the paper-size case (tests/golden/value.json).
+        file: PathBuf,
+        /// Timed runs per size after one warm-up run (GP training: at most 3).
+        #[arg(long, default_value_t = 7)]
+        runs: usize,
+        /// The three smallest sizes of each sweep only.
+        #[arg(long)]
+        quick: bool,
+        /// The sweeps as JSON instead of the table.
+        #[arg(long)]
+        json: bool,
     },
 }
 
@@ -168,6 +211,7 @@ struct SearchBudget {
     /// θ perturbed by --restart-noise); the best predicted cost wins.
     #[arg(long, default_value_t = 1)]
     restarts: usize,
+    /// Standard deviation of the perturbation of θ for each restart.
     #[arg(long, default_value_t = 0.1)]
     restart_noise: f64,
     /// How the policy bounds the force: `sat`, the original's cart-pole saturation
@@ -199,6 +243,7 @@ struct SearchBudget {
     /// does not change.
     #[arg(long, default_value_t = 30)]
     horizon_start: usize,
+    /// Steps the horizon grows by (see --horizon-start).
     #[arg(long, default_value_t = 10)]
     horizon_step: usize,
     /// Policy trials last as long as the horizon they were optimized on (3 s, then 4 s)
@@ -333,6 +378,7 @@ struct TargetsBench {
     /// Test targets (m).
     #[arg(long, value_delimiter = ',', allow_hyphen_values = true, default_value = "-0.25,0.25")]
     test: Vec<f64>,
+    /// Seed of the whole comparison.
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// Learning iterations (4 s per task each).
@@ -344,6 +390,7 @@ struct TargetsBench {
     /// RBF basis functions of the multi-task policy.
     #[arg(long, default_value_t = 20)]
     basis: usize,
+    /// L-BFGS iterations per policy optimization.
     #[arg(long, default_value_t = 300)]
     optimizer_iterations: u64,
     /// How the target reaches the multi-task policy: as an input, or as an offset of the
@@ -448,7 +495,20 @@ fn main() -> Result<()> {
             session_cli::list(&libraries)?;
             Ok(())
         }
+        Command::Reference { what: Reference::Cli } => {
+            print!("{}", cli_reference::markdown(&mut <Cli as clap::CommandFactory>::command()));
+            Ok(())
+        }
         Command::Bench { what: Bench::Objective { file, runs } } => bench_objective(&file, runs),
+        Command::Bench { what: Bench::Scaling { file, runs, quick, json } } => {
+            let sweeps = scaling::sweeps(&file, runs, quick)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&sweeps)?);
+            } else {
+                print!("{}", scaling::table(&sweeps));
+            }
+            Ok(())
+        }
         Command::Bench { what: Bench::CartpoleTargets(bench) } => bench_cartpole_targets(bench),
         Command::Bench { what: Bench::Cartpole { seeds, first_seed, budget, explore_with, json } } => {
             let exploration = explore_with.as_deref().map(read_exploration).transpose()?;

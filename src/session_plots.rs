@@ -31,6 +31,8 @@ impl Draw for CostChart<'_> {
             .map_err(s)?;
         chart
             .configure_mesh()
+            .x_labels(logs.len().min(20))
+            .x_label_formatter(&|x| format!("{x:.0}"))
             .x_desc("iteration")
             .y_desc("long-term cost")
             .label_style((FONT, 13))

@@ -24,3 +24,24 @@ fn the_cartpole_bench_prints_one_json_line_per_run() {
         (Some(3), Some(false), Some(8.0))
     );
 }
+
+#[test]
+fn the_scaling_bench_times_every_sweep_and_fits_its_exponent() {
+    let golden = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/golden/value.json");
+    let out = Command::new(env!("CARGO_BIN_EXE_mtpilco"))
+        .args(["bench", "scaling", golden, "--quick", "--runs", "1", "--json"])
+        .output()
+        .expect("runs");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let sweeps: Vec<serde_json::Value> = serde_json::from_slice(&out.stdout).unwrap();
+    let names: Vec<&str> = sweeps.iter().map(|s| s["what"].as_str().unwrap()).collect();
+    for what in ["training points", "tasks", "basis functions", "horizon", "GP training"] {
+        assert!(names.iter().any(|n| n.contains(what)), "no sweep of {what}: {names:?}");
+    }
+    for s in &sweeps {
+        let times: Vec<f64> = s["median_ms"].as_array().unwrap().iter().map(|t| t.as_f64().unwrap()).collect();
+        assert_eq!(times.len(), s["sizes"].as_array().unwrap().len(), "{s}");
+        assert!(times.iter().all(|t| t.is_finite() && *t > 0.0), "{s}");
+        assert!(s["exponent"].as_f64().is_some_and(f64::is_finite), "{s}");
+    }
+}

@@ -1,5 +1,7 @@
 //! The long-term cost J(θ) = Σ_{t=1..H} E[c(x_t)] of one task, and the multi-task objective
-//! J(θ) = (1/M) Σ_m J_m(θ), with analytic gradients by the chain rule carried forward.
+//! J(θ) = (1/M) Σ_m J_m(θ), with analytic gradients: the forward pass keeps each step's
+//! Jacobians, one adjoint sweep pulls dJ back through the horizon, and the policy contracts
+//! the control adjoints of all steps at once.
 
 use crate::cost::Cost;
 use crate::dynamics::DynamicsModel;
@@ -198,8 +200,10 @@ pub fn multitask_value(
     if tasks.is_empty() {
         return Err(Error::Invalid { what: "multi-task objective".into(), reason: "needs at least one task".into() });
     }
-    let per: Vec<TaskValue> =
-        tasks.par_iter().map(|t| task_value(setting, t, policy, gradient)).collect::<Result<_>>()?;
+    let per: Vec<Result<TaskValue>> = tasks.par_iter().map(|t| task_value(setting, t, policy, gradient)).collect();
+    // The first failing task in task order, not whichever thread failed first: a session's
+    // report of a failed probe is the same on every run.
+    let per: Vec<TaskValue> = per.into_iter().collect::<Result<_>>()?;
     let m = per.len() as f64;
     let value = per.iter().map(|t| t.value).sum::<f64>() / m;
     let mut grad = DVector::zeros(per[0].gradient.len());

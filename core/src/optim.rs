@@ -54,11 +54,14 @@ pub struct Lbfgs {
     pub max_evaluations: usize,
     /// Number of correction pairs kept.
     pub memory: usize,
+    /// Stops when an iteration lowers the objective by less than this fraction of the
+    /// starting point's |value| + 1; 0 runs out the budget (up to 1e-12 of change).
+    pub relative_decrease: f64,
 }
 
 impl Default for Lbfgs {
     fn default() -> Self {
-        Self { max_iters: 150, max_evaluations: 1000, memory: 7 }
+        Self { max_iters: 150, max_evaluations: 1000, memory: 7, relative_decrease: 0.0 }
     }
 }
 
@@ -69,15 +72,22 @@ impl Optimizer for Lbfgs {
             ("max_iters", self.max_iters),
             ("max_evaluations", self.max_evaluations as u64),
             ("memory", self.memory as u64),
-        ])
+        ])?;
+        if !(0.0..1.0).contains(&self.relative_decrease) {
+            return Err(Error::Invalid {
+                what: "optimizer.relative_decrease".into(),
+                reason: format!("must be in [0, 1), is {}", self.relative_decrease),
+            });
+        }
+        Ok(())
     }
 
     fn minimize(&self, f: &Objective, x0: Vec<f64>) -> Result<Minimum> {
         let memory = self.memory.max(1);
-        minimize_with(f, x0, self.max_iters, self.max_evaluations, &|problem, start, budget| {
+        minimize_with(f, x0, self.max_iters, self.max_evaluations, &|problem, start, budget, first| {
             let solver = LBFGS::new(MoreThuenteLineSearch::new(), memory)
                 .with_tolerance_grad(1e-10)?
-                .with_tolerance_cost(1e-12)?;
+                .with_tolerance_cost((self.relative_decrease * (first.abs() + 1.0)).max(1e-12))?;
             let r = Executor::new(problem, solver).configure(|s| s.param(start).max_iters(budget)).run()?;
             Ok(ended(r.state()))
         })
@@ -111,7 +121,7 @@ impl Optimizer for ConjugateGradient {
 
     fn minimize(&self, f: &Objective, x0: Vec<f64>) -> Result<Minimum> {
         let restart = self.restart_iters.max(1);
-        minimize_with(f, x0, self.max_iters, self.max_evaluations, &|problem, start, budget| {
+        minimize_with(f, x0, self.max_iters, self.max_evaluations, &|problem, start, budget, _| {
             let solver = NonlinearConjugateGradient::new(MoreThuenteLineSearch::new(), PolakRibierePlus::new())
                 .restart_iters(restart)
                 .restart_orthogonality(0.1);
@@ -270,8 +280,12 @@ pub const EVALUATIONS_PER_ITERATION: usize = 20;
 /// iterations (and [`EVALUATIONS_PER_ITERATION`] times as many evaluations). Returns the best
 /// point evaluated, whatever stopped the solver.
 pub fn minimize_lbfgs(f: &Objective, x0: Vec<f64>, max_iters: u64) -> Result<Minimum> {
-    let max_evaluations = (max_iters as usize).saturating_mul(EVALUATIONS_PER_ITERATION).max(100);
-    Lbfgs { max_iters, max_evaluations, ..Default::default() }.minimize(f, x0)
+    Lbfgs { max_iters, max_evaluations: evaluation_budget(max_iters), ..Default::default() }.minimize(f, x0)
+}
+
+/// The evaluations allowed for `max_iters` iterations.
+pub fn evaluation_budget(max_iters: u64) -> usize {
+    (max_iters as usize).saturating_mul(EVALUATIONS_PER_ITERATION).max(100)
 }
 
 /// How an argmin run ended: its iterations, and why it stopped.
@@ -288,8 +302,9 @@ fn ended<S: State>(state: &S) -> RunEnd {
     RunEnd { iterations: state.get_iter(), reason }
 }
 
-/// One argmin run from `start` for at most `budget` iterations.
-type Run<'a> = dyn Fn(ProblemRef<'_, '_>, Vec<f64>, u64) -> std::result::Result<RunEnd, argmin::core::Error> + 'a;
+/// One argmin run from `start` for at most `budget` iterations; the last argument is the
+/// objective at the starting point of the whole minimization (its scale).
+type Run<'a> = dyn Fn(ProblemRef<'_, '_>, Vec<f64>, u64, f64) -> std::result::Result<RunEnd, argmin::core::Error> + 'a;
 
 /// The budgets, the best point and the restarts after a failed run, around any argmin solver.
 fn minimize_with(f: &Objective, x0: Vec<f64>, max_iters: u64, max_evaluations: usize, run: &Run) -> Result<Minimum> {
@@ -316,7 +331,7 @@ fn minimize_with(f: &Objective, x0: Vec<f64>, max_iters: u64, max_evaluations: u
     loop {
         let before = problem.best.borrow().as_ref().map(|(_, v)| *v).unwrap_or(f64::INFINITY);
         let budget = max_iters.saturating_sub(used).max(1);
-        match run(ProblemRef(&problem), start.clone(), budget) {
+        match run(ProblemRef(&problem), start.clone(), budget, first.0) {
             Ok(RunEnd { iterations, reason: TerminationReason::SolverExit(why) }) => {
                 status = format!("stopped: {why}");
                 used += iterations.max(1);
@@ -384,7 +399,7 @@ mod tests {
 
     #[test]
     fn the_evaluation_budget_is_kept_and_the_best_point_returned() {
-        let opt = Lbfgs { max_iters: 1000, max_evaluations: 15, memory: 7 };
+        let opt = Lbfgs { max_iters: 1000, max_evaluations: 15, ..Default::default() };
         let m = opt.minimize(&rosenbrock, vec![-1.2, 1.0]).unwrap();
         assert!(m.evaluations <= 15, "{} evaluations", m.evaluations);
         let (f0, _) = rosenbrock(&[-1.2, 1.0]).unwrap();
@@ -398,7 +413,7 @@ mod tests {
         // direction is not a descent direction): only restarts make further progress.
         let f = |x: &[f64]| -> Result<(f64, Vec<f64>)> { Ok(((x[0] - 1.0).powi(2), vec![2.0 * (x[0] - 1.0)])) };
         let runs = RefCell::new(0);
-        let one_step: &Run = &|problem, start, _budget| {
+        let one_step: &Run = &|problem, start, _budget, _| {
             *runs.borrow_mut() += 1;
             let (_, g) = problem.0.eval(&start)?;
             problem.0.eval(&[start[0] - 0.25 * g[0]])?;
@@ -436,7 +451,7 @@ mod tests {
             }
             Ok((x[0] * x[0], vec![2.0 * x[0]]))
         };
-        let m = Lbfgs { max_iters: 20, max_evaluations: 40, memory: 7 }.minimize(&f, vec![2.0]).unwrap();
+        let m = Lbfgs { max_iters: 20, max_evaluations: 40, ..Default::default() }.minimize(&f, vec![2.0]).unwrap();
         assert!(m.mostly_failed(), "{m:?}");
         assert!(m.status.contains("most probes failed"), "{}", m.status);
         assert!(m.status.contains("not positive semi-definite"), "{}", m.status);

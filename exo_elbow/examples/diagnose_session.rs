@@ -47,5 +47,10 @@ fn shorten(c: &mut ScenarioConfig) {
     c.initial_trials = 2;
     c.learning_trials = 1;
     c.basis_functions = 10;
-    c.optimizer = std::sync::Arc::new(mtpilco_core::optim::Lbfgs { max_iters: 10, max_evaluations: 15, memory: 5 });
+    c.optimizer = std::sync::Arc::new(mtpilco_core::optim::Lbfgs {
+        max_iters: 10,
+        max_evaluations: 15,
+        memory: 5,
+        ..Default::default()
+    });
 }

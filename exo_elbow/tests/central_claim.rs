@@ -11,7 +11,8 @@ fn small(seed: u64) -> ScenarioConfig {
     c.learning_trials = 3;
     c.basis_functions = 20;
     c.test_repetitions = 3;
-    c.optimizer = std::sync::Arc::new(mtpilco_core::optim::Lbfgs { max_iters: 60, max_evaluations: 90, memory: 7 });
+    c.optimizer =
+        std::sync::Arc::new(mtpilco_core::optim::Lbfgs { max_iters: 60, max_evaluations: 90, ..Default::default() });
     c
 }
 

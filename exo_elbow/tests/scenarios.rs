@@ -77,7 +77,12 @@ fn small() -> ScenarioConfig {
     c.test.truncate(1);
     // A name that is not a file name: trials and test files must still be stored.
     c.test[0].name = "1.25 kg/light".into();
-    c.optimizer = std::sync::Arc::new(mtpilco_core::optim::Lbfgs { max_iters: 10, max_evaluations: 15, memory: 5 });
+    c.optimizer = std::sync::Arc::new(mtpilco_core::optim::Lbfgs {
+        max_iters: 10,
+        max_evaluations: 15,
+        memory: 5,
+        ..Default::default()
+    });
     c
 }
 

@@ -18,7 +18,7 @@ pub fn small_weights(dir: &Path, adjust: impl FnOnce(&mut mtpilco_exo_elbow::Sce
 
 /// An L-BFGS budget.
 pub fn lbfgs(max_iters: u64, max_evaluations: usize) -> std::sync::Arc<dyn mtpilco_core::optim::Optimizer> {
-    std::sync::Arc::new(mtpilco_core::optim::Lbfgs { max_iters, max_evaluations, memory: 7 })
+    std::sync::Arc::new(mtpilco_core::optim::Lbfgs { max_iters, max_evaluations, ..Default::default() })
 }
 
 /// Builds the example system plugin in a target folder of its own (the outer build's folder

@@ -5,7 +5,7 @@ use super::nlml::{Curb, nlml_with_curb};
 use super::uncertain::Variant;
 use super::uncertain_jac::GpPosterior;
 use crate::error::{Error, Result, check_dim};
-use crate::optim::minimize_lbfgs;
+use crate::optim::{Lbfgs, Optimizer, evaluation_budget};
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 
@@ -21,13 +21,27 @@ pub struct TrainOptions {
     pub ls: f64,
     /// Smallest noise standard deviation allowed after training.
     pub noise_floor: f64,
+    /// Stops an output's training when an iteration lowers the penalized NLML by less than
+    /// this fraction of its starting |value| + 1 (0: run out the iterations).
+    pub relative_decrease: f64,
 }
 
 impl Default for TrainOptions {
     fn default() -> Self {
-        Self { max_iters: 150, snr: 1000.0, ls: 100.0, noise_floor: 1e-4 }
+        Self { max_iters: 150, snr: 1000.0, ls: 100.0, noise_floor: 1e-4, relative_decrease: RELATIVE_DECREASE }
     }
 }
+
+/// The default stopping rule of GP training (see [`TrainOptions::relative_decrease`]): none,
+/// the iterations are run out. Measured with 10⁻¹⁰ (`examples/bench_pieces.rs`' data and
+/// eight exoskeleton training sets of 100 points, D = 6, E = 4): 4 outputs in 42 ms instead of
+/// 446 on the bench's data, the penalized NLML within 2·10⁻⁶ (3·10⁻⁹ relative), the
+/// log-hyperparameters within 1.2·10⁻⁴ — but any early stop (10⁻¹², or a gradient norm of
+/// 10⁻⁵) makes the hyperparameters a discontinuous function of the data, and the same
+/// learning session on the emulator and on the simulator, whose data differ by the wire's
+/// quantisation, then learns policies 2–4 kPa apart by its second learning trial
+/// (`exo_elbow/tests/device.rs`), where run-out training keeps them within 0.1 kPa.
+pub const RELATIVE_DECREASE: f64 = 0.0;
 
 /// A trained GP dynamics model (moment matching with model uncertainty).
 #[derive(Clone, Debug)]
@@ -82,7 +96,13 @@ fn train_output_scored(
         let (v, g) = nlml_with_curb(x, y, &DVector::from_column_slice(h), &curb)?;
         Ok((v, g.as_slice().to_vec()))
     };
-    let best = minimize_lbfgs(&f, init.as_slice().to_vec(), opts.max_iters)?;
+    let lbfgs = Lbfgs {
+        max_iters: opts.max_iters,
+        max_evaluations: evaluation_budget(opts.max_iters),
+        relative_decrease: opts.relative_decrease,
+        ..Default::default()
+    };
+    let best = lbfgs.minimize(&f, init.as_slice().to_vec())?;
     let mut h = DVector::from_vec(best.x);
     h[d + 1] = h[d + 1].max(opts.noise_floor.ln());
     Ok((h, best.value))

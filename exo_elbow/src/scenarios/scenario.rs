@@ -132,7 +132,7 @@ fn one() -> usize {
 }
 
 fn default_optimizer() -> std::sync::Arc<dyn Optimizer> {
-    std::sync::Arc::new(Lbfgs { max_iters: 200, max_evaluations: 300, memory: 7 })
+    std::sync::Arc::new(Lbfgs { max_iters: 200, max_evaluations: 300, ..Default::default() })
 }
 
 /// The bundled scenarios, by name.
