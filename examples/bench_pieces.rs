@@ -6,7 +6,7 @@
 
 use anyhow::Result;
 use mtpilco::core::dynamics::DynamicsModel;
-use mtpilco::core::gp::{GpModel, TrainOptions, fitc_nlml, se_kernel};
+use mtpilco::core::gp::{GpModel, TrainMethod, TrainOptions, fitc_nlml, se_kernel};
 use mtpilco::core::linalg::tr_mul;
 use mtpilco::core::moments::Moments;
 use mtpilco::core::policy::Policy;
@@ -65,6 +65,8 @@ fn main() -> Result<()> {
     let y = DMatrix::from_fn(100, 4, |i, a| (x[(i, a)] * 1.3).sin() + 0.1 * x[(i, 4)]);
     let opts = TrainOptions::default();
     let train = median_ms(5, || drop(GpModel::fit(x.clone(), &y, &opts, "bench").unwrap()));
+    let newton = TrainOptions { method: TrainMethod::LbfgsNewton, ..TrainOptions::default() };
+    let train_newton = median_ms(5, || drop(GpModel::fit(x.clone(), &y, &newton, "bench").unwrap()));
     // The sparse model's inducing-input objective at the cart-pole's size past the switch:
     // 440 points (11 trials), 300 inducing inputs, D = 6, E = 4.
     let (n, mu, d) = (440, 300, 6);
@@ -91,7 +93,8 @@ fn main() -> Result<()> {
     for (name, ms) in rows {
         println!("{name:<52} median {ms:>9.3} ms");
     }
-    println!("{:<52} median {train:>9.3} ms", "GP training, 4 outputs, n=100, D=5 (150 iterations)");
+    println!("{:<52} median {train:>9.3} ms", "GP training, 4 outputs, n=100, D=5 (lbfgs, 150 it.)");
+    println!("{:<52} median {train_newton:>9.3} ms", "GP training, 4 outputs, n=100, D=5 (lbfgs-newton)");
     println!("{:<52} median {fitc:>9.3} ms", "FITC NLML + dXu, E=4, n=440, m=300, D=6");
     println!("{:<52} median {kernel_after_faer:>9.3} ms", "faer product 300x300 + SE kernel 300x300");
     Ok(())

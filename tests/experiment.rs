@@ -357,11 +357,16 @@ fn an_experiment_names_its_dynamics_model_by_type() {
     let sparse = format!("{two}\n[model]\ntype = \"gp\"\nsparse_above = 40\ninducing = 12\n");
     assert_ne!(run(&sparse, "sparse", &mut support), own);
     assert_eq!(support.0, vec![25, 12]);
+    // The training method is named in the file; Newton's method learns the same policy
+    // within the optimizer's noise, not bit for bit.
+    let newton = format!("{two}\n[model]\ntype = \"gp\"\n[model.train]\nmethod = \"lbfgs-newton\"\n");
+    assert!(Experiment::from_toml(&newton, "newton").unwrap().to_toml().unwrap().contains("lbfgs-newton"));
     for (text, want) in [
         (sparse.replace("inducing = 12", "inducing = 0"), "model.inducing"),
         (format!("{sparse}\n[model.train]\nsnr = -1.0\n"), "model.train.snr"),
         (sparse.replace("inducing = 12", "inducing = 12\nsparsity = 2"), "sparsity"),
         (sparse.replace("type = \"gp\"", "type = \"forest\""), "forest"),
+        (format!("{sparse}\n[model.train]\nmethod = \"bfgs\"\n"), "bfgs"),
     ] {
         let err = Experiment::from_toml(&text, "exp.toml").unwrap_err().to_string();
         assert!(err.contains(want), "expected `{want}` in: {err}");

@@ -6,9 +6,10 @@
 //! analytic derivatives are tested.
 
 use nalgebra::RealField;
-use num_dual::Dual64;
+use num_dual::{Dual64, HyperDual64};
 
-/// A real scalar that the forward numerics can run on: `f64`, or a dual number over `f64`.
+/// A real scalar that the forward numerics can run on: `f64`, or a dual (or hyper-dual)
+/// number over `f64`.
 pub trait Scalar: RealField + Copy + From<f64> {
     /// The `f64` value (the real part of a dual number).
     fn value(self) -> f64;
@@ -21,6 +22,13 @@ impl Scalar for f64 {
 }
 
 impl Scalar for Dual64 {
+    fn value(self) -> f64 {
+        self.re
+    }
+}
+
+/// Second derivatives: uᵀ H v is the `eps1eps2` part of f(x + ε₁u + ε₂v).
+impl Scalar for HyperDual64 {
     fn value(self) -> f64 {
         self.re
     }

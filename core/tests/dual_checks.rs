@@ -810,3 +810,27 @@ fn augmented_saturating_cost_derivatives() {
     assert!(cost.instant(&up) < 1e-12);
     assert!(cost.instant(&DVector::zeros(4)) > 0.99);
 }
+
+#[test]
+fn nlml_hessian_with_and_without_an_active_curb() {
+    use mtpilco_core::gp::nlml_with_curb_hessian;
+    use num_dual::HyperDual64;
+    let mut rng = StdRng::seed_from_u64(19);
+    for active in [false, true] {
+        let c = gp_case(&mut rng, 15, 3, 1);
+        let y = c.y.column(0).into_owned();
+        let h = if active { DVector::from_vec(vec![3.0, -2.5, 0.1, 2.0, -6.0]) } else { c.h.column(0).into_owned() };
+        let curb = Curb { snr: 500.0, ls: 100.0, std: DVector::from_vec(vec![0.6, 0.5, 0.7]) };
+        let (f, g, hess) = nlml_with_curb_hessian(&c.x, &y, &h, &curb).unwrap();
+        let (f1, g1) = nlml_with_curb(&c.x, &y, &h, &curb).unwrap();
+        assert_close("nlml with Hessian: value", &[f], &[f1]);
+        assert_close("nlml with Hessian: gradient", g.as_slice(), g1.as_slice());
+        assert!((&hess - hess.transpose()).abs().max() == 0.0, "the Hessian is symmetric");
+        for _ in 0..3 {
+            let (u, v) = (rvec(&mut rng, 5, 1.0), rvec(&mut rng, 5, 1.0));
+            let hd = DVector::from_fn(5, |i, _| HyperDual64::new(h[i], u[i], v[i], 0.0));
+            let fd = nlml_generic(&c.x.map(HyperDual64::from), &y.map(HyperDual64::from), &hd, Some(&curb)).unwrap();
+            assert_close(&format!("nlml + curb Hessian (active {active})"), &[u.dot(&(&hess * &v))], &[fd.eps1eps2]);
+        }
+    }
+}

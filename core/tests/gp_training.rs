@@ -115,3 +115,33 @@ fn a_warm_start_is_kept_only_when_it_fits_better() {
         }
     }
 }
+
+#[test]
+fn newtons_method_reaches_the_optimum_lbfgs_reaches() {
+    use mtpilco_core::gp::TrainMethod;
+    for seed in [21, 22, 23] {
+        let (x, y) = data(80, 0.05, seed);
+        let lbfgs = GpModel::fit(x.clone(), &y, &TrainOptions::default(), "lbfgs").unwrap();
+        let opts = TrainOptions { method: TrainMethod::LbfgsNewton, ..TrainOptions::default() };
+        let newton = GpModel::fit(x.clone(), &y, &opts, "newton").unwrap();
+        let std = DVector::from_fn(2, |k, _| {
+            let c = x.column(k);
+            let m = c.mean();
+            (c.iter().map(|v| (v - m).powi(2)).sum::<f64>() / 79.0).sqrt()
+        });
+        let curb = Curb { snr: opts.snr, ls: opts.ls, std };
+        for a in 0..2 {
+            let yc = y.column(a).into_owned();
+            let at = |m: &GpModel| nlml_with_curb(&x, &yc, &m.posterior.loghyp.column(a).into_owned(), &curb).unwrap();
+            let ((fl, _), (fnew, gnew)) = (at(&lbfgs), at(&newton));
+            assert!(fnew <= fl + 1e-9 * (1.0 + fl.abs()), "seed {seed} output {a}: Newton {fnew} above L-BFGS {fl}");
+            assert!(
+                gnew.norm() < 1e-6 * (1.0 + fnew.abs()),
+                "seed {seed} output {a}: gradient {} at Newton's end",
+                gnew.norm()
+            );
+            let dh = (lbfgs.posterior.loghyp.column(a) - newton.posterior.loghyp.column(a)).abs().max();
+            assert!(dh < 1e-4, "seed {seed} output {a}: hyperparameters {dh} apart");
+        }
+    }
+}

@@ -91,6 +91,89 @@ pub fn nlml(x: &DMatrix<f64>, y: &DVector<f64>, loghyp: &DVector<f64>) -> Result
     Ok((f, g))
 }
 
+/// NLML plus the curb penalty with its gradient and Hessian w.r.t. the log-hyperparameters:
+/// what GP training's Newton steps need. With W = K⁻¹ − ααᵀ and K_i = ∂K/∂θ_i,
+/// H_ij = ½ tr(W K_ij) − ½ tr(K⁻¹K_i K⁻¹K_j) + αᵀK_i K⁻¹K_j α.
+pub fn nlml_with_curb_hessian(
+    x: &DMatrix<f64>,
+    y: &DVector<f64>,
+    loghyp: &DVector<f64>,
+    curb: &Curb,
+) -> Result<(f64, DVector<f64>, DMatrix<f64>)> {
+    check_args(x.shape(), y.len(), loghyp.len(), Some(curb))?;
+    let (n, d) = x.shape();
+    let p = d + 2;
+    let inv_ell2 = DVector::from_fn(d, |k, _| (-2.0 * loghyp[k]).exp());
+    let sf2 = (2.0 * loghyp[d]).exp();
+    let sn2 = (2.0 * loghyp[d + 1]).exp();
+    let kse = se_kernel(x, x, &inv_ell2, sf2);
+    let mut k = kse.clone();
+    for i in 0..n {
+        k[(i, i)] += sn2;
+    }
+    let ch = cholesky_jitter(&k, "GP training", 0)?;
+    let alpha = ch.solve(y);
+    let logdet: f64 = (0..n).map(|i| ch.l_dirty()[(i, i)].ln()).sum();
+    let mut f = 0.5 * y.dot(&alpha) + logdet + 0.5 * n as f64 * (2.0 * std::f64::consts::PI).ln();
+    let kinv = cholesky_inverse(&ch);
+    let w = &kinv - &alpha * alpha.transpose();
+    // D_i = (x_ai − x_bi)²/ℓ_i², so ∂K/∂log ℓ_i = K∘D_i; ∂K/∂log sf = 2K; ∂K/∂log sn = 2sn²I.
+    let dist: Vec<DMatrix<f64>> =
+        (0..d).map(|i| DMatrix::from_fn(n, n, |a, b| (x[(a, i)] - x[(b, i)]).powi(2) * inv_ell2[i])).collect();
+    let mut kd: Vec<DMatrix<f64>> = dist.iter().map(|di| kse.component_mul(di)).collect();
+    kd.push(&kse * 2.0);
+    let wk: Vec<DMatrix<f64>> = kd.iter().map(|ki| w.component_mul(ki)).collect();
+    let mut g = DVector::zeros(p);
+    for i in 0..=d {
+        g[i] = 0.5 * wk[i].sum();
+    }
+    g[d + 1] = sn2 * w.trace();
+    // K⁻¹K_i (for the noise, 2sn²K⁻¹), K_i α and K⁻¹K_i α.
+    let mut a: Vec<DMatrix<f64>> = kd.iter().map(|ki| &kinv * ki).collect();
+    a.push(&kinv * (2.0 * sn2));
+    let b: Vec<DVector<f64>> = kd.iter().map(|ki| ki * &alpha).chain(std::iter::once(&alpha * (2.0 * sn2))).collect();
+    let c: Vec<DVector<f64>> = b.iter().map(|bi| &kinv * bi).collect();
+    let mut h = DMatrix::zeros(p, p);
+    for i in 0..p {
+        for j in 0..=i {
+            // ½ tr(W K_ij), from the second derivatives of the kernel.
+            let second = if i == d + 1 || j == d + 1 {
+                if i == j { 2.0 * g[d + 1] } else { 0.0 }
+            } else if i == d && j == d {
+                2.0 * g[d]
+            } else if i == d {
+                2.0 * g[j]
+            } else if i == j {
+                0.5 * wk[i].component_mul(&dist[i]).sum() - 2.0 * g[i]
+            } else {
+                0.5 * wk[i].component_mul(&dist[j]).sum()
+            };
+            let trace = a[i].component_mul(&a[j].transpose()).sum();
+            h[(i, j)] = second - 0.5 * trace + b[i].dot(&c[j]);
+            h[(j, i)] = h[(i, j)];
+        }
+    }
+    let pw = CURB_POWER as f64;
+    let lls = curb.ls.ln();
+    for kk in 0..d {
+        let t = (loghyp[kk] - curb.std[kk].ln()) / lls;
+        f += t.powi(CURB_POWER);
+        g[kk] += pw * t.powi(CURB_POWER - 1) / lls;
+        h[(kk, kk)] += pw * (pw - 1.0) * t.powi(CURB_POWER - 2) / (lls * lls);
+    }
+    let lsnr = curb.snr.ln();
+    let t = (loghyp[d] - loghyp[d + 1]) / lsnr;
+    f += t.powi(CURB_POWER);
+    g[d] += pw * t.powi(CURB_POWER - 1) / lsnr;
+    g[d + 1] -= pw * t.powi(CURB_POWER - 1) / lsnr;
+    let hs = pw * (pw - 1.0) * t.powi(CURB_POWER - 2) / (lsnr * lsnr);
+    h[(d, d)] += hs;
+    h[(d + 1, d + 1)] += hs;
+    h[(d, d + 1)] -= hs;
+    h[(d + 1, d)] -= hs;
+    Ok((f, g, h))
+}
+
 /// NLML plus the curb penalty, with gradient.
 pub fn nlml_with_curb(
     x: &DMatrix<f64>,

@@ -1,7 +1,7 @@
 //! Training a multi-output GP dynamics model: one SE-ARD hyperparameter set per output,
 //! maximizing the marginal likelihood with the original's penalty (hypCurb), by L-BFGS.
 
-use super::nlml::{Curb, nlml_with_curb};
+use super::nlml::{Curb, nlml_with_curb, nlml_with_curb_hessian};
 use super::uncertain::Variant;
 use super::uncertain_jac::GpPosterior;
 use crate::error::{Error, Result, check_dim};
@@ -21,27 +21,42 @@ pub struct TrainOptions {
     pub ls: f64,
     /// Smallest noise standard deviation allowed after training.
     pub noise_floor: f64,
-    /// Stops an output's training when an iteration lowers the penalized NLML by less than
-    /// this fraction of its starting |value| + 1 (0: run out the iterations).
-    pub relative_decrease: f64,
+    /// How the penalized NLML is minimized.
+    pub method: TrainMethod,
 }
 
 impl Default for TrainOptions {
     fn default() -> Self {
-        Self { max_iters: 150, snr: 1000.0, ls: 100.0, noise_floor: 1e-4, relative_decrease: RELATIVE_DECREASE }
+        Self { max_iters: 150, snr: 1000.0, ls: 100.0, noise_floor: 1e-4, method: TrainMethod::Lbfgs }
     }
 }
 
-/// The default stopping rule of GP training (see [`TrainOptions::relative_decrease`]): none,
-/// the iterations are run out. Measured with 10⁻¹⁰ (`examples/bench_pieces.rs`' data and
-/// eight exoskeleton training sets of 100 points, D = 6, E = 4): 4 outputs in 42 ms instead of
-/// 446 on the bench's data, the penalized NLML within 2·10⁻⁶ (3·10⁻⁹ relative), the
-/// log-hyperparameters within 1.2·10⁻⁴ — but any early stop (10⁻¹², or a gradient norm of
-/// 10⁻⁵) makes the hyperparameters a discontinuous function of the data, and the same
-/// learning session on the emulator and on the simulator, whose data differ by the wire's
-/// quantisation, then learns policies 2–4 kPa apart by its second learning trial
-/// (`exo_elbow/tests/device.rs`), where run-out training keeps them within 0.1 kPa.
-pub const RELATIVE_DECREASE: f64 = 0.0;
+/// The optimizer of GP training.
+///
+/// Measured on `examples/bench_pieces.rs`' data (4 outputs, n = 100, D = 5) and on sixteen
+/// exoskeleton training sets (n = 100, D = 6, E = 4): `lbfgs` 446–527 ms on the bench's data,
+/// 46–308 ms on the exoskeleton's; `lbfgs-newton` 51–72 ms and 38–68 ms, the same optimum
+/// (log-hyperparameters within 2.3·10⁻⁶ of `lbfgs`', the NLML within 2·10⁻¹⁰, or lower by up to
+/// 4·10⁻⁵). `lbfgs` stays the default: its fixed budget makes the trained hyperparameters a
+/// smooth function of the data, so the same learning session on the emulator and on the
+/// simulator (data that differ by the wire's quantisation) learns policies within 0.1 kPa
+/// (`exo_elbow/tests/device.rs`); with `lbfgs-newton`, whose stop depends on the data, they
+/// are 3.6 kPa apart by the second learning trial (the strategies' %MVC still equal to 0.01).
+/// Stopping L-BFGS alone early (a relative decrease of 10⁻¹⁰: 42 ms) does the same, with the
+/// hyperparameters 1.2·10⁻⁴ from the optimum.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TrainMethod {
+    /// L-BFGS for all `max_iters` iterations (the original's optimizer runs a fixed budget).
+    #[default]
+    Lbfgs,
+    /// L-BFGS until an iteration gains less than 10⁻¹⁰ of |NLML| + 1, then Newton's method
+    /// (analytic Hessian) to the optimum.
+    LbfgsNewton,
+}
+
+/// Where `lbfgs-newton` hands over from L-BFGS to Newton (relative decrease per iteration).
+const HANDOVER: f64 = 1e-10;
 
 /// A trained GP dynamics model (moment matching with model uncertainty).
 #[derive(Clone, Debug)]
@@ -96,17 +111,91 @@ fn train_output_scored(
         let (v, g) = nlml_with_curb(x, y, &DVector::from_column_slice(h), &curb)?;
         Ok((v, g.as_slice().to_vec()))
     };
+    let newton_after = opts.method == TrainMethod::LbfgsNewton;
     let lbfgs = Lbfgs {
         max_iters: opts.max_iters,
         max_evaluations: evaluation_budget(opts.max_iters),
-        relative_decrease: opts.relative_decrease,
+        relative_decrease: if newton_after { HANDOVER } else { 0.0 },
         ..Default::default()
     };
     let best = lbfgs.minimize(&f, init.as_slice().to_vec())?;
-    let mut h = DVector::from_vec(best.x);
+    let (mut h, value) = if newton_after {
+        newton(x, y, &curb, DVector::from_vec(best.x), opts.max_iters)?
+    } else {
+        (DVector::from_vec(best.x), best.value)
+    };
     h[d + 1] = h[d + 1].max(opts.noise_floor.ln());
-    Ok((h, best.value))
+    Ok((h, value))
 }
+
+/// Newton's method on the penalized NLML: the Hessian's eigenvalues taken by magnitude (and
+/// floored), so every step descends, with a backtracking line search. Converges
+/// quadratically near the optimum, so it stops there — within rounding of the optimum, the
+/// same point for data that differ by a rounding — in a few tens of iterations where
+/// L-BFGS creeps along the flat directions for hundreds.
+fn newton(
+    x: &DMatrix<f64>,
+    y: &DVector<f64>,
+    curb: &Curb,
+    start: DVector<f64>,
+    max_iters: u64,
+) -> Result<(DVector<f64>, f64)> {
+    let value = |h: &DVector<f64>| -> f64 {
+        match super::nlml::nlml_generic(x, y, h, Some(curb)) {
+            Ok(v) if v.is_finite() => v,
+            _ => f64::INFINITY,
+        }
+    };
+    let mut h = start;
+    let (mut f, mut g, mut hess) = nlml_with_curb_hessian(x, y, &h, curb)?;
+    if !f.is_finite() {
+        return Err(Error::Optimizer("the objective is not finite at the starting point".into()));
+    }
+    // Full steps once the predicted decrease is this small (relative to |f| + 1): there
+    // Newton converges quadratically, and taking the step whatever the NLML's rounding says
+    // makes the result the optimum itself, not the first point the line search gave up at.
+    const QUADRATIC: f64 = 1e-8;
+    let mut full_steps = 0;
+    for _ in 0..max_iters {
+        let eig = nalgebra::SymmetricEigen::new(hess.clone());
+        let largest = eig.eigenvalues.iter().fold(0.0f64, |a, l| a.max(l.abs()));
+        let floor = (1e-10 * largest).max(1e-12);
+        let coords = eig.eigenvectors.transpose() * &g;
+        let step =
+            -(&eig.eigenvectors * DVector::from_fn(g.len(), |k, _| coords[k] / eig.eigenvalues[k].abs().max(floor)));
+        let decrement = -g.dot(&step);
+        let positive = eig.eigenvalues.iter().all(|&l| l > floor);
+        let next = if positive && decrement < QUADRATIC * (1.0 + f.abs()) {
+            if full_steps == FULL_STEPS {
+                break;
+            }
+            full_steps += 1;
+            &h + &step
+        } else {
+            let mut t = 1.0;
+            let mut accepted = None;
+            for _ in 0..30 {
+                let trial = &h + &step * t;
+                if value(&trial) <= f - 1e-4 * t * decrement {
+                    accepted = Some(trial);
+                    break;
+                }
+                t *= 0.5;
+            }
+            match accepted {
+                Some(next) => next,
+                None => break,
+            }
+        };
+        h = next;
+        (f, g, hess) = nlml_with_curb_hessian(x, y, &h, curb)?;
+    }
+    Ok((h, f))
+}
+
+/// Full Newton steps taken in the quadratic region (two suffice from 10⁻⁸ of predicted
+/// decrease; the third checks).
+const FULL_STEPS: usize = 3;
 
 /// The data-driven starting point: length scales at the inputs' spreads, signal at the
 /// targets' spread, noise a tenth of it.
