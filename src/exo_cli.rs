@@ -77,6 +77,11 @@ pub enum Exo {
         /// batches, self-test reports, incomplete trials and timing under `<out>/device/`.
         #[arg(long)]
         device: Option<String>,
+        /// Learn from the periods of a trial the supervisor interrupted (it is kept under
+        /// `<out>/device/` as incomplete either way); without it the session stops at the
+        /// fault. The next trial still needs the fault cleared, a self-test and an arm.
+        #[arg(long)]
+        learn_from_incomplete: bool,
     },
     /// Continues a session of `exo learn` from its folder.
     Resume {
@@ -254,9 +259,13 @@ fn read_config(config: Option<PathBuf>, scenario: &str) -> Result<ScenarioConfig
 struct SessionFile {
     method: String,
     session: usize,
+    /// `--learn-from-incomplete`, kept for `exo resume`.
+    #[serde(default)]
+    learn_from_incomplete: bool,
 }
 
-fn learn(config: &ScenarioConfig, method_name: &str, session: usize, out: &Path, device: Option<&str>) -> Result<()> {
+fn learn(config: &ScenarioConfig, desc: SessionFile, out: &Path, device: Option<&str>) -> Result<()> {
+    let (method_name, session) = (desc.method.as_str(), desc.session);
     let method = config
         .methods()
         .into_iter()
@@ -267,7 +276,6 @@ fn learn(config: &ScenarioConfig, method_name: &str, session: usize, out: &Path,
         })?;
     mtpilco_exo_elbow::reports::report::claim_folder(config, out)?;
     let file = out.join("session.json");
-    let desc = SessionFile { method: method_name.to_string(), session };
     if let Ok(text) = std::fs::read_to_string(&file) {
         let old: SessionFile = serde_json::from_str(&text).with_context(|| format!("{}", file.display()))?;
         if old.method != desc.method || old.session != desc.session {
@@ -275,7 +283,8 @@ fn learn(config: &ScenarioConfig, method_name: &str, session: usize, out: &Path,
         }
     }
     mtpilco_core::persist::write_durably(&file, serde_json::to_string(&desc)?.as_bytes())?;
-    let binding = device.map(|d| crate::exo_device_cli::binding(d, out, config.seed)).transpose()?;
+    let binding =
+        device.map(|d| crate::exo_device_cli::binding(d, out, config.seed, desc.learn_from_incomplete)).transpose()?;
     let outcome = mtpilco_exo_elbow::scenarios::experiment::learn_session_on(
         config,
         &method,
@@ -305,15 +314,16 @@ fn learn(config: &ScenarioConfig, method_name: &str, session: usize, out: &Path,
 
 pub fn run(cmd: Exo) -> Result<()> {
     match cmd {
-        Exo::Learn { scenario, config, method, session, out, device } => {
-            learn(&read_config(config, &scenario)?, &method, session, &out, device.as_deref())
+        Exo::Learn { scenario, config, method, session, out, device, learn_from_incomplete } => {
+            let desc = SessionFile { method, session, learn_from_incomplete };
+            learn(&read_config(config, &scenario)?, desc, &out, device.as_deref())
         }
         Exo::Resume { dir, device } => {
             let text = std::fs::read_to_string(dir.join("session.json"))
                 .with_context(|| format!("{}: not a folder of `mtpilco exo learn`", dir.display()))?;
             let desc: SessionFile = serde_json::from_str(&text)?;
             let config = read_config(Some(dir.join("config.toml")), "")?;
-            learn(&config, &desc.method, desc.session, &dir, device.as_deref())
+            learn(&config, desc, &dir, device.as_deref())
         }
         Exo::Emulate { link, user, faults, seed, seconds } => {
             if let Some(s) = seconds.filter(|s| !(s.is_finite() && *s > 0.0)) {

@@ -152,10 +152,15 @@ pub fn timing(device: &str, seconds: f64, pressure: f64, out: &Path) -> Result<(
 }
 
 /// `exo learn --device`: the session on a device (the MVC recorded once per folder).
-pub fn binding(device: &str, out: &Path, seed: u64) -> Result<DeviceBinding> {
+pub fn binding(device: &str, out: &Path, seed: u64, learn_from_incomplete: bool) -> Result<DeviceBinding> {
     let mut d = prepare(device, out)?;
     let mvc = mvc_of(&mut d, out, seed)?;
-    Ok(DeviceBinding { driver: Arc::new(Mutex::new(d)), mvc, incomplete_dir: Some(out.join("device")) })
+    Ok(DeviceBinding {
+        driver: Arc::new(Mutex::new(d)),
+        mvc,
+        incomplete_dir: Some(out.join("device")),
+        learn_from_incomplete,
+    })
 }
 
 /// Writes the timing of a device session.

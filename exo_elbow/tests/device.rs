@@ -156,7 +156,12 @@ fn a_learning_session_on_the_emulator_gives_the_simulators_trials_and_strategy()
 
     let mut driver = emulated(&config.user_params().unwrap(), FaultPlan::default());
     let mvc = driver.calibrate_mvc(config.seed).unwrap();
-    let binding = DeviceBinding { driver: Arc::new(Mutex::new(driver)), mvc, incomplete_dir: Some(dir_dev.clone()) };
+    let binding = DeviceBinding {
+        driver: Arc::new(Mutex::new(driver)),
+        mvc,
+        incomplete_dir: Some(dir_dev.clone()),
+        learn_from_incomplete: false,
+    };
     let on_device = learn_session_on(&config, &method, 0, Some(&dir_dev), &mut Silent, Some(binding)).unwrap();
 
     let trials = |dir: &std::path::Path| -> Vec<Trajectory> {

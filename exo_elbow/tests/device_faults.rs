@@ -137,6 +137,29 @@ fn a_policy_that_outputs_nan_is_stopped_and_the_trial_kept_incomplete() {
 }
 
 #[test]
+fn an_interrupted_trial_is_learned_from_only_when_the_session_says_so() {
+    let (mut system, driver) = setup(FaultPlan::default());
+    let dir = std::env::temp_dir().join(format!("mtpilco-incomplete-learn-{}", std::process::id()));
+    system.incomplete_dir = Some(dir.clone());
+    system.learn_from_incomplete = true;
+    let mut ctrl = |k: usize, _: &DVector<f64>| DVector::from_element(1, if k == 4 { f64::NAN } else { 0.2 });
+    let trial = system.run_trial(&mut ctrl, 10, &mut StdRng::seed_from_u64(2)).unwrap();
+    assert_eq!((trial.controls.len(), trial.states.len()), (4, 5), "the four periods that ended");
+    assert!(trial.controls.iter().all(|u| u[0].is_finite()));
+    assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 1, "and kept as incomplete");
+    // The session goes on, but not around the fault: the next trial is refused before any
+    // pressure (the self-test finds the device not at rest after the stop).
+    let mut steady = |_: usize, _: &DVector<f64>| DVector::from_element(1, 0.2);
+    let next = system.run_trial(&mut steady, 10, &mut StdRng::seed_from_u64(3));
+    assert!(next.as_ref().is_err_and(|e| e.to_string().contains("self-test")), "{next:?}");
+    assert_ne!(
+        driver.lock().unwrap().supervisor_state(),
+        mtpilco_exo_elbow::device::supervisor::SupervisorState::Active
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
 fn fault_plans_name_what_is_wrong() {
     let e = FaultPlan::from_toml("[[fault]]\nat = 1.0\nfault = \"dropp\"\n").unwrap_err().to_string();
     assert!(e.contains("dropp"), "{e}");

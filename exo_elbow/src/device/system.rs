@@ -18,7 +18,8 @@ use std::sync::{Arc, Mutex};
 /// One device shared by the tasks of a session (one wearer, one exoskeleton).
 pub type SharedDriver = Arc<Mutex<Driver>>;
 
-/// A trial the supervisor stopped: kept on disk, never learned from.
+/// A trial the supervisor stopped: kept on disk, learned from only when the session says so
+/// ([`DeviceSystem::learn_from_incomplete`]).
 #[derive(Clone, Debug, Serialize)]
 pub struct IncompleteTrial {
     pub task: String,
@@ -37,6 +38,10 @@ pub struct DeviceSystem {
     pub previous_control_in_state: bool,
     /// Where incomplete trials are written (none: only the error says what happened).
     pub incomplete_dir: Option<PathBuf>,
+    /// Hand an interrupted trial's periods that ended to the session as the trial (it is
+    /// also kept as incomplete), instead of stopping the session with the fault. The next
+    /// trial still needs the fault cleared, a self-test and an arm.
+    pub learn_from_incomplete: bool,
     /// When the last trial's first tick came (host clock, s).
     pub last_trial_started_at: Option<f64>,
     trials: u32,
@@ -57,6 +62,7 @@ impl DeviceSystem {
             mvc,
             previous_control_in_state,
             incomplete_dir: None,
+            learn_from_incomplete: false,
             last_trial_started_at: None,
             trials: 0,
         }
@@ -120,6 +126,9 @@ impl System for DeviceSystem {
                     .map_err(|e| Error::Invalid { what: "incomplete trial".into(), reason: e.to_string() })?;
                 mtpilco_core::persist::write_durably(&path, &json)?;
                 saved = format!(" (kept in {})", path.display());
+            }
+            if self.learn_from_incomplete && !record.trajectory.controls.is_empty() {
+                return Ok(record.trajectory);
             }
             return Err(Error::Invalid {
                 what: format!("device trial {trial} of task {}", self.name),
