@@ -106,3 +106,16 @@ max_evaluations = 200
         assert!(err.contains(want), "expected `{want}` in: {err}");
     }
 }
+
+/// The plugin chapter's listing (`book/listings/dynamic-reach.toml`) is an experiment once it
+/// names the built library.
+#[test]
+fn the_books_dynamic_reach_listing_parses() {
+    let lib = build_plugin();
+    let listing = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/book/listings/dynamic-reach.toml"))
+        .unwrap()
+        .replace("target/release/libmtpilco_dynamic_example.so", &lib.display().to_string().replace('\\', "/"));
+    let text =
+        format!("{listing}\n[session]\ninitial_trials = 1\niterations = 1\ntrial_steps = 20\nhorizon = 20\nseed = 1\n");
+    mtpilco::core::experiment::Experiment::from_toml(&text, "dynamic-reach.toml").unwrap();
+}
