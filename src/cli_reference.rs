@@ -19,7 +19,7 @@ pub fn markdown(cmd: &mut Command) -> String {
 fn section(cmd: &Command, path: &str, out: &mut String) {
     let _ = write!(out, "\n## `{path}`\n\n");
     if let Some(about) = cmd.get_long_about().or(cmd.get_about()) {
-        let _ = writeln!(out, "{}\n", one_paragraph(&about.to_string()));
+        let _ = writeln!(out, "{}\n", text(&about.to_string()));
     }
     let args: Vec<&Arg> = cmd.get_arguments().filter(|a| !a.is_hide_set() && !is_builtin(a)).collect();
     let subcommands: Vec<&Command> =
@@ -27,7 +27,7 @@ fn section(cmd: &Command, path: &str, out: &mut String) {
     if !subcommands.is_empty() {
         let _ = writeln!(out, "| subcommand | what it does |\n|---|---|");
         for s in &subcommands {
-            let about = s.get_about().map(|a| one_paragraph(&a.to_string())).unwrap_or_default();
+            let about = s.get_about().map(|a| a.to_string()).unwrap_or_default();
             let _ = writeln!(out, "| `{}` | {} |", s.get_name(), cell(&about));
         }
     }
@@ -89,6 +89,11 @@ fn one_paragraph(s: &str) -> String {
     s.split_whitespace().collect::<Vec<_>>().join(" ")
 }
 
+/// Prose for Markdown: `<out>` in a help text is a placeholder, not an HTML tag.
+fn text(s: &str) -> String {
+    one_paragraph(s).replace('<', "&lt;").replace('>', "&gt;")
+}
+
 fn cell(s: &str) -> String {
-    s.replace('|', "\\|")
+    text(s).replace('|', "\\|")
 }
