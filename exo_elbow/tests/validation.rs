@@ -13,7 +13,7 @@ fn scenarios() -> Vec<ScenarioConfig> {
 fn the_carried_expectation_weighs_at_most_half_the_applied_pressures_in_exploration() {
     for c in scenarios() {
         for t in &c.train {
-            // 100 sessions: with 20 the figure of 3.75 kg spans 0.06–0.57 over seeds 1–10,
+            // 100 sessions: with 20 the figure of 3.75 kg spans 0.06–0.62 over seeds 1–10,
             // a few sessions' adaptation deciding it; with 100, 0.22–0.34 over seeds 1–4.
             let w = expectation_weight(&c, t, EXPECTATION_SESSIONS, 1).unwrap();
             assert!(w.ratio() <= 0.5, "{} {}: {w:?}", c.name, t.name);
