@@ -5,10 +5,10 @@ use anyhow::{Context, Result, bail};
 use mtpilco::core::checkpoint::Checkpoint;
 use mtpilco::core::experiment::{self, Experiment, POLICY_FILE};
 use mtpilco::core::optim::Minimum;
+use mtpilco::core::plot::svg_and_png;
 use mtpilco::core::policy::{LearnablePolicy, TaskParametrization, policy_from_json};
 use mtpilco::core::session::{Observer, Silent};
 use mtpilco::core::system::{System, Trajectory};
-use mtpilco_exo_elbow::reports::plots::svg_and_png;
 use nalgebra::DVector;
 use std::path::{Path, PathBuf};
 

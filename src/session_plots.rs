@@ -3,8 +3,8 @@
 
 use mtpilco::core::experiment::IterationLog;
 use mtpilco::core::objective::Prediction;
+use mtpilco::core::plot::{COLORS, Draw, FONT, legend};
 use mtpilco::core::system::Trajectory;
-use mtpilco_exo_elbow::reports::plots::{COLORS, Draw, FONT, legend};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 

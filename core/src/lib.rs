@@ -25,6 +25,7 @@ pub mod moments;
 pub mod objective;
 pub mod optim;
 pub mod persist;
+pub mod plot;
 pub mod policy;
 pub mod propagate;
 pub mod reference;

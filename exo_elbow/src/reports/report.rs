@@ -158,7 +158,7 @@ pub fn reproduce(config: &ScenarioConfig, out: &Path, progress: &mut dyn FnMut(&
             let stem = format!("{}--{}", file_safe(&name), file_safe(&spec.name));
             write_json(&out.join("tests").join(format!("{stem}.json")), &test)?;
             let title = format!("{name} on {} (η = {eta})", spec.name);
-            crate::reports::plots::svg_and_png(
+            mtpilco_core::plot::svg_and_png(
                 &out.join("plots").join(stem),
                 (900, 900),
                 &crate::reports::plots::Chart::Trials(&title, &test),
@@ -250,11 +250,7 @@ pub fn write_outputs(results: &Results, out: &Path) -> Result<()> {
     write_json(&out.join("results.json"), results)?;
     write_text(&out.join("results.csv"), &csv(results))?;
     write_text(&out.join("table.txt"), &table(results))?;
-    crate::reports::plots::svg_and_png(
-        &out.join("mvc_bars"),
-        (1100, 850),
-        &crate::reports::plots::Chart::MvcBars(results),
-    )
+    mtpilco_core::plot::svg_and_png(&out.join("mvc_bars"), (1100, 850), &crate::reports::plots::Chart::MvcBars(results))
 }
 
 /// One row per method × task × muscle.
