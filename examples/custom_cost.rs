@@ -89,12 +89,14 @@ fn main() -> anyhow::Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use mtpilco::core::check::check_cost;
     use mtpilco::core::cost::saturating_moments;
     use mtpilco::core::experiment::Experiment;
     use num_dual::Dual64;
 
     /// The expected cost's derivatives along random directions of (m, s), against the same
-    /// forward code (core's generic saturating moments) evaluated with dual numbers.
+    /// forward code (core's generic saturating moments) evaluated with dual numbers, by core's
+    /// derivative checker.
     #[test]
     fn its_derivatives_are_those_of_dual_numbers() {
         let _ = mtpilco::registry();
@@ -107,28 +109,29 @@ mod tests {
             avoid_width: vec![1.0, 2.0],
             avoid_weight: 0.5,
         };
-        let cost_direct = c.build(2).unwrap();
-        for (m, dm, ds) in
-            [([2.0, 1.0], [1.0, -0.5], [0.3, 0.1, 0.1, -0.2]), ([0.5, 6.0], [-0.2, 1.0], [0.1, -0.05, -0.05, 0.4])]
-        {
-            let (m, dm) = (DVector::from_row_slice(&m), DVector::from_row_slice(&dm));
-            let s = DMatrix::from_row_slice(2, 2, &[0.2, 0.05, 0.05, 0.3]);
-            let ds = DMatrix::from_row_slice(2, 2, &ds);
-            let e = cost.expected(&m, &s).unwrap();
-            assert_eq!(e.value, cost_direct.expected(&m, &s).unwrap().value, "the file's cost is the struct's");
-            let analytic = e.d_m.dot(&dm) + e.d_s.component_mul(&ds).sum();
-            let md = DVector::from_fn(2, |i, _| Dual64::new(m[i], dm[i]));
-            let sd = DMatrix::from_fn(2, 2, |i, j| Dual64::new(s[(i, j)], ds[(i, j)]));
+        // ANCHOR: check
+        // The forward code, written once for any scalar; here with dual numbers.
+        let forward = |m: &DVector<Dual64>, s: &DMatrix<Dual64>| {
             let w = |widths: &[f64]| {
                 DMatrix::from_fn(2, 2, |i, j| Dual64::from(if i == j { 1.0 / (widths[i] * widths[i]) } else { 0.0 }))
             };
             let z = |c: &[f64]| DVector::from_fn(2, |i, _| Dual64::from(c[i]));
-            let reach = saturating_moments(&w(&c.target_width), &z(&c.target), &md, &sd).unwrap().mean;
-            let avoid = saturating_moments(&w(&c.avoid_width), &z(&c.avoid), &md, &sd).unwrap().mean;
-            let dual = reach + (Dual64::from(1.0) - avoid) * 0.5;
-            assert!((e.value - dual.re).abs() < 1e-12, "{} vs {}", e.value, dual.re);
-            assert!((analytic - dual.eps).abs() < 1e-9 * (1.0 + dual.eps.abs()), "{analytic} vs {}", dual.eps);
+            let bump = |widths: &[f64], at: &[f64]| {
+                saturating_moments(&w(widths), &z(at), m, s)
+                    .map(|e| e.mean)
+                    .ok_or_else(|| mtpilco::core::Error::NotFinite { what: "a bump's moments".into() })
+            };
+            let (reach, avoid) = (bump(&c.target_width, &c.target)?, bump(&c.avoid_width, &c.avoid)?);
+            Ok(reach + (Dual64::from(1.0) - avoid) * c.avoid_weight)
+        };
+        let s = DMatrix::from_row_slice(2, 2, &[0.2, 0.05, 0.05, 0.3]);
+        for (k, m) in [[2.0, 1.0], [0.5, 6.0]].into_iter().enumerate() {
+            check_cost(cost.as_ref(), forward, &DVector::from_row_slice(&m), &s, 5, k as u64).unwrap();
         }
+        // ANCHOR_END: check
+        // A cost whose derivative is wrong is caught: the file's cost against another target.
+        let other = |m: &DVector<Dual64>, s: &DMatrix<Dual64>| forward(&m.add_scalar(Dual64::from(0.1)), s);
+        assert!(check_cost(cost.as_ref(), other, &DVector::from_row_slice(&[2.0, 1.0]), &s, 1, 0).is_err());
     }
 
     #[test]

@@ -142,13 +142,15 @@ fn main() -> anyhow::Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use mtpilco::core::check::check_policy;
     use mtpilco::core::experiment::{Experiment, run_durable};
     use mtpilco::core::moments::Moments;
     use mtpilco::core::session::Silent;
     use num_dual::Dual64;
 
-    /// The moments' derivatives along a random direction of (m, s, θ), against the same
-    /// forward code evaluated with dual numbers.
+    /// The moments' derivatives along random directions of (m, s, θ) and the adjoint
+    /// product, against the same forward code evaluated with dual numbers, by core's
+    /// derivative checker.
     #[test]
     fn its_derivatives_are_those_of_dual_numbers() {
         use rand::{Rng, SeedableRng};
@@ -162,44 +164,20 @@ mod tests {
                 u_max: DVector::from_vec(vec![1.0, 2.5]),
                 squash,
             };
+            // ANCHOR: check
+            // The forward code with dual numbers: u = squash(K (x* − x)), θ = vec(K).
+            let forward = |m: &DVector<Dual64>, s: &DMatrix<Dual64>, theta: &DVector<Dual64>| {
+                let k = DMatrix::from_column_slice(f, d, theta.as_slice());
+                let xs = policy.set_point.map(Dual64::from);
+                let (mean, cov) = (&k * (xs - m), &k * s * k.transpose());
+                let sq = squash.moments(&mean, &cov, policy.u_max.as_slice());
+                Ok(Moments { mean: sq.mean, cov: sq.cov, cross: -k.transpose() * &sq.cross })
+            };
             let m = DVector::from_vec(r(d));
             let l = DMatrix::from_vec(d, d, r(d * d));
             let s = &l * l.transpose() * 0.2;
-            let (dm, dth) = (DVector::from_vec(r(d)), DVector::from_vec(r(f * d)));
-            let ds = DMatrix::from_vec(d, d, r(d * d));
-            let ds = &ds + ds.transpose();
-            let out = policy.moments(&m, &s, true).unwrap();
-            let p = out.params.as_ref().unwrap();
-            // Forward code with dual numbers: u = squash(K (x* − x)).
-            let dual = |x: f64, dx: f64| Dual64::new(x, dx);
-            let k = DMatrix::from_fn(f, d, |i, j| dual(policy.gain[(i, j)], dth[i + f * j]));
-            let md = DVector::from_fn(d, |i, _| dual(m[i], dm[i]));
-            let sd = DMatrix::from_fn(d, d, |i, j| dual(s[(i, j)], ds[(i, j)]));
-            let xs = policy.set_point.map(Dual64::from);
-            let (mean, cov) = (&k * (xs - &md), &k * &sd * k.transpose());
-            let sq = squash.moments(&mean, &cov, policy.u_max.as_slice());
-            let want = Moments { mean: sq.mean, cov: sq.cov, cross: -k.transpose() * &sq.cross };
-            let along = |jm: &DMatrix<f64>, js: &DMatrix<f64>, jp: &DMatrix<f64>| {
-                jm * &dm + js * DVector::from_column_slice(ds.as_slice()) + jp * &dth
-            };
-            let j = &out.input;
-            for (name, analytic, dual) in [
-                ("mean", along(&j.mean_m, &j.mean_s, &p.mean_p), want.mean.map(|v| v.eps)),
-                (
-                    "cov",
-                    along(&j.cov_m, &j.cov_s, &p.cov_p),
-                    DVector::from_iterator(f * f, want.cov.iter().map(|v| v.eps)),
-                ),
-                (
-                    "cross",
-                    along(&j.cross_m, &j.cross_s, &p.cross_p),
-                    DVector::from_iterator(d * f, want.cross.iter().map(|v| v.eps)),
-                ),
-            ] {
-                let err = (&analytic - &dual).amax() / (1.0 + dual.amax());
-                assert!(err < 1e-9, "{squash:?} {name}: {analytic} vs {dual}");
-            }
-            assert!((out.moments.mean[0] - want.mean[0].re).abs() < 1e-12);
+            check_policy(&policy, forward, &m, &s, 3, 7).unwrap_or_else(|e| panic!("{squash:?}: {e}"));
+            // ANCHOR_END: check
         }
     }
 

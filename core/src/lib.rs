@@ -8,6 +8,7 @@
 //! Forward code is generic over [`Scalar`] so that dual numbers check the analytic
 //! derivatives; the f64 paths compute values and derivatives together.
 
+pub mod check;
 pub mod checkpoint;
 pub mod components;
 pub mod cost;

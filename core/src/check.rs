@@ -1,0 +1,159 @@
+//! The derivative checker for components written outside core: a component's analytic
+//! derivatives against the same forward code evaluated with dual numbers (`num_dual::Dual64`),
+//! along random directions. It is how every derivative of the project is checked; a plugin's
+//! test calls [`check_cost`] or [`check_policy`] with its forward code written once, generic
+//! over [`crate::scalar::Scalar`], and evaluated here with `Dual64`.
+
+use crate::cost::Cost;
+use crate::error::{Error, Result};
+use crate::moments::Moments;
+use crate::policy::Policy;
+use nalgebra::{DMatrix, DVector};
+use num_dual::Dual64;
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+
+/// Largest relative difference between an analytic and a dual-number derivative that passes:
+/// the two differ by rounding only (the project's own checks see 1e-12 to 1e-10).
+pub const TOLERANCE: f64 = 1e-8;
+
+/// Refuses `analytic` unless it equals `dual` within [`TOLERANCE`] relative to the larger of
+/// 1 and the dual derivative's size; the error names `what` and the worst entry.
+pub fn compare(what: &str, analytic: &[f64], dual: &[f64]) -> Result<()> {
+    if analytic.len() != dual.len() {
+        return Err(mismatch(what, format!("{} analytic entries, {} dual", analytic.len(), dual.len())));
+    }
+    let scale = dual.iter().fold(1.0f64, |a, v| a.max(v.abs()));
+    let worst = analytic
+        .iter()
+        .zip(dual)
+        .enumerate()
+        .map(|(i, (a, d))| (i, (a - d).abs() / scale))
+        .fold((0, 0.0f64), |best, (i, e)| if e > best.1 || e.is_nan() { (i, e) } else { best });
+    if worst.1 <= TOLERANCE {
+        Ok(())
+    } else {
+        let i = worst.0;
+        Err(mismatch(
+            what,
+            format!("entry {i}: analytic {} against dual {} (relative {:.2e})", analytic[i], dual[i], worst.1),
+        ))
+    }
+}
+
+fn mismatch(what: &str, reason: String) -> Error {
+    Error::Invalid { what: format!("derivative check of {what}"), reason }
+}
+
+fn random_vector(rng: &mut StdRng, n: usize) -> DVector<f64> {
+    DVector::from_fn(n, |_, _| 2.0 * rng.random::<f64>() - 1.0)
+}
+
+/// A random symmetric direction for a covariance.
+fn random_symmetric(rng: &mut StdRng, n: usize) -> DMatrix<f64> {
+    let a = DMatrix::from_fn(n, n, |_, _| 2.0 * rng.random::<f64>() - 1.0);
+    (&a + a.transpose()) * 0.5
+}
+
+fn dual_vector(x: &DVector<f64>, dx: &DVector<f64>) -> DVector<Dual64> {
+    DVector::from_fn(x.len(), |i, _| Dual64::new(x[i], dx[i]))
+}
+
+fn dual_matrix(x: &DMatrix<f64>, dx: &DMatrix<f64>) -> DMatrix<Dual64> {
+    DMatrix::from_fn(x.nrows(), x.ncols(), |i, j| Dual64::new(x[(i, j)], dx[(i, j)]))
+}
+
+/// Checks a cost's expected value and its derivatives (`d_m`, `d_s`) at N(m, s) along
+/// `directions` random directions (seeded by `seed`) against `forward`: the same expected cost
+/// computed with dual numbers.
+pub fn check_cost(
+    cost: &dyn Cost,
+    forward: impl Fn(&DVector<Dual64>, &DMatrix<Dual64>) -> Result<Dual64>,
+    m: &DVector<f64>,
+    s: &DMatrix<f64>,
+    directions: usize,
+    seed: u64,
+) -> Result<()> {
+    let mut rng = StdRng::seed_from_u64(seed);
+    let e = cost.expected(m, s)?;
+    for k in 0..directions {
+        let (dm, ds) = (random_vector(&mut rng, m.len()), random_symmetric(&mut rng, m.len()));
+        let dual = forward(&dual_vector(m, &dm), &dual_matrix(s, &ds))?;
+        compare(&format!("the cost's value (direction {k})"), &[e.value], &[dual.re])?;
+        let analytic = e.d_m.dot(&dm) + e.d_s.component_mul(&ds).sum();
+        compare(&format!("the cost's d_m, d_s (direction {k})"), &[analytic], &[dual.eps])?;
+    }
+    Ok(())
+}
+
+/// Checks a policy's output moments at N(m, s), their Jacobians with respect to m, s and the
+/// parameters θ, and its adjoint product (`param_vjp`), along `directions` random directions,
+/// against `forward(m, s, θ)`: the same moments computed with dual numbers.
+pub fn check_policy(
+    policy: &dyn Policy,
+    forward: impl Fn(&DVector<Dual64>, &DMatrix<Dual64>, &DVector<Dual64>) -> Result<Moments<Dual64>>,
+    m: &DVector<f64>,
+    s: &DMatrix<f64>,
+    directions: usize,
+    seed: u64,
+) -> Result<()> {
+    let mut rng = StdRng::seed_from_u64(seed);
+    let out = policy.moments(m, s, true)?;
+    let p = out
+        .params
+        .as_ref()
+        .ok_or_else(|| mismatch("the policy", "moments(.., true) gave no parameter Jacobians".into()))?;
+    let theta = policy.params();
+    let j = &out.input;
+    let flat = |v: &DMatrix<f64>| DVector::from_column_slice(v.as_slice());
+    for k in 0..directions {
+        let (dm, ds, dth) = (
+            random_vector(&mut rng, m.len()),
+            random_symmetric(&mut rng, m.len()),
+            random_vector(&mut rng, theta.len()),
+        );
+        let want = forward(&dual_vector(m, &dm), &dual_matrix(s, &ds), &dual_vector(&theta, &dth))?;
+        let along = |jm: &DMatrix<f64>, js: &DMatrix<f64>, jp: &DMatrix<f64>| jm * &dm + js * flat(&ds) + jp * &dth;
+        let re = |v: &[Dual64]| v.iter().map(|x| x.re).collect::<Vec<_>>();
+        let eps = |v: &[Dual64]| v.iter().map(|x| x.eps).collect::<Vec<_>>();
+        compare("the policy's mean", out.moments.mean.as_slice(), &re(want.mean.as_slice()))?;
+        compare("the policy's covariance", out.moments.cov.as_slice(), &re(want.cov.as_slice()))?;
+        compare("the policy's input-output covariance", out.moments.cross.as_slice(), &re(want.cross.as_slice()))?;
+        let tag = |what: &str| format!("the policy's {what} (direction {k})");
+        compare(&tag("mean Jacobians"), along(&j.mean_m, &j.mean_s, &p.mean_p).as_slice(), &eps(want.mean.as_slice()))?;
+        compare(
+            &tag("covariance Jacobians"),
+            along(&j.cov_m, &j.cov_s, &p.cov_p).as_slice(),
+            &eps(want.cov.as_slice()),
+        )?;
+        compare(
+            &tag("input-output covariance Jacobians"),
+            along(&j.cross_m, &j.cross_s, &p.cross_p).as_slice(),
+            &eps(want.cross.as_slice()),
+        )?;
+        // The adjoint product is what the objective's gradient uses: barᵀ J_θ.
+        let (f, d) = (out.moments.mean.len(), m.len());
+        let bar = Moments {
+            mean: random_vector(&mut rng, f),
+            cov: random_symmetric(&mut rng, f),
+            cross: DMatrix::from_fn(d, f, |_, _| 2.0 * rng.random::<f64>() - 1.0),
+        };
+        let vjp = policy.param_vjp(m, s, &bar)?;
+        let dense = p.mean_p.tr_mul(&bar.mean) + p.cov_p.tr_mul(&flat(&bar.cov)) + p.cross_p.tr_mul(&flat(&bar.cross));
+        compare(&tag("adjoint product param_vjp"), vjp.as_slice(), dense.as_slice())?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_wrong_derivative_is_refused_by_name() {
+        assert!(compare("x", &[1.0, 2.0], &[1.0, 2.0 + 1e-12]).is_ok());
+        let e = compare("the widget", &[1.0, 2.0], &[1.0, 2.1]).unwrap_err().to_string();
+        assert!(e.contains("the widget") && e.contains("entry 1"), "{e}");
+        assert!(compare("y", &[f64::NAN], &[1.0]).is_err());
+    }
+}
