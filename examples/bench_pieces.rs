@@ -10,7 +10,7 @@ use mtpilco::core::gp::{GpModel, TrainMethod, TrainOptions, fitc_nlml, se_kernel
 use mtpilco::core::linalg::tr_mul;
 use mtpilco::core::moments::Moments;
 use mtpilco::core::policy::Policy;
-use mtpilco::golden::load_objective_cases;
+use mtpilco_golden::load_objective_cases;
 use nalgebra::{DMatrix, DVector};
 use std::path::Path;
 use std::time::Instant;

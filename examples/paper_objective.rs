@@ -10,7 +10,7 @@ use anyhow::Result;
 use mtpilco::core::objective::{Setting, TaskModel, multitask_value};
 use mtpilco::core::optim::minimize_lbfgs;
 use mtpilco::core::policy::{EtaScaling, Policy};
-use mtpilco::golden::load_objective_cases;
+use mtpilco_golden::load_objective_cases;
 use nalgebra::DVector;
 use std::path::Path;
 use std::time::Instant;

@@ -1,12 +1,11 @@
 //! # mtpilco
 //!
 //! Data-efficient multi-task model-based reinforcement learning (the PILCO family).
-//! This crate is the facade: it re-exports [`mtpilco_core`] and holds the runner of the
-//! original implementation's golden vectors, used by the tests and the `bench` command.
+//! This crate is the facade: it re-exports [`mtpilco_core`] and links the bundled plugins.
+//! (The runner of the original implementation's golden vectors is its own crate,
+//! `mtpilco-golden`, used by the tests and the `bench` commands.)
 
 pub use mtpilco_core as core;
-
-pub mod golden;
 
 /// The plugins bundled with this build.
 pub fn registry() -> core::registry::Registry {

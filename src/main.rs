@@ -7,11 +7,11 @@ use mtpilco::core::optim::Lbfgs;
 use mtpilco::core::policy::Squash;
 use mtpilco::core::session::{HorizonSchedule, LearningSettings, Silent};
 use mtpilco::core::system::HeldRandomControls;
-use mtpilco::golden::load_objective_cases;
 use mtpilco_classic::{
     CartPoleScenario, CartPoleTargets, ComparisonBudget, TargetAs, TargetResult, centers_on_trials, compare_targets,
     drawn_swingup_policy,
 };
+use mtpilco_golden::load_objective_cases;
 use nalgebra::DVector;
 use std::path::{Path, PathBuf};
 use std::time::Instant;

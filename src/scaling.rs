@@ -7,7 +7,7 @@ use anyhow::{Context, Result};
 use mtpilco::core::gp::{GpModel, GpPosterior, TrainOptions, Variant};
 use mtpilco::core::objective::{Setting, TaskModel, multitask_value};
 use mtpilco::core::policy::{EtaScaling, RbfPolicy, RbfPolicyData};
-use mtpilco::golden::{ObjectiveCase, load_objective_cases};
+use mtpilco_golden::{ObjectiveCase, load_objective_cases};
 use nalgebra::{DMatrix, DVector};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};

@@ -1,7 +1,7 @@
 //! Every golden vector of the original PILCO, from the project's copy (`tests/golden/`) and
 //! from every folder in `MTPILCO_GOLDEN_DIR` (colon-separated), must run and agree.
 
-use mtpilco::golden::run_file;
+use mtpilco_golden::run_file;
 use std::path::{Path, PathBuf};
 
 fn folders() -> Vec<PathBuf> {

@@ -268,7 +268,7 @@ fn golden_files_and_plugin_configs() {
         let path = dir.join(file);
         fuzz(&format!("golden JSON ({file})"), &text, 7, &|t| {
             std::fs::write(&path, t).unwrap();
-            mtpilco::golden::run_file(&path).map(drop).map_err(err)
+            mtpilco_golden::run_file(&path).map(drop).map_err(err)
         });
     }
     std::fs::remove_dir_all(&dir).ok();

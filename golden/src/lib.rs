@@ -3,7 +3,7 @@
 //! The files and their layouts are described in `tests/golden/README.md`. Each case is
 //! converted from the original's layouts (1-based indices, the policy's θ with fixed sf/sn
 //! rows) to this crate's, evaluated, converted back, and compared at the README's
-//! tolerances. Used by `tests/golden.rs` and by `mtpilco bench objective`.
+//! tolerances. Used by `tests/golden.rs` and by `mtpilco bench objective` and `bench scaling`.
 
 use anyhow::{Context, Result, anyhow, bail};
 use mtpilco_core::cost::{Cost, SaturatingCost};
