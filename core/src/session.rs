@@ -16,6 +16,7 @@ use crate::system::{Controller, System, Trajectory, UniformRandomControls, stand
 use nalgebra::{DMatrix, DVector};
 use rand::rngs::StdRng;
 use rand::{RngCore, SeedableRng};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
@@ -489,10 +490,14 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
             let (v, g, _) = multitask_value(&setting, &models, &p, true)?;
             Ok((v, g.as_slice().to_vec()))
         };
+        // The optimizations are independent: they run on all cores, and are taken in order.
+        let optimizer = &self.settings.optimizer;
+        let outcomes: Vec<Result<crate::optim::Minimum>> =
+            starts.into_par_iter().map(|start| optimizer.minimize(&objective, start)).collect();
         let mut best: Option<(Vec<f64>, f64)> = None;
         let mut evaluations = 0;
-        for (r, start) in starts.into_iter().enumerate() {
-            match self.settings.optimizer.minimize(&objective, start) {
+        for (r, outcome) in outcomes.into_iter().enumerate() {
+            match outcome {
                 Ok(m) => {
                     evaluations += m.evaluations;
                     observer.optimized(iteration, r, &m);
