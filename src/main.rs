@@ -83,7 +83,7 @@ enum Command {
     },
     /// The registered plugins, their systems, problem types and bundled configs.
     List {
-        /// System plugins to load at run time (shared libraries exporting mtpilco_system_v1).
+        /// System plugins to load at run time (shared libraries exporting mtpilco_system_v2 or _v1).
         #[arg(long = "load")]
         libraries: Vec<PathBuf>,
     },

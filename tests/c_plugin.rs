@@ -20,11 +20,16 @@ fn target() -> String {
 
 /// Compiles the C plugin into `target/c-plugin-test/`, returning the library's path.
 fn build_c_plugin() -> PathBuf {
+    build_c_plugin_with("spring_mass", &[])
+}
+
+/// Compiles the C plugin as library `name` with extra compiler arguments.
+fn build_c_plugin_with(name: &str, defines: &[&str]) -> PathBuf {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     let out = root.join("target").join("c-plugin-test");
     std::fs::create_dir_all(&out).unwrap();
     let source = root.join("plugins").join("c_example").join("spring_mass.c");
-    let lib = out.join(format!("{}spring_mass{}", std::env::consts::DLL_PREFIX, std::env::consts::DLL_SUFFIX));
+    let lib = out.join(format!("{}{name}{}", std::env::consts::DLL_PREFIX, std::env::consts::DLL_SUFFIX));
     let compiler = cc::Build::new()
         .target(&target())
         .host(&target())
@@ -35,7 +40,9 @@ fn build_c_plugin() -> PathBuf {
     let shared = if std::env::consts::OS == "macos" { "-dynamiclib" } else { "-shared" };
     let status = compiler
         .to_command()
-        .args([shared, "-fPIC", "-Wall", "-Werror", "-o"])
+        .args([shared, "-fPIC", "-Wall", "-Werror"])
+        .args(defines)
+        .arg("-o")
         .arg(&lib)
         .arg(&source)
         .status()
@@ -131,4 +138,15 @@ hold = 5
     let last = reports.last().unwrap().trial_costs[0];
     assert!(last < 0.7 * 25.0 * rest, "last trial cost {last} vs staying at rest {}", 25.0 * rest);
     std::fs::remove_dir_all(&root).ok();
+}
+
+/// A version-2 table declares its size: shorter than version 2's is refused by name, before
+/// any field is read; larger (a newer plugin's, fields appended) loads.
+#[test]
+fn a_table_shorter_than_version_two_is_refused_and_a_longer_one_loads() {
+    let short = build_c_plugin_with("spring_mass_short", &["-DMTPILCO_TABLE_SIZE=16"]);
+    let err = SystemPlugin::load(&short).unwrap_err().to_string();
+    assert!(err.contains("declares 16 bytes") && err.contains("version-2 table has"), "{err}");
+    let long = build_c_plugin_with("spring_mass_long", &["-DMTPILCO_TABLE_SIZE=(sizeof(SystemTableV2) + 16)"]);
+    assert_eq!(SystemPlugin::load(&long).unwrap().name(), "spring-mass");
 }

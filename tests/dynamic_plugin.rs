@@ -52,7 +52,7 @@ fn the_plugin_runs_trials_within_its_bounds_and_reports_its_errors() {
     let err = SystemPlugin::load(std::path::Path::new("/nonexistent/libplugin.so")).err().unwrap().to_string();
     assert!(err.contains("/nonexistent/libplugin.so"), "{err}");
     let err = SystemPlugin::load(std::path::Path::new("libm.so.6")).err().unwrap().to_string();
-    assert!(err.contains("does not export mtpilco_system_v1"), "{err}");
+    assert!(err.contains("exports neither mtpilco_system_v2 nor mtpilco_system_v1"), "{err}");
 }
 
 /// The bundled way to learn on a library's system: one TOML file, `type = "dynamic-reach"`.

@@ -26,9 +26,10 @@ fn load_with(table: &str) -> String {
 
 #[test]
 fn broken_tables_short_commands_and_unreadable_bounds_are_refused_by_name() {
-    // A later version's table, shorter than version 1's: only its version is read.
+    // A version-1 symbol with another version's table, shorter than version 1's: only its
+    // version is read.
     let e = load_with("version-2");
-    assert!(e.contains("speaks system API version 2") && e.contains("this build speaks 1"), "{e}");
+    assert!(e.contains("mtpilco_system_v1 speaks system API version 2") && e.contains("expected 1"), "{e}");
     // A null function is refused at load, not called.
     let e = load_with("null-step");
     assert!(e.contains("null functions: step"), "{e}");

@@ -1,7 +1,9 @@
 //! Systems loaded at run time from a shared library (libloading). Rust has no stable ABI, so
-//! the library exports one C function, `mtpilco_system_v1`, that returns a table of C
-//! functions and plain numbers ([`SystemTableV1`]); its `api_version` is checked before
-//! anything else is used. A hardware driver written in C, C++ or a separately compiled Rust
+//! the library exports one C function, `mtpilco_system_v2` (or, from libraries built before
+//! it, `mtpilco_system_v1`), that returns a table of C functions and plain numbers
+//! ([`SystemTableV2`], [`SystemTableV1`]); its `api_version` is checked before anything else
+//! is used, and a v2 table says its own size, so that later versions can append fields a
+//! v2 loader ignores. A hardware driver written in C, C++ or a separately compiled Rust
 //! crate plugs in this way; `plugins/dynamic_example` is one.
 //!
 //! The adapter [`DynamicSystem`] implements [`System`]: it resets the plugin with a seed drawn
@@ -27,14 +29,20 @@ use std::sync::Arc;
 /// The API version this build speaks.
 pub const SYSTEM_API_VERSION: u32 = 1;
 
-/// The symbol a system plugin exports: `extern "C" fn() -> *const SystemTableV1`.
+/// The symbol of a version-1 plugin: `extern "C" fn() -> *const SystemTableV1`.
 pub const SYSTEM_SYMBOL: &[u8] = b"mtpilco_system_v1";
 
-/// The function table of a system plugin, version 1. All functions return 0 on success.
+/// The version a v2 table declares.
+pub const SYSTEM_API_VERSION_2: u32 = 2;
+
+/// The symbol of a version-2 plugin: `extern "C" fn() -> *const SystemTableV2`.
+pub const SYSTEM_SYMBOL_V2: &[u8] = b"mtpilco_system_v2";
+
+/// What a plugin declares, the same in every version of the table. All functions return 0
+/// on success.
 #[repr(C)]
-pub struct SystemTableV1 {
-    /// Must equal [`SYSTEM_API_VERSION`].
-    pub api_version: u32,
+#[derive(Clone, Copy)]
+pub struct SystemFields {
     /// NUL-terminated name, static.
     pub name: *const c_char,
     pub state_dim: usize,
@@ -55,6 +63,27 @@ pub struct SystemTableV1 {
     pub step: Option<extern "C" fn(instance: *mut c_void, u: *const f64, x: *mut f64) -> i32>,
 }
 
+/// The function table of a system plugin, version 1: its version, then the fields. (C lays
+/// out the flat struct the same way: the fields start with a pointer, after the padding.)
+#[repr(C)]
+pub struct SystemTableV1 {
+    /// Must equal [`SYSTEM_API_VERSION`].
+    pub api_version: u32,
+    pub fields: SystemFields,
+}
+
+/// The function table of a system plugin, version 2: version 1's with the table's own size
+/// in what was padding, so a newer plugin's larger table still loads (its extra fields
+/// unread) and a truncated one is refused.
+#[repr(C)]
+pub struct SystemTableV2 {
+    /// Must equal [`SYSTEM_API_VERSION_2`].
+    pub api_version: u32,
+    /// `sizeof` the table as the plugin compiled it (bytes): at least this struct's size.
+    pub table_size: u32,
+    pub fields: SystemFields,
+}
+
 /// The functions of a table, checked non-null at load.
 #[derive(Clone, Copy)]
 struct Functions {
@@ -64,7 +93,64 @@ struct Functions {
     step: extern "C" fn(*mut c_void, *const f64, *mut f64) -> i32,
 }
 
+// Both versions keep the fields where a flat C struct of version 1 has them.
+const _: () = assert!(std::mem::offset_of!(SystemTableV1, fields) == std::mem::offset_of!(SystemTableV2, fields));
+
 type TableFn = unsafe extern "C" fn() -> *const SystemTableV1;
+type TableFnV2 = unsafe extern "C" fn() -> *const SystemTableV2;
+
+/// The table of `library`: version 2 when exported, else version 1; checked for its version
+/// and, in version 2, its size.
+fn declared(library: &libloading::Library, what: &str) -> Result<SystemFields> {
+    // SAFETY: the symbol's type is the documented signature of the v2 entry point.
+    if let Ok(entry) = unsafe { library.get::<TableFnV2>(SYSTEM_SYMBOL_V2) } {
+        // SAFETY: calling the entry point as documented.
+        let table = unsafe { entry() };
+        if table.is_null() {
+            return Err(plugin_error(what, "mtpilco_system_v2 returned null"));
+        }
+        // SAFETY: non-null; every version's table starts with its u32 version and, from
+        // version 2 on, its u32 size: read those alone before trusting the layout.
+        let (version, size) =
+            unsafe { (std::ptr::read(table.cast::<u32>()), std::ptr::read(table.cast::<u32>().add(1))) };
+        if version != SYSTEM_API_VERSION_2 {
+            return Err(plugin_error(
+                what,
+                format!("mtpilco_system_v2 speaks system API version {version}, expected {SYSTEM_API_VERSION_2}"),
+            ));
+        }
+        let needed = std::mem::size_of::<SystemTableV2>();
+        if (size as usize) < needed {
+            return Err(plugin_error(
+                what,
+                format!("its version-2 table declares {size} bytes, a version-2 table has {needed}"),
+            ));
+        }
+        // SAFETY: a version-2 table of at least this struct's size, by its header.
+        let t = unsafe { &*table };
+        return Ok(t.fields);
+    }
+    // SAFETY: the symbol's type is the documented signature of the v1 entry point.
+    let entry: libloading::Symbol<TableFn> = unsafe { library.get(SYSTEM_SYMBOL) }
+        .map_err(|e| plugin_error(what, format!("exports neither mtpilco_system_v2 nor mtpilco_system_v1: {e}")))?;
+    // SAFETY: calling the entry point as documented.
+    let table = unsafe { entry() };
+    if table.is_null() {
+        return Err(plugin_error(what, "mtpilco_system_v1 returned null"));
+    }
+    // SAFETY: non-null, and every version's table starts with its u32 version: read that
+    // alone, since a table of another version may be shorter than this one.
+    let version = unsafe { std::ptr::read(table.cast::<u32>()) };
+    if version != SYSTEM_API_VERSION {
+        return Err(plugin_error(
+            what,
+            format!("mtpilco_system_v1 speaks system API version {version}, expected {SYSTEM_API_VERSION}"),
+        ));
+    }
+    // SAFETY: a version-1 table, by its version.
+    let t = unsafe { &*table };
+    Ok(t.fields)
+}
 
 /// A system plugin library, loaded and checked.
 pub struct SystemPlugin {
@@ -100,25 +186,7 @@ impl SystemPlugin {
         // SAFETY: loading runs the library's initializers; trusting them is what loading a
         // plugin means.
         let library = unsafe { libloading::Library::new(path) }.map_err(|e| plugin_error(&what, e.to_string()))?;
-        // SAFETY: the symbol's type is the documented signature of the v1 entry point.
-        let entry: libloading::Symbol<TableFn> = unsafe { library.get(SYSTEM_SYMBOL) }
-            .map_err(|e| plugin_error(&what, format!("does not export mtpilco_system_v1: {e}")))?;
-        // SAFETY: calling the entry point as documented.
-        let table = unsafe { entry() };
-        if table.is_null() {
-            return Err(plugin_error(&what, "mtpilco_system_v1 returned null"));
-        }
-        // SAFETY: non-null, and every version's table starts with its u32 version: read that
-        // alone, since a table of another version may be shorter than this one.
-        let version = unsafe { std::ptr::read(table.cast::<u32>()) };
-        if version != SYSTEM_API_VERSION {
-            return Err(plugin_error(
-                &what,
-                format!("speaks system API version {version}, this build speaks {SYSTEM_API_VERSION}"),
-            ));
-        }
-        // SAFETY: a version-1 table, by its version.
-        let t = unsafe { &*table };
+        let t = declared(&library, &what)?;
         let (Some(create), Some(destroy), Some(reset), Some(step)) = (t.create, t.destroy, t.reset, t.step) else {
             let missing: Vec<&str> = [
                 ("create", t.create.is_none()),

@@ -20,7 +20,7 @@ use std::sync::Arc;
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct DynamicReach {
-    /// The shared library exporting `mtpilco_system_v1`.
+    /// The shared library exporting `mtpilco_system_v2` (or `_v1`).
     pub library: PathBuf,
     /// The system's own settings, handed to the library as JSON.
     #[serde(default = "empty")]

@@ -1,7 +1,9 @@
 /* An mtpilco system plugin written in C: a mass on a spring with viscous damping, pushed by
  * a force u, state [position, velocity], integrated by RK4 (10 substeps per 0.1 s control
- * period, zero-order hold). It lays out the v1 table as mtpilco_core::dynamic::SystemTableV1
- * documents; no header of mtpilco is needed.
+ * period, zero-order hold). It lays out the v2 table as mtpilco_core::dynamic::SystemTableV2
+ * documents (the version, the table's own size, then the fields); no header of mtpilco is
+ * needed. (-DMTPILCO_TABLE_SIZE=N declares another size: the tests check that a table
+ * shorter than version 2's is refused.)
  *
  * Build: cc -shared -fPIC -O2 -o libspring_mass.so spring_mass.c
  * Config (JSON, flat numbers): {"mass": 1.0, "stiffness": 2.0, "damping": 0.4}; a key not
@@ -13,6 +15,7 @@
 
 typedef struct {
     uint32_t api_version;
+    uint32_t table_size;
     const char *name;
     size_t state_dim;
     size_t control_dim;
@@ -22,7 +25,7 @@ typedef struct {
     void (*destroy)(void *instance);
     int32_t (*reset)(void *instance, uint64_t seed, double *x0);
     int32_t (*step)(void *instance, const double *u, double *x);
-} SystemTableV1;
+} SystemTableV2;
 
 typedef struct {
     double mass, stiffness, damping;
@@ -125,6 +128,10 @@ static int32_t step(void *instance, const double *u, double *x) {
     return 0;
 }
 
-static const SystemTableV1 TABLE = {1, "spring-mass", 2, 1, 0.1, U_MAX, create, destroy, reset, step};
+#ifndef MTPILCO_TABLE_SIZE
+#define MTPILCO_TABLE_SIZE sizeof(SystemTableV2)
+#endif
 
-const SystemTableV1 *mtpilco_system_v1(void) { return &TABLE; }
+static const SystemTableV2 TABLE = {2, MTPILCO_TABLE_SIZE, "spring-mass", 2, 1, 0.1, U_MAX, create, destroy, reset, step};
+
+const SystemTableV2 *mtpilco_system_v2(void) { return &TABLE; }
