@@ -5,8 +5,8 @@
 
 use anyhow::{Context, Result};
 use mtpilco::core::gp::{GpModel, GpPosterior, TrainOptions, Variant};
-use mtpilco::core::objective::{Setting, TaskModel, multitask_value};
-use mtpilco::core::policy::{EtaScaling, RbfPolicy, RbfPolicyData};
+use mtpilco::core::objective::{TaskModel, multitask_value};
+use mtpilco::core::policy::{RbfPolicy, RbfPolicyData};
 use mtpilco_golden::{ObjectiveCase, load_objective_cases};
 use nalgebra::{DMatrix, DVector};
 use rand::rngs::StdRng;
@@ -96,14 +96,7 @@ fn objective_ms(
     horizon: usize,
     runs: usize,
 ) -> Result<f64> {
-    let setting = Setting {
-        layout: &case.layout,
-        cost: &case.cost,
-        parametrization: &EtaScaling,
-        m0: case.m0.clone(),
-        s0: case.s0.clone(),
-        horizon,
-    };
+    let setting = case.setting(horizon);
     let tasks: Vec<TaskModel> = (0..tasks)
         .map(|k| TaskModel {
             name: format!("task {k}"),

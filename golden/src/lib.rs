@@ -474,16 +474,22 @@ pub struct ObjectiveCase {
 }
 
 impl ObjectiveCase {
-    /// The objective's value and gradient; the gradient in the original's θ layout.
-    pub fn evaluate(&self) -> Result<(f64, DVector<f64>, Vec<mtpilco_core::objective::TaskValue>)> {
-        let setting = Setting {
+    /// The case's layout, cost, start distribution and the paper's η-scaling, over `horizon`
+    /// steps.
+    pub fn setting(&self, horizon: usize) -> Setting<'_> {
+        Setting {
             layout: &self.layout,
             cost: &self.cost,
             parametrization: &EtaScaling,
             m0: self.m0.clone(),
             s0: self.s0.clone(),
-            horizon: self.horizon,
-        };
+            horizon,
+        }
+    }
+
+    /// The objective's value and gradient; the gradient in the original's θ layout.
+    pub fn evaluate(&self) -> Result<(f64, DVector<f64>, Vec<mtpilco_core::objective::TaskValue>)> {
+        let setting = self.setting(self.horizon);
         let tasks: Vec<TaskModel> = self
             .tasks
             .iter()

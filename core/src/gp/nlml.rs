@@ -58,9 +58,20 @@ pub fn nlml_generic<T: Scalar>(x: &DMatrix<T>, y: &DVector<T>, loghyp: &DVector<
     Ok(f)
 }
 
-/// NLML and its analytic gradient w.r.t. the log-hyperparameters.
-pub fn nlml(x: &DMatrix<f64>, y: &DVector<f64>, loghyp: &DVector<f64>) -> Result<(f64, DVector<f64>)> {
-    check_args(x.shape(), y.len(), loghyp.len(), None)?;
+/// What the NLML's gradient and Hessian share: the kernel, the solve and the value.
+struct Solved {
+    inv_ell2: DVector<f64>,
+    sn2: f64,
+    /// The SE kernel matrix without the noise.
+    kse: DMatrix<f64>,
+    /// (K + sn²I)⁻¹ y.
+    alpha: DVector<f64>,
+    /// (K + sn²I)⁻¹.
+    kinv: DMatrix<f64>,
+    value: f64,
+}
+
+fn solve(x: &DMatrix<f64>, y: &DVector<f64>, loghyp: &DVector<f64>) -> Result<Solved> {
     let (n, d) = x.shape();
     let inv_ell2 = DVector::from_fn(d, |k, _| (-2.0 * loghyp[k]).exp());
     let sf2 = (2.0 * loghyp[d]).exp();
@@ -73,9 +84,17 @@ pub fn nlml(x: &DMatrix<f64>, y: &DVector<f64>, loghyp: &DVector<f64>) -> Result
     let ch = cholesky_jitter(&k, "GP training", 0)?;
     let alpha = ch.solve(y);
     let logdet: f64 = (0..n).map(|i| ch.l_dirty()[(i, i)].ln()).sum();
-    let f = 0.5 * y.dot(&alpha) + logdet + 0.5 * n as f64 * (2.0 * std::f64::consts::PI).ln();
+    let value = 0.5 * y.dot(&alpha) + logdet + 0.5 * n as f64 * (2.0 * std::f64::consts::PI).ln();
+    Ok(Solved { inv_ell2, sn2, kse, alpha, kinv: cholesky_inverse(&ch), value })
+}
+
+/// NLML and its analytic gradient w.r.t. the log-hyperparameters.
+pub fn nlml(x: &DMatrix<f64>, y: &DVector<f64>, loghyp: &DVector<f64>) -> Result<(f64, DVector<f64>)> {
+    check_args(x.shape(), y.len(), loghyp.len(), None)?;
+    let (n, d) = x.shape();
+    let Solved { inv_ell2, sn2, kse, alpha, kinv, value: f } = solve(x, y, loghyp)?;
     // dF/dθ = ½ tr((K⁻¹ − ααᵀ) dK/dθ)
-    let w = cholesky_inverse(&ch) - &alpha * alpha.transpose();
+    let w = kinv - &alpha * alpha.transpose();
     let wk = w.component_mul(&kse);
     let mut g = DVector::zeros(d + 2);
     // Row sums of W∘K, the same for every input dimension.
@@ -103,19 +122,7 @@ pub fn nlml_with_curb_hessian(
     check_args(x.shape(), y.len(), loghyp.len(), Some(curb))?;
     let (n, d) = x.shape();
     let p = d + 2;
-    let inv_ell2 = DVector::from_fn(d, |k, _| (-2.0 * loghyp[k]).exp());
-    let sf2 = (2.0 * loghyp[d]).exp();
-    let sn2 = (2.0 * loghyp[d + 1]).exp();
-    let kse = se_kernel(x, x, &inv_ell2, sf2);
-    let mut k = kse.clone();
-    for i in 0..n {
-        k[(i, i)] += sn2;
-    }
-    let ch = cholesky_jitter(&k, "GP training", 0)?;
-    let alpha = ch.solve(y);
-    let logdet: f64 = (0..n).map(|i| ch.l_dirty()[(i, i)].ln()).sum();
-    let mut f = 0.5 * y.dot(&alpha) + logdet + 0.5 * n as f64 * (2.0 * std::f64::consts::PI).ln();
-    let kinv = cholesky_inverse(&ch);
+    let Solved { inv_ell2, sn2, kse, alpha, kinv, value: mut f } = solve(x, y, loghyp)?;
     let w = &kinv - &alpha * alpha.transpose();
     // D_i = (x_ai − x_bi)²/ℓ_i², so ∂K/∂log ℓ_i = K∘D_i; ∂K/∂log sf = 2K; ∂K/∂log sn = 2sn²I.
     let dist: Vec<DMatrix<f64>> =
