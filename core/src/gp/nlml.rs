@@ -160,25 +160,35 @@ pub fn nlml_with_curb_hessian(
             h[(j, i)] = h[(i, j)];
         }
     }
+    add_curb(loghyp, curb, &mut f, &mut g, Some(&mut h));
+    Ok((f, g, h))
+}
+
+/// Adds the curb penalty to the NLML `f`, its gradient `g` and, when given, its Hessian `h`.
+fn add_curb(loghyp: &DVector<f64>, curb: &Curb, f: &mut f64, g: &mut DVector<f64>, mut h: Option<&mut DMatrix<f64>>) {
+    let d = curb.std.len();
     let pw = CURB_POWER as f64;
     let lls = curb.ls.ln();
-    for kk in 0..d {
-        let t = (loghyp[kk] - curb.std[kk].ln()) / lls;
-        f += t.powi(CURB_POWER);
-        g[kk] += pw * t.powi(CURB_POWER - 1) / lls;
-        h[(kk, kk)] += pw * (pw - 1.0) * t.powi(CURB_POWER - 2) / (lls * lls);
+    for k in 0..d {
+        let t = (loghyp[k] - curb.std[k].ln()) / lls;
+        *f += t.powi(CURB_POWER);
+        g[k] += pw * t.powi(CURB_POWER - 1) / lls;
+        if let Some(h) = h.as_deref_mut() {
+            h[(k, k)] += pw * (pw - 1.0) * t.powi(CURB_POWER - 2) / (lls * lls);
+        }
     }
     let lsnr = curb.snr.ln();
     let t = (loghyp[d] - loghyp[d + 1]) / lsnr;
-    f += t.powi(CURB_POWER);
+    *f += t.powi(CURB_POWER);
     g[d] += pw * t.powi(CURB_POWER - 1) / lsnr;
     g[d + 1] -= pw * t.powi(CURB_POWER - 1) / lsnr;
-    let hs = pw * (pw - 1.0) * t.powi(CURB_POWER - 2) / (lsnr * lsnr);
-    h[(d, d)] += hs;
-    h[(d + 1, d + 1)] += hs;
-    h[(d, d + 1)] -= hs;
-    h[(d + 1, d)] -= hs;
-    Ok((f, g, h))
+    if let Some(h) = h {
+        let hs = pw * (pw - 1.0) * t.powi(CURB_POWER - 2) / (lsnr * lsnr);
+        h[(d, d)] += hs;
+        h[(d + 1, d + 1)] += hs;
+        h[(d, d + 1)] -= hs;
+        h[(d + 1, d)] -= hs;
+    }
 }
 
 /// NLML plus the curb penalty, with gradient.
@@ -189,19 +199,7 @@ pub fn nlml_with_curb(
     curb: &Curb,
 ) -> Result<(f64, DVector<f64>)> {
     check_args(x.shape(), y.len(), loghyp.len(), Some(curb))?;
-    let d = x.ncols();
     let (mut f, mut g) = nlml(x, y, loghyp)?;
-    let p = CURB_POWER as f64;
-    let lls = curb.ls.ln();
-    for k in 0..d {
-        let t = (loghyp[k] - curb.std[k].ln()) / lls;
-        f += t.powi(CURB_POWER);
-        g[k] += p * t.powi(CURB_POWER - 1) / lls;
-    }
-    let lsnr = curb.snr.ln();
-    let t = (loghyp[d] - loghyp[d + 1]) / lsnr;
-    f += t.powi(CURB_POWER);
-    g[d] += p * t.powi(CURB_POWER - 1) / lsnr;
-    g[d + 1] -= p * t.powi(CURB_POWER - 1) / lsnr;
+    add_curb(loghyp, curb, &mut f, &mut g, None);
     Ok((f, g))
 }
