@@ -5,10 +5,10 @@
 //! Run: `cargo run --release --example bench_pieces`
 
 use anyhow::Result;
-use mtpilco::core::dynamics::DynamicsModel;
 use mtpilco::core::gp::{GpModel, TrainMethod, TrainOptions, fitc_nlml, se_kernel};
-use mtpilco::core::linalg::tr_mul;
-use mtpilco::core::moments::Moments;
+use mtpilco::core::math::linalg::tr_mul;
+use mtpilco::core::math::moments::Moments;
+use mtpilco::core::model::DynamicsModel;
 use mtpilco::core::policy::Policy;
 use mtpilco_golden::load_objective_cases;
 use nalgebra::{DMatrix, DVector};

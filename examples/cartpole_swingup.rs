@@ -5,8 +5,8 @@
 //! Run: `cargo run --release --example cartpole_swingup -- [seed] [iterations] [optimizer iterations] [restarts] [restart noise]`
 
 use anyhow::Result;
+use mtpilco::core::learn::session::Silent;
 use mtpilco::core::optim::Lbfgs;
-use mtpilco::core::session::Silent;
 use mtpilco_classic::CartPoleScenario;
 use nalgebra::DVector;
 use std::time::Instant;

@@ -9,8 +9,8 @@
 
 mod common;
 
-use mtpilco::core::components::CostConfig;
 use mtpilco::core::cost::{Cost, ExpectedCost, SaturatingCost};
+use mtpilco::core::learn::components::CostConfig;
 use mtpilco::core::{Error, Result};
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
@@ -91,7 +91,7 @@ mod tests {
     use super::*;
     use mtpilco::core::check::check_cost;
     use mtpilco::core::cost::saturating_moments;
-    use mtpilco::core::experiment::Experiment;
+    use mtpilco::core::learn::experiment::Experiment;
     use num_dual::Dual64;
 
     /// The expected cost's derivatives along random directions of (m, s), against the same

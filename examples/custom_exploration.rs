@@ -8,7 +8,7 @@
 
 mod common;
 
-use mtpilco::core::exploration::Exploration;
+use mtpilco::core::learn::exploration::Exploration;
 use mtpilco::core::system::Controller;
 use mtpilco::core::{Error, Result};
 use nalgebra::DVector;
@@ -94,7 +94,7 @@ fn main() -> anyhow::Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use mtpilco::core::experiment::Experiment;
+    use mtpilco::core::learn::experiment::Experiment;
 
     /// The first controls of a trial are the sweep at some phase (its sine's two solutions).
     fn is_the_sweep(controls: &[f64]) -> bool {

@@ -9,8 +9,8 @@
 
 mod common;
 
-use mtpilco::core::dynamics::{DynamicsModel, FittedModel, ModelLearner};
-use mtpilco::core::moments::MomentsWithJacobians;
+use mtpilco::core::math::moments::MomentsWithJacobians;
+use mtpilco::core::model::{DynamicsModel, FittedModel, ModelLearner};
 use mtpilco::core::policy::{LinearPolicy, Policy};
 use mtpilco::core::{Error, Result};
 use nalgebra::{DMatrix, DVector};
@@ -103,7 +103,7 @@ fn main() -> anyhow::Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use mtpilco::core::experiment::Experiment;
+    use mtpilco::core::learn::experiment::Experiment;
 
     #[test]
     fn it_recovers_a_linear_map_and_its_noise() {

@@ -102,7 +102,7 @@ fn main() -> anyhow::Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use mtpilco::core::experiment::Experiment;
+    use mtpilco::core::learn::experiment::Experiment;
 
     #[test]
     fn it_finds_the_minimum_of_a_bowl_and_refuses_bad_settings() {

@@ -9,8 +9,8 @@
 
 mod common;
 
-use mtpilco::core::components::PolicyConfig;
-use mtpilco::core::moments::MomentsWithJacobians;
+use mtpilco::core::learn::components::PolicyConfig;
+use mtpilco::core::math::moments::MomentsWithJacobians;
 use mtpilco::core::policy::{BoundedLinearPolicy, LearnablePolicy, LinearPolicy, Policy, Squash};
 use mtpilco::core::{Error, Result};
 use nalgebra::{DMatrix, DVector};
@@ -143,9 +143,9 @@ fn main() -> anyhow::Result<()> {
 mod tests {
     use super::*;
     use mtpilco::core::check::check_policy;
-    use mtpilco::core::experiment::{Experiment, run_durable};
-    use mtpilco::core::moments::Moments;
-    use mtpilco::core::session::Silent;
+    use mtpilco::core::learn::experiment::{Experiment, run_durable};
+    use mtpilco::core::learn::session::Silent;
+    use mtpilco::core::math::moments::Moments;
     use num_dual::Dual64;
 
     /// The moments' derivatives along random directions of (m, s, θ) and the adjoint

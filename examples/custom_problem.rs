@@ -7,10 +7,10 @@
 // ANCHOR: system
 use mtpilco::core::Result;
 use mtpilco::core::cost::{Cost, SaturatingCost};
-use mtpilco::core::experiment::{Experiment, Problem, run_durable};
+use mtpilco::core::learn::experiment::{Experiment, Problem, run_durable};
+use mtpilco::core::learn::session::{LearningTask, Silent};
 use mtpilco::core::policy::{EtaScaling, LearnablePolicy, RbfPolicy, RbfPolicyData, Squash, TaskParametrization};
-use mtpilco::core::propagate::StateLayout;
-use mtpilco::core::session::{LearningTask, Silent};
+use mtpilco::core::rollout::propagate::StateLayout;
 use mtpilco::core::system::{Controller, System, Trajectory, UniformRandomControls};
 use nalgebra::{DMatrix, DVector};
 use rand::rngs::StdRng;

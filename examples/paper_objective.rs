@@ -7,9 +7,9 @@
 //! Run: `cargo run --release --example paper_objective`
 
 use anyhow::Result;
-use mtpilco::core::objective::{Setting, TaskModel, multitask_value};
 use mtpilco::core::optim::minimize_lbfgs;
 use mtpilco::core::policy::{EtaScaling, Policy};
+use mtpilco::core::rollout::objective::{Setting, TaskModel, multitask_value};
 use mtpilco_golden::load_objective_cases;
 use nalgebra::DVector;
 use std::path::Path;

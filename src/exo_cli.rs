@@ -2,7 +2,7 @@
 
 use anyhow::{Context, Result, bail};
 use clap::Subcommand;
-use mtpilco_core::session::file_safe;
+use mtpilco_core::learn::session::file_safe;
 use mtpilco_exo_elbow::reports::report::{self, write_outputs};
 use mtpilco_exo_elbow::scenarios::experiment::Strategy;
 use mtpilco_exo_elbow::scenarios::frontier;
@@ -282,7 +282,7 @@ fn learn(config: &ScenarioConfig, desc: SessionFile, out: &Path, device: Option<
             bail!("{} holds session {} of {}; choose another --out", out.display(), old.session, old.method);
         }
     }
-    mtpilco_core::persist::write_durably(&file, serde_json::to_string(&desc)?.as_bytes())?;
+    mtpilco_core::output::persist::write_durably(&file, serde_json::to_string(&desc)?.as_bytes())?;
     let binding =
         device.map(|d| crate::exo_device_cli::binding(d, out, config.seed, desc.learn_from_incomplete)).transpose()?;
     let outcome = mtpilco_exo_elbow::scenarios::experiment::learn_session_on(
@@ -290,7 +290,7 @@ fn learn(config: &ScenarioConfig, desc: SessionFile, out: &Path, device: Option<
         &method,
         session,
         Some(out),
-        &mut mtpilco_core::session::Silent,
+        &mut mtpilco_core::learn::session::Silent,
         binding.clone(),
     )?;
     if let Some(b) = &binding {

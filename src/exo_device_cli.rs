@@ -2,7 +2,7 @@
 //! on a device (the real one, or its emulator on a pseudo-terminal or UDP).
 
 use anyhow::{Context, Result, bail};
-use mtpilco_core::persist::write_durably;
+use mtpilco_core::output::persist::write_durably;
 use mtpilco_core::system::System;
 use mtpilco_exo_elbow::device::driver::{Driver, DriverConfig, SelfTestReport};
 use mtpilco_exo_elbow::device::emulator::Emulator;

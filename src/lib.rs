@@ -8,8 +8,8 @@
 pub use mtpilco_core as core;
 
 /// The plugins bundled with this build.
-pub fn registry() -> core::registry::Registry {
-    let mut r = core::registry::Registry::new();
+pub fn registry() -> core::plugin::registry::Registry {
+    let mut r = core::plugin::registry::Registry::new();
     r.register(&mtpilco_classic::ClassicPlugin).expect("distinct plugin names");
     r.register(&mtpilco_exo_elbow::ExoPlugin).expect("distinct plugin names");
     r

@@ -2,10 +2,10 @@
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
-use mtpilco::core::exploration::Exploration;
+use mtpilco::core::learn::exploration::Exploration;
+use mtpilco::core::learn::session::{HorizonSchedule, LearningSettings, Silent};
 use mtpilco::core::optim::Lbfgs;
 use mtpilco::core::policy::Squash;
-use mtpilco::core::session::{HorizonSchedule, LearningSettings, Silent};
 use mtpilco::core::system::HeldRandomControls;
 use mtpilco_classic::{
     CartPoleScenario, CartPoleTargets, ComparisonBudget, TargetAs, TargetResult, centers_on_trials, compare_targets,
@@ -181,7 +181,7 @@ fn bench_objective(file: &Path, runs: usize) -> Result<()> {
             times.push(t0.elapsed().as_secs_f64() * 1e3);
             std::hint::black_box(out);
         }
-        let median = mtpilco_core::stats::median(&mut times);
+        let median = mtpilco_core::math::stats::median(&mut times);
         let line = serde_json::json!({
             "file": file.display().to_string(),
             "case": case.name,
@@ -317,7 +317,7 @@ fn parse_squash(name: &str) -> std::result::Result<Squash, String> {
 /// The `[exploration]` table of a TOML file, checked against the cart-pole's one control.
 fn read_exploration(path: &Path) -> Result<Box<dyn Exploration>> {
     let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    mtpilco::core::exploration::from_toml(&text, &path.display().to_string(), 1)
+    mtpilco::core::learn::exploration::from_toml(&text, &path.display().to_string(), 1)
         .with_context(|| format!("{}", path.display()))
 }
 
@@ -347,7 +347,7 @@ fn bench_cartpole(
     let summary = serde_json::json!({
         "seeds": seeds,
         "successes": successes,
-        "median_interaction_s": mtpilco_core::stats::median(&mut inter),
+        "median_interaction_s": mtpilco_core::math::stats::median(&mut inter),
         "wall_s": t0.elapsed().as_secs_f64(),
         "runs": runs,
     });

@@ -5,8 +5,8 @@
 
 use anyhow::{Context, Result};
 use mtpilco::core::gp::{GpModel, GpPosterior, TrainOptions, Variant};
-use mtpilco::core::objective::{TaskModel, multitask_value};
 use mtpilco::core::policy::{RbfPolicy, RbfPolicyData};
+use mtpilco::core::rollout::objective::{TaskModel, multitask_value};
 use mtpilco_golden::{ObjectiveCase, load_objective_cases};
 use nalgebra::{DMatrix, DVector};
 use rand::rngs::StdRng;
@@ -39,7 +39,7 @@ fn median_ms(runs: usize, mut f: impl FnMut() -> Result<()>) -> Result<f64> {
         f()?;
         t.push(t0.elapsed().as_secs_f64() * 1e3);
     }
-    Ok(mtpilco_core::stats::median(&mut t))
+    Ok(mtpilco_core::math::stats::median(&mut t))
 }
 
 /// Least-squares slope of log t on log size.

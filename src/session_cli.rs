@@ -2,12 +2,12 @@
 
 use crate::session_plots::{CostChart, PredictionChart};
 use anyhow::{Context, Result, bail};
-use mtpilco::core::checkpoint::Checkpoint;
-use mtpilco::core::experiment::{self, Experiment, POLICY_FILE};
+use mtpilco::core::learn::checkpoint::Checkpoint;
+use mtpilco::core::learn::experiment::{self, Experiment, POLICY_FILE};
+use mtpilco::core::learn::session::{Observer, Silent};
 use mtpilco::core::optim::Minimum;
-use mtpilco::core::plot::svg_and_png;
+use mtpilco::core::output::plot::svg_and_png;
 use mtpilco::core::policy::{LearnablePolicy, TaskParametrization, policy_from_json};
-use mtpilco::core::session::{Observer, Silent};
 use mtpilco::core::system::{System, Trajectory};
 use nalgebra::DVector;
 use std::path::{Path, PathBuf};
@@ -138,7 +138,7 @@ pub fn plot(dir: &Path) -> Result<Vec<PathBuf>> {
     let predictions = learner.predictions(&policy)?;
     for (task, prediction) in learner.tasks.iter().zip(&predictions) {
         let Some(trial) = task.trials.last() else { continue };
-        let stem = out.join(format!("prediction-{}", mtpilco::core::session::file_safe(&task.name)));
+        let stem = out.join(format!("prediction-{}", mtpilco::core::learn::session::file_safe(&task.name)));
         let chart =
             PredictionChart { title: format!("task {}: prediction vs last trial", task.name), prediction, trial };
         svg_and_png(&stem, (900, 220 * trial.states[0].len() as u32), &chart)?;
@@ -166,23 +166,23 @@ pub fn list(libraries: &[PathBuf]) -> Result<()> {
         }
     }
     // What this build registered (typetag), plugins included: the names a config can give.
-    use mtpilco::core::registry::registered;
+    use mtpilco::core::plugin::registry::registered;
     let points = [
-        ("problems ([problem] type = …)", registered::<dyn mtpilco::core::experiment::Problem>()),
-        ("costs ([cost] type = …)", registered::<dyn mtpilco::core::components::CostConfig>()),
-        ("policies ([policy] type = …)", registered::<dyn mtpilco::core::components::PolicyConfig>()),
+        ("problems ([problem] type = …)", registered::<dyn mtpilco::core::learn::experiment::Problem>()),
+        ("costs ([cost] type = …)", registered::<dyn mtpilco::core::learn::components::CostConfig>()),
+        ("policies ([policy] type = …)", registered::<dyn mtpilco::core::learn::components::PolicyConfig>()),
         ("saved policies (policy.json type)", registered::<dyn LearnablePolicy>()),
         ("task parametrizations ([parametrization] type = …)", registered::<dyn TaskParametrization>()),
-        ("dynamics models ([model] type = …)", registered::<dyn mtpilco::core::dynamics::ModelLearner>()),
+        ("dynamics models ([model] type = …)", registered::<dyn mtpilco::core::model::ModelLearner>()),
         ("optimizers ([optimizer] type = …)", registered::<dyn mtpilco::core::optim::Optimizer>()),
-        ("explorations ([exploration] type = …)", registered::<dyn mtpilco::core::exploration::Exploration>()),
+        ("explorations ([exploration] type = …)", registered::<dyn mtpilco::core::learn::exploration::Exploration>()),
     ];
     println!("registered components:");
     for (point, names) in points {
         println!("  {point}: {}", names.join(", "));
     }
     for path in libraries {
-        let plugin = mtpilco::core::dynamic::SystemPlugin::load(path)?;
+        let plugin = mtpilco::core::plugin::dynamic::SystemPlugin::load(path)?;
         let sys = plugin.system(&serde_json::json!({}))?;
         println!(
             "loaded system {} from {}: state {}, control {} within ±{:?}, dt {} s",

@@ -1,9 +1,9 @@
 //! Plots of a generic learning session: the cost per iteration, and the predicted state
 //! distribution (mean ± 2σ) of the last policy against its real trial.
 
-use mtpilco::core::experiment::IterationLog;
-use mtpilco::core::objective::Prediction;
-use mtpilco::core::plot::{COLORS, Draw, FONT, legend};
+use mtpilco::core::learn::experiment::IterationLog;
+use mtpilco::core::output::plot::{COLORS, Draw, FONT, legend};
+use mtpilco::core::rollout::objective::Prediction;
 use mtpilco::core::system::Trajectory;
 use plotters::coord::Shift;
 use plotters::prelude::*;

@@ -3,7 +3,7 @@
 //! the fault plan as a fault plan (the dynamic-reach problem is parsed by
 //! `tests/dynamic_plugin.rs`, which builds its library).
 
-use mtpilco::core::experiment::Experiment;
+use mtpilco::core::learn::experiment::Experiment;
 use std::path::Path;
 
 fn listing(name: &str) -> String {

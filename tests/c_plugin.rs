@@ -2,9 +2,9 @@
 //! `cc` crate into a shared library, loaded through the v1 table, checked against the same
 //! dynamics integrated here, and learned on from a TOML file.
 
-use mtpilco::core::dynamic::SystemPlugin;
-use mtpilco::core::experiment::{Experiment, run_durable};
-use mtpilco::core::session::Silent;
+use mtpilco::core::learn::experiment::{Experiment, run_durable};
+use mtpilco::core::learn::session::Silent;
+use mtpilco::core::plugin::dynamic::SystemPlugin;
 use mtpilco::core::system::System;
 use nalgebra::DVector;
 use std::path::PathBuf;

@@ -1,8 +1,8 @@
 //! The multi-task cart-pole: its bundled config, its per-target tasks and costs, a short
 //! durable session, and evaluation on a target it never trained on.
 
-use mtpilco::core::experiment::{Experiment, evaluate, run_durable};
-use mtpilco::core::session::Silent;
+use mtpilco::core::learn::experiment::{Experiment, evaluate, run_durable};
+use mtpilco::core::learn::session::Silent;
 use mtpilco_classic::trial_cost;
 use nalgebra::DVector;
 

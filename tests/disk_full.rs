@@ -84,7 +84,7 @@ cp -r "$DISK/s" "$ROOT/after"
         assert!(after.get(&name) == reference_files.get(&name), "{file} differs after the disk was full");
     }
     // The iteration the disk ran short in is logged again when it is done again.
-    let log = |d: &Path| serde_json::to_value(mtpilco::core::experiment::read_log(d).unwrap()).unwrap();
+    let log = |d: &Path| serde_json::to_value(mtpilco::core::learn::experiment::read_log(d).unwrap()).unwrap();
     assert_eq!(log(&root.join("after")), log(&reference));
     let trials = |t: &std::collections::BTreeMap<PathBuf, Vec<u8>>| {
         t.iter().filter(|(n, _)| n.starts_with("trials")).map(|(n, b)| (n.clone(), b.clone())).collect::<Vec<_>>()

@@ -1,9 +1,9 @@
 //! A system loaded at run time: the example plugin (`plugins/dynamic_example`) is built as a
 //! shared library, loaded through its C function table, run, clamped, and learned with from a TOML experiment.
 
-use mtpilco::core::dynamic::SystemPlugin;
-use mtpilco::core::experiment::{Experiment, run_durable};
-use mtpilco::core::session::Silent;
+use mtpilco::core::learn::experiment::{Experiment, run_durable};
+use mtpilco::core::learn::session::Silent;
+use mtpilco::core::plugin::dynamic::SystemPlugin;
 use mtpilco::core::system::System;
 use nalgebra::DVector;
 use rand::SeedableRng;
@@ -117,5 +117,5 @@ fn the_books_dynamic_reach_listing_parses() {
         .replace("target/release/libmtpilco_dynamic_example.so", &lib.display().to_string().replace('\\', "/"));
     let text =
         format!("{listing}\n[session]\ninitial_trials = 1\niterations = 1\ntrial_steps = 20\nhorizon = 20\nseed = 1\n");
-    mtpilco::core::experiment::Experiment::from_toml(&text, "dynamic-reach.toml").unwrap();
+    mtpilco::core::learn::experiment::Experiment::from_toml(&text, "dynamic-reach.toml").unwrap();
 }

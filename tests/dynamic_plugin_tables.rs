@@ -4,8 +4,8 @@
 
 mod common;
 
-use mtpilco::core::dynamic::SystemPlugin;
-use mtpilco::core::experiment::Experiment;
+use mtpilco::core::learn::experiment::Experiment;
+use mtpilco::core::plugin::dynamic::SystemPlugin;
 use mtpilco::core::system::System;
 use nalgebra::DVector;
 use rand::SeedableRng;

@@ -2,8 +2,8 @@
 //! session interrupted and run again on its folder ends with the same policy as one run
 //! straight through, and `mtpilco list` shows the plugins.
 
-use mtpilco::core::experiment::{Experiment, read_log, run_durable};
-use mtpilco::core::session::{Observer, Silent};
+use mtpilco::core::learn::experiment::{Experiment, read_log, run_durable};
+use mtpilco::core::learn::session::{Observer, Silent};
 use mtpilco::core::system::Trajectory;
 
 fn bundled() -> &'static str {
@@ -127,7 +127,7 @@ fn list_shows_the_plugins_and_their_configs() {
     }
     // What a plugin says it registers is what typetag registered, and every bundled
     // experiment it lists is one `mtpilco learn` parses.
-    let problems = mtpilco::core::registry::registered::<dyn mtpilco::core::experiment::Problem>();
+    let problems = mtpilco::core::plugin::registry::registered::<dyn mtpilco::core::learn::experiment::Problem>();
     for plugin in mtpilco::registry().plugins() {
         for name in plugin.problems() {
             assert!(problems.iter().any(|p| p == name), "{}: {name} is not registered ({problems:?})", plugin.name());
@@ -143,7 +143,7 @@ fn list_shows_the_plugins_and_their_configs() {
 struct ListedCost {}
 
 #[typetag::serde(name = "listed-by-a-test")]
-impl mtpilco::core::components::CostConfig for ListedCost {
+impl mtpilco::core::learn::components::CostConfig for ListedCost {
     fn build(&self, _: usize) -> mtpilco::core::Result<Box<dyn mtpilco::core::cost::Cost>> {
         unreachable!("only listed")
     }
@@ -151,7 +151,7 @@ impl mtpilco::core::components::CostConfig for ListedCost {
 
 #[test]
 fn a_component_registered_outside_core_is_listed() {
-    let costs = mtpilco::core::registry::registered::<dyn mtpilco::core::components::CostConfig>();
+    let costs = mtpilco::core::plugin::registry::registered::<dyn mtpilco::core::learn::components::CostConfig>();
     assert!(costs.iter().any(|c| c == "listed-by-a-test") && costs.iter().any(|c| c == "saturating"), "{costs:?}");
 }
 
@@ -233,7 +233,7 @@ fn an_experiment_names_its_cost_and_parametrization_by_type() {
         Experiment::from_toml(&sized.replace("basis_functions = 20", "basis_functions = 20\nsquash = \"sin\""), "sine")
             .unwrap();
     let one_iteration = Experiment {
-        session: mtpilco::core::experiment::SessionConfig { iterations: 0, ..sine.session.clone() },
+        session: mtpilco::core::learn::experiment::SessionConfig { iterations: 0, ..sine.session.clone() },
         ..sine
     };
     run_durable(&one_iteration, &root.join("sine"), &mut Silent).unwrap();
@@ -280,7 +280,7 @@ fn a_linear_policy_and_another_optimizer_run_a_whole_experiment_from_toml() {
     let back = mtpilco::core::policy::policy_from_json(json).unwrap();
     assert_eq!(back.params(), policy.params());
     // Evaluated from the folder as `mtpilco evaluate` does; its controls keep the bounds.
-    let runs = mtpilco::core::experiment::evaluate(&exp, &back, 0, None, 2, 3).unwrap();
+    let runs = mtpilco::core::learn::experiment::evaluate(&exp, &back, 0, None, 2, 3).unwrap();
     for (trial, cost) in &runs {
         assert!(cost.is_finite() && trial.controls.iter().flatten().all(|u| u.abs() <= 10.0));
     }
@@ -305,7 +305,7 @@ struct CountingGp {
 static FITS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
 
 #[typetag::serde(name = "test-counting-gp")]
-impl mtpilco::core::dynamics::ModelLearner for CountingGp {
+impl mtpilco::core::model::ModelLearner for CountingGp {
     fn validate(&self) -> mtpilco::core::Result<()> {
         Ok(())
     }
@@ -315,9 +315,9 @@ impl mtpilco::core::dynamics::ModelLearner for CountingGp {
         y: &nalgebra::DMatrix<f64>,
         warm: Option<&nalgebra::DMatrix<f64>>,
         name: &str,
-    ) -> mtpilco::core::Result<Box<dyn mtpilco::core::dynamics::FittedModel>> {
+    ) -> mtpilco::core::Result<Box<dyn mtpilco::core::model::FittedModel>> {
         FITS.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
-        mtpilco::core::dynamics::GpLearner::default().fit(x, y, warm, name)
+        mtpilco::core::model::GpLearner::default().fit(x, y, warm, name)
     }
 }
 
@@ -326,7 +326,7 @@ impl mtpilco::core::dynamics::ModelLearner for CountingGp {
 struct SupportPoints(Vec<usize>);
 
 impl Observer for SupportPoints {
-    fn model_fitted(&mut self, _task: &str, model: &dyn mtpilco::core::dynamics::FittedModel) {
+    fn model_fitted(&mut self, _task: &str, model: &dyn mtpilco::core::model::FittedModel) {
         self.0.push(model.as_gp().map_or(0, |gp| gp.inputs.nrows()));
     }
 }
@@ -381,7 +381,8 @@ fn prescribed_exploration_drives_the_initial_trials_and_is_written_back() {
     let exp = Experiment::from_toml(&text, "prescribed").unwrap();
     let cost = exp.cost().unwrap();
     let par = exp.parametrization().unwrap();
-    let (l, done) = mtpilco::core::experiment::learner(&exp, cost.as_ref(), par.as_ref(), None, &mut Silent).unwrap();
+    let (l, done) =
+        mtpilco::core::learn::experiment::learner(&exp, cost.as_ref(), par.as_ref(), None, &mut Silent).unwrap();
     assert_eq!(done, 0);
     let controls = |j: usize| l.tasks[0].trials[j].controls.iter().map(|u| u[0]).collect::<Vec<f64>>();
     let first = controls(0);
@@ -393,7 +394,8 @@ fn prescribed_exploration_drives_the_initial_trials_and_is_written_back() {
     // Uniform exploration within the given bound, held for the given steps.
     let held = small() + "\n[exploration]\ntype = \"uniform\"\nu_max = [2.0]\nhold = 5\n";
     let exp = Experiment::from_toml(&held, "held").unwrap();
-    let (l, _) = mtpilco::core::experiment::learner(&exp, cost.as_ref(), par.as_ref(), None, &mut Silent).unwrap();
+    let (l, _) =
+        mtpilco::core::learn::experiment::learner(&exp, cost.as_ref(), par.as_ref(), None, &mut Silent).unwrap();
     let u: Vec<f64> = l.tasks[0].trials[0].controls.iter().map(|u| u[0]).collect();
     assert!(u.iter().all(|u| u.abs() <= 2.0) && u[0] == u[4] && u[5] != u[4], "{u:?}");
 

@@ -207,7 +207,7 @@ fn err(e: impl std::fmt::Display) -> String {
 
 #[test]
 fn experiment_and_scenario_files_and_their_tables() {
-    use mtpilco::core::experiment::Experiment;
+    use mtpilco::core::learn::experiment::Experiment;
     let cartpole = mtpilco::registry().config("cartpole").unwrap().1;
     fuzz("experiment TOML (cartpole)", cartpole, 1, &|t| Experiment::from_toml(t, "exp.toml").map(drop).map_err(err));
     for (name, text) in mtpilco_exo_elbow::scenarios::scenario::BUNDLED {
@@ -224,13 +224,13 @@ fn experiment_and_scenario_files_and_their_tables() {
     let exploration =
         "[exploration]\ntype = \"prescribed\"\ntrials = [[[0.5], [-0.5], [1.0]], [[0.0], [0.2], [0.1]]]\n";
     fuzz("exploration TOML", exploration, 5, &|t| {
-        mtpilco::core::exploration::from_toml(t, "x.toml", 1).map(drop).map_err(err)
+        mtpilco::core::learn::exploration::from_toml(t, "x.toml", 1).map(drop).map_err(err)
     });
 }
 
 #[test]
 fn checkpoints_with_their_trials_resume_or_are_refused() {
-    use mtpilco::core::experiment::{Experiment, learner, run_durable};
+    use mtpilco::core::learn::experiment::{Experiment, learner, run_durable};
     let text = mtpilco::registry()
         .config("cartpole")
         .unwrap()
@@ -242,17 +242,18 @@ fn checkpoints_with_their_trials_resume_or_are_refused() {
     let exp = Experiment::from_toml(&text, "small").unwrap();
     let dir = std::env::temp_dir().join(format!("mtpilco-parsers-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    run_durable(&exp, &dir, &mut mtpilco::core::session::Silent).unwrap();
+    run_durable(&exp, &dir, &mut mtpilco::core::learn::session::Silent).unwrap();
     let checkpoint = std::fs::read_to_string(dir.join("checkpoint.json")).unwrap();
     let cost = exp.cost().unwrap();
     let par = exp.parametrization().unwrap();
     // A mutated checkpoint is loaded, restored into a learner and its models fitted: the
     // trials, policy and model parameters inside it must be refused, never trusted.
     fuzz("checkpoint JSON (with its trials)", &checkpoint, 6, &|t| {
-        let c: mtpilco::core::checkpoint::Checkpoint = serde_json::from_str(t).map_err(err)?;
+        let c: mtpilco::core::learn::checkpoint::Checkpoint = serde_json::from_str(t).map_err(err)?;
         let (mut l, _) =
-            learner(&exp, cost.as_ref(), par.as_ref(), Some(&c), &mut mtpilco::core::session::Silent).map_err(err)?;
-        l.fit_models(&mut mtpilco::core::session::Silent).map_err(err)?;
+            learner(&exp, cost.as_ref(), par.as_ref(), Some(&c), &mut mtpilco::core::learn::session::Silent)
+                .map_err(err)?;
+        l.fit_models(&mut mtpilco::core::learn::session::Silent).map_err(err)?;
         l.objective(&l.policy.clone()).map(drop).map_err(err)
     });
     std::fs::remove_dir_all(&dir).ok();
@@ -272,7 +273,7 @@ fn golden_files_and_plugin_configs() {
         });
     }
     std::fs::remove_dir_all(&dir).ok();
-    let plugin = mtpilco::core::dynamic::SystemPlugin::load(&common::build_plugin()).unwrap();
+    let plugin = mtpilco::core::plugin::dynamic::SystemPlugin::load(&common::build_plugin()).unwrap();
     fuzz("system plugin config JSON", r#"{"mass": 2.0, "friction": 0.5, "start_std": 0.1}"#, 8, &|t| {
         let v: serde_json::Value = serde_json::from_str(t).map_err(err)?;
         plugin.system(&v).map(drop).map_err(err)
@@ -309,7 +310,7 @@ fn strategy_files_and_iteration_logs() {
 "#;
     fuzz("iterations.jsonl", log, 10, &|t| {
         std::fs::write(dir.join("iterations.jsonl"), t).unwrap();
-        mtpilco::core::experiment::read_log(&dir).map(drop).map_err(err)
+        mtpilco::core::learn::experiment::read_log(&dir).map(drop).map_err(err)
     });
     std::fs::remove_dir_all(&dir).ok();
 }

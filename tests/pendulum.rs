@@ -1,8 +1,8 @@
 //! The pendulum swing-up learns from a few trials, as PILCO does: the bundled experiment with
 //! three learning iterations ends with a real trial that swings up and stays up.
 
-use mtpilco::core::experiment::{Experiment, run_durable};
-use mtpilco::core::session::Silent;
+use mtpilco::core::learn::experiment::{Experiment, run_durable};
+use mtpilco::core::learn::session::Silent;
 use mtpilco::core::system::Trajectory;
 use mtpilco_classic::pendulum_up;
 

@@ -21,7 +21,7 @@ fn mtpilco() -> Command {
 
 fn iterations_done(dir: &Path) -> Option<usize> {
     let text = std::fs::read_to_string(dir.join("checkpoint.json")).ok()?;
-    let c: mtpilco_core::checkpoint::Checkpoint = serde_json::from_str(&text).ok()?;
+    let c: mtpilco_core::learn::checkpoint::Checkpoint = serde_json::from_str(&text).ok()?;
     Some(c.iterations_done)
 }
 
@@ -184,7 +184,7 @@ fn killed_at_random_moments(
         let (a, b) = (trials(&killed), trials(&straight));
         assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>(), "the trials kept differ");
         assert!(a == b, "a trial differs after {hits} kills");
-        let log = |d: &Path| serde_json::to_value(mtpilco_core::experiment::read_log(d).unwrap()).unwrap();
+        let log = |d: &Path| serde_json::to_value(mtpilco_core::learn::experiment::read_log(d).unwrap()).unwrap();
         assert_eq!(log(&killed), log(&straight));
     }
     (duration, rounds, at)

@@ -2,11 +2,11 @@
 //! derivatives against the same forward code evaluated with dual numbers (`num_dual::Dual64`),
 //! along random directions. It is how every derivative of the project is checked; a plugin's
 //! test calls [`check_cost`] or [`check_policy`] with its forward code written once, generic
-//! over [`crate::scalar::Scalar`], and evaluated here with `Dual64`.
+//! over [`crate::math::scalar::Scalar`], and evaluated here with `Dual64`.
 
 use crate::cost::Cost;
 use crate::error::{Error, Result};
-use crate::moments::Moments;
+use crate::math::moments::Moments;
 use crate::policy::Policy;
 use nalgebra::{DMatrix, DVector};
 use num_dual::Dual64;

@@ -8,35 +8,23 @@
 //! Forward code is generic over [`Scalar`] so that dual numbers check the analytic
 //! derivatives; the f64 paths compute values and derivatives together.
 
+// The folders follow the data flow: trials of a `system` become `model` data; `gp` models
+// the dynamics; `rollout` propagates the state distribution through `policy` and `model` and
+// sums the `cost`; `optim` minimizes it; `learn` runs sessions and experiments from configs;
+// `plugin` is how components from outside core come in; `output` is what a run writes.
 pub mod check;
-pub mod checkpoint;
-pub mod components;
 pub mod cost;
-pub mod data;
-pub mod dynamic;
-pub mod dynamic_problem;
-pub mod dynamics;
 pub mod error;
-pub mod experiment;
-pub mod exploration;
-pub mod export;
 pub mod gp;
-pub mod linalg;
-pub mod moments;
-pub mod objective;
+pub mod learn;
+pub mod math;
+pub mod model;
 pub mod optim;
-pub mod persist;
-pub mod plot;
+pub mod output;
+pub mod plugin;
 pub mod policy;
-pub mod propagate;
-pub mod reference;
-pub mod registry;
-pub mod scalar;
-pub mod session;
-pub mod stats;
+pub mod rollout;
 pub mod system;
-pub mod trig;
-pub mod vexp;
 
 pub use error::{Error, Result};
-pub use scalar::Scalar;
+pub use math::scalar::{self, Scalar};

@@ -165,7 +165,7 @@ pub struct ProbeFailure {
 const PROBE_CAUSES_KEPT: usize = 8;
 
 /// Adds `count` failures of `cause` to `list` (a new cause only while fewer than
-/// [`PROBE_CAUSES_KEPT`] are kept), most frequent first.
+/// `PROBE_CAUSES_KEPT` are kept), most frequent first.
 pub fn count_failures(list: &mut Vec<ProbeFailure>, cause: &str, count: usize) {
     if let Some(f) = list.iter_mut().find(|f| f.cause == cause) {
         f.count += count;

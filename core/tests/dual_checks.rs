@@ -6,15 +6,15 @@ use mtpilco_core::cost::{AugmentedSaturatingCost, Cost, QuadraticCost, Saturatin
 use mtpilco_core::gp::{
     Curb, GpPosterior, Variant, fitc_nlml, fitc_nlml_generic, nlml, nlml_generic, nlml_with_curb, uncertain_moments,
 };
-use mtpilco_core::moments::{Moments, VjpPoint};
-use mtpilco_core::objective::{Setting, TaskModel, multitask_value};
+use mtpilco_core::math::moments::{Moments, VjpPoint};
+use mtpilco_core::math::trig::{TrigOutput, trig_moments, trig_moments_jac};
 use mtpilco_core::policy::{
     BoundedLinearPolicy, EtaScaling, LinearPolicy, Policy, RbfPolicy, RbfPolicyData, ScaledTaskInput, Squash,
     TaskInput, TaskOffset, TaskParametrization,
 };
-use mtpilco_core::propagate::{GaussianState, StateLayout, propagate_step};
-use mtpilco_core::reference::{RawGp, RawPolicy, augmented_cost, policy_moments, step, value};
-use mtpilco_core::trig::{TrigOutput, trig_moments, trig_moments_jac};
+use mtpilco_core::rollout::objective::{Setting, TaskModel, multitask_value};
+use mtpilco_core::rollout::propagate::{GaussianState, StateLayout, propagate_step};
+use mtpilco_core::rollout::reference::{RawGp, RawPolicy, augmented_cost, policy_moments, step, value};
 use nalgebra::{DMatrix, DVector};
 use num_dual::Dual64;
 use rand::rngs::StdRng;

@@ -2,11 +2,11 @@
 //! error that names where it happened.
 
 use mtpilco_core::cost::{Cost, SaturatingCost};
-use mtpilco_core::dynamics::DynamicsModel;
-use mtpilco_core::moments::{InputJacobians, Moments, MomentsWithJacobians};
-use mtpilco_core::objective::{Setting, TaskModel, check_psd, task_value};
+use mtpilco_core::math::moments::{InputJacobians, Moments, MomentsWithJacobians};
+use mtpilco_core::model::DynamicsModel;
 use mtpilco_core::policy::{EtaScaling, RbfPolicy, RbfPolicyData, Squash};
-use mtpilco_core::propagate::StateLayout;
+use mtpilco_core::rollout::objective::{Setting, TaskModel, check_psd, task_value};
+use mtpilco_core::rollout::propagate::StateLayout;
 use mtpilco_core::{Error, Result};
 use nalgebra::{DMatrix, DVector};
 

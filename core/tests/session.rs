@@ -2,12 +2,14 @@
 //! they end), models fitted, the policy improved, and bad set-ups refused.
 
 use mtpilco_core::cost::SaturatingCost;
-use mtpilco_core::dynamics::GpLearner;
 use mtpilco_core::gp::TrainOptions;
+use mtpilco_core::learn::session::{
+    HorizonSchedule, Learner, LearningSettings, LearningTask, Observer, Silent, TrialWriter,
+};
+use mtpilco_core::model::GpLearner;
 use mtpilco_core::optim::Lbfgs;
 use mtpilco_core::policy::{EtaScaling, RbfPolicy, RbfPolicyData, Squash};
-use mtpilco_core::propagate::StateLayout;
-use mtpilco_core::session::{HorizonSchedule, Learner, LearningSettings, LearningTask, Observer, Silent, TrialWriter};
+use mtpilco_core::rollout::propagate::StateLayout;
 use mtpilco_core::system::{Controller, System, Trajectory};
 use mtpilco_core::{Error, Result};
 use nalgebra::{DMatrix, DVector};

@@ -1,9 +1,9 @@
 //! What the extension examples share: their TOML file as an experiment, a run of it, and, for
 //! their tests, one learning iteration.
 
-use mtpilco::core::experiment::{Experiment, run_durable};
+use mtpilco::core::learn::experiment::{Experiment, run_durable};
+use mtpilco::core::learn::session::Silent;
 use mtpilco::core::policy::LearnablePolicy;
-use mtpilco::core::session::Silent;
 
 /// `config` (named `origin` in errors) as an experiment, with the bundled plugins linked (their
 /// problems register themselves when the crate is linked; naming it links it).
@@ -33,11 +33,12 @@ pub fn run(config: &str, origin: &str, folder: &str) -> anyhow::Result<Box<dyn L
 #[cfg(test)]
 pub fn first_iteration(
     exp: &Experiment,
-    inspect: impl FnOnce(&mtpilco::core::session::Learner<'_, Box<dyn LearnablePolicy>>),
-) -> (f64, mtpilco::core::session::IterationReport) {
+    inspect: impl FnOnce(&mtpilco::core::learn::session::Learner<'_, Box<dyn LearnablePolicy>>),
+) -> (f64, mtpilco::core::learn::session::IterationReport) {
     let cost = exp.cost().unwrap();
     let par = exp.parametrization().unwrap();
-    let (mut l, _) = mtpilco::core::experiment::learner(exp, cost.as_ref(), par.as_ref(), None, &mut Silent).unwrap();
+    let (mut l, _) =
+        mtpilco::core::learn::experiment::learner(exp, cost.as_ref(), par.as_ref(), None, &mut Silent).unwrap();
     l.fit_models(&mut Silent).unwrap();
     inspect(&l);
     let (before, _) = l.objective(&l.policy).unwrap();

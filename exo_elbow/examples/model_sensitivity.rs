@@ -3,7 +3,7 @@
 //! the model's predicted change of E_b over the next two steps when the pressure of that step
 //! is +0.1 MPa, against the simulator's (same noise, the pressure applied in that step only).
 //! `cargo run --release -p mtpilco-exo-elbow --example model_sensitivity -- [weights|trajectories|file.toml] [sessions] [--short]`
-use mtpilco_core::session::Silent;
+use mtpilco_core::learn::session::Silent;
 use mtpilco_exo_elbow::scenarios::experiment::session_experiment;
 use mtpilco_exo_elbow::user::validation::control_sensitivity;
 use mtpilco_exo_elbow::{Method, ScenarioConfig};
@@ -22,7 +22,7 @@ fn main() -> mtpilco_core::Result<()> {
             let exp = session_experiment(&c, &method, s);
             let (cost, par) = (exp.cost()?, exp.parametrization()?);
             let (mut learner, _) =
-                mtpilco_core::experiment::learner(&exp, cost.as_ref(), par.as_ref(), None, &mut Silent)?;
+                mtpilco_core::learn::experiment::learner(&exp, cost.as_ref(), par.as_ref(), None, &mut Silent)?;
             learner.fit_models(&mut Silent)?;
             for task in &learner.tasks {
                 let spec = c.train.iter().find(|t| t.name == task.name).expect("a training task");

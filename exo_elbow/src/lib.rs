@@ -19,7 +19,7 @@ pub use user::sim::{CONTROL_PERIOD, ExoSim, ExoTask, TrialLog};
 /// The elbow-exoskeleton plugin.
 pub struct ExoPlugin;
 
-impl mtpilco_core::registry::Plugin for ExoPlugin {
+impl mtpilco_core::plugin::registry::Plugin for ExoPlugin {
     fn name(&self) -> &'static str {
         "exo-elbow"
     }

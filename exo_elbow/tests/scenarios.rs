@@ -109,7 +109,8 @@ fn a_scenario_reproduces_from_its_seed_with_every_trial_on_disk() {
     };
     assert_eq!(count("multi-task"), 6);
     assert_eq!(count("single-task_2.5_kg"), 3);
-    let checkpoint = mtpilco_core::checkpoint::Checkpoint::load(&out_a.join("multi-task").join("session-0")).unwrap();
+    let checkpoint =
+        mtpilco_core::learn::checkpoint::Checkpoint::load(&out_a.join("multi-task").join("session-0")).unwrap();
     assert_eq!(checkpoint.map(|c| c.iterations_done), Some(1));
     // Run again on the same folder: the sessions continue from their (final) checkpoints.
     let (again, _) = run("a");

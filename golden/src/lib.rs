@@ -8,12 +8,12 @@
 use anyhow::{Context, Result, anyhow, bail};
 use mtpilco_core::cost::{Cost, SaturatingCost};
 use mtpilco_core::gp::{Curb, GpPosterior, Variant, nlml, nlml_with_curb};
-use mtpilco_core::linalg::symmetrize_columns;
-use mtpilco_core::objective::{Setting, TaskModel, multitask_value};
+use mtpilco_core::math::linalg::symmetrize_columns;
+use mtpilco_core::math::trig::{TrigOutput, trig_moments_jac};
 use mtpilco_core::policy::RbfPolicyData;
 use mtpilco_core::policy::{EtaScaling, Policy, RbfPolicy, Squash, TaskParametrization, squash_moments};
-use mtpilco_core::propagate::{GaussianState, StateLayout, propagate_step};
-use mtpilco_core::trig::{TrigOutput, trig_moments_jac};
+use mtpilco_core::rollout::objective::{Setting, TaskModel, multitask_value};
+use mtpilco_core::rollout::propagate::{GaussianState, StateLayout, propagate_step};
 use nalgebra::{DMatrix, DVector};
 use serde_json::Value;
 use std::path::Path;
@@ -488,7 +488,7 @@ impl ObjectiveCase {
     }
 
     /// The objective's value and gradient; the gradient in the original's θ layout.
-    pub fn evaluate(&self) -> Result<(f64, DVector<f64>, Vec<mtpilco_core::objective::TaskValue>)> {
+    pub fn evaluate(&self) -> Result<(f64, DVector<f64>, Vec<mtpilco_core::rollout::objective::TaskValue>)> {
         let setting = self.setting(self.horizon);
         let tasks: Vec<TaskModel> = self
             .tasks

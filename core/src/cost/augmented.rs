@@ -4,9 +4,9 @@
 //! matching, then the saturating cost.
 
 use super::{Cost, ExpectedCost, SaturatingCost};
-use crate::data::augment;
 use crate::error::Result;
-use crate::propagate::{GaussianState, StateLayout, augment_gaussian};
+use crate::model::data::augment;
+use crate::rollout::propagate::{GaussianState, StateLayout, augment_gaussian};
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 

@@ -17,7 +17,7 @@ impl Cost for QuadraticCost {
         self.z.len()
     }
 
-    /// E[c] = tr(W s) + (m−z)ᵀ W (m−z).
+    /// E\[c\] = tr(W s) + (m−z)ᵀ W (m−z).
     fn expected(&self, m: &DVector<f64>, s: &DMatrix<f64>) -> Result<ExpectedCost> {
         let u = m - &self.z;
         let wu = &self.w * &u;

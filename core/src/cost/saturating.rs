@@ -5,8 +5,8 @@
 
 use super::{Cost, ExpectedCost};
 use crate::error::{Error, Result, check_dim};
-use crate::linalg::put_sym_row;
-use crate::scalar::{Scalar, c};
+use crate::math::linalg::put_sym_row;
+use crate::math::scalar::{Scalar, c};
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 

@@ -8,8 +8,8 @@
 
 use super::kernel::{SeHyper, se_kernel};
 use crate::error::{Error, Result};
-use crate::linalg::{cholesky_jitter, lower_inverse, mul, mul_tr, tr_mul};
-use crate::scalar::{Scalar, c};
+use crate::math::linalg::{cholesky_jitter, lower_inverse, mul, mul_tr, tr_mul};
+use crate::math::scalar::{Scalar, c};
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 

@@ -1,6 +1,6 @@
 //! The squared-exponential ARD kernel k(x, x') = sf² exp(−½ Σ_d (x_d − x'_d)² / ℓ_d²).
 
-use crate::scalar::{Scalar, c};
+use crate::math::scalar::{Scalar, c};
 use nalgebra::{DMatrix, DVector};
 
 /// Per-output hyperparameters read from a log-hyperparameter column

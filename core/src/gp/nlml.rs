@@ -3,8 +3,8 @@
 
 use super::kernel::se_kernel;
 use crate::error::{Result, check_dim};
-use crate::linalg::{cholesky_inverse, cholesky_jitter};
-use crate::scalar::{Scalar, c};
+use crate::math::linalg::{cholesky_inverse, cholesky_jitter};
+use crate::math::scalar::{Scalar, c};
 use nalgebra::{DMatrix, DVector};
 
 /// The penalty that keeps hyperparameters in a sensible range:

@@ -4,7 +4,7 @@
 //! derivatives need. No n×n matrix is ever stored.
 #![allow(unsafe_code)]
 
-use crate::vexp::exp_weights;
+use crate::math::vexp::exp_weights;
 use nalgebra::{DMatrix, DVector};
 
 /// What the pair's derivatives need from W̃ = weights ∘ Q.
@@ -45,7 +45,7 @@ pub(super) struct PairInputs<'a> {
 
 pub(super) fn pair_sums(p: &PairInputs, keep: bool) -> PairSums {
     #[cfg(target_arch = "x86_64")]
-    if crate::vexp::has_avx2_fma() {
+    if crate::math::vexp::has_avx2_fma() {
         // SAFETY: the running CPU supports AVX2 and FMA (checked at run time just above).
         return unsafe { pair_sums_avx2(p, keep) };
     }
@@ -84,7 +84,7 @@ fn pair_sums_impl(p: &PairInputs, keep: bool) -> PairSums {
         }
         let kj = p.kinv.map(|k| &k.as_slice()[n * j..n * (j + 1)]);
         exp_weights(&mut col, p.ea, p.eb[j], keep.then_some(&mut qcol[..]), p.ba, p.bb[j], kj);
-        *csj = crate::linalg::sum(&col);
+        *csj = crate::math::linalg::sum(&col);
         for (r, c) in rs.iter_mut().zip(&col) {
             *r += c;
         }
@@ -100,7 +100,7 @@ fn pair_sums_impl(p: &PairInputs, keep: bool) -> PairSums {
             for (o, q) in x.q_bb.iter_mut().zip(&qcol) {
                 *o += q * bb;
             }
-            x.qt_ba[j] = crate::linalg::dot(&qcol, &ba[..n]);
+            x.qt_ba[j] = crate::math::linalg::dot(&qcol, &ba[..n]);
             let (ya, zb) = (p.ya.as_slice(), p.zb);
             let wz = x.wzb.as_mut_slice();
             for k in 0..d {
@@ -108,8 +108,8 @@ fn pair_sums_impl(p: &PairInputs, keep: bool) -> PairSums {
                 for (o, c) in wz[k * n..(k + 1) * n].iter_mut().zip(&col) {
                     *o += c * z;
                 }
-                x.wtza[(j, k)] = crate::linalg::dot(&col, &za[k * n..(k + 1) * n]);
-                x.wtya[(j, k)] = crate::linalg::dot(&col, &ya[k * n..(k + 1) * n]);
+                x.wtza[(j, k)] = crate::math::linalg::dot(&col, &za[k * n..(k + 1) * n]);
+                x.wtya[(j, k)] = crate::math::linalg::dot(&col, &ya[k * n..(k + 1) * n]);
             }
         }
     }

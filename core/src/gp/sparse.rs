@@ -10,7 +10,7 @@ use super::kernel::{SeHyper, se_kernel};
 use super::train::{GpModel, TrainOptions, check_training_data};
 use super::uncertain_jac::GpPosterior;
 use crate::error::{Error, Result, check_dim};
-use crate::linalg::{cholesky_inverse, cholesky_jitter_used};
+use crate::math::linalg::{cholesky_inverse, cholesky_jitter_used};
 use crate::optim::minimize_lbfgs;
 use nalgebra::{DMatrix, DVector};
 

@@ -8,9 +8,9 @@
 
 use super::kernel::{SeHyper, se_kernel};
 use crate::error::Result;
-use crate::linalg::{cholesky_jitter, inverse};
-use crate::moments::Moments;
-use crate::scalar::{Scalar, c};
+use crate::math::linalg::{cholesky_jitter, inverse};
+use crate::math::moments::Moments;
+use crate::math::scalar::{Scalar, c};
 use nalgebra::{DMatrix, DVector};
 
 /// Which predictive distribution the moment matching returns.

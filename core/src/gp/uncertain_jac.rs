@@ -14,9 +14,9 @@ use super::kernel::{SeHyper, se_kernel};
 use super::pair_kernel::{PairExtra, PairInputs, pair_sums};
 use super::uncertain::{MEAN_ONLY_JITTER, Variant};
 use crate::error::{Result, check_dim};
-use crate::linalg::{cholesky_inverse, cholesky_jitter_used, inverse, matmul, matmul_tn, put_sym_row, sum};
-use crate::moments::{InputJacobians, Moments, MomentsWithJacobians, ParamJacobians, VjpPoint};
-use crate::vexp::exp_in_place;
+use crate::math::linalg::{cholesky_inverse, cholesky_jitter_used, inverse, matmul, matmul_tn, put_sym_row, sum};
+use crate::math::moments::{InputJacobians, Moments, MomentsWithJacobians, ParamJacobians, VjpPoint};
+use crate::math::vexp::exp_in_place;
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 

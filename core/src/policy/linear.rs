@@ -2,7 +2,7 @@
 
 use super::{Policy, Squash, squash_moments};
 use crate::error::{Result, check_dim};
-use crate::moments::{InputJacobians, Moments, MomentsWithJacobians, ParamJacobians};
+use crate::math::moments::{InputJacobians, Moments, MomentsWithJacobians, ParamJacobians};
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 

@@ -12,7 +12,7 @@ pub use squash::{Squash, squash_adjoint, squash_moments};
 pub use task::{EtaScaling, ScaledTaskInput, TaskInput, TaskOffset, TaskParametrization};
 
 use crate::error::Result;
-use crate::moments::{Moments, MomentsWithJacobians, VjpPoint};
+use crate::math::moments::{Moments, MomentsWithJacobians, VjpPoint};
 use nalgebra::{DMatrix, DVector};
 
 /// A parametrized policy u = π(x, θ) with a flat parameter vector θ.
@@ -58,7 +58,7 @@ pub trait Policy: Send + Sync {
 /// A policy a session can learn, checkpoint and save (`policy.json`), and a config can name:
 /// a [`Policy`] with a serialized form tagged by `type`. Core has `rbf` and `linear`; a plugin
 /// adds one with `#[typetag::serde(name = "…")]` and a
-/// [`PolicyConfig`](crate::components::PolicyConfig) that builds it (see
+/// [`PolicyConfig`](crate::learn::components::PolicyConfig) that builds it (see
 /// `examples/custom_policy.rs`).
 #[typetag::serde(tag = "type")]
 pub trait LearnablePolicy: Policy + std::fmt::Debug {

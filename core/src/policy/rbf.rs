@@ -9,7 +9,7 @@
 use super::{Policy, Squash, squash_adjoint, squash_moments};
 use crate::error::{Error, Result, check_dim};
 use crate::gp::{GpPosterior, Variant};
-use crate::moments::{Moments, MomentsWithJacobians, ParamJacobians, VjpPoint};
+use crate::math::moments::{Moments, MomentsWithJacobians, ParamJacobians, VjpPoint};
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 

@@ -1,9 +1,9 @@
 //! Squashing of a control distribution into |u| ≤ u_max (sine or the original's trigonometric
 //! saturation), chained with the moments of the unbounded ũ.
 
-use crate::moments::{InputJacobians, Moments, MomentsWithJacobians, ParamJacobians};
-use crate::scalar::{Scalar, c};
-use crate::trig::{TrigOutput, sin_outputs, trig_moments, trig_moments_jac};
+use crate::math::moments::{InputJacobians, Moments, MomentsWithJacobians, ParamJacobians};
+use crate::math::scalar::{Scalar, c};
+use crate::math::trig::{TrigOutput, sin_outputs, trig_moments, trig_moments_jac};
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 

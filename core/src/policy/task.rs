@@ -2,7 +2,7 @@
 
 use super::Policy;
 use crate::error::Result;
-use crate::moments::{InputJacobians, Moments, MomentsWithJacobians, ParamJacobians, VjpPoint};
+use crate::math::moments::{InputJacobians, Moments, MomentsWithJacobians, ParamJacobians, VjpPoint};
 use nalgebra::{DMatrix, DVector};
 
 /// Maps a base policy and a task parameter η to the task's controls and control moments.
@@ -230,7 +230,7 @@ impl TaskParametrization for ScaledTaskInput {
     }
 }
 
-/// The task parameter as an offset of some policy inputs: u = π̄(x − Σ_j η_j e_{inputs[j]}),
+/// The task parameter as an offset of some policy inputs: u = π̄(x − Σ_j η_j e_{inputs\[j\]}),
 /// i.e. goal-relative coordinates, for tasks that differ by where the goal is. When the
 /// dynamics do not depend on that position (a cart on a rail), every task looks the same to
 /// the policy, and data from all of them teach one behaviour.

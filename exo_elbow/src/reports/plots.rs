@@ -1,10 +1,10 @@
-//! Charts of a scenario (drawn through `mtpilco_core::plot`): grouped %MVC bars like the
+//! Charts of a scenario (drawn through `mtpilco_core::output::plot`): grouped %MVC bars like the
 //! paper's Fig. 5/6, and per-trial plots of the arm, the pressure and the EMG of a strategy on
 //! a task.
 
 use crate::reports::report::Results;
 use crate::scenarios::experiment::TaskTest;
-use mtpilco_core::plot::{COLORS, Draw, FONT, legend};
+use mtpilco_core::output::plot::{COLORS, Draw, FONT, legend};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 

@@ -3,7 +3,7 @@
 
 use crate::scenarios::experiment::{TaskTest, learn_strategy, test_on_task, test_seed, test_strategy};
 use crate::scenarios::scenario::{ScenarioConfig, TaskVariable};
-use mtpilco_core::session::file_safe;
+use mtpilco_core::learn::session::file_safe;
 use mtpilco_core::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
@@ -158,7 +158,7 @@ pub fn reproduce(config: &ScenarioConfig, out: &Path, progress: &mut dyn FnMut(&
             let stem = format!("{}--{}", file_safe(&name), file_safe(&spec.name));
             write_json(&out.join("tests").join(format!("{stem}.json")), &test)?;
             let title = format!("{name} on {} (η = {eta})", spec.name);
-            mtpilco_core::plot::svg_and_png(
+            mtpilco_core::output::plot::svg_and_png(
                 &out.join("plots").join(stem),
                 (900, 900),
                 &crate::reports::plots::Chart::Trials(&title, &test),
@@ -242,7 +242,7 @@ pub fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<()> {
 
 /// Writes `text` to `path` durably, naming the file in an error.
 pub fn write_text(path: &Path, text: &str) -> Result<()> {
-    mtpilco_core::persist::write_durably(path, text.as_bytes())
+    mtpilco_core::output::persist::write_durably(path, text.as_bytes())
 }
 
 /// results.json, results.csv, table.txt and the bar chart (mvc_bars.svg and .png).
@@ -250,7 +250,11 @@ pub fn write_outputs(results: &Results, out: &Path) -> Result<()> {
     write_json(&out.join("results.json"), results)?;
     write_text(&out.join("results.csv"), &csv(results))?;
     write_text(&out.join("table.txt"), &table(results))?;
-    mtpilco_core::plot::svg_and_png(&out.join("mvc_bars"), (1100, 850), &crate::reports::plots::Chart::MvcBars(results))
+    mtpilco_core::output::plot::svg_and_png(
+        &out.join("mvc_bars"),
+        (1100, 850),
+        &crate::reports::plots::Chart::MvcBars(results),
+    )
 }
 
 /// One row per method × task × muscle.

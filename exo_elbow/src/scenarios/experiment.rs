@@ -4,14 +4,14 @@
 
 use crate::scenarios::scenario::{Method, ScenarioConfig, TaskSpec};
 use crate::user::sim::{CONTROL_PERIOD, ExoSim};
-use mtpilco_core::checkpoint::Checkpoint;
 use mtpilco_core::cost::SaturatingCost;
-use mtpilco_core::experiment::{Experiment, Problem, SessionConfig, run_durable, start_distribution};
+use mtpilco_core::learn::checkpoint::Checkpoint;
+use mtpilco_core::learn::experiment::{Experiment, Problem, SessionConfig, run_durable, start_distribution};
+use mtpilco_core::learn::session::{LearningTask, Observer, Silent, file_safe};
 use mtpilco_core::policy::{
     EtaScaling, LearnablePolicy, Policy, RbfPolicy, RbfPolicyData, ScaledTaskInput, TaskParametrization,
 };
-use mtpilco_core::propagate::StateLayout;
-use mtpilco_core::session::{LearningTask, Observer, Silent, file_safe};
+use mtpilco_core::rollout::propagate::StateLayout;
 use mtpilco_core::system::{Controller, System, Trajectory, standard_normal};
 use mtpilco_core::{Error, Result};
 use nalgebra::{DMatrix, DVector};
@@ -341,7 +341,7 @@ pub fn session_experiment_on(
             shared_model: false,
         },
         optimizer: config.optimizer.clone(),
-        model: Box::new(mtpilco_core::dynamics::GpLearner::default()),
+        model: Box::new(mtpilco_core::model::GpLearner::default()),
         cost: None,
         policy: None,
         parametrization: None,
@@ -405,11 +405,13 @@ pub fn learn_session_on(
                 what: format!("session {}", d.display()),
                 reason: "finished without a checkpoint".into(),
             })?;
-            let (l, _) = mtpilco_core::experiment::learner(&exp, cost.as_ref(), par.as_ref(), Some(&c), observer)?;
+            let (l, _) =
+                mtpilco_core::learn::experiment::learner(&exp, cost.as_ref(), par.as_ref(), Some(&c), observer)?;
             (policy, l)
         }
         None => {
-            let (mut l, _) = mtpilco_core::experiment::learner(&exp, cost.as_ref(), par.as_ref(), None, observer)?;
+            let (mut l, _) =
+                mtpilco_core::learn::experiment::learner(&exp, cost.as_ref(), par.as_ref(), None, observer)?;
             for it in 0..config.learning_trials {
                 l.iterate(it, observer)?;
             }

@@ -61,7 +61,7 @@ pub struct Summary {
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
-    mtpilco_core::stats::median(&mut v)
+    mtpilco_core::math::stats::median(&mut v)
 }
 
 /// The folder of seed `seed` under `out`.
@@ -94,7 +94,7 @@ pub fn reproduce_seeds(
     let s = summarize(&config.name, &results, t0.elapsed().as_secs_f64())?;
     write_json(&out.join("summary.json"), &s)?;
     crate::reports::report::write_text(&out.join("summary.txt"), &table(&s))?;
-    mtpilco_core::plot::svg_and_png(
+    mtpilco_core::output::plot::svg_and_png(
         &out.join("summary_bars"),
         (1100, 850),
         &crate::reports::plots::Chart::MvcBars(&means(&s)),

@@ -27,7 +27,7 @@ pub use targets::{
 /// The classic-control plugin.
 pub struct ClassicPlugin;
 
-impl mtpilco_core::registry::Plugin for ClassicPlugin {
+impl mtpilco_core::plugin::registry::Plugin for ClassicPlugin {
     fn name(&self) -> &'static str {
         "classic"
     }

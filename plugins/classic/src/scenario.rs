@@ -5,10 +5,10 @@
 use crate::cartpole::{CartPole, CartPoleParams};
 use mtpilco_core::Result;
 use mtpilco_core::cost::{AugmentedSaturatingCost, SaturatingCost};
+use mtpilco_core::learn::session::{Learner, LearningSettings, LearningTask};
 use mtpilco_core::policy::EtaScaling;
 use mtpilco_core::policy::{RbfPolicy, RbfPolicyData, Squash};
-use mtpilco_core::propagate::StateLayout;
-use mtpilco_core::session::{Learner, LearningSettings, LearningTask};
+use mtpilco_core::rollout::propagate::StateLayout;
 use mtpilco_core::system::{Trajectory, standard_normal};
 use nalgebra::{DMatrix, DVector};
 use rand::SeedableRng;
@@ -162,7 +162,7 @@ pub fn centers_on_trials(
     let inputs: Vec<DVector<f64>> = trials
         .iter()
         .flat_map(|t| t.states.iter())
-        .map(|x| mtpilco_core::data::policy_input(layout, &DVector::from_column_slice(x)))
+        .map(|x| mtpilco_core::model::data::policy_input(layout, &DVector::from_column_slice(x)))
         .collect();
     let mut data = policy.data().clone();
     let mut rng = StdRng::seed_from_u64(seed ^ 0xce27e5);
@@ -228,7 +228,7 @@ impl CartPoleSwingUp {
 }
 
 #[typetag::serde(name = "cartpole-swingup")]
-impl mtpilco_core::experiment::Problem for CartPoleSwingUp {
+impl mtpilco_core::learn::experiment::Problem for CartPoleSwingUp {
     fn validate(&self) -> Result<()> {
         if !(self.target_x.is_finite() && self.target_x.abs() <= 5.0) {
             return Err(mtpilco_core::Error::Invalid {

@@ -7,10 +7,10 @@ use crate::cartpole::{CartPole, CartPoleParams};
 use crate::scenario::{CartPoleScenario, swingup_layout, swingup_policy, swung_up, tip_cost};
 use mtpilco_core::cost::Cost;
 use mtpilco_core::error::{Error, Result};
-use mtpilco_core::experiment::Problem;
+use mtpilco_core::learn::experiment::Problem;
+use mtpilco_core::learn::session::{Learner, LearningSettings, LearningTask, Silent};
 use mtpilco_core::policy::{RbfPolicy, Squash, TaskInput, TaskOffset, TaskParametrization};
-use mtpilco_core::propagate::StateLayout;
-use mtpilco_core::session::{Learner, LearningSettings, LearningTask, Silent};
+use mtpilco_core::rollout::propagate::StateLayout;
 use mtpilco_core::system::{Controller, HeldRandomControls, System, Trajectory};
 use nalgebra::{DMatrix, DVector};
 use rand::SeedableRng;
@@ -196,7 +196,7 @@ pub fn test_target(
     let mut successes = 0;
     for _ in 0..repetitions {
         let mut ctrl = |_: usize, x: &DVector<f64>| {
-            parametrization.act(policy, eta, &mtpilco_core::data::policy_input(&layout, x))
+            parametrization.act(policy, eta, &mtpilco_core::model::data::policy_input(&layout, x))
         };
         let trial = system.run_trial(&mut ctrl, 40, rng)?;
         successes += usize::from(swung_up(&trial, target));

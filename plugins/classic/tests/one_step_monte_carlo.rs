@@ -10,10 +10,10 @@
 //! and every moment must agree to sampling error (3 standard errors), which is checked too.
 
 use mtpilco_classic::{CartPoleScenario, Pendulum};
-use mtpilco_core::data::{augment, policy_input, training_set};
 use mtpilco_core::gp::{GpModel, TrainOptions};
+use mtpilco_core::model::data::{augment, policy_input, training_set};
 use mtpilco_core::policy::{EtaScaling, LinearPolicy, Policy, RbfPolicy, RbfPolicyData, Squash, TaskParametrization};
-use mtpilco_core::propagate::{GaussianState, StateLayout, propagate_step};
+use mtpilco_core::rollout::propagate::{GaussianState, StateLayout, propagate_step};
 use mtpilco_core::system::{System, UniformRandomControls, standard_normal};
 use nalgebra::{DMatrix, DVector};
 use rand::SeedableRng;

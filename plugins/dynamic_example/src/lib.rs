@@ -3,7 +3,7 @@
 //! control period (zero-order hold), the start position drawn from the seed.
 //!
 //! It does not depend on mtpilco: it exports `mtpilco_system_v1` and lays out the v1 table as
-//! the documentation of `mtpilco_core::dynamic::SystemTableV1` says, as a plugin in C would.
+//! the documentation of `mtpilco_core::plugin::dynamic::SystemTableV1` says, as a plugin in C would.
 //! Build: `cargo build --release -p mtpilco-dynamic-example`; the library is
 //! `target/release/libmtpilco_dynamic_example.so` (`.dylib`, `.dll` elsewhere).
 #![allow(unsafe_code)]

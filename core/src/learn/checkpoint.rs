@@ -41,12 +41,12 @@ pub struct Checkpoint {
 pub const CHECKPOINT_FILE: &str = "checkpoint.json";
 
 impl Checkpoint {
-    /// Writes `<dir>/checkpoint.json` durably ([`crate::persist::write_durably`]): a crash
+    /// Writes `<dir>/checkpoint.json` durably ([`crate::output::persist::write_durably`]): a crash
     /// leaves the previous checkpoint intact.
     pub fn save(&self, dir: &Path) -> Result<()> {
         let err = |e: String| Error::Invalid { what: format!("checkpoint in {}", dir.display()), reason: e };
         let text = serde_json::to_string(self).map_err(|e| err(e.to_string()))?;
-        crate::persist::write_durably(&dir.join(CHECKPOINT_FILE), text.as_bytes())
+        crate::output::persist::write_durably(&dir.join(CHECKPOINT_FILE), text.as_bytes())
     }
 
     /// Reads `<dir>/checkpoint.json`; `None` when the session has none yet.

@@ -5,11 +5,11 @@
 use crate::cost::saturating_moments;
 use crate::error::{Error, Result};
 use crate::gp::{Variant, uncertain_moments};
-use crate::moments::Moments;
+use crate::math::moments::Moments;
+use crate::math::scalar::{Scalar, c};
+use crate::math::trig::{angle_outputs, trig_moments};
 use crate::policy::Squash;
-use crate::propagate::StateLayout;
-use crate::scalar::{Scalar, c};
-use crate::trig::{angle_outputs, trig_moments};
+use crate::rollout::propagate::StateLayout;
 use nalgebra::{DMatrix, DVector};
 
 /// A GP given by its training set and log-hyperparameters.
@@ -73,7 +73,7 @@ fn sub<T: Scalar>(m: &DVector<T>, s: &DMatrix<T>, idx: &[usize]) -> (DVector<T>,
     )
 }
 
-/// One step x_t ~ N(m, s) → x_{t+1}, as [`crate::propagate::propagate_step`] computes it.
+/// One step x_t ~ N(m, s) → x_{t+1}, as [`crate::rollout::propagate::propagate_step`] computes it.
 pub fn step<T: Scalar>(
     layout: &StateLayout,
     dynamics: &RawGp<T>,

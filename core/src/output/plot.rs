@@ -54,12 +54,12 @@ pub fn svg_and_png<C: Draw>(stem: &Path, size: (u32, u32), chart: &C) -> Result<
     // Each file drawn beside its name and renamed when whole (a killed report leaves no
     // half-drawn chart).
     let drawn = |e: String| std::io::Error::other(e);
-    crate::persist::write_durably_with(&named(".svg"), &mut |tmp| {
+    crate::output::persist::write_durably_with(&named(".svg"), &mut |tmp| {
         let root = SVGBackend::new(tmp, size).into_drawing_area();
         chart.draw(&root).map_err(drawn)?;
         root.present().map_err(|e| drawn(e.to_string()))
     })?;
-    crate::persist::write_durably_with(&named(".png"), &mut |tmp| {
+    crate::output::persist::write_durably_with(&named(".png"), &mut |tmp| {
         let root = BitMapBackend::new(tmp, size).into_drawing_area();
         chart.draw(&root).map_err(drawn)?;
         root.present().map_err(|e| drawn(e.to_string()))

@@ -3,12 +3,12 @@
 //! driver built apart from mtpilco is learned on with `mtpilco learn`.
 
 use crate::cost::{Cost, SaturatingCost};
-use crate::dynamic::SystemPlugin;
 use crate::error::{Error, Result, check_dim};
-use crate::experiment::Problem;
+use crate::learn::experiment::Problem;
+use crate::learn::session::LearningTask;
+use crate::plugin::dynamic::SystemPlugin;
 use crate::policy::{EtaScaling, LearnablePolicy, RbfPolicy, RbfPolicyData, TaskParametrization};
-use crate::propagate::StateLayout;
-use crate::session::LearningTask;
+use crate::rollout::propagate::StateLayout;
 use crate::system::{Controller, UniformRandomControls, standard_normal};
 use nalgebra::{DMatrix, DVector};
 use rand::SeedableRng;
@@ -146,6 +146,6 @@ impl Problem for DynamicReach {
         Ok(Box::new(RbfPolicy::new(RbfPolicyData { log_ell, centers, targets, u_max, squash: Default::default() })?))
     }
     fn start(&self, tasks: &[LearningTask]) -> (DVector<f64>, DMatrix<f64>) {
-        crate::experiment::start_distribution(tasks)
+        crate::learn::experiment::start_distribution(tasks)
     }
 }

@@ -1,7 +1,7 @@
 //! Small linear-algebra helpers shared by the numeric modules.
 
 use crate::error::{Error, Result};
-use crate::scalar::{Scalar, c};
+use crate::math::scalar::{Scalar, c};
 use nalgebra::{Cholesky, DMatrix, Dyn};
 
 /// Jitters tried, in order, when a kernel matrix is not numerically positive definite.
@@ -106,7 +106,7 @@ pub fn matmul_tn(a: &DMatrix<f64>, b: &DMatrix<f64>) -> DMatrix<f64> {
 /// Whether to run the AVX2 + FMA builds of the kernels.
 fn simd() -> bool {
     #[cfg(target_arch = "x86_64")]
-    return crate::vexp::has_avx2_fma();
+    return crate::math::vexp::has_avx2_fma();
     #[cfg(not(target_arch = "x86_64"))]
     false
 }

@@ -82,7 +82,7 @@ mod tests {
         assert_eq!(names_in_refusal("unknown variant `\u{1}`, expected one of `a`, `b`, `c`"), ["a", "b", "c"]);
         assert_eq!(names_in_refusal("unknown variant `\u{1}`, expected `only`"), ["only"]);
         assert!(names_in_refusal("unknown variant `\u{1}`, there are no variants").is_empty());
-        let costs = registered::<dyn crate::components::CostConfig>();
+        let costs = registered::<dyn crate::learn::components::CostConfig>();
         assert!(costs.contains(&"saturating".to_string()) && costs.contains(&"quadratic".to_string()), "{costs:?}");
         let optimizers = registered::<dyn crate::optim::Optimizer>();
         assert_eq!(optimizers, ["conjugate-gradient", "lbfgs"]);

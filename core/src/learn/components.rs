@@ -68,7 +68,7 @@ fn target_vector(target: &[f64], n: usize) -> Result<DVector<f64>> {
 /// `type = "saturating"`: c = 1 − exp(−½ (z−z*)ᵀ W (z−z*)/width²), the original's lossSat.
 /// With `angles`, z is the state followed by the sine and cosine of each listed entry (the
 /// original's augmented cost, e.g. a pendulum tip's distance), and `weights` and `target` have
-/// that augmented size. `exploration` is the original's `cost.expl` b (E[c] + b·sd[c]; b < 0
+/// that augmented size. `exploration` is the original's `cost.expl` b (E\[c\] + b·sd\[c\]; b < 0
 /// explores), 0 by default.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

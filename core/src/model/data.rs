@@ -2,7 +2,7 @@
 //! propagation uses.
 
 use crate::error::{Error, Result, check_dim};
-use crate::propagate::StateLayout;
+use crate::rollout::propagate::StateLayout;
 use crate::system::Trajectory;
 use nalgebra::{DMatrix, DVector};
 

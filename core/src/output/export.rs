@@ -53,7 +53,7 @@ pub fn write_trial_csv(dir: &Path, stem: &str, trial: &Trajectory) -> Result<()>
         }
         text.push('\n');
     }
-    crate::persist::write_durably(&dir.join(format!("{stem}.csv")), text.as_bytes())
+    crate::output::persist::write_durably(&dir.join(format!("{stem}.csv")), text.as_bytes())
 }
 
 #[cfg(test)]

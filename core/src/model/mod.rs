@@ -3,9 +3,11 @@
 //! ([`ModelLearner`], named in an experiment's `[model]` table). The GP (full, or FITC past a
 //! size) is the bundled learner.
 
+pub mod data;
+
 use crate::error::{Error, Result};
 use crate::gp::{GpModel, GpPosterior, SparseGpModel, SparseOptions, TrainOptions};
-use crate::moments::MomentsWithJacobians;
+use crate::math::moments::MomentsWithJacobians;
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 

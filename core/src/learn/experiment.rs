@@ -4,18 +4,18 @@
 //! trial as it ends, a checkpoint after each iteration, a log line per iteration and the final
 //! policy; started again on the same folder it continues from the checkpoint.
 
-use crate::checkpoint::Checkpoint;
-use crate::components::{CostConfig, PolicyConfig};
 use crate::cost::Cost;
-use crate::dynamics::{GpLearner, ModelLearner};
 use crate::error::{Error, Result, check_dim};
-use crate::exploration::Exploration;
-use crate::optim::Optimizer;
-use crate::policy::{LearnablePolicy, Policy, RbfPolicy, TaskParametrization};
-use crate::propagate::StateLayout;
-use crate::session::{
+use crate::learn::checkpoint::Checkpoint;
+use crate::learn::components::{CostConfig, PolicyConfig};
+use crate::learn::exploration::Exploration;
+use crate::learn::session::{
     HorizonSchedule, IterationHealth, IterationReport, Learner, LearningSettings, LearningTask, Observer, TrialWriter,
 };
+use crate::model::{GpLearner, ModelLearner};
+use crate::optim::Optimizer;
+use crate::policy::{LearnablePolicy, Policy, RbfPolicy, TaskParametrization};
+use crate::rollout::propagate::StateLayout;
 use crate::system::Controller;
 use nalgebra::{DMatrix, DVector};
 use rand::rngs::StdRng;
@@ -397,7 +397,7 @@ fn session_policy(
         .iter()
         .flat_map(|t| {
             t.trials.iter().flat_map(|tr| tr.states.iter()).map(|x| {
-                let x = crate::data::policy_input(layout, &DVector::from_column_slice(x));
+                let x = crate::model::data::policy_input(layout, &DVector::from_column_slice(x));
                 parametrization.base_input(&t.eta, &x)
             })
         })
@@ -419,7 +419,7 @@ pub fn claim_folder(exp: &Experiment, dir: &Path) -> Result<()> {
         ));
     }
     std::fs::create_dir_all(dir).map_err(io)?;
-    crate::persist::write_durably(&path, text.as_bytes())
+    crate::output::persist::write_durably(&path, text.as_bytes())
 }
 
 /// Runs an experiment in `dir`, durably; returns the final policy and the iteration reports of
@@ -433,7 +433,7 @@ pub fn run_durable(
     let cost = exp.cost()?;
     let parametrization = exp.parametrization()?;
     let mut writer = TrialWriter { dir: dir.join("trials"), export: true };
-    let mut both = crate::session::Tee { first: observer, second: &mut writer };
+    let mut both = crate::learn::session::Tee { first: observer, second: &mut writer };
     let saved = Checkpoint::load(dir)?;
     let (mut l, done) = learner(exp, cost.as_ref(), parametrization.as_ref(), saved.as_ref(), &mut both)?;
     if saved.is_none() {
@@ -454,7 +454,7 @@ pub fn run_durable(
         reports.push(r);
     }
     let text = serde_json::to_string(&l.policy).map_err(|e| field(POLICY_FILE, e.to_string()))?;
-    crate::persist::write_durably(&dir.join(POLICY_FILE), text.as_bytes())?;
+    crate::output::persist::write_durably(&dir.join(POLICY_FILE), text.as_bytes())?;
     Ok((l.policy.clone(), reports))
 }
 
@@ -522,7 +522,8 @@ pub fn evaluate(
     let mut rng = StdRng::seed_from_u64(seed);
     (0..repetitions)
         .map(|_| {
-            let mut ctrl = |_: usize, x: &DVector<f64>| par.act(policy, &eta, &crate::data::policy_input(&layout, x));
+            let mut ctrl =
+                |_: usize, x: &DVector<f64>| par.act(policy, &eta, &crate::model::data::policy_input(&layout, x));
             let tr = task.system.run_trial(&mut ctrl, exp.session.trial_steps, &mut rng)?;
             let c = tr.states[1..].iter().map(|x| cost.instant(&DVector::from_column_slice(x))).sum();
             Ok((tr, c))

@@ -5,9 +5,9 @@
 //! gTrig), and the original's trigonometric saturation (gSat, a sum of sin ũ and sin 3ũ):
 //! every output is `scale · cos(freq·x_index − phase)`, with phase π/2 for a sine.
 
-use crate::linalg::put_sym_row;
-use crate::moments::{InputJacobians, Moments, MomentsWithJacobians};
-use crate::scalar::{Scalar, c};
+use crate::math::linalg::put_sym_row;
+use crate::math::moments::{InputJacobians, Moments, MomentsWithJacobians};
+use crate::math::scalar::{Scalar, c};
 use nalgebra::{DMatrix, DVector};
 use std::f64::consts::FRAC_PI_2;
 

@@ -4,11 +4,11 @@
 //! the control adjoints of all steps at once.
 
 use crate::cost::Cost;
-use crate::dynamics::DynamicsModel;
 use crate::error::{Error, Result, check_dim};
-use crate::moments::{Moments, ParamJacobians, VjpPoint};
+use crate::math::moments::{Moments, ParamJacobians, VjpPoint};
+use crate::model::DynamicsModel;
 use crate::policy::{Policy, TaskParametrization};
-use crate::propagate::{GaussianState, StateLayout, propagate_step};
+use crate::rollout::propagate::{GaussianState, StateLayout, propagate_step};
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 use std::cell::RefCell;

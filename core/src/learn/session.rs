@@ -3,15 +3,15 @@
 //! optimizing the policy on the average long-term cost, and one trial per task with it.
 //! Then evaluation of the learned policy on any task parameters without further learning.
 
-use crate::checkpoint::{Checkpoint, TaskCheckpoint};
 use crate::cost::Cost;
-use crate::data::{policy_input, training_set};
-use crate::dynamics::{FittedModel, GpLearner, ModelLearner};
 use crate::error::{Error, Result, check_dim};
-use crate::objective::{Setting, TaskModel, multitask_value};
+use crate::learn::checkpoint::{Checkpoint, TaskCheckpoint};
+use crate::model::data::{policy_input, training_set};
+use crate::model::{FittedModel, GpLearner, ModelLearner};
 use crate::optim::{Minimum, Optimizer, ProbeFailure};
 use crate::policy::{Policy, TaskParametrization};
-use crate::propagate::StateLayout;
+use crate::rollout::objective::{Setting, TaskModel, multitask_value};
+use crate::rollout::propagate::StateLayout;
 use crate::system::{Controller, System, Trajectory, UniformRandomControls, standard_normal};
 use nalgebra::{DMatrix, DVector};
 use rand::rngs::StdRng;
@@ -409,7 +409,7 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
 
     /// The predicted state distribution of every task over the horizon under `policy`
     /// (for plots of the prediction against real trials).
-    pub fn predictions(&self, policy: &P) -> Result<Vec<crate::objective::Prediction>> {
+    pub fn predictions(&self, policy: &P) -> Result<Vec<crate::rollout::objective::Prediction>> {
         let (_, _, per) = multitask_value(&self.setting(), &self.task_models()?, policy, false)?;
         Ok(per.into_iter().map(|t| t.prediction).collect())
     }
@@ -455,7 +455,7 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
                     what: format!("task {}", t.name),
                     reason: "has no dynamics model yet (fit_models first)".into(),
                 })?;
-                let dynamics: &dyn crate::dynamics::DynamicsModel = model.as_ref();
+                let dynamics: &dyn crate::model::DynamicsModel = model.as_ref();
                 Ok(TaskModel { name: t.name.clone(), dynamics, eta: t.eta.clone(), cost: t.cost.as_deref() })
             })
             .collect()
@@ -678,10 +678,10 @@ impl Observer for TrialWriter {
         let path = self.dir.join(format!("{stem}.json"));
         let text = serde_json::to_string(trial)
             .map_err(|e| Error::Invalid { what: format!("trial {index} of task {task}"), reason: e.to_string() })?;
-        crate::persist::write_durably(&path, text.as_bytes())?;
+        crate::output::persist::write_durably(&path, text.as_bytes())?;
         if self.export {
-            crate::export::write_trial_npy(&self.dir, &stem, trial)?;
-            crate::export::write_trial_csv(&self.dir, &stem, trial)?;
+            crate::output::export::write_trial_npy(&self.dir, &stem, trial)?;
+            crate::output::export::write_trial_csv(&self.dir, &stem, trial)?;
         }
         Ok(())
     }

@@ -7,11 +7,11 @@
 //! what they are: the policy parameters θ for a rollout, or [m, s, θ] to test one step); the
 //! policy's own parameter derivatives go to the last P of those columns.
 
-use crate::dynamics::DynamicsModel;
 use crate::error::{Error, Result, check_dim};
-use crate::linalg::matmul_nt;
-use crate::moments::MomentsWithJacobians;
-use crate::trig::{angle_outputs, trig_moments_jac};
+use crate::math::linalg::matmul_nt;
+use crate::math::moments::MomentsWithJacobians;
+use crate::math::trig::{angle_outputs, trig_moments_jac};
+use crate::model::DynamicsModel;
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
@@ -29,7 +29,7 @@ pub struct StateLayout {
     /// Entries of x for which the model predicts x_{t+1} − x_t (otherwise x_{t+1} itself).
     pub differences: Vec<usize>,
     /// Entries of x that hold the previous control: `control_copies[j] = i` makes
-    /// x_{t+1}[i] = u_t[j] exactly (with all its covariances), so that a system whose
+    /// x_{t+1}\[i\] = u_t\[j\] exactly (with all its covariances), so that a system whose
     /// controls act with a delay is Markov in the state. The dynamics model predicts the other
     /// entries, in order.
     #[serde(default)]
