@@ -82,6 +82,11 @@ pub enum Exo {
         /// fault. The next trial still needs the fault cleared, a self-test and an arm.
         #[arg(long)]
         learn_from_incomplete: bool,
+        /// A trial that finds the link lost (device unplugged or reset) waits this long for it
+        /// and reconnects (s; 0: the session stops). A fault latched meanwhile is cleared only
+        /// by the operator at the terminal; then the self-test runs before the next arm.
+        #[arg(long, default_value_t = DEFAULT_RECONNECT_S)]
+        reconnect_within: f64,
     },
     /// Continues a session of `exo learn` from its folder.
     Resume {
@@ -145,6 +150,9 @@ pub enum Exo {
         /// Output folder: every trial, the device's sensor batches, self-tests and timing.
         #[arg(long)]
         out: PathBuf,
+        /// As for `exo learn`: how long a trial waits for a lost link to come back (s).
+        #[arg(long, default_value_t = DEFAULT_RECONNECT_S)]
+        reconnect_within: f64,
     },
     /// Measures the host–device loop at 50 Hz for a while (armed, a constant low pressure):
     /// round trip, tick period, sensor age, command to apply, with p50 / p99 / max.
@@ -262,6 +270,16 @@ struct SessionFile {
     /// `--learn-from-incomplete`, kept for `exo resume`.
     #[serde(default)]
     learn_from_incomplete: bool,
+    /// `--reconnect-within`, kept for `exo resume`.
+    #[serde(default = "default_reconnect")]
+    reconnect_within: f64,
+}
+
+/// How long a device session waits for a lost link by default (s): an unplugged cable put back.
+const DEFAULT_RECONNECT_S: f64 = 30.0;
+
+fn default_reconnect() -> f64 {
+    DEFAULT_RECONNECT_S
 }
 
 fn learn(config: &ScenarioConfig, desc: SessionFile, out: &Path, device: Option<&str>) -> Result<()> {
@@ -283,8 +301,8 @@ fn learn(config: &ScenarioConfig, desc: SessionFile, out: &Path, device: Option<
         }
     }
     mtpilco_core::output::persist::write_durably(&file, serde_json::to_string(&desc)?.as_bytes())?;
-    let binding =
-        device.map(|d| crate::exo_device_cli::binding(d, out, config.seed, desc.learn_from_incomplete)).transpose()?;
+    let recovery = crate::exo_device_cli::recovery(desc.learn_from_incomplete, desc.reconnect_within)?;
+    let binding = device.map(|d| crate::exo_device_cli::binding(d, out, config.seed, recovery)).transpose()?;
     let outcome = mtpilco_exo_elbow::scenarios::experiment::learn_session_on(
         config,
         &method,
@@ -314,8 +332,8 @@ fn learn(config: &ScenarioConfig, desc: SessionFile, out: &Path, device: Option<
 
 pub fn run(cmd: Exo) -> Result<()> {
     match cmd {
-        Exo::Learn { scenario, config, method, session, out, device, learn_from_incomplete } => {
-            let desc = SessionFile { method, session, learn_from_incomplete };
+        Exo::Learn { scenario, config, method, session, out, device, learn_from_incomplete, reconnect_within } => {
+            let desc = SessionFile { method, session, learn_from_incomplete, reconnect_within };
             learn(&read_config(config, &scenario)?, desc, &out, device.as_deref())
         }
         Exo::Resume { dir, device } => {
@@ -332,10 +350,11 @@ pub fn run(cmd: Exo) -> Result<()> {
             crate::exo_device_cli::emulate(&link, load_user(&user)?, faults.as_deref(), seed, seconds)
         }
         Exo::Selftest { device, out } => crate::exo_device_cli::selftest(&device, out.as_deref()),
-        Exo::Run { device, strategy, eta, load, amplitude, trials, out } => {
+        Exo::Run { device, strategy, eta, load, amplitude, trials, out, reconnect_within } => {
             let task = mtpilco_exo_elbow::ExoTask { load_kg: load, amplitude_rad: amplitude };
             task.validate(&ExoParams::default(), "--load/--amplitude")?;
-            crate::exo_device_cli::run(&device, &strategy, eta, task, trials, &out)
+            let recovery = crate::exo_device_cli::recovery(false, reconnect_within)?;
+            crate::exo_device_cli::run(&device, &strategy, eta, task, trials, &out, recovery)
         }
         Exo::Timing { device, seconds, pressure, out } => {
             if !(seconds.is_finite() && seconds > 0.0) {

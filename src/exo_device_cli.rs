@@ -8,7 +8,7 @@ use mtpilco_exo_elbow::device::driver::{Driver, DriverConfig, SelfTestReport};
 use mtpilco_exo_elbow::device::emulator::Emulator;
 use mtpilco_exo_elbow::device::faults::FaultPlan;
 use mtpilco_exo_elbow::device::serve::{ServeLink, serve};
-use mtpilco_exo_elbow::device::system::{DeviceSystem, SharedDriver};
+use mtpilco_exo_elbow::device::system::{DeviceSystem, Operator, Recovery, SharedDriver};
 use mtpilco_exo_elbow::device::transport;
 use mtpilco_exo_elbow::scenarios::experiment::{DeviceBinding, Strategy};
 use mtpilco_exo_elbow::{ExoParams, ExoTask};
@@ -102,8 +102,43 @@ fn write_timing(driver: &SharedDriver, out: &Path) -> Result<String> {
     Ok(t.to_string())
 }
 
+/// The operator at the terminal: told the fault on standard error, answers on standard input.
+/// Without a terminal there is nobody to check the wearer, so nothing is cleared.
+struct TerminalOperator;
+
+impl Operator for TerminalOperator {
+    fn clear(&self, fault: &str) -> bool {
+        use std::io::IsTerminal;
+        eprintln!("fault latched: {fault}");
+        if !std::io::stdin().is_terminal() {
+            eprintln!("no operator at a terminal to clear it");
+            return false;
+        }
+        eprint!("check the wearer and the device, then type `clear` (anything else stops the session): ");
+        let mut line = String::new();
+        std::io::stdin().read_line(&mut line).is_ok() && line.trim() == "clear"
+    }
+}
+
+/// What a device session does with faults and lost links (`--learn-from-incomplete`,
+/// `--reconnect-within`), the operator being at the terminal.
+pub fn recovery(learn_from_incomplete: bool, reconnect_within: f64) -> Result<Recovery> {
+    if !(reconnect_within.is_finite() && (0.0..=3600.0).contains(&reconnect_within)) {
+        bail!("--reconnect-within {reconnect_within}: must be within [0, 3600] s");
+    }
+    Ok(Recovery { learn_from_incomplete, reconnect_within, operator: Some(Arc::new(TerminalOperator)) })
+}
+
 /// Runs a learned strategy on the device for `trials` trials (each on disk as it ends).
-pub fn run(device: &str, strategy: &Path, eta: f64, task: ExoTask, trials: usize, out: &Path) -> Result<()> {
+pub fn run(
+    device: &str,
+    strategy: &Path,
+    eta: f64,
+    task: ExoTask,
+    trials: usize,
+    out: &Path,
+    recovery: Recovery,
+) -> Result<()> {
     if !(eta.is_finite() && eta > 0.0) {
         bail!("--eta {eta}: must be a positive number");
     }
@@ -117,6 +152,7 @@ pub fn run(device: &str, strategy: &Path, eta: f64, task: ExoTask, trials: usize
     let driver: SharedDriver = Arc::new(Mutex::new(d));
     let mut system = DeviceSystem::new(driver.clone(), "run", task, mvc, false);
     system.incomplete_dir = Some(out.join("device"));
+    system.recovery = recovery;
     let mut rng = rand::rngs::StdRng::seed_from_u64(rand::random());
     let mut ctrl = s.controller(eta);
     for k in 0..trials {
@@ -152,15 +188,10 @@ pub fn timing(device: &str, seconds: f64, pressure: f64, out: &Path) -> Result<(
 }
 
 /// `exo learn --device`: the session on a device (the MVC recorded once per folder).
-pub fn binding(device: &str, out: &Path, seed: u64, learn_from_incomplete: bool) -> Result<DeviceBinding> {
+pub fn binding(device: &str, out: &Path, seed: u64, recovery: Recovery) -> Result<DeviceBinding> {
     let mut d = prepare(device, out)?;
     let mvc = mvc_of(&mut d, out, seed)?;
-    Ok(DeviceBinding {
-        driver: Arc::new(Mutex::new(d)),
-        mvc,
-        incomplete_dir: Some(out.join("device")),
-        learn_from_incomplete,
-    })
+    Ok(DeviceBinding { driver: Arc::new(Mutex::new(d)), mvc, incomplete_dir: Some(out.join("device")), recovery })
 }
 
 /// Writes the timing of a device session.

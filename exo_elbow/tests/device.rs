@@ -160,7 +160,7 @@ fn a_learning_session_on_the_emulator_gives_the_simulators_trials_and_strategy()
         driver: Arc::new(Mutex::new(driver)),
         mvc,
         incomplete_dir: Some(dir_dev.clone()),
-        learn_from_incomplete: false,
+        recovery: Default::default(),
     };
     let on_device = learn_session_on(&config, &method, 0, Some(&dir_dev), &mut Silent, Some(binding)).unwrap();
 

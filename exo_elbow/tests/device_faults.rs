@@ -7,7 +7,8 @@ use mtpilco_core::system::System;
 use mtpilco_exo_elbow::device::driver::{Driver, DriverConfig};
 use mtpilco_exo_elbow::device::emulator::Emulator;
 use mtpilco_exo_elbow::device::faults::{FaultKind, FaultPlan, PlannedFault};
-use mtpilco_exo_elbow::device::system::DeviceSystem;
+use mtpilco_exo_elbow::device::supervisor::SupervisorState;
+use mtpilco_exo_elbow::device::system::{DeviceSystem, Operator};
 use mtpilco_exo_elbow::device::transport::InProcess;
 use mtpilco_exo_elbow::{ExoParams, ExoTask};
 use nalgebra::DVector;
@@ -141,22 +142,98 @@ fn an_interrupted_trial_is_learned_from_only_when_the_session_says_so() {
     let (mut system, driver) = setup(FaultPlan::default());
     let dir = std::env::temp_dir().join(format!("mtpilco-incomplete-learn-{}", std::process::id()));
     system.incomplete_dir = Some(dir.clone());
-    system.learn_from_incomplete = true;
+    system.recovery.learn_from_incomplete = true;
     let mut ctrl = |k: usize, _: &DVector<f64>| DVector::from_element(1, if k == 4 { f64::NAN } else { 0.2 });
     let trial = system.run_trial(&mut ctrl, 10, &mut StdRng::seed_from_u64(2)).unwrap();
     assert_eq!((trial.controls.len(), trial.states.len()), (4, 5), "the four periods that ended");
     assert!(trial.controls.iter().all(|u| u[0].is_finite()));
     assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 1, "and kept as incomplete");
-    // The session goes on, but not around the fault: the next trial is refused before any
-    // pressure (the self-test finds the device not at rest after the stop).
+    // The session goes on, but not around the fault: with nobody to clear it, the next trial
+    // is refused before anything is armed.
     let mut steady = |_: usize, _: &DVector<f64>| DVector::from_element(1, 0.2);
     let next = system.run_trial(&mut steady, 10, &mut StdRng::seed_from_u64(3));
-    assert!(next.as_ref().is_err_and(|e| e.to_string().contains("self-test")), "{next:?}");
+    assert!(next.as_ref().is_err_and(|e| e.to_string().contains("operator clears")), "{next:?}");
     assert_ne!(
         driver.lock().unwrap().supervisor_state(),
         mtpilco_exo_elbow::device::supervisor::SupervisorState::Active
     );
+    // An operator who clears it: a self-test, an arm, and the trial runs.
+    let operator = Arc::new(Clearing::default());
+    system.recovery.operator = Some(operator.clone());
+    let next = system.run_trial(&mut steady, 10, &mut StdRng::seed_from_u64(3)).unwrap();
+    assert_eq!(next.controls.len(), 10);
+    assert_eq!(operator.asked(), vec!["policy output NaN is not a pressure".to_string()]);
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// An operator who clears every fault and remembers what it was asked.
+#[derive(Default)]
+struct Clearing(Mutex<Vec<String>>);
+
+impl Clearing {
+    fn asked(&self) -> Vec<String> {
+        self.0.lock().unwrap().iter().map(|f| f.split(':').next().unwrap_or("").trim().to_string()).collect()
+    }
+}
+
+impl Operator for Clearing {
+    fn clear(&self, fault: &str) -> bool {
+        self.0.lock().unwrap().push(fault.to_string());
+        true
+    }
+}
+
+/// A trial during which the cable is pulled for `unplugged` s, 0.6 s into the motion.
+fn unplugged_for(unplugged: f64) -> (DeviceSystem, Arc<Mutex<Driver>>) {
+    let mut ctrl = |_: usize, _: &DVector<f64>| DVector::from_element(1, 0.2);
+    let (mut dry, _) = setup(FaultPlan::default());
+    dry.run_trial(&mut ctrl, 10, &mut StdRng::seed_from_u64(2)).unwrap();
+    let at = dry.last_trial_started_at.unwrap() + 1.6;
+    let plan = FaultPlan {
+        fault: vec![PlannedFault { at, duration: unplugged, fault: FaultKind::Unplug, p: 1.0, value: 0.0 }],
+    };
+    let (mut system, driver) = setup(plan);
+    let e = system.run_trial(&mut ctrl, 10, &mut StdRng::seed_from_u64(2)).unwrap_err().to_string();
+    assert!(e.contains("link lost"), "{e}");
+    (system, driver)
+}
+
+#[test]
+fn a_session_reconnects_after_an_unplug_and_arms_only_after_the_operator_and_a_self_test() {
+    let mut ctrl = |_: usize, _: &DVector<f64>| DVector::from_element(1, 0.2);
+    // The cable is back 2 s later; the next trial waits up to 5 s for it.
+    let (mut system, driver) = unplugged_for(2.0);
+    let old_session = driver.lock().unwrap().counters();
+    system.recovery.reconnect_within = 5.0;
+    let operator = Arc::new(Clearing::default());
+    system.recovery.operator = Some(operator.clone());
+    let started = driver.lock().unwrap().now();
+    let trial = system.run_trial(&mut ctrl, 10, &mut StdRng::seed_from_u64(3)).unwrap();
+    assert_eq!(trial.controls.len(), 10);
+    let d = driver.lock().unwrap();
+    assert_eq!(d.timing.reconnects, 1);
+    assert_eq!(operator.asked(), vec!["link lost".to_string()], "the latched loss is the operator's to clear");
+    // It armed after the link came back, never during the unplug.
+    assert!(system.last_trial_started_at.unwrap() - started >= 1.0, "armed before the cable was back");
+    assert!(d.counters().refused() >= old_session.refused());
+    drop(d);
+
+    // Without an operator, or with a link that does not come back in time, nothing is armed.
+    let (mut system, driver) = unplugged_for(2.0);
+    system.recovery.reconnect_within = 5.0;
+    let e = system.run_trial(&mut ctrl, 10, &mut StdRng::seed_from_u64(3)).unwrap_err().to_string();
+    assert!(e.contains("link lost") && e.contains("operator clears"), "{e}");
+    assert_eq!(driver.lock().unwrap().timing.reconnects, 1);
+    let (mut system, driver) = unplugged_for(10.0);
+    system.recovery.reconnect_within = 1.0;
+    system.recovery.operator = Some(Arc::new(Clearing::default()));
+    let e = system.run_trial(&mut ctrl, 10, &mut StdRng::seed_from_u64(3)).unwrap_err().to_string();
+    assert!(e.contains("not back within 1 s"), "{e}");
+    assert_ne!(driver.lock().unwrap().supervisor_state(), SupervisorState::Active);
+    // No reconnection time: the session stops at the lost link.
+    let (mut system, _) = unplugged_for(2.0);
+    let e = system.run_trial(&mut ctrl, 10, &mut StdRng::seed_from_u64(3)).unwrap_err().to_string();
+    assert!(e.contains("no reconnection time set"), "{e}");
 }
 
 #[test]

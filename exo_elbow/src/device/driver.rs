@@ -112,6 +112,9 @@ pub struct Driver {
     log: Option<std::io::BufWriter<std::fs::File>>,
 }
 
+/// Seconds between reconnection attempts.
+const RECONNECT_RETRY: f64 = 0.2;
+
 fn link_error(what: &str, e: impl std::fmt::Display) -> Error {
     Error::Invalid { what: format!("device link: {what}"), reason: e.to_string() }
 }
@@ -185,20 +188,91 @@ impl Driver {
             timing: Timing::default(),
             log: None,
         };
-        d.rx.open(session);
-        let nonce = session.rotate_left(13) ^ 0x5eed_1234;
-        d.send(Message::Hello { nonce })?;
-        let ack = d.await_reply(1.0, |m| matches!(m, Message::HelloAck { nonce: n, .. } if *n == nonce))?;
-        let Message::HelloAck { fw_version, device_id, hw_p_cap, boot_id, fw_hash, .. } = ack else { unreachable!() };
-        d.device = Some(DeviceInfo {
-            fw_version,
-            fw_hash,
-            device_id,
-            boot_id,
-            hw_p_cap: protocol::pressure_from_wire(hw_p_cap),
-        });
-        d.configure()?;
+        d.handshake()?;
         Ok(d)
+    }
+
+    /// HELLO with this session's id, the device's identity, and the configuration sent and
+    /// read back.
+    fn handshake(&mut self) -> Result<DeviceInfo> {
+        self.rx.open(self.session);
+        let nonce = self.session.rotate_left(13) ^ 0x5eed_1234;
+        self.send(Message::Hello { nonce })?;
+        let ack = self.await_reply(1.0, |m| matches!(m, Message::HelloAck { nonce: n, .. } if *n == nonce))?;
+        let Message::HelloAck { fw_version, device_id, hw_p_cap, boot_id, fw_hash, .. } = ack else { unreachable!() };
+        let info =
+            DeviceInfo { fw_version, fw_hash, device_id, boot_id, hw_p_cap: protocol::pressure_from_wire(hw_p_cap) };
+        self.device = Some(info.clone());
+        self.configure()?;
+        Ok(info)
+    }
+
+    /// Whether the link is lost (unplugged, reset, or another session's frames), and why.
+    pub fn link_lost(&self) -> Option<&str> {
+        self.link_lost.as_deref()
+    }
+
+    /// After a lost link: opens it again and repeats the handshake in a new session until it
+    /// succeeds or `within` seconds pass. The device must be the one it was (same id); what the
+    /// supervisor latched stays latched, so the next arm still needs the operator's clear and a
+    /// passed self-test. Frames of the old session are refused from now on.
+    pub fn reconnect(&mut self, within: f64) -> Result<DeviceInfo> {
+        let before = self.device.clone();
+        let why = self.link_lost.clone().unwrap_or_else(|| "asked to".into());
+        let until = self.transport.now() + within;
+        loop {
+            let failed = match self.reconnect_once(before.as_ref()) {
+                Ok(info) => {
+                    self.timing.reconnects += 1;
+                    return Ok(info);
+                }
+                Err(e) => e,
+            };
+            let now = self.transport.now();
+            if now >= until {
+                return Err(link_error(
+                    "reconnect",
+                    format!("{} gone ({why}); not back within {within} s: {failed}", self.transport.describe()),
+                ));
+            }
+            self.transport.wait_until((now + RECONNECT_RETRY).min(until));
+        }
+    }
+
+    fn reconnect_once(&mut self, before: Option<&DeviceInfo>) -> std::result::Result<DeviceInfo, String> {
+        self.transport.reopen().map_err(|e| e.to_string())?;
+        let counters = self.rx.counters;
+        self.rx = SequenceGate::default();
+        self.rx.counters = counters;
+        self.decoder = Decoder::default();
+        self.session = self.session.wrapping_add(1) | 1;
+        self.tx_seq = 0;
+        self.latest = None;
+        self.samples.clear();
+        self.expected_counter = None;
+        self.lost_at.clear();
+        self.replies.clear();
+        self.sent_at.clear();
+        self.link_lost = None;
+        self.feeding = true;
+        self.permit = None;
+        self.next_tick = self.transport.now();
+        // A device that rebooted meanwhile announces it: not a reset under this session.
+        self.device = None;
+        let info = self.handshake().map_err(|e| e.to_string())?;
+        match before {
+            Some(b) if b.device_id != info.device_id => {
+                let e = format!("device {:08x} answered where {:08x} was", info.device_id, b.device_id);
+                self.link_lost = Some(e.clone());
+                Err(e)
+            }
+            _ => Ok(info),
+        }
+    }
+
+    /// The fault the supervisor latched, if any (cleared only by [`Driver::clear`]).
+    pub fn latched_fault(&self) -> Option<String> {
+        self.supervisor.latched().map(|f| f.to_string())
     }
 
     /// Sends the configuration and accepts it only if the device reads it back equal.
@@ -437,6 +511,10 @@ impl Driver {
         }
         let late = start > self.next_tick;
         self.pump(self.next_tick);
+        if self.link_lost.is_some() {
+            // A gone link answers at once: the tick still takes its time.
+            self.transport.wait_until(self.next_tick);
+        }
         let end = self.transport.now();
         self.timing.tick_period.push(end - self.timing.last_tick_end.unwrap_or(end - TICK));
         self.timing.last_tick_end = Some(end);
@@ -748,11 +826,15 @@ impl Driver {
         outcome
     }
 
-    /// Keeps the link alive for `seconds` (commands at 50 Hz, no pressure unless active).
+    /// Keeps the link alive for `seconds` (commands at 50 Hz, no pressure unless active);
+    /// stops at a lost link once the supervisor has seen it.
     pub fn idle(&mut self, seconds: f64) -> Result<()> {
         let until = self.transport.now() + seconds;
         while self.transport.now() < until {
             self.idle_tick()?;
+            if self.link_lost.is_some() {
+                break;
+            }
         }
         Ok(())
     }

@@ -29,6 +29,37 @@ pub struct IncompleteTrial {
     pub trajectory: Trajectory,
 }
 
+/// Who clears a latched fault: a person who has checked the wearer and the device. A trial
+/// that finds a fault latched asks before anything is armed; no operator, or no answer, is no.
+pub trait Operator: Send + Sync {
+    /// Whether to clear `fault` (what the supervisor latched) now.
+    fn clear(&self, fault: &str) -> bool;
+}
+
+/// What a session does when a trial meets a fault or a lost link.
+#[derive(Clone, Default)]
+pub struct Recovery {
+    /// Hand an interrupted trial's periods that ended to the session as the trial (it is
+    /// also kept as incomplete), instead of stopping the session with the fault. The next
+    /// trial still needs the fault cleared, a self-test and an arm.
+    pub learn_from_incomplete: bool,
+    /// How long a trial that finds the link lost (the device unplugged, reset or answering in
+    /// another session) waits for it to come back and reconnects (s); 0: the session stops.
+    pub reconnect_within: f64,
+    /// Who may clear a latched fault before the next trial (none: the session stops).
+    pub operator: Option<Arc<dyn Operator>>,
+}
+
+impl std::fmt::Debug for Recovery {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Recovery")
+            .field("learn_from_incomplete", &self.learn_from_incomplete)
+            .field("reconnect_within", &self.reconnect_within)
+            .field("operator", &self.operator.is_some())
+            .finish()
+    }
+}
+
 /// A task of the device.
 pub struct DeviceSystem {
     pub driver: SharedDriver,
@@ -38,10 +69,7 @@ pub struct DeviceSystem {
     pub previous_control_in_state: bool,
     /// Where incomplete trials are written (none: only the error says what happened).
     pub incomplete_dir: Option<PathBuf>,
-    /// Hand an interrupted trial's periods that ended to the session as the trial (it is
-    /// also kept as incomplete), instead of stopping the session with the fault. The next
-    /// trial still needs the fault cleared, a self-test and an arm.
-    pub learn_from_incomplete: bool,
+    pub recovery: Recovery,
     /// When the last trial's first tick came (host clock, s).
     pub last_trial_started_at: Option<f64>,
     trials: u32,
@@ -62,10 +90,44 @@ impl DeviceSystem {
             mvc,
             previous_control_in_state,
             incomplete_dir: None,
-            learn_from_incomplete: false,
+            recovery: Recovery::default(),
             last_trial_started_at: None,
             trials: 0,
         }
+    }
+}
+
+impl DeviceSystem {
+    /// Before a trial: a lost link is reconnected (within [`Recovery::reconnect_within`]) and a
+    /// latched fault is cleared if the operator says so; otherwise the session stops here,
+    /// with nothing armed.
+    fn recover(&self, driver: &mut Driver, trial: u32) -> Result<()> {
+        let what = || format!("device before trial {trial} of task {}", self.name);
+        // A host busy between trials learns how the link is from a couple of ticks.
+        driver.idle(2.0 * crate::user::sim::TICK)?;
+        if let Some(why) = driver.link_lost() {
+            if self.recovery.reconnect_within <= 0.0 {
+                return Err(Error::Invalid {
+                    what: what(),
+                    reason: format!("link lost ({why}); no reconnection time set"),
+                });
+            }
+            let why = why.to_string();
+            driver
+                .reconnect(self.recovery.reconnect_within)
+                .map_err(|e| Error::Invalid { what: what(), reason: format!("link lost ({why}): {e}") })?;
+        }
+        if let Some(fault) = driver.latched_fault() {
+            let cleared = self.recovery.operator.as_ref().is_some_and(|op| op.clear(&fault));
+            if !cleared {
+                return Err(Error::Invalid {
+                    what: what(),
+                    reason: format!("fault latched ({fault}); nothing is armed until an operator clears it"),
+                });
+            }
+            driver.clear()?;
+        }
+        Ok(())
     }
 }
 
@@ -88,6 +150,7 @@ impl System for DeviceSystem {
             what: "device driver".into(),
             reason: "a thread panicked while driving the device".into(),
         })?;
+        self.recover(&mut driver, trial)?;
         if !driver.permit_valid() {
             let report = driver.self_test()?;
             if !report.passed {
@@ -129,7 +192,7 @@ impl System for DeviceSystem {
                 mtpilco_core::output::persist::write_durably(&path, &json)?;
                 saved = format!(" (kept in {})", path.display());
             }
-            if self.learn_from_incomplete && !record.trajectory.controls.is_empty() {
+            if self.recovery.learn_from_incomplete && !record.trajectory.controls.is_empty() {
                 return Ok(record.trajectory);
             }
             return Err(Error::Invalid {

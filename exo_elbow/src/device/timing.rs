@@ -22,6 +22,9 @@ pub struct Timing {
     pub overruns: u64,
     /// Control periods whose policy answer came after the period's first tick deadline.
     pub missed_policy_deadlines: u64,
+    /// Times the link was lost and reconnected.
+    #[serde(default)]
+    pub reconnects: u64,
     #[serde(skip)]
     pub last_tick_end: Option<f64>,
 }
@@ -66,6 +69,7 @@ pub struct TimingSummary {
     pub policy_time: Spread,
     pub overruns: u64,
     pub missed_policy_deadlines: u64,
+    pub reconnects: u64,
     pub link: super::gate::LinkCounters,
 }
 
@@ -80,6 +84,7 @@ impl Timing {
             policy_time: spread(&self.policy_time),
             overruns: self.overruns,
             missed_policy_deadlines: self.missed_policy_deadlines,
+            reconnects: self.reconnects,
             link,
         }
     }
@@ -99,9 +104,10 @@ impl std::fmt::Display for TimingSummary {
         row(f, "policy time", &self.policy_time)?;
         writeln!(
             f,
-            "overruns {}, missed policy deadlines {}, frames accepted {}, CRC errors {}, framing {}, gaps {}, stale session {}, duplicates or old {}",
+            "overruns {}, missed policy deadlines {}, reconnects {}, frames accepted {}, CRC errors {}, framing {}, gaps {}, stale session {}, duplicates or old {}",
             self.overruns,
             self.missed_policy_deadlines,
+            self.reconnects,
             self.link.accepted,
             self.link.crc,
             self.link.framing,

@@ -19,6 +19,19 @@ pub trait Transport: Send {
     fn recv_until(&mut self, buf: &mut [u8], deadline: f64) -> io::Result<usize>;
     /// What this link is, for logs and errors.
     fn describe(&self) -> String;
+    /// Opens the link again after the device went away (a serial port re-enumerated after an
+    /// unplug, a new socket); an error while the device is still gone. What queued before is
+    /// dropped: it belongs to the lost session.
+    fn reopen(&mut self) -> io::Result<()>;
+    /// Waits until `deadline` (s) without reading (between reconnection attempts).
+    fn wait_until(&mut self, deadline: f64);
+}
+
+/// Sleeps on the wall clock until `deadline` on a link whose clock is `now`.
+fn sleep_until(now: f64, deadline: f64) {
+    if deadline > now {
+        std::thread::sleep(Duration::from_secs_f64(deadline - now));
+    }
 }
 
 /// The emulator in this process, on a virtual clock that jumps to the next event.
@@ -77,6 +90,22 @@ impl Transport for InProcess {
     fn describe(&self) -> String {
         "in-process emulator (virtual clock)".into()
     }
+    fn reopen(&mut self) -> io::Result<()> {
+        if self.emulator.unplugged(self.now_us) {
+            return Err(io::Error::new(ErrorKind::NotConnected, "emulated device still unplugged"));
+        }
+        self.inbox.clear();
+        Ok(())
+    }
+    fn wait_until(&mut self, deadline: f64) {
+        // The device runs on meanwhile (its watchdog, its ticks); what it sends is lost.
+        let deadline_us = (deadline * 1e6).round().max(0.0) as u64;
+        while self.now_us < deadline_us {
+            self.now_us = self.emulator.next_event_us().clamp(self.now_us + 1, deadline_us);
+            self.emulator.advance_to(self.now_us);
+            self.emulator.take_output();
+        }
+    }
 }
 
 /// UDP to a device (or the emulator) at `peer`.
@@ -132,6 +161,16 @@ impl Transport for Udp {
     fn describe(&self) -> String {
         format!("udp:{}", self.peer)
     }
+    fn reopen(&mut self) -> io::Result<()> {
+        let socket = std::net::UdpSocket::bind("127.0.0.1:0")?;
+        socket.connect(self.peer)?;
+        self.socket = socket;
+        self.pending.clear();
+        Ok(())
+    }
+    fn wait_until(&mut self, deadline: f64) {
+        sleep_until(self.now(), deadline);
+    }
 }
 
 /// A serial port: the real device's USB-serial link, or the emulator's pseudo-terminal.
@@ -175,6 +214,16 @@ impl Transport for Serial {
     }
     fn describe(&self) -> String {
         self.path.clone()
+    }
+    fn reopen(&mut self) -> io::Result<()> {
+        let start = self.start;
+        *self = Self::open(&self.path)?;
+        // One clock for the whole session, across reconnections.
+        self.start = start;
+        Ok(())
+    }
+    fn wait_until(&mut self, deadline: f64) {
+        sleep_until(self.now(), deadline);
     }
 }
 

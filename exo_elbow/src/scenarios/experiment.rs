@@ -197,9 +197,8 @@ pub struct DeviceBinding {
     pub mvc: [f64; 2],
     /// Where trials the supervisor interrupts are kept.
     pub incomplete_dir: Option<PathBuf>,
-    /// Learn from the periods of an interrupted trial that ended (see
-    /// [`crate::device::system::DeviceSystem::learn_from_incomplete`]).
-    pub learn_from_incomplete: bool,
+    /// Faults and lost links: learn from incomplete trials, reconnect, who clears.
+    pub recovery: crate::device::system::Recovery,
 }
 
 impl std::fmt::Debug for DeviceBinding {
@@ -284,7 +283,7 @@ impl Problem for ExoProblem {
                         previous,
                     );
                     system.incomplete_dir = d.incomplete_dir.clone();
-                    system.learn_from_incomplete = d.learn_from_incomplete;
+                    system.recovery = d.recovery.clone();
                     return Ok(LearningTask::new(spec.name.clone(), eta, Box::new(system)));
                 }
                 let mut sim = task_sim(&self.scenario, spec)?;
