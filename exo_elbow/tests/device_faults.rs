@@ -247,3 +247,27 @@ fn fault_plans_name_what_is_wrong() {
     let ok = FaultPlan::from_toml("[[fault]]\nat = 12.0\nfor = 2.0\nfault = \"drop\"\np = 0.3\n").unwrap();
     assert_eq!(ok.fault[0].duration, 2.0);
 }
+
+#[test]
+fn the_drift_of_the_devices_clock_is_fitted_and_one_way_times_stay_true() {
+    // A device clock 300 ppm fast: over a minute the stamps gain 18 ms on the host's clock.
+    let plan = FaultPlan {
+        fault: vec![PlannedFault { at: 0.0, duration: 1e6, fault: FaultKind::ClockDrift, p: 1.0, value: 300.0 }],
+    };
+    let (mut system, driver) = setup(plan);
+    let mut ctrl = |_: usize, _: &DVector<f64>| DVector::from_element(1, 0.2);
+    let mut rng = StdRng::seed_from_u64(2);
+    for _ in 0..20 {
+        system.run_trial(&mut ctrl, 10, &mut rng).unwrap();
+    }
+    let d = driver.lock().unwrap();
+    let ppm = d.clock().drift_ppm().unwrap();
+    eprintln!("fitted drift {ppm:.2} ppm over {} exchanges, {:.0} s", d.clock().exchanges(), d.now());
+    assert!(d.now() > 60.0 && d.clock().exchanges() > 30);
+    assert!((ppm - 300.0).abs() < 10.0, "fitted {ppm} ppm for 300");
+    // In process a batch arrives the moment it is sent: its one-way time is 0 on a correct
+    // clock, and a sample is at most a tick old when the policy decides.
+    let t = d.timing.summary(d.counters());
+    assert!(t.device_to_host.max.abs() < 1e-3, "device to host {:?}", t.device_to_host);
+    assert!(t.sensor_age.max <= 0.02 + 1e-3 && t.sensor_age.p50 >= -1e-3, "sensor age {:?}", t.sensor_age);
+}

@@ -3,6 +3,7 @@
 //! against absolute deadlines that feeds the device watchdog with a command every tick, and
 //! the sensor stream turned into what the supervisor and the EMG chain read.
 
+use super::clock::ClockSync;
 use super::gate::{LinkCounters, SequenceGate};
 use super::protocol::{
     self, BATCH_SAMPLES, Decoder, DeviceConfig, Frame, MAX_WIRE, Message, SensorBatch, fault, mark, selftest, status,
@@ -110,7 +111,14 @@ pub struct Driver {
     permit: Option<ArmPermit>,
     pub timing: Timing,
     log: Option<std::io::BufWriter<std::fs::File>>,
+    clock: ClockSync,
+    /// TIME_SYNCs in flight: t1, when sent, and whether someone awaits the reply.
+    syncs_sent: VecDeque<(u64, f64, bool)>,
+    last_sync: f64,
 }
+
+/// Seconds between the fast loop's TIME_SYNC exchanges.
+const SYNC_PERIOD: f64 = 1.0;
 
 /// Seconds between reconnection attempts.
 const RECONNECT_RETRY: f64 = 0.2;
@@ -187,6 +195,9 @@ impl Driver {
             permit: None,
             timing: Timing::default(),
             log: None,
+            clock: ClockSync::default(),
+            syncs_sent: VecDeque::new(),
+            last_sync: f64::NEG_INFINITY,
         };
         d.handshake()?;
         Ok(d)
@@ -253,6 +264,9 @@ impl Driver {
         self.lost_at.clear();
         self.replies.clear();
         self.sent_at.clear();
+        self.syncs_sent.clear();
+        // A device that rebooted meanwhile has a new clock.
+        self.clock = ClockSync::default();
         self.link_lost = None;
         self.feeding = true;
         self.permit = None;
@@ -336,6 +350,21 @@ impl Driver {
         Ok(())
     }
 
+    /// Sends a TIME_SYNC whose reply feeds the clock fit (and the replies, if `awaited`).
+    fn send_time_sync(&mut self, t1: u64, awaited: bool) -> Result<()> {
+        self.syncs_sent.push_back((t1, self.transport.now(), awaited));
+        // Unanswered ones are not kept for ever.
+        while self.syncs_sent.len() > 32 {
+            self.syncs_sent.pop_front();
+        }
+        self.send(Message::TimeSync { t1 })
+    }
+
+    /// The device's clock as fitted from the TIME_SYNC exchanges.
+    pub fn clock(&self) -> &ClockSync {
+        &self.clock
+    }
+
     /// Reads and handles everything that arrives until `deadline`.
     fn pump(&mut self, deadline: f64) {
         let mut buf = [0u8; 4096];
@@ -387,6 +416,15 @@ impl Driver {
         }
         match frame.message {
             Message::Sensors(b) => self.on_batch(b, now),
+            Message::TimeSyncReply { t1, t2, t3 } => {
+                let Some(i) = self.syncs_sent.iter().position(|s| s.0 == t1) else { return };
+                let (_, sent, awaited) = self.syncs_sent.remove(i).expect("found");
+                self.clock.add(sent, t2, t3, now);
+                self.timing.clock_drift_ppm = self.clock.drift_ppm();
+                if awaited {
+                    self.replies.push_back((frame.message, now));
+                }
+            }
             other => self.replies.push_back((other, now)),
         }
     }
@@ -417,6 +455,9 @@ impl Driver {
         }
         if let Some((_, prev)) = self.latest {
             self.timing.batch_interval.push(now - prev);
+        }
+        if let Some(sampled) = self.clock.to_host(b.device_time_us) {
+            self.timing.device_to_host.push(now - sampled);
         }
         if let Some(w) = &mut self.log {
             let emg: Vec<String> = b.emg_biceps.iter().chain(&b.emg_triceps).map(|v| v.to_string()).collect();
@@ -504,6 +545,10 @@ impl Driver {
             }
         }
         let start = self.transport.now();
+        if self.feeding && start - self.last_sync >= SYNC_PERIOD {
+            self.last_sync = start;
+            self.send_time_sync((start * 1e6) as u64, false)?;
+        }
         // Absolute deadlines: a late tick does not push the schedule back.
         self.next_tick += TICK;
         if self.next_tick < start - 5.0 * TICK {
@@ -632,7 +677,7 @@ impl Driver {
         for k in 0..self.config.pings {
             let t1 = (self.transport.now() * 1e6) as u64 ^ k as u64;
             let sent = self.transport.now();
-            self.send(Message::TimeSync { t1 })?;
+            self.send_time_sync(t1, true)?;
             if let Ok((_, at)) =
                 self.await_reply_at(0.2, |m| matches!(m, Message::TimeSyncReply { t1: r, .. } if *r == t1))
             {
@@ -929,8 +974,9 @@ impl TickDevice for Driver {
             t.sample.emg[k] = s;
         }
         t.sample.emg_count = n;
-        if let Some((_, at)) = self.latest {
-            self.timing.sensor_age.push(self.transport.now() - at);
+        if let Some((b, at)) = &self.latest {
+            let sampled = self.clock.to_host(b.device_time_us).unwrap_or(*at);
+            self.timing.sensor_age.push(self.transport.now() - sampled);
         }
         Ok(t)
     }

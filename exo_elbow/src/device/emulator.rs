@@ -176,6 +176,17 @@ impl Emulator {
         }
     }
 
+    /// Bytes from the host that were waiting when this emulator woke late for an event due at
+    /// `due_us`, read at `now_us`: the firmware's rules take them at `due_us` (a command the
+    /// host sent in time fed the watchdog in time), but a TIME_SYNC is stamped `now_us`, when
+    /// it was read — a host that answers the late batch at once sends its TIME_SYNC just then,
+    /// and a stamp at `due_us` put the device's clock 8 ms behind on this machine's UDP.
+    pub fn receive_late(&mut self, bytes: &[u8], due_us: u64, now_us: u64) {
+        self.firmware.read_at_us = Some(now_us);
+        self.receive(bytes, due_us);
+        self.firmware.read_at_us = None;
+    }
+
     /// Runs every tick that ends at or before `now_us`.
     pub fn advance_to(&mut self, now_us: u64) {
         loop {

@@ -43,6 +43,8 @@ pub enum FaultKind {
     Reset,
     Estop,
     ClampMissing,
+    /// The device's clock runs `value` ppm fast (negative: slow) while the fault lasts.
+    ClockDrift,
     // Sensors.
     EmgFlat,
     EmgClipping,
@@ -159,6 +161,7 @@ impl Injector {
         fw.defects.watchdog_disabled = self.plan.active(FaultKind::WatchdogDisabled, now_us).is_some();
         fw.defects.clamp_missing = self.plan.active(FaultKind::ClampMissing, now_us).is_some();
         fw.defects.estop = self.plan.active(FaultKind::Estop, now_us).is_some();
+        fw.defects.clock_ppm = self.plan.active(FaultKind::ClockDrift, now_us).map_or(0.0, |f| f.value);
         let sensor = |k| self.plan.active(k, now_us).map(|f| f.value);
         fw.plant.now_us = now_us;
         fw.plant.active = SensorFaults {

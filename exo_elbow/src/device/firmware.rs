@@ -39,12 +39,36 @@ pub struct Defects {
     pub clamp_missing: bool,
     /// The E-stop is pressed.
     pub estop: bool,
+    /// How much faster than true time the device's clock runs (ppm; a crystal's tolerance).
+    pub clock_ppm: f64,
+}
+
+/// The device's own microsecond clock: true time from boot at the device's rate, a line that
+/// bends only where the rate changes (so that a stamp of an earlier event is earlier).
+#[derive(Clone, Copy, Debug, Default)]
+struct DeviceClock {
+    anchor_true_us: u64,
+    anchor_device_us: f64,
+    ppm: f64,
+}
+
+impl DeviceClock {
+    fn read(&mut self, now_us: u64, ppm: f64) -> u64 {
+        let at = |c: &Self, t: u64| c.anchor_device_us + (t as f64 - c.anchor_true_us as f64) * (1.0 + c.ppm * 1e-6);
+        if ppm != self.ppm {
+            self.anchor_device_us = at(self, now_us);
+            self.anchor_true_us = now_us;
+            self.ppm = ppm;
+        }
+        at(self, now_us).max(0.0) as u64
+    }
 }
 
 /// The firmware's state.
 pub struct Firmware<P: Plant> {
     pub plant: P,
     pub defects: Defects,
+    clock: DeviceClock,
     boot_id: u32,
     device_id: u32,
     hw_p_cap: u16,
@@ -67,6 +91,9 @@ pub struct Firmware<P: Plant> {
     rest_emg: [Vec<f64>; 2],
     out: Vec<u8>,
     events: Vec<String>,
+    /// When the bytes being handled were read, if later than the time the rules take them at
+    /// (bytes an emulator woke late for): what a TIME_SYNC reply stamps, as a UART would.
+    pub read_at_us: Option<u64>,
 }
 
 /// CRC-32C of the emulator's identity: the firmware hash it reports.
@@ -80,6 +107,7 @@ impl<P: Plant> Firmware<P> {
         let mut fw = Self {
             plant,
             defects: Defects::default(),
+            clock: DeviceClock::default(),
             boot_id,
             device_id,
             hw_p_cap: protocol::pressure_to_wire(hw_p_cap_mpa),
@@ -101,6 +129,7 @@ impl<P: Plant> Firmware<P> {
             rest_emg: [Vec::new(), Vec::new()],
             out: Vec::new(),
             events: vec![format!("boot {boot_id:08x}: vented")],
+            read_at_us: None,
         };
         fw.send(Message::Boot { boot_id, fw_hash: emulator_fw_hash() });
         fw
@@ -246,7 +275,10 @@ impl<P: Plant> Firmware<P> {
                 self.events.push(format!("faults cleared (0x{clear:02x})"));
             }
             Message::SelfTest { kind } => self.self_test(kind),
-            Message::TimeSync { t1 } => self.send(Message::TimeSyncReply { t1, t2: now_us, t3: now_us }),
+            Message::TimeSync { t1 } => {
+                let stamp = self.clock.read(self.read_at_us.unwrap_or(now_us).max(now_us), self.defects.clock_ppm);
+                self.send(Message::TimeSyncReply { t1, t2: stamp, t3: stamp })
+            }
             Message::Mark { kind, trial, steps, load_g, amplitude_urad, noise_seed } => {
                 self.plant.mark(&Mark { kind, trial, steps, load_g, amplitude_urad, noise_seed });
             }
@@ -322,7 +354,7 @@ impl<P: Plant> Firmware<P> {
         let n = sample.emg_count.min(BATCH_SAMPLES);
         let mut batch = SensorBatch {
             sample_counter: self.sample_counter,
-            device_time_us: now_us,
+            device_time_us: self.clock.read(now_us, self.defects.clock_ppm),
             angle: protocol::angle_to_wire(sample.angle),
             velocity: protocol::angle_to_wire(sample.velocity),
             p_measured: protocol::pressure_to_wire(sample.pressure),

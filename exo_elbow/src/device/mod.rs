@@ -5,6 +5,7 @@
 //! driver and the device as a `System`; and the emulator side: the firmware's rules, the
 //! emulated user and muscle, the fault plan, the real-time server and the transports.
 
+pub mod clock;
 pub mod cobs;
 pub mod crc32c;
 pub mod driver;

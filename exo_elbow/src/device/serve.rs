@@ -11,7 +11,7 @@ pub enum ServeLink {
     /// A pseudo-terminal pair: the emulator keeps the master, a host opens the slave's path.
     Pty { master: serialport::TTYPort, path: String },
     /// A UDP socket; the emulator answers the address it last heard from.
-    Udp { socket: std::net::UdpSocket, peer: Option<std::net::SocketAddr> },
+    Udp { socket: std::net::UdpSocket, peer: Option<std::net::SocketAddr>, clock: Instant },
 }
 
 impl ServeLink {
@@ -29,7 +29,8 @@ impl ServeLink {
     /// A UDP socket bound to `addr` (e.g. 127.0.0.1:7000).
     pub fn udp(addr: &str) -> io::Result<Self> {
         let socket = std::net::UdpSocket::bind(addr)?;
-        Ok(Self::Udp { socket, peer: None })
+        socket.set_nonblocking(true)?;
+        Ok(Self::Udp { socket, peer: None, clock: Instant::now() })
     }
 
     /// What a host passes as `--device`.
@@ -43,10 +44,10 @@ impl ServeLink {
     }
 
     fn read(&mut self, buf: &mut [u8], timeout: Duration) -> io::Result<usize> {
-        let timeout = timeout.max(Duration::from_micros(100));
         match self {
             Self::Pty { master, .. } => {
                 use serialport::SerialPort;
+                let timeout = timeout.max(Duration::from_micros(100));
                 master.set_timeout(timeout).map_err(io::Error::other)?;
                 match master.read(buf) {
                     Ok(n) => Ok(n),
@@ -59,15 +60,14 @@ impl ServeLink {
                     Err(e) => Err(e),
                 }
             }
-            Self::Udp { socket, peer } => {
-                socket.set_read_timeout(Some(timeout))?;
-                match socket.recv_from(buf) {
-                    Ok((n, from)) => {
+            Self::Udp { socket, peer, clock } => {
+                let deadline = clock.elapsed().as_secs_f64() + timeout.as_secs_f64();
+                match super::transport::recv_datagram(socket, buf, *clock, deadline)? {
+                    Some((n, from)) => {
                         *peer = Some(from);
                         Ok(n)
                     }
-                    Err(e) if matches!(e.kind(), ErrorKind::TimedOut | ErrorKind::WouldBlock) => Ok(0),
-                    Err(e) => Err(e),
+                    None => Ok(0),
                 }
             }
         }
@@ -83,7 +83,7 @@ impl ServeLink {
                 Err(e) if host_gone(&e) => Ok(()),
                 other => other,
             },
-            Self::Udp { socket, peer } => match peer {
+            Self::Udp { socket, peer, .. } => match peer {
                 // Datagrams of at most a few frames, as a device would send them.
                 Some(p) => bytes.chunks(1024).try_for_each(|c| socket.send_to(c, *p).map(|_| ())),
                 None => Ok(()),
@@ -118,7 +118,7 @@ pub fn serve(mut emulator: Emulator, mut link: ServeLink, seconds: Option<f64>) 
             let n = link.read(&mut buf, Duration::ZERO)?;
             if n > 0 {
                 received_at = received_at.max(next.as_micros() as u64);
-                emulator.receive(&buf[..n], received_at);
+                emulator.receive_late(&buf[..n], received_at, now.as_micros() as u64);
             }
             emulator.advance_to(now.as_micros() as u64);
             let out = emulator.take_output();

@@ -10,8 +10,15 @@ pub struct Timing {
     pub round_trip: Vec<f64>,
     /// Host tick to host tick.
     pub tick_period: Vec<f64>,
-    /// Age of the newest sensor batch when a decision is made.
+    /// Age of the newest sensor batch when a decision is made: from the device's stamp on the
+    /// host's clock ([`super::clock::ClockSync`]), from its arrival until a TIME_SYNC came back.
     pub sensor_age: Vec<f64>,
+    /// A batch sampled at the device → received by the host (one way, through the clock fit).
+    #[serde(default)]
+    pub device_to_host: Vec<f64>,
+    /// The device clock's drift against the host's (ppm), as last fitted.
+    #[serde(default)]
+    pub clock_drift_ppm: Option<f64>,
     /// A command sent → the first batch that reports it applied.
     pub command_to_apply: Vec<f64>,
     /// Batch arrival to batch arrival.
@@ -64,12 +71,14 @@ pub struct TimingSummary {
     pub round_trip: Spread,
     pub tick_period: Spread,
     pub sensor_age: Spread,
+    pub device_to_host: Spread,
     pub command_to_apply: Spread,
     pub batch_interval: Spread,
     pub policy_time: Spread,
     pub overruns: u64,
     pub missed_policy_deadlines: u64,
     pub reconnects: u64,
+    pub clock_drift_ppm: Option<f64>,
     pub link: super::gate::LinkCounters,
 }
 
@@ -79,12 +88,14 @@ impl Timing {
             round_trip: spread(&self.round_trip),
             tick_period: spread(&self.tick_period),
             sensor_age: spread(&self.sensor_age),
+            device_to_host: spread(&self.device_to_host),
             command_to_apply: spread(&self.command_to_apply),
             batch_interval: spread(&self.batch_interval),
             policy_time: spread(&self.policy_time),
             overruns: self.overruns,
             missed_policy_deadlines: self.missed_policy_deadlines,
             reconnects: self.reconnects,
+            clock_drift_ppm: self.clock_drift_ppm,
             link,
         }
     }
@@ -99,15 +110,17 @@ impl std::fmt::Display for TimingSummary {
         row(f, "round trip", &self.round_trip)?;
         row(f, "tick period", &self.tick_period)?;
         row(f, "sensor age", &self.sensor_age)?;
+        row(f, "device to host", &self.device_to_host)?;
         row(f, "command to apply", &self.command_to_apply)?;
         row(f, "batch interval", &self.batch_interval)?;
         row(f, "policy time", &self.policy_time)?;
         writeln!(
             f,
-            "overruns {}, missed policy deadlines {}, reconnects {}, frames accepted {}, CRC errors {}, framing {}, gaps {}, stale session {}, duplicates or old {}",
+            "overruns {}, missed policy deadlines {}, reconnects {}, device clock {}, frames accepted {}, CRC errors {}, framing {}, gaps {}, stale session {}, duplicates or old {}",
             self.overruns,
             self.missed_policy_deadlines,
             self.reconnects,
+            self.clock_drift_ppm.map_or("not synchronised".into(), |d| format!("{d:+.1} ppm")),
             self.link.accepted,
             self.link.crc,
             self.link.framing,

@@ -27,6 +27,33 @@ pub trait Transport: Send {
     fn wait_until(&mut self, deadline: f64);
 }
 
+/// How often a UDP receive looks for a datagram while it waits (s).
+const UDP_POLL: f64 = 250e-6;
+
+/// Receives one datagram on a non-blocking `socket`, waiting until `deadline` (s on `clock`):
+/// `None` when none came. A socket's receive timeout is rounded up to the kernel's tick (4 ms
+/// here: a 20 ms loop woke up to 4 ms late and TIME_SYNC replies were stamped 4 ms off), so
+/// this polls and sleeps in short steps instead.
+pub fn recv_datagram(
+    socket: &std::net::UdpSocket,
+    buf: &mut [u8],
+    clock: Instant,
+    deadline: f64,
+) -> io::Result<Option<(usize, std::net::SocketAddr)>> {
+    loop {
+        match socket.recv_from(buf) {
+            Ok(got) => return Ok(Some(got)),
+            Err(e) if e.kind() == ErrorKind::WouldBlock => {}
+            Err(e) => return Err(e),
+        }
+        let left = deadline - clock.elapsed().as_secs_f64();
+        if left <= 0.0 {
+            return Ok(None);
+        }
+        std::thread::sleep(Duration::from_secs_f64(left.min(UDP_POLL)));
+    }
+}
+
 /// Sleeps on the wall clock until `deadline` on a link whose clock is `now`.
 fn sleep_until(now: f64, deadline: f64) {
     if deadline > now {
@@ -123,6 +150,7 @@ impl Udp {
             peer.parse().map_err(|e| io::Error::new(ErrorKind::InvalidInput, format!("{peer}: {e}")))?;
         let socket = std::net::UdpSocket::bind("127.0.0.1:0")?;
         socket.connect(peer)?;
+        socket.set_nonblocking(true)?;
         Ok(Self { socket, start: Instant::now(), peer, pending: VecDeque::new() })
     }
 }
@@ -136,15 +164,10 @@ impl Transport for Udp {
     }
     fn recv_until(&mut self, buf: &mut [u8], deadline: f64) -> io::Result<usize> {
         if self.pending.is_empty() {
-            let wait = deadline - self.now();
-            if wait <= 0.0 {
-                return Ok(0);
-            }
-            self.socket.set_read_timeout(Some(Duration::from_secs_f64(wait.max(1e-4))))?;
             let mut datagram = [0u8; 65536];
-            match self.socket.recv(&mut datagram) {
-                Ok(n) => self.pending.extend(&datagram[..n]),
-                Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => return Ok(0),
+            match recv_datagram(&self.socket, &mut datagram, self.start, deadline) {
+                Ok(Some((n, _))) => self.pending.extend(&datagram[..n]),
+                Ok(None) => return Ok(0),
                 // Nobody listens on the peer's port (ICMP port unreachable).
                 Err(e) if e.kind() == ErrorKind::ConnectionRefused => {
                     return Err(io::Error::new(ErrorKind::UnexpectedEof, format!("no device at {}", self.peer)));
@@ -164,6 +187,7 @@ impl Transport for Udp {
     fn reopen(&mut self) -> io::Result<()> {
         let socket = std::net::UdpSocket::bind("127.0.0.1:0")?;
         socket.connect(self.peer)?;
+        socket.set_nonblocking(true)?;
         self.socket = socket;
         self.pending.clear();
         Ok(())
