@@ -46,7 +46,7 @@ impl ModelLearner for LinearGaussian {
         &self,
         x: DMatrix<f64>,
         y: &DMatrix<f64>,
-        _warm: Option<&DMatrix<f64>>,
+        _warm: Option<&mtpilco::core::model::WarmStart>,
         name: &str,
     ) -> Result<Box<dyn FittedModel>> {
         let (n, d) = x.shape();
@@ -85,12 +85,8 @@ impl DynamicsModel for LinearModel {
     }
 }
 
-impl FittedModel for LinearModel {
-    /// Nothing carries from one fit to the next: the fit is exact.
-    fn warm_start(&self) -> DMatrix<f64> {
-        DMatrix::zeros(0, 0)
-    }
-}
+/// Nothing carries from one fit to the next (the fit is exact): the default warm start, none.
+impl FittedModel for LinearModel {}
 // ANCHOR_END: model
 
 const CONFIG: &str = include_str!("custom_model.toml");

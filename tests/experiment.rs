@@ -313,7 +313,7 @@ impl mtpilco::core::model::ModelLearner for CountingGp {
         &self,
         x: nalgebra::DMatrix<f64>,
         y: &nalgebra::DMatrix<f64>,
-        warm: Option<&nalgebra::DMatrix<f64>>,
+        warm: Option<&mtpilco::core::model::WarmStart>,
         name: &str,
     ) -> mtpilco::core::Result<Box<dyn mtpilco::core::model::FittedModel>> {
         FITS.fetch_add(1, std::sync::atomic::Ordering::SeqCst);

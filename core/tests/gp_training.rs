@@ -145,3 +145,24 @@ fn newtons_method_reaches_the_optimum_lbfgs_reaches() {
         }
     }
 }
+
+/// The GP learner reads its warm start back from what its fitted model handed on (through a
+/// checkpoint's JSON), and refuses one that is not a GP's, naming the model.
+#[test]
+fn the_gp_learners_warm_start_round_trips_as_json_and_a_foreign_one_is_refused() {
+    use mtpilco_core::model::{GpLearner, ModelLearner};
+    let (x, y) = data(40, 0.02, 5);
+    let learner = GpLearner::default();
+    let first = learner.fit(x.clone(), &y, None, "task a dynamics").unwrap();
+    let warm = first.warm_start().expect("a GP hands on its hyperparameters");
+    let text = serde_json::to_string(&warm).unwrap();
+    let back: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let again = learner.fit(x.clone(), &y, Some(&back), "task a dynamics").unwrap();
+    let (h1, h2) = (&first.as_gp().unwrap().loghyp, &again.as_gp().unwrap().loghyp);
+    assert!((h1 - h2).amax() < 1e-6, "a fit from its own optimum moved: {h1} vs {h2}");
+    let foreign = serde_json::json!({"weights": [1.0]});
+    match learner.fit(x, &y, Some(&foreign), "task a dynamics") {
+        Err(e) => assert!(e.to_string().contains("task a dynamics: warm start"), "{e}"),
+        Ok(_) => panic!("a warm start that is not a GP's was taken"),
+    }
+}

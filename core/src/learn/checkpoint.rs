@@ -1,5 +1,5 @@
 //! Checkpoints of a learning session: everything a session needs to continue exactly as if it
-//! had not stopped — the trials of every task, the models' warm starts (a GP's hyperparameters)
+//! had not stopped — the trials of every task, the models' warm starts (a GP's hyperparameters, or what another model keeps)
 //! for the next fit, the policy parameters, the start distribution, the systems' trial-to-trial memory and
 //! the number of iterations done. Random numbers are drawn from a generator reseeded at each
 //! iteration from the session seed, so no generator state needs saving.
@@ -15,9 +15,11 @@ use std::path::Path;
 pub struct TaskCheckpoint {
     pub name: String,
     pub trials: Vec<Trajectory>,
-    /// The warm start of the last fitted model (`FittedModel::warm_start`: a GP's log
-    /// hyperparameters); the next fit starts from it.
-    pub loghyp: Option<DMatrix<f64>>,
+    /// The warm start of the last fitted model ([`crate::model::FittedModel::warm_start`]:
+    /// a GP's log hyperparameters); the next fit starts from it. Checkpoints written before
+    /// models chose its form call it `loghyp`.
+    #[serde(alias = "loghyp")]
+    pub model_warm_start: Option<crate::model::WarmStart>,
     /// What the task's system carries from trial to trial (e.g. a simulated user's adaptation).
     pub system_memory: Option<serde_json::Value>,
 }
@@ -62,5 +64,18 @@ impl Checkpoint {
             reason: format!("not a checkpoint: {e}"),
         })?;
         Ok(Some(c))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_checkpoint_written_with_loghyp_reads_as_the_models_warm_start() {
+        let old = r#"{"name": "a", "trials": [], "loghyp": [[0.5, 1.5], 2, 1], "system_memory": null}"#;
+        let t: TaskCheckpoint = serde_json::from_str(old).unwrap();
+        let warm: DMatrix<f64> = serde_json::from_value(t.model_warm_start.unwrap()).unwrap();
+        assert_eq!(warm, DMatrix::from_column_slice(2, 1, &[0.5, 1.5]));
     }
 }

@@ -239,9 +239,9 @@ pub struct Learner<'a, P: Policy + Clone> {
     pub m0: DVector<f64>,
     pub s0: DMatrix<f64>,
     rng: StdRng,
-    /// Hyperparameters to warm-start each task's next fit when it has no model (restored
-    /// from a checkpoint).
-    warm_start: Vec<Option<DMatrix<f64>>>,
+    /// What warm-starts each task's next fit when it has no model (restored from a
+    /// checkpoint).
+    warm_start: Vec<Option<crate::model::WarmStart>>,
     /// The horizon the policy is optimized on now (grows under a schedule).
     horizon: usize,
     /// Where the fresh restarts come from.
@@ -379,7 +379,8 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
             let sets = self.tasks.iter().map(|t| training_set(&self.layout, &t.trials)).collect::<Result<Vec<_>>>()?;
             let x = DMatrix::from_rows(&sets.iter().flat_map(|(x, _)| x.row_iter()).collect::<Vec<_>>());
             let y = DMatrix::from_rows(&sets.iter().flat_map(|(_, y)| y.row_iter()).collect::<Vec<_>>());
-            let previous = self.tasks[0].model.as_ref().map(|m| m.warm_start()).or_else(|| self.warm_start[0].clone());
+            let previous =
+                self.tasks[0].model.as_ref().map(|m| m.warm_start()).flatten().or_else(|| self.warm_start[0].clone());
             let model: Arc<dyn FittedModel> =
                 self.settings.model.fit(x, &y, previous.as_ref(), "shared dynamics of all tasks")?.into();
             for task in &mut self.tasks {
@@ -390,7 +391,7 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
         }
         for (task, warm) in self.tasks.iter_mut().zip(&self.warm_start) {
             let (x, y) = training_set(&self.layout, &task.trials)?;
-            let previous = task.model.as_ref().map(|m| m.warm_start()).or_else(|| warm.clone());
+            let previous = task.model.as_ref().map(|m| m.warm_start()).flatten().or_else(|| warm.clone());
             let name = format!("task {} dynamics", task.name);
             let model = self.settings.model.fit(x, &y, previous.as_ref(), &name)?;
             observer.model_fitted(&task.name, model.as_ref());
@@ -594,7 +595,7 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
                 .map(|(t, warm)| TaskCheckpoint {
                     name: t.name.clone(),
                     trials: t.trials.clone(),
-                    loghyp: t.model.as_ref().map(|m| m.warm_start()).or_else(|| warm.clone()),
+                    model_warm_start: t.model.as_ref().map(|m| m.warm_start()).flatten().or_else(|| warm.clone()),
                     system_memory: t.system.memory(),
                 })
                 .collect(),
@@ -630,7 +631,7 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
         for ((task, warm), saved) in self.tasks.iter_mut().zip(&mut self.warm_start).zip(&c.tasks) {
             task.trials = saved.trials.clone();
             task.model = None;
-            *warm = saved.loghyp.clone();
+            *warm = saved.model_warm_start.clone();
             if let Some(m) = &saved.system_memory {
                 task.system.restore_memory(m)?;
             }

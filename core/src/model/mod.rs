@@ -40,11 +40,17 @@ impl DynamicsModel for GpPosterior {
     }
 }
 
+/// What a fitted model hands to the next fit of its task, in whatever form its learner
+/// chooses (a GP's log hyperparameters as a matrix); checkpoints keep it as it is, so that a
+/// resumed session fits exactly as an uninterrupted one.
+pub type WarmStart = serde_json::Value;
+
 /// A model fitted to one task's data, as the learner keeps it.
 pub trait FittedModel: DynamicsModel {
-    /// What warm-starts the next fit of the task (saved in checkpoints so that a resumed
-    /// session fits exactly as an uninterrupted one): a GP's log hyperparameters.
-    fn warm_start(&self) -> DMatrix<f64>;
+    /// What warm-starts the next fit of the task; `None` when nothing carries over.
+    fn warm_start(&self) -> Option<WarmStart> {
+        None
+    }
     /// The model as a GP posterior, for tools that look inside one.
     fn as_gp(&self) -> Option<&GpPosterior> {
         None
@@ -57,8 +63,8 @@ pub trait FittedModel: DynamicsModel {
 }
 
 impl FittedModel for GpPosterior {
-    fn warm_start(&self) -> DMatrix<f64> {
-        self.loghyp.clone()
+    fn warm_start(&self) -> Option<WarmStart> {
+        serde_json::to_value(&self.loghyp).ok()
     }
     fn as_gp(&self) -> Option<&GpPosterior> {
         Some(self)
@@ -71,13 +77,13 @@ pub trait ModelLearner: Send + Sync + std::fmt::Debug {
     /// Refuses bad settings; errors name the field as `model.<field>`.
     fn validate(&self) -> Result<()>;
     /// A model of the targets `y` (n×E) at the inputs `x` (n×D), starting from `warm` (what
-    /// the task's previous model or checkpoint left) when given. `name` names the model in
-    /// errors.
+    /// the task's previous model or checkpoint left, [`FittedModel::warm_start`]) when given.
+    /// `name` names the model in errors.
     fn fit(
         &self,
         x: DMatrix<f64>,
         y: &DMatrix<f64>,
-        warm: Option<&DMatrix<f64>>,
+        warm: Option<&WarmStart>,
         name: &str,
     ) -> Result<Box<dyn FittedModel>>;
 }
@@ -127,9 +133,16 @@ impl ModelLearner for GpLearner {
         &self,
         x: DMatrix<f64>,
         y: &DMatrix<f64>,
-        warm: Option<&DMatrix<f64>>,
+        warm: Option<&WarmStart>,
         name: &str,
     ) -> Result<Box<dyn FittedModel>> {
+        let warm = warm.map(|w| serde_json::from_value::<DMatrix<f64>>(w.clone())).transpose().map_err(|e| {
+            Error::Invalid {
+                what: format!("{name}: warm start"),
+                reason: format!("not a GP's log hyperparameters: {e}"),
+            }
+        })?;
+        let warm = warm.as_ref();
         Ok(Box::new(if x.nrows() > self.sparse_above {
             let opts = SparseOptions {
                 inducing: self.inducing,
