@@ -380,7 +380,7 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
             let x = DMatrix::from_rows(&sets.iter().flat_map(|(x, _)| x.row_iter()).collect::<Vec<_>>());
             let y = DMatrix::from_rows(&sets.iter().flat_map(|(_, y)| y.row_iter()).collect::<Vec<_>>());
             let previous =
-                self.tasks[0].model.as_ref().map(|m| m.warm_start()).flatten().or_else(|| self.warm_start[0].clone());
+                self.tasks[0].model.as_ref().and_then(|m| m.warm_start()).or_else(|| self.warm_start[0].clone());
             let model: Arc<dyn FittedModel> =
                 self.settings.model.fit(x, &y, previous.as_ref(), "shared dynamics of all tasks")?.into();
             for task in &mut self.tasks {
@@ -391,7 +391,7 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
         }
         for (task, warm) in self.tasks.iter_mut().zip(&self.warm_start) {
             let (x, y) = training_set(&self.layout, &task.trials)?;
-            let previous = task.model.as_ref().map(|m| m.warm_start()).flatten().or_else(|| warm.clone());
+            let previous = task.model.as_ref().and_then(|m| m.warm_start()).or_else(|| warm.clone());
             let name = format!("task {} dynamics", task.name);
             let model = self.settings.model.fit(x, &y, previous.as_ref(), &name)?;
             observer.model_fitted(&task.name, model.as_ref());
@@ -595,7 +595,7 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
                 .map(|(t, warm)| TaskCheckpoint {
                     name: t.name.clone(),
                     trials: t.trials.clone(),
-                    model_warm_start: t.model.as_ref().map(|m| m.warm_start()).flatten().or_else(|| warm.clone()),
+                    model_warm_start: t.model.as_ref().and_then(|m| m.warm_start()).or_else(|| warm.clone()),
                     system_memory: t.system.memory(),
                 })
                 .collect(),
