@@ -24,6 +24,7 @@ struct Cli {
 }
 
 mod cli_reference;
+mod config_reference;
 mod exo_cli;
 mod exo_device_cli;
 mod scaling;
@@ -108,6 +109,9 @@ enum Command {
 enum Reference {
     /// The command line, every subcommand and argument, as Markdown.
     Cli,
+    /// Every configuration key (experiment, scenario, simulated user) with its type, value
+    /// and range, as Markdown.
+    Config,
 }
 
 #[derive(Subcommand)]
@@ -220,7 +224,8 @@ struct SearchBudget {
     squash: Squash,
     /// Further policy optimizations per iteration, each from a freshly drawn initial policy
     /// (the original's initialization, a new seed each); the best predicted cost wins. 0 is
-    /// the original (measured, seeds 1–10: 2 swings up 10, 0 swings up 6).
+    /// the original.
+    // 2, not the original's 0: over seeds 1–10, 2 swung up in 10, 0 in 6.
     #[arg(long, default_value_t = 2)]
     fresh_restarts: usize,
     /// Move the policy's basis functions onto states of the random trial (instead of
@@ -238,9 +243,9 @@ struct SearchBudget {
     exploration: f64,
     /// Horizon (steps of 0.1 s) the policy is first optimized on; it grows by
     /// --horizon-step, within the iteration, each time the prediction's last step costs less
-    /// than 0.3, up to the 4 s horizon (40: the original's fixed horizon; measured, 10 seeds:
-    /// 30 swings up 8, 40 swings up 7). The real trials stay 4 s long and the success test
-    /// does not change.
+    /// than 0.3, up to the 4 s horizon (40: the original's fixed horizon). The real trials
+    /// stay 4 s long and the success test does not change.
+    // 30, not the original's 40: over 10 seeds, 30 swung up in 8, 40 in 7.
     #[arg(long, default_value_t = 30)]
     horizon_start: usize,
     /// Steps the horizon grows by (see --horizon-start).
@@ -497,6 +502,10 @@ fn main() -> Result<()> {
         }
         Command::Reference { what: Reference::Cli } => {
             print!("{}", cli_reference::markdown(&mut <Cli as clap::CommandFactory>::command()));
+            Ok(())
+        }
+        Command::Reference { what: Reference::Config } => {
+            print!("{}", config_reference::markdown()?);
             Ok(())
         }
         Command::Bench { what: Bench::Objective { file, runs } } => bench_objective(&file, runs),

@@ -103,6 +103,21 @@ pub struct SessionConfig {
     pub shared_model: bool,
 }
 
+impl SessionConfig {
+    /// Every bounded count as (name, value, lowest, highest): what [`Experiment::validate`]
+    /// checks and the book's configuration reference lists.
+    pub fn count_ranges(&self) -> [(&'static str, usize, usize, usize); 6] {
+        [
+            ("session.initial_trials", self.initial_trials, 1, 100),
+            ("session.iterations", self.iterations, 0, 1000),
+            ("session.trial_steps", self.trial_steps, 1, 100_000),
+            ("session.horizon", self.horizon, 1, 10_000),
+            ("session.restarts", self.restarts, 1, 100),
+            ("session.fresh_restarts", self.fresh_restarts, 0, 100),
+        ]
+    }
+}
+
 fn one() -> usize {
     1
 }
@@ -190,14 +205,7 @@ impl Experiment {
     /// Refuses out-of-range budgets and bad problem settings.
     pub fn validate(&self) -> Result<()> {
         let s = &self.session;
-        crate::error::counts_in_range(&[
-            ("session.initial_trials", s.initial_trials, 1, 100),
-            ("session.iterations", s.iterations, 0, 1000),
-            ("session.trial_steps", s.trial_steps, 1, 100_000),
-            ("session.horizon", s.horizon, 1, 10_000),
-            ("session.restarts", s.restarts, 1, 100),
-            ("session.fresh_restarts", s.fresh_restarts, 0, 100),
-        ])?;
+        crate::error::counts_in_range(&s.count_ranges())?;
         if let Some(h) = &s.horizon_schedule {
             h.validate(s.horizon, "session.horizon_schedule")?;
         }

@@ -107,21 +107,33 @@ impl Default for GpLearner {
     }
 }
 
-#[typetag::serde(name = "gp")]
-impl ModelLearner for GpLearner {
-    fn validate(&self) -> Result<()> {
-        crate::error::counts_in_range(&[
+impl GpLearner {
+    /// Every bounded count as (name, value, lowest, highest), for `validate` and the book's
+    /// configuration reference.
+    pub fn count_ranges(&self) -> [(&'static str, usize, usize, usize); 4] {
+        [
             ("model.sparse_above", self.sparse_above, 1, 1_000_000),
             ("model.inducing", self.inducing, 1, 100_000),
             ("model.inducing_iters", self.inducing_iters as usize, 0, 100_000),
             ("model.train.max_iters", self.train.max_iters as usize, 1, 100_000),
-        ])?;
-        let positive = [
+        ]
+    }
+
+    /// The settings that must be positive.
+    pub fn positive(&self) -> [(&'static str, f64); 3] {
+        [
             ("model.train.snr", self.train.snr),
             ("model.train.ls", self.train.ls),
             ("model.train.noise_floor", self.train.noise_floor),
-        ];
-        match positive.iter().find(|(_, v)| !(*v > 0.0 && v.is_finite())) {
+        ]
+    }
+}
+
+#[typetag::serde(name = "gp")]
+impl ModelLearner for GpLearner {
+    fn validate(&self) -> Result<()> {
+        crate::error::counts_in_range(&self.count_ranges())?;
+        match self.positive().iter().find(|(_, v)| !(*v > 0.0 && v.is_finite())) {
             Some((what, v)) => {
                 Err(Error::Invalid { what: what.to_string(), reason: format!("must be positive, got {v}") })
             }

@@ -177,25 +177,34 @@ impl ScenarioConfig {
         }
     }
 
+    /// Every bounded field as (name, value, lowest, highest): what [`ScenarioConfig::validate`]
+    /// checks and the book's configuration reference lists (counts as whole numbers).
+    pub fn ranges(&self) -> Vec<(&'static str, f64, f64, f64)> {
+        let count = |n: usize| n as f64;
+        vec![
+            ("u_max", self.u_max, 1e-3, 0.8),
+            ("exploration.amplitude", self.exploration.amplitude, 0.0, 0.8),
+            ("exploration.sd", self.exploration.sd, 0.0, 0.8),
+            ("exploration.correlation", self.exploration.correlation, 0.0, 0.99),
+            ("sessions", count(self.sessions), 1.0, 20.0),
+            ("initial_trials", count(self.initial_trials), 1.0, 50.0),
+            ("learning_trials", count(self.learning_trials), 0.0, 50.0),
+            ("horizon_steps", count(self.horizon_steps), 1.0, 100.0),
+            ("basis_functions", count(self.basis_functions), 1.0, 1000.0),
+            ("familiarization_trials", count(self.familiarization_trials), 0.0, 20.0),
+            ("test_repetitions", count(self.test_repetitions), 1.0, 100.0),
+            ("restarts", count(self.restarts), 1.0, 20.0),
+            ("fresh_restarts", count(self.fresh_restarts), 0.0, 20.0),
+        ]
+    }
+
     /// Refuses out-of-range values and tasks the simulated user cannot do.
     pub fn validate(&self) -> Result<()> {
         let params = self.user_params()?;
         params.validate()?;
-        in_range("u_max", self.u_max, 1e-3, 0.8)?;
-        in_range("exploration.amplitude", self.exploration.amplitude, 0.0, 0.8)?;
-        in_range("exploration.sd", self.exploration.sd, 0.0, 0.8)?;
-        in_range("exploration.correlation", self.exploration.correlation, 0.0, 0.99)?;
-        mtpilco_core::error::counts_in_range(&[
-            ("sessions", self.sessions, 1, 20),
-            ("initial_trials", self.initial_trials, 1, 50),
-            ("learning_trials", self.learning_trials, 0, 50),
-            ("horizon_steps", self.horizon_steps, 1, 100),
-            ("basis_functions", self.basis_functions, 1, 1000),
-            ("familiarization_trials", self.familiarization_trials, 0, 20),
-            ("test_repetitions", self.test_repetitions, 1, 100),
-            ("restarts", self.restarts, 1, 20),
-            ("fresh_restarts", self.fresh_restarts, 0, 20),
-        ])?;
+        for (field, value, lo, hi) in self.ranges() {
+            in_range(field, value, lo, hi)?;
+        }
         if self.train.is_empty() {
             return Err(invalid("train", "needs at least one training task".into()));
         }

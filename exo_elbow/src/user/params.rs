@@ -396,13 +396,14 @@ impl ExoParams {
         Ok(p)
     }
 
-    /// Refuses out-of-range values, naming the field.
-    pub fn validate(&self) -> Result<()> {
+    /// Every bounded field as (name, value, lowest, highest): what [`ExoParams::validate`]
+    /// checks and the book's configuration reference lists.
+    pub fn ranges(&self) -> Vec<(&'static str, f64, f64, f64)> {
         let b = &self.body;
         let m = &self.muscles;
         let c = &self.controller;
         let p = &self.pam;
-        let checks = [
+        vec![
             ("dt_sim", self.dt_sim, 1e-5, 1e-3),
             ("body.forearm_mass_kg", b.forearm_mass_kg, 0.1, 10.0),
             ("body.forearm_com_m", b.forearm_com_m, 0.01, 0.5),
@@ -461,8 +462,13 @@ impl ExoParams {
             ("reference.start_rad", self.reference.start_rad, b.q_min, b.q_max),
             ("controller.surprise_cocontraction", c.surprise_cocontraction, 0.0, 5.0),
             ("controller.error_cocontraction", c.error_cocontraction, 0.0, 5.0),
-        ];
-        for (field, value, lo, hi) in checks {
+        ]
+    }
+
+    /// Refuses out-of-range values, naming the field.
+    pub fn validate(&self) -> Result<()> {
+        let b = &self.body;
+        for (field, value, lo, hi) in self.ranges() {
             in_range(field, value, lo, hi)?;
         }
         if b.q_max <= b.q_min {
