@@ -31,6 +31,8 @@ enum Expect {
     Stop(&'static str, f64),
     /// The trial completes; the link counters show the frames refused.
     Intact,
+    /// The trial completes and nothing is refused: a fault no check on the host can see.
+    Unseen,
 }
 
 /// Runs one 2 s trial (alternating 0.1 / 0.3 MPa per period) with `fault` starting 1.6 s after
@@ -69,6 +71,10 @@ fn case(fault: FaultKind, value: f64, p: f64, expect: Expect) {
             assert!(c.refused() > 0, "{fault:?}: nothing refused: {c:?}");
             eprintln!("{fault:?}: trial intact, refused {} frames", c.refused());
         }
+        Expect::Unseen => {
+            result.unwrap_or_else(|e| panic!("{fault:?}: {e}"));
+            assert_eq!(d.counters().refused(), 0, "{fault:?}");
+        }
     }
     // Whatever happened, no pressure is left on.
     assert_ne!(d.supervisor_state(), mtpilco_exo_elbow::device::supervisor::SupervisorState::Active);
@@ -82,6 +88,9 @@ fn link_faults_that_lose_data_stop_the_trial_and_those_that_do_not_are_counted()
     case(FaultKind::Delay, 0.1, 1.0, Expect::Stop("sensor batch", 0.1));
     case(FaultKind::WrongSession, 0.0, 1.0, Expect::Stop("another session", 0.1));
     case(FaultKind::Bitflip, 0.0, 0.4, Expect::Stop("lost in the last second", 1.0));
+    // Cut frames are refused: the batches they carried are lost (stale or lossy sensors).
+    case(FaultKind::Truncate, 0.0, 0.4, Expect::Stop("sensor batch", 1.0));
+    case(FaultKind::Reorder, 0.0, 0.05, Expect::Intact);
     case(FaultKind::Duplicate, 0.0, 0.5, Expect::Intact);
     case(FaultKind::Garbage, 0.0, 0.5, Expect::Intact);
     case(FaultKind::Oversize, 0.0, 0.5, Expect::Intact);
@@ -98,7 +107,15 @@ fn sensor_and_pneumatic_faults_stop_within_their_deadlines() {
     case(FaultKind::EmgFlat, 0.0, 1.0, Expect::Stop("EMG channel", 1.0));
     case(FaultKind::EmgClipping, 0.0, 1.0, Expect::Stop("EMG channel", 1.0));
     case(FaultKind::EmgMains, 0.0, 1.0, Expect::Stop("EMG channel", 1.0));
+    case(FaultKind::EmgSpikes, 0.0, 1.0, Expect::Stop("EMG channel", 1.0));
+    // Biceps and triceps leads swapped at the electrodes: both channels stay plausible EMG,
+    // so nothing on the host sees it (the wiring check before a session must).
+    case(FaultKind::ChannelSwap, 0.0, 1.0, Expect::Unseen);
     case(FaultKind::EncoderJump, 0.6, 1.0, Expect::Stop("encoder", 0.04));
+    case(FaultKind::EncoderSign, 0.0, 1.0, Expect::Stop("range of motion", 0.04));
+    // 0.3 s of one reading once the expected pressure has moved 0.1 MPa from it (here within
+    // the first control period after the onset).
+    case(FaultKind::PressureStuck, 0.0, 1.0, Expect::Stop("measured pressure stuck", 0.6));
     case(FaultKind::EncoderStuck, 0.0, 1.0, Expect::Stop("encoder", 0.6));
     case(FaultKind::PressureOffset, 0.3, 1.0, Expect::Stop("measured pressure", 0.35));
     case(FaultKind::PressureOffset, 0.9, 1.0, Expect::Stop("above the cap", 0.04));

@@ -239,6 +239,7 @@ pub enum Fault {
     RangeOfMotion { angle: f64 },
     Velocity { velocity: f64 },
     PressureMismatch { measured: f64, expected: f64 },
+    PressureSensor { measured: f64, expected_change: f64 },
     RegulatorFailure { measured: f64 },
     Encoder { why: String },
     Emg { channel: usize, why: String },
@@ -274,6 +275,10 @@ impl std::fmt::Display for Fault {
             Fault::PressureMismatch { measured, expected } => {
                 write!(f, "measured pressure {measured:.3} MPa against {expected:.3} expected (valve, leak or supply)")
             }
+            Fault::PressureSensor { measured, expected_change } => write!(
+                f,
+                "measured pressure stuck at {measured:.3} MPa while the expected pressure moved {expected_change:.3} MPa"
+            ),
             Fault::RegulatorFailure { measured } => write!(f, "measured pressure {measured:.3} MPa above the cap"),
             Fault::Encoder { why } => write!(f, "encoder: {why}"),
             Fault::Emg { channel, why } => write!(f, "EMG channel {channel}: {why}"),
@@ -387,6 +392,9 @@ pub struct SafetySupervisor {
     last: f64,
     expected_pressure: f64,
     mismatch_since: Option<f64>,
+    /// Since when the measured pressure has read exactly the same, that reading, and the
+    /// expected pressure then.
+    pressure_frozen: Option<(f64, f64, f64)>,
     late_in_row: u32,
     last_angle: Option<(f64, f64)>,
     stuck: Option<(f64, f64, f64)>,
@@ -407,6 +415,7 @@ impl SafetySupervisor {
             last: 0.0,
             expected_pressure: 0.0,
             mismatch_since: None,
+            pressure_frozen: None,
             late_in_row: 0,
             last_angle: None,
             stuck: None,
@@ -460,6 +469,7 @@ impl SafetySupervisor {
             self.last = 0.0;
             self.late_in_row = 0;
             self.mismatch_since = None;
+            self.pressure_frozen = None;
         }
         Ok(())
     }
@@ -631,6 +641,19 @@ impl SafetySupervisor {
             }
         } else {
             self.mismatch_since = None;
+        }
+        // A live sensor's reading changes while the pressure moves: one that reads exactly the
+        // same for the leak time while the expected pressure moves by more than the leak
+        // tolerance is stuck (a stuck reading near the middle of an alternating command never
+        // differs from the expected one by the tolerance for that long).
+        match self.pressure_frozen {
+            Some((since, p, e0)) if p == s.p_measured => {
+                let moved = (self.expected_pressure - e0).abs();
+                if input.now - since > l.leak_time && moved > l.leak_tolerance {
+                    return Some(Fault::PressureSensor { measured: p, expected_change: moved });
+                }
+            }
+            _ => self.pressure_frozen = Some((input.now, s.p_measured, self.expected_pressure)),
         }
         None
     }
