@@ -38,8 +38,13 @@ enum Expect {
 /// Runs one 2 s trial (alternating 0.1 / 0.3 MPa per period) with `fault` starting 1.6 s after
 /// the trial's first tick (0.6 s into the motion).
 fn case(fault: FaultKind, value: f64, p: f64, expect: Expect) {
+    case_with(|k| if k.is_multiple_of(2) { 0.1 } else { 0.3 }, fault, value, p, expect);
+}
+
+/// [`case`] with the pressure of each control period given by `pressure`.
+fn case_with(pressure: fn(usize) -> f64, fault: FaultKind, value: f64, p: f64, expect: Expect) {
     let onset = 1.6;
-    let mut ctrl = |k: usize, _: &DVector<f64>| DVector::from_element(1, if k.is_multiple_of(2) { 0.1 } else { 0.3 });
+    let mut ctrl = |k: usize, _: &DVector<f64>| DVector::from_element(1, pressure(k));
     // Virtual time is deterministic: a dry run tells when the trial's first tick comes.
     let (mut dry, _) = setup(FaultPlan::default());
     dry.run_trial(&mut ctrl, 10, &mut StdRng::seed_from_u64(2)).unwrap();
@@ -122,6 +127,15 @@ fn sensor_and_pneumatic_faults_stop_within_their_deadlines() {
     case(FaultKind::Leak, 0.2, 1.0, Expect::Stop("measured pressure", 0.35));
     // 0.3 s once the expected pressure has risen 0.1 MPa above what the supply still gives.
     case(FaultKind::SupplyLoss, 0.02, 1.0, Expect::Stop("measured pressure", 0.45));
+    // Valve faults show when the pressure has to move: 0.1 MPa, then 0.4 MPa from the period
+    // after the onset (0.8 s into the motion). Under the alternating 0.1 / 0.3 MPa command a
+    // valve stuck near 0.2 MPa is never 0.1 MPa off for 0.3 s: no check sees it there.
+    let step = |k: usize| if k < 4 { 0.1 } else { 0.4 };
+    // Stuck at 0.1 MPa: 0.3 s after the expected pressure has left it by 0.1 MPa.
+    case_with(step, FaultKind::ValveStuck, 0.0, 1.0, Expect::Stop("measured pressure", 0.6));
+    // 0.5 s more lag than the supervisor's model of the valve.
+    case_with(step, FaultKind::ValveSlow, 0.5, 1.0, Expect::Stop("measured pressure", 0.6));
+    case(FaultKind::ValveStuck, 0.0, 1.0, Expect::Unseen);
 }
 
 #[test]

@@ -59,6 +59,10 @@ pub enum FaultKind {
     // Pneumatics.
     Leak,
     SupplyLoss,
+    /// The proportional valve's opening frozen where it was at the onset.
+    ValveStuck,
+    /// The valve answers with an extra lag of `value` s (a sticky spool, a clogged silencer).
+    ValveSlow,
 }
 
 /// One entry of the plan.
@@ -177,6 +181,8 @@ impl Injector {
             pressure_stuck: sensor(FaultKind::PressureStuck).is_some(),
             leak: sensor(FaultKind::Leak),
             supply: sensor(FaultKind::SupplyLoss),
+            valve_stuck: sensor(FaultKind::ValveStuck).is_some(),
+            valve_lag: sensor(FaultKind::ValveSlow),
         };
     }
 
@@ -286,6 +292,8 @@ pub struct SensorFaults {
     pub pressure_stuck: bool,
     pub leak: Option<f64>,
     pub supply: Option<f64>,
+    pub valve_stuck: bool,
+    pub valve_lag: Option<f64>,
 }
 
 /// A plant whose sensors and pneumatics can fail.
@@ -294,11 +302,13 @@ pub struct Faulty<P> {
     pub active: SensorFaults,
     pub now_us: u64,
     last: Option<TickSample>,
+    /// What the valve is driven to: the target, or where a stuck or slow valve is.
+    valve: Option<f64>,
 }
 
 impl<P> Faulty<P> {
     pub fn new(inner: P) -> Self {
-        Self { inner, active: SensorFaults::default(), now_us: 0, last: None }
+        Self { inner, active: SensorFaults::default(), now_us: 0, last: None, valve: None }
     }
 }
 
@@ -308,6 +318,15 @@ impl<P: Plant> Plant for Faulty<P> {
         let target = match a.supply {
             Some(max) => target.min(max.max(0.0)),
             None => target,
+        };
+        let target = match (a.valve_stuck, a.valve_lag) {
+            (true, _) => *self.valve.get_or_insert(target),
+            (false, Some(lag)) => {
+                let previous = self.valve.unwrap_or(target);
+                let r = (-crate::user::sim::TICK / lag.max(1e-3)).exp();
+                *self.valve.insert(r * previous + (1.0 - r) * target)
+            }
+            (false, None) => *self.valve.insert(target),
         };
         let mut s = self.inner.tick(target, vent);
         let t = self.now_us as f64 * 1e-6;
