@@ -169,6 +169,20 @@ fn a_policy_that_outputs_nan_is_stopped_and_the_trial_kept_incomplete() {
 }
 
 #[test]
+fn a_policy_that_panics_is_stopped_like_garbage_output_and_nothing_is_left_armed() {
+    let (mut system, driver) = setup(FaultPlan::default());
+    let mut ctrl = |k: usize, _: &DVector<f64>| {
+        assert!(k < 4, "the policy's own bug at period {k}");
+        DVector::from_element(1, 0.2)
+    };
+    let e = system.run_trial(&mut ctrl, 10, &mut StdRng::seed_from_u64(2)).unwrap_err().to_string();
+    assert!(e.contains("policy output NaN") && e.contains("at 0.80 s"), "{e}");
+    let d = driver.lock().expect("the driver is not poisoned by the policy's panic");
+    assert_ne!(d.supervisor_state(), SupervisorState::Active);
+    assert!(d.latched_fault().is_some_and(|f| f.contains("policy output NaN")));
+}
+
+#[test]
 fn an_interrupted_trial_is_learned_from_only_when_the_session_says_so() {
     let (mut system, driver) = setup(FaultPlan::default());
     let dir = std::env::temp_dir().join(format!("mtpilco-incomplete-learn-{}", std::process::id()));

@@ -135,9 +135,14 @@ pub fn host_trial(
             }
             let x = DVector::from_column_slice(out.trajectory.states.last().expect("x_t was recorded"));
             let asked = std::time::Instant::now();
-            let u = controller.control(k / per_period, &x);
+            // A policy that panics (or answers with no control) is garbage output: NaN, which
+            // the supervisor soft-stops and latches, with the pressure ramping down — never
+            // an unwinding that leaves the loop, and the valve, unattended.
+            let answer = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                controller.control(k / per_period, &x).iter().next().copied()
+            }));
             device.policy_answered(asked.elapsed().as_secs_f64());
-            policy = Some(PolicyTarget { mpa: u[0], at: now });
+            policy = Some(PolicyTarget { mpa: answer.ok().flatten().unwrap_or(f64::NAN), at: now });
         }
         let input = TickInput {
             now,
