@@ -94,42 +94,11 @@ fn a_system_written_in_c_is_loaded_checked_and_learned_on() {
     let err = plugin.system(&serde_json::json!({"stifness": 1.0})).err().expect("refused").to_string();
     assert!(err.contains("spring-mass") && err.contains("stifness"), "{err}");
 
-    // Learned on from a TOML file: from rest at 0 to rest at 1 against the spring.
-    let text = format!(
-        r#"
-[problem]
-type = "dynamic-reach"
-library = "{}"
-target = [1.0, 0.0]
-weights = [1.0, 0.1]
-width = 1.0
-basis_functions = 10
-
-[problem.config]
-mass = 1.0
-stiffness = 1.0
-damping = 0.5
-
-[session]
-initial_trials = 1
-iterations = 3
-trial_steps = 25
-horizon = 25
-seed = 3
-
-[optimizer]
-type = "lbfgs"
-max_iters = 50
-max_evaluations = 200
-
-# Random forces held for half a second, so that the first trial leaves the spring's rest.
-[exploration]
-type = "uniform"
-u_max = [3.0]
-hold = 5
-"#,
-        lib.display()
-    );
+    // Learned on from the book's TOML file: from rest at 0 to rest at 1 against the spring.
+    let file = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("plugins/c_example/spring-mass.toml");
+    let text = std::fs::read_to_string(&file).unwrap();
+    assert!(text.contains("\"./libspring_mass.so\""), "{} names the library the tutorial builds", file.display());
+    let text = text.replace("\"./libspring_mass.so\"", &format!("{:?}", lib.display().to_string()));
     let exp = Experiment::from_toml(&text, "spring.toml").unwrap();
     let root = std::env::temp_dir().join(format!("mtpilco-c-plugin-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&root);

@@ -13,6 +13,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+/* ANCHOR: table */
 typedef struct {
     uint32_t api_version;
     uint32_t table_size;
@@ -26,6 +27,7 @@ typedef struct {
     int32_t (*reset)(void *instance, uint64_t seed, double *x0);
     int32_t (*step)(void *instance, const double *u, double *x);
 } SystemTableV2;
+/* ANCHOR_END: table */
 
 typedef struct {
     double mass, stiffness, damping;
@@ -73,6 +75,7 @@ static int parse_config(const char *text, SpringMass *s, char *err, size_t len) 
     }
 }
 
+/* ANCHOR: create */
 static void *create(const char *config, char *err, size_t len) {
     SpringMass *s = calloc(1, sizeof *s);
     if (s == NULL) {
@@ -93,9 +96,11 @@ static void *create(const char *config, char *err, size_t len) {
     }
     return s;
 }
+/* ANCHOR_END: create */
 
 static void destroy(void *instance) { free(instance); }
 
+/* ANCHOR: dynamics */
 static int32_t reset(void *instance, uint64_t seed, double *x0) {
     (void)seed; /* every trial starts at rest at 0 */
     SpringMass *s = instance;
@@ -127,11 +132,14 @@ static int32_t step(void *instance, const double *u, double *x) {
     memcpy(x, s->x, sizeof s->x);
     return 0;
 }
+/* ANCHOR_END: dynamics */
 
 #ifndef MTPILCO_TABLE_SIZE
 #define MTPILCO_TABLE_SIZE sizeof(SystemTableV2)
 #endif
 
+/* ANCHOR: export */
 static const SystemTableV2 TABLE = {2, MTPILCO_TABLE_SIZE, "spring-mass", 2, 1, 0.1, U_MAX, create, destroy, reset, step};
 
 const SystemTableV2 *mtpilco_system_v2(void) { return &TABLE; }
+/* ANCHOR_END: export */
