@@ -328,3 +328,23 @@ fn an_encoder_jump_stops_and_the_range_of_motion_tapers_the_pressure() {
     let p = b.tick(Some(0.8)).command.mpa();
     assert!((p - 0.2).abs() < 0.01, "a quarter of the taper left: {p}");
 }
+
+#[test]
+fn a_stuck_pressure_reading_stops_once_the_expected_pressure_moves() {
+    let mut b = Bench::armed();
+    b.pressurise(0.5);
+    let frozen = |i: &mut TickInput| i.sensors.as_mut().unwrap().p_measured = 0.5;
+    // A held pressure reads the same tick after tick: nothing wrong with that.
+    for _ in 0..50 {
+        let v = b.tick_with(Some(0.5), frozen);
+        assert!(v.fault.is_none(), "{:?}", v.fault);
+    }
+    // The wish drops to 0.3: once the expected pressure has left the reading by 0.1 MPa, a
+    // reading that has not moved for 0.3 s is a stuck sensor.
+    let detected = (1..=40).find_map(|k| b.tick_with(Some(0.3), frozen).fault.map(|f| (k, f)));
+    let (k, f) = detected.expect("a stuck pressure reading is seen");
+    assert!(matches!(f, Fault::PressureSensor { .. }), "{f}");
+    assert!(k <= 10, "seen at tick {k}");
+    eprintln!("stuck pressure reading: {f}, at tick {k}");
+    assert!(b.until_latched(40, frozen) <= 13);
+}
