@@ -85,7 +85,11 @@ impl ServeLink {
             },
             Self::Udp { socket, peer, .. } => match peer {
                 // Datagrams of at most a few frames, as a device would send them.
-                Some(p) => bytes.chunks(1024).try_for_each(|c| socket.send_to(c, *p).map(|_| ())),
+                // A full send buffer drops the datagram (the host counts the gap).
+                Some(p) => bytes.chunks(1024).try_for_each(|c| match socket.send_to(c, *p) {
+                    Err(e) if e.kind() == ErrorKind::WouldBlock => Ok(()),
+                    other => other.map(drop),
+                }),
                 None => Ok(()),
             },
         }

@@ -160,7 +160,12 @@ impl Transport for Udp {
         self.start.elapsed().as_secs_f64()
     }
     fn send(&mut self, bytes: &[u8]) -> io::Result<()> {
-        self.socket.send(bytes).map(|_| ())
+        match self.socket.send(bytes) {
+            // A full send buffer drops the datagram, as a lossy link would: the device counts
+            // the gap and its watchdog does the rest.
+            Err(e) if e.kind() == ErrorKind::WouldBlock => Ok(()),
+            other => other.map(drop),
+        }
     }
     fn recv_until(&mut self, buf: &mut [u8], deadline: f64) -> io::Result<usize> {
         if self.pending.is_empty() {
