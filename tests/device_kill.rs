@@ -118,3 +118,64 @@ fn a_killed_host_leaves_the_emulated_device_vented_within_its_watchdog() {
     assert!(pressurised * 2 >= runs, "most kills should land while the muscle is pressurised: {pressurised} of {runs}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// The host's process stopped (SIGSTOP) for 300 ms while it drives the emulator with pressure
+/// on — a control thread preempted — then let go on (SIGCONT): the device vents at its
+/// watchdog, and the host, when it runs again, stops the trial at a fault and keeps it.
+#[test]
+fn a_host_preempted_for_300_ms_finds_the_device_vented_and_stops_at_the_fault() {
+    let dir = std::env::temp_dir().join(format!("mtpilco-preempt-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let log = dir.join("emulator.log");
+    let mut emulator = mtpilco()
+        .args(["exo", "emulate", "--link", "pty", "--seconds", "60"])
+        .stdout(Stdio::piped())
+        .stderr(std::fs::File::create(&log).unwrap())
+        .spawn()
+        .unwrap();
+    let mut device = String::new();
+    BufReader::new(emulator.stdout.take().unwrap()).read_line(&mut device).unwrap();
+    let out = dir.join("host");
+    let mut host = mtpilco()
+        .args(["exo", "timing", "--device", device.trim(), "--seconds", "30", "--pressure", "0.2", "--out"])
+        .arg(&out)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    while !events(&log).iter().any(|(_, e)| e == "armed") {
+        assert!(start.elapsed() < Duration::from_secs(20), "the device never armed: {:?}", events(&log));
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // Past the pre-roll: the muscle is pressurised.
+    std::thread::sleep(Duration::from_millis(2500));
+    let pid = host.id().to_string();
+    assert!(Command::new("kill").args(["-STOP", &pid]).status().unwrap().success());
+    std::thread::sleep(Duration::from_millis(300));
+    assert!(Command::new("kill").args(["-CONT", &pid]).status().unwrap().success());
+    let resumed = Instant::now();
+    while host.try_wait().unwrap().is_none() {
+        if resumed.elapsed() > Duration::from_secs(10) {
+            host.kill().ok();
+            panic!("the host went on after a 300 ms stop: {:?}", events(&log));
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let result = host.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&result.stderr);
+    emulator.kill().ok();
+    emulator.wait().ok();
+    assert!(!result.status.success() && stderr.contains("stopped by the supervisor"), "{stderr}");
+    let ev = events(&log);
+    let armed = ev.iter().rposition(|(_, e)| e == "armed").unwrap();
+    let latch = ev[armed..].iter().find(|(_, e)| e.starts_with("fault 0x01 latched")).expect("the watchdog fired");
+    assert!(latch.1.contains("vented"), "{}", latch.1);
+    let kept = std::fs::read_dir(out.join("device"))
+        .unwrap()
+        .filter(|e| e.as_ref().unwrap().file_name().to_string_lossy().starts_with("incomplete-"))
+        .count();
+    assert_eq!(kept, 1, "the interrupted trial is kept");
+    eprintln!("preempted host: {}; device: {}", stderr.lines().find(|l| l.contains("stopped")).unwrap_or(""), latch.1);
+    std::fs::remove_dir_all(&dir).ok();
+}
