@@ -20,7 +20,9 @@ use rand::rngs::StdRng;
 use std::sync::{Arc, Mutex};
 
 fn emulated(params: &ExoParams, plan: FaultPlan) -> Driver {
-    let emulator = Emulator::new(params.clone(), plan, 11).unwrap();
+    // The simulator's readings have no sensor noise: the comparison is of the same physics.
+    let noise = mtpilco_exo_elbow::device::emulator::SensorNoise { angle: 0.0, pressure: 0.0 };
+    let emulator = Emulator::new(params.clone(), plan, 11).unwrap().with_sensor_noise(noise);
     let config = DriverConfig { pings: 20, ..DriverConfig::default() };
     Driver::connect(Box::new(InProcess::new(emulator)), config, 0x1234_5678).unwrap()
 }

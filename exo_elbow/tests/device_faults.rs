@@ -316,3 +316,30 @@ fn the_drift_of_the_devices_clock_is_fitted_and_one_way_times_stay_true() {
     assert!(t.device_to_host.max.abs() < 1e-3, "device to host {:?}", t.device_to_host);
     assert!(t.sensor_age.max <= 0.02 + 1e-3 && t.sensor_age.p50 >= -1e-3, "sensor age {:?}", t.sensor_age);
 }
+
+#[test]
+fn the_emulators_encoder_and_pressure_sensor_read_with_noise() {
+    let (_, driver) = setup(FaultPlan::default());
+    let mut d = driver.lock().unwrap();
+    let log = std::env::temp_dir().join(format!("mtpilco-sensor-noise-{}.csv", std::process::id()));
+    d.log_batches_to(&log).unwrap();
+    d.idle(2.0).unwrap();
+    drop(d);
+    let text = std::fs::read_to_string(&log).unwrap();
+    let column = |name: &str| -> Vec<f64> {
+        let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+        let k = header.iter().position(|h| *h == name).unwrap();
+        text.lines().skip(1).map(|l| l.split(',').nth(k).unwrap().parse().unwrap()).collect()
+    };
+    let sd = |v: &[f64]| {
+        let m = v.iter().sum::<f64>() / v.len() as f64;
+        (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (v.len() - 1) as f64).sqrt()
+    };
+    // At rest: the angle jitters by about a hundredth of a degree (1 on the wire), the vented
+    // pressure by a few tenths of a kPa above 0.
+    let (angle, pressure) = (column("angle_cdeg"), column("p_measured_dkpa"));
+    assert!(angle.len() >= 90, "{} batches", angle.len());
+    assert!((0.5..2.0).contains(&sd(&angle)), "angle sd {} cdeg", sd(&angle));
+    assert!((1.5..5.0).contains(&sd(&pressure)) && pressure.iter().all(|p| *p >= 0.0), "pressure sd {}", sd(&pressure));
+    std::fs::remove_file(&log).ok();
+}

@@ -16,6 +16,25 @@ use std::collections::VecDeque;
 /// Device tick (µs).
 pub const TICK_US: u64 = 20_000;
 
+/// The noise of the device's own sensors (the EMG's is the simulated user's), as standard
+/// deviations per reading.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SensorNoise {
+    /// Encoder angle (rad).
+    pub angle: f64,
+    /// Pressure transducer (MPa).
+    pub pressure: f64,
+}
+
+impl Default for SensorNoise {
+    /// Assumed, typical parts (no datasheet of the paper's device): a 14-bit absolute encoder
+    /// jittering by a count (0.022°, σ = 0.01°) and a 1 MPa pressure transducer's 0.05 % of
+    /// full scale (σ = 0.5 kPa, five of the wire's 0.1 kPa steps).
+    fn default() -> Self {
+        Self { angle: 0.01f64.to_radians(), pressure: 0.0005 }
+    }
+}
+
 /// The simulated user and muscle as the firmware's plant.
 pub struct EmulatedUser {
     sim: ExoSim,
@@ -23,6 +42,9 @@ pub struct EmulatedUser {
     mvc: VecDeque<[f64; 2]>,
     rest: PamState,
     rng: StdRng,
+    /// The device's sensors' own noise, from a stream of its own.
+    pub noise: SensorNoise,
+    noise_rng: StdRng,
     /// Messages about marks the plant could not follow (an emulator prints them).
     pub complaints: Vec<String>,
 }
@@ -39,6 +61,8 @@ impl EmulatedUser {
             mvc: VecDeque::new(),
             rest: PamState::vented(delay),
             rng: StdRng::seed_from_u64(seed ^ 0x7265_7374),
+            noise: SensorNoise::default(),
+            noise_rng: StdRng::seed_from_u64(seed ^ 0x6e6f_6973),
             complaints: vec![],
         })
     }
@@ -82,8 +106,16 @@ impl EmulatedUser {
     }
 }
 
-impl Plant for EmulatedUser {
-    fn tick(&mut self, target: f64, vent: bool) -> TickSample {
+impl EmulatedUser {
+    /// What the sensors read of `s`: the angle and the pressure with their noise.
+    fn read(&mut self, mut s: TickSample) -> TickSample {
+        use mtpilco_core::system::standard_normal;
+        s.angle += self.noise.angle * standard_normal(&mut self.noise_rng);
+        s.pressure = (s.pressure + self.noise.pressure * standard_normal(&mut self.noise_rng)).max(0.0);
+        s
+    }
+
+    fn physics_tick(&mut self, target: f64, vent: bool) -> TickSample {
         if let Some((plant, left)) = &mut self.trial {
             match plant.tick(target, vent) {
                 Ok(s) => {
@@ -100,6 +132,13 @@ impl Plant for EmulatedUser {
             }
         }
         self.rest_tick(target, vent)
+    }
+}
+
+impl Plant for EmulatedUser {
+    fn tick(&mut self, target: f64, vent: bool) -> TickSample {
+        let s = self.physics_tick(target, vent);
+        self.read(s)
     }
 
     fn mark(&mut self, m: &Mark) {
@@ -161,6 +200,13 @@ impl Emulator {
         let mut firmware = Firmware::boot(Faulty::new(user), (seed as u32) | 1, 0x4558_4f31, cap);
         let to_host = firmware.take_output();
         Ok(Self { firmware, next_tick_us: TICK_US, injector: Injector::new(plan, seed), to_host })
+    }
+
+    /// This emulator with its sensors' noise set to `noise` (zero: readings are the physics,
+    /// to the wire's resolution, as the simulator's are).
+    pub fn with_sensor_noise(mut self, noise: SensorNoise) -> Self {
+        self.firmware.plant.inner.noise = noise;
+        self
     }
 
     /// When the next tick ends (µs): the next moment the device sends anything by itself.
