@@ -6,6 +6,7 @@
 use anyhow::{Context, Result};
 use mtpilco_core::learn::experiment::Experiment;
 use mtpilco_core::model::GpLearner;
+use mtpilco_core::optim::{ConjugateGradient, Lbfgs};
 use mtpilco_exo_elbow::{ExoParams, ScenarioConfig};
 use std::collections::BTreeMap;
 use std::fmt::Write;
@@ -58,10 +59,22 @@ pub fn markdown() -> Result<String> {
         ranges.insert(k.to_string(), ("> 0".into(), "—".into()));
     }
     table(&mut out, "model", Some(&toml::Value::try_from(&gp)?), &ranges, "default");
+    let lbfgs = Lbfgs::default();
+    let cg = ConjugateGradient::default();
+    for (title, value, budgets) in [
+        ("`[optimizer]`, `type = \"lbfgs\"` (the default optimizer)", toml::Value::try_from(&lbfgs)?, lbfgs.budgets()),
+        ("`[optimizer]`, `type = \"conjugate-gradient\"`", toml::Value::try_from(&cg)?, cg.budgets()),
+    ] {
+        let _ = write!(out, "\n{title}, with its defaults:\n\n");
+        let mut ranges: Ranges =
+            budgets.iter().map(|(k, _)| (format!("optimizer.{k}"), ("1".into(), "—".into()))).collect();
+        ranges.insert("optimizer.relative_decrease".into(), ("0".into(), "< 1".into()));
+        table(&mut out, "optimizer", Some(&value), &ranges, "default");
+    }
     out.push_str(
-        "\nThe other tables (`[problem]`, `[optimizer]`, `[policy]`, `[cost]`, `[parametrization]`,\n\
-         `[exploration]`) name a component by `type`; `mtpilco list` prints those a build has, and\n\
-         the chapter on experiments their keys.\n",
+        "\nThe other tables (`[problem]`, `[policy]`, `[cost]`, `[parametrization]`, `[exploration]`)\n\
+         name a component by `type`; `mtpilco list` prints those a build has, and the chapter on\n\
+         experiments their keys.\n",
     );
 
     let weights = ScenarioConfig::bundled("weights")?;

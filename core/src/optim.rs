@@ -65,14 +65,21 @@ impl Default for Lbfgs {
     }
 }
 
-#[typetag::serde(name = "lbfgs")]
-impl Optimizer for Lbfgs {
-    fn validate(&self) -> Result<()> {
-        budgets_positive(&[
+impl Lbfgs {
+    /// The budgets, each at least 1 (for `validate` and the book's configuration reference).
+    pub fn budgets(&self) -> [(&'static str, u64); 3] {
+        [
             ("max_iters", self.max_iters),
             ("max_evaluations", self.max_evaluations as u64),
             ("memory", self.memory as u64),
-        ])?;
+        ]
+    }
+}
+
+#[typetag::serde(name = "lbfgs")]
+impl Optimizer for Lbfgs {
+    fn validate(&self) -> Result<()> {
+        budgets_positive(&self.budgets())?;
         if !(0.0..1.0).contains(&self.relative_decrease) {
             return Err(Error::Invalid {
                 what: "optimizer.relative_decrease".into(),
@@ -109,14 +116,21 @@ impl Default for ConjugateGradient {
     }
 }
 
-#[typetag::serde(name = "conjugate-gradient")]
-impl Optimizer for ConjugateGradient {
-    fn validate(&self) -> Result<()> {
-        budgets_positive(&[
+impl ConjugateGradient {
+    /// The budgets, each at least 1 (for `validate` and the book's configuration reference).
+    pub fn budgets(&self) -> [(&'static str, u64); 3] {
+        [
             ("max_iters", self.max_iters),
             ("max_evaluations", self.max_evaluations as u64),
             ("restart_iters", self.restart_iters),
-        ])
+        ]
+    }
+}
+
+#[typetag::serde(name = "conjugate-gradient")]
+impl Optimizer for ConjugateGradient {
+    fn validate(&self) -> Result<()> {
+        budgets_positive(&self.budgets())
     }
 
     fn minimize(&self, f: &Objective, x0: Vec<f64>) -> Result<Minimum> {
