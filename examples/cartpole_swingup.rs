@@ -20,10 +20,10 @@ fn main() -> Result<()> {
         sc.settings.optimizer = std::sync::Arc::new(Lbfgs { max_iters: v.parse()?, ..Default::default() });
     }
     if let Some(v) = args.get(4) {
-        sc.settings.restarts = v.parse()?;
+        sc.settings.session.restarts = v.parse()?;
     }
     if let Some(v) = args.get(5) {
-        sc.settings.restart_noise = v.parse()?;
+        sc.settings.session.restart_noise = v.parse()?;
     }
     let u_max = DVector::from_element(1, sc.system.params.u_max);
     let mut learner = sc.learner()?;

@@ -277,10 +277,10 @@ fn cartpole_seed(seed: u64, budget: SearchBudget, initial: Option<&dyn Explorati
     let mut sc = CartPoleScenario::new(seed, 0.0)?;
     sc.cost.inner = sc.cost.inner.with_exploration(exploration);
     sc.settings.optimizer = std::sync::Arc::new(Lbfgs { max_iters: optimizer_iterations, ..Default::default() });
-    sc.settings.restarts = restarts;
-    sc.settings.restart_noise = restart_noise;
-    if horizon_start < sc.settings.horizon {
-        sc.settings.horizon_schedule = Some(HorizonSchedule {
+    sc.settings.session.restarts = restarts;
+    sc.settings.session.restart_noise = restart_noise;
+    if horizon_start < sc.settings.session.horizon {
+        sc.settings.session.horizon_schedule = Some(HorizonSchedule {
             start: horizon_start,
             step: horizon_step,
             grow_below: 0.3,
@@ -288,7 +288,7 @@ fn cartpole_seed(seed: u64, budget: SearchBudget, initial: Option<&dyn Explorati
         });
     }
     let u_max = DVector::from_element(1, sc.system.params.u_max);
-    sc.settings.fresh_restarts = fresh_restarts;
+    sc.settings.session.fresh_restarts = fresh_restarts;
     sc.policy = sc.policy.with_squash(squash);
     let mut learner = sc.learner()?;
     learner.set_fresh_policy(Box::new(move |tasks, seed| {
@@ -450,7 +450,8 @@ fn bench_cartpole_targets(
     };
     let settings = CartPoleScenario::new(seed, 0.0)?.settings;
     let optimizer = std::sync::Arc::new(Lbfgs { max_iters: optimizer_iterations, ..Default::default() });
-    let settings = LearningSettings { optimizer, shared_model, ..settings };
+    let mut settings = LearningSettings { optimizer, ..settings };
+    settings.session.shared_model = shared_model;
     let budget = ComparisonBudget { iterations, repetitions, settings };
     let r = compare_targets(&problem, &test, &budget, seed)?;
     if json {

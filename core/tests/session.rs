@@ -3,6 +3,7 @@
 
 use mtpilco_core::cost::SaturatingCost;
 use mtpilco_core::gp::TrainOptions;
+use mtpilco_core::learn::experiment::SessionConfig;
 use mtpilco_core::learn::session::{
     HorizonSchedule, Learner, LearningSettings, LearningTask, Observer, Silent, TrialWriter,
 };
@@ -61,18 +62,20 @@ fn scheduled_learner<'a>(
         squash: Squash::Sin,
     })?;
     let settings = LearningSettings {
-        initial_trials: 2,
-        iterations: 2,
-        trial_steps: 20,
-        horizon: 20,
+        session: SessionConfig {
+            initial_trials: 2,
+            iterations: 2,
+            trial_steps: 20,
+            horizon: 20,
+            seed: 3,
+            horizon_schedule,
+            ..Default::default()
+        },
         optimizer: std::sync::Arc::new(Lbfgs { max_iters: 30, ..Default::default() }),
         model: std::sync::Arc::new(GpLearner {
             train: TrainOptions { max_iters: 60, ..Default::default() },
             ..Default::default()
         }),
-        seed: 3,
-        horizon_schedule,
-        ..Default::default()
     };
     Learner::new(
         settings,
@@ -160,7 +163,7 @@ fn the_same_seed_gives_the_same_session_bit_for_bit() {
         let mut l = learner(&cost, vec![task("a"), task("b")]).unwrap();
         l.tasks[1].eta = DVector::from_element(1, 1.5);
         let reports = l.run(&DVector::from_element(1, 2.0), &mut Silent).unwrap();
-        assert_eq!(reports.len(), l.settings.iterations);
+        assert_eq!(reports.len(), l.settings.session.iterations);
         (l.policy.params(), l.tasks.iter().map(|t| t.trials.clone()).collect::<Vec<_>>())
     };
     let (p1, t1) = run();
@@ -176,7 +179,7 @@ fn the_same_seed_gives_the_same_session_bit_for_bit() {
 fn a_shared_model_is_fitted_once_to_the_data_of_every_task() {
     let cost = SaturatingCost::new(DMatrix::identity(2, 2), 0.5, DVector::from_vec(vec![1.0, 0.0])).unwrap();
     let mut l = learner(&cost, vec![task("near"), task("far")]).unwrap();
-    l.settings.shared_model = true;
+    l.settings.session.shared_model = true;
     l.initial_trials(&DVector::from_element(1, 2.0), &mut Silent).unwrap();
     l.fit_models(&mut Silent).unwrap();
     let (near, far) = (l.tasks[0].model.clone().unwrap(), l.tasks[1].model.clone().unwrap());
@@ -186,7 +189,7 @@ fn a_shared_model_is_fitted_once_to_the_data_of_every_task() {
     let rep = l.iterate(0, &mut Silent).unwrap();
     assert_eq!(rep.trial_costs.len(), 2);
     // Without it, each task's model sees its own data only.
-    l.settings.shared_model = false;
+    l.settings.session.shared_model = false;
     l.fit_models(&mut Silent).unwrap();
     assert_eq!(l.tasks[0].model.as_ref().unwrap().as_gp().unwrap().inputs.nrows(), 60);
     assert!(!std::sync::Arc::ptr_eq(l.tasks[0].model.as_ref().unwrap(), l.tasks[1].model.as_ref().unwrap()));
@@ -260,7 +263,7 @@ fn a_horizon_schedule_grows_within_the_iteration_and_is_checkpointed() {
         (HorizonSchedule { start: 8, step: 1, grow_below: f64::NAN, trials_follow: false }, "grow_below"),
     ] {
         let err = scheduled_learner(&cost, vec![task("cart")], Some(bad)).err().expect("refused").to_string();
-        assert!(err.contains(&format!("horizon schedule.{field}")), "{err}");
+        assert!(err.contains(&format!("session.horizon_schedule.{field}")), "{err}");
     }
 }
 
@@ -295,7 +298,7 @@ fn fresh_restarts_start_over_from_drawn_policies_and_the_best_prediction_wins() 
     let u_max = DVector::from_element(1, 2.0);
     let run = || {
         let mut l = learner(&cost, vec![task("cart")]).unwrap();
-        l.settings.fresh_restarts = 2;
+        l.settings.session.fresh_restarts = 2;
         l.initial_trials(&u_max, &mut Silent).unwrap();
         // Asked for, but no way to draw a policy: refused by name.
         match l.iterate(0, &mut Silent) {
@@ -343,7 +346,7 @@ impl Observer for FailedRestarts {
 fn a_restart_that_cannot_run_reaches_the_observer_and_the_iteration_report() {
     let cost = SaturatingCost::new(DMatrix::identity(2, 2), 0.5, DVector::from_vec(vec![1.0, 0.0])).unwrap();
     let mut l = learner(&cost, vec![task("cart")]).unwrap();
-    l.settings.fresh_restarts = 1;
+    l.settings.session.fresh_restarts = 1;
     l.initial_trials(&DVector::from_element(1, 2.0), &mut Silent).unwrap();
     // A drawn policy whose targets are so large that its predicted control is not finite:
     // that restart cannot start.

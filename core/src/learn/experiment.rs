@@ -74,11 +74,14 @@ pub fn start_distribution(tasks: &[LearningTask]) -> (DVector<f64>, DMatrix<f64>
     (m, s + DMatrix::identity(d, d) * 1e-6)
 }
 
-/// The session's budgets and seed.
+/// The session's budgets and seed: the `[session]` table, and what a [`Learner`] runs with
+/// (inside [`LearningSettings`]).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SessionConfig {
+    /// Trials per task with exploratory controls before learning.
     pub initial_trials: usize,
+    /// Learning iterations (each: fit, optimize, one trial per task).
     pub iterations: usize,
     /// Control steps of a real trial.
     pub trial_steps: usize,
@@ -88,22 +91,60 @@ pub struct SessionConfig {
     /// time the prediction's last step costs less than `grow_below`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub horizon_schedule: Option<HorizonSchedule>,
+    /// Policy optimizations per iteration: one from the current θ, the others from θ
+    /// perturbed; the best predicted cost wins.
     #[serde(default = "one")]
     pub restarts: usize,
+    /// Standard deviation of the restart perturbation of θ.
     #[serde(default = "tenth")]
     pub restart_noise: f64,
-    /// Further optimizations per iteration from freshly drawn policies (the problem's
-    /// `fresh_policy`, built by `[policy]` when given).
+    /// Further optimizations per iteration, each from a freshly initialized policy (the
+    /// problem's `fresh_policy`, built by `[policy]` when given; [`Learner::set_fresh_policy`]):
+    /// a way out of an optimum the current θ is caught in, such as the cart-pole's spinning
+    /// pole, which restarts from θ perturbed did not leave. The best predicted cost wins. Under
+    /// a horizon schedule every optimization of the iteration draws the same ones.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub fresh_restarts: usize,
+    /// Seed of every random choice of the session.
     pub seed: u64,
-    /// One dynamics model for all tasks, fitted to all their data (for tasks with the same
-    /// dynamics).
+    /// One dynamics model for all tasks, fitted to all their data: for tasks whose dynamics
+    /// are the same and that differ in what is wanted (multi-task policy search's targets),
+    /// where one model per task (the paper: different loads) would learn the same thing apart.
     #[serde(default)]
     pub shared_model: bool,
 }
 
+impl Default for SessionConfig {
+    fn default() -> Self {
+        Self {
+            initial_trials: 1,
+            iterations: 10,
+            trial_steps: 40,
+            horizon: 40,
+            horizon_schedule: None,
+            restarts: 1,
+            restart_noise: 0.1,
+            fresh_restarts: 0,
+            seed: 1,
+            shared_model: false,
+        }
+    }
+}
+
 impl SessionConfig {
+    /// Refuses budgets out of range and a schedule that cannot reach the horizon; errors name
+    /// the field as `session.<field>`.
+    pub fn validate(&self) -> Result<()> {
+        crate::error::counts_in_range(&self.count_ranges())?;
+        if let Some(h) = &self.horizon_schedule {
+            h.validate(self.horizon, "session.horizon_schedule")?;
+        }
+        if !(self.restart_noise >= 0.0 && self.restart_noise.is_finite()) {
+            return Err(field("session.restart_noise", format!("must be ≥ 0, got {}", self.restart_noise)));
+        }
+        Ok(())
+    }
+
     /// Every bounded count as (name, value, lowest, highest): what [`Experiment::validate`]
     /// checks and the book's configuration reference lists.
     pub fn count_ranges(&self) -> [(&'static str, usize, usize, usize); 6] {
@@ -204,14 +245,7 @@ impl Experiment {
 
     /// Refuses out-of-range budgets and bad problem settings.
     pub fn validate(&self) -> Result<()> {
-        let s = &self.session;
-        crate::error::counts_in_range(&s.count_ranges())?;
-        if let Some(h) = &s.horizon_schedule {
-            h.validate(s.horizon, "session.horizon_schedule")?;
-        }
-        if !(s.restart_noise >= 0.0 && s.restart_noise.is_finite()) {
-            return Err(field("session.restart_noise", format!("must be ≥ 0, got {}", s.restart_noise)));
-        }
+        self.session.validate()?;
         self.problem.validate()?;
         self.model.validate()?;
         self.optimizer.validate()?;
@@ -244,20 +278,10 @@ impl Experiment {
     }
 
     fn settings(&self) -> Result<LearningSettings> {
-        let s = &self.session;
         Ok(LearningSettings {
-            initial_trials: s.initial_trials,
-            iterations: s.iterations,
-            trial_steps: s.trial_steps,
-            horizon: s.horizon,
-            horizon_schedule: s.horizon_schedule.clone(),
-            restarts: s.restarts,
+            session: self.session.clone(),
             optimizer: self.optimizer.clone(),
-            restart_noise: s.restart_noise,
-            fresh_restarts: s.fresh_restarts,
             model: std::sync::Arc::from(copy(self.model.as_ref(), "model")?),
-            shared_model: s.shared_model,
-            seed: s.seed,
         })
     }
 }

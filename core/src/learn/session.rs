@@ -20,57 +20,23 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
-/// Budgets and seeds of a session.
+/// What a session runs with: its budgets and seed (the `[session]` table of an experiment,
+/// the one type for them), the policy optimizer and the dynamics model's learner.
 #[derive(Clone, Debug)]
 pub struct LearningSettings {
-    /// Trials per task with random controls before learning.
-    pub initial_trials: usize,
-    /// Learning iterations (each: fit, optimize, one trial per task).
-    pub iterations: usize,
-    /// Control steps of a real trial.
-    pub trial_steps: usize,
-    /// Prediction horizon of the objective (steps); with a schedule, the horizon it grows to.
-    pub horizon: usize,
-    /// Optimize on a shorter horizon first and grow it as the predictions reach the goal.
-    pub horizon_schedule: Option<HorizonSchedule>,
-    /// Policy optimizations per iteration: one from the current θ, the others from θ
-    /// perturbed; the best predicted cost wins.
-    pub restarts: usize,
+    pub session: crate::learn::experiment::SessionConfig,
     /// The policy optimizer and its budgets.
     pub optimizer: Arc<dyn Optimizer>,
-    /// Standard deviation of the restart perturbation of θ.
-    pub restart_noise: f64,
-    /// Further optimizations per iteration, each from a freshly initialized policy (drawn as
-    /// the first one was, with a new seed; needs [`Learner::set_fresh_policy`]): a way out of
-    /// an optimum the current θ is caught in, such as the cart-pole's spinning pole (which
-    /// restarts from θ perturbed did not leave when measured). The best predicted cost wins.
-    /// Under a horizon schedule every optimization of the iteration draws the same ones.
-    pub fresh_restarts: usize,
     /// How each task's dynamics model is fitted.
     pub model: Arc<dyn ModelLearner>,
-    /// One model for all tasks, fitted to all their data: for tasks whose dynamics are the
-    /// same and that differ in what is wanted (multi-task policy search's targets), where
-    /// one model per task (the paper: different loads) would learn the same thing apart.
-    pub shared_model: bool,
-    /// Seed of every random choice of the session.
-    pub seed: u64,
 }
 
 impl Default for LearningSettings {
     fn default() -> Self {
         Self {
-            initial_trials: 1,
-            iterations: 10,
-            trial_steps: 40,
-            horizon: 40,
-            horizon_schedule: None,
-            restarts: 1,
+            session: Default::default(),
             optimizer: crate::optim::default_optimizer(),
-            restart_noise: 0.1,
-            fresh_restarts: 0,
             model: Arc::new(GpLearner::default()),
-            shared_model: false,
-            seed: 1,
         }
     }
 }
@@ -269,6 +235,8 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
         m0: DVector<f64>,
         s0: DMatrix<f64>,
     ) -> Result<Self> {
+        // The budgets are checked here, whoever built them (a config or a plugin's code).
+        settings.session.validate()?;
         if tasks.is_empty() {
             return Err(Error::Invalid {
                 what: "learning session: tasks".into(),
@@ -298,12 +266,9 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
                 });
             }
         }
-        if let Some(h) = &settings.horizon_schedule {
-            h.validate(settings.horizon, "learning session: horizon schedule")?;
-        }
-        let rng = phase_rng(settings.seed, 0);
+        let rng = phase_rng(settings.session.seed, 0);
         let warm_start = vec![None; tasks.len()];
-        let horizon = settings.horizon_schedule.as_ref().map_or(settings.horizon, |h| h.start);
+        let horizon = settings.session.horizon_schedule.as_ref().map_or(settings.session.horizon, |h| h.start);
         Ok(Self {
             settings,
             layout,
@@ -320,7 +285,7 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
         })
     }
 
-    /// Sets how the fresh restarts (`settings.fresh_restarts`) draw their policies.
+    /// Sets how the fresh restarts (`settings.session.fresh_restarts`) draw their policies.
     pub fn set_fresh_policy(&mut self, draw: FreshPolicy<'a, P>) {
         self.fresh_policy = Some(draw);
     }
@@ -346,9 +311,9 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
         observer: &mut dyn Observer,
     ) -> Result<()> {
         for k in 0..self.tasks.len() {
-            for j in 0..self.settings.initial_trials {
+            for j in 0..self.settings.session.initial_trials {
                 let mut ctrl = explore(k, j, StdRng::seed_from_u64(self.rng.next_u64()))?;
-                self.record_trial(k, ctrl.as_mut(), self.settings.trial_steps, observer)?;
+                self.record_trial(k, ctrl.as_mut(), self.settings.session.trial_steps, observer)?;
             }
         }
         Ok(())
@@ -374,7 +339,7 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
     /// Fits the dynamics model of every task to all its trials, or, with `shared_model`, one
     /// model to the trials of all tasks that every task then uses.
     pub fn fit_models(&mut self, observer: &mut dyn Observer) -> Result<()> {
-        if self.settings.shared_model {
+        if self.settings.session.shared_model {
             // Each task's transitions, stacked: no copy of the trials.
             let sets = self.tasks.iter().map(|t| training_set(&self.layout, &t.trials)).collect::<Result<Vec<_>>>()?;
             let x = DMatrix::from_rows(&sets.iter().flat_map(|(x, _)| x.row_iter()).collect::<Vec<_>>());
@@ -434,8 +399,8 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
     /// Under a horizon schedule, grows the horizon when the current policy's prediction ends
     /// cheaply enough; returns whether it grew.
     fn grow_horizon(&mut self) -> Result<bool> {
-        let Some(schedule) = &self.settings.horizon_schedule else { return Ok(false) };
-        if self.horizon >= self.settings.horizon {
+        let Some(schedule) = &self.settings.session.horizon_schedule else { return Ok(false) };
+        if self.horizon >= self.settings.session.horizon {
             return Ok(false);
         }
         let (_, _, per) = multitask_value(&self.setting(), &self.task_models()?, &self.policy, false)?;
@@ -444,7 +409,7 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
         if last >= schedule.grow_below {
             return Ok(false);
         }
-        self.horizon = (self.horizon + schedule.step).min(self.settings.horizon);
+        self.horizon = (self.horizon + schedule.step).min(self.settings.session.horizon);
         Ok(true)
     }
 
@@ -471,8 +436,8 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
         health: &mut IterationHealth,
     ) -> Result<(f64, usize)> {
         let theta0 = self.policy.params();
-        let noise = self.settings.restart_noise;
-        let starts: Vec<Vec<f64>> = (0..self.settings.restarts.max(1))
+        let noise = self.settings.session.restart_noise;
+        let starts: Vec<Vec<f64>> = (0..self.settings.session.restarts.max(1))
             .map(|r| {
                 if r == 0 {
                     theta0.as_slice().to_vec()
@@ -528,7 +493,7 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
     /// seed (from the session's seed, the iteration and the restart: a resumed session draws
     /// the same ones).
     fn fresh_starts(&self, iteration: usize) -> Result<Vec<Vec<f64>>> {
-        let n = self.settings.fresh_restarts;
+        let n = self.settings.session.fresh_restarts;
         if n == 0 {
             return Ok(vec![]);
         }
@@ -540,7 +505,8 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
         };
         (0..n)
             .map(|r| {
-                let seed = phase_rng(self.settings.seed ^ 0xf4e5_4e57, (iteration * 1000 + r) as u64).next_u64();
+                let seed =
+                    phase_rng(self.settings.session.seed ^ 0xf4e5_4e57, (iteration * 1000 + r) as u64).next_u64();
                 let theta = draw(&self.tasks, seed)?.params();
                 check_dim("learning session: parameters of a fresh policy", self.policy.num_params(), theta.len())?;
                 Ok(theta.as_slice().to_vec())
@@ -553,9 +519,9 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
         let policy = self.policy.clone();
         let (layout, eta, par) = (self.layout.clone(), self.tasks[k].eta.clone(), self.parametrization);
         let mut ctrl = |_: usize, x: &DVector<f64>| par.act(&policy, &eta, &policy_input(&layout, x));
-        let steps = match &self.settings.horizon_schedule {
-            Some(h) if h.trials_follow => self.horizon.min(self.settings.trial_steps),
-            _ => self.settings.trial_steps,
+        let steps = match &self.settings.session.horizon_schedule {
+            Some(h) if h.trials_follow => self.horizon.min(self.settings.session.trial_steps),
+            _ => self.settings.session.trial_steps,
         };
         self.record_trial(k, &mut ctrl, steps, observer)
     }
@@ -563,7 +529,7 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
     /// One learning iteration: fit, optimize (again from the policy found, each time a
     /// horizon schedule grows the horizon), one trial per task.
     pub fn iterate(&mut self, iteration: usize, observer: &mut dyn Observer) -> Result<IterationReport> {
-        self.rng = phase_rng(self.settings.seed, iteration as u64 + 1);
+        self.rng = phase_rng(self.settings.session.seed, iteration as u64 + 1);
         self.fit_models(observer)?;
         let mut health = IterationHealth {
             model_jitter: self.tasks.iter().filter_map(|t| t.model.as_ref()).fold(0.0, |a, m| a.max(m.jitter())),
@@ -583,11 +549,11 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
     pub fn checkpoint(&self, iterations_done: usize) -> Checkpoint {
         Checkpoint {
             iterations_done,
-            seed: self.settings.seed,
+            seed: self.settings.session.seed,
             policy_params: self.policy.params().as_slice().to_vec(),
             m0: self.m0.clone(),
             s0: self.s0.clone(),
-            horizon: self.settings.horizon_schedule.as_ref().map(|_| self.horizon),
+            horizon: self.settings.session.horizon_schedule.as_ref().map(|_| self.horizon),
             tasks: self
                 .tasks
                 .iter()
@@ -607,21 +573,21 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
     pub fn restore(&mut self, c: &Checkpoint) -> Result<usize> {
         let names: Vec<&str> = self.tasks.iter().map(|t| t.name.as_str()).collect();
         let saved: Vec<&str> = c.tasks.iter().map(|t| t.name.as_str()).collect();
-        if names != saved || c.seed != self.settings.seed {
+        if names != saved || c.seed != self.settings.session.seed {
             return Err(Error::Invalid {
                 what: "checkpoint".into(),
                 reason: format!(
                     "is of another session (tasks {saved:?}, seed {}; this session: tasks {names:?}, seed {})",
-                    c.seed, self.settings.seed
+                    c.seed, self.settings.session.seed
                 ),
             });
         }
         self.policy.set_params(&DVector::from_column_slice(&c.policy_params))?;
         if let Some(h) = c.horizon {
-            if h == 0 || h > self.settings.horizon {
+            if h == 0 || h > self.settings.session.horizon {
                 return Err(Error::Invalid {
                     what: "checkpoint: horizon".into(),
-                    reason: format!("{h} steps is not within this session's horizon {}", self.settings.horizon),
+                    reason: format!("{h} steps is not within this session's horizon {}", self.settings.session.horizon),
                 });
             }
             self.horizon = h;
@@ -639,10 +605,10 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
         Ok(c.iterations_done)
     }
 
-    /// The whole session: the initial trials, then `settings.iterations` iterations.
+    /// The whole session: the initial trials, then `settings.session.iterations` iterations.
     pub fn run(&mut self, u_max: &DVector<f64>, observer: &mut dyn Observer) -> Result<Vec<IterationReport>> {
         self.initial_trials(u_max, observer)?;
-        (0..self.settings.iterations).map(|it| self.iterate(it, observer)).collect()
+        (0..self.settings.session.iterations).map(|it| self.iterate(it, observer)).collect()
     }
 
     /// Runs a trial of `system` with the learned policy and task parameter `eta` (no learning,
@@ -650,7 +616,7 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
     pub fn evaluate(&mut self, system: &mut dyn System, eta: &DVector<f64>) -> Result<Trajectory> {
         let (policy, layout, par) = (&self.policy, &self.layout, self.parametrization);
         let mut ctrl = |_: usize, x: &DVector<f64>| par.act(policy, eta, &policy_input(layout, x));
-        system.run_trial(&mut ctrl, self.settings.trial_steps, &mut self.rng)
+        system.run_trial(&mut ctrl, self.settings.session.trial_steps, &mut self.rng)
     }
 }
 

@@ -5,6 +5,7 @@
 use crate::cartpole::{CartPole, CartPoleParams};
 use mtpilco_core::Result;
 use mtpilco_core::cost::{AugmentedSaturatingCost, SaturatingCost};
+use mtpilco_core::learn::experiment::SessionConfig;
 use mtpilco_core::learn::session::{Learner, LearningSettings, LearningTask};
 use mtpilco_core::policy::EtaScaling;
 use mtpilco_core::policy::{RbfPolicy, RbfPolicyData, Squash};
@@ -39,7 +40,7 @@ impl CartPoleScenario {
         let m0 = DVector::zeros(4);
         let s0 = DMatrix::from_diagonal_element(4, 4, 0.01);
         let policy = swingup_policy(seed, BASIS_FUNCTIONS, &[], params.u_max, Squash::Sat)?;
-        let settings = LearningSettings {
+        let session = SessionConfig {
             initial_trials: 1,
             iterations: 15,
             trial_steps: 40,
@@ -47,6 +48,7 @@ impl CartPoleScenario {
             seed,
             ..Default::default()
         };
+        let settings = LearningSettings { session, ..Default::default() };
         Ok(Self { system: CartPole { params }, layout: swingup_layout(), cost, policy, settings, m0, s0, target_x })
     }
 
@@ -68,7 +70,7 @@ impl CartPoleScenario {
     /// Swing-up success of a real trial of the full length (see [`swung_up`]): a shorter
     /// trial (under a horizon schedule whose trials follow the horizon) never counts.
     pub fn success(&self, trial: &Trajectory) -> bool {
-        trial.steps() >= self.settings.trial_steps && swung_up(trial, self.target_x)
+        trial.steps() >= self.settings.session.trial_steps && swung_up(trial, self.target_x)
     }
 }
 

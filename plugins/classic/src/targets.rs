@@ -240,7 +240,8 @@ pub fn compare_targets(
 ) -> Result<TargetsComparison> {
     problem.validate()?;
     let t0 = std::time::Instant::now();
-    let settings = LearningSettings { iterations: budget.iterations, seed, ..budget.settings.clone() };
+    let mut settings = budget.settings.clone();
+    (settings.session.iterations, settings.session.seed) = (budget.iterations, seed);
     let cost = problem.cost()?;
     let par = problem.parametrization();
     let (m0, s0) = problem.start(&[]);
@@ -273,7 +274,8 @@ pub fn compare_targets(
         let mut sc = CartPoleScenario::new(problem.policy_seed, target)?;
         // Bounded by the sine, as the multi-target policy is (its figures were measured so).
         sc.policy = sc.policy.with_squash(Squash::Sin);
-        sc.settings = LearningSettings { iterations: budget.iterations, seed, ..budget.settings.clone() };
+        sc.settings = budget.settings.clone();
+        (sc.settings.session.iterations, sc.settings.session.seed) = (budget.iterations, seed);
         let mut single = sc.learner()?;
         single.initial_trials_with(&mut |k, _, rng| problem.explore(k, rng), &mut Silent)?;
         for it in 0..budget.iterations {
