@@ -26,6 +26,20 @@ fn events(path: &std::path::Path) -> Vec<(f64, String)> {
         .collect()
 }
 
+/// Serves an emulated device on a pseudo-terminal for 60 s, its events to `log`: the process
+/// and the device path to connect to.
+fn emulator_on_pty(log: &std::path::Path) -> (std::process::Child, String) {
+    let mut emulator = mtpilco()
+        .args(["exo", "emulate", "--link", "pty", "--seconds", "60"])
+        .stdout(Stdio::piped())
+        .stderr(std::fs::File::create(log).unwrap())
+        .spawn()
+        .unwrap();
+    let mut device = String::new();
+    BufReader::new(emulator.stdout.take().unwrap()).read_line(&mut device).unwrap();
+    (emulator, device.trim().to_string())
+}
+
 #[test]
 fn a_killed_host_leaves_the_emulated_device_vented_within_its_watchdog() {
     let runs: usize = std::env::var("MTPILCO_KILL_RUNS").ok().and_then(|v| v.parse().ok()).unwrap_or(5);
@@ -36,15 +50,7 @@ fn a_killed_host_leaves_the_emulated_device_vented_within_its_watchdog() {
     let mut pressurised = 0;
     for run in 0..runs {
         let log = dir.join(format!("emulator-{run}.log"));
-        let mut emulator = mtpilco()
-            .args(["exo", "emulate", "--link", "pty", "--seconds", "60"])
-            .stdout(Stdio::piped())
-            .stderr(std::fs::File::create(&log).unwrap())
-            .spawn()
-            .unwrap();
-        let mut device = String::new();
-        BufReader::new(emulator.stdout.take().unwrap()).read_line(&mut device).unwrap();
-        let device = device.trim().to_string();
+        let (mut emulator, device) = emulator_on_pty(&log);
         let out = dir.join(format!("host-{run}"));
         let host_log = dir.join(format!("host-{run}.log"));
         let mut host = mtpilco()
@@ -127,17 +133,10 @@ fn a_host_preempted_for_300_ms_finds_the_device_vented_and_stops_at_the_fault() 
     let dir = std::env::temp_dir().join(format!("mtpilco-preempt-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let log = dir.join("emulator.log");
-    let mut emulator = mtpilco()
-        .args(["exo", "emulate", "--link", "pty", "--seconds", "60"])
-        .stdout(Stdio::piped())
-        .stderr(std::fs::File::create(&log).unwrap())
-        .spawn()
-        .unwrap();
-    let mut device = String::new();
-    BufReader::new(emulator.stdout.take().unwrap()).read_line(&mut device).unwrap();
+    let (mut emulator, device) = emulator_on_pty(&log);
     let out = dir.join("host");
     let mut host = mtpilco()
-        .args(["exo", "timing", "--device", device.trim(), "--seconds", "30", "--pressure", "0.2", "--out"])
+        .args(["exo", "timing", "--device", &device, "--seconds", "30", "--pressure", "0.2", "--out"])
         .arg(&out)
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
