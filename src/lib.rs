@@ -14,3 +14,5 @@ pub fn registry() -> core::plugin::registry::Registry {
     r.register(&mtpilco_exo_elbow::ExoPlugin).expect("distinct plugin names");
     r
 }
+
+pub mod cli;

@@ -411,3 +411,78 @@ fn prescribed_exploration_drives_the_initial_trials_and_is_written_back() {
         assert!(err.contains(want), "expected `{want}` in: {err}");
     }
 }
+
+/// The GP, except that in the first fit of a session its predicted covariances are made
+/// indefinite: the current policy's prediction fails numerically in iteration 0.
+#[derive(Debug, serde::Serialize, serde::Deserialize)]
+struct IndefiniteOnce {
+    marker: String,
+}
+
+static INDEFINITE_FITS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+
+struct Indefinite(mtpilco::core::gp::GpPosterior);
+
+impl mtpilco::core::model::DynamicsModel for Indefinite {
+    fn input_dim(&self) -> usize {
+        self.0.input_dim()
+    }
+    fn output_dim(&self) -> usize {
+        self.0.output_dim()
+    }
+    fn noise_variances(&self) -> nalgebra::DVector<f64> {
+        self.0.noise_variances()
+    }
+    fn moments(
+        &self,
+        m: &nalgebra::DVector<f64>,
+        s: &nalgebra::DMatrix<f64>,
+    ) -> mtpilco::core::Result<mtpilco::core::math::moments::MomentsWithJacobians> {
+        let mut out = mtpilco::core::model::DynamicsModel::moments(&self.0, m, s)?;
+        out.moments.cov[(0, 0)] = -1.0;
+        Ok(out)
+    }
+}
+
+impl mtpilco::core::model::FittedModel for Indefinite {}
+
+#[typetag::serde(name = "test-indefinite-once")]
+impl mtpilco::core::model::ModelLearner for IndefiniteOnce {
+    fn validate(&self) -> mtpilco::core::Result<()> {
+        Ok(())
+    }
+    fn fit(
+        &self,
+        x: nalgebra::DMatrix<f64>,
+        y: &nalgebra::DMatrix<f64>,
+        warm: Option<&mtpilco::core::model::WarmStart>,
+        name: &str,
+    ) -> mtpilco::core::Result<Box<dyn mtpilco::core::model::FittedModel>> {
+        let gp = mtpilco::core::model::GpLearner::default().fit(x, y, warm, name)?;
+        if INDEFINITE_FITS.fetch_add(1, std::sync::atomic::Ordering::SeqCst) > 0 {
+            return Ok(gp);
+        }
+        Ok(Box::new(Indefinite(gp.as_gp().expect("the GP learner fits a GP").clone())))
+    }
+}
+
+#[test]
+fn an_iteration_whose_prediction_fails_numerically_keeps_the_policy_and_the_session_goes_on() {
+    let dir = std::env::temp_dir().join(format!("mtpilco-indefinite-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let text = small().replace("iterations = 3", "iterations = 2")
+        + "\n[model]\ntype = \"test-indefinite-once\"\nmarker = \"x\"\n";
+    let exp = Experiment::from_toml(&text, "indefinite").unwrap();
+    run_durable(&exp, &dir, &mut Silent).unwrap();
+    let log = read_log(&dir).unwrap();
+    assert_eq!(log.len(), 2);
+    // Iteration 0: no optimization could start; its trial ran with the policy it had.
+    assert!(log[0].predicted_cost.is_nan(), "{:?}", log[0]);
+    assert_eq!(log[0].evaluations, 0, "{:?}", log[0]);
+    assert!(log[0].health.warnings.iter().any(|w| w.contains("the policy is unchanged")), "{:?}", log[0].health);
+    assert!(log[0].trial_costs.iter().all(|c| c.is_finite()));
+    // Iteration 1, on ordinary models, optimized as usual.
+    assert!(log[1].predicted_cost.is_finite() && log[1].evaluations > 0, "{:?}", log[1]);
+    assert!(dir.join("policy.json").exists());
+    std::fs::remove_dir_all(&dir).ok();
+}

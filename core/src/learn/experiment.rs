@@ -322,6 +322,8 @@ fn with_problem_field(text: &str, reason: String) -> String {
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct IterationLog {
     pub iteration: usize,
+    /// NaN when no optimization could start (written as `null`: JSON has no NaN).
+    #[serde(deserialize_with = "nan_when_null")]
     pub predicted_cost: f64,
     pub trial_costs: Vec<f64>,
     pub evaluations: usize,
@@ -329,6 +331,11 @@ pub struct IterationLog {
     /// written before they were recorded).
     #[serde(default)]
     pub health: IterationHealth,
+}
+
+/// A number, or NaN for the `null` serde_json writes for it.
+fn nan_when_null<'de, D: serde::Deserializer<'de>>(d: D) -> std::result::Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
 /// The files of a session folder.

@@ -117,8 +117,8 @@ pub trait Observer {
     /// A policy optimization (one restart of an iteration) ended: its best predicted cost,
     /// evaluations, why it stopped and the probes it could not evaluate.
     fn optimized(&mut self, _iteration: usize, _restart: usize, _minimum: &Minimum) {}
-    /// A restart after the first could not run at all (the first one failing stops the
-    /// session with its error instead).
+    /// A restart could not run at all (when none can, the session keeps its policy or stops:
+    /// see [`Learner::optimize_policy`]).
     fn restart_failed(&mut self, _iteration: usize, _restart: usize, _error: &Error) {}
 }
 
@@ -154,7 +154,8 @@ impl Observer for Silent {}
 /// What one learning iteration did.
 #[derive(Clone, Debug)]
 pub struct IterationReport {
-    /// Predicted average long-term cost of the chosen policy.
+    /// Predicted average long-term cost of the chosen policy; NaN when no optimization could
+    /// start and the policy stayed (the reason is in `health.warnings`).
     pub predicted_cost: f64,
     /// Real cost (sum of instantaneous costs) of the new trial of each task.
     pub trial_costs: Vec<f64>,
@@ -475,16 +476,28 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
                         best = Some((m.x, m.value));
                     }
                 }
-                // A restart that cannot even start (non-finite objective) is skipped and
-                // reported; the first one failing is an error.
-                Err(e) if r == 0 => return Err(e),
+                // A restart that cannot even start is skipped and reported.
                 Err(e) => {
                     observer.restart_failed(iteration, r, &e);
                     health.restart_errors.push(format!("restart {r}: {e}"));
                 }
             }
         }
-        let (x, value) = best.expect("the first optimization succeeded");
+        let Some((x, value)) = best else {
+            // None could run. When the current policy's own prediction fails numerically under
+            // the new models (a covariance rounded indefinite where the data leave no
+            // uncertainty, say), the policy stays and its trials run: the next iteration's
+            // models differ, and a session of a real robot does not end on a rounding error.
+            // Anything else is an error.
+            return match objective(theta0.as_slice()) {
+                Err(e @ (Error::NotPsd { .. } | Error::NotFinite { .. } | Error::NotPositiveDefinite { .. })) => {
+                    health.warnings.push(format!("no optimization could start ({e}): the policy is unchanged"));
+                    Ok((f64::NAN, evaluations))
+                }
+                Err(e) => Err(e),
+                Ok(_) => Err(Error::Optimizer(format!("no restart could run: {}", health.restart_errors.join("; ")))),
+            };
+        };
         self.policy.set_params(&DVector::from_vec(x))?;
         Ok((value, evaluations))
     }

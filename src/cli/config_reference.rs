@@ -12,7 +12,7 @@ use std::collections::BTreeMap;
 use std::fmt::Write;
 
 /// The experiment every generic example starts from.
-const CARTPOLE: &str = include_str!("../plugins/classic/experiments/cartpole.toml");
+const CARTPOLE: &str = include_str!("../../plugins/classic/experiments/cartpole.toml");
 
 /// Ranges by dotted key: lowest, highest (either may be open).
 type Ranges = BTreeMap<String, (String, String)>;

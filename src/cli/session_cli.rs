@@ -1,14 +1,15 @@
 //! `mtpilco learn | resume | evaluate | plot | list`: generic experiments from TOML files.
 
-use crate::session_plots::{CostChart, PredictionChart};
+use super::session_plots::{CostChart, PredictionChart};
+use crate::core::learn::checkpoint::Checkpoint;
+use crate::core::learn::experiment::{self, Experiment, POLICY_FILE};
+use crate::core::learn::session::{Observer, Silent};
+use crate::core::optim::Minimum;
+use crate::core::output::plot::svg_and_png;
+use crate::core::plugin::registry::Registry;
+use crate::core::policy::{LearnablePolicy, TaskParametrization, policy_from_json};
+use crate::core::system::{System, Trajectory};
 use anyhow::{Context, Result, bail};
-use mtpilco::core::learn::checkpoint::Checkpoint;
-use mtpilco::core::learn::experiment::{self, Experiment, POLICY_FILE};
-use mtpilco::core::learn::session::{Observer, Silent};
-use mtpilco::core::optim::Minimum;
-use mtpilco::core::output::plot::svg_and_png;
-use mtpilco::core::policy::{LearnablePolicy, TaskParametrization, policy_from_json};
-use mtpilco::core::system::{System, Trajectory};
 use nalgebra::DVector;
 use std::path::{Path, PathBuf};
 
@@ -18,7 +19,7 @@ struct Progress {
 }
 
 impl Observer for Progress {
-    fn trial_done(&mut self, task: &str, index: usize, trial: &Trajectory) -> mtpilco::core::Result<()> {
+    fn trial_done(&mut self, task: &str, index: usize, trial: &Trajectory) -> crate::core::Result<()> {
         self.bar.set_message(format!("trial {index} of {task} ({:.1} s)", trial.duration()));
         Ok(())
     }
@@ -30,19 +31,18 @@ impl Observer for Progress {
             m.value, m.evaluations
         ));
     }
-    fn restart_failed(&mut self, iteration: usize, restart: usize, error: &mtpilco::core::Error) {
+    fn restart_failed(&mut self, iteration: usize, restart: usize, error: &crate::core::Error) {
         self.bar.println(format!("iteration {iteration}: restart {restart} could not run: {error}"));
     }
 }
 
 /// A config file, or the name of a bundled one (`mtpilco list` shows them).
-fn read_experiment(config: &str) -> Result<Experiment> {
+fn read_experiment(config: &str, registry: &Registry) -> Result<Experiment> {
     let path = Path::new(config);
     if path.exists() {
         let text = std::fs::read_to_string(path).with_context(|| format!("reading {config}"))?;
         return Ok(Experiment::from_toml(&text, config)?);
     }
-    let registry = mtpilco::registry();
     if let Some((_, text)) = registry.config(config) {
         return Ok(Experiment::from_toml(text, &format!("bundled config {config}"))?);
     }
@@ -96,8 +96,8 @@ fn load_policy(dir: &Path) -> Result<Box<dyn LearnablePolicy>> {
     policy_from_json(value).with_context(|| format!("{}", path.display()))
 }
 
-pub fn learn(config: &str, out: &Path, quiet: bool, json: bool) -> Result<()> {
-    run(&read_experiment(config)?, out, quiet, json)
+pub fn learn(config: &str, registry: &Registry, out: &Path, quiet: bool, json: bool) -> Result<()> {
+    run(&read_experiment(config, registry)?, out, quiet, json)
 }
 
 pub fn resume(dir: &Path, quiet: bool, json: bool) -> Result<()> {
@@ -138,7 +138,7 @@ pub fn plot(dir: &Path) -> Result<Vec<PathBuf>> {
     let predictions = learner.predictions(&policy)?;
     for (task, prediction) in learner.tasks.iter().zip(&predictions) {
         let Some(trial) = task.trials.last() else { continue };
-        let stem = out.join(format!("prediction-{}", mtpilco::core::learn::session::file_safe(&task.name)));
+        let stem = out.join(format!("prediction-{}", crate::core::learn::session::file_safe(&task.name)));
         let chart =
             PredictionChart { title: format!("task {}: prediction vs last trial", task.name), prediction, trial };
         svg_and_png(&stem, (900, 220 * trial.states[0].len() as u32), &chart)?;
@@ -147,8 +147,7 @@ pub fn plot(dir: &Path) -> Result<Vec<PathBuf>> {
     Ok(written)
 }
 
-pub fn list(libraries: &[PathBuf]) -> Result<()> {
-    let registry = mtpilco::registry();
+pub fn list(registry: &Registry, libraries: &[PathBuf]) -> Result<()> {
     println!("plugins:");
     for p in registry.plugins() {
         println!("  {} — {}", p.name(), p.description());
@@ -166,23 +165,23 @@ pub fn list(libraries: &[PathBuf]) -> Result<()> {
         }
     }
     // What this build registered (typetag), plugins included: the names a config can give.
-    use mtpilco::core::plugin::registry::registered;
+    use crate::core::plugin::registry::registered;
     let points = [
-        ("problems ([problem] type = …)", registered::<dyn mtpilco::core::learn::experiment::Problem>()),
-        ("costs ([cost] type = …)", registered::<dyn mtpilco::core::learn::components::CostConfig>()),
-        ("policies ([policy] type = …)", registered::<dyn mtpilco::core::learn::components::PolicyConfig>()),
+        ("problems ([problem] type = …)", registered::<dyn crate::core::learn::experiment::Problem>()),
+        ("costs ([cost] type = …)", registered::<dyn crate::core::learn::components::CostConfig>()),
+        ("policies ([policy] type = …)", registered::<dyn crate::core::learn::components::PolicyConfig>()),
         ("saved policies (policy.json type)", registered::<dyn LearnablePolicy>()),
         ("task parametrizations ([parametrization] type = …)", registered::<dyn TaskParametrization>()),
-        ("dynamics models ([model] type = …)", registered::<dyn mtpilco::core::model::ModelLearner>()),
-        ("optimizers ([optimizer] type = …)", registered::<dyn mtpilco::core::optim::Optimizer>()),
-        ("explorations ([exploration] type = …)", registered::<dyn mtpilco::core::learn::exploration::Exploration>()),
+        ("dynamics models ([model] type = …)", registered::<dyn crate::core::model::ModelLearner>()),
+        ("optimizers ([optimizer] type = …)", registered::<dyn crate::core::optim::Optimizer>()),
+        ("explorations ([exploration] type = …)", registered::<dyn crate::core::learn::exploration::Exploration>()),
     ];
     println!("registered components:");
     for (point, names) in points {
         println!("  {point}: {}", names.join(", "));
     }
     for path in libraries {
-        let plugin = mtpilco::core::plugin::dynamic::SystemPlugin::load(path)?;
+        let plugin = crate::core::plugin::dynamic::SystemPlugin::load(path)?;
         let sys = plugin.system(&serde_json::json!({}))?;
         println!(
             "loaded system {} from {}: state {}, control {} within ±{:?}, dt {} s",

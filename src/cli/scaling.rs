@@ -3,10 +3,10 @@
 //! paper-size case of a golden `value.json`, with the fitted exponent of each (the slope of
 //! log time on log size).
 
+use crate::core::gp::{GpModel, GpPosterior, TrainOptions, Variant};
+use crate::core::policy::{RbfPolicy, RbfPolicyData};
+use crate::core::rollout::objective::{TaskModel, multitask_value};
 use anyhow::{Context, Result};
-use mtpilco::core::gp::{GpModel, GpPosterior, TrainOptions, Variant};
-use mtpilco::core::policy::{RbfPolicy, RbfPolicyData};
-use mtpilco::core::rollout::objective::{TaskModel, multitask_value};
 use mtpilco_golden::{ObjectiveCase, load_objective_cases};
 use nalgebra::{DMatrix, DVector};
 use rand::rngs::StdRng;

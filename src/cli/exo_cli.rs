@@ -301,8 +301,8 @@ fn learn(config: &ScenarioConfig, desc: SessionFile, out: &Path, device: Option<
         }
     }
     mtpilco_core::output::persist::write_durably(&file, serde_json::to_string(&desc)?.as_bytes())?;
-    let recovery = crate::exo_device_cli::recovery(desc.learn_from_incomplete, desc.reconnect_within)?;
-    let binding = device.map(|d| crate::exo_device_cli::binding(d, out, config.seed, recovery)).transpose()?;
+    let recovery = super::exo_device_cli::recovery(desc.learn_from_incomplete, desc.reconnect_within)?;
+    let binding = device.map(|d| super::exo_device_cli::binding(d, out, config.seed, recovery)).transpose()?;
     let outcome = mtpilco_exo_elbow::scenarios::experiment::learn_session_on(
         config,
         &method,
@@ -312,7 +312,7 @@ fn learn(config: &ScenarioConfig, desc: SessionFile, out: &Path, device: Option<
         binding.clone(),
     )?;
     if let Some(b) = &binding {
-        crate::exo_device_cli::finish(b, out)?;
+        super::exo_device_cli::finish(b, out)?;
     }
     let (cost, seconds) = (outcome.accumulated_cost, outcome.interaction_s);
     let strategy = Strategy {
@@ -347,14 +347,14 @@ pub fn run(cmd: Exo) -> Result<()> {
             if let Some(s) = seconds.filter(|s| !(s.is_finite() && *s > 0.0)) {
                 bail!("--seconds {s}: must be a positive number");
             }
-            crate::exo_device_cli::emulate(&link, load_user(&user)?, faults.as_deref(), seed, seconds)
+            super::exo_device_cli::emulate(&link, load_user(&user)?, faults.as_deref(), seed, seconds)
         }
-        Exo::Selftest { device, out } => crate::exo_device_cli::selftest(&device, out.as_deref()),
+        Exo::Selftest { device, out } => super::exo_device_cli::selftest(&device, out.as_deref()),
         Exo::Run { device, strategy, eta, load, amplitude, trials, out, reconnect_within } => {
             let task = mtpilco_exo_elbow::ExoTask { load_kg: load, amplitude_rad: amplitude };
             task.validate(&ExoParams::default(), "--load/--amplitude")?;
-            let recovery = crate::exo_device_cli::recovery(false, reconnect_within)?;
-            crate::exo_device_cli::run(&device, &strategy, eta, task, trials, &out, recovery)
+            let recovery = super::exo_device_cli::recovery(false, reconnect_within)?;
+            super::exo_device_cli::run(&device, &strategy, eta, task, trials, &out, recovery)
         }
         Exo::Timing { device, seconds, pressure, out } => {
             if !(seconds.is_finite() && seconds > 0.0) {
@@ -363,7 +363,7 @@ pub fn run(cmd: Exo) -> Result<()> {
             if !(0.0..=0.8).contains(&pressure) {
                 bail!("--pressure {pressure}: must be within [0, 0.8] MPa");
             }
-            crate::exo_device_cli::timing(&device, seconds, pressure, &out)
+            super::exo_device_cli::timing(&device, seconds, pressure, &out)
         }
         Exo::Validate { scenario, config } => {
             print!("{}", mtpilco_exo_elbow::user::validation::report(&read_config(config, &scenario)?)?);
@@ -393,7 +393,7 @@ pub fn run(cmd: Exo) -> Result<()> {
                 }
                 return Ok(());
             }
-            let bar = crate::session_cli::progress_bar(config.methods().len() as u64, "methods", quiet || json);
+            let bar = super::session_cli::progress_bar(config.methods().len() as u64, "methods", quiet || json);
             bar.set_message(format!("learning {} sessions per method", config.sessions));
             let results = report::reproduce(&config, &out, &mut |line| {
                 bar.inc(1);

@@ -1,10 +1,10 @@
 //! Plots of a generic learning session: the cost per iteration, and the predicted state
 //! distribution (mean ± 2σ) of the last policy against its real trial.
 
-use mtpilco::core::learn::experiment::IterationLog;
-use mtpilco::core::output::plot::{COLORS, Draw, FONT, legend};
-use mtpilco::core::rollout::objective::Prediction;
-use mtpilco::core::system::Trajectory;
+use crate::core::learn::experiment::IterationLog;
+use crate::core::output::plot::{COLORS, Draw, FONT, legend};
+use crate::core::rollout::objective::Prediction;
+use crate::core::system::Trajectory;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
@@ -20,7 +20,12 @@ impl Draw for CostChart<'_> {
             .iter()
             .map(|l| (l.iteration as f64 + 1.0, l.trial_costs.iter().sum::<f64>() / l.trial_costs.len().max(1) as f64))
             .collect();
-        let predicted: Vec<(f64, f64)> = logs.iter().map(|l| (l.iteration as f64 + 1.0, l.predicted_cost)).collect();
+        // An iteration whose optimization could not start has no prediction (NaN).
+        let predicted: Vec<(f64, f64)> = logs
+            .iter()
+            .filter(|l| l.predicted_cost.is_finite())
+            .map(|l| (l.iteration as f64 + 1.0, l.predicted_cost))
+            .collect();
         let top = real.iter().chain(&predicted).map(|p| p.1).fold(1e-3, f64::max) * 1.1;
         let mut chart = ChartBuilder::on(root)
             .caption("cost per iteration", (FONT, 18))
