@@ -51,7 +51,7 @@ fn tracking_stays_within_four_to_ten_percent_with_and_without_good_assistance() 
             e.sort_by(f64::total_cmp);
             let median = 0.5 * (e[4] + e[5]);
             assert!((4.0..=10.0).contains(&median), "{} {}: unassisted {e:?}%", c.name, t.name);
-            for e in assisted_tracking_error(&c, t, 10).unwrap() {
+            for e in assisted_tracking_error(&c, t, 10, 1.0, t.eta * c.u_max).unwrap() {
                 assert!(e <= 10.0, "{} {}: assisted {e}%", c.name, t.name);
             }
         }

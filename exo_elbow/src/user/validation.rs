@@ -6,6 +6,7 @@
 //! it to its target and `mtpilco exo validate` prints them all.
 
 use crate::device::pam;
+use crate::device::supervisor::ABSOLUTE_PRESSURE_CAP;
 use crate::emg::{EMG_RATE_HZ, EmgPipeline};
 use crate::scenarios::experiment::InitialPressures;
 use crate::scenarios::scenario::{ScenarioConfig, TaskSpec};
@@ -233,15 +234,24 @@ pub fn unassisted_tracking_error(params: &ExoParams, task: ExoTask, users: usize
 }
 
 /// Largest tracking error (% of the shown excursion) of each of `users` fresh users assisted
-/// by [`demand_share`] (all of the demand, under the task's cap η·u_max), over the scenario's
-/// test repetitions after its familiarization trials: good assistance keeps the error within
-/// the unassisted band (model notes §3.4).
-pub fn assisted_tracking_error(config: &ScenarioConfig, task: &TaskSpec, users: usize) -> Result<Vec<f64>> {
+/// by [`demand_share`] (`fraction` of the demand, within [0, `cap`] MPa) trial after trial,
+/// over the scenario's test repetitions after its familiarization trials. With all of the
+/// demand (under the task's cap η·u_max) good assistance keeps the error within the
+/// unassisted band (model notes §3.4); with [`over_assistance`] the user fights it with the
+/// triceps and still tracks, as the paper's subjects did under every strategy (max errors
+/// 7.5 % and 7.8 %, single-task strategies on the tasks they over-assist included).
+pub fn assisted_tracking_error(
+    config: &ScenarioConfig,
+    task: &TaskSpec,
+    users: usize,
+    fraction: f64,
+    cap: f64,
+) -> Result<Vec<f64>> {
     let params = config.user_params()?;
     (0..users)
         .map(|u| {
             let mut sim = ExoSim::new(params.clone(), task.exo_task(), u as u64 + 1)?;
-            let mut strategy = demand_share(&params, task.exo_task(), 1.0, task.eta * config.u_max);
+            let mut strategy = demand_share(&params, task.exo_task(), fraction, cap);
             let mut rng = StdRng::seed_from_u64(200 + u as u64);
             let mut worst = 0.0f64;
             for trial in 0..config.familiarization_trials + config.test_repetitions {
@@ -327,8 +337,11 @@ pub fn unexpected_push(params: &ExoParams, task: ExoTask, step: f64, users: usiz
 /// simulator, a constant twice the cap held from rest, threw the arm up at 7–10 rad/s at
 /// first meeting.
 pub fn over_assistance(params: &ExoParams, task: ExoTask) -> impl Controller + use<> {
-    demand_share(params, task, 2.0, crate::device::supervisor::ABSOLUTE_PRESSURE_CAP)
+    demand_share(params, task, OVER_ASSISTANCE, ABSOLUTE_PRESSURE_CAP)
 }
+
+/// The over-assistance probe's share of the demand.
+pub const OVER_ASSISTANCE: f64 = 2.0;
 
 /// Mean biceps and triceps %MVC over the trial, adapted user (trials 2–4 of one strategy).
 pub fn effort_with(params: &ExoParams, task: ExoTask, ctrl: &mut dyn Controller, seed: u64) -> Result<(f64, f64)> {
@@ -411,12 +424,13 @@ pub fn report(config: &ScenarioConfig) -> Result<String> {
         );
         let track: Vec<String> = track.iter().map(|x| format!("{x:.1}")).collect();
         let _ = writeln!(s, "  unassisted max tracking error per user (% of the amplitude): {}", track.join(" "));
-        let assisted: Vec<String> = assisted_tracking_error(config, t, 10)?.iter().map(|x| format!("{x:.1}")).collect();
+        let fmt = |e: Vec<f64>| e.iter().map(|x| format!("{x:.1}")).collect::<Vec<_>>().join(" ");
         let _ = writeln!(
             s,
-            "  assisted by the whole demand, after {} familiarization trials: {}",
+            "  max tracking error after {} familiarization trials, assisted by the whole demand: {}; by twice it: {}",
             config.familiarization_trials,
-            assisted.join(" ")
+            fmt(assisted_tracking_error(config, t, 10, 1.0, t.eta * config.u_max)?),
+            fmt(assisted_tracking_error(config, t, 10, OVER_ASSISTANCE, ABSOLUTE_PRESSURE_CAP)?)
         );
         let push: Vec<String> = push.iter().map(|x| format!("{x:.1}")).collect();
         let _ =
