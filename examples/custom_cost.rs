@@ -89,7 +89,7 @@ fn main() -> anyhow::Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use mtpilco::core::check::check_cost;
+    use mtpilco::core::check::{check_cost, monte_carlo_cost};
     use mtpilco::core::cost::saturating_moments;
     use mtpilco::core::learn::experiment::Experiment;
     use num_dual::Dual64;
@@ -129,6 +129,11 @@ mod tests {
             check_cost(cost.as_ref(), forward, &DVector::from_row_slice(&m), &s, 5, k as u64).unwrap();
         }
         // ANCHOR_END: check
+        // The expectation itself, against samples of the pointwise cost: the dual check proves
+        // the derivatives of the forward code, this that the forward code is this cost's.
+        for (k, m) in [[2.0, 1.0], [0.5, 6.0]].into_iter().enumerate() {
+            monte_carlo_cost(cost.as_ref(), &DVector::from_row_slice(&m), &s, 20_000, k as u64).unwrap();
+        }
         // A cost whose derivative is wrong is caught: the file's cost against another target.
         let other = |m: &DVector<Dual64>, s: &DMatrix<Dual64>| forward(&m.add_scalar(Dual64::from(0.1)), s);
         assert!(check_cost(cost.as_ref(), other, &DVector::from_row_slice(&[2.0, 1.0]), &s, 1, 0).is_err());

@@ -142,7 +142,7 @@ fn main() -> anyhow::Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use mtpilco::core::check::check_policy;
+    use mtpilco::core::check::{check_policy, monte_carlo_policy};
     use mtpilco::core::learn::experiment::{Experiment, run_durable};
     use mtpilco::core::learn::session::Silent;
     use mtpilco::core::math::moments::Moments;
@@ -178,6 +178,9 @@ mod tests {
             let s = &l * l.transpose() * 0.2;
             check_policy(&policy, forward, &m, &s, 3, 7).unwrap_or_else(|e| panic!("{squash:?}: {e}"));
             // ANCHOR_END: check
+            // The moments themselves against samples of `act`: exact for a linear map of a
+            // Gaussian, squashed in closed form.
+            monte_carlo_policy(&policy, &m, &s, 20_000, 0.0, 11).unwrap_or_else(|e| panic!("{squash:?}: {e}"));
         }
     }
 

@@ -3,6 +3,11 @@
 //! along random directions. It is how every derivative of the project is checked; a plugin's
 //! test calls [`check_cost`] or [`check_policy`] with its forward code written once, generic
 //! over [`crate::math::scalar::Scalar`], and evaluated here with `Dual64`.
+//!
+//! A dual check proves the derivatives of the forward code; it cannot see forward code that
+//! computes the moments of the wrong function. [`monte_carlo_cost`] and
+//! [`monte_carlo_policy`] check the moments themselves against samples of the component's
+//! own pointwise function (`instant`, `act`) at a Gaussian input.
 
 use crate::cost::Cost;
 use crate::error::{Error, Result};
@@ -145,6 +150,101 @@ pub fn check_policy(
     Ok(())
 }
 
+/// Standard errors a sampled moment may differ from the analytic one before the Monte Carlo
+/// checks refuse it: 4, a false alarm about once in 16 000 compared numbers.
+pub const MC_STANDARD_ERRORS: f64 = 4.0;
+
+/// `samples` draws of N(m, s), seeded by `seed` (s must be positive definite).
+fn gaussian_draws(
+    what: &str,
+    m: &DVector<f64>,
+    s: &DMatrix<f64>,
+    samples: usize,
+    seed: u64,
+) -> Result<Vec<DVector<f64>>> {
+    let chol =
+        s.clone().cholesky().ok_or_else(|| mismatch(what, "the input covariance is not positive definite".into()))?;
+    let l = chol.l();
+    let mut rng = StdRng::seed_from_u64(seed);
+    Ok((0..samples)
+        .map(|_| m + &l * DVector::from_fn(m.len(), |_, _| crate::system::standard_normal(&mut rng)))
+        .collect())
+}
+
+/// Refuses `analytic` unless it is within MC_STANDARD_ERRORS standard errors `se` (plus
+/// `slack`) of the sampled value; names `what`.
+fn within(what: &str, analytic: f64, sampled: f64, se: f64, slack: f64) -> Result<()> {
+    let allowed = MC_STANDARD_ERRORS * se + slack;
+    if (analytic - sampled).abs() <= allowed {
+        Ok(())
+    } else {
+        Err(Error::Invalid {
+            what: format!("Monte Carlo check of {what}"),
+            reason: format!(
+                "analytic {analytic} against sampled {sampled} (allowed ±{allowed:.3e}, standard error {se:.3e})"
+            ),
+        })
+    }
+}
+
+/// Checks a cost's expected value at N(m, s) against the mean of its `instant` cost over
+/// `samples` draws (seeded by `seed`), within [`MC_STANDARD_ERRORS`] standard errors.
+pub fn monte_carlo_cost(cost: &dyn Cost, m: &DVector<f64>, s: &DMatrix<f64>, samples: usize, seed: u64) -> Result<()> {
+    let values: Vec<f64> = gaussian_draws("the cost", m, s, samples, seed)?.iter().map(|x| cost.instant(x)).collect();
+    let n = values.len().max(2) as f64;
+    let mean = values.iter().sum::<f64>() / n;
+    let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0);
+    within("the cost's expected value", cost.expected(m, s)?.value, mean, (var / n).sqrt(), 0.0)
+}
+
+/// Checks a policy's output mean, variances and input–output covariances at N(m, s) against
+/// `samples` draws of its `act` (seeded by `seed`), each within [`MC_STANDARD_ERRORS`] standard
+/// errors plus `approximation` times the sampled scale of that moment (the output's standard
+/// deviation, variance, or the product of input and output standard deviations): 0 for
+/// moments that are exact. PILCO's RBF policy treats its unsquashed output as Gaussian before
+/// squashing it, exact only for a linear mean function; on a smooth one it passes at 0
+/// (`core/tests/monte_carlo.rs`), and a policy whose approximation is coarser says how coarse.
+pub fn monte_carlo_policy(
+    policy: &dyn Policy,
+    m: &DVector<f64>,
+    s: &DMatrix<f64>,
+    samples: usize,
+    approximation: f64,
+    seed: u64,
+) -> Result<()> {
+    let xs = gaussian_draws("the policy", m, s, samples, seed)?;
+    let us: Vec<DVector<f64>> = xs.iter().map(|x| policy.act(x)).collect();
+    let n = xs.len().max(2) as f64;
+    let out = policy.moments(m, s, false)?.moments;
+    // The analytic cov(x, u) from the stored s⁻¹ cov(x, u).
+    let cross = s * &out.cross;
+    for a in 0..out.mean.len() {
+        let u: Vec<f64> = us.iter().map(|u| u[a]).collect();
+        let mean = u.iter().sum::<f64>() / n;
+        let dev: Vec<f64> = u.iter().map(|v| v - mean).collect();
+        let var = dev.iter().map(|d| d * d).sum::<f64>() / (n - 1.0);
+        let m4 = dev.iter().map(|d| d.powi(4)).sum::<f64>() / n;
+        let sd = var.sqrt();
+        within(&format!("the policy's mean of output {a}"), out.mean[a], mean, sd / n.sqrt(), approximation * sd)?;
+        let se_var = ((m4 - var * var).max(0.0) / n).sqrt();
+        within(&format!("the policy's variance of output {a}"), out.cov[(a, a)], var, se_var, approximation * var)?;
+        for i in 0..m.len() {
+            let products: Vec<f64> = xs.iter().zip(&dev).map(|(x, d)| (x[i] - m[i]) * d).collect();
+            let c = products.iter().sum::<f64>() / n;
+            let se = (products.iter().map(|p| (p - c).powi(2)).sum::<f64>() / (n - 1.0) / n).sqrt();
+            let scale = (s[(i, i)] * var).sqrt();
+            within(
+                &format!("the policy's covariance of input {i} and output {a}"),
+                cross[(i, a)],
+                c,
+                se,
+                approximation * scale,
+            )?;
+        }
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -155,5 +255,29 @@ mod tests {
         let e = compare("the widget", &[1.0, 2.0], &[1.0, 2.1]).unwrap_err().to_string();
         assert!(e.contains("the widget") && e.contains("entry 1"), "{e}");
         assert!(compare("y", &[f64::NAN], &[1.0]).is_err());
+    }
+
+    #[test]
+    fn monte_carlo_checks_pass_exact_moments_and_refuse_wrong_ones() {
+        use crate::cost::SaturatingCost;
+        let (m, s) = (DVector::from_vec(vec![0.3, -0.2]), DMatrix::from_row_slice(2, 2, &[0.2, 0.05, 0.05, 0.1]));
+        let cost = SaturatingCost::new(DMatrix::identity(2, 2), 0.5, DVector::zeros(2)).unwrap();
+        monte_carlo_cost(&cost, &m, &s, 20_000, 1).unwrap();
+        // The expectation of another cost (twice as wide) is refused, naming what.
+        let wider = SaturatingCost::new(DMatrix::identity(2, 2), 1.0, DVector::zeros(2)).unwrap();
+        struct Mislabelled<'a>(&'a SaturatingCost, &'a SaturatingCost);
+        impl Cost for Mislabelled<'_> {
+            fn state_dim(&self) -> usize {
+                2
+            }
+            fn expected(&self, m: &DVector<f64>, s: &DMatrix<f64>) -> Result<crate::cost::ExpectedCost> {
+                self.1.expected(m, s)
+            }
+            fn instant(&self, x: &DVector<f64>) -> f64 {
+                self.0.instant(x)
+            }
+        }
+        let e = monte_carlo_cost(&Mislabelled(&cost, &wider), &m, &s, 20_000, 1).unwrap_err().to_string();
+        assert!(e.contains("expected value"), "{e}");
     }
 }

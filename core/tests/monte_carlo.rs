@@ -93,3 +93,29 @@ fn saturating_cost_expectation_agrees_with_monte_carlo() {
     let se_var = ((m4 - var * var) / k as f64).sqrt();
     assert!((var - cm.var).abs() < 3.0 * se_var, "Var[c]: MC {var} vs exact {} (se {se_var:e})", cm.var);
 }
+
+#[test]
+fn the_rbf_policys_moments_agree_with_monte_carlo() {
+    use mtpilco_core::check::monte_carlo_policy;
+    use mtpilco_core::policy::{RbfPolicy, RbfPolicyData, Squash};
+    // Centers on a 3×3 grid 1.5 apart, length scales about half that: a smooth mean function
+    // (random centers closer than a length scale give pseudo-inputs so ill-conditioned that
+    // the unsquashed output swings by tens within a standard deviation of the input).
+    let mut rng = StdRng::seed_from_u64(23);
+    let (n, d) = (9, 2);
+    let policy = RbfPolicy::new(RbfPolicyData {
+        log_ell: DMatrix::from_column_slice(d, 1, &[-0.3, -0.4]),
+        centers: DMatrix::from_fn(n, d, |i, k| 1.5 * ((if k == 0 { i % 3 } else { i / 3 }) as f64 - 1.0)),
+        targets: DMatrix::from_fn(n, 1, |_, _| 2.0 * rng.random::<f64>() - 1.0),
+        u_max: DVector::from_element(1, 2.0),
+        squash: Squash::Sin,
+    })
+    .unwrap();
+    let m = DVector::from_vec(vec![0.2, -0.1]);
+    // Gaussian inputs of standard deviation about 0.2 and 0.5 (the latter a third of the
+    // grid's extent): the squashed Gaussian's moments are within the samples' standard errors.
+    for scale in [1.0, 6.0] {
+        let s = DMatrix::from_row_slice(2, 2, &[0.05, 0.01, 0.01, 0.03]) * scale;
+        monte_carlo_policy(&policy, &m, &s, 50_000, 0.0, 5).unwrap_or_else(|e| panic!("input scale {scale}: {e}"));
+    }
+}
