@@ -231,14 +231,7 @@ fn experiment_and_scenario_files_and_their_tables() {
 #[test]
 fn checkpoints_with_their_trials_resume_or_are_refused() {
     use mtpilco::core::learn::experiment::{Experiment, learner, run_durable};
-    let text = mtpilco::registry()
-        .config("cartpole")
-        .unwrap()
-        .1
-        .replace("iterations = 15", "iterations = 1")
-        .replace("trial_steps = 40", "trial_steps = 10")
-        .replace("horizon = 40", "horizon = 10")
-        .replace("max_iters = 300", "max_iters = 5");
+    let text = common::short_cartpole(10, 5);
     let exp = Experiment::from_toml(&text, "small").unwrap();
     let dir = std::env::temp_dir().join(format!("mtpilco-parsers-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);

@@ -7,6 +7,8 @@ use mtpilco::core::learn::session::{Silent, file_safe};
 use std::collections::BTreeSet;
 use std::path::Path;
 
+mod common;
+
 /// A table of the page: the heading and paragraph before it, and per row the backticked names
 /// of its first cell and whether the row says the key may be absent.
 struct Table {
@@ -74,13 +76,7 @@ fn the_session_folder_is_what_the_reference_page_says() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let page = std::fs::read_to_string(root.join("book/src/reference-session.md")).unwrap();
     let all = tables(&page);
-    let cartpole = mtpilco::registry().config("cartpole").expect("the classic plugin ships cartpole").1;
-    let text = cartpole
-        .replace("iterations = 15", "iterations = 1")
-        .replace("trial_steps = 40", "trial_steps = 20")
-        .replace("horizon = 40", "horizon = 20")
-        .replace("max_iters = 300", "max_iters = 10");
-    let exp = Experiment::from_toml(&text, "cartpole, short").unwrap();
+    let exp = Experiment::from_toml(&common::short_cartpole(20, 10), "cartpole, short").unwrap();
     let dir = std::env::temp_dir().join(format!("mtpilco-session-reference-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     run_durable(&exp, &dir, &mut Silent).unwrap();

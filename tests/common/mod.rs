@@ -16,6 +16,19 @@ pub fn small_weights(dir: &Path, adjust: impl FnOnce(&mut mtpilco_exo_elbow::Sce
     path
 }
 
+/// The bundled cart-pole experiment cut to one learning iteration, trials and horizon of
+/// `steps` steps and an L-BFGS of `max_iters`: a whole session in seconds.
+pub fn short_cartpole(steps: usize, max_iters: u64) -> String {
+    mtpilco::registry()
+        .config("cartpole")
+        .expect("the classic plugin ships cartpole")
+        .1
+        .replace("iterations = 15", "iterations = 1")
+        .replace("trial_steps = 40", &format!("trial_steps = {steps}"))
+        .replace("horizon = 40", &format!("horizon = {steps}"))
+        .replace("max_iters = 300", &format!("max_iters = {max_iters}"))
+}
+
 /// An L-BFGS budget.
 pub fn lbfgs(max_iters: u64, max_evaluations: usize) -> std::sync::Arc<dyn mtpilco_core::optim::Optimizer> {
     std::sync::Arc::new(mtpilco_core::optim::Lbfgs { max_iters, max_evaluations, ..Default::default() })
