@@ -22,6 +22,13 @@ use rand::{Rng, SeedableRng};
 /// the two differ by rounding only (the project's own checks see 1e-12 to 1e-10).
 pub const TOLERANCE: f64 = 1e-8;
 
+/// The mean and the (unbiased) variance of at least two values.
+fn mean_and_variance(values: &[f64]) -> (f64, f64) {
+    let n = values.len() as f64;
+    let mean = values.iter().sum::<f64>() / n;
+    (mean, values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0))
+}
+
 /// Refuses `analytic` unless it equals `dual` within [`TOLERANCE`] relative to the larger of
 /// 1 and the dual derivative's size; the error names `what` and the worst entry.
 pub fn compare(what: &str, analytic: &[f64], dual: &[f64]) -> Result<()> {
@@ -162,6 +169,9 @@ fn gaussian_draws(
     samples: usize,
     seed: u64,
 ) -> Result<Vec<DVector<f64>>> {
+    if samples < 2 {
+        return Err(mismatch(what, format!("{samples} samples: a standard error needs at least 2")));
+    }
     let chol =
         s.clone().cholesky().ok_or_else(|| mismatch(what, "the input covariance is not positive definite".into()))?;
     let l = chol.l();
@@ -191,10 +201,8 @@ fn within(what: &str, analytic: f64, sampled: f64, se: f64, slack: f64) -> Resul
 /// `samples` draws (seeded by `seed`), within [`MC_STANDARD_ERRORS`] standard errors.
 pub fn monte_carlo_cost(cost: &dyn Cost, m: &DVector<f64>, s: &DMatrix<f64>, samples: usize, seed: u64) -> Result<()> {
     let values: Vec<f64> = gaussian_draws("the cost", m, s, samples, seed)?.iter().map(|x| cost.instant(x)).collect();
-    let n = values.len().max(2) as f64;
-    let mean = values.iter().sum::<f64>() / n;
-    let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0);
-    within("the cost's expected value", cost.expected(m, s)?.value, mean, (var / n).sqrt(), 0.0)
+    let (mean, var) = mean_and_variance(&values);
+    within("the cost's expected value", cost.expected(m, s)?.value, mean, (var / samples as f64).sqrt(), 0.0)
 }
 
 /// Checks a policy's output mean, variances and input–output covariances at N(m, s) against
@@ -214,15 +222,14 @@ pub fn monte_carlo_policy(
 ) -> Result<()> {
     let xs = gaussian_draws("the policy", m, s, samples, seed)?;
     let us: Vec<DVector<f64>> = xs.iter().map(|x| policy.act(x)).collect();
-    let n = xs.len().max(2) as f64;
+    let n = samples as f64;
     let out = policy.moments(m, s, false)?.moments;
     // The analytic cov(x, u) from the stored s⁻¹ cov(x, u).
     let cross = s * &out.cross;
     for a in 0..out.mean.len() {
         let u: Vec<f64> = us.iter().map(|u| u[a]).collect();
-        let mean = u.iter().sum::<f64>() / n;
+        let (mean, var) = mean_and_variance(&u);
         let dev: Vec<f64> = u.iter().map(|v| v - mean).collect();
-        let var = dev.iter().map(|d| d * d).sum::<f64>() / (n - 1.0);
         let m4 = dev.iter().map(|d| d.powi(4)).sum::<f64>() / n;
         let sd = var.sqrt();
         within(&format!("the policy's mean of output {a}"), out.mean[a], mean, sd / n.sqrt(), approximation * sd)?;
@@ -230,8 +237,8 @@ pub fn monte_carlo_policy(
         within(&format!("the policy's variance of output {a}"), out.cov[(a, a)], var, se_var, approximation * var)?;
         for i in 0..m.len() {
             let products: Vec<f64> = xs.iter().zip(&dev).map(|(x, d)| (x[i] - m[i]) * d).collect();
-            let c = products.iter().sum::<f64>() / n;
-            let se = (products.iter().map(|p| (p - c).powi(2)).sum::<f64>() / (n - 1.0) / n).sqrt();
+            let (c, spread) = mean_and_variance(&products);
+            let se = (spread / n).sqrt();
             let scale = (s[(i, i)] * var).sqrt();
             within(
                 &format!("the policy's covariance of input {i} and output {a}"),

@@ -74,6 +74,16 @@ pub fn start_distribution(tasks: &[LearningTask]) -> (DVector<f64>, DMatrix<f64>
     (m, s + DMatrix::identity(d, d) * 1e-6)
 }
 
+/// Every state of every trial of the tasks, in task and trial order: where basis functions
+/// and the spread of an initial policy come from.
+pub fn visited_states(tasks: &[LearningTask]) -> Vec<DVector<f64>> {
+    tasks
+        .iter()
+        .flat_map(|t| t.trials.iter().flat_map(|tr| tr.states.iter()))
+        .map(|x| DVector::from_column_slice(x))
+        .collect()
+}
+
 /// The session's budgets and seed: the `[session]` table, and what a [`Learner`] runs with
 /// (inside [`LearningSettings`]).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

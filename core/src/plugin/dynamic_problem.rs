@@ -89,15 +89,6 @@ impl DynamicReach {
     }
 }
 
-/// Every state of the trials, as vectors.
-fn visited(tasks: &[LearningTask]) -> Vec<DVector<f64>> {
-    tasks
-        .iter()
-        .flat_map(|t| t.trials.iter().flat_map(|tr| tr.states.iter()))
-        .map(|x| DVector::from_column_slice(x))
-        .collect()
-}
-
 #[typetag::serde(name = "dynamic-reach")]
 impl Problem for DynamicReach {
     fn validate(&self) -> Result<()> {
@@ -133,7 +124,7 @@ impl Problem for DynamicReach {
     /// Centers on visited states, length scales at the states' spreads or their distance to
     /// the target, whichever is larger, small targets.
     fn initial_policy(&self, tasks: &[LearningTask], _seed: u64) -> Result<Box<dyn LearnablePolicy>> {
-        let states = visited(tasks);
+        let states = crate::learn::experiment::visited_states(tasks);
         let (n, d) = (states.len().max(1) as f64, self.state_dim());
         let mean = states.iter().fold(DVector::zeros(d), |a, x| a + x) / n;
         let sd = states.iter().fold(DVector::zeros(d), |a, x| a + (x - &mean).map(|v| v * v)) / n;

@@ -6,7 +6,7 @@
 // ANCHOR: system
 use mtpilco::core::cost::{Cost, SaturatingCost};
 use mtpilco::core::error::{counts_in_range, in_range};
-use mtpilco::core::learn::experiment::{Problem, start_distribution};
+use mtpilco::core::learn::experiment::{Problem, start_distribution, visited_states};
 use mtpilco::core::learn::session::LearningTask;
 use mtpilco::core::policy::{EtaScaling, LearnablePolicy, RbfPolicy, RbfPolicyData, TaskParametrization, centers_on};
 use mtpilco::core::rollout::propagate::StateLayout;
@@ -139,11 +139,7 @@ impl Problem for CarriageProblem {
     /// Basis functions centred on visited states, wide enough to reach the target, with
     /// bounds ±force_per_kg·reference_load (η scales them per task).
     fn initial_policy(&self, tasks: &[LearningTask], seed: u64) -> Result<Box<dyn LearnablePolicy>> {
-        let states: Vec<DVector<f64>> = tasks
-            .iter()
-            .flat_map(|t| t.trials.iter().flat_map(|tr| tr.states.iter()))
-            .map(|x| DVector::from_column_slice(x))
-            .collect();
+        let states = visited_states(tasks);
         let mut rng = StdRng::seed_from_u64(seed);
         let policy = RbfPolicy::new(RbfPolicyData {
             log_ell: DMatrix::from_column_slice(2, 1, &[self.target.ln(), 0.0]),
