@@ -106,3 +106,82 @@ fn reproduce_and_evaluate_write_the_documented_results() {
     assert!(std::fs::read_to_string(out.join("frontier.txt")).unwrap().contains("cells a strategy under the cap"));
     std::fs::remove_dir_all(&root).ok();
 }
+
+/// The book's reference page of the exoskeleton's results (book/src/reference-results.md)
+/// against a two-seed run and its frontier: every file the page names is there, and the keys
+/// of every JSON file are exactly those its tables list; results.csv has the page's columns.
+#[test]
+fn the_results_folders_are_what_the_reference_page_says() {
+    use common::reference_page::{files_exist, json, names, same_keys, table, tables};
+    use mtpilco::core::learn::session::file_safe;
+    let page =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("book/src/reference-results.md")).unwrap();
+    let all = tables(&page);
+    let root = std::env::temp_dir().join(format!("mtpilco-exo-reference-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    let config = small_config(&root);
+    let out = root.join("seeds");
+    let mtpilco = |args: &[&str]| {
+        let run = Command::new(env!("CARGO_BIN_EXE_mtpilco")).args(args).output().unwrap();
+        assert!(run.status.success(), "{args:?}: {}", String::from_utf8_lossy(&run.stderr));
+    };
+    let (config, out_str) = (config.to_str().unwrap(), out.to_str().unwrap());
+    mtpilco(&[
+        "exo",
+        "reproduce",
+        "--config",
+        config,
+        "--seeds",
+        "2",
+        "--first-seed",
+        "5",
+        "--out",
+        out_str,
+        "--quiet",
+    ]);
+    mtpilco(&["exo", "frontier", out_str, "--levels", "2", "--sweeps", "1"]);
+
+    let seed = out.join("seed-5");
+    let results = json(&seed.join("results.json"));
+    let multi = &results["methods"][0];
+    let task = multi["tasks"][0]["name"].as_str().unwrap();
+    let concrete = |name: &str| {
+        name.replace("<method>", &file_safe(multi["name"].as_str().unwrap()))
+            .replace("<task>", &file_safe(task))
+            .replace("<k>", "0")
+            .replace("<S>", "5")
+    };
+    let run_files = table(&all, "## Files of one scenario run");
+    assert!(run_files.rows.len() >= 10, "{} rows", run_files.rows.len());
+    files_exist(&seed, run_files, &concrete);
+    files_exist(&out, table(&all, "## Files of a run over seeds"), &concrete);
+
+    same_keys("results.json", &results, table(&all, "## `results.json`"));
+    let no_assistance = results["methods"].as_array().unwrap().iter().find(|m| m["name"] == "no-assistance").unwrap();
+    for method in [multi, no_assistance] {
+        same_keys("a method of results.json", method, table(&all, "A method of `methods`:"));
+        same_keys("a task of results.json", &method["tasks"][0], table(&all, "A task of `tasks`:"));
+    }
+    same_keys("a sensitivity entry", &multi["sensitivity"][0][0], table(&all, "An entry of `sensitivity`:"));
+    let csv = std::fs::read_to_string(seed.join("results.csv")).unwrap();
+    let header: std::collections::BTreeSet<String> =
+        csv.lines().next().unwrap().split(',').map(str::to_string).collect();
+    assert_eq!(header, names(table(&all, "One row per method, task and muscle")), "results.csv's columns");
+
+    let strategy = json(&seed.join(concrete("<method>.strategy.json")));
+    same_keys("a strategy", &strategy, table(&all, "## `<method>.strategy.json`"));
+    let test = json(&seed.join(concrete("tests/<method>--<task>.json")));
+    same_keys("a test", &test, table(&all, "## A test"));
+    same_keys("a log of a test", &test["logs"][0], table(&all, "A log of `logs`"));
+
+    let summary = json(&out.join("summary.json"));
+    same_keys("summary.json", &summary, table(&all, "## `summary.json`"));
+    same_keys("a cell of the summary", &summary["cells"][0], table(&all, "A cell of `cells`:"));
+    same_keys("a seed of the summary", &summary["per_seed"][0], table(&all, "A seed of `per_seed`:"));
+
+    let frontier = json(&seed.join("frontier.json"));
+    same_keys("a task of frontier.json", &frontier[0], table(&all, "`[folder, tasks]`"));
+    same_keys("a schedule of frontier.json", &frontier[0]["dominating"], table(&all, "A schedule:"));
+    assert_eq!(json(&out.join("frontier.json"))[1][1], json(&out.join("seed-6").join("frontier.json")));
+    std::fs::remove_dir_all(&root).ok();
+}

@@ -3,6 +3,8 @@
 
 use std::path::{Path, PathBuf};
 
+pub mod reference_page;
+
 /// The bundled weights scenario with one session and small budgets, changed further by
 /// `adjust`, written to `<dir>/small.toml`.
 pub fn small_weights(dir: &Path, adjust: impl FnOnce(&mut mtpilco_exo_elbow::ScenarioConfig)) -> PathBuf {
