@@ -4,15 +4,149 @@
 //! compares the two).
 
 use anyhow::{Context, Result};
+use mtpilco_core::learn::components::{CostConfig, PolicyConfig};
 use mtpilco_core::learn::experiment::Experiment;
+use mtpilco_core::learn::exploration::Exploration;
 use mtpilco_core::model::GpLearner;
 use mtpilco_core::optim::{ConjugateGradient, Lbfgs};
+use mtpilco_core::plugin::registry::registered;
+use mtpilco_core::policy::TaskParametrization;
 use mtpilco_exo_elbow::{ExoParams, ScenarioConfig};
 use std::collections::BTreeMap;
 use std::fmt::Write;
 
 /// The experiment every generic example starts from.
 const CARTPOLE: &str = include_str!("../../plugins/classic/experiments/cartpole.toml");
+
+/// Examples of the components, by table and type, with the file they come from: the book's
+/// listings and a test config (which the tests also parse), and those no file shows.
+const EXAMPLES: [(&str, &str); 5] = [
+    (
+        "book/listings/cost-policy-parametrization.toml",
+        include_str!("../../book/listings/cost-policy-parametrization.toml"),
+    ),
+    ("book/listings/exploration-uniform.toml", include_str!("../../book/listings/exploration-uniform.toml")),
+    ("book/listings/exploration-prescribed.toml", include_str!("../../book/listings/exploration-prescribed.toml")),
+    ("tests/configs/cartpole-linear-cg.toml", include_str!("../../tests/configs/cartpole-linear-cg.toml")),
+    ("the generator", MORE_EXAMPLES),
+];
+
+/// The built-in components, and their keys, no listing shows: tables named `<table>.<label>`.
+const MORE_EXAMPLES: &str = r#"
+[cost.quadratic]
+type = "quadratic"
+diagonal = [1.0, 0.0, 0.0, 0.0]
+target = [0.0, 0.0, 0.0, 0.0]
+
+[cost.quadratic-weights]
+type = "quadratic"
+weights = [[1.0, 0.0], [0.0, 0.5]]
+target = [0.0, 0.0]
+
+[cost.saturating-diagonal]
+type = "saturating"
+diagonal = [1.0, 0.0]
+width = 0.5
+target = [0.0, 0.0]
+
+[policy.rbf]
+type = "rbf"
+basis_functions = 10
+target_sd = 0.1
+squash = "sin"
+
+[policy.linear]
+type = "linear"
+weight_sd = 0.01
+squash = "sat"
+
+[parametrization.task-input]
+type = "task-input"
+
+[parametrization.eta-scaling-with-input]
+type = "eta-scaling-with-input"
+
+[parametrization.task-offset]
+type = "task-offset"
+inputs = [0]
+"#;
+
+/// Every example of `[table] type = name`, with its file.
+fn examples(table: &str, name: &str) -> Result<Vec<(&'static str, toml::Table)>> {
+    let mut found = vec![];
+    for (file, text) in EXAMPLES {
+        let parsed: toml::Table = text.parse().with_context(|| file.to_string())?;
+        let Some(t) = parsed.get(table).and_then(toml::Value::as_table) else { continue };
+        let candidates = std::iter::once(t).chain(t.values().filter_map(toml::Value::as_table));
+        found.extend(
+            candidates.filter(|c| c.get("type").and_then(toml::Value::as_str) == Some(name)).map(|c| (file, c.clone())),
+        );
+    }
+    Ok(found)
+}
+
+/// A table per registered type of the component trait `T`, `[table]` in a file.
+fn components<T: ?Sized>(out: &mut String, table: &str) -> Result<()>
+where
+    Box<T>: serde::Serialize + serde::de::DeserializeOwned,
+{
+    let names = registered::<T>();
+    let _ = write!(out, "\n### `[{table}]`\n\nTypes this build registers: {}.\n", names.join(", "));
+    let parse = |t: &toml::Table| -> std::result::Result<toml::Table, String> {
+        let component: Box<T> = toml::Value::Table(t.clone()).try_into().map_err(|e: toml::de::Error| e.to_string())?;
+        match toml::Value::try_from(&component) {
+            Ok(toml::Value::Table(back)) => Ok(back),
+            other => Err(format!("written back as {other:?}")),
+        }
+    };
+    for name in names {
+        let found = examples(table, &name)?;
+        if found.is_empty() {
+            let _ = write!(
+                out,
+                "\n`type = \"{name}\"`: registered by a plugin; its keys are in the plugin's documentation.\n"
+            );
+            continue;
+        }
+        let mut rows = BTreeMap::new();
+        let mut files = vec![];
+        for (file, ex) in &found {
+            parse(ex).map_err(|e| anyhow::anyhow!("{file}: [{table}] type = \"{name}\": {e}"))?;
+            for (key, value) in ex.iter().filter(|(k, _)| *k != "type") {
+                if rows.contains_key(key) {
+                    continue;
+                }
+                let mut without = ex.clone();
+                without.remove(key);
+                let absent = match parse(&without) {
+                    Err(_) => "required".to_string(),
+                    Ok(back) => back.get(key.as_str()).map_or("absent".to_string(), shown),
+                };
+                rows.insert(
+                    key.clone(),
+                    format!("| `{table}.{key}` | {} | {absent} | {} |", kind(value), shown(value)),
+                );
+                let file = if file.ends_with(".toml") { format!("`{file}`") } else { file.to_string() };
+                if !files.contains(&file) {
+                    files.push(file);
+                }
+            }
+        }
+        if rows.is_empty() {
+            let _ = write!(out, "\n`type = \"{name}\"` takes no other key.\n");
+            continue;
+        }
+        let _ = write!(
+            out,
+            "\n`type = \"{name}\"` (examples from {}):\n\n| key | type | when absent | example |\n|---|---|---|---|\n",
+            files.join(" and ")
+        );
+        for row in rows.values() {
+            let _ = writeln!(out, "{row}");
+        }
+    }
+    Ok(())
+}
 
 /// Ranges by dotted key: lowest, highest (either may be open).
 type Ranges = BTreeMap<String, (String, String)>;
@@ -72,10 +206,17 @@ pub fn markdown() -> Result<String> {
         table(&mut out, "optimizer", Some(&value), &ranges, "default");
     }
     out.push_str(
-        "\nThe other tables (`[problem]`, `[policy]`, `[cost]`, `[parametrization]`, `[exploration]`)\n\
-         name a component by `type`; `mtpilco list` prints those a build has, and the chapter on\n\
-         experiments their keys.\n",
+        "\nThe tables below name a component by `type`, in place of the problem's own; `mtpilco list`\n\
+         prints those a build has (`[problem]` types are the plugins': see their chapters). Per\n\
+         type, its keys from an example the generator parses: a key is required when the example\n\
+         without it is refused; otherwise the column shows what the type writes back in its place\n\
+         (\"absent\" when nothing). Values are checked when the component is built for the problem,\n\
+         with errors naming the key.\n",
     );
+    components::<dyn CostConfig>(&mut out, "cost")?;
+    components::<dyn PolicyConfig>(&mut out, "policy")?;
+    components::<dyn TaskParametrization>(&mut out, "parametrization")?;
+    components::<dyn Exploration>(&mut out, "exploration")?;
 
     let weights = ScenarioConfig::bundled("weights")?;
     out.push_str(
