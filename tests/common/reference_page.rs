@@ -74,7 +74,7 @@ pub fn same_keys(what: &str, value: &serde_json::Value, table: &Table) {
 
 /// Every file the table names exists under `dir`, once `concrete` has replaced its
 /// placeholders.
-pub fn files_exist(dir: &Path, table: &Table, concrete: impl Fn(&str) -> String) {
+pub fn files_exist(dir: &Path, table: &Table, concrete: &dyn Fn(&str) -> String) {
     for (names, _) in &table.rows {
         for name in names {
             let path = dir.join(concrete(name));
