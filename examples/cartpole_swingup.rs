@@ -5,7 +5,7 @@
 //! Run: `cargo run --release --example cartpole_swingup -- [seed] [iterations] [optimizer iterations] [restarts] [restart noise]`
 
 use anyhow::Result;
-use mtpilco::core::learn::session::Silent;
+use mtpilco::core::learn::observer::Silent;
 use mtpilco::core::optim::Lbfgs;
 use mtpilco_classic::CartPoleScenario;
 use nalgebra::DVector;
@@ -20,10 +20,12 @@ fn main() -> Result<()> {
         sc.settings.optimizer = std::sync::Arc::new(Lbfgs { max_iters: v.parse()?, ..Default::default() });
     }
     if let Some(v) = args.get(4) {
-        sc.settings.session.restarts = v.parse()?;
+        let restarts = v.parse()?;
+        sc.settings.session = sc.settings.session.change(|s| s.restarts = restarts)?;
     }
     if let Some(v) = args.get(5) {
-        sc.settings.session.restart_noise = v.parse()?;
+        let noise = v.parse()?;
+        sc.settings.session = sc.settings.session.change(|s| s.restart_noise = noise)?;
     }
     let u_max = DVector::from_element(1, sc.system.params.u_max);
     let mut learner = sc.learner()?;

@@ -144,7 +144,7 @@ mod tests {
     use super::*;
     use mtpilco::core::check::{check_policy, monte_carlo_policy};
     use mtpilco::core::learn::experiment::{Experiment, run_durable};
-    use mtpilco::core::learn::session::Silent;
+    use mtpilco::core::learn::observer::Silent;
     use mtpilco::core::math::moments::Moments;
     use num_dual::Dual64;
 

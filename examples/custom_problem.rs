@@ -8,7 +8,8 @@
 use mtpilco::core::Result;
 use mtpilco::core::cost::{Cost, SaturatingCost};
 use mtpilco::core::learn::experiment::{Experiment, Problem, run_durable};
-use mtpilco::core::learn::session::{LearningTask, Silent};
+use mtpilco::core::learn::observer::Silent;
+use mtpilco::core::learn::task::LearningTask;
 use mtpilco::core::policy::{EtaScaling, LearnablePolicy, RbfPolicy, RbfPolicyData, Squash, TaskParametrization};
 use mtpilco::core::rollout::propagate::StateLayout;
 use mtpilco::core::system::{Controller, System, Trajectory, UniformRandomControls};

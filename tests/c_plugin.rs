@@ -3,7 +3,7 @@
 //! dynamics integrated here, and learned on from a TOML file.
 
 use mtpilco::core::learn::experiment::{Experiment, run_durable};
-use mtpilco::core::learn::session::Silent;
+use mtpilco::core::learn::observer::Silent;
 use mtpilco::core::plugin::dynamic::SystemPlugin;
 use mtpilco::core::system::System;
 use nalgebra::DVector;

@@ -2,7 +2,7 @@
 //! durable session, and evaluation on a target it never trained on.
 
 use mtpilco::core::learn::experiment::{Experiment, evaluate, run_durable};
-use mtpilco::core::learn::session::Silent;
+use mtpilco::core::learn::observer::Silent;
 use mtpilco_classic::trial_cost;
 use nalgebra::DVector;
 

@@ -2,7 +2,7 @@
 //! shared library, loaded through its C function table, run, clamped, and learned with from a TOML experiment.
 
 use mtpilco::core::learn::experiment::{Experiment, run_durable};
-use mtpilco::core::learn::session::Silent;
+use mtpilco::core::learn::observer::Silent;
 use mtpilco::core::plugin::dynamic::SystemPlugin;
 use mtpilco::core::system::System;
 use nalgebra::DVector;

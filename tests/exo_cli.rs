@@ -113,7 +113,7 @@ fn reproduce_and_evaluate_write_the_documented_results() {
 #[test]
 fn the_results_folders_are_what_the_reference_page_says() {
     use common::reference_page::{files_exist, json, names, same_keys, table, tables};
-    use mtpilco::core::learn::session::file_safe;
+    use mtpilco::core::learn::task::file_safe;
     let page =
         std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("book/src/reference-results.md")).unwrap();
     let all = tables(&page);

@@ -3,7 +3,7 @@
 //! straight through, and `mtpilco list` shows the plugins.
 
 use mtpilco::core::learn::experiment::{Experiment, read_log, run_durable};
-use mtpilco::core::learn::session::{Observer, Silent};
+use mtpilco::core::learn::observer::{Observer, Silent};
 use mtpilco::core::system::Trajectory;
 
 fn bundled() -> &'static str {
@@ -45,7 +45,7 @@ fn the_bundled_experiment_round_trips_and_errors_name_the_field() {
     let e = Experiment::from_toml(&scheduled("start = 30, step = 10, grow_below = 0.3"), "scheduled").unwrap();
     let text = e.to_toml().unwrap();
     let back = Experiment::from_toml(&text, "again").unwrap();
-    let h = back.session.horizon_schedule.expect("the schedule is written back");
+    let h = back.session.horizon_schedule.clone().expect("the schedule is written back");
     assert_eq!((h.start, h.step, h.grow_below), (30, 10, 0.3));
     // So are fresh restarts.
     let e = Experiment::from_toml(&bundled().replace("horizon = 40\n", "horizon = 40\nfresh_restarts = 2\n"), "fresh")
@@ -232,10 +232,7 @@ fn an_experiment_names_its_cost_and_parametrization_by_type() {
     let sine =
         Experiment::from_toml(&sized.replace("basis_functions = 20", "basis_functions = 20\nsquash = \"sin\""), "sine")
             .unwrap();
-    let one_iteration = Experiment {
-        session: mtpilco::core::learn::experiment::SessionConfig { iterations: 0, ..sine.session.clone() },
-        ..sine
-    };
+    let one_iteration = Experiment { session: sine.session.clone().change(|s| s.iterations = 0).unwrap(), ..sine };
     run_durable(&one_iteration, &root.join("sine"), &mut Silent).unwrap();
     let json: serde_json::Value = serde_json::from_str(&policy("sine")).unwrap();
     assert_eq!(json["squash"], "sin");

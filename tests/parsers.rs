@@ -235,7 +235,7 @@ fn checkpoints_with_their_trials_resume_or_are_refused() {
     let exp = Experiment::from_toml(&text, "small").unwrap();
     let dir = std::env::temp_dir().join(format!("mtpilco-parsers-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    run_durable(&exp, &dir, &mut mtpilco::core::learn::session::Silent).unwrap();
+    run_durable(&exp, &dir, &mut mtpilco::core::learn::observer::Silent).unwrap();
     let checkpoint = std::fs::read_to_string(dir.join("checkpoint.json")).unwrap();
     let cost = exp.cost().unwrap();
     let par = exp.parametrization().unwrap();
@@ -244,9 +244,9 @@ fn checkpoints_with_their_trials_resume_or_are_refused() {
     fuzz("checkpoint JSON (with its trials)", &checkpoint, 6, &|t| {
         let c: mtpilco::core::learn::checkpoint::Checkpoint = serde_json::from_str(t).map_err(err)?;
         let (mut l, _) =
-            learner(&exp, cost.as_ref(), par.as_ref(), Some(&c), &mut mtpilco::core::learn::session::Silent)
+            learner(&exp, cost.as_ref(), par.as_ref(), Some(&c), &mut mtpilco::core::learn::observer::Silent)
                 .map_err(err)?;
-        l.fit_models(&mut mtpilco::core::learn::session::Silent).map_err(err)?;
+        l.fit_models(&mut mtpilco::core::learn::observer::Silent).map_err(err)?;
         l.objective(&l.policy.clone()).map(drop).map_err(err)
     });
     std::fs::remove_dir_all(&dir).ok();

@@ -2,7 +2,7 @@
 //! three learning iterations ends with a real trial that swings up and stays up.
 
 use mtpilco::core::learn::experiment::{Experiment, run_durable};
-use mtpilco::core::learn::session::Silent;
+use mtpilco::core::learn::observer::Silent;
 use mtpilco::core::system::Trajectory;
 use mtpilco_classic::pendulum_up;
 

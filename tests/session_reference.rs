@@ -4,7 +4,8 @@
 
 use common::reference_page::{files_exist, json, same_keys, table, tables};
 use mtpilco::core::learn::experiment::{Experiment, run_durable};
-use mtpilco::core::learn::session::{Silent, file_safe};
+use mtpilco::core::learn::observer::Silent;
+use mtpilco::core::learn::task::file_safe;
 use std::path::Path;
 
 mod common;

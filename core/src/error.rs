@@ -52,3 +52,49 @@ pub fn counts_in_range(checks: &[(&str, usize, usize, usize)]) -> Result<()> {
         None => Ok(()),
     }
 }
+
+/// Settings that can say whether they are valid; errors name the field.
+pub trait Validate: Sized {
+    /// Refuses values out of range, naming the field.
+    fn validate(&self) -> Result<()>;
+
+    /// The settings, once their validation has accepted them.
+    fn checked(self) -> Result<Checked<Self>> {
+        self.validate()?;
+        Ok(Checked(self))
+    }
+}
+
+/// Settings their validation accepted. Only [`Validate::checked`] (and deserializing, which
+/// validates) makes one, so whatever takes a `Checked<T>` needs not check again: validity is
+/// proven once, by the type. Read through `Deref`; change with [`Checked::change`], which
+/// checks again.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+#[serde(transparent)]
+pub struct Checked<T>(T);
+
+impl<T> std::ops::Deref for Checked<T> {
+    type Target = T;
+    fn deref(&self) -> &T {
+        &self.0
+    }
+}
+
+impl<T: Validate> Checked<T> {
+    /// The settings changed by `edit`, checked again.
+    pub fn change(self, edit: impl FnOnce(&mut T)) -> Result<Self> {
+        let mut value = self.0;
+        edit(&mut value);
+        value.checked()
+    }
+
+    pub fn into_inner(self) -> T {
+        self.0
+    }
+}
+
+impl<'de, T: serde::Deserialize<'de> + Validate> serde::Deserialize<'de> for Checked<T> {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        T::deserialize(d)?.checked().map_err(serde::de::Error::custom)
+    }
+}

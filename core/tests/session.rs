@@ -2,11 +2,13 @@
 //! they end), models fitted, the policy improved, and bad set-ups refused.
 
 use mtpilco_core::cost::SaturatingCost;
+use mtpilco_core::error::Validate;
 use mtpilco_core::gp::TrainOptions;
-use mtpilco_core::learn::experiment::SessionConfig;
-use mtpilco_core::learn::session::{
-    HorizonSchedule, Learner, LearningSettings, LearningTask, Observer, Silent, TrialWriter,
-};
+use mtpilco_core::learn::observer::{Observer, Silent, TrialWriter};
+use mtpilco_core::learn::session::Learner;
+use mtpilco_core::learn::settings::SessionConfig;
+use mtpilco_core::learn::settings::{HorizonSchedule, LearningSettings};
+use mtpilco_core::learn::task::LearningTask;
 use mtpilco_core::model::GpLearner;
 use mtpilco_core::optim::Lbfgs;
 use mtpilco_core::policy::{EtaScaling, RbfPolicy, RbfPolicyData, Squash};
@@ -70,7 +72,8 @@ fn scheduled_learner<'a>(
             seed: 3,
             horizon_schedule,
             ..Default::default()
-        },
+        }
+        .checked()?,
         optimizer: std::sync::Arc::new(Lbfgs { max_iters: 30, ..Default::default() }),
         model: std::sync::Arc::new(GpLearner {
             train: TrainOptions { max_iters: 60, ..Default::default() },
@@ -179,7 +182,7 @@ fn the_same_seed_gives_the_same_session_bit_for_bit() {
 fn a_shared_model_is_fitted_once_to_the_data_of_every_task() {
     let cost = SaturatingCost::new(DMatrix::identity(2, 2), 0.5, DVector::from_vec(vec![1.0, 0.0])).unwrap();
     let mut l = learner(&cost, vec![task("near"), task("far")]).unwrap();
-    l.settings.session.shared_model = true;
+    l.settings.session = l.settings.session.clone().change(|s| s.shared_model = true).unwrap();
     l.initial_trials(&DVector::from_element(1, 2.0), &mut Silent).unwrap();
     l.fit_models(&mut Silent).unwrap();
     let (near, far) = (l.tasks[0].model.clone().unwrap(), l.tasks[1].model.clone().unwrap());
@@ -189,7 +192,7 @@ fn a_shared_model_is_fitted_once_to_the_data_of_every_task() {
     let rep = l.iterate(0, &mut Silent).unwrap();
     assert_eq!(rep.trial_costs.len(), 2);
     // Without it, each task's model sees its own data only.
-    l.settings.session.shared_model = false;
+    l.settings.session = l.settings.session.clone().change(|s| s.shared_model = false).unwrap();
     l.fit_models(&mut Silent).unwrap();
     assert_eq!(l.tasks[0].model.as_ref().unwrap().as_gp().unwrap().inputs.nrows(), 60);
     assert!(!std::sync::Arc::ptr_eq(l.tasks[0].model.as_ref().unwrap(), l.tasks[1].model.as_ref().unwrap()));
@@ -298,7 +301,7 @@ fn fresh_restarts_start_over_from_drawn_policies_and_the_best_prediction_wins() 
     let u_max = DVector::from_element(1, 2.0);
     let run = || {
         let mut l = learner(&cost, vec![task("cart")]).unwrap();
-        l.settings.session.fresh_restarts = 2;
+        l.settings.session = l.settings.session.clone().change(|s| s.fresh_restarts = 2).unwrap();
         l.initial_trials(&u_max, &mut Silent).unwrap();
         // Asked for, but no way to draw a policy: refused by name.
         match l.iterate(0, &mut Silent) {
@@ -346,7 +349,7 @@ impl Observer for FailedRestarts {
 fn a_restart_that_cannot_run_reaches_the_observer_and_the_iteration_report() {
     let cost = SaturatingCost::new(DMatrix::identity(2, 2), 0.5, DVector::from_vec(vec![1.0, 0.0])).unwrap();
     let mut l = learner(&cost, vec![task("cart")]).unwrap();
-    l.settings.session.fresh_restarts = 1;
+    l.settings.session = l.settings.session.clone().change(|s| s.fresh_restarts = 1).unwrap();
     l.initial_trials(&DVector::from_element(1, 2.0), &mut Silent).unwrap();
     // A drawn policy whose targets are so large that its predicted control is not finite:
     // that restart cannot start.

@@ -2,7 +2,7 @@
 //! their tests, one learning iteration.
 
 use mtpilco::core::learn::experiment::{Experiment, run_durable};
-use mtpilco::core::learn::session::Silent;
+use mtpilco::core::learn::observer::Silent;
 use mtpilco::core::policy::LearnablePolicy;
 
 /// `config` (named `origin` in errors) as an experiment, with the bundled plugins linked (their

@@ -1,7 +1,7 @@
 //! Learning diagnostics: predicted and real cost per task and iteration of one session.
 //! `cargo run --release -p mtpilco-exo-elbow --example diagnose_session -- weights [0|1|m] [session] [--short]`
 //! (`--short`: one learning iteration on a small policy, as CI runs it).
-use mtpilco_core::learn::session::Silent;
+use mtpilco_core::learn::observer::Silent;
 use mtpilco_exo_elbow::scenarios::experiment::session_experiment;
 use mtpilco_exo_elbow::{Method, ScenarioConfig};
 
@@ -19,7 +19,7 @@ fn main() -> mtpilco_core::Result<()> {
         _ => Method::MultiTask,
     };
     let session: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(0);
-    let exp = session_experiment(&c, &method, session);
+    let exp = session_experiment(&c, &method, session)?;
     let (cost, par) = (exp.cost()?, exp.parametrization()?);
     let (mut learner, _) =
         mtpilco_core::learn::experiment::learner(&exp, cost.as_ref(), par.as_ref(), None, &mut Silent)?;

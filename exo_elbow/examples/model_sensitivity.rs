@@ -3,7 +3,7 @@
 //! the model's predicted change of E_b over the next two steps when the pressure of that step
 //! is +0.1 MPa, against the simulator's (same noise, the pressure applied in that step only).
 //! `cargo run --release -p mtpilco-exo-elbow --example model_sensitivity -- [weights|trajectories|file.toml] [sessions] [--short]`
-use mtpilco_core::learn::session::Silent;
+use mtpilco_core::learn::observer::Silent;
 use mtpilco_exo_elbow::scenarios::experiment::session_experiment;
 use mtpilco_exo_elbow::user::validation::control_sensitivity;
 use mtpilco_exo_elbow::{Method, ScenarioConfig};
@@ -19,7 +19,7 @@ fn main() -> mtpilco_core::Result<()> {
     println!("session, task: model / simulator change of E_b over two steps for +0.1 MPa (%MVC), ratio");
     for method in c.methods().into_iter().filter(|m| *m != Method::NoAssistance) {
         for s in 0..sessions {
-            let exp = session_experiment(&c, &method, s);
+            let exp = session_experiment(&c, &method, s)?;
             let (cost, par) = (exp.cost()?, exp.parametrization()?);
             let (mut learner, _) =
                 mtpilco_core::learn::experiment::learner(&exp, cost.as_ref(), par.as_ref(), None, &mut Silent)?;

@@ -2,7 +2,7 @@
 //! self-test, and the same code path as the simulator: the same trials within the wire's
 //! quantisation, the same learned strategy.
 
-use mtpilco_core::learn::session::Silent;
+use mtpilco_core::learn::observer::Silent;
 use mtpilco_core::system::{System, Trajectory};
 use mtpilco_exo_elbow::device::driver::{Driver, DriverConfig};
 use mtpilco_exo_elbow::device::emulator::Emulator;

@@ -2,7 +2,7 @@
 
 use anyhow::{Context, Result, bail};
 use clap::Subcommand;
-use mtpilco_core::learn::session::file_safe;
+use mtpilco_core::learn::task::file_safe;
 use mtpilco_exo_elbow::reports::report::{self, write_outputs};
 use mtpilco_exo_elbow::scenarios::experiment::Strategy;
 use mtpilco_exo_elbow::scenarios::frontier;
@@ -308,7 +308,7 @@ fn learn(config: &ScenarioConfig, desc: SessionFile, out: &Path, device: Option<
         &method,
         session,
         Some(out),
-        &mut mtpilco_core::learn::session::Silent,
+        &mut mtpilco_core::learn::observer::Silent,
         binding.clone(),
     )?;
     if let Some(b) = &binding {

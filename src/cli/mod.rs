@@ -3,7 +3,8 @@
 //! (`mtpilco::cli::main(registry)`), so every subcommand knows the robot's types.
 
 use crate::core::learn::exploration::Exploration;
-use crate::core::learn::session::{HorizonSchedule, LearningSettings, Silent};
+use crate::core::learn::observer::Silent;
+use crate::core::learn::settings::{HorizonSchedule, LearningSettings};
 use crate::core::optim::Lbfgs;
 use crate::core::policy::Squash;
 use crate::core::system::HeldRandomControls;
@@ -279,18 +280,20 @@ fn cartpole_seed(seed: u64, budget: SearchBudget, initial: Option<&dyn Explorati
     let mut sc = CartPoleScenario::new(seed, 0.0)?;
     sc.cost.inner = sc.cost.inner.with_exploration(exploration);
     sc.settings.optimizer = std::sync::Arc::new(Lbfgs { max_iters: optimizer_iterations, ..Default::default() });
-    sc.settings.session.restarts = restarts;
-    sc.settings.session.restart_noise = restart_noise;
-    if horizon_start < sc.settings.session.horizon {
-        sc.settings.session.horizon_schedule = Some(HorizonSchedule {
-            start: horizon_start,
-            step: horizon_step,
-            grow_below: 0.3,
-            trials_follow: trials_follow_horizon,
-        });
-    }
+    sc.settings.session = sc.settings.session.change(|s| {
+        s.restarts = restarts;
+        s.restart_noise = restart_noise;
+        if horizon_start < s.horizon {
+            s.horizon_schedule = Some(HorizonSchedule {
+                start: horizon_start,
+                step: horizon_step,
+                grow_below: 0.3,
+                trials_follow: trials_follow_horizon,
+            });
+        }
+        s.fresh_restarts = fresh_restarts;
+    })?;
     let u_max = DVector::from_element(1, sc.system.params.u_max);
-    sc.settings.session.fresh_restarts = fresh_restarts;
     sc.policy = sc.policy.with_squash(squash);
     let mut learner = sc.learner()?;
     learner.set_fresh_policy(Box::new(move |tasks, seed| {
@@ -452,8 +455,8 @@ fn bench_cartpole_targets(
     };
     let settings = CartPoleScenario::new(seed, 0.0)?.settings;
     let optimizer = std::sync::Arc::new(Lbfgs { max_iters: optimizer_iterations, ..Default::default() });
-    let mut settings = LearningSettings { optimizer, ..settings };
-    settings.session.shared_model = shared_model;
+    let session = settings.session.change(|s| s.shared_model = shared_model)?;
+    let settings = LearningSettings { optimizer, session, ..settings };
     let budget = ComparisonBudget { iterations, repetitions, settings };
     let r = compare_targets(&problem, &test, &budget, seed)?;
     if json {

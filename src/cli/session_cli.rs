@@ -3,7 +3,7 @@
 use super::session_plots::{CostChart, PredictionChart};
 use crate::core::learn::checkpoint::Checkpoint;
 use crate::core::learn::experiment::{self, Experiment, POLICY_FILE};
-use crate::core::learn::session::{Observer, Silent};
+use crate::core::learn::observer::{Observer, Silent};
 use crate::core::optim::Minimum;
 use crate::core::output::plot::svg_and_png;
 use crate::core::plugin::registry::Registry;
@@ -138,7 +138,7 @@ pub fn plot(dir: &Path) -> Result<Vec<PathBuf>> {
     let predictions = learner.predictions(&policy)?;
     for (task, prediction) in learner.tasks.iter().zip(&predictions) {
         let Some(trial) = task.trials.last() else { continue };
-        let stem = out.join(format!("prediction-{}", crate::core::learn::session::file_safe(&task.name)));
+        let stem = out.join(format!("prediction-{}", crate::core::learn::task::file_safe(&task.name)));
         let chart =
             PredictionChart { title: format!("task {}: prediction vs last trial", task.name), prediction, trial };
         svg_and_png(&stem, (900, 220 * trial.states[0].len() as u32), &chart)?;

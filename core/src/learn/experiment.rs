@@ -5,16 +5,17 @@
 //! policy; started again on the same folder it continues from the checkpoint.
 
 use crate::cost::Cost;
-use crate::error::{Error, Result, check_dim};
+use crate::error::{Checked, Error, Result, check_dim};
 use crate::learn::checkpoint::Checkpoint;
 use crate::learn::components::{CostConfig, PolicyConfig};
 use crate::learn::exploration::Exploration;
-use crate::learn::session::{
-    HorizonSchedule, IterationHealth, IterationReport, Learner, LearningSettings, LearningTask, Observer, TrialWriter,
-};
+use crate::learn::observer::{Observer, Tee, TrialWriter};
+use crate::learn::session::{IterationHealth, IterationReport, Learner, initial_trials};
+use crate::learn::settings::{LearningSettings, SessionConfig};
+use crate::learn::task::LearningTask;
 use crate::model::{GpLearner, ModelLearner};
 use crate::optim::Optimizer;
-use crate::policy::{LearnablePolicy, Policy, RbfPolicy, TaskParametrization};
+use crate::policy::{LearnablePolicy, Policy, TaskParametrization};
 use crate::rollout::propagate::StateLayout;
 use crate::system::Controller;
 use nalgebra::{DMatrix, DVector};
@@ -84,108 +85,14 @@ pub fn visited_states(tasks: &[LearningTask]) -> Vec<DVector<f64>> {
         .collect()
 }
 
-/// The session's budgets and seed: the `[session]` table, and what a [`Learner`] runs with
-/// (inside [`LearningSettings`]).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct SessionConfig {
-    /// Trials per task with exploratory controls before learning.
-    pub initial_trials: usize,
-    /// Learning iterations (each: fit, optimize, one trial per task).
-    pub iterations: usize,
-    /// Control steps of a real trial.
-    pub trial_steps: usize,
-    /// Prediction horizon (steps); under a schedule, the horizon it grows to.
-    pub horizon: usize,
-    /// `{ start, step, grow_below }`: optimize on `start` steps first, grow by `step` each
-    /// time the prediction's last step costs less than `grow_below`.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub horizon_schedule: Option<HorizonSchedule>,
-    /// Policy optimizations per iteration: one from the current θ, the others from θ
-    /// perturbed; the best predicted cost wins.
-    #[serde(default = "one")]
-    pub restarts: usize,
-    /// Standard deviation of the restart perturbation of θ.
-    #[serde(default = "tenth")]
-    pub restart_noise: f64,
-    /// Further optimizations per iteration, each from a freshly initialized policy (the
-    /// problem's `fresh_policy`, built by `[policy]` when given; [`Learner::set_fresh_policy`]):
-    /// a way out of an optimum the current θ is caught in, such as the cart-pole's spinning
-    /// pole, which restarts from θ perturbed did not leave. The best predicted cost wins. Under
-    /// a horizon schedule every optimization of the iteration draws the same ones.
-    #[serde(default, skip_serializing_if = "is_zero")]
-    pub fresh_restarts: usize,
-    /// Seed of every random choice of the session.
-    pub seed: u64,
-    /// One dynamics model for all tasks, fitted to all their data: for tasks whose dynamics
-    /// are the same and that differ in what is wanted (multi-task policy search's targets),
-    /// where one model per task (the paper: different loads) would learn the same thing apart.
-    #[serde(default)]
-    pub shared_model: bool,
-}
-
-impl Default for SessionConfig {
-    fn default() -> Self {
-        Self {
-            initial_trials: 1,
-            iterations: 10,
-            trial_steps: 40,
-            horizon: 40,
-            horizon_schedule: None,
-            restarts: 1,
-            restart_noise: 0.1,
-            fresh_restarts: 0,
-            seed: 1,
-            shared_model: false,
-        }
-    }
-}
-
-impl SessionConfig {
-    /// Refuses budgets out of range and a schedule that cannot reach the horizon; errors name
-    /// the field as `session.<field>`.
-    pub fn validate(&self) -> Result<()> {
-        crate::error::counts_in_range(&self.count_ranges())?;
-        if let Some(h) = &self.horizon_schedule {
-            h.validate(self.horizon, "session.horizon_schedule")?;
-        }
-        if !(self.restart_noise >= 0.0 && self.restart_noise.is_finite()) {
-            return Err(field("session.restart_noise", format!("must be ≥ 0, got {}", self.restart_noise)));
-        }
-        Ok(())
-    }
-
-    /// Every bounded count as (name, value, lowest, highest): what [`Experiment::validate`]
-    /// checks and the book's configuration reference lists.
-    pub fn count_ranges(&self) -> [(&'static str, usize, usize, usize); 6] {
-        [
-            ("session.initial_trials", self.initial_trials, 1, 100),
-            ("session.iterations", self.iterations, 0, 1000),
-            ("session.trial_steps", self.trial_steps, 1, 100_000),
-            ("session.horizon", self.horizon, 1, 10_000),
-            ("session.restarts", self.restarts, 1, 100),
-            ("session.fresh_restarts", self.fresh_restarts, 0, 100),
-        ]
-    }
-}
-
-fn one() -> usize {
-    1
-}
-fn is_zero(n: &usize) -> bool {
-    *n == 0
-}
-fn tenth() -> f64 {
-    0.1
-}
-
 /// A whole experiment. `[cost]`, `[policy]` and `[parametrization]`, when present, replace
 /// the problem's own choice (a task with a cost of its own keeps it).
 #[derive(Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Experiment {
     pub problem: Box<dyn Problem>,
-    pub session: SessionConfig,
+    /// Checked when read (and whenever changed): a session that is not valid is no experiment.
+    pub session: Checked<SessionConfig>,
     /// The policy optimizer (`[optimizer]`; L-BFGS by default).
     #[serde(default = "crate::optim::default_optimizer")]
     pub optimizer: std::sync::Arc<dyn Optimizer>,
@@ -253,9 +160,9 @@ impl Experiment {
         toml::to_string(self).map_err(|e| field("experiment", e.to_string()))
     }
 
-    /// Refuses out-of-range budgets and bad problem settings.
+    /// Refuses bad problem and component settings (the session's budgets are a `Checked`
+    /// value: refused when read).
     pub fn validate(&self) -> Result<()> {
-        self.session.validate()?;
         self.problem.validate()?;
         self.model.validate()?;
         self.optimizer.validate()?;
@@ -362,51 +269,37 @@ pub fn learner<'a>(
     checkpoint: Option<&Checkpoint>,
     observer: &mut dyn Observer,
 ) -> Result<(Learner<'a, Box<dyn LearnablePolicy>>, usize)> {
-    let tasks = exp.problem.tasks()?;
-    let dim = cost.state_dim();
-    // The policy's shape comes from the problem once trials exist; a one-center placeholder
-    // until then.
-    let placeholder: Box<dyn LearnablePolicy> = Box::new(RbfPolicy::new(crate::policy::RbfPolicyData {
-        log_ell: DMatrix::zeros(exp.problem.layout().policy_inputs.len(), 1),
-        centers: DMatrix::zeros(1, exp.problem.layout().policy_inputs.len()),
-        targets: DMatrix::zeros(1, 1),
-        u_max: DVector::from_element(1, 1.0),
-        squash: Default::default(),
-    })?);
-    let mut l = Learner::new(
-        exp.settings()?,
-        exp.problem.layout(),
-        cost,
-        parametrization,
-        placeholder,
-        tasks,
-        DVector::zeros(dim),
-        DMatrix::identity(dim, dim),
-    )?;
-    let layout = l.layout.clone();
-    l.set_fresh_policy(Box::new(move |tasks, seed| session_policy(exp, tasks, &layout, parametrization, Some(seed))));
-    let done = match checkpoint {
+    let mut tasks = exp.problem.tasks()?;
+    let layout = exp.problem.layout();
+    // The trials come first (the initial ones, or the checkpoint's): the policy's shape and
+    // the start distribution come from them.
+    match checkpoint {
         Some(c) => {
-            for (task, saved) in l.tasks.iter_mut().zip(&c.tasks) {
+            for (task, saved) in tasks.iter_mut().zip(&c.tasks) {
                 task.trials = saved.trials.clone();
             }
-            l.policy = session_policy(exp, &l.tasks, &l.layout, l.parametrization, None)?;
-            l.restore(c)?
         }
-        None => {
-            l.initial_trials_with(
-                &mut |k, j, rng| match &exp.exploration {
-                    Some(e) => Ok(e.controller(j, rng)),
-                    None => exp.problem.explore(k, rng),
-                },
-                observer,
-            )?;
-            l.policy = session_policy(exp, &l.tasks, &l.layout, l.parametrization, None)?;
-            let (m0, s0) = exp.problem.start(&l.tasks);
-            l.m0 = m0;
-            l.s0 = s0;
-            0
-        }
+        None => initial_trials(
+            &mut tasks,
+            cost,
+            &exp.session,
+            &mut |k, j, rng| match &exp.exploration {
+                Some(e) => Ok(e.controller(j, rng)),
+                None => exp.problem.explore(k, rng),
+            },
+            observer,
+        )?,
+    }
+    let policy = session_policy(exp, &tasks, &layout, parametrization, None)?;
+    let (m0, s0) = match checkpoint {
+        Some(c) => (c.m0.clone(), c.s0.clone()),
+        None => exp.problem.start(&tasks),
+    };
+    let mut l = Learner::new(exp.settings()?, layout.clone(), cost, parametrization, policy, tasks, m0, s0)?;
+    l.set_fresh_policy(Box::new(move |tasks, seed| session_policy(exp, tasks, &layout, parametrization, Some(seed))));
+    let done = match checkpoint {
+        Some(c) => l.restore(c)?,
+        None => 0,
     };
     Ok((l, done))
 }
@@ -482,7 +375,7 @@ pub fn run_durable(
     let cost = exp.cost()?;
     let parametrization = exp.parametrization()?;
     let mut writer = TrialWriter { dir: dir.join("trials"), export: true };
-    let mut both = crate::learn::session::Tee { first: observer, second: &mut writer };
+    let mut both = Tee { first: observer, second: &mut writer };
     let saved = Checkpoint::load(dir)?;
     let (mut l, done) = learner(exp, cost.as_ref(), parametrization.as_ref(), saved.as_ref(), &mut both)?;
     if saved.is_none() {

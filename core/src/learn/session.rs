@@ -6,9 +6,12 @@
 use crate::cost::Cost;
 use crate::error::{Error, Result, check_dim};
 use crate::learn::checkpoint::{Checkpoint, TaskCheckpoint};
+use crate::learn::observer::Observer;
+use crate::learn::settings::{LearningSettings, SessionConfig};
+use crate::learn::task::{LearningTask, file_safe};
+use crate::model::FittedModel;
 use crate::model::data::{policy_input, training_set};
-use crate::model::{FittedModel, GpLearner, ModelLearner};
-use crate::optim::{Minimum, Optimizer, ProbeFailure};
+use crate::optim::{Minimum, ProbeFailure};
 use crate::policy::{Policy, TaskParametrization};
 use crate::rollout::objective::{Setting, TaskModel, multitask_value};
 use crate::rollout::propagate::StateLayout;
@@ -19,137 +22,6 @@ use rand::{RngCore, SeedableRng};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
-
-/// What a session runs with: its budgets and seed (the `[session]` table of an experiment,
-/// the one type for them), the policy optimizer and the dynamics model's learner.
-#[derive(Clone, Debug)]
-pub struct LearningSettings {
-    pub session: crate::learn::experiment::SessionConfig,
-    /// The policy optimizer and its budgets.
-    pub optimizer: Arc<dyn Optimizer>,
-    /// How each task's dynamics model is fitted.
-    pub model: Arc<dyn ModelLearner>,
-}
-
-impl Default for LearningSettings {
-    fn default() -> Self {
-        Self {
-            session: Default::default(),
-            optimizer: crate::optim::default_optimizer(),
-            model: Arc::new(GpLearner::default()),
-        }
-    }
-}
-
-/// A horizon that starts short and grows, as PILCO's successors do for long tasks: over a
-/// full horizon, a prediction that has not yet reached the goal spreads into a distribution
-/// that says nothing about what follows, and the optimizer learns little from it. On a shorter
-/// horizon it looks for the part it can predict (the swing-up); once the prediction's last
-/// step is near the goal, the horizon grows (within the same iteration, from the policy just
-/// found) so that the policy also learns to stay there.
-#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct HorizonSchedule {
-    /// Horizon of the first optimization (steps).
-    pub start: usize,
-    /// Steps added each time the prediction's last step is cheap enough.
-    pub step: usize,
-    /// The expected cost of the prediction's last step (mean over the tasks) below which the
-    /// horizon grows.
-    pub grow_below: f64,
-    /// Policy trials last the current horizon (at most `trial_steps`): no interaction is
-    /// spent on what the policy was not optimized for. Initial trials keep `trial_steps`.
-    #[serde(default)]
-    pub trials_follow: bool,
-}
-
-impl HorizonSchedule {
-    /// Refuses a schedule that cannot run up to `horizon`; errors name `<what>.<field>`.
-    pub fn validate(&self, horizon: usize, what: &str) -> Result<()> {
-        let bad = |field: &str, reason: String| Err(Error::Invalid { what: format!("{what}.{field}"), reason });
-        if self.start == 0 || self.start > horizon {
-            return bad("start", format!("must be in [1, {horizon}] (the horizon it grows to), got {}", self.start));
-        }
-        if self.step == 0 {
-            return bad("step", "must be at least 1".into());
-        }
-        if !(self.grow_below > 0.0 && self.grow_below.is_finite()) {
-            return bad("grow_below", format!("must be a positive cost, got {}", self.grow_below));
-        }
-        Ok(())
-    }
-}
-
-/// A training task: its parameter η, the system that runs its trials, its data and model.
-pub struct LearningTask {
-    pub name: String,
-    pub eta: DVector<f64>,
-    pub system: Box<dyn System>,
-    pub trials: Vec<Trajectory>,
-    /// The fitted dynamics model (shared with the other tasks under `shared_model`).
-    pub model: Option<Arc<dyn FittedModel>>,
-    /// The task's own cost (e.g. another target); `None` uses the session's.
-    pub cost: Option<Box<dyn Cost>>,
-}
-
-impl LearningTask {
-    /// A task with no data yet, scored by the session's cost.
-    pub fn new(name: impl Into<String>, eta: DVector<f64>, system: Box<dyn System>) -> Self {
-        Self { name: name.into(), eta, system, trials: vec![], model: None, cost: None }
-    }
-
-    /// The same task scored by its own cost.
-    pub fn with_cost(mut self, cost: Box<dyn Cost>) -> Self {
-        self.cost = Some(cost);
-        self
-    }
-}
-
-/// Hooks into a session, all no-ops by default: progress bars, logs and files are observers.
-pub trait Observer {
-    /// A trial of `task` ended (the `index`-th of that task). Returning an error stops the
-    /// session: use it to refuse to go on when a trial cannot be stored.
-    fn trial_done(&mut self, _task: &str, _index: usize, _trial: &Trajectory) -> Result<()> {
-        Ok(())
-    }
-    /// The dynamics model of `task` was fitted.
-    fn model_fitted(&mut self, _task: &str, _model: &dyn FittedModel) {}
-    /// A policy optimization (one restart of an iteration) ended: its best predicted cost,
-    /// evaluations, why it stopped and the probes it could not evaluate.
-    fn optimized(&mut self, _iteration: usize, _restart: usize, _minimum: &Minimum) {}
-    /// A restart could not run at all (when none can, the session keeps its policy or stops:
-    /// see [`Learner::optimize_policy`]).
-    fn restart_failed(&mut self, _iteration: usize, _restart: usize, _error: &Error) {}
-}
-
-/// Passes every event to two observers (e.g. a progress display and a trial writer).
-pub struct Tee<'a> {
-    pub first: &'a mut dyn Observer,
-    pub second: &'a mut dyn Observer,
-}
-
-impl Observer for Tee<'_> {
-    fn trial_done(&mut self, task: &str, index: usize, trial: &Trajectory) -> Result<()> {
-        self.second.trial_done(task, index, trial)?;
-        self.first.trial_done(task, index, trial)
-    }
-    fn model_fitted(&mut self, task: &str, model: &dyn FittedModel) {
-        self.first.model_fitted(task, model);
-        self.second.model_fitted(task, model);
-    }
-    fn optimized(&mut self, iteration: usize, restart: usize, minimum: &Minimum) {
-        self.first.optimized(iteration, restart, minimum);
-        self.second.optimized(iteration, restart, minimum);
-    }
-    fn restart_failed(&mut self, iteration: usize, restart: usize, error: &Error) {
-        self.first.restart_failed(iteration, restart, error);
-        self.second.restart_failed(iteration, restart, error);
-    }
-}
-
-/// The observer that does nothing.
-pub struct Silent;
-impl Observer for Silent {}
 
 /// What one learning iteration did.
 #[derive(Clone, Debug)]
@@ -194,6 +66,92 @@ impl IterationHealth {
 /// Draws a freshly initialized policy for the tasks (with their data) from a seed.
 pub type FreshPolicy<'a, P> = Box<dyn Fn(&[LearningTask], u64) -> Result<P> + Send + Sync + 'a>;
 
+/// Refuses tasks a session cannot learn on: none, a task whose system's state is not its
+/// cost's, or two whose names give the same file name (one task's trials would overwrite
+/// another's). Run before any trial, so that no interaction is spent on a session that
+/// cannot go on.
+pub fn check_tasks(tasks: &[LearningTask], cost: &dyn Cost) -> Result<()> {
+    if tasks.is_empty() {
+        return Err(Error::Invalid {
+            what: "learning session: tasks".into(),
+            reason: "needs at least one task".into(),
+        });
+    }
+    for t in tasks {
+        check_dim(
+            &format!("task {}: state dimension of its system vs the cost", t.name),
+            t.cost.as_deref().unwrap_or(cost).state_dim(),
+            t.system.state_dim(),
+        )?;
+    }
+    for (i, a) in tasks.iter().enumerate() {
+        if let Some(b) = tasks[..i].iter().find(|b| file_safe(&b.name) == file_safe(&a.name)) {
+            return Err(Error::Invalid {
+                what: "learning session: tasks".into(),
+                reason: format!(
+                    "task names `{}` and `{}` give the same file name `{}`",
+                    b.name,
+                    a.name,
+                    file_safe(&a.name)
+                ),
+            });
+        }
+    }
+    Ok(())
+}
+
+/// Makes an exploratory controller for task k's trial j from a generator of its own.
+pub type Explore<'e> = dyn FnMut(usize, usize, StdRng) -> Result<Box<dyn Controller>> + 'e;
+
+/// The initial trials of every task, before any policy exists: `session.initial_trials` per
+/// task with the controllers `explore` makes, the noise from the session's seed (the same
+/// numbers as [`Learner::initial_trials_with`]). Checks the tasks first.
+pub fn initial_trials(
+    tasks: &mut [LearningTask],
+    cost: &dyn Cost,
+    session: &SessionConfig,
+    explore: &mut Explore<'_>,
+    observer: &mut dyn Observer,
+) -> Result<()> {
+    check_tasks(tasks, cost)?;
+    run_initial_trials(tasks, cost, session, &mut phase_rng(session.seed, 0), explore, observer)
+}
+
+fn run_initial_trials(
+    tasks: &mut [LearningTask],
+    cost: &dyn Cost,
+    session: &SessionConfig,
+    rng: &mut StdRng,
+    explore: &mut Explore<'_>,
+    observer: &mut dyn Observer,
+) -> Result<()> {
+    for (k, task) in tasks.iter_mut().enumerate() {
+        for j in 0..session.initial_trials {
+            let mut ctrl = explore(k, j, StdRng::seed_from_u64(rng.next_u64()))?;
+            record_trial(task, cost, ctrl.as_mut(), session.trial_steps, rng, observer)?;
+        }
+    }
+    Ok(())
+}
+
+/// Runs one trial of `task`, keeps it and tells the observer; returns its real cost.
+fn record_trial(
+    task: &mut LearningTask,
+    cost: &dyn Cost,
+    controller: &mut dyn Controller,
+    steps: usize,
+    rng: &mut StdRng,
+    observer: &mut dyn Observer,
+) -> Result<f64> {
+    let trial = task.system.run_trial(controller, steps, rng)?;
+    let scorer = task.cost.as_deref().unwrap_or(cost);
+    let cost = trial.states[1..].iter().map(|x| scorer.instant(&DVector::from_column_slice(x))).sum();
+    task.trials.push(trial);
+    let index = task.trials.len() - 1;
+    observer.trial_done(&task.name, index, &task.trials[index])?;
+    Ok(cost)
+}
+
 /// A multi-task PILCO learner.
 pub struct Learner<'a, P: Policy + Clone> {
     pub settings: LearningSettings,
@@ -236,37 +194,9 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
         m0: DVector<f64>,
         s0: DMatrix<f64>,
     ) -> Result<Self> {
-        // The budgets are checked here, whoever built them (a config or a plugin's code).
-        settings.session.validate()?;
-        if tasks.is_empty() {
-            return Err(Error::Invalid {
-                what: "learning session: tasks".into(),
-                reason: "needs at least one task".into(),
-            });
-        }
-        for t in &tasks {
-            check_dim(
-                &format!("task {}: state dimension of its system vs the cost", t.name),
-                t.cost.as_deref().unwrap_or(cost).state_dim(),
-                t.system.state_dim(),
-            )?;
-        }
+        // The budgets were checked when the settings were made (a `Checked` session).
+        check_tasks(&tasks, cost)?;
         check_dim("learning session: start mean m0 vs the cost's state", cost.state_dim(), m0.len())?;
-        // Trials are written to files named after their task: distinct names must stay
-        // distinct as file names, or one task's trials would overwrite another's.
-        for (i, a) in tasks.iter().enumerate() {
-            if let Some(b) = tasks[..i].iter().find(|b| file_safe(&b.name) == file_safe(&a.name)) {
-                return Err(Error::Invalid {
-                    what: "learning session: tasks".into(),
-                    reason: format!(
-                        "task names `{}` and `{}` give the same file name `{}`",
-                        b.name,
-                        a.name,
-                        file_safe(&a.name)
-                    ),
-                });
-            }
-        }
         let rng = phase_rng(settings.session.seed, 0);
         let warm_start = vec![None; tasks.len()];
         let horizon = settings.session.horizon_schedule.as_ref().map_or(settings.session.horizon, |h| h.start);
@@ -306,35 +236,8 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
 
     /// Runs the initial trials of every task with the exploratory controller that `explore`
     /// makes for task k and trial j from a generator seeded by the session.
-    pub fn initial_trials_with(
-        &mut self,
-        explore: &mut dyn FnMut(usize, usize, StdRng) -> Result<Box<dyn Controller>>,
-        observer: &mut dyn Observer,
-    ) -> Result<()> {
-        for k in 0..self.tasks.len() {
-            for j in 0..self.settings.session.initial_trials {
-                let mut ctrl = explore(k, j, StdRng::seed_from_u64(self.rng.next_u64()))?;
-                self.record_trial(k, ctrl.as_mut(), self.settings.session.trial_steps, observer)?;
-            }
-        }
-        Ok(())
-    }
-
-    fn record_trial(
-        &mut self,
-        k: usize,
-        controller: &mut dyn Controller,
-        steps: usize,
-        observer: &mut dyn Observer,
-    ) -> Result<f64> {
-        let task = &mut self.tasks[k];
-        let trial = task.system.run_trial(controller, steps, &mut self.rng)?;
-        let scorer = task.cost.as_deref().unwrap_or(self.cost);
-        let cost = trial.states[1..].iter().map(|x| scorer.instant(&DVector::from_column_slice(x))).sum();
-        task.trials.push(trial);
-        let index = task.trials.len() - 1;
-        observer.trial_done(&task.name, index, &task.trials[index])?;
-        Ok(cost)
+    pub fn initial_trials_with(&mut self, explore: &mut Explore<'_>, observer: &mut dyn Observer) -> Result<()> {
+        run_initial_trials(&mut self.tasks, self.cost, &self.settings.session, &mut self.rng, explore, observer)
     }
 
     /// Fits the dynamics model of every task to all its trials, or, with `shared_model`, one
@@ -536,7 +439,7 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
             Some(h) if h.trials_follow => self.horizon.min(self.settings.session.trial_steps),
             _ => self.settings.session.trial_steps,
         };
-        self.record_trial(k, &mut ctrl, steps, observer)
+        record_trial(&mut self.tasks[k], self.cost, &mut ctrl, steps, &mut self.rng, observer)
     }
 
     /// One learning iteration: fit, optimize (again from the policy found, each time a
@@ -630,39 +533,5 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
         let (policy, layout, par) = (&self.policy, &self.layout, self.parametrization);
         let mut ctrl = |_: usize, x: &DVector<f64>| par.act(policy, eta, &policy_input(layout, x));
         system.run_trial(&mut ctrl, self.settings.session.trial_steps, &mut self.rng)
-    }
-}
-
-/// `name` with every character that is not safe in a file name (anything but letters,
-/// digits, `-`, `_` and `.`) replaced by `_`: task names such as "2pi/3 rad" become paths.
-pub fn file_safe(name: &str) -> String {
-    name.chars().map(|c| if c.is_ascii_alphanumeric() || "-_.".contains(c) { c } else { '_' }).collect()
-}
-
-/// An observer that writes every trial to `<dir>/<task>-<index>.json` the moment it ends
-/// (durably: a crash never leaves half a trial),
-/// and with `export`, also as `.npy` arrays and CSV for other tools.
-pub struct TrialWriter {
-    pub dir: std::path::PathBuf,
-    pub export: bool,
-}
-
-impl Observer for TrialWriter {
-    fn trial_done(&mut self, task: &str, index: usize, trial: &Trajectory) -> Result<()> {
-        let io = |e: std::io::Error| Error::Invalid {
-            what: format!("trial {index} of task {task}"),
-            reason: format!("could not be stored: {e}"),
-        };
-        std::fs::create_dir_all(&self.dir).map_err(io)?;
-        let stem = format!("{}-{index:04}", file_safe(task));
-        let path = self.dir.join(format!("{stem}.json"));
-        let text = serde_json::to_string(trial)
-            .map_err(|e| Error::Invalid { what: format!("trial {index} of task {task}"), reason: e.to_string() })?;
-        crate::output::persist::write_durably(&path, text.as_bytes())?;
-        if self.export {
-            crate::output::export::write_trial_npy(&self.dir, &stem, trial)?;
-            crate::output::export::write_trial_csv(&self.dir, &stem, trial)?;
-        }
-        Ok(())
     }
 }

@@ -5,7 +5,7 @@
 use crate::cost::{Cost, SaturatingCost};
 use crate::error::{Error, Result, check_dim};
 use crate::learn::experiment::Problem;
-use crate::learn::session::LearningTask;
+use crate::learn::task::LearningTask;
 use crate::plugin::dynamic::SystemPlugin;
 use crate::policy::{EtaScaling, LearnablePolicy, RbfPolicy, RbfPolicyData, TaskParametrization};
 use crate::rollout::propagate::StateLayout;

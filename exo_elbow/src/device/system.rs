@@ -183,10 +183,8 @@ impl System for DeviceSystem {
             };
             let mut saved = String::new();
             if let Some(dir) = &self.incomplete_dir {
-                let path = dir.join(format!(
-                    "incomplete-{}-{trial:03}.json",
-                    mtpilco_core::learn::session::file_safe(&self.name)
-                ));
+                let path = dir
+                    .join(format!("incomplete-{}-{trial:03}.json", mtpilco_core::learn::task::file_safe(&self.name)));
                 let json = serde_json::to_vec_pretty(&record)
                     .map_err(|e| Error::Invalid { what: "incomplete trial".into(), reason: e.to_string() })?;
                 mtpilco_core::output::persist::write_durably(&path, &json)?;

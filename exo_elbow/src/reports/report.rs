@@ -3,7 +3,7 @@
 
 use crate::scenarios::experiment::{TaskTest, learn_strategy, test_on_task, test_seed, test_strategy};
 use crate::scenarios::scenario::{ScenarioConfig, TaskVariable};
-use mtpilco_core::learn::session::file_safe;
+use mtpilco_core::learn::task::file_safe;
 use mtpilco_core::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;

@@ -5,9 +5,12 @@
 use crate::scenarios::scenario::{Method, ScenarioConfig, TaskSpec};
 use crate::user::sim::{CONTROL_PERIOD, ExoSim};
 use mtpilco_core::cost::SaturatingCost;
+use mtpilco_core::error::Validate;
 use mtpilco_core::learn::checkpoint::Checkpoint;
-use mtpilco_core::learn::experiment::{Experiment, Problem, SessionConfig, run_durable, start_distribution};
-use mtpilco_core::learn::session::{LearningTask, Observer, Silent, file_safe};
+use mtpilco_core::learn::experiment::{Experiment, Problem, run_durable, start_distribution};
+use mtpilco_core::learn::observer::{Observer, Silent};
+use mtpilco_core::learn::settings::SessionConfig;
+use mtpilco_core::learn::task::{LearningTask, file_safe};
 use mtpilco_core::policy::{
     EtaScaling, LearnablePolicy, Policy, RbfPolicy, RbfPolicyData, ScaledTaskInput, TaskParametrization,
 };
@@ -314,7 +317,7 @@ impl Problem for ExoProblem {
 }
 
 /// Session `session` of `method` as an experiment (its own seed, the scenario's budgets).
-pub fn session_experiment(config: &ScenarioConfig, method: &Method, session: usize) -> Experiment {
+pub fn session_experiment(config: &ScenarioConfig, method: &Method, session: usize) -> Result<Experiment> {
     session_experiment_on(config, method, session, None)
 }
 
@@ -324,8 +327,8 @@ pub fn session_experiment_on(
     method: &Method,
     session: usize,
     device: Option<DeviceBinding>,
-) -> Experiment {
-    Experiment {
+) -> Result<Experiment> {
+    Ok(Experiment {
         problem: Box::new(ExoProblem { device, ..ExoProblem::of(config, method) }),
         session: SessionConfig {
             initial_trials: config.initial_trials,
@@ -338,14 +341,15 @@ pub fn session_experiment_on(
             fresh_restarts: config.fresh_restarts,
             seed: derived_seed(config.seed, method_tag(method), session as u64),
             shared_model: false,
-        },
+        }
+        .checked()?,
         optimizer: config.optimizer.clone(),
         model: Box::new(mtpilco_core::model::GpLearner::default()),
         cost: None,
         policy: None,
         parametrization: None,
         exploration: None,
-    }
+    })
 }
 
 /// What one learning session gives.
@@ -394,7 +398,7 @@ pub fn learn_session_on(
     device: Option<DeviceBinding>,
 ) -> Result<SessionOutcome> {
     let on_device = device.is_some();
-    let exp = session_experiment_on(config, method, session, device);
+    let exp = session_experiment_on(config, method, session, device)?;
     let cost = exp.cost()?;
     let par = exp.parametrization()?;
     let (policy, mut learner) = match dir {

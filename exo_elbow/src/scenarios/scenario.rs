@@ -218,7 +218,7 @@ impl ScenarioConfig {
             .train
             .iter()
             .chain(&self.test)
-            .map(|t| (mtpilco_core::learn::session::file_safe(&t.name), t.name.as_str()))
+            .map(|t| (mtpilco_core::learn::task::file_safe(&t.name), t.name.as_str()))
             .collect();
         names.sort_unstable();
         if let Some(w) = names.windows(2).find(|w| w[0].0 == w[1].0) {

@@ -7,7 +7,7 @@ use crate::scenario::initial_rbf_policy;
 use mtpilco_core::cost::{AugmentedSaturatingCost, Cost, SaturatingCost};
 use mtpilco_core::error::Result;
 use mtpilco_core::learn::experiment::Problem;
-use mtpilco_core::learn::session::LearningTask;
+use mtpilco_core::learn::task::LearningTask;
 use mtpilco_core::policy::{EtaScaling, LearnablePolicy, Squash, TaskParametrization};
 use mtpilco_core::rollout::propagate::StateLayout;
 use mtpilco_core::system::{Controller, Trajectory, UniformRandomControls, standard_normal};

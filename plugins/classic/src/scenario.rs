@@ -5,8 +5,11 @@
 use crate::cartpole::{CartPole, CartPoleParams};
 use mtpilco_core::Result;
 use mtpilco_core::cost::{AugmentedSaturatingCost, SaturatingCost};
-use mtpilco_core::learn::experiment::SessionConfig;
-use mtpilco_core::learn::session::{Learner, LearningSettings, LearningTask};
+use mtpilco_core::error::Validate;
+use mtpilco_core::learn::session::Learner;
+use mtpilco_core::learn::settings::LearningSettings;
+use mtpilco_core::learn::settings::SessionConfig;
+use mtpilco_core::learn::task::LearningTask;
 use mtpilco_core::policy::EtaScaling;
 use mtpilco_core::policy::{RbfPolicy, RbfPolicyData, Squash};
 use mtpilco_core::rollout::propagate::StateLayout;
@@ -47,7 +50,8 @@ impl CartPoleScenario {
             horizon: 40,
             seed,
             ..Default::default()
-        };
+        }
+        .checked()?;
         let settings = LearningSettings { session, ..Default::default() };
         Ok(Self { system: CartPole { params }, layout: swingup_layout(), cost, policy, settings, m0, s0, target_x })
     }

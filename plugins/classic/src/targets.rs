@@ -8,7 +8,10 @@ use crate::scenario::{CartPoleScenario, swingup_layout, swingup_policy, swung_up
 use mtpilco_core::cost::Cost;
 use mtpilco_core::error::{Error, Result};
 use mtpilco_core::learn::experiment::Problem;
-use mtpilco_core::learn::session::{Learner, LearningSettings, LearningTask, Silent};
+use mtpilco_core::learn::observer::Silent;
+use mtpilco_core::learn::session::Learner;
+use mtpilco_core::learn::settings::LearningSettings;
+use mtpilco_core::learn::task::LearningTask;
 use mtpilco_core::policy::{RbfPolicy, Squash, TaskInput, TaskOffset, TaskParametrization};
 use mtpilco_core::rollout::propagate::StateLayout;
 use mtpilco_core::system::{Controller, HeldRandomControls, System, Trajectory};
@@ -241,7 +244,7 @@ pub fn compare_targets(
     problem.validate()?;
     let t0 = std::time::Instant::now();
     let mut settings = budget.settings.clone();
-    (settings.session.iterations, settings.session.seed) = (budget.iterations, seed);
+    settings.session = settings.session.change(|s| (s.iterations, s.seed) = (budget.iterations, seed))?;
     let cost = problem.cost()?;
     let par = problem.parametrization();
     let (m0, s0) = problem.start(&[]);
@@ -275,7 +278,7 @@ pub fn compare_targets(
         // Bounded by the sine, as the multi-target policy is (its figures were measured so).
         sc.policy = sc.policy.with_squash(Squash::Sin);
         sc.settings = budget.settings.clone();
-        (sc.settings.session.iterations, sc.settings.session.seed) = (budget.iterations, seed);
+        sc.settings.session = sc.settings.session.change(|s| (s.iterations, s.seed) = (budget.iterations, seed))?;
         let mut single = sc.learner()?;
         single.initial_trials_with(&mut |k, _, rng| problem.explore(k, rng), &mut Silent)?;
         for it in 0..budget.iterations {

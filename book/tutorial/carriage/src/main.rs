@@ -7,7 +7,7 @@
 use mtpilco::core::cost::{Cost, SaturatingCost};
 use mtpilco::core::error::{counts_in_range, in_range};
 use mtpilco::core::learn::experiment::{Problem, start_distribution, visited_states};
-use mtpilco::core::learn::session::LearningTask;
+use mtpilco::core::learn::task::LearningTask;
 use mtpilco::core::policy::{EtaScaling, LearnablePolicy, RbfPolicy, RbfPolicyData, TaskParametrization, centers_on};
 use mtpilco::core::rollout::propagate::StateLayout;
 use mtpilco::core::system::{Controller, HeldRandomControls, System, Trajectory, standard_normal};
