@@ -6,7 +6,7 @@ use mtpilco_core::cost::{AugmentedSaturatingCost, Cost, QuadraticCost, Saturatin
 use mtpilco_core::gp::{
     Curb, GpPosterior, Variant, fitc_nlml, fitc_nlml_generic, nlml, nlml_generic, nlml_with_curb, uncertain_moments,
 };
-use mtpilco_core::math::moments::{Moments, VjpPoint};
+use mtpilco_core::math::moments::{InputJacobians, Moments, ParamJacobians, VjpPoint};
 use mtpilco_core::math::trig::{TrigOutput, trig_moments, trig_moments_jac};
 use mtpilco_core::policy::{
     BoundedLinearPolicy, EtaScaling, LinearPolicy, Policy, RbfPolicy, RbfPolicyData, ScaledTaskInput, Squash,
@@ -82,6 +82,34 @@ fn check_moments(what: &str, dual: &Moments<Dual64>, mean: Vec<f64>, cov: Vec<f6
     assert_close(&format!("{what}: cross"), &cross, &eps_m(&dual.cross));
 }
 
+/// The analytic derivatives of moments along (dm, ds) and, with `params`, along dθ too,
+/// against the dual numbers' (`dual`, computed along the same directions).
+fn check_along(
+    what: &str,
+    dual: &Moments<Dual64>,
+    j: &InputJacobians,
+    dm: &DVector<f64>,
+    ds: &DMatrix<f64>,
+    params: Option<(&ParamJacobians, &DVector<f64>)>,
+) {
+    let (vm, vs) = (dm.as_slice(), ds.as_slice());
+    let along = |d_m: &DMatrix<f64>, d_s: &DMatrix<f64>, d_p: Option<&DMatrix<f64>>| {
+        let v = add(jv(d_m, vm), jv(d_s, vs));
+        match (d_p, params) {
+            (Some(d_p), Some((_, dth))) => add(v, jv(d_p, dth.as_slice())),
+            _ => v,
+        }
+    };
+    let p = params.map(|(p, _)| p);
+    check_moments(
+        what,
+        dual,
+        along(&j.mean_m, &j.mean_s, p.map(|p| &p.mean_p)),
+        along(&j.cov_m, &j.cov_s, p.map(|p| &p.cov_p)),
+        along(&j.cross_m, &j.cross_s, p.map(|p| &p.cross_p)),
+    );
+}
+
 struct GpCase {
     x: DMatrix<f64>,
     y: DMatrix<f64>,
@@ -126,15 +154,7 @@ fn gp_moment_matching_input_derivatives() {
                 variant,
             )
             .unwrap();
-            let j = &out.input;
-            let (vm, vs) = (dm.as_slice(), ds.as_slice());
-            check_moments(
-                &format!("GP {variant:?}"),
-                &dual,
-                add(jv(&j.mean_m, vm), jv(&j.mean_s, vs)),
-                add(jv(&j.cov_m, vm), jv(&j.cov_s, vs)),
-                add(jv(&j.cross_m, vm), jv(&j.cross_s, vs)),
-            );
+            check_along(&format!("GP {variant:?}"), &dual, &out.input, &dm, &ds, None);
         }
     }
 }
@@ -193,15 +213,7 @@ fn trig_moments_derivatives() {
         let dm = rvec(&mut rng, 3, 1.0);
         let ds = rsym(&mut rng, 3, 1.0);
         let dual = trig_moments(&dual_v(&m, &dm), &dual_m(&s, &ds), &outs);
-        let j = &out.input;
-        let (vm, vs) = (dm.as_slice(), ds.as_slice());
-        check_moments(
-            "trig",
-            &dual,
-            add(jv(&j.mean_m, vm), jv(&j.mean_s, vs)),
-            add(jv(&j.cov_m, vm), jv(&j.cov_s, vs)),
-            add(jv(&j.cross_m, vm), jv(&j.cross_s, vs)),
-        );
+        check_along("trig", &dual, &out.input, &dm, &ds, None);
     }
 }
 
@@ -312,14 +324,13 @@ fn rbf_policy_and_eta_scaling_derivatives() {
             let dth = rvec(&mut rng, theta.len(), 1.0);
             let dual =
                 policy_moments(&raw_policy(&pol, &theta, &dth, eta), &dual_v(&m, &dm), &dual_m(&s, &ds)).unwrap();
-            let j = &out.input;
-            let (vm, vs, vp) = (dm.as_slice(), ds.as_slice(), dth.as_slice());
-            check_moments(
+            check_along(
                 &format!("RBF policy F={f} eta={eta} {squash:?}"),
                 &dual,
-                add(add(jv(&j.mean_m, vm), jv(&j.mean_s, vs)), jv(&p.mean_p, vp)),
-                add(add(jv(&j.cov_m, vm), jv(&j.cov_s, vs)), jv(&p.cov_p, vp)),
-                add(add(jv(&j.cross_m, vm), jv(&j.cross_s, vs)), jv(&p.cross_p, vp)),
+                &out.input,
+                &dm,
+                &ds,
+                Some((p, &dth)),
             );
         }
         // act() is the squashed, scaled GP mean
@@ -369,15 +380,7 @@ fn rbf_policy_with_task_inputs_derivatives() {
             let dth = rvec(&mut rng, theta.len(), 1.0);
             let raw = RawPolicy { eta: scale, ..raw_task_policy(&pol, &theta, &dth, &eta) };
             let dual = policy_moments(&raw, &dual_v(&m, &dm), &dual_m(&s, &ds)).unwrap();
-            let j = &out.input;
-            let (vm, vs, vp) = (dm.as_slice(), ds.as_slice(), dth.as_slice());
-            check_moments(
-                &format!("{par:?} RBF policy F={f} eta={eta:?}"),
-                &dual,
-                add(add(jv(&j.mean_m, vm), jv(&j.mean_s, vs)), jv(&p.mean_p, vp)),
-                add(add(jv(&j.cov_m, vm), jv(&j.cov_s, vs)), jv(&p.cov_p, vp)),
-                add(add(jv(&j.cross_m, vm), jv(&j.cross_s, vs)), jv(&p.cross_p, vp)),
-            );
+            check_along(&format!("{par:?} RBF policy F={f} eta={eta:?}"), &dual, &out.input, &dm, &ds, Some((p, &dth)));
         }
         // The adjoint product at the base point equals bar · (the task's parameter Jacobian).
         let bar =
@@ -424,15 +427,7 @@ fn rbf_policy_with_task_offsets_derivatives() {
         let dth = rvec(&mut rng, theta.len(), 1.0);
         let dual =
             policy_moments(&raw_policy(&pol, &theta, &dth, 1.0), &dual_v(&shifted, &dm), &dual_m(&s, &ds)).unwrap();
-        let j = &out.input;
-        let (vm, vs, vp) = (dm.as_slice(), ds.as_slice(), dth.as_slice());
-        check_moments(
-            "task-offset RBF policy",
-            &dual,
-            add(add(jv(&j.mean_m, vm), jv(&j.mean_s, vs)), jv(&p.mean_p, vp)),
-            add(add(jv(&j.cov_m, vm), jv(&j.cov_s, vs)), jv(&p.cov_p, vp)),
-            add(add(jv(&j.cross_m, vm), jv(&j.cross_s, vs)), jv(&p.cross_p, vp)),
-        );
+        check_along("task-offset RBF policy", &dual, &out.input, &dm, &ds, Some((p, &dth)));
     }
     let bar = Moments { mean: rvec(&mut rng, 1, 1.0), cov: rsym(&mut rng, 1, 1.0), cross: rmat(&mut rng, d, 1, 1.0) };
     let point = offset.base_point(&eta, VjpPoint { m: m.clone(), s: s.clone(), bar: bar.clone() });
@@ -464,15 +459,7 @@ fn linear_policy_derivatives() {
     let b = DVector::from_fn(2, |i, _| t[6 + i]);
     let (md, sd) = (dual_v(&m, &dm), dual_m(&s, &ds));
     let dual = Moments { mean: &a * &md + &b, cov: &a * &sd * a.transpose(), cross: a.transpose() };
-    let j = &out.input;
-    let (vm, vs, vp) = (dm.as_slice(), ds.as_slice(), dth.as_slice());
-    check_moments(
-        "linear policy",
-        &dual,
-        add(add(jv(&j.mean_m, vm), jv(&j.mean_s, vs)), jv(&p.mean_p, vp)),
-        add(add(jv(&j.cov_m, vm), jv(&j.cov_s, vs)), jv(&p.cov_p, vp)),
-        add(add(jv(&j.cross_m, vm), jv(&j.cross_s, vs)), jv(&p.cross_p, vp)),
-    );
+    check_along("linear policy", &dual, &out.input, &dm, &ds, Some((p, &dth)));
 }
 
 #[test]
@@ -495,15 +482,7 @@ fn bounded_linear_policy_derivatives() {
         let (mean, cov) = (&a * &md + &b, &a * &sd * a.transpose());
         let sq = squash.moments(&mean, &cov, u_max.as_slice());
         let dual = Moments { mean: sq.mean, cov: sq.cov, cross: a.transpose() * &sq.cross };
-        let j = &out.input;
-        let (vm, vs, vp) = (dm.as_slice(), ds.as_slice(), dth.as_slice());
-        check_moments(
-            &format!("bounded linear policy {squash:?}"),
-            &dual,
-            add(add(jv(&j.mean_m, vm), jv(&j.mean_s, vs)), jv(&p.mean_p, vp)),
-            add(add(jv(&j.cov_m, vm), jv(&j.cov_s, vs)), jv(&p.cov_p, vp)),
-            add(add(jv(&j.cross_m, vm), jv(&j.cross_s, vs)), jv(&p.cross_p, vp)),
-        );
+        check_along(&format!("bounded linear policy {squash:?}"), &dual, &out.input, &dm, &ds, Some((p, &dth)));
         // act() is the squashed linear control within the bounds.
         let x = rvec(&mut rng, 3, 3.0);
         let u = pol.act(&x);

@@ -10,6 +10,20 @@ use mtpilco_exo_elbow::scenarios::scenario::TaskSpec;
 use mtpilco_exo_elbow::{ExoParams, ScenarioConfig};
 use std::path::{Path, PathBuf};
 
+/// The task a learned strategy runs on: its η and what the display shows.
+#[derive(clap::Args, Debug)]
+pub struct StrategyTask {
+    /// Task parameter η given to the strategy.
+    #[arg(long)]
+    eta: f64,
+    /// Load in the hand (kg).
+    #[arg(long, default_value_t = 2.5)]
+    load: f64,
+    /// Amplitude of the reference (rad).
+    #[arg(long, default_value_t = 2.0943951023931953)]
+    amplitude: f64,
+}
+
 #[derive(Subcommand)]
 pub enum Exo {
     /// Reproduces one of the paper's scenarios on the simulated user: learns the multi-task,
@@ -135,15 +149,8 @@ pub enum Exo {
         device: String,
         /// The strategy file.
         strategy: PathBuf,
-        /// Task parameter η given to the strategy.
-        #[arg(long)]
-        eta: f64,
-        /// Load in the hand (kg) and amplitude of the reference (rad): what the display shows.
-        #[arg(long, default_value_t = 2.5)]
-        load: f64,
-        /// Amplitude of the reference (rad).
-        #[arg(long, default_value_t = 2.0943951023931953)]
-        amplitude: f64,
+        #[command(flatten)]
+        task: StrategyTask,
         /// Recorded trials.
         #[arg(long, default_value_t = 5)]
         trials: usize,
@@ -178,15 +185,8 @@ pub enum Exo {
         /// The strategy: multi-task, "single-task <task>" or no-assistance.
         #[arg(long, default_value = "multi-task")]
         method: String,
-        /// Task parameter η given to the strategy.
-        #[arg(long)]
-        eta: f64,
-        /// Load in the hand (kg).
-        #[arg(long, default_value_t = 2.5)]
-        load: f64,
-        /// Amplitude of the reference (rad).
-        #[arg(long, default_value_t = 2.0943951023931953)]
-        amplitude: f64,
+        #[command(flatten)]
+        task: StrategyTask,
         /// A user preset (default, weak, strong, slow-feedback) or a user TOML file.
         #[arg(long, default_value = "default")]
         user: String,
@@ -350,7 +350,7 @@ pub fn run(cmd: Exo) -> Result<()> {
             super::exo_device_cli::emulate(&link, load_user(&user)?, faults.as_deref(), seed, seconds)
         }
         Exo::Selftest { device, out } => super::exo_device_cli::selftest(&device, out.as_deref()),
-        Exo::Run { device, strategy, eta, load, amplitude, trials, out, reconnect_within } => {
+        Exo::Run { device, strategy, task: StrategyTask { eta, load, amplitude }, trials, out, reconnect_within } => {
             let task = mtpilco_exo_elbow::ExoTask { load_kg: load, amplitude_rad: amplitude };
             task.validate(&ExoParams::default(), "--load/--amplitude")?;
             let recovery = super::exo_device_cli::recovery(false, reconnect_within)?;
@@ -408,7 +408,7 @@ pub fn run(cmd: Exo) -> Result<()> {
             }
             Ok(())
         }
-        Exo::Evaluate { session, method, eta, load, amplitude, user, out, json } => {
+        Exo::Evaluate { session, method, task: StrategyTask { eta, load, amplitude }, user, out, json } => {
             let config = folder_config(&session)?;
             let file = session.join(format!("{}.strategy.json", file_safe(&method)));
             let strategy: Strategy = serde_json::from_str(
