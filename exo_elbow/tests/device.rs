@@ -2,6 +2,7 @@
 //! self-test, and the same code path as the simulator: the same trials within the wire's
 //! quantisation, the same learned strategy.
 
+use mtpilco_core::error::Checked;
 use mtpilco_core::learn::observer::Silent;
 use mtpilco_core::system::{System, Trajectory};
 use mtpilco_exo_elbow::device::driver::{Driver, DriverConfig};
@@ -19,7 +20,7 @@ use rand::SeedableRng;
 use rand::rngs::StdRng;
 use std::sync::{Arc, Mutex};
 
-fn emulated(params: &ExoParams, plan: FaultPlan) -> Driver {
+fn emulated(params: &Checked<ExoParams>, plan: FaultPlan) -> Driver {
     // The simulator's readings have no sensor noise: the comparison is of the same physics.
     let noise = mtpilco_exo_elbow::device::emulator::SensorNoise { angle: 0.0, pressure: 0.0 };
     let emulator = Emulator::new(params.clone(), plan, 11).unwrap().with_sensor_noise(noise);
@@ -29,7 +30,7 @@ fn emulated(params: &ExoParams, plan: FaultPlan) -> Driver {
 
 #[test]
 fn a_connected_device_is_inactive_and_a_passed_self_test_arms_it() {
-    let mut d = emulated(&ExoParams::default(), FaultPlan::default());
+    let mut d = emulated(&ExoParams::preset("default").unwrap(), FaultPlan::default());
     assert_eq!(d.supervisor_state(), SupervisorState::Inactive);
     let e = d.arm().unwrap_err().to_string();
     assert!(e.contains("no self-test"), "{e}");
@@ -90,7 +91,7 @@ fn assert_within_quantisation(a: &Trajectory, b: &Trajectory, what: &str) {
 
 #[test]
 fn trials_on_the_emulator_equal_the_simulators_within_the_wire_quantisation() {
-    let params = ExoParams::default();
+    let params = ExoParams::preset("default").unwrap();
     let task = ExoTask { load_kg: 2.5, amplitude_rad: 2.0 * std::f64::consts::PI / 3.0 };
     let seed = 5;
     let mut sim = ExoSim::new(params.clone(), task, seed).unwrap();

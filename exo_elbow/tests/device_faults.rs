@@ -17,7 +17,7 @@ use rand::rngs::StdRng;
 use std::sync::{Arc, Mutex};
 
 fn setup(plan: FaultPlan) -> (DeviceSystem, Arc<Mutex<Driver>>) {
-    let emulator = Emulator::new(ExoParams::default(), plan, 3).unwrap();
+    let emulator = Emulator::new(ExoParams::preset("default").unwrap(), plan, 3).unwrap();
     let config = DriverConfig { pings: 10, ..DriverConfig::default() };
     let driver = Driver::connect(Box::new(InProcess::new(emulator)), config, 0xABCD_0001).unwrap();
     let shared = Arc::new(Mutex::new(driver));

@@ -1,7 +1,7 @@
 //! Scenario configs: the bundled ones are valid, errors name the field, a small scenario
 //! reproduces from its seed and puts every trial on disk.
 
-use mtpilco_exo_elbow::{ScenarioConfig, reproduce};
+use mtpilco_exo_elbow::{ExoParams, ScenarioConfig, reproduce};
 
 #[test]
 fn bundled_scenarios_are_the_papers() {
@@ -60,9 +60,15 @@ fn an_evaluated_task_parameter_that_is_not_a_number_is_refused_by_name() {
             amplitude_rad: 2.0,
             eta,
         };
-        let e = mtpilco_exo_elbow::reports::report::evaluate(&config, &strategy, &task, Default::default(), "default")
-            .unwrap_err()
-            .to_string();
+        let e = mtpilco_exo_elbow::reports::report::evaluate(
+            &config,
+            &strategy,
+            &task,
+            ExoParams::preset("default").unwrap(),
+            "default",
+        )
+        .unwrap_err()
+        .to_string();
         assert!(e.contains("evaluated task.eta") && e.contains(word), "{e}");
     }
 }

@@ -1,6 +1,7 @@
 //! The simulated user behaves like a person (model notes, validation targets), the supervisor
 //! holds every command within the limits, and bad parameters are refused by field.
 
+use mtpilco_core::error::Validate;
 use mtpilco_core::system::{Controller, System};
 use mtpilco_exo_elbow::{ExoParams, ExoSim, ExoTask};
 use nalgebra::DVector;
@@ -12,7 +13,9 @@ const AMPLITUDE: f64 = 2.0943951023931953;
 /// Mean %MVC of biceps and triceps over trials 2..=4 (after the user adapted) with a
 /// controller `u(x)`, and the worst tracking error.
 fn effort(load: f64, mut u: impl FnMut(usize, &DVector<f64>) -> f64) -> (f64, f64, f64) {
-    let mut sim = ExoSim::new(ExoParams::default(), ExoTask { load_kg: load, amplitude_rad: AMPLITUDE }, 1).unwrap();
+    let mut sim =
+        ExoSim::new(ExoParams::preset("default").unwrap(), ExoTask { load_kg: load, amplitude_rad: AMPLITUDE }, 1)
+            .unwrap();
     let mut rng = StdRng::seed_from_u64(5);
     let (mut b, mut t, mut err) = (0.0, 0.0, 0.0f64);
     for trial in 0..4 {
@@ -69,7 +72,10 @@ fn helpful_assistance_lowers_biceps_and_over_assistance_raises_triceps() {
 
 #[test]
 fn no_policy_output_leaves_the_safety_limits() {
-    let sim = || ExoSim::new(ExoParams::default(), ExoTask { load_kg: 2.5, amplitude_rad: AMPLITUDE }, 1).unwrap();
+    let sim = || {
+        ExoSim::new(ExoParams::preset("default").unwrap(), ExoTask { load_kg: 2.5, amplitude_rad: AMPLITUDE }, 1)
+            .unwrap()
+    };
     let max_pressure = |sim: &ExoSim| {
         let log = sim.last_log.as_ref().unwrap();
         assert!(log.pressure.iter().all(|p| *p >= 0.0));
@@ -97,7 +103,9 @@ fn no_policy_output_leaves_the_safety_limits() {
 #[test]
 fn the_same_seed_gives_the_same_trial() {
     let run = || {
-        let mut sim = ExoSim::new(ExoParams::default(), ExoTask { load_kg: 3.0, amplitude_rad: AMPLITUDE }, 9).unwrap();
+        let mut sim =
+            ExoSim::new(ExoParams::preset("default").unwrap(), ExoTask { load_kg: 3.0, amplitude_rad: AMPLITUDE }, 9)
+                .unwrap();
         let mut rng = StdRng::seed_from_u64(4);
         let mut c = |_: usize, x: &DVector<f64>| DVector::from_element(1, 0.1 + 0.05 * x[0]);
         sim.run_trial(&mut c, 10, &mut rng).unwrap()
@@ -111,7 +119,8 @@ fn every_paper_amplitude_is_trackable_and_larger_ones_are_refused() {
     for a in [7.0, 8.0, 9.0, 10.0, 11.0].map(|k| k * std::f64::consts::PI / 12.0) {
         ExoTask { load_kg: 2.5, amplitude_rad: a }.validate(&p, "task").unwrap();
         let (_, _, err) = {
-            let mut sim = ExoSim::new(p.clone(), ExoTask { load_kg: 2.5, amplitude_rad: a }, 1).unwrap();
+            let mut sim =
+                ExoSim::new(p.clone().checked().unwrap(), ExoTask { load_kg: 2.5, amplitude_rad: a }, 1).unwrap();
             let mut rng = StdRng::seed_from_u64(2);
             let mut c = |_: usize, _: &DVector<f64>| DVector::from_element(1, 0.0);
             sim.run_trial(&mut c, 10, &mut rng).unwrap();

@@ -2,6 +2,7 @@
 
 use anyhow::{Context, Result, bail};
 use clap::Subcommand;
+use mtpilco_core::error::Checked;
 use mtpilco_core::learn::task::file_safe;
 use mtpilco_exo_elbow::reports::report::{self, write_outputs};
 use mtpilco_exo_elbow::scenarios::experiment::Strategy;
@@ -240,7 +241,7 @@ fn folder_config(folder: &Path) -> Result<ScenarioConfig> {
     Ok(ScenarioConfig::from_toml(&text, &path.display().to_string())?)
 }
 
-fn load_user(user: &str) -> Result<ExoParams> {
+fn load_user(user: &str) -> Result<Checked<ExoParams>> {
     if mtpilco_exo_elbow::user::params::PRESETS.contains(&user) {
         return Ok(ExoParams::preset(user)?);
     }

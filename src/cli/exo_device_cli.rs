@@ -2,6 +2,7 @@
 //! on a device (the real one, or its emulator on a pseudo-terminal or UDP).
 
 use anyhow::{Context, Result, bail};
+use mtpilco_core::error::Checked;
 use mtpilco_core::output::persist::write_durably;
 use mtpilco_core::system::System;
 use mtpilco_exo_elbow::device::driver::{Driver, DriverConfig, SelfTestReport};
@@ -17,7 +18,13 @@ use std::path::Path;
 use std::sync::{Arc, Mutex};
 
 /// Serves an emulated device until killed (or `seconds`).
-pub fn emulate(link: &str, params: ExoParams, faults: Option<&Path>, seed: u64, seconds: Option<f64>) -> Result<()> {
+pub fn emulate(
+    link: &str,
+    params: Checked<ExoParams>,
+    faults: Option<&Path>,
+    seed: u64,
+    seconds: Option<f64>,
+) -> Result<()> {
     let plan = match faults {
         Some(p) => {
             FaultPlan::from_toml(&std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?)?

@@ -9,6 +9,7 @@ use crate::device::pam::PamState;
 use crate::user::params::ExoParams;
 use crate::user::sim::{ExoSim, ExoTask, TICK, TickSample, TrialPlant, isometric_emg};
 use mtpilco_core::Result;
+use mtpilco_core::error::Checked;
 use rand::SeedableRng;
 use rand::rngs::StdRng;
 use std::collections::VecDeque;
@@ -51,7 +52,7 @@ pub struct EmulatedUser {
 
 impl EmulatedUser {
     /// A user with `params`; the rest-time noise comes from `seed`.
-    pub fn new(params: ExoParams, seed: u64) -> Result<Self> {
+    pub fn new(params: Checked<ExoParams>, seed: u64) -> Result<Self> {
         let task = ExoTask { load_kg: 0.0, amplitude_rad: 1.0 };
         let sim = ExoSim::new(params.clone(), task, seed)?;
         let delay = (params.pam.valve_delay / params.dt_sim).round() as usize;
@@ -194,7 +195,7 @@ pub struct Emulator {
 impl Emulator {
     /// A device that boots at time 0 with the user `params`, the fault plan `plan` (empty for
     /// none) and the seed of its noise.
-    pub fn new(params: ExoParams, plan: FaultPlan, seed: u64) -> Result<Self> {
+    pub fn new(params: Checked<ExoParams>, plan: FaultPlan, seed: u64) -> Result<Self> {
         let cap = params.safety.pressure_limit;
         let user = EmulatedUser::new(params, seed)?;
         let mut firmware = Firmware::boot(Faulty::new(user), (seed as u32) | 1, 0x4558_4f31, cap);

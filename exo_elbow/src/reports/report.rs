@@ -370,12 +370,11 @@ pub fn evaluate(
     config: &ScenarioConfig,
     strategy: &crate::scenarios::experiment::Strategy,
     task: &crate::scenarios::scenario::TaskSpec,
-    params: crate::ExoParams,
+    params: mtpilco_core::error::Checked<crate::ExoParams>,
     user: &str,
 ) -> Result<Results> {
     let t0 = std::time::Instant::now();
     crate::scenarios::experiment::check_strategy(strategy)?;
-    params.validate()?;
     task.validate(&params, config.u_max, "evaluated task")?;
     let mut sim = crate::ExoSim::new(params, task.exo_task(), config.seed)?;
     let test = test_strategy(

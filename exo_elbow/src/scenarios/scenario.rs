@@ -4,6 +4,7 @@
 
 use crate::user::params::{ExoParams, in_range, invalid};
 use crate::user::sim::ExoTask;
+use mtpilco_core::error::Checked;
 use mtpilco_core::optim::{Lbfgs, Optimizer};
 use mtpilco_core::{Error, Result};
 use serde::{Deserialize, Serialize};
@@ -80,7 +81,7 @@ pub struct ScenarioConfig {
     /// Parameters replacing the preset entirely (a `[user_params]` table; absent fields keep
     /// their defaults).
     #[serde(default)]
-    pub user_params: Option<ExoParams>,
+    pub user_params: Option<Checked<ExoParams>>,
     /// u_max of π̄ = u_max·sin(·) (MPa).
     pub u_max: f64,
     pub exploration: Exploration,
@@ -170,7 +171,7 @@ impl ScenarioConfig {
     }
 
     /// The simulated user's parameters.
-    pub fn user_params(&self) -> Result<ExoParams> {
+    pub fn user_params(&self) -> Result<Checked<ExoParams>> {
         match &self.user_params {
             Some(p) => Ok(p.clone()),
             None => ExoParams::preset(&self.user),
@@ -201,7 +202,6 @@ impl ScenarioConfig {
     /// Refuses out-of-range values and tasks the simulated user cannot do.
     pub fn validate(&self) -> Result<()> {
         let params = self.user_params()?;
-        params.validate()?;
         for (field, value, lo, hi) in self.ranges() {
             in_range(field, value, lo, hi)?;
         }

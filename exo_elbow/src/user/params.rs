@@ -10,6 +10,7 @@
 //! Tracking errors are reported relative to the excursion actually shown, so they are the same
 //! percentages whatever the gain.
 
+use mtpilco_core::error::{Checked, Validate};
 use mtpilco_core::{Error, Result};
 use serde::{Deserialize, Serialize};
 
@@ -367,7 +368,7 @@ impl ExoParams {
 
     /// A bundled user: `default` (average adult male), `weak` (0.6× strength), `strong`
     /// (1.3×), `slow-feedback` (visual delay 0.2 s, lower gains).
-    pub fn preset(name: &str) -> Result<Self> {
+    pub fn preset(name: &str) -> Result<Checked<Self>> {
         let mut p = Self::default();
         match name {
             "default" => {}
@@ -385,15 +386,14 @@ impl ExoParams {
                 });
             }
         }
-        Ok(p)
+        p.checked()
     }
 
     /// A user from a TOML file's text (fields absent from it keep their defaults), validated.
-    pub fn from_toml(text: &str, origin: &str) -> Result<Self> {
+    pub fn from_toml(text: &str, origin: &str) -> Result<Checked<Self>> {
         let p: Self = toml::from_str(text)
             .map_err(|e| Error::Invalid { what: format!("user file {origin}"), reason: e.to_string() })?;
-        p.validate()?;
-        Ok(p)
+        p.checked()
     }
 
     /// Every bounded field as (name, value, lowest, highest): what [`ExoParams::validate`]
@@ -464,9 +464,11 @@ impl ExoParams {
             ("controller.error_cocontraction", c.error_cocontraction, 0.0, 5.0),
         ]
     }
+}
 
+impl Validate for ExoParams {
     /// Refuses out-of-range values, naming the field.
-    pub fn validate(&self) -> Result<()> {
+    fn validate(&self) -> Result<()> {
         let b = &self.body;
         for (field, value, lo, hi) in self.ranges() {
             in_range(field, value, lo, hi)?;

@@ -12,6 +12,7 @@ use crate::user::params::{ExoParams, in_range};
 use crate::user::physiology::{activation_step, capacities, emg_amplitude, passive_torque};
 use crate::user::reference::{reference, shown_excursion};
 use mtpilco_core::Result;
+use mtpilco_core::error::Checked;
 use mtpilco_core::system::{Controller, System, Trajectory, standard_normal};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
@@ -130,8 +131,8 @@ fn delay_steps(seconds: f64, dt: f64) -> usize {
 impl ExoSim {
     /// A simulator of `task` with validated `params`; the MVC calibration (3 s maximal
     /// isometric contractions of each muscle at 90°) draws its noise from `calibration_seed`.
-    pub fn new(params: ExoParams, task: ExoTask, calibration_seed: u64) -> Result<Self> {
-        params.validate()?;
+    pub fn new(params: Checked<ExoParams>, task: ExoTask, calibration_seed: u64) -> Result<Self> {
+        let params = params.into_inner();
         task.validate(&params, "task")?;
         let mvc = calibrate_mvc(&params, calibration_seed)?;
         Ok(Self { params, task, mvc, memory: UserMemory::default(), last_log: None, previous_control_in_state: false })

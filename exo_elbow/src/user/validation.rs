@@ -15,6 +15,7 @@ use crate::user::physiology::emg_amplitude;
 use crate::user::reference::reference;
 use crate::user::sim::{CONTROL_PERIOD, ExoSim, ExoTask, isometric_emg};
 use mtpilco_core::Result;
+use mtpilco_core::error::Checked;
 use mtpilco_core::system::{Controller, System, Trajectory};
 use nalgebra::{DMatrix, DVector};
 use rand::SeedableRng;
@@ -217,7 +218,12 @@ pub fn familiarization(
 
 /// Largest tracking error (% of the shown excursion) of each of `users` fresh users without
 /// assistance, over `trials` trials each.
-pub fn unassisted_tracking_error(params: &ExoParams, task: ExoTask, users: usize, trials: usize) -> Result<Vec<f64>> {
+pub fn unassisted_tracking_error(
+    params: &Checked<ExoParams>,
+    task: ExoTask,
+    users: usize,
+    trials: usize,
+) -> Result<Vec<f64>> {
     (0..users)
         .map(|u| {
             let mut sim = ExoSim::new(params.clone(), task, u as u64 + 1)?;
@@ -314,7 +320,7 @@ pub fn envelope_delay(params: &ExoParams, to: f64) -> f64 {
 /// The biceps answer to an unexpected push: mean over `users` fresh users (same seeds with
 /// and without) of the biceps %MVC of states x_2 … x_5 without minus with +`step` MPa held in
 /// periods 1–4 (0.2–1.0 s, the rising phase).
-pub fn unexpected_push(params: &ExoParams, task: ExoTask, step: f64, users: usize) -> Result<Vec<f64>> {
+pub fn unexpected_push(params: &Checked<ExoParams>, task: ExoTask, step: f64, users: usize) -> Result<Vec<f64>> {
     let mut drop = vec![0.0; 4];
     for u in 0..users {
         let trial = |p: f64| -> Result<Trajectory> {
@@ -344,7 +350,12 @@ pub fn over_assistance(params: &ExoParams, task: ExoTask) -> impl Controller + u
 pub const OVER_ASSISTANCE: f64 = 2.0;
 
 /// Mean biceps and triceps %MVC over the trial, adapted user (trials 2–4 of one strategy).
-pub fn effort_with(params: &ExoParams, task: ExoTask, ctrl: &mut dyn Controller, seed: u64) -> Result<(f64, f64)> {
+pub fn effort_with(
+    params: &Checked<ExoParams>,
+    task: ExoTask,
+    ctrl: &mut dyn Controller,
+    seed: u64,
+) -> Result<(f64, f64)> {
     let mut sim = ExoSim::new(params.clone(), task, 1)?;
     let mut rng = StdRng::seed_from_u64(seed);
     let (mut b, mut t) = (0.0, 0.0);
