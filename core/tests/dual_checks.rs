@@ -354,6 +354,27 @@ fn rbf_policy_and_eta_scaling_derivatives() {
     }
 }
 
+/// The base policy's adjoint product at the parametrization's base point equals
+/// bar · (the task's parameter Jacobian `p`).
+#[allow(clippy::too_many_arguments)]
+fn check_base_point_adjoint(
+    what: &str,
+    par: &dyn TaskParametrization,
+    pol: &RbfPolicy,
+    eta: &DVector<f64>,
+    m: &DVector<f64>,
+    s: &DMatrix<f64>,
+    bar: Moments,
+    p: &ParamJacobians,
+) {
+    let direct = p.mean_p.tr_mul(&bar.mean)
+        + p.cov_p.tr_mul(&DVector::from_column_slice(bar.cov.as_slice()))
+        + p.cross_p.tr_mul(&DVector::from_column_slice(bar.cross.as_slice()));
+    let point = par.base_point(eta, VjpPoint { m: m.clone(), s: s.clone(), bar });
+    let vjp = pol.param_vjp(&point.m, &point.s, &point.bar).unwrap();
+    assert_close(&format!("{what} base point adjoint"), vjp.as_slice(), direct.as_slice());
+}
+
 #[test]
 fn rbf_policy_with_task_inputs_derivatives() {
     let mut rng = StdRng::seed_from_u64(15);
@@ -385,12 +406,7 @@ fn rbf_policy_with_task_inputs_derivatives() {
         // The adjoint product at the base point equals bar · (the task's parameter Jacobian).
         let bar =
             Moments { mean: rvec(&mut rng, f, 1.0), cov: rsym(&mut rng, f, 1.0), cross: rmat(&mut rng, d, f, 1.0) };
-        let point = par.base_point(&eta_v, VjpPoint { m: m.clone(), s: s.clone(), bar: bar.clone() });
-        let vjp = pol.param_vjp(&point.m, &point.s, &point.bar).unwrap();
-        let direct = p.mean_p.tr_mul(&bar.mean)
-            + p.cov_p.tr_mul(&DVector::from_column_slice(bar.cov.as_slice()))
-            + p.cross_p.tr_mul(&DVector::from_column_slice(bar.cross.as_slice()));
-        assert_close("task-input base point adjoint", vjp.as_slice(), direct.as_slice());
+        check_base_point_adjoint("task-input", par, &pol, &eta_v, &m, &s, bar, p);
         // act() is the policy at [x; η]
         let x = rvec(&mut rng, d, 0.5);
         let u = par.act(&pol, &eta_v, &x);
@@ -430,17 +446,30 @@ fn rbf_policy_with_task_offsets_derivatives() {
         check_along("task-offset RBF policy", &dual, &out.input, &dm, &ds, Some((p, &dth)));
     }
     let bar = Moments { mean: rvec(&mut rng, 1, 1.0), cov: rsym(&mut rng, 1, 1.0), cross: rmat(&mut rng, d, 1, 1.0) };
-    let point = offset.base_point(&eta, VjpPoint { m: m.clone(), s: s.clone(), bar: bar.clone() });
-    let vjp = pol.param_vjp(&point.m, &point.s, &point.bar).unwrap();
-    let direct = p.mean_p.tr_mul(&bar.mean)
-        + p.cov_p.tr_mul(&DVector::from_column_slice(bar.cov.as_slice()))
-        + p.cross_p.tr_mul(&DVector::from_column_slice(bar.cross.as_slice()));
-    assert_close("task-offset base point adjoint", vjp.as_slice(), direct.as_slice());
+    check_base_point_adjoint("task-offset", &offset, &pol, &eta, &m, &s, bar, p);
     let x = rvec(&mut rng, d, 0.5);
     let xs = DVector::from_vec(vec![x[0] - 0.4, x[1], x[2] + 0.7]);
     assert_eq!(offset.act(&pol, &eta, &x), pol.act(&xs));
     let err = offset.moments(&pol, &DVector::from_element(1, 0.1), &m, &s, false).unwrap_err().to_string();
     assert!(err.contains("task offset"), "{err}");
+}
+
+/// The 2×3 linear policy u = A x + b of parameters θ = [vec A; b] along dθ, at N(m, s) along
+/// (dm, ds), in dual numbers: A, and the mean and covariance of A x + b.
+fn dual_linear(
+    theta: &DVector<f64>,
+    dth: &DVector<f64>,
+    m: &DVector<f64>,
+    dm: &DVector<f64>,
+    s: &DMatrix<f64>,
+    ds: &DMatrix<f64>,
+) -> (DMatrix<Dual64>, DVector<Dual64>, DMatrix<Dual64>) {
+    let t = dual_v(theta, dth);
+    let a = DMatrix::from_fn(2, 3, |i, k| t[i + 2 * k]);
+    let b = DVector::from_fn(2, |i, _| t[6 + i]);
+    let (md, sd) = (dual_v(m, dm), dual_m(s, ds));
+    let (mean, cov) = (&a * &md + &b, &a * &sd * a.transpose());
+    (a, mean, cov)
 }
 
 #[test]
@@ -454,11 +483,8 @@ fn linear_policy_derivatives() {
     let out = pol.moments(&m, &s, true).unwrap();
     let p = out.params.as_ref().unwrap();
     let (dm, ds, dth) = (rvec(&mut rng, 3, 1.0), rsym(&mut rng, 3, 1.0), rvec(&mut rng, 8, 1.0));
-    let t = dual_v(&theta, &dth);
-    let a = DMatrix::from_fn(2, 3, |i, k| t[i + 2 * k]);
-    let b = DVector::from_fn(2, |i, _| t[6 + i]);
-    let (md, sd) = (dual_v(&m, &dm), dual_m(&s, &ds));
-    let dual = Moments { mean: &a * &md + &b, cov: &a * &sd * a.transpose(), cross: a.transpose() };
+    let (a, mean, cov) = dual_linear(&theta, &dth, &m, &dm, &s, &ds);
+    let dual = Moments { mean, cov, cross: a.transpose() };
     check_along("linear policy", &dual, &out.input, &dm, &ds, Some((p, &dth)));
 }
 
@@ -475,11 +501,7 @@ fn bounded_linear_policy_derivatives() {
         let out = pol.moments(&m, &s, true).unwrap();
         let p = out.params.as_ref().unwrap();
         let (dm, ds, dth) = (rvec(&mut rng, 3, 1.0), rsym(&mut rng, 3, 1.0), rvec(&mut rng, 8, 1.0));
-        let t = dual_v(&theta, &dth);
-        let a = DMatrix::from_fn(2, 3, |i, k| t[i + 2 * k]);
-        let b = DVector::from_fn(2, |i, _| t[6 + i]);
-        let (md, sd) = (dual_v(&m, &dm), dual_m(&s, &ds));
-        let (mean, cov) = (&a * &md + &b, &a * &sd * a.transpose());
+        let (a, mean, cov) = dual_linear(&theta, &dth, &m, &dm, &s, &ds);
         let sq = squash.moments(&mean, &cov, u_max.as_slice());
         let dual = Moments { mean: sq.mean, cov: sq.cov, cross: a.transpose() * &sq.cross };
         check_along(&format!("bounded linear policy {squash:?}"), &dual, &out.input, &dm, &ds, Some((p, &dth)));
