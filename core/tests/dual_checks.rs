@@ -733,14 +733,21 @@ fn multitask_gradient_with_task_inputs_and_task_costs() {
     assert!((j_shared - j).abs() > 1e-6, "per-task costs ignored: {j_shared} vs {j}");
 }
 
+/// One output of a small GP case, its log-hyperparameters (with `active`, far enough out that
+/// the curb on length scales and signal-to-noise ratio is active) and a curb.
+fn curb_case(rng: &mut StdRng, active: bool) -> (GpCase, DVector<f64>, DVector<f64>, Curb) {
+    let c = gp_case(rng, 15, 3, 1);
+    let y = c.y.column(0).into_owned();
+    let h = if active { DVector::from_vec(vec![3.0, -2.5, 0.1, 2.0, -6.0]) } else { c.h.column(0).into_owned() };
+    let curb = Curb { snr: 500.0, ls: 100.0, std: DVector::from_vec(vec![0.6, 0.5, 0.7]) };
+    (c, y, h, curb)
+}
+
 #[test]
 fn nlml_gradient_with_and_without_curb() {
     let mut rng = StdRng::seed_from_u64(9);
     for active in [false, true] {
-        let c = gp_case(&mut rng, 15, 3, 1);
-        let y = c.y.column(0).into_owned();
-        let h = if active { DVector::from_vec(vec![3.0, -2.5, 0.1, 2.0, -6.0]) } else { c.h.column(0).into_owned() };
-        let curb = Curb { snr: 500.0, ls: 100.0, std: DVector::from_vec(vec![0.6, 0.5, 0.7]) };
+        let (c, y, h, curb) = curb_case(&mut rng, active);
         let (_, g) = nlml(&c.x, &y, &h).unwrap();
         let (_, gc) = nlml_with_curb(&c.x, &y, &h, &curb).unwrap();
         for _ in 0..3 {
@@ -818,10 +825,7 @@ fn nlml_hessian_with_and_without_an_active_curb() {
     use num_dual::HyperDual64;
     let mut rng = StdRng::seed_from_u64(19);
     for active in [false, true] {
-        let c = gp_case(&mut rng, 15, 3, 1);
-        let y = c.y.column(0).into_owned();
-        let h = if active { DVector::from_vec(vec![3.0, -2.5, 0.1, 2.0, -6.0]) } else { c.h.column(0).into_owned() };
-        let curb = Curb { snr: 500.0, ls: 100.0, std: DVector::from_vec(vec![0.6, 0.5, 0.7]) };
+        let (c, y, h, curb) = curb_case(&mut rng, active);
         let (f, g, hess) = nlml_with_curb_hessian(&c.x, &y, &h, &curb).unwrap();
         let (f1, g1) = nlml_with_curb(&c.x, &y, &h, &curb).unwrap();
         assert_close("nlml with Hessian: value", &[f], &[f1]);
