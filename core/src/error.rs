@@ -66,7 +66,7 @@ pub trait Validate: Sized {
 }
 
 /// Settings their validation accepted. Only [`Validate::checked`] (and deserializing, which
-/// validates) makes one, so whatever takes a `Checked<T>` needs not check again: validity is
+/// validates) makes one, so whatever takes a `Checked<T>` need not check again: validity is
 /// proven once, by the type. Read through `Deref`; change with [`Checked::change`], which
 /// checks again.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]

@@ -1,6 +1,6 @@
 //! What a learning session runs with: the `[session]` table's budgets and seed, the horizon
 //! schedule, and the optimizer and model learner beside them. Checked once, when made: a
-//! [`LearningSettings`] holds a [`Checked`] session, so the learner needs not check again.
+//! [`LearningSettings`] holds a [`Checked`] session, so the learner need not check again.
 
 use crate::error::{Checked, Error, Result, Validate};
 use crate::model::{GpLearner, ModelLearner};
