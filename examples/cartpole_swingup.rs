@@ -33,7 +33,7 @@ fn main() -> Result<()> {
     learner.initial_trials(&u_max, &mut Silent)?;
     for it in 0..iterations {
         let rep = learner.iterate(it, &mut Silent)?;
-        let trial = learner.tasks[0].trials.last().expect("a trial was just run");
+        let trial = learner.tasks()[0].trials.last().expect("a trial was just run");
         println!(
             "iteration {it:>2}: predicted J {:.3}, real cost {:.3}, success {}, {} evaluations, interaction {:.1} s, wall {:.1} s",
             rep.predicted_cost,

@@ -109,7 +109,7 @@ mod tests {
     fn the_initial_trial_of_its_toml_file_is_the_sweep() {
         let exp = common::experiment(CONFIG, "examples/custom_exploration.toml").unwrap();
         let (_, report) = common::first_iteration(&exp, |l| {
-            let controls: Vec<f64> = l.tasks[0].trials[0].controls.iter().map(|u| u[0]).collect();
+            let controls: Vec<f64> = l.tasks()[0].trials[0].controls.iter().map(|u| u[0]).collect();
             // Within the sweep's amplitude (and the pendulum's 2.5 N·m).
             assert!(controls.iter().all(|u| u.abs() <= 2.0 + 1e-12), "{controls:?}");
             assert!(is_the_sweep(&controls), "{controls:?}");

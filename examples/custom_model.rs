@@ -131,7 +131,7 @@ mod tests {
     fn a_session_of_its_toml_file_learns_on_it() {
         let exp = common::experiment(CONFIG, "examples/custom_model.toml").unwrap();
         let (before, report) = common::first_iteration(&exp, |l| {
-            assert!(l.tasks[0].model.as_ref().unwrap().as_gp().is_none(), "the model is the linear one")
+            assert!(l.tasks()[0].model.as_ref().unwrap().as_gp().is_none(), "the model is the linear one")
         });
         assert!(report.predicted_cost < before, "{} from {before}", report.predicted_cost);
     }

@@ -188,7 +188,7 @@ mod tests {
     fn a_session_of_its_toml_file_learns_and_saves_it() {
         let exp = common::experiment(CONFIG, "examples/custom_policy.toml").unwrap();
         let (before, report) =
-            common::first_iteration(&exp, |l| assert_eq!(l.policy.num_params(), 3, "one gain per policy input"));
+            common::first_iteration(&exp, |l| assert_eq!(l.policy().num_params(), 3, "one gain per policy input"));
         assert!(report.predicted_cost < before - 0.01 * before.abs(), "{} from {before}", report.predicted_cost);
         let dir = std::env::temp_dir().join(format!("mtpilco-custom-policy-{}", std::process::id()));
         std::fs::remove_dir_all(&dir).ok();

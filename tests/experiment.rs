@@ -381,7 +381,7 @@ fn prescribed_exploration_drives_the_initial_trials_and_is_written_back() {
     let (l, done) =
         mtpilco::core::learn::experiment::learner(&exp, cost.as_ref(), par.as_ref(), None, &mut Silent).unwrap();
     assert_eq!(done, 0);
-    let controls = |j: usize| l.tasks[0].trials[j].controls.iter().map(|u| u[0]).collect::<Vec<f64>>();
+    let controls = |j: usize| l.tasks()[0].trials[j].controls.iter().map(|u| u[0]).collect::<Vec<f64>>();
     let first = controls(0);
     assert_eq!(first[..3], [1.0, -2.0, -2.0]);
     assert!(first[2..].iter().all(|&u| u == -2.0));
@@ -393,7 +393,7 @@ fn prescribed_exploration_drives_the_initial_trials_and_is_written_back() {
     let exp = Experiment::from_toml(&held, "held").unwrap();
     let (l, _) =
         mtpilco::core::learn::experiment::learner(&exp, cost.as_ref(), par.as_ref(), None, &mut Silent).unwrap();
-    let u: Vec<f64> = l.tasks[0].trials[0].controls.iter().map(|u| u[0]).collect();
+    let u: Vec<f64> = l.tasks()[0].trials[0].controls.iter().map(|u| u[0]).collect();
     assert!(u.iter().all(|u| u.abs() <= 2.0) && u[0] == u[4] && u[5] != u[4], "{u:?}");
 
     let cases = [

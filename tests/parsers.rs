@@ -247,7 +247,7 @@ fn checkpoints_with_their_trials_resume_or_are_refused() {
             learner(&exp, cost.as_ref(), par.as_ref(), Some(&c), &mut mtpilco::core::learn::observer::Silent)
                 .map_err(err)?;
         l.fit_models(&mut mtpilco::core::learn::observer::Silent).map_err(err)?;
-        l.objective(&l.policy.clone()).map(drop).map_err(err)
+        l.objective(l.policy()).map(drop).map_err(err)
     });
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -47,13 +47,22 @@ impl System for Cart {
 }
 
 fn learner<'a>(cost: &'a SaturatingCost, tasks: Vec<LearningTask>) -> Result<Learner<'a, RbfPolicy>> {
-    scheduled_learner(cost, tasks, None)
+    learner_with(cost, tasks, |_| {})
 }
 
 fn scheduled_learner<'a>(
     cost: &'a SaturatingCost,
     tasks: Vec<LearningTask>,
     horizon_schedule: Option<HorizonSchedule>,
+) -> Result<Learner<'a, RbfPolicy>> {
+    learner_with(cost, tasks, |s| s.horizon_schedule = horizon_schedule)
+}
+
+/// The test session, its `[session]` settings changed by `edit`.
+fn learner_with<'a>(
+    cost: &'a SaturatingCost,
+    tasks: Vec<LearningTask>,
+    edit: impl FnOnce(&mut SessionConfig),
 ) -> Result<Learner<'a, RbfPolicy>> {
     let layout = StateLayout::plain(2);
     let policy = RbfPolicy::new(RbfPolicyData {
@@ -63,17 +72,11 @@ fn scheduled_learner<'a>(
         u_max: DVector::from_element(1, 2.0),
         squash: Squash::Sin,
     })?;
+    let mut session =
+        SessionConfig { initial_trials: 2, iterations: 2, trial_steps: 20, horizon: 20, seed: 3, ..Default::default() };
+    edit(&mut session);
     let settings = LearningSettings {
-        session: SessionConfig {
-            initial_trials: 2,
-            iterations: 2,
-            trial_steps: 20,
-            horizon: 20,
-            seed: 3,
-            horizon_schedule,
-            ..Default::default()
-        }
-        .checked()?,
+        session: session.checked()?,
         optimizer: std::sync::Arc::new(Lbfgs { max_iters: 30, ..Default::default() }),
         model: std::sync::Arc::new(GpLearner {
             train: TrainOptions { max_iters: 60, ..Default::default() },
@@ -109,7 +112,7 @@ fn a_session_records_trials_fits_models_and_improves_the_policy() {
     let _ = std::fs::remove_dir_all(&dir);
     let mut writer = TrialWriter { dir: dir.clone(), export: true };
     l.initial_trials(&DVector::from_element(1, 2.0), &mut writer).unwrap();
-    assert_eq!(l.tasks[0].trials.len(), 2);
+    assert_eq!(l.tasks()[0].trials.len(), 2);
     let mut predicted = Vec::new();
     let mut real = Vec::new();
     for it in 0..3 {
@@ -117,10 +120,10 @@ fn a_session_records_trials_fits_models_and_improves_the_policy() {
         predicted.push(rep.predicted_cost);
         real.push(rep.trial_costs[0]);
     }
-    assert_eq!(l.tasks[0].trials.len(), 5);
+    assert_eq!(l.tasks()[0].trials.len(), 5);
     assert!((l.interaction_seconds() - 5.0 * 2.0).abs() < 1e-12);
     // Every trial is on disk, exactly as recorded.
-    for (i, t) in l.tasks[0].trials.iter().enumerate() {
+    for (i, t) in l.tasks()[0].trials.iter().enumerate() {
         let text = std::fs::read_to_string(dir.join(format!("cart-{i:04}.json"))).unwrap();
         let back: Trajectory = serde_json::from_str(&text).unwrap();
         assert_eq!(&back, t);
@@ -163,11 +166,11 @@ fn the_same_seed_gives_the_same_session_bit_for_bit() {
     )
     .unwrap();
     let run = || {
-        let mut l = learner(&cost, vec![task("a"), task("b")]).unwrap();
-        l.tasks[1].eta = DVector::from_element(1, 1.5);
+        let b = LearningTask::new("b", DVector::from_element(1, 1.5), Box::new(Cart));
+        let mut l = learner(&cost, vec![task("a"), b]).unwrap();
         let reports = l.run(&DVector::from_element(1, 2.0), &mut Silent).unwrap();
-        assert_eq!(reports.len(), l.settings.session.iterations);
-        (l.policy.params(), l.tasks.iter().map(|t| t.trials.clone()).collect::<Vec<_>>())
+        assert_eq!(reports.len(), l.settings().session.iterations);
+        (l.policy().params(), l.tasks().iter().map(|t| t.trials.clone()).collect::<Vec<_>>())
     };
     let (p1, t1) = run();
     let (p2, t2) = run();
@@ -181,21 +184,22 @@ fn the_same_seed_gives_the_same_session_bit_for_bit() {
 #[test]
 fn a_shared_model_is_fitted_once_to_the_data_of_every_task() {
     let cost = SaturatingCost::new(DMatrix::identity(2, 2), 0.5, DVector::from_vec(vec![1.0, 0.0])).unwrap();
-    let mut l = learner(&cost, vec![task("near"), task("far")]).unwrap();
-    l.settings.session = l.settings.session.clone().change(|s| s.shared_model = true).unwrap();
+    let mut l = learner_with(&cost, vec![task("near"), task("far")], |s| s.shared_model = true).unwrap();
     l.initial_trials(&DVector::from_element(1, 2.0), &mut Silent).unwrap();
     l.fit_models(&mut Silent).unwrap();
-    let (near, far) = (l.tasks[0].model.clone().unwrap(), l.tasks[1].model.clone().unwrap());
+    let (near, far) = (l.tasks()[0].model.clone().unwrap(), l.tasks()[1].model.clone().unwrap());
     assert!(std::sync::Arc::ptr_eq(&near, &far));
     // 2 tasks × 2 initial trials × 20 steps.
     assert_eq!(near.as_gp().unwrap().inputs.nrows(), 80);
     let rep = l.iterate(0, &mut Silent).unwrap();
     assert_eq!(rep.trial_costs.len(), 2);
-    // Without it, each task's model sees its own data only.
-    l.settings.session = l.settings.session.clone().change(|s| s.shared_model = false).unwrap();
-    l.fit_models(&mut Silent).unwrap();
-    assert_eq!(l.tasks[0].model.as_ref().unwrap().as_gp().unwrap().inputs.nrows(), 60);
-    assert!(!std::sync::Arc::ptr_eq(l.tasks[0].model.as_ref().unwrap(), l.tasks[1].model.as_ref().unwrap()));
+    // Without it, each task's model sees its own data only (the same trials, restored).
+    let mut own = learner(&cost, vec![task("near"), task("far")]).unwrap();
+    own.restore(&l.checkpoint(1)).unwrap();
+    own.fit_models(&mut Silent).unwrap();
+    let models: Vec<_> = own.tasks().iter().map(|t| t.model.clone().unwrap()).collect();
+    assert_eq!(models[0].as_gp().unwrap().inputs.nrows(), 60);
+    assert!(!std::sync::Arc::ptr_eq(&models[0], &models[1]));
 }
 
 /// Counts the policy optimizations of a session.
@@ -221,7 +225,7 @@ fn a_horizon_schedule_grows_within_the_iteration_and_is_checkpointed() {
     let mut count = Optimizations::default();
     let rep = never.iterate(0, &mut count).unwrap();
     assert_eq!((never.current_horizon(), count.0), (8, 1));
-    let policy = never.policy.clone();
+    let policy = never.policy().clone();
     assert_eq!(never.predictions(&policy).unwrap()[0].means.len(), 8);
     assert_eq!(rep.predicted_cost.to_bits(), never.objective(&policy).unwrap().0.to_bits());
     // A threshold every step's cost is below (a saturating cost is at most 1): the horizon
@@ -232,7 +236,7 @@ fn a_horizon_schedule_grows_within_the_iteration_and_is_checkpointed() {
     let mut count = Optimizations::default();
     let rep = always.iterate(0, &mut count).unwrap();
     assert_eq!((always.current_horizon(), count.0), (20, 3));
-    let policy = always.policy.clone();
+    let policy = always.policy().clone();
     assert_eq!(always.predictions(&policy).unwrap()[0].means.len(), 20);
     assert_eq!(rep.predicted_cost.to_bits(), always.objective(&policy).unwrap().0.to_bits());
     // The checkpoint holds the horizon reached; a session restored from it goes on there.
@@ -241,7 +245,7 @@ fn a_horizon_schedule_grows_within_the_iteration_and_is_checkpointed() {
     let mut restored = scheduled_learner(&cost, vec![task("cart")], schedule(2.0)).unwrap();
     restored.restore(&always.checkpoint(1)).unwrap();
     assert_eq!(restored.current_horizon(), 20);
-    assert_eq!(restored.policy.params(), always.policy.params());
+    assert_eq!(restored.policy().params(), always.policy().params());
     let mut beyond = always.checkpoint(1);
     beyond.horizon = Some(21);
     let err = restored.restore(&beyond).unwrap_err().to_string();
@@ -250,12 +254,12 @@ fn a_horizon_schedule_grows_within_the_iteration_and_is_checkpointed() {
     assert_eq!(learner(&cost, vec![task("cart")]).unwrap().checkpoint(0).horizon, None);
     // With trials that follow the horizon, a policy trial lasts the horizon it was optimized
     // on (the initial trials keep the session's length); without, every trial is full length.
-    assert!(never.tasks[0].trials.iter().all(|t| t.steps() == 20));
+    assert!(never.tasks()[0].trials.iter().all(|t| t.steps() == 20));
     let follow = Some(HorizonSchedule { start: 8, step: 7, grow_below: 1e-12, trials_follow: true });
     let mut short = scheduled_learner(&cost, vec![task("cart")], follow).unwrap();
     short.initial_trials(&u_max, &mut Silent).unwrap();
     short.iterate(0, &mut Silent).unwrap();
-    let steps: Vec<usize> = short.tasks[0].trials.iter().map(|t| t.steps()).collect();
+    let steps: Vec<usize> = short.tasks()[0].trials.iter().map(|t| t.steps()).collect();
     assert_eq!(steps, vec![20, 20, 8]);
     assert!((short.interaction_seconds() - 4.8).abs() < 1e-12);
     // A schedule that cannot run is refused by field.
@@ -300,8 +304,7 @@ fn fresh_restarts_start_over_from_drawn_policies_and_the_best_prediction_wins() 
     let cost = SaturatingCost::new(DMatrix::identity(2, 2), 0.5, DVector::from_vec(vec![1.0, 0.0])).unwrap();
     let u_max = DVector::from_element(1, 2.0);
     let run = || {
-        let mut l = learner(&cost, vec![task("cart")]).unwrap();
-        l.settings.session = l.settings.session.clone().change(|s| s.fresh_restarts = 2).unwrap();
+        let mut l = learner_with(&cost, vec![task("cart")], |s| s.fresh_restarts = 2).unwrap();
         l.initial_trials(&u_max, &mut Silent).unwrap();
         // Asked for, but no way to draw a policy: refused by name.
         match l.iterate(0, &mut Silent) {
@@ -318,7 +321,7 @@ fn fresh_restarts_start_over_from_drawn_policies_and_the_best_prediction_wins() 
         let mut seen = Restarts::default();
         let rep = l.iterate(0, &mut seen).unwrap();
         let seeds = seeds.lock().unwrap().clone();
-        (seen.0, rep.predicted_cost, l.objective(&l.policy).unwrap().0, l.policy.params(), seeds)
+        (seen.0, rep.predicted_cost, l.objective(l.policy()).unwrap().0, l.policy().params(), seeds)
     };
     let (optimizations, predicted, objective, params, seeds) = run();
     // One optimization from the current θ and one from each drawn policy, two distinct seeds.
@@ -348,8 +351,7 @@ impl Observer for FailedRestarts {
 #[test]
 fn a_restart_that_cannot_run_reaches_the_observer_and_the_iteration_report() {
     let cost = SaturatingCost::new(DMatrix::identity(2, 2), 0.5, DVector::from_vec(vec![1.0, 0.0])).unwrap();
-    let mut l = learner(&cost, vec![task("cart")]).unwrap();
-    l.settings.session = l.settings.session.clone().change(|s| s.fresh_restarts = 1).unwrap();
+    let mut l = learner_with(&cost, vec![task("cart")], |s| s.fresh_restarts = 1).unwrap();
     l.initial_trials(&DVector::from_element(1, 2.0), &mut Silent).unwrap();
     // A drawn policy whose targets are so large that its predicted control is not finite:
     // that restart cannot start.

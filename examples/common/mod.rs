@@ -41,6 +41,6 @@ pub fn first_iteration(
         mtpilco::core::learn::experiment::learner(exp, cost.as_ref(), par.as_ref(), None, &mut Silent).unwrap();
     l.fit_models(&mut Silent).unwrap();
     inspect(&l);
-    let (before, _) = l.objective(&l.policy).unwrap();
+    let (before, _) = l.objective(l.policy()).unwrap();
     (before, l.iterate(0, &mut Silent).unwrap())
 }

@@ -25,13 +25,13 @@ fn main() -> mtpilco_core::Result<()> {
         mtpilco_core::learn::experiment::learner(&exp, cost.as_ref(), par.as_ref(), None, &mut Silent)?;
     for it in 0..c.learning_trials {
         let r = learner.iterate(it, &mut Silent)?;
-        let pred = learner.predictions(&learner.policy.clone())?;
+        let pred = learner.predictions(learner.policy())?;
         let per: Vec<f64> = pred.iter().map(|p| p.costs.iter().sum()).collect();
         println!(
             "it{it}: predicted {:.3} per task {:.2?} real {:.2?} evals {}",
             r.predicted_cost, per, r.trial_costs, r.evaluations
         );
-        for t in &learner.tasks {
+        for t in learner.tasks() {
             let u: Vec<String> = t
                 .trials
                 .last()

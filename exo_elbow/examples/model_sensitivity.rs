@@ -24,7 +24,7 @@ fn main() -> mtpilco_core::Result<()> {
             let (mut learner, _) =
                 mtpilco_core::learn::experiment::learner(&exp, cost.as_ref(), par.as_ref(), None, &mut Silent)?;
             learner.fit_models(&mut Silent)?;
-            for task in &learner.tasks {
+            for task in learner.tasks() {
                 let spec = c.train.iter().find(|t| t.name == task.name).expect("a training task");
                 let model = task.model.as_ref().and_then(|m| m.as_gp()).expect("a GP model was fitted");
                 let r = control_sensitivity(&c, spec, model, 0.1)?;

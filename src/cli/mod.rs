@@ -307,11 +307,12 @@ fn cartpole_seed(seed: u64, budget: SearchBudget, initial: Option<&dyn Explorati
         &mut Silent,
     )?;
     if centers_on_trial {
-        learner.policy = centers_on_trials(&learner.policy, &learner.layout, &learner.tasks[0].trials, seed)?;
+        let centered = centers_on_trials(learner.policy(), learner.layout(), &learner.tasks()[0].trials, seed)?;
+        learner.set_policy(centered)?;
     }
     for it in 0..iterations {
         learner.iterate(it, &mut Silent)?;
-        let trial = learner.tasks[0].trials.last().expect("a trial was just run");
+        let trial = learner.tasks()[0].trials.last().expect("a trial was just run");
         if sc.success(trial) {
             return Ok((true, learner.interaction_seconds()));
         }

@@ -134,9 +134,9 @@ pub fn plot(dir: &Path) -> Result<Vec<PathBuf>> {
     let par = exp.parametrization()?;
     let (mut learner, _) = experiment::learner(&exp, cost.as_ref(), par.as_ref(), Some(&checkpoint), &mut Silent)?;
     learner.fit_models(&mut Silent)?;
-    let policy = learner.policy.clone();
+    let policy = learner.policy().clone();
     let predictions = learner.predictions(&policy)?;
-    for (task, prediction) in learner.tasks.iter().zip(&predictions) {
+    for (task, prediction) in learner.tasks().iter().zip(&predictions) {
         let Some(trial) = task.trials.last() else { continue };
         let stem = out.join(format!("prediction-{}", crate::core::learn::task::file_safe(&task.name)));
         let chart =

@@ -395,9 +395,9 @@ pub fn run_durable(
         l.checkpoint(it + 1).save(dir)?;
         reports.push(r);
     }
-    let text = serde_json::to_string(&l.policy).map_err(|e| field(POLICY_FILE, e.to_string()))?;
+    let text = serde_json::to_string(l.policy()).map_err(|e| field(POLICY_FILE, e.to_string()))?;
     crate::output::persist::write_durably(&dir.join(POLICY_FILE), text.as_bytes())?;
-    Ok((l.policy.clone(), reports))
+    Ok((l.into_policy(), reports))
 }
 
 fn append_line<T: Serialize>(path: &Path, value: &T) -> Result<()> {

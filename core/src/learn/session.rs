@@ -154,15 +154,15 @@ fn record_trial(
 
 /// A multi-task PILCO learner.
 pub struct Learner<'a, P: Policy + Clone> {
-    pub settings: LearningSettings,
-    pub layout: StateLayout,
-    pub cost: &'a dyn Cost,
-    pub parametrization: &'a dyn TaskParametrization,
-    pub policy: P,
-    pub tasks: Vec<LearningTask>,
+    settings: LearningSettings,
+    layout: StateLayout,
+    cost: &'a dyn Cost,
+    parametrization: &'a dyn TaskParametrization,
+    policy: P,
+    tasks: Vec<LearningTask>,
     /// Initial state distribution of the predictions.
-    pub m0: DVector<f64>,
-    pub s0: DMatrix<f64>,
+    m0: DVector<f64>,
+    s0: DMatrix<f64>,
     rng: StdRng,
     /// What warm-starts each task's next fit when it has no model (restored from a
     /// checkpoint).
@@ -214,6 +214,48 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
             horizon,
             fresh_policy: None,
         })
+    }
+
+    /// The policy as learned so far.
+    pub fn policy(&self) -> &P {
+        &self.policy
+    }
+
+    /// The policy, once the session is over.
+    pub fn into_policy(self) -> P {
+        self.policy
+    }
+
+    /// Replaces the policy (a new initialization, say); its parameters must be as many.
+    pub fn set_policy(&mut self, policy: P) -> Result<()> {
+        check_dim("learning session: parameters of the new policy", self.policy.num_params(), policy.num_params())?;
+        self.policy = policy;
+        Ok(())
+    }
+
+    /// The tasks, with their trials and models so far.
+    pub fn tasks(&self) -> &[LearningTask] {
+        &self.tasks
+    }
+
+    /// How the state enters the policy and the models.
+    pub fn layout(&self) -> &StateLayout {
+        &self.layout
+    }
+
+    /// How the task parameter enters the policy.
+    pub fn parametrization(&self) -> &'a dyn TaskParametrization {
+        self.parametrization
+    }
+
+    /// What the session runs with.
+    pub fn settings(&self) -> &LearningSettings {
+        &self.settings
+    }
+
+    /// The start distribution of the predictions (mean, covariance).
+    pub fn start(&self) -> (&DVector<f64>, &DMatrix<f64>) {
+        (&self.m0, &self.s0)
     }
 
     /// Sets how the fresh restarts (`settings.session.fresh_restarts`) draw their policies.

@@ -418,12 +418,12 @@ pub fn learn_session_on(
             for it in 0..config.learning_trials {
                 l.iterate(it, observer)?;
             }
-            (l.policy.clone(), l)
+            (l.policy().clone(), l)
         }
     };
-    let interaction = learner.tasks.iter().flat_map(|t| &t.trials).map(|t| t.duration()).sum();
+    let interaction = learner.tasks().iter().flat_map(|t| &t.trials).map(|t| t.duration()).sum();
     let accumulated = learner
-        .tasks
+        .tasks()
         .iter()
         .flat_map(|t| t.trials.iter().skip(config.initial_trials))
         .flat_map(|tr| tr.states[1..].iter())
@@ -435,7 +435,7 @@ pub fn learn_session_on(
         return Ok(SessionOutcome { policy, accumulated_cost: accumulated, interaction_s: interaction, sensitivity });
     }
     learner.fit_models(&mut Silent)?;
-    for task in &learner.tasks {
+    for task in learner.tasks() {
         let spec = config.train.iter().find(|t| t.name == task.name).ok_or_else(|| Error::Invalid {
             what: format!("session of {}", method.name(config)),
             reason: format!("task {} is not a training task", task.name),

@@ -266,7 +266,7 @@ pub fn compare_targets(
     let mut multi_task = Vec::new();
     for &target in problem.train_targets.iter().chain(test_targets) {
         let eta = DVector::from_element(1, target);
-        let mut r = test_target(&learner.policy, par.as_ref(), &eta, target, budget.repetitions, &mut rng)?;
+        let mut r = test_target(learner.policy(), par.as_ref(), &eta, target, budget.repetitions, &mut rng)?;
         r.training = problem.train_targets.contains(&target);
         multi_task.push(r);
     }
@@ -286,7 +286,7 @@ pub fn compare_targets(
         }
         single_interaction_s = single.interaction_seconds();
         let eta = DVector::from_element(1, 1.0);
-        let mut r = test_target(&single.policy, single.parametrization, &eta, target, budget.repetitions, &mut rng)?;
+        let mut r = test_target(single.policy(), single.parametrization(), &eta, target, budget.repetitions, &mut rng)?;
         r.training = true;
         single_target.push(r);
     }
