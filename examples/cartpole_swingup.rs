@@ -17,7 +17,8 @@ fn main() -> Result<()> {
     let iterations: usize = args.get(2).map_or(Ok(8), |s| s.parse())?;
     let mut sc = CartPoleScenario::new(seed, 0.0)?;
     if let Some(v) = args.get(3) {
-        sc.settings.optimizer = std::sync::Arc::new(Lbfgs { max_iters: v.parse()?, ..Default::default() });
+        sc.settings.optimizer =
+            mtpilco::core::optim::checked_optimizer(Lbfgs { max_iters: v.parse()?, ..Default::default() })?;
     }
     if let Some(v) = args.get(4) {
         let restarts = v.parse()?;

@@ -61,6 +61,6 @@ seed = 1
     let e = Experiment::from_toml(text, "reach.toml").unwrap_err().to_string();
     assert!(e.contains("problem.library") && e.contains("/nonexistent/libplugin.so"), "{e}");
     // A missing field is named as it is, not blamed on another key of the problem.
-    let e = Experiment::from_toml(&text.replace("seed = 1\n", ""), "reach.toml").unwrap_err().to_string();
-    assert!(e.contains("missing field `seed`") && !e.contains("problem.library"), "{e}");
+    let e = Experiment::from_toml(&text.replace("target = [1.0, 0.0]\n", ""), "reach.toml").unwrap_err().to_string();
+    assert!(e.contains("missing field `target`") && !e.contains("problem.library"), "{e}");
 }

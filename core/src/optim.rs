@@ -3,7 +3,7 @@
 //! both with More–Thuente line search, budgets on iterations and evaluations, and the best
 //! point seen returned whatever stopped the solver.
 
-use crate::error::{Error, Result};
+use crate::error::{Checked, Error, Result, Validate};
 use argmin::core::{CostFunction, Executor, Gradient, State, TerminationReason, TerminationStatus};
 use argmin::solver::conjugategradient::NonlinearConjugateGradient;
 use argmin::solver::conjugategradient::beta::PolakRibierePlus;
@@ -29,9 +29,24 @@ pub trait Optimizer: Send + Sync + std::fmt::Debug {
     }
 }
 
+/// An optimizer as a session holds it: shared, and checked once.
+pub type CheckedOptimizer = Checked<std::sync::Arc<dyn Optimizer>>;
+
+impl Validate for std::sync::Arc<dyn Optimizer> {
+    fn validate(&self) -> Result<()> {
+        Optimizer::validate(self.as_ref())
+    }
+}
+
+/// `optimizer`, checked: the only way a session takes one.
+pub fn checked_optimizer(optimizer: impl Optimizer + 'static) -> Result<CheckedOptimizer> {
+    let shared: std::sync::Arc<dyn Optimizer> = std::sync::Arc::new(optimizer);
+    shared.checked()
+}
+
 /// The optimizer of a session that names none: L-BFGS with its default budgets.
-pub fn default_optimizer() -> std::sync::Arc<dyn Optimizer> {
-    std::sync::Arc::new(Lbfgs::default())
+pub fn default_optimizer() -> CheckedOptimizer {
+    checked_optimizer(Lbfgs::default()).expect("the default optimizer is valid")
 }
 
 /// Refuses budgets of zero, naming the field.
@@ -405,7 +420,7 @@ mod tests {
     fn both_optimizers_find_the_rosenbrock_minimum() {
         let x0 = vec![-1.2, 1.0, -1.2, 1.0, -1.2, 1.0];
         let cg = ConjugateGradient { max_iters: 2000, max_evaluations: 20000, restart_iters: 20 };
-        for opt in [default_optimizer(), std::sync::Arc::new(cg)] {
+        for opt in [default_optimizer(), checked_optimizer(cg).unwrap()] {
             let m = opt.minimize(&rosenbrock, x0.clone()).unwrap();
             assert!(m.value < 1e-8, "{opt:?}: value {} ({})", m.value, m.status);
         }

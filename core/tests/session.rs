@@ -77,11 +77,12 @@ fn learner_with<'a>(
     edit(&mut session);
     let settings = LearningSettings {
         session: session.checked()?,
-        optimizer: std::sync::Arc::new(Lbfgs { max_iters: 30, ..Default::default() }),
-        model: std::sync::Arc::new(GpLearner {
+        optimizer: mtpilco_core::optim::checked_optimizer(Lbfgs { max_iters: 30, ..Default::default() })?,
+        model: mtpilco_core::error::Validate::checked(std::sync::Arc::new(GpLearner {
             train: TrainOptions { max_iters: 60, ..Default::default() },
             ..Default::default()
-        }),
+        })
+            as std::sync::Arc<dyn mtpilco_core::model::ModelLearner>)?,
     };
     Learner::new(
         settings,

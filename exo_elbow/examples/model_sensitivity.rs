@@ -14,7 +14,7 @@ fn main() -> mtpilco_core::Result<()> {
     let mut c = ScenarioConfig::bundled_or_file(args.first().map(String::as_str).unwrap_or("weights"))?;
     let sessions: usize = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(3);
     if short {
-        c.initial_trials = 2;
+        c = c.change(|c| c.initial_trials = 2)?;
     }
     println!("session, task: model / simulator change of E_b over two steps for +0.1 MPa (%MVC), ratio");
     for method in c.methods().into_iter().filter(|m| *m != Method::NoAssistance) {

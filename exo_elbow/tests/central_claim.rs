@@ -1,19 +1,25 @@
 //! The claim the plugin exists for, on a budget the test suite affords: a strategy learned
 //! from the user's EMG alone lowers the EMG cost against no assistance on its training task.
 
+use mtpilco_core::error::Checked;
+use mtpilco_core::optim::checked_optimizer;
 use mtpilco_exo_elbow::scenarios::experiment::{learn_strategy, test_on_task};
 use mtpilco_exo_elbow::{Method, ScenarioConfig};
 
-fn small(seed: u64) -> ScenarioConfig {
-    let mut c = ScenarioConfig::bundled("weights").unwrap();
-    c.seed = seed;
-    c.sessions = 2;
-    c.learning_trials = 3;
-    c.basis_functions = 20;
-    c.test_repetitions = 3;
-    c.optimizer =
-        std::sync::Arc::new(mtpilco_core::optim::Lbfgs { max_iters: 60, max_evaluations: 90, ..Default::default() });
-    c
+fn small(seed: u64) -> Checked<ScenarioConfig> {
+    let optimizer =
+        checked_optimizer(mtpilco_core::optim::Lbfgs { max_iters: 60, max_evaluations: 90, ..Default::default() });
+    ScenarioConfig::bundled("weights")
+        .unwrap()
+        .change(|c| {
+            c.seed = seed;
+            c.sessions = 2;
+            c.learning_trials = 3;
+            c.basis_functions = 20;
+            c.test_repetitions = 3;
+            c.optimizer = optimizer.unwrap();
+        })
+        .unwrap()
 }
 
 /// Seeds are the unit of evidence: on this small budget (two sessions of three learning

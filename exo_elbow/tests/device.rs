@@ -144,13 +144,17 @@ fn trials_on_the_emulator_equal_the_simulators_within_the_wire_quantisation() {
 
 #[test]
 fn a_learning_session_on_the_emulator_gives_the_simulators_trials_and_strategy() {
-    let mut config = ScenarioConfig::bundled("weights").unwrap();
-    config.initial_trials = 2;
-    config.learning_trials = 2;
-    config.basis_functions = 20;
-    config.sessions = 1;
-    config.familiarization_trials = 2;
-    config.test_repetitions = 2;
+    let config = ScenarioConfig::bundled("weights")
+        .unwrap()
+        .change(|c| {
+            c.initial_trials = 2;
+            c.learning_trials = 2;
+            c.basis_functions = 20;
+            c.sessions = 1;
+            c.familiarization_trials = 2;
+            c.test_repetitions = 2;
+        })
+        .unwrap();
     let method = Method::SingleTask(0);
     let root = std::env::temp_dir().join(format!("mtpilco-device-session-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&root);

@@ -1,15 +1,14 @@
 //! The schedule yardstick: measured exactly as the strategies are, searches that respect the
 //! cap and the triceps bound, and errors that name what a results file lacks.
 
+use mtpilco_core::error::Checked;
 use mtpilco_exo_elbow::ScenarioConfig;
 use mtpilco_exo_elbow::reports::report::{MethodResult, Results};
 use mtpilco_exo_elbow::scenarios::experiment::{Strategy, task_sim, test_seed, test_strategy};
 use mtpilco_exo_elbow::scenarios::frontier::{Aim, Noise, SearchBudget, best_schedule, frontier, measure};
 
-fn small() -> ScenarioConfig {
-    let mut c = ScenarioConfig::bundled("weights").unwrap();
-    c.test_repetitions = 2;
-    c
+fn small() -> Checked<ScenarioConfig> {
+    ScenarioConfig::bundled("weights").unwrap().change(|c| c.test_repetitions = 2).unwrap()
 }
 
 #[test]

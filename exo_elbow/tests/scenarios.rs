@@ -1,6 +1,7 @@
 //! Scenario configs: the bundled ones are valid, errors name the field, a small scenario
 //! reproduces from its seed and puts every trial on disk.
 
+use mtpilco_core::error::Checked;
 use mtpilco_exo_elbow::{ExoParams, ScenarioConfig, reproduce};
 
 #[test]
@@ -73,23 +74,26 @@ fn an_evaluated_task_parameter_that_is_not_a_number_is_refused_by_name() {
     }
 }
 
-fn small() -> ScenarioConfig {
-    let mut c = ScenarioConfig::bundled("weights").unwrap();
-    c.sessions = 1;
-    c.initial_trials = 2;
-    c.learning_trials = 1;
-    c.basis_functions = 10;
-    c.test_repetitions = 2;
-    c.test.truncate(1);
-    // A name that is not a file name: trials and test files must still be stored.
-    c.test[0].name = "1.25 kg/light".into();
-    c.optimizer = std::sync::Arc::new(mtpilco_core::optim::Lbfgs {
+fn small() -> Checked<ScenarioConfig> {
+    let optimizer = mtpilco_core::optim::checked_optimizer(mtpilco_core::optim::Lbfgs {
         max_iters: 10,
         max_evaluations: 15,
         memory: 5,
         ..Default::default()
-    });
-    c
+    })
+    .unwrap();
+    let shrink = |c: &mut ScenarioConfig| {
+        c.sessions = 1;
+        c.initial_trials = 2;
+        c.learning_trials = 1;
+        c.basis_functions = 10;
+        c.test_repetitions = 2;
+        c.test.truncate(1);
+        // A name that is not a file name: trials and test files must still be stored.
+        c.test[0].name = "1.25 kg/light".into();
+        c.optimizer = optimizer;
+    };
+    ScenarioConfig::bundled("weights").unwrap().change(shrink).unwrap()
 }
 
 #[test]
@@ -142,7 +146,7 @@ fn a_scenario_reproduces_from_its_seed_with_every_trial_on_disk() {
 #[test]
 fn the_eta_informed_multitask_strategy_is_an_extra_row_beyond_the_papers() {
     let text = weights_text().replace("restarts = 1", "restarts = 1\nextra_methods = [\"eta-informed\"]");
-    let mut c = ScenarioConfig::from_toml(&text, "w.toml").unwrap();
+    let c = ScenarioConfig::from_toml(&text, "w.toml").unwrap();
     let names: Vec<String> = c.methods().iter().map(|m| m.name(&c)).collect();
     assert_eq!(names[..4], ["multi-task", "single-task 2.5 kg", "single-task 3.75 kg", "no-assistance"]);
     assert_eq!(names[4], "multi-task eta-informed (beyond the paper)");
@@ -151,11 +155,15 @@ fn the_eta_informed_multitask_strategy_is_an_extra_row_beyond_the_papers() {
     let bad = weights_text().replace("restarts = 1", "restarts = 1\nextra_methods = [\"telepathy\"]");
     assert!(ScenarioConfig::from_toml(&bad, "w.toml").unwrap_err().to_string().contains("telepathy"));
     let small = small();
-    c.initial_trials = small.initial_trials;
-    c.learning_trials = small.learning_trials;
-    c.basis_functions = small.basis_functions;
-    c.sessions = 1;
-    c.optimizer = small.optimizer.clone();
+    let c = c
+        .change(|c| {
+            c.initial_trials = small.initial_trials;
+            c.learning_trials = small.learning_trials;
+            c.basis_functions = small.basis_functions;
+            c.sessions = 1;
+            c.optimizer = small.optimizer.clone();
+        })
+        .unwrap();
     let method = mtpilco_exo_elbow::Method::MultiTaskEtaInformed;
     let s = mtpilco_exo_elbow::scenarios::experiment::learn_strategy(&c, &method, None).unwrap();
     let p = s.policy.as_ref().unwrap();

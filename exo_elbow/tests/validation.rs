@@ -2,10 +2,11 @@
 //! (issue 19; model notes §9), on the default user and the bundled scenarios' training tasks.
 //! `mtpilco exo validate` prints the same figures.
 
+use mtpilco_core::error::Checked;
 use mtpilco_exo_elbow::ScenarioConfig;
 use mtpilco_exo_elbow::user::validation::*;
 
-fn scenarios() -> Vec<ScenarioConfig> {
+fn scenarios() -> Vec<Checked<ScenarioConfig>> {
     ["weights", "trajectories"].map(|n| ScenarioConfig::bundled(n).unwrap()).to_vec()
 }
 

@@ -234,7 +234,7 @@ fn frontier_of(folder: &Path, budget: frontier::SearchBudget) -> Result<Vec<fron
 }
 
 /// The config of a `reproduce` output folder.
-fn folder_config(folder: &Path) -> Result<ScenarioConfig> {
+fn folder_config(folder: &Path) -> Result<Checked<ScenarioConfig>> {
     let path = folder.join("config.toml");
     let text = std::fs::read_to_string(&path)
         .with_context(|| format!("{}: not the output folder of `mtpilco exo reproduce`", folder.display()))?;
@@ -253,7 +253,7 @@ fn load_user(user: &str) -> Result<Checked<ExoParams>> {
     Ok(ExoParams::from_toml(&text, &path.display().to_string())?)
 }
 
-fn read_config(config: Option<PathBuf>, scenario: &str) -> Result<ScenarioConfig> {
+fn read_config(config: Option<PathBuf>, scenario: &str) -> Result<Checked<ScenarioConfig>> {
     Ok(match config {
         Some(path) => {
             let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
@@ -283,7 +283,7 @@ fn default_reconnect() -> f64 {
     DEFAULT_RECONNECT_S
 }
 
-fn learn(config: &ScenarioConfig, desc: SessionFile, out: &Path, device: Option<&str>) -> Result<()> {
+fn learn(config: &Checked<ScenarioConfig>, desc: SessionFile, out: &Path, device: Option<&str>) -> Result<()> {
     let (method_name, session) = (desc.method.as_str(), desc.session);
     let method = config
         .methods()
@@ -376,7 +376,7 @@ pub fn run(cmd: Exo) -> Result<()> {
                 bail!("--seeds: must be at least 1");
             }
             if let Some(s) = first_seed {
-                config.seed = s;
+                config = config.change(|c| c.seed = s)?;
             }
             if seeds > 1 {
                 let quiet = quiet || json;

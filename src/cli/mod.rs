@@ -5,7 +5,7 @@
 use crate::core::learn::exploration::Exploration;
 use crate::core::learn::observer::Silent;
 use crate::core::learn::settings::{HorizonSchedule, LearningSettings};
-use crate::core::optim::Lbfgs;
+use crate::core::optim::{Lbfgs, checked_optimizer};
 use crate::core::policy::Squash;
 use crate::core::system::HeldRandomControls;
 use anyhow::{Context, Result};
@@ -279,7 +279,7 @@ fn cartpole_seed(seed: u64, budget: SearchBudget, initial: Option<&dyn Explorati
     } = budget;
     let mut sc = CartPoleScenario::new(seed, 0.0)?;
     sc.cost.inner = sc.cost.inner.with_exploration(exploration);
-    sc.settings.optimizer = std::sync::Arc::new(Lbfgs { max_iters: optimizer_iterations, ..Default::default() });
+    sc.settings.optimizer = checked_optimizer(Lbfgs { max_iters: optimizer_iterations, ..Default::default() })?;
     sc.settings.session = sc.settings.session.change(|s| {
         s.restarts = restarts;
         s.restart_noise = restart_noise;
@@ -455,7 +455,7 @@ fn bench_cartpole_targets(
         start_x_var,
     };
     let settings = CartPoleScenario::new(seed, 0.0)?.settings;
-    let optimizer = std::sync::Arc::new(Lbfgs { max_iters: optimizer_iterations, ..Default::default() });
+    let optimizer = checked_optimizer(Lbfgs { max_iters: optimizer_iterations, ..Default::default() })?;
     let session = settings.session.change(|s| s.shared_model = shared_model)?;
     let settings = LearningSettings { optimizer, session, ..settings };
     let budget = ComparisonBudget { iterations, repetitions, settings };

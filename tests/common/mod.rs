@@ -8,10 +8,14 @@ pub mod reference_page;
 /// The bundled weights scenario with one session and small budgets, changed further by
 /// `adjust`, written to `<dir>/small.toml`.
 pub fn small_weights(dir: &Path, adjust: impl FnOnce(&mut mtpilco_exo_elbow::ScenarioConfig)) -> PathBuf {
-    let mut c = mtpilco_exo_elbow::ScenarioConfig::bundled("weights").unwrap();
-    c.sessions = 1;
-    c.initial_trials = 2;
-    adjust(&mut c);
+    let c = mtpilco_exo_elbow::ScenarioConfig::bundled("weights")
+        .unwrap()
+        .change(|c| {
+            c.sessions = 1;
+            c.initial_trials = 2;
+            adjust(c);
+        })
+        .unwrap();
     std::fs::create_dir_all(dir).unwrap();
     let path = dir.join("small.toml");
     std::fs::write(&path, toml::to_string(&c).unwrap()).unwrap();
@@ -32,8 +36,13 @@ pub fn short_cartpole(steps: usize, max_iters: u64) -> String {
 }
 
 /// An L-BFGS budget.
-pub fn lbfgs(max_iters: u64, max_evaluations: usize) -> std::sync::Arc<dyn mtpilco_core::optim::Optimizer> {
-    std::sync::Arc::new(mtpilco_core::optim::Lbfgs { max_iters, max_evaluations, ..Default::default() })
+pub fn lbfgs(max_iters: u64, max_evaluations: usize) -> mtpilco_core::optim::CheckedOptimizer {
+    mtpilco_core::optim::checked_optimizer(mtpilco_core::optim::Lbfgs {
+        max_iters,
+        max_evaluations,
+        ..Default::default()
+    })
+    .unwrap()
 }
 
 /// Builds the example system plugin in a target folder of its own (the outer build's folder

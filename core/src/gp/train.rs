@@ -31,19 +31,11 @@ impl Default for TrainOptions {
     }
 }
 
-/// The optimizer of GP training.
-///
-/// Measured on `examples/bench_pieces.rs`' data (4 outputs, n = 100, D = 5) and on twenty
-/// exoskeleton training sets (n = 100, D = 6, E = 4): `lbfgs` 446–527 ms on the bench's data,
-/// 46–308 ms on the exoskeleton's; `lbfgs-newton` 51–72 ms and 38–68 ms, the same optimum
-/// (log-hyperparameters within 3.1·10⁻⁶ of `lbfgs`', the NLML within 2·10⁻⁸ — 2·10⁻¹⁰ on the
-/// exoskeleton's sets — or lower by up to 4·10⁻⁵). `lbfgs` stays the default: its fixed budget makes the trained hyperparameters a
-/// smooth function of the data, so the same learning session on the emulator and on the
-/// simulator (data that differ by the wire's quantisation) learns policies within 0.1 kPa
-/// (`exo_elbow/tests/device.rs`); with `lbfgs-newton`, whose stop depends on the data, they
-/// are 3.6 kPa apart by the second learning trial (the strategies' %MVC still equal to 0.01).
-/// Stopping L-BFGS alone early (a relative decrease of 10⁻¹⁰: 42 ms) does the same, with the
-/// hyperparameters 1.2·10⁻⁴ from the optimum.
+/// The optimizer of GP training. `lbfgs-newton` reaches the same optimum several times
+/// faster; `lbfgs` stays the default because its fixed budget makes the trained
+/// hyperparameters a smooth function of the data, which keeps a session on the emulator and
+/// on the simulator (data that differ by the wire's quantisation) together — a stop that
+/// depends on the data does not. The figures are in the book's performance section.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum TrainMethod {

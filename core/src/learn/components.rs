@@ -147,6 +147,12 @@ pub trait PolicyConfig: Send + Sync + std::fmt::Debug {
     ) -> Result<Box<dyn LearnablePolicy>>;
 }
 
+impl crate::error::Validate for Box<dyn PolicyConfig> {
+    fn validate(&self) -> Result<()> {
+        PolicyConfig::validate(self.as_ref())
+    }
+}
+
 fn policy_field(field: &str, reason: String) -> Error {
     Error::Invalid { what: format!("policy.{field}"), reason }
 }

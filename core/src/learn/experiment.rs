@@ -13,8 +13,8 @@ use crate::learn::observer::{Observer, Tee, TrialWriter};
 use crate::learn::session::{IterationHealth, IterationReport, Learner, initial_trials};
 use crate::learn::settings::{LearningSettings, SessionConfig};
 use crate::learn::task::LearningTask;
-use crate::model::{GpLearner, ModelLearner};
-use crate::optim::Optimizer;
+use crate::model::CheckedModelLearner;
+use crate::optim::CheckedOptimizer;
 use crate::policy::{LearnablePolicy, Policy, TaskParametrization};
 use crate::rollout::propagate::StateLayout;
 use crate::system::Controller;
@@ -65,6 +65,18 @@ pub trait Problem: Send + Sync + std::fmt::Debug {
     }
 }
 
+impl crate::error::Validate for Box<dyn Problem> {
+    fn validate(&self) -> Result<()> {
+        Problem::validate(self.as_ref())
+    }
+}
+
+/// `problem`, checked: the only way an experiment takes one.
+pub fn checked_problem(problem: impl Problem + 'static) -> Result<Checked<Box<dyn Problem>>> {
+    let boxed: Box<dyn Problem> = Box::new(problem);
+    crate::error::Validate::checked(boxed)
+}
+
 /// The mean and covariance of the start states of the tasks' trials (plus 1e-6 on the
 /// diagonal): the start distribution of a problem that learns it from its initial trials.
 pub fn start_distribution(tasks: &[LearningTask]) -> (DVector<f64>, DMatrix<f64>) {
@@ -90,28 +102,25 @@ pub fn visited_states(tasks: &[LearningTask]) -> Vec<DVector<f64>> {
 #[derive(Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Experiment {
-    pub problem: Box<dyn Problem>,
-    /// Checked when read (and whenever changed): a session that is not valid is no experiment.
+    /// Each component is checked on its own when read (and whenever changed); what depends on
+    /// several of them (state sizes, the exploration's controls) by [`Experiment::validate`].
+    pub problem: Checked<Box<dyn Problem>>,
     pub session: Checked<SessionConfig>,
     /// The policy optimizer (`[optimizer]`; L-BFGS by default).
     #[serde(default = "crate::optim::default_optimizer")]
-    pub optimizer: std::sync::Arc<dyn Optimizer>,
+    pub optimizer: CheckedOptimizer,
     /// How each task's dynamics model is fitted (`[model]`; a GP by default).
-    #[serde(default = "gp_model")]
-    pub model: Box<dyn ModelLearner>,
+    #[serde(default = "crate::model::default_model")]
+    pub model: CheckedModelLearner,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cost: Option<Box<dyn CostConfig>>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub policy: Option<Box<dyn PolicyConfig>>,
+    pub policy: Option<Checked<Box<dyn PolicyConfig>>>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub parametrization: Option<Box<dyn TaskParametrization>>,
     /// The initial trials' controls (`[exploration]`), instead of the problem's own.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub exploration: Option<Box<dyn Exploration>>,
-}
-
-fn gp_model() -> Box<dyn ModelLearner> {
-    Box::new(GpLearner::default())
 }
 
 /// A copy of a typetag component, through its serialized form (they are not `Clone`).
@@ -160,15 +169,8 @@ impl Experiment {
         toml::to_string(self).map_err(|e| field("experiment", e.to_string()))
     }
 
-    /// Refuses bad problem and component settings (the session's budgets are a `Checked`
-    /// value: refused when read).
+    /// Refuses components that do not fit together (each was checked on its own when read).
     pub fn validate(&self) -> Result<()> {
-        self.problem.validate()?;
-        self.model.validate()?;
-        self.optimizer.validate()?;
-        if let Some(p) = &self.policy {
-            p.validate()?;
-        }
         let cost = self.cost()?;
         let par = self.parametrization()?;
         let state_inputs = self.problem.layout().policy_inputs.len();
@@ -198,7 +200,7 @@ impl Experiment {
         Ok(LearningSettings {
             session: self.session.clone(),
             optimizer: self.optimizer.clone(),
-            model: std::sync::Arc::from(copy(self.model.as_ref(), "model")?),
+            model: self.model.clone(),
         })
     }
 }

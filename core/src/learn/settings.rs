@@ -1,12 +1,11 @@
 //! What a learning session runs with: the `[session]` table's budgets and seed, the horizon
 //! schedule, and the optimizer and model learner beside them. Checked once, when made: a
-//! [`LearningSettings`] holds a [`Checked`] session, so the learner need not check again.
+//! [`LearningSettings`] holds each as a [`Checked`] value, so the learner need not check again.
 
 use crate::error::{Checked, Error, Result, Validate};
-use crate::model::{GpLearner, ModelLearner};
-use crate::optim::Optimizer;
+use crate::model::CheckedModelLearner;
+use crate::optim::CheckedOptimizer;
 use serde::{Deserialize, Serialize};
-use std::sync::Arc;
 
 /// What a session runs with: its budgets and seed (the `[session]` table of an experiment,
 /// the one type for them), the policy optimizer and the dynamics model's learner.
@@ -14,9 +13,9 @@ use std::sync::Arc;
 pub struct LearningSettings {
     pub session: Checked<SessionConfig>,
     /// The policy optimizer and its budgets.
-    pub optimizer: Arc<dyn Optimizer>,
+    pub optimizer: CheckedOptimizer,
     /// How each task's dynamics model is fitted.
-    pub model: Arc<dyn ModelLearner>,
+    pub model: CheckedModelLearner,
 }
 
 impl Default for LearningSettings {
@@ -24,7 +23,7 @@ impl Default for LearningSettings {
         Self {
             session: SessionConfig::default().checked().expect("the default session is valid"),
             optimizer: crate::optim::default_optimizer(),
-            model: Arc::new(GpLearner::default()),
+            model: crate::model::default_model(),
         }
     }
 }

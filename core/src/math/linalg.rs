@@ -203,19 +203,17 @@ fn dot_columns_avx2(c: &mut DMatrix<f64>, a: &DMatrix<f64>, b: &DMatrix<f64>) {
 }
 
 /// From this size on, triangular inverses and the products of large factors go through faer,
-/// faster than nalgebra's from about 200 (K⁻¹ from its factor at 300: 6.5 → 2.5 ms); the
-/// small matrices of moment matching stay in nalgebra.
+/// faster than nalgebra's there (the book's performance section has the figures); the small
+/// matrices of moment matching stay in nalgebra.
 pub const FAER_FROM: usize = 150;
 
-/// From this size on, K⁻¹ from its Cholesky factor goes through faer: at the size of a GP's
-/// training set (n = 100) it takes about half of nalgebra's solves (one NLML and its gradient,
-/// the inverse included: 0.65 → 0.44 ms, `examples/bench_pieces.rs`).
+/// From this size on, K⁻¹ from its Cholesky factor goes through faer: already at the size of
+/// a GP's training set (n = 100) it is faster than nalgebra's solves (`bench_pieces`).
 pub const INVERSE_FAER_FROM: usize = 64;
 
 /// Runs a faer computation, then clears the upper halves of the vector registers. faer's x86
 /// kernels return with them dirty (no `vzeroupper`), which makes every later SSE instruction
-/// wait on them: glibc's `exp` ran 16× slower after one faer product (measured: a 300×300 SE
-/// kernel matrix took 14 ms instead of 0.8 ms).
+/// wait on them: glibc's `exp` runs an order of magnitude slower after one faer product.
 fn with_faer<R>(f: impl FnOnce() -> R) -> R {
     let r = f();
     clear_upper_state();

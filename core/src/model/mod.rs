@@ -5,11 +5,12 @@
 
 pub mod data;
 
-use crate::error::{Error, Result};
+use crate::error::{Checked, Error, Result, Validate};
 use crate::gp::{GpModel, GpPosterior, SparseGpModel, SparseOptions, TrainOptions};
 use crate::math::moments::MomentsWithJacobians;
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
+use std::sync::Arc;
 
 /// A probabilistic model of a task's dynamics that can propagate a Gaussian input
 /// (augmented state and control) to the Gaussian of its outputs (state differences or next
@@ -127,6 +128,21 @@ impl GpLearner {
             ("model.train.noise_floor", self.train.noise_floor),
         ]
     }
+}
+
+/// A model learner as a session holds it: shared, and checked once.
+pub type CheckedModelLearner = Checked<Arc<dyn ModelLearner>>;
+
+impl Validate for Arc<dyn ModelLearner> {
+    fn validate(&self) -> Result<()> {
+        ModelLearner::validate(self.as_ref())
+    }
+}
+
+/// The model learner of a session that names none: a GP with its default settings.
+pub fn default_model() -> CheckedModelLearner {
+    let gp: Arc<dyn ModelLearner> = Arc::new(GpLearner::default());
+    gp.checked().expect("the default GP learner is valid")
 }
 
 #[typetag::serde(name = "gp")]

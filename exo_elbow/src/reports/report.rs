@@ -3,6 +3,7 @@
 
 use crate::scenarios::experiment::{TaskTest, learn_strategy, test_on_task, test_seed, test_strategy};
 use crate::scenarios::scenario::{ScenarioConfig, TaskVariable};
+use mtpilco_core::error::Checked;
 use mtpilco_core::learn::task::file_safe;
 use mtpilco_core::{Error, Result};
 use serde::{Deserialize, Serialize};
@@ -130,7 +131,7 @@ pub fn compare_multitask(results: &Results) -> Result<Vec<Comparison>> {
 
 /// Learns every method's strategy and tests it on every task; trials, strategies, results
 /// and charts go to `out`. `progress` hears one line per finished step.
-pub fn reproduce(config: &ScenarioConfig, out: &Path, progress: &mut dyn FnMut(&str)) -> Result<Results> {
+pub fn reproduce(config: &Checked<ScenarioConfig>, out: &Path, progress: &mut dyn FnMut(&str)) -> Result<Results> {
     let t0 = std::time::Instant::now();
     let io = |what: &str, e: std::io::Error| Error::Invalid { what: what.to_string(), reason: e.to_string() };
     std::fs::create_dir_all(out).map_err(|e| io(&out.display().to_string(), e))?;

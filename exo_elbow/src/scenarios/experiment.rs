@@ -5,9 +5,9 @@
 use crate::scenarios::scenario::{Method, ScenarioConfig, TaskSpec};
 use crate::user::sim::{CONTROL_PERIOD, ExoSim};
 use mtpilco_core::cost::SaturatingCost;
-use mtpilco_core::error::Validate;
+use mtpilco_core::error::{Checked, Validate};
 use mtpilco_core::learn::checkpoint::Checkpoint;
-use mtpilco_core::learn::experiment::{Experiment, Problem, run_durable, start_distribution};
+use mtpilco_core::learn::experiment::{Experiment, Problem, checked_problem, run_durable, start_distribution};
 use mtpilco_core::learn::observer::{Observer, Silent};
 use mtpilco_core::learn::settings::SessionConfig;
 use mtpilco_core::learn::task::{LearningTask, file_safe};
@@ -214,7 +214,8 @@ impl std::fmt::Debug for DeviceBinding {
 /// parameter the strategy is given (the task's η for multi-task, 1 for single-task).
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct ExoProblem {
-    pub scenario: ScenarioConfig,
+    /// Checked when read (and when made from a checked scenario).
+    pub scenario: Checked<ScenarioConfig>,
     /// Indices into `scenario.train`.
     pub training: Vec<usize>,
     /// Task parameter given to the strategy on each training task.
@@ -229,7 +230,7 @@ pub struct ExoProblem {
 
 impl ExoProblem {
     /// The problem of `method` in `config` (no assistance has none).
-    pub fn of(config: &ScenarioConfig, method: &Method) -> Self {
+    pub fn of(config: &Checked<ScenarioConfig>, method: &Method) -> Self {
         let training = method.training_tasks(config);
         let etas = training.iter().map(|&k| method.eta(&config.train[k])).collect();
         Self { scenario: config.clone(), training, etas, eta_input: method.eta_input(), device: None }
@@ -239,7 +240,6 @@ impl ExoProblem {
 #[typetag::serde(name = "exo-elbow")]
 impl Problem for ExoProblem {
     fn validate(&self) -> Result<()> {
-        self.scenario.validate()?;
         if self.training.is_empty() || self.training.len() != self.etas.len() {
             return Err(Error::Invalid {
                 what: "problem.training".into(),
@@ -317,19 +317,19 @@ impl Problem for ExoProblem {
 }
 
 /// Session `session` of `method` as an experiment (its own seed, the scenario's budgets).
-pub fn session_experiment(config: &ScenarioConfig, method: &Method, session: usize) -> Result<Experiment> {
+pub fn session_experiment(config: &Checked<ScenarioConfig>, method: &Method, session: usize) -> Result<Experiment> {
     session_experiment_on(config, method, session, None)
 }
 
 /// [`session_experiment`] on a device (`None`: the simulator).
 pub fn session_experiment_on(
-    config: &ScenarioConfig,
+    config: &Checked<ScenarioConfig>,
     method: &Method,
     session: usize,
     device: Option<DeviceBinding>,
 ) -> Result<Experiment> {
     Ok(Experiment {
-        problem: Box::new(ExoProblem { device, ..ExoProblem::of(config, method) }),
+        problem: checked_problem(ExoProblem { device, ..ExoProblem::of(config, method) })?,
         session: SessionConfig {
             initial_trials: config.initial_trials,
             iterations: config.learning_trials,
@@ -344,7 +344,7 @@ pub fn session_experiment_on(
         }
         .checked()?,
         optimizer: config.optimizer.clone(),
-        model: Box::new(mtpilco_core::model::GpLearner::default()),
+        model: mtpilco_core::model::default_model(),
         cost: None,
         policy: None,
         parametrization: None,
@@ -378,7 +378,7 @@ pub struct TaskSensitivity {
 /// started again on the same folder it continues from its checkpoint and ends exactly as if it
 /// had never stopped.
 pub fn learn_session(
-    config: &ScenarioConfig,
+    config: &Checked<ScenarioConfig>,
     method: &Method,
     session: usize,
     dir: Option<&Path>,
@@ -390,7 +390,7 @@ pub fn learn_session(
 /// [`learn_session`] on a device (`None`: the simulator): the same session code, trial by
 /// trial. On a device the models are not compared with the simulator.
 pub fn learn_session_on(
-    config: &ScenarioConfig,
+    config: &Checked<ScenarioConfig>,
     method: &Method,
     session: usize,
     dir: Option<&Path>,
@@ -450,7 +450,7 @@ pub fn learn_session_on(
 
 /// Learns a method's strategy: `config.sessions` sessions (in parallel), keeping the one with
 /// the lowest accumulated cost. Trials are written under `out/<method>/session-<s>/`.
-pub fn learn_strategy(config: &ScenarioConfig, method: &Method, out: Option<&Path>) -> Result<Strategy> {
+pub fn learn_strategy(config: &Checked<ScenarioConfig>, method: &Method, out: Option<&Path>) -> Result<Strategy> {
     use rayon::prelude::*;
     let name = method.name(config);
     if *method == Method::NoAssistance {

@@ -4,8 +4,8 @@
 
 use crate::user::params::{ExoParams, in_range, invalid};
 use crate::user::sim::ExoTask;
-use mtpilco_core::error::Checked;
-use mtpilco_core::optim::{Lbfgs, Optimizer};
+use mtpilco_core::error::{Checked, Validate};
+use mtpilco_core::optim::{CheckedOptimizer, Lbfgs, checked_optimizer};
 use mtpilco_core::{Error, Result};
 use serde::{Deserialize, Serialize};
 
@@ -97,7 +97,7 @@ pub struct ScenarioConfig {
     pub familiarization_trials: usize,
     pub test_repetitions: usize,
     #[serde(default = "default_optimizer")]
-    pub optimizer: std::sync::Arc<dyn Optimizer>,
+    pub optimizer: CheckedOptimizer,
     #[serde(default = "one")]
     pub restarts: usize,
     /// Further optimizations per iteration from freshly drawn initial policies (the session's
@@ -132,8 +132,9 @@ fn one() -> usize {
     1
 }
 
-fn default_optimizer() -> std::sync::Arc<dyn Optimizer> {
-    std::sync::Arc::new(Lbfgs { max_iters: 200, max_evaluations: 300, ..Default::default() })
+fn default_optimizer() -> CheckedOptimizer {
+    checked_optimizer(Lbfgs { max_iters: 200, max_evaluations: 300, ..Default::default() })
+        .expect("the scenarios' default optimizer is valid")
 }
 
 /// The bundled scenarios, by name.
@@ -144,7 +145,7 @@ pub const BUNDLED: [(&str, &str); 2] = [
 
 impl ScenarioConfig {
     /// A bundled scenario (`weights` or `trajectories`).
-    pub fn bundled(name: &str) -> Result<Self> {
+    pub fn bundled(name: &str) -> Result<Checked<Self>> {
         let (_, text) = BUNDLED.iter().find(|(n, _)| *n == name).ok_or_else(|| Error::Invalid {
             what: "scenario".into(),
             reason: format!("unknown scenario `{name}`; bundled: weights, trajectories"),
@@ -153,7 +154,7 @@ impl ScenarioConfig {
     }
 
     /// A bundled scenario by name, or a scenario file by its path (ending in `.toml`).
-    pub fn bundled_or_file(name: &str) -> Result<Self> {
+    pub fn bundled_or_file(name: &str) -> Result<Checked<Self>> {
         if !name.ends_with(".toml") {
             return Self::bundled(name);
         }
@@ -163,11 +164,10 @@ impl ScenarioConfig {
     }
 
     /// Parses and validates a config; errors name the field.
-    pub fn from_toml(text: &str, origin: &str) -> Result<Self> {
+    pub fn from_toml(text: &str, origin: &str) -> Result<Checked<Self>> {
         let c: Self =
             toml::from_str(text).map_err(|e| Error::Invalid { what: origin.to_string(), reason: e.to_string() })?;
-        c.validate()?;
-        Ok(c)
+        c.checked()
     }
 
     /// The simulated user's parameters.
@@ -178,7 +178,7 @@ impl ScenarioConfig {
         }
     }
 
-    /// Every bounded field as (name, value, lowest, highest): what [`ScenarioConfig::validate`]
+    /// Every bounded field as (name, value, lowest, highest): what [`Validate::validate`]
     /// checks and the book's configuration reference lists (counts as whole numbers).
     pub fn ranges(&self) -> Vec<(&'static str, f64, f64, f64)> {
         let count = |n: usize| n as f64;
@@ -199,8 +199,27 @@ impl ScenarioConfig {
         ]
     }
 
+    /// Every task the strategies are tested on: the training tasks, then the test tasks.
+    pub fn all_tasks(&self) -> Vec<(TaskSpec, bool)> {
+        self.train.iter().map(|t| (t.clone(), true)).chain(self.test.iter().map(|t| (t.clone(), false))).collect()
+    }
+
+    /// The methods compared: multi-task, single-task on each training task, no assistance,
+    /// then the extra methods beyond the paper.
+    pub fn methods(&self) -> Vec<Method> {
+        let mut m = vec![Method::MultiTask];
+        m.extend((0..self.train.len()).map(Method::SingleTask));
+        m.push(Method::NoAssistance);
+        m.extend(self.extra_methods.iter().map(|e| match e {
+            ExtraMethod::EtaInformed => Method::MultiTaskEtaInformed,
+        }));
+        m
+    }
+}
+
+impl Validate for ScenarioConfig {
     /// Refuses out-of-range values and tasks the simulated user cannot do.
-    pub fn validate(&self) -> Result<()> {
+    fn validate(&self) -> Result<()> {
         let params = self.user_params()?;
         for (field, value, lo, hi) in self.ranges() {
             in_range(field, value, lo, hi)?;
@@ -230,23 +249,6 @@ impl ScenarioConfig {
             return Err(invalid("test", reason));
         }
         Ok(())
-    }
-
-    /// Every task the strategies are tested on: the training tasks, then the test tasks.
-    pub fn all_tasks(&self) -> Vec<(TaskSpec, bool)> {
-        self.train.iter().map(|t| (t.clone(), true)).chain(self.test.iter().map(|t| (t.clone(), false))).collect()
-    }
-
-    /// The methods compared: multi-task, single-task on each training task, no assistance,
-    /// then the extra methods beyond the paper.
-    pub fn methods(&self) -> Vec<Method> {
-        let mut m = vec![Method::MultiTask];
-        m.extend((0..self.train.len()).map(Method::SingleTask));
-        m.push(Method::NoAssistance);
-        m.extend(self.extra_methods.iter().map(|e| match e {
-            ExtraMethod::EtaInformed => Method::MultiTaskEtaInformed,
-        }));
-        m
     }
 }
 

@@ -5,6 +5,7 @@
 
 use crate::reports::report::{MethodResult, Results, Stat, TaskResult, compare_multitask, reproduce, write_json};
 use crate::scenarios::scenario::ScenarioConfig;
+use mtpilco_core::error::Checked;
 use mtpilco_core::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
@@ -72,7 +73,7 @@ pub fn seed_folder(out: &Path, seed: u64) -> PathBuf {
 /// Runs `config` with seeds `first, first + 1, …` (`count` of them, two at a time: one per
 /// core), each into its own folder, then summarizes. `progress` hears one line per seed.
 pub fn reproduce_seeds(
-    config: &ScenarioConfig,
+    config: &Checked<ScenarioConfig>,
     first: u64,
     count: usize,
     out: &Path,
@@ -84,8 +85,7 @@ pub fn reproduce_seeds(
     let results: Vec<Results> = seeds
         .par_iter()
         .map(|&seed| {
-            let mut c = config.clone();
-            c.seed = seed;
+            let c = config.clone().change(|c| c.seed = seed)?;
             let r = reproduce(&c, &seed_folder(out, seed), &mut |_| {})?;
             progress(&format!("seed {seed}: done in {:.0} s", r.wall_s));
             Ok(r)

@@ -401,7 +401,7 @@ pub fn calibration(params: &ExoParams, task: ExoTask, pressure: f64) -> Vec<Cali
 }
 
 /// Every validation figure of `config`'s training tasks, and the calibration table, as text.
-pub fn report(config: &ScenarioConfig) -> Result<String> {
+pub fn report(config: &Checked<ScenarioConfig>) -> Result<String> {
     use std::fmt::Write as _;
     let p = config.user_params()?;
     let mut s = format!("simulated user `{}` on scenario {}\n", config.user, config.name);
