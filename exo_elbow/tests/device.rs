@@ -50,6 +50,13 @@ fn a_connected_device_is_inactive_and_a_passed_self_test_arms_it() {
     d.arm().unwrap();
     assert_eq!(d.supervisor_state(), SupervisorState::Active);
     d.disarm().unwrap();
+    // The same before a self-test (a busy host between connecting and the self-test): its
+    // watchdog proof times the latch it causes, not the one already there.
+    d.pause(0.3).unwrap();
+    assert_eq!(d.device_faults(), mtpilco_exo_elbow::device::protocol::fault::WATCHDOG);
+    let report = d.self_test().unwrap();
+    let proof = report.checks.iter().find(|c| c.name == "watchdog proof").unwrap();
+    assert!(report.passed, "{}: {}", proof.name, proof.detail);
 }
 
 /// Largest difference of each state entry and of the controls between two trials.

@@ -735,8 +735,16 @@ impl Driver {
     }
 
     fn watchdog_proof(&mut self) -> std::result::Result<String, String> {
-        // Feed it once more, then starve it.
-        self.idle_tick().map_err(|e| e.to_string())?;
+        // Feed it, reading the batches queued meanwhile. A watchdog already latched on the
+        // vented, disarmed device is the host's own doing (descheduled for longer than the
+        // watchdog before the proof, on a busy machine): cleared, so that the proof times the
+        // latch it causes, not that one. Then starve it.
+        for _ in 0..CATCH_UP_TICKS {
+            self.idle_tick().map_err(|e| e.to_string())?;
+        }
+        if self.latest.as_ref().is_some_and(|(b, _)| quiet_latch(b.faults, b.status)) {
+            self.clear_own_watchdog_fault()?;
+        }
         let last_command = self.sent_at.back().map(|s| s.1).unwrap_or(self.transport.now());
         self.feeding = false;
         let mut seen = None;
