@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Builds the book with the pictures and outputs it shows made by the project itself, then
-# mdbook: the robot tutorial followed in an empty folder (book/tutorial/run.sh), the pendulum
+# mdbook: the robot tutorial followed in an empty folder (book/tutorial/run.sh), the
+# exoskeleton chapters' commands in their short mode (book/exoskeleton/run.sh), the pendulum
 # session of the concepts chapter, and the main command's weights run of the quick start.
 # About four minutes after the release build (`cargo build --release`); mdbook on the PATH.
 set -euo pipefail
@@ -10,6 +11,7 @@ work="$(mktemp -d)"
 trap 'rm -rf "$work"' EXIT
 mkdir -p "$gen"
 "$book/tutorial/run.sh"
+"$book/exoskeleton/run.sh"
 cd "$book/.."
 mtpilco() { cargo run --release --quiet -- "$@"; }
 # Concepts: a pendulum session's prediction against its last trial, and its cost per iteration.

@@ -1,0 +1,112 @@
+#!/usr/bin/env bash
+# Runs every command of the book's exoskeleton chapters (book/src/exoskeleton.md and
+# hardware.md) in a fresh folder, in a short mode, and keeps what each printed in
+# book/src/exoskeleton-output/ (the chapters include the commands from this file and show the
+# outputs).
+#
+# The short mode, the one departure from a reader's run (a full run takes an hour): the
+# commands are the chapters' own, but `cargo` below is a function that runs the built mtpilco
+# with three substitutions — `--scenario weights|trajectories` (but for `exo validate`, whose
+# figures are the simulated user's) reads a copy of the bundled scenario cut to one session per method, two initial and two learning trials, 20 basis
+# functions, a small optimizer budget and two test repetitions; `--seeds 10` runs two seeds,
+# `--trials 5` two trials, `--seconds 600` five seconds; `exo frontier` searches three pressure
+# levels in one sweep. And the emulator's
+# pseudo-terminal is whatever path it printed, not the chapter's /dev/pts/3.
+set -euo pipefail
+root="$(cd "$(dirname "$0")/../.." && pwd)"
+out="$root/book/src/exoskeleton-output"
+work="$(mktemp -d)"
+emulator=""
+stop_emulator() { [[ -z $emulator ]] || { pkill -P "$emulator" 2>/dev/null; kill "$emulator" 2>/dev/null; } || true; }
+trap 'stop_emulator; rm -rf "$work"' EXIT
+mkdir -p "$out"
+bin="$root/target/release/mtpilco"
+[[ -x $bin ]] || (cd "$root" && command cargo build --release --quiet)
+
+for scenario in weights trajectories; do
+  sed -e 's/^sessions = .*/sessions = 1/' -e 's/^initial_trials = .*/initial_trials = 2/' \
+    -e 's/^learning_trials = .*/learning_trials = 2/' -e 's/^basis_functions = .*/basis_functions = 20/' \
+    -e 's/^familiarization_trials = .*/familiarization_trials = 2/' -e 's/^test_repetitions = .*/test_repetitions = 2/' \
+    -e 's/^max_iters = .*/max_iters = 20/' -e 's/^max_evaluations = .*/max_evaluations = 30/' \
+    "$root/exo_elbow/scenarios/$scenario.toml" > "$work/$scenario-short.toml"
+done
+pty=""
+
+cargo() { # `cargo run --release -- ARGS`, as the chapters write it, in the short mode
+  [[ $1 == run && $2 == --release && $3 == -- ]] || { echo "not a chapter command: cargo $*" >&2; return 1; }
+  shift 3
+  local args=()
+  while (($#)); do
+    case "$1" in
+      --scenario) [[ ${args[1]} == validate ]] && args+=("$1" "$2") || args+=(--config "$work/$2-short.toml"); shift 2 ;;
+      --seeds) args+=(--seeds 2); shift 2 ;;
+      --seconds) args+=(--seconds 5); shift 2 ;;
+      --trials) args+=(--trials 2); shift 2 ;;
+      /dev/pts/3) args+=("$pty"); shift ;;
+      *) args+=("$1"); shift ;;
+    esac
+  done
+  if [[ ${args[0]} == exo && ${args[1]} == frontier ]]; then args+=(--levels 3 --sweeps 1); fi
+  "$bin" "${args[@]}"
+}
+
+cd "$work"
+# ANCHOR: reproduce
+cargo run --release -- exo reproduce --scenario weights --out results/weights
+cargo run --release -- exo reproduce --scenario trajectories --out results/trajectories
+# ANCHOR_END: reproduce
+cp results/weights/table.txt "$out/weights-table.txt"
+# ANCHOR: seeds
+cargo run --release -- exo reproduce --scenario weights --seeds 10 --out results/weights-10
+# ANCHOR_END: seeds
+cp results/weights-10/summary.txt "$out/weights-summary.txt"
+{
+# ANCHOR: evaluate
+cargo run --release -- exo evaluate results/weights --method multi-task --eta 1.6 --load 4 --user weak
+# ANCHOR_END: evaluate
+} | tee "$out/evaluate.txt"
+# ANCHOR: session
+cargo run --release -- exo learn --scenario weights --method multi-task --out s1
+# killed? continue where the checkpoint left it:
+cargo run --release -- exo resume s1
+cargo run --release -- plot s1      # cost per iteration, prediction ± 2σ against the last trial
+# ANCHOR_END: session
+ls s1 > "$out/session-files.txt"
+{
+# ANCHOR: frontier
+cargo run --release -- exo frontier results/weights
+# ANCHOR_END: frontier
+} | tee "$out/frontier.txt"
+{
+# ANCHOR: validate
+cargo run --release -- exo validate --scenario weights
+# ANCHOR_END: validate
+} | tee "$out/validate.txt"
+
+# The hardware chapter, against the emulator. The emulator serves until killed; the next
+# commands wait for the path it prints.
+{
+# ANCHOR: emulate
+cargo run --release -- exo emulate --link pty
+# ANCHOR_END: emulate
+} > "$work/emulator.txt" 2> "$work/emulator.log" &
+emulator=$!
+for _ in $(seq 100); do
+  pty="$(grep -o '/dev/pts/[0-9]*' "$work/emulator.txt" | head -1 || true)"
+  [[ -n $pty ]] && break
+  sleep 0.1
+done
+[[ -n $pty ]] || { echo "the emulator printed no pseudo-terminal" >&2; cat "$work/emulator.log" >&2; exit 1; }
+{
+# ANCHOR: selftest
+cargo run --release -- exo selftest --device /dev/pts/3
+# ANCHOR_END: selftest
+} | tee "$out/selftest.txt"
+# ANCHOR: device-learn
+cargo run --release -- exo learn --device /dev/pts/3 --scenario weights --method "single-task 2.5 kg" --out lab/s1
+# ANCHOR_END: device-learn
+ls lab/s1 > "$out/lab-session-files.txt"
+# ANCHOR: device-run
+cargo run --release -- exo run --device /dev/pts/3 lab/s1/strategy.json --eta 1.2 --load 3.0 --trials 5 --out lab/run
+cargo run --release -- exo timing --device /dev/pts/3 --seconds 600 --out lab/timing
+# ANCHOR_END: device-run
