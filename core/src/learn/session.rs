@@ -253,11 +253,6 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
         &self.settings
     }
 
-    /// The start distribution of the predictions (mean, covariance).
-    pub fn start(&self) -> (&DVector<f64>, &DMatrix<f64>) {
-        (&self.m0, &self.s0)
-    }
-
     /// Sets how the fresh restarts (`settings.session.fresh_restarts`) draw their policies.
     pub fn set_fresh_policy(&mut self, draw: FreshPolicy<'a, P>) {
         self.fresh_policy = Some(draw);
