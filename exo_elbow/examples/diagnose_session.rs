@@ -11,7 +11,7 @@ fn main() -> mtpilco_core::Result<()> {
     let name = args.first().map(String::as_str).unwrap_or("weights");
     let mut c = ScenarioConfig::bundled_or_file(name)?;
     if short {
-        c = c.change(shorten)?;
+        c = c.change(ScenarioConfig::shorten)?;
     }
     let method = match args.get(1).map(String::as_str) {
         Some("0") => Method::SingleTask(0),
@@ -41,18 +41,4 @@ fn main() -> mtpilco_core::Result<()> {
         }
     }
     Ok(())
-}
-
-/// The CI budget: two initial trials, one learning iteration, a small policy.
-fn shorten(c: &mut ScenarioConfig) {
-    c.initial_trials = 2;
-    c.learning_trials = 1;
-    c.basis_functions = 10;
-    c.optimizer = mtpilco_core::optim::checked_optimizer(mtpilco_core::optim::Lbfgs {
-        max_iters: 10,
-        max_evaluations: 15,
-        memory: 5,
-        ..Default::default()
-    })
-    .expect("the CI budget is valid");
 }

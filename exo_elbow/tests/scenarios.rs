@@ -75,25 +75,31 @@ fn an_evaluated_task_parameter_that_is_not_a_number_is_refused_by_name() {
 }
 
 fn small() -> Checked<ScenarioConfig> {
-    let optimizer = mtpilco_core::optim::checked_optimizer(mtpilco_core::optim::Lbfgs {
-        max_iters: 10,
-        max_evaluations: 15,
-        memory: 5,
-        ..Default::default()
-    })
-    .unwrap();
     let shrink = |c: &mut ScenarioConfig| {
-        c.sessions = 1;
-        c.initial_trials = 2;
-        c.learning_trials = 1;
-        c.basis_functions = 10;
-        c.test_repetitions = 2;
+        c.shorten();
         c.test.truncate(1);
         // A name that is not a file name: trials and test files must still be stored.
         c.test[0].name = "1.25 kg/light".into();
-        c.optimizer = optimizer;
     };
     ScenarioConfig::bundled("weights").unwrap().change(shrink).unwrap()
+}
+
+#[test]
+fn with_emg_levels_the_model_learns_the_envelopes_themselves_and_the_change_of_the_rest() {
+    use mtpilco_core::learn::observer::Silent;
+    use mtpilco_exo_elbow::scenarios::experiment::session_experiment;
+    let c = small().change(|c| c.model_emg_levels = true).unwrap();
+    let exp = session_experiment(&c, &mtpilco_exo_elbow::Method::MultiTask, 0).unwrap();
+    let layout = exp.problem.layout();
+    assert_eq!((layout.differences.as_slice(), layout.control_copies.as_slice()), ([0, 1].as_slice(), [4].as_slice()));
+    let (cost, par) = (exp.cost().unwrap(), exp.parametrization().unwrap());
+    let (learner, _) =
+        mtpilco_core::learn::experiment::learner(&exp, cost.as_ref(), par.as_ref(), None, &mut Silent).unwrap();
+    let trials = &learner.tasks()[0].trials;
+    let (_, y) = mtpilco_core::model::data::training_set(&layout, trials).unwrap();
+    let next = &trials[0].states[1];
+    let now = &trials[0].states[0];
+    assert_eq!((y[(0, 0)], y[(0, 2)], y[(0, 3)]), (next[0] - now[0], next[2], next[3]));
 }
 
 #[test]

@@ -255,13 +255,17 @@ impl Problem for ExoProblem {
         Ok(())
     }
     fn layout(&self) -> StateLayout {
+        let mut layout = exo_layout();
         if self.scenario.model_previous_pressure {
             // x = [q, q̇, E_b, E_t, u_{t−1}]: the last command is part of the state, copied
             // from the control by the propagation (the EMG answers a pressure a period late).
-            StateLayout { dynamics_inputs: vec![0, 1, 2, 3, 4], control_copies: vec![4], ..exo_layout() }
-        } else {
-            exo_layout()
+            layout.dynamics_inputs.push(4);
+            layout.control_copies.push(4);
         }
+        if self.scenario.model_emg_levels {
+            layout.differences.retain(|&d| d < 2);
+        }
+        layout
     }
     fn cost(&self) -> Result<Box<dyn mtpilco_core::cost::Cost>> {
         Ok(Box::new(emg_cost_on(if self.scenario.model_previous_pressure { 5 } else { 4 })))

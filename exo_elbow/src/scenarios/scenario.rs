@@ -108,6 +108,14 @@ pub struct ScenarioConfig {
     /// policy and the cost still see [q, q̇, E_b, E_t] only). See [`crate::user::sim::ExoSim`].
     #[serde(default)]
     pub model_previous_pressure: bool,
+    /// The dynamics model predicts the EMG envelopes E_b, E_t themselves rather than their
+    /// change over a period (pilco-matlab's `plant.difi` without them): a filtered envelope
+    /// returns to the movement's own level, where a change accumulates the model's noise from
+    /// step to step. Off in the bundled scenarios, as in the paper (Δ_t = x_{t+1} − x_t for
+    /// every entry): over ten seeds it did not change the outcome (book: "The simulated
+    /// user", model form).
+    #[serde(default)]
+    pub model_emg_levels: bool,
     /// Methods beyond the paper, reported as extra rows after the paper's (none by default).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub extra_methods: Vec<ExtraMethod>,
@@ -144,6 +152,21 @@ pub const BUNDLED: [(&str, &str); 2] = [
 ];
 
 impl ScenarioConfig {
+    /// Cuts the budgets to what the diagnostics run in CI: one session, two initial trials,
+    /// one learning iteration, a small policy and optimizer, two test repetitions. Apply it with
+    /// [`Checked::change`].
+    pub fn shorten(&mut self) {
+        self.sessions = 1;
+        self.initial_trials = 2;
+        self.learning_trials = 1;
+        self.basis_functions = 10;
+        self.familiarization_trials = 1;
+        self.test_repetitions = 2;
+        self.optimizer =
+            checked_optimizer(Lbfgs { max_iters: 10, max_evaluations: 15, memory: 5, ..Default::default() })
+                .expect("the CI budget is valid");
+    }
+
     /// A bundled scenario (`weights` or `trajectories`).
     pub fn bundled(name: &str) -> Result<Checked<Self>> {
         let (_, text) = BUNDLED.iter().find(|(n, _)| *n == name).ok_or_else(|| Error::Invalid {

@@ -492,7 +492,7 @@ impl ControlSensitivity {
 /// next two steps when the pressure of step k alone is `du` MPa instead of 0: by the
 /// simulator (the same noise with and without), and by `model` (its predicted means, two
 /// steps, the model state's previous pressure following the control when the scenario keeps
-/// it). Both averaged over the steps.
+/// it, the EMG as a level or a change as the scenario models it). Both averaged over the steps.
 pub fn control_sensitivity(
     config: &ScenarioConfig,
     task: &TaskSpec,
@@ -514,7 +514,9 @@ pub fn control_sensitivity(
             let mut input = x.to_vec();
             input.push(u);
             let (m, _) = model.predict(&DVector::from_vec(input));
-            let mut next: Vec<f64> = (0..4).map(|d| x[d] + m[d]).collect();
+            // The model predicts a change, or the EMG levels themselves (`model_emg_levels`).
+            let mut next: Vec<f64> =
+                (0..4).map(|d| if config.model_emg_levels && d >= 2 { m[d] } else { x[d] + m[d] }).collect();
             if with_previous {
                 next.push(u);
             }
