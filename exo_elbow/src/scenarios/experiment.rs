@@ -445,7 +445,7 @@ pub fn learn_session_on(
             reason: format!("task {} is not a training task", task.name),
         })?;
         if let Some(gp) = task.model.as_ref().and_then(|m| m.as_gp()) {
-            let response = crate::user::validation::control_sensitivity(config, spec, gp, 0.1)?;
+            let response = crate::user::validation::control_sensitivity(config, spec, gp, learner.layout(), 0.1)?;
             sensitivity.push(TaskSensitivity { task: task.name.clone(), response });
         }
     }

@@ -112,8 +112,8 @@ pub struct ScenarioConfig {
     /// change over a period (pilco-matlab's `plant.difi` without them): a filtered envelope
     /// returns to the movement's own level, where a change accumulates the model's noise from
     /// step to step. Off in the bundled scenarios, as in the paper (Δ_t = x_{t+1} − x_t for
-    /// every entry): over ten seeds it did not change the outcome (book: "The simulated
-    /// user", model form).
+    /// every entry): over ten seeds it did not change the outcome (book: "The model, the
+    /// optimizer or the session?").
     #[serde(default)]
     pub model_emg_levels: bool,
     /// Methods beyond the paper, reported as extra rows after the paper's (none by default).

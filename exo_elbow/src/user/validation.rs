@@ -16,6 +16,7 @@ use crate::user::reference::reference;
 use crate::user::sim::{CONTROL_PERIOD, ExoSim, ExoTask, isometric_emg};
 use mtpilco_core::Result;
 use mtpilco_core::error::Checked;
+use mtpilco_core::rollout::propagate::StateLayout;
 use mtpilco_core::system::{Controller, System, Trajectory};
 use nalgebra::{DMatrix, DVector};
 use rand::SeedableRng;
@@ -492,11 +493,12 @@ impl ControlSensitivity {
 /// next two steps when the pressure of step k alone is `du` MPa instead of 0: by the
 /// simulator (the same noise with and without), and by `model` (its predicted means, two
 /// steps, the model state's previous pressure following the control when the scenario keeps
-/// it, the EMG as a level or a change as the scenario models it). Both averaged over the steps.
+/// it, each entry a change or a level as `layout` says). Both averaged over the steps.
 pub fn control_sensitivity(
     config: &ScenarioConfig,
     task: &TaskSpec,
     model: &mtpilco_core::gp::GpPosterior,
+    layout: &StateLayout,
     du: f64,
 ) -> Result<ControlSensitivity> {
     let params = config.user_params()?;
@@ -514,9 +516,8 @@ pub fn control_sensitivity(
             let mut input = x.to_vec();
             input.push(u);
             let (m, _) = model.predict(&DVector::from_vec(input));
-            // The model predicts a change, or the EMG levels themselves (`model_emg_levels`).
             let mut next: Vec<f64> =
-                (0..4).map(|d| if config.model_emg_levels && d >= 2 { m[d] } else { x[d] + m[d] }).collect();
+                (0..4).map(|d| if layout.differences.contains(&d) { x[d] + m[d] } else { m[d] }).collect();
             if with_previous {
                 next.push(u);
             }
