@@ -37,6 +37,12 @@ fn main() -> mtpilco_core::Result<()> {
     let c = ScenarioConfig::bundled_or_file(args.first().map(String::as_str).unwrap_or("trajectories"))?;
     let sessions: usize = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(3);
     let mut scores = [Score::default(), Score::default()];
+    // The two forms' state layouts, as a session with each would use them.
+    let layout = |levels: bool| -> mtpilco_core::Result<StateLayout> {
+        let form = c.clone().change(|c| c.model_emg_levels = levels)?;
+        Ok(session_experiment(&form, &Method::MultiTask, 0)?.problem.layout())
+    };
+    let layouts = [layout(false)?, layout(true)?];
     for s in 0..sessions {
         let exp = session_experiment(&c, &Method::MultiTask, s)?;
         let (cost, par) = (exp.cost()?, exp.parametrization()?);
@@ -47,14 +53,12 @@ fn main() -> mtpilco_core::Result<()> {
             for held in 0..trials.len() {
                 let rest: Vec<Trajectory> =
                     trials.iter().enumerate().filter(|(k, _)| *k != held).map(|(_, t)| t.clone()).collect();
-                for (levels, score) in [false, true].into_iter().zip(scores.iter_mut()) {
-                    let mut layout = learner.layout().clone();
-                    layout.differences = if levels { vec![0, 1] } else { vec![0, 1, 2, 3] };
-                    let (x, y) = training_set(&layout, &rest)?;
+                for (layout, score) in layouts.iter().zip(scores.iter_mut()) {
+                    let (x, y) = training_set(layout, &rest)?;
                     let model = learner.settings().model.fit(x, &y, None, &task.name)?;
                     let gp = model.as_gp().expect("a GP model");
                     let mut rng = StdRng::seed_from_u64(0x6361_6c69 ^ (s * 100 + held) as u64);
-                    score_trial(&layout, gp, &trials[held], score, &mut rng);
+                    score_trial(layout, gp, &trials[held], score, &mut rng);
                 }
             }
         }
