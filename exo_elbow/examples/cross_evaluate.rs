@@ -9,18 +9,13 @@ mod common;
 
 use mtpilco_core::learn::checkpoint::Checkpoint;
 use mtpilco_core::learn::observer::Silent;
-use mtpilco_exo_elbow::Method;
 use mtpilco_exo_elbow::scenarios::experiment::{Strategy, session_experiment};
 use std::path::PathBuf;
 
 fn main() -> mtpilco_core::Result<()> {
     let (folder, args) = common::results_folder("cross-evaluate")?;
     let (c, dir) = (common::config_of(&folder.path)?, folder.path.clone());
-    let method = match args.first().map(String::as_str) {
-        Some("0") => Method::SingleTask(0),
-        Some("1") => Method::SingleTask(1),
-        _ => Method::MultiTask,
-    };
+    let method = common::method_arg(args.first().map(String::as_str));
     let session: usize = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(0);
     let session_dir =
         dir.join(mtpilco_core::learn::task::file_safe(&method.name(&c))).join(format!("session-{session}"));

@@ -1,9 +1,11 @@
 //! Learning diagnostics: predicted and real cost per task and iteration of one session.
 //! `cargo run --release -p mtpilco-exo-elbow --example diagnose_session -- weights [0|1|m] [session] [--short]`
 //! (`--short`: one learning iteration on a small policy, as CI runs it).
+mod common;
+
 use mtpilco_core::learn::observer::Silent;
+use mtpilco_exo_elbow::ScenarioConfig;
 use mtpilco_exo_elbow::scenarios::experiment::session_experiment;
-use mtpilco_exo_elbow::{Method, ScenarioConfig};
 
 fn main() -> mtpilco_core::Result<()> {
     let short = std::env::args().any(|a| a == "--short");
@@ -13,11 +15,7 @@ fn main() -> mtpilco_core::Result<()> {
     if short {
         c = c.change(ScenarioConfig::shorten)?;
     }
-    let method = match args.get(1).map(String::as_str) {
-        Some("0") => Method::SingleTask(0),
-        Some("1") => Method::SingleTask(1),
-        _ => Method::MultiTask,
-    };
+    let method = common::method_arg(args.get(1).map(String::as_str));
     let session: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(0);
     let exp = session_experiment(&c, &method, session)?;
     let (cost, par) = (exp.cost()?, exp.parametrization()?);

@@ -77,7 +77,7 @@ fn seed(folder: &Path) -> mtpilco_core::Result<Vec<(usize, usize, usize)>> {
         .iter()
         .enumerate()
         .map(|(k, (spec, _))| {
-            test_on_task(&config, spec, k, &mut |_: usize, _: &nalgebra::DVector<f64>| nalgebra::DVector::zeros(1))
+            test_on_task(&config, spec, k, &mut Strategy::fixed("no-assistance", None).controller(1.0))
                 .map(|t| mean(&t.costs))
         })
         .collect::<mtpilco_core::Result<_>>()?;
@@ -126,12 +126,9 @@ fn seed(folder: &Path) -> mtpilco_core::Result<Vec<(usize, usize, usize)>> {
         let mut below = 0;
         let mut of = 0;
         for (method, c) in &chosen {
-            for (k, (spec, training)) in tasks.iter().enumerate() {
-                let trained_here = match method {
-                    Method::SingleTask(j) => config.train[*j].name == spec.name,
-                    _ => *training,
-                };
-                if trained_here {
+            let training = method.training_tasks(&config);
+            for (k, (spec, is_train)) in tasks.iter().enumerate() {
+                if *is_train && training.iter().any(|&j| config.train[j].name == spec.name) {
                     of += 1;
                     below += usize::from(c[r][k] < none[k]);
                 }

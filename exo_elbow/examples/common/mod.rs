@@ -1,7 +1,19 @@
-//! What the diagnostics of finished runs share: the folder of `exo reproduce` they read.
+//! What the diagnostics share: the folder of `exo reproduce` they read, the method an argument
+//! names.
+#![allow(dead_code, reason = "each example compiles this module and uses part of it")]
 
-use mtpilco_exo_elbow::ScenarioConfig;
+use mtpilco_exo_elbow::{Method, ScenarioConfig};
 use std::path::{Path, PathBuf};
+
+/// The method an argument names: `0` or `1` the single-task method on that training task,
+/// anything else (`m`) the multi-task one.
+pub fn method_arg(arg: Option<&str>) -> Method {
+    match arg {
+        Some("0") => Method::SingleTask(0),
+        Some("1") => Method::SingleTask(1),
+        _ => Method::MultiTask,
+    }
+}
 
 /// The scenario a folder of `exo reproduce` (one seed's) was made with: its `config.toml`.
 pub fn config_of(dir: &Path) -> mtpilco_core::Result<mtpilco_core::error::Checked<ScenarioConfig>> {
