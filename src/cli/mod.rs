@@ -196,6 +196,7 @@ fn bench_objective(file: &Path, runs: usize) -> Result<()> {
             "params": case.params(),
             "median_ms": median,
             "min_ms": times[0],
+            "simd": mtpilco_core::math::simd::level().name(),
             "runs": runs,
             "rel_err_J": ((j - case.expected_j) / case.expected_j).abs(),
             "rel_err_grad": rel_norm_err(g.as_slice(), case.expected_grad.as_slice()),

@@ -2,9 +2,9 @@
 //! the n×n kernel-expectation matrix at a time, kept in L1 cache, reduced to the sums the
 //! derivatives need; with `extra`, also the further contractions the RBF policy's parameter
 //! derivatives need. No n×n matrix is ever stored.
-#![allow(unsafe_code)]
 
-use crate::math::vexp::exp_weights;
+use crate::math::simd;
+use crate::math::vexp::exp_weights_at;
 use nalgebra::{DMatrix, DVector};
 
 /// What the pair's derivatives need from W̃ = weights ∘ Q.
@@ -43,23 +43,23 @@ pub(super) struct PairInputs<'a> {
     pub kinv: Option<&'a DMatrix<f64>>,
 }
 
+/// The sums of one output pair, with the best build of the kernel the CPU runs.
 pub(super) fn pair_sums(p: &PairInputs, keep: bool) -> PairSums {
-    #[cfg(target_arch = "x86_64")]
-    if crate::math::vexp::has_avx2_fma() {
-        // SAFETY: the running CPU supports AVX2 and FMA (checked at run time just above).
-        return unsafe { pair_sums_avx2(p, keep) };
-    }
-    pair_sums_impl(p, keep)
+    pair_sums_at(simd::level(), p, keep)
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn pair_sums_avx2(p: &PairInputs, keep: bool) -> PairSums {
-    pair_sums_impl(p, keep)
+/// [`pair_sums`] with the build `level` (which the CPU must support).
+pub(super) fn pair_sums_at(level: simd::Level, p: &PairInputs, keep: bool) -> PairSums {
+    simd::dispatch!(
+        level,
+        fn kernel<FMA>(level: simd::Level, p: &PairInputs, keep: bool) -> PairSums {
+            pair_sums_impl(level, p, keep)
+        }
+    )
 }
 
 #[inline(always)]
-fn pair_sums_impl(p: &PairInputs, keep: bool) -> PairSums {
+fn pair_sums_impl(level: simd::Level, p: &PairInputs, keep: bool) -> PairSums {
     let (n, d) = p.za.shape();
     let za = p.za.as_slice();
     let mut rs = vec![0.0; n];
@@ -83,7 +83,7 @@ fn pair_sums_impl(p: &PairInputs, keep: bool) -> PairSums {
             }
         }
         let kj = p.kinv.map(|k| &k.as_slice()[n * j..n * (j + 1)]);
-        exp_weights(&mut col, p.ea, p.eb[j], keep.then_some(&mut qcol[..]), p.ba, p.bb[j], kj);
+        exp_weights_at(level, &mut col, p.ea, p.eb[j], keep.then_some(&mut qcol[..]), p.ba, p.bb[j], kj);
         *csj = crate::math::linalg::sum(&col);
         for (r, c) in rs.iter_mut().zip(&col) {
             *r += c;
@@ -114,4 +114,37 @@ fn pair_sums_impl(p: &PairInputs, keep: bool) -> PairSums {
         }
     }
     PairSums { rs: DVector::from_vec(rs), cs: DVector::from_vec(cs), wyb, extra }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every build the CPU runs gives the portable build's sums (to rounding: FMA rounds once).
+    #[test]
+    fn every_build_gives_the_portable_sums() {
+        let (n, d) = (37, 3);
+        let m = |seed: f64| DMatrix::from_fn(n, d, |i, k| (seed * (i * d + k + 1) as f64).sin() * 0.8);
+        let v = |seed: f64| (0..n).map(|i| (seed * (i + 1) as f64).cos() * 0.5).collect::<Vec<_>>();
+        let (za, yb, ya, zb) = (m(0.37), m(0.71), m(1.13), m(1.57));
+        let (ea, eb, ba, bb) = (v(0.3), v(0.9), v(1.7), v(2.3));
+        let kinv = DMatrix::from_fn(n, n, |i, j| 0.01 * ((i + 2 * j) as f64).sin());
+        let inputs =
+            PairInputs { za: &za, yb: &yb, ya: &ya, zb: &zb, ea: &ea, eb: &eb, ba: &ba, bb: &bb, kinv: Some(&kinv) };
+        let flat = |s: &PairSums| {
+            let x = s.extra.as_ref().expect("kept");
+            [&s.rs, &s.cs, &x.q_bb, &x.qt_ba]
+                .iter()
+                .flat_map(|v| v.iter().copied())
+                .chain([&s.wyb, &x.wzb, &x.wtza, &x.wtya].iter().flat_map(|m| m.iter().copied()))
+                .collect::<Vec<f64>>()
+        };
+        let reference = flat(&pair_sums_at(simd::Level::Portable, &inputs, true));
+        let scale = reference.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        for level in simd::runnable() {
+            let got = flat(&pair_sums_at(level, &inputs, true));
+            let worst = got.iter().zip(&reference).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+            assert!(worst <= 1e-13 * scale, "{}: differs from portable by {worst:e} (scale {scale:e})", level.name());
+        }
+    }
 }

@@ -2,6 +2,7 @@
 
 use crate::error::{Error, Result};
 use crate::math::scalar::{Scalar, c};
+use crate::math::simd;
 use nalgebra::{Cholesky, DMatrix, Dyn};
 
 /// Jitters tried, in order, when a kernel matrix is not numerically positive definite.
@@ -65,16 +66,11 @@ pub fn symmetrize_columns(jac: &mut DMatrix<f64>, d: usize, offset: usize) {
 
 /// `a · b` for column-major f64 matrices. The moment-matching products are thin (inner or
 /// outer size D ≤ 5), where nalgebra falls back to a slow generic loop; contiguous column
-/// axpys are vectorized by the compiler (with AVX2 and FMA where the CPU has them).
+/// axpys are vectorized by the compiler (in the CPU's best build, [`simd`]).
 pub fn matmul(a: &DMatrix<f64>, b: &DMatrix<f64>) -> DMatrix<f64> {
     assert_eq!(a.ncols(), b.nrows(), "matmul: inner dimensions");
     let mut c = DMatrix::zeros(a.nrows(), b.ncols());
-    let coef = |l: usize, j: usize| b[(l, j)];
-    if simd() {
-        axpy_columns_avx2(c.as_mut_slice(), a, &coef);
-    } else {
-        axpy_columns(c.as_mut_slice(), a, coef);
-    }
+    axpy_columns(c.as_mut_slice(), a, &|l, j| b[(l, j)]);
     c
 }
 
@@ -82,64 +78,52 @@ pub fn matmul(a: &DMatrix<f64>, b: &DMatrix<f64>) -> DMatrix<f64> {
 pub fn matmul_nt(a: &DMatrix<f64>, b: &DMatrix<f64>) -> DMatrix<f64> {
     assert_eq!(a.ncols(), b.ncols(), "matmul_nt: inner dimensions");
     let mut c = DMatrix::zeros(a.nrows(), b.nrows());
-    let coef = |l: usize, j: usize| b[(j, l)];
-    if simd() {
-        axpy_columns_avx2(c.as_mut_slice(), a, &coef);
-    } else {
-        axpy_columns(c.as_mut_slice(), a, coef);
-    }
+    axpy_columns(c.as_mut_slice(), a, &|l, j| b[(j, l)]);
     c
 }
 
 /// `aᵀ · b` (columns of both are contiguous, so every entry is one dot product).
 pub fn matmul_tn(a: &DMatrix<f64>, b: &DMatrix<f64>) -> DMatrix<f64> {
     assert_eq!(a.nrows(), b.nrows(), "matmul_tn: inner dimensions");
-    let mut c = DMatrix::zeros(a.ncols(), b.ncols());
-    if simd() {
-        dot_columns_avx2(&mut c, a, b);
-    } else {
-        dot_columns(&mut c, a, b);
-    }
-    c
-}
-
-/// Whether to run the AVX2 + FMA builds of the kernels.
-fn simd() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    return crate::math::vexp::has_avx2_fma();
-    #[cfg(not(target_arch = "x86_64"))]
-    false
-}
-
-/// c[:, j] = Σ_l a[:, l] · coef(l, j) for every column j of c (n rows).
-#[inline(always)]
-fn axpy_columns(c: &mut [f64], a: &DMatrix<f64>, coef: impl Fn(usize, usize) -> f64) {
-    let (n, k) = a.shape();
-    if n == 0 {
-        return;
-    }
-    let asl = a.as_slice();
-    for (j, cj) in c.chunks_exact_mut(n).enumerate() {
-        for l in 0..k {
-            let w = coef(l, j);
-            if w != 0.0 {
-                for (ci, ai) in cj.iter_mut().zip(&asl[l * n..(l + 1) * n]) {
-                    *ci += ai * w;
+    let mut out = DMatrix::zeros(a.ncols(), b.ncols());
+    let c = &mut out;
+    simd::dispatch!(
+        simd::level(),
+        fn kernel<FMA>(c: &mut DMatrix<f64>, a: &DMatrix<f64>, b: &DMatrix<f64>) -> () {
+            let n = a.nrows();
+            let (asl, bsl) = (a.as_slice(), b.as_slice());
+            for j in 0..c.ncols() {
+                for p in 0..c.nrows() {
+                    c[(p, j)] = dot(&asl[p * n..(p + 1) * n], &bsl[j * n..(j + 1) * n]);
                 }
             }
         }
-    }
+    );
+    out
 }
 
-#[inline(always)]
-fn dot_columns(c: &mut DMatrix<f64>, a: &DMatrix<f64>, b: &DMatrix<f64>) {
-    let n = a.nrows();
-    let (asl, bsl) = (a.as_slice(), b.as_slice());
-    for j in 0..c.ncols() {
-        for p in 0..c.nrows() {
-            c[(p, j)] = dot(&asl[p * n..(p + 1) * n], &bsl[j * n..(j + 1) * n]);
+/// c[:, j] = Σ_l a[:, l] · coef(l, j) for every column j of c (n rows).
+fn axpy_columns(c: &mut [f64], a: &DMatrix<f64>, coef: &dyn Fn(usize, usize) -> f64) {
+    simd::dispatch!(
+        simd::level(),
+        fn kernel<FMA>(c: &mut [f64], a: &DMatrix<f64>, coef: &dyn Fn(usize, usize) -> f64) -> () {
+            let (n, k) = a.shape();
+            if n == 0 {
+                return;
+            }
+            let asl = a.as_slice();
+            for (j, cj) in c.chunks_exact_mut(n).enumerate() {
+                for l in 0..k {
+                    let w = coef(l, j);
+                    if w != 0.0 {
+                        for (ci, ai) in cj.iter_mut().zip(&asl[l * n..(l + 1) * n]) {
+                            *ci += ai * w;
+                        }
+                    }
+                }
+            }
         }
-    }
+    )
 }
 
 /// Dot product with eight independent partial sums, so that it vectorizes (a plain `sum()`
@@ -170,36 +154,6 @@ pub fn sum(x: &[f64]) -> f64 {
         }
     }
     acc.iter().sum::<f64>() + tail
-}
-
-#[allow(unsafe_code)]
-fn axpy_columns_avx2(c: &mut [f64], a: &DMatrix<f64>, coef: &dyn Fn(usize, usize) -> f64) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        #[target_feature(enable = "avx2,fma")]
-        fn kernel(c: &mut [f64], a: &DMatrix<f64>, coef: &dyn Fn(usize, usize) -> f64) {
-            axpy_columns(c, a, coef);
-        }
-        // SAFETY: only called when `simd()` detected AVX2 and FMA at run time.
-        unsafe { kernel(c, a, coef) }
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    axpy_columns(c, a, coef);
-}
-
-#[allow(unsafe_code)]
-fn dot_columns_avx2(c: &mut DMatrix<f64>, a: &DMatrix<f64>, b: &DMatrix<f64>) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        #[target_feature(enable = "avx2,fma")]
-        fn kernel(c: &mut DMatrix<f64>, a: &DMatrix<f64>, b: &DMatrix<f64>) {
-            dot_columns(c, a, b);
-        }
-        // SAFETY: only called when `simd()` detected AVX2 and FMA at run time.
-        unsafe { kernel(c, a, b) }
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    dot_columns(c, a, b);
 }
 
 /// From this size on, triangular inverses and the products of large factors go through faer,

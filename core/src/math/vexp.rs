@@ -1,7 +1,8 @@
-#![allow(unsafe_code)]
 //! A vectorizable exponential for the n×n kernel expectations of moment matching, where
 //! `exp` is most of the work (n² per output pair per step). Same accuracy as the C library
 //! (within 2 ulp, tested), written without branches so that the compiler vectorizes it.
+
+use super::simd;
 
 /// 32/ln 2: x = (k/32)·ln 2 + r with |r| ≤ ln2/64.
 const INV_LN2_32: f64 = 46.166_241_308_446_83;
@@ -79,18 +80,28 @@ pub(crate) fn exp_impl<const FMA: bool>(x: f64) -> f64 {
 
 /// Replaces every entry of `x` by its exponential.
 pub fn exp_in_place(x: &mut [f64]) {
-    #[cfg(target_arch = "x86_64")]
-    if has_avx2_fma() {
-        // SAFETY: the running CPU supports AVX2 and FMA (checked at run time just above).
-        return unsafe { exp_in_place_avx2(x) };
-    }
-    exp_in_place_impl::<false>(x);
+    exp_in_place_at(simd::level(), x);
+}
+
+/// [`exp_in_place`] with the build `level` (which the CPU must support).
+pub fn exp_in_place_at(level: simd::Level, x: &mut [f64]) {
+    simd::dispatch!(
+        level,
+        fn kernel<FMA>(x: &mut [f64]) -> () {
+            for v in x.iter_mut() {
+                *v = exp_impl::<FMA>(*v);
+            }
+        }
+    )
 }
 
 /// The kernel-expectation column of moment matching, in place: with a = `col` + `ea` + `eb`,
 /// Q = exp(a) (written to `q` when given) and `col` becomes (β_a β_b − K⁻¹) ∘ Q (without the
-/// K⁻¹ term when `kinv` is `None`).
-pub fn exp_weights(
+/// K⁻¹ term when `kinv` is `None`). Its own function per build: inlined into the caller's
+/// loop over columns, the compiler no longer vectorizes it (the objective ran 1.9× slower).
+#[allow(clippy::too_many_arguments, reason = "the column's inputs, as the caller holds them")]
+pub(crate) fn exp_weights_at(
+    level: simd::Level,
     col: &mut [f64],
     ea: &[f64],
     eb: f64,
@@ -99,78 +110,39 @@ pub fn exp_weights(
     bb: f64,
     kinv: Option<&[f64]>,
 ) {
-    #[cfg(target_arch = "x86_64")]
-    if has_avx2_fma() {
-        // SAFETY: the running CPU supports AVX2 and FMA (checked at run time just above).
-        return unsafe { exp_weights_avx2(col, ea, eb, q, ba, bb, kinv) };
-    }
-    exp_weights_impl::<false>(col, ea, eb, q, ba, bb, kinv);
-}
-
-/// Whether the running CPU has AVX2 and FMA (cached by the standard library).
-#[cfg(target_arch = "x86_64")]
-pub(crate) fn has_avx2_fma() -> bool {
-    std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
-}
-
-#[inline(always)]
-fn exp_in_place_impl<const FMA: bool>(x: &mut [f64]) {
-    for v in x.iter_mut() {
-        *v = exp_impl::<FMA>(*v);
-    }
-}
-
-#[inline(always)]
-fn exp_weights_impl<const FMA: bool>(
-    col: &mut [f64],
-    ea: &[f64],
-    eb: f64,
-    q: Option<&mut [f64]>,
-    ba: &[f64],
-    bb: f64,
-    kinv: Option<&[f64]>,
-) {
-    let n = col.len();
-    let (ea, ba) = (&ea[..n], &ba[..n]);
-    for (c, e) in col.iter_mut().zip(ea) {
-        *c = exp_impl::<FMA>(*c + e + eb);
-    }
-    if let Some(q) = q {
-        q[..n].copy_from_slice(col);
-    }
-    match kinv {
-        Some(k) => {
-            for ((c, b), k) in col.iter_mut().zip(ba).zip(&k[..n]) {
-                *c *= b * bb - k;
+    simd::dispatch!(
+        level,
+        fn kernel<FMA>(
+            col: &mut [f64],
+            ea: &[f64],
+            eb: f64,
+            q: Option<&mut [f64]>,
+            ba: &[f64],
+            bb: f64,
+            kinv: Option<&[f64]>,
+        ) -> () {
+            let n = col.len();
+            let (ea, ba) = (&ea[..n], &ba[..n]);
+            for (c, e) in col.iter_mut().zip(ea) {
+                *c = exp_impl::<FMA>(*c + e + eb);
+            }
+            if let Some(q) = q {
+                q[..n].copy_from_slice(col);
+            }
+            match kinv {
+                Some(k) => {
+                    for ((c, b), k) in col.iter_mut().zip(ba).zip(&k[..n]) {
+                        *c *= b * bb - k;
+                    }
+                }
+                None => {
+                    for (c, b) in col.iter_mut().zip(ba) {
+                        *c *= b * bb;
+                    }
+                }
             }
         }
-        None => {
-            for (c, b) in col.iter_mut().zip(ba) {
-                *c *= b * bb;
-            }
-        }
-    }
-}
-
-// The same loops compiled for AVX2 + FMA: 4 lanes and fused multiply-adds.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn exp_in_place_avx2(x: &mut [f64]) {
-    exp_in_place_impl::<true>(x);
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn exp_weights_avx2(
-    col: &mut [f64],
-    ea: &[f64],
-    eb: f64,
-    q: Option<&mut [f64]>,
-    ba: &[f64],
-    bb: f64,
-    kinv: Option<&[f64]>,
-) {
-    exp_weights_impl::<true>(col, ea, eb, q, ba, bb, kinv);
+    )
 }
 
 #[cfg(test)]
@@ -196,26 +168,32 @@ mod tests {
     }
 
     #[test]
-    fn dispatched_kernels_agree_with_the_portable_ones() {
+    fn every_build_the_cpu_runs_matches_the_c_library() {
         let grid: Vec<f64> = (0..400_001).map(|i| -700.0 + 1400.0 * i as f64 / 400_000.0).collect();
-        let mut a = grid.clone();
-        exp_in_place(&mut a);
-        let worst = a.iter().zip(&grid).map(|(v, x)| ((v - x.exp()) / x.exp()).abs()).fold(0.0, f64::max);
-        assert!(worst < 4.5e-16, "dispatched exp: worst relative error {worst:e}");
+        for level in simd::runnable() {
+            let mut a = grid.clone();
+            exp_in_place_at(level, &mut a);
+            let worst = a.iter().zip(&grid).map(|(v, x)| ((v - x.exp()) / x.exp()).abs()).fold(0.0, f64::max);
+            assert!(worst < 4.5e-16, "{} exp: worst relative error {worst:e}", level.name());
+        }
+    }
+
+    #[test]
+    fn the_weights_are_the_kernel_column_times_beta_beta_minus_kinv() {
         let n = 37;
         let ea: Vec<f64> = (0..n).map(|i| 0.01 * i as f64).collect();
         let ba: Vec<f64> = (0..n).map(|i| 1.0 - 0.05 * i as f64).collect();
         let k: Vec<f64> = (0..n).map(|i| 0.3 * i as f64).collect();
         let base: Vec<f64> = (0..n).map(|i| -1.0 + 0.02 * i as f64).collect();
-        let (mut c1, mut c2) = (base.clone(), base.clone());
-        let mut q = vec![0.0; n];
-        exp_weights(&mut c1, &ea, 0.2, Some(&mut q), &ba, 0.7, Some(&k));
-        exp_weights_impl::<false>(&mut c2, &ea, 0.2, None, &ba, 0.7, Some(&k));
-        for i in 0..n {
-            let qi = (base[i] + ea[i] + 0.2).exp();
-            assert!(((q[i] - qi) / qi).abs() < 1e-15);
-            assert!((c1[i] - c2[i]).abs() <= 1e-15 * c2[i].abs().max(1e-300));
-            assert!((c1[i] - (ba[i] * 0.7 - k[i]) * qi).abs() < 1e-14 * (1.0 + c1[i].abs()));
+        for level in simd::runnable() {
+            let mut c = base.clone();
+            let mut q = vec![0.0; n];
+            exp_weights_at(level, &mut c, &ea, 0.2, Some(&mut q), &ba, 0.7, Some(&k));
+            for i in 0..n {
+                let qi = (base[i] + ea[i] + 0.2).exp();
+                assert!(((q[i] - qi) / qi).abs() < 1e-15, "{}", level.name());
+                assert!((c[i] - (ba[i] * 0.7 - k[i]) * qi).abs() < 1e-14 * (1.0 + c[i].abs()), "{}", level.name());
+            }
         }
     }
 }
