@@ -4,7 +4,7 @@
 //! derivatives need. No n×n matrix is ever stored.
 
 use crate::math::simd;
-use crate::math::vexp::exp_weights_at;
+use crate::math::vexp::{ColumnTerms, exp_weights_at};
 use nalgebra::{DMatrix, DVector};
 
 /// What the pair's derivatives need from W̃ = weights ∘ Q.
@@ -83,7 +83,8 @@ fn pair_sums_impl(level: simd::Level, p: &PairInputs, keep: bool) -> PairSums {
             }
         }
         let kj = p.kinv.map(|k| &k.as_slice()[n * j..n * (j + 1)]);
-        exp_weights_at(level, &mut col, p.ea, p.eb[j], keep.then_some(&mut qcol[..]), p.ba, p.bb[j], kj);
+        let terms = ColumnTerms { ea: p.ea, eb: p.eb[j], ba: p.ba, bb: p.bb[j], kinv: kj };
+        exp_weights_at(level, &mut col, keep.then_some(&mut qcol[..]), &terms);
         *csj = crate::math::linalg::sum(&col);
         for (r, c) in rs.iter_mut().zip(&col) {
             *r += c;

@@ -95,41 +95,34 @@ pub fn exp_in_place_at(level: simd::Level, x: &mut [f64]) {
     )
 }
 
+/// What turns column j of the kernel expectations into its weights: the row terms `ea` and
+/// `ba` (one per training point), the column's `eb` and `bb`, and K⁻¹'s column when the
+/// pair needs it.
+pub(crate) struct ColumnTerms<'a> {
+    pub ea: &'a [f64],
+    pub eb: f64,
+    pub ba: &'a [f64],
+    pub bb: f64,
+    pub kinv: Option<&'a [f64]>,
+}
+
 /// The kernel-expectation column of moment matching, in place: with a = `col` + `ea` + `eb`,
 /// Q = exp(a) (written to `q` when given) and `col` becomes (β_a β_b − K⁻¹) ∘ Q (without the
 /// K⁻¹ term when `kinv` is `None`). Its own function per build: inlined into the caller's
 /// loop over columns, the compiler no longer vectorizes it (the objective ran 1.9× slower).
-#[allow(clippy::too_many_arguments, reason = "the column's inputs, as the caller holds them")]
-pub(crate) fn exp_weights_at(
-    level: simd::Level,
-    col: &mut [f64],
-    ea: &[f64],
-    eb: f64,
-    q: Option<&mut [f64]>,
-    ba: &[f64],
-    bb: f64,
-    kinv: Option<&[f64]>,
-) {
+pub(crate) fn exp_weights_at(level: simd::Level, col: &mut [f64], q: Option<&mut [f64]>, t: &ColumnTerms) {
     simd::dispatch!(
         level,
-        fn kernel<FMA>(
-            col: &mut [f64],
-            ea: &[f64],
-            eb: f64,
-            q: Option<&mut [f64]>,
-            ba: &[f64],
-            bb: f64,
-            kinv: Option<&[f64]>,
-        ) -> () {
+        fn kernel<FMA>(col: &mut [f64], q: Option<&mut [f64]>, t: &ColumnTerms) -> () {
             let n = col.len();
-            let (ea, ba) = (&ea[..n], &ba[..n]);
+            let (ea, ba, eb, bb) = (&t.ea[..n], &t.ba[..n], t.eb, t.bb);
             for (c, e) in col.iter_mut().zip(ea) {
                 *c = exp_impl::<FMA>(*c + e + eb);
             }
             if let Some(q) = q {
                 q[..n].copy_from_slice(col);
             }
-            match kinv {
+            match t.kinv {
                 Some(k) => {
                     for ((c, b), k) in col.iter_mut().zip(ba).zip(&k[..n]) {
                         *c *= b * bb - k;
@@ -188,7 +181,12 @@ mod tests {
         for level in simd::runnable() {
             let mut c = base.clone();
             let mut q = vec![0.0; n];
-            exp_weights_at(level, &mut c, &ea, 0.2, Some(&mut q), &ba, 0.7, Some(&k));
+            exp_weights_at(
+                level,
+                &mut c,
+                Some(&mut q),
+                &ColumnTerms { ea: &ea, eb: 0.2, ba: &ba, bb: 0.7, kinv: Some(&k) },
+            );
             for i in 0..n {
                 let qi = (base[i] + ea[i] + 0.2).exp();
                 assert!(((q[i] - qi) / qi).abs() < 1e-15, "{}", level.name());
