@@ -229,8 +229,10 @@ struct SearchBudget {
     /// Further policy optimizations per iteration, each from a freshly drawn initial policy
     /// (the original's initialization, a new seed each); the best predicted cost wins. 0 is
     /// the original.
-    // 2, not the original's 0: over seeds 1–10, 2 swung up in 10, 0 in 6.
-    #[arg(long, default_value_t = 2)]
+    // 3, not the original's 0: over seeds 1–10, 0 swung up in 6, 2 in 10 (median 20 s, later
+    // 24 s on other rounding), 3 in 10 with a median of 20 s (2026-12-21). On two cores the
+    // four optimizations take two rounds, as three do.
+    #[arg(long, default_value_t = 3)]
     fresh_restarts: usize,
     /// Move the policy's basis functions onto states of the random trial (instead of
     /// the original's: drawn from the start distribution).
