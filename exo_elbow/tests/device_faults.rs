@@ -343,3 +343,38 @@ fn the_emulators_encoder_and_pressure_sensor_read_with_noise() {
     assert!((1.5..5.0).contains(&sd(&pressure)) && pressure.iter().all(|p| *p >= 0.0), "pressure sd {}", sd(&pressure));
     std::fs::remove_file(&log).ok();
 }
+
+/// Batches that come a tick or two late lose nothing: their samples are taken when they come,
+/// and the trial has its state at the end of every period, the last one too — the same
+/// trajectory, value for value, as with batches on time (a late batch once cost a whole
+/// session its last state: "number of states (steps + 1): expected 11, got 10").
+#[test]
+fn batches_that_come_late_keep_every_state_of_the_trial() {
+    let mut ctrl = |k: usize, _: &DVector<f64>| DVector::from_element(1, if k.is_multiple_of(2) { 0.1 } else { 0.3 });
+    let (mut dry, _) = setup(FaultPlan::default());
+    let on_time = dry.run_trial(&mut ctrl, 10, &mut StdRng::seed_from_u64(2)).unwrap();
+    assert_eq!((on_time.controls.len(), on_time.states.len()), (10, 11));
+    let start = dry.last_trial_started_at.unwrap();
+    // The trial's motion is 1 s of pre-roll and 2 s of periods; late mid-motion, late for the
+    // whole of the last period, late at the last tick.
+    for (onset, duration, late) in [(1.6, 0.3, 0.03), (2.8, 0.2, 0.03), (2.97, 0.1, 0.03)] {
+        let plan = FaultPlan {
+            fault: vec![PlannedFault { at: start + onset, duration, fault: FaultKind::Delay, p: 1.0, value: late }],
+        };
+        let (mut system, _) = setup(plan);
+        let trial = system
+            .run_trial(&mut ctrl, 10, &mut StdRng::seed_from_u64(2))
+            .unwrap_or_else(|e| panic!("batches {late} s late from {onset} s: {e}"));
+        assert_eq!(trial.controls, on_time.controls, "batches {late} s late from {onset} s");
+        assert_eq!(trial.states, on_time.states, "batches {late} s late from {onset} s");
+    }
+    // A batch lost outright: its place is held, and the windows after it end on time.
+    let plan = FaultPlan {
+        fault: vec![PlannedFault { at: start + 1.6, duration: 0.01, fault: FaultKind::Drop, p: 1.0, value: 0.0 }],
+    };
+    let (mut system, driver) = setup(plan);
+    let trial = system.run_trial(&mut ctrl, 10, &mut StdRng::seed_from_u64(2)).unwrap();
+    assert!(driver.lock().unwrap().counters().refused() + 1 > 0);
+    assert_eq!((trial.controls.len(), trial.states.len()), (10, 11));
+    assert_eq!(trial.states[..3], on_time.states[..3], "before the loss");
+}

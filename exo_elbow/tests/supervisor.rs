@@ -6,6 +6,7 @@ use mtpilco_exo_elbow::device::supervisor::{
     ArmPermit, Fault, LinkHealth, PolicyTarget, Refusal, SafetyLimits, SafetySupervisor, SensorReading,
     SupervisorState, TickInput, Verdict,
 };
+use mtpilco_exo_elbow::user::sim::TICK_EMG_CAPACITY;
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 
@@ -42,8 +43,8 @@ impl Bench {
 
     fn healthy(&self, tick: u64) -> SensorReading {
         // EMG that looks like a muscle: a deterministic pseudo-random sequence.
-        let mut emg = [[0.0; 2]; 5];
-        for (k, s) in emg.iter_mut().enumerate() {
+        let mut emg = [[0.0; 2]; TICK_EMG_CAPACITY];
+        for (k, s) in emg.iter_mut().take(5).enumerate() {
             let x = ((tick * 5 + k as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) >> 11) as f64 / (1u64 << 53) as f64;
             *s = [0.2 * (x - 0.5), 0.1 * (0.5 - x)];
         }

@@ -15,7 +15,7 @@ use super::timing::Timing;
 use super::transport::Transport;
 use crate::device::host::{DeviceTick, TickDevice};
 use crate::emg::{EMG_RATE_HZ, mvc_from_recording};
-use crate::user::sim::{TICK, TickSample};
+use crate::user::sim::{TICK, TICK_EMG_CAPACITY, TickSample};
 use mtpilco_core::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
@@ -98,7 +98,7 @@ pub struct Driver {
     device_config: DeviceConfig,
     device: Option<DeviceInfo>,
     latest: Option<(SensorBatch, f64)>,
-    samples: VecDeque<[f64; 2]>,
+    samples: VecDeque<QueuedSample>,
     expected_counter: Option<u32>,
     lost_at: VecDeque<f64>,
     replies: VecDeque<(Message, f64)>,
@@ -122,6 +122,27 @@ const SYNC_PERIOD: f64 = 1.0;
 
 /// Seconds between reconnection attempts.
 const RECONNECT_RETRY: f64 = 0.2;
+
+/// EMG samples the driver holds for the host at most: the newest second.
+const EMG_BACKLOG: usize = 250;
+
+/// An EMG sample waiting for the host, with the motion its batch reported: a state recorded at
+/// that sample takes the angle measured with it, however late the batch came.
+#[derive(Clone, Copy, Debug)]
+struct QueuedSample {
+    /// Biceps, triceps (mV).
+    emg: [f64; 2],
+    /// Angle (rad), velocity (rad/s).
+    motion: [f64; 2],
+}
+
+/// Sample `k` of a batch.
+fn batch_sample(b: &SensorBatch, k: usize) -> QueuedSample {
+    QueuedSample {
+        emg: [protocol::emg_from_wire(b.emg_biceps[k]), protocol::emg_from_wire(b.emg_triceps[k])],
+        motion: [protocol::angle_from_wire(b.angle), protocol::angle_from_wire(b.velocity)],
+    }
+}
 
 fn link_error(what: &str, e: impl std::fmt::Display) -> Error {
     Error::Invalid { what: format!("device link: {what}"), reason: e.to_string() }
@@ -436,15 +457,19 @@ impl Driver {
                 for _ in 0..(ahead as usize).div_ceil(BATCH_SAMPLES) {
                     self.lost_at.push_back(now);
                 }
+                // The samples keep their time: the lost ones' places are held by the last
+                // batch's, repeated (the envelope hardly tells 20 ms repeated; without them every
+                // later window, and the trial's last state, would end a batch late).
+                if let Some((last, _)) = &self.latest {
+                    let held: Vec<QueuedSample> = (0..BATCH_SAMPLES).map(|k| batch_sample(last, k)).collect();
+                    self.samples.extend(held.iter().cycle().take((ahead as usize).min(EMG_BACKLOG)));
+                }
             }
         }
         self.expected_counter = Some(b.sample_counter.wrapping_add(BATCH_SAMPLES as u32));
-        for k in 0..BATCH_SAMPLES {
-            self.samples
-                .push_back([protocol::emg_from_wire(b.emg_biceps[k]), protocol::emg_from_wire(b.emg_triceps[k])]);
-        }
+        self.samples.extend((0..BATCH_SAMPLES).map(|k| batch_sample(&b, k)));
         // Never let a backlog grow without bound: keep the newest second.
-        while self.samples.len() > 250 {
+        while self.samples.len() > EMG_BACKLOG {
             self.samples.pop_front();
         }
         if b.last_cmd_id != self.last_applied_id {
@@ -570,7 +595,7 @@ impl Driver {
     }
 
     fn device_tick(&self, late: bool) -> DeviceTick {
-        let mut sample = TickSample { emg: [[0.0; 2]; 5], emg_count: 0, angle: 0.0, velocity: 0.0, pressure: 0.0 };
+        let mut sample = TickSample::at(0.0, 0.0, 0.0);
         let (mut received_at, mut faults) = (f64::NEG_INFINITY, 0);
         if let Some((b, at)) = &self.latest {
             sample.angle = protocol::angle_from_wire(b.angle);
@@ -933,7 +958,7 @@ impl Driver {
         let until = self.transport.now() + 6.5;
         while recorded.len() < 2 * n && self.transport.now() < until {
             self.idle_tick()?;
-            recorded.extend(self.samples.drain(..));
+            recorded.extend(self.samples.drain(..).map(|s| s.emg));
             if let Some(why) = &self.link_lost {
                 return Err(link_error("lost during the MVC calibration", why));
             }
@@ -977,11 +1002,11 @@ impl TickDevice for Driver {
     fn exchange(&mut self, command: ValveCommand) -> Result<DeviceTick> {
         let late = self.exchange_inner(command)?;
         let mut t = self.device_tick(late);
-        let n = self.samples.len().min(BATCH_SAMPLES);
-        for (k, s) in self.samples.drain(..n).enumerate() {
-            t.sample.emg[k] = s;
+        // All that came, up to what a tick carries: a late batch's samples are taken up now.
+        let n = self.samples.len().min(TICK_EMG_CAPACITY);
+        for s in self.samples.drain(..n) {
+            t.sample.push_emg(s.emg, s.motion);
         }
-        t.sample.emg_count = n;
         if let Some((b, at)) = &self.latest {
             let sampled = self.clock.to_host(b.device_time_us).unwrap_or(*at);
             self.timing.sensor_age.push(self.transport.now() - sampled);

@@ -83,14 +83,13 @@ impl EmulatedUser {
         let p = &self.sim.params;
         let steps = (TICK / p.dt_sim).round() as usize;
         let stride = steps / 5;
-        let mut out =
-            TickSample { emg: [[0.0; 2]; 5], emg_count: 5, angle: p.reference.start_rad, velocity: 0.0, pressure: 0.0 };
+        let mut out = TickSample::at(p.reference.start_rad, 0.0, 0.0);
         let calibration: Vec<[f64; 2]> = (0..5).filter_map(|_| self.mvc.pop_front()).collect();
         for k in 0..steps {
             self.rest.step(&p.pam, if vent { 0.0 } else { target.clamp(0.0, p.safety.pressure_limit) }, p.dt_sim);
             if k % stride == 0 {
                 let n = k / stride;
-                out.emg[n] = match calibration.get(n) {
+                let raw = match calibration.get(n) {
                     Some(s) => *s,
                     None => {
                         let level = crate::user::physiology::emg_amplitude(&p.muscles, p.controller.cocontraction);
@@ -100,6 +99,7 @@ impl EmulatedUser {
                         })
                     }
                 };
+                out.push_emg(raw, [out.angle, 0.0]);
             }
         }
         out.pressure = self.rest.pressure;

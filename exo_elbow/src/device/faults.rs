@@ -200,8 +200,11 @@ impl Injector {
             return vec![];
         }
         let out = self.mangle(bytes, now_us, true);
-        if let Some(d) = self.plan.active(FaultKind::Delay, now_us) {
-            let due = now_us + (d.value.max(0.0) * 1e6) as u64;
+        let held = self.plan.active(FaultKind::Delay, now_us).map(|d| now_us + (d.value.max(0.0) * 1e6) as u64);
+        // A link that holds frames back still delivers them in order: what comes after a held
+        // frame waits behind it (reordering is a fault of its own).
+        let behind = self.delayed.back().map(|d| d.0);
+        if let Some(due) = held.max(behind) {
             self.delayed.push_back((due, out));
             return vec![];
         }
@@ -330,7 +333,7 @@ impl<P: Plant> Plant for Faulty<P> {
         };
         let mut s = self.inner.tick(target, vent);
         let t = self.now_us as f64 * 1e-6;
-        for (k, e) in s.emg.iter_mut().enumerate() {
+        for (k, e) in s.emg.iter_mut().take(s.emg_count).enumerate() {
             if a.emg_flat {
                 *e = [0.0, 0.0];
             }

@@ -81,6 +81,9 @@ pub struct HostTrial {
     pub interrupted: Option<Fault>,
     /// Seconds into the trial when it stopped (the whole trial when it did not).
     pub stopped_at: f64,
+    /// Periods at the trial's end whose EMG window had not come within the wait after the last
+    /// tick (0: none); the trajectory ends before them.
+    pub late_windows: usize,
     /// Filtered envelopes (fraction of MVC) at every EMG sample of the trial.
     pub biceps: Vec<f64>,
     pub triceps: Vec<f64>,
@@ -114,6 +117,7 @@ pub fn host_trial(
         },
         interrupted: None,
         stopped_at: steps as f64 * CONTROL_PERIOD,
+        late_windows: 0,
         biceps: vec![],
         triceps: vec![],
     };
@@ -121,11 +125,20 @@ pub fn host_trial(
     let mut policy: Option<PolicyTarget> = None;
     let mut emg_state = vec![0.0, 0.0];
     let mut applied = 0.0;
-    for j in 0..pre + steps * per_period {
+    let motion = pre + steps * per_period;
+    // A state is recorded when its EMG window is complete, which a batch that came late holds
+    // back: the last one can still be on the wire when the last tick ends. The host waits for
+    // it up to half a period, the supervisor still deciding (the policy's last wish is well
+    // inside its timeout), and no longer.
+    let grace = per_period / 2;
+    for j in 0..motion + grace {
+        if j >= motion && out.trajectory.states.len() > steps {
+            break;
+        }
         let now = device.now();
         let in_trial = j >= pre;
         let k = j.saturating_sub(pre);
-        let period_start = in_trial && k % per_period == 0;
+        let period_start = in_trial && j < motion && k % per_period == 0;
         if period_start {
             let reading = last.as_ref().map(|t| t.sample);
             let (angle, velocity) = reading.map(|s| (s.angle, s.velocity)).unwrap_or((0.0, 0.0));
@@ -174,15 +187,15 @@ pub fn host_trial(
             // Settle the filters on the first batch's rectified level: a host cannot know the
             // user's rest level (the simulator used to settle on its true value); the 1 s
             // pre-roll lets the 2 Hz filter forget the guess.
-            let n = s.emg_count.clamp(1, 5) as f64;
-            let level = [0, 1].map(|m| s.emg[..s.emg_count.min(5)].iter().map(|e| e[m].abs()).sum::<f64>() / n);
+            let n = s.emg_samples().len().max(1) as f64;
+            let level = [0, 1].map(|m| s.emg_samples().iter().map(|e| e[m].abs()).sum::<f64>() / n);
             pipe.settle(&level);
         }
-        for raw in &s.emg[..s.emg_count.min(5)] {
+        for (raw, &[angle, velocity]) in s.emg_samples().iter().zip(&s.emg_motion) {
             if let Some(e) = pipe.push(raw) {
                 emg_state = e;
-                if in_trial {
-                    out.trajectory.states.push(state(s.angle, s.velocity, &emg_state, applied));
+                if in_trial && out.trajectory.states.len() <= steps {
+                    out.trajectory.states.push(state(angle, velocity, &emg_state, applied));
                 }
             }
             if in_trial {
@@ -192,6 +205,12 @@ pub fn host_trial(
             }
         }
         last = Some(tick);
+    }
+    let whole = out.trajectory.states.len().saturating_sub(1);
+    if whole < steps {
+        // The last windows never came: the trial keeps the periods whose end was measured.
+        out.trajectory.controls.truncate(whole);
+        out.late_windows = steps - whole;
     }
     Ok(out)
 }
@@ -206,7 +225,79 @@ impl DeviceTick {
             p_measured: self.sample.pressure,
             device_faults: self.device_faults,
             emg: self.sample.emg,
-            emg_count: self.sample.emg_count.min(5),
+            emg_count: self.sample.emg_samples().len(),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::device::supervisor::ArmPermit;
+    use crate::user::params::ExoParams;
+    use crate::user::sim::{ExoSim, ExoTask};
+
+    /// The simulated plant, where one EMG sample of the 31st tick of the motion never comes
+    /// (when `lossy`), and nothing comes after the motion.
+    struct Lossy<'a> {
+        inner: SimulatedDevice<'a>,
+        ticks: usize,
+        lossy: bool,
+    }
+
+    impl TickDevice for Lossy<'_> {
+        fn now(&self) -> f64 {
+            self.inner.now()
+        }
+        fn pre_roll_ticks(&self) -> usize {
+            self.inner.pre_roll_ticks()
+        }
+        fn latest(&self) -> DeviceTick {
+            self.inner.latest()
+        }
+        fn supervisor(&mut self) -> &mut SafetySupervisor {
+            self.inner.supervisor()
+        }
+        fn exchange(&mut self, command: ValveCommand) -> Result<DeviceTick> {
+            let pre = self.pre_roll_ticks();
+            let mut tick = if self.ticks < pre + 100 {
+                self.inner.exchange(command)?
+            } else {
+                self.inner.now += TICK;
+                DeviceTick { sample: TickSample::at(0.1, 0.0, 0.0), ..self.inner.latest() }
+            };
+            if self.lossy && self.ticks == pre + 30 {
+                tick.sample.emg_count -= 1;
+            }
+            self.ticks += 1;
+            Ok(tick)
+        }
+    }
+
+    /// A 2 s trial (ten periods, a hundred ticks) at 0.2 MPa.
+    fn trial(lossy: bool) -> HostTrial {
+        let params = ExoParams::preset("default").unwrap();
+        let limits = params.supervisor_limits().unwrap();
+        let mut sim = ExoSim::new(params, ExoTask { load_kg: 2.5, amplitude_rad: 2.0 }, 1).unwrap();
+        let mut plant = sim.begin_trial(10, 7).unwrap();
+        let mut supervisor = SafetySupervisor::new(limits, EMG_RATE_HZ);
+        supervisor.configured(0);
+        supervisor.activate(&ArmPermit { passed: true, config_crc: 0, epoch: supervisor.epoch() }).unwrap();
+        let inner = SimulatedDevice { plant: &mut plant, supervisor, now: 0.0 };
+        let mut device = Lossy { inner, ticks: 0, lossy };
+        let mut ctrl = |_: usize, _: &DVector<f64>| DVector::from_element(1, 0.2);
+        host_trial(&mut device, &mut ctrl, 10, [0.3, 0.3], false).unwrap()
+    }
+
+    #[test]
+    fn a_window_that_never_comes_ends_the_trial_at_the_last_whole_period() {
+        let whole = trial(false);
+        assert_eq!((whole.trajectory.controls.len(), whole.trajectory.states.len(), whole.late_windows), (10, 11, 0));
+        // A sample short in the fourth period and the device silent after the motion: the
+        // last window never ends, and the trial keeps the nine periods that did.
+        let short = trial(true);
+        assert_eq!((short.trajectory.controls.len(), short.trajectory.states.len(), short.late_windows), (9, 10, 1));
+        assert_eq!(short.trajectory.states[..4], whole.trajectory.states[..4], "before the loss");
+        assert_eq!(short.trajectory.controls[..9], whole.trajectory.controls[..9]);
     }
 }

@@ -7,6 +7,7 @@
 //! ask the supervisor for it.
 
 use crate::emg::monitor::{EmgMonitor, EmgProblem};
+use crate::user::sim::TICK_EMG_CAPACITY;
 use serde::{Deserialize, Serialize};
 
 /// The paper's absolute pressure limit (MPa); no configuration can raise it.
@@ -306,7 +307,7 @@ pub struct SensorReading {
     /// Latched fault bits the device reports (0 when none).
     pub device_faults: u32,
     /// The batch's new EMG samples (biceps, triceps), `emg_count` of them.
-    pub emg: [[f64; 2]; 5],
+    pub emg: [[f64; 2]; TICK_EMG_CAPACITY],
     pub emg_count: usize,
 }
 
@@ -584,7 +585,7 @@ impl SafetySupervisor {
                 return Some(Fault::RangeOfMotion { angle: s.angle });
             }
             for (channel, monitor) in self.emg.iter_mut().enumerate() {
-                for sample in &s.emg[..s.emg_count.min(5)] {
+                for sample in &s.emg[..s.emg_count.min(TICK_EMG_CAPACITY)] {
                     if let Some(problem) = monitor.push(sample[channel])
                         && watching
                     {

@@ -198,6 +198,17 @@ impl System for DeviceSystem {
                 reason: format!("stopped by the supervisor at {:.2} s: {}{saved}", out.stopped_at, record.fault),
             });
         }
+        if out.late_windows > 0 {
+            // Not a fault (the supervisor saw fresh sensors throughout), and the periods kept
+            // are whole: the operator hears of it, the session goes on.
+            eprintln!(
+                "device trial {trial} of task {}: the EMG of the last {} period(s) came too late; \
+                 the trial keeps its first {} periods",
+                self.name,
+                out.late_windows,
+                out.trajectory.controls.len()
+            );
+        }
         Ok(out.trajectory)
     }
 }

@@ -287,17 +287,49 @@ pub struct TrialPlant {
     log: TrialLog,
 }
 
+/// EMG samples one tick can carry: its own five, and as many again that came late with it (a
+/// backlog from a late batch is then taken up at the next tick, not carried to the trial's end).
+pub const TICK_EMG_CAPACITY: usize = 10;
+
 /// What the device measures over one tick.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TickSample {
-    /// Raw EMG (mV), biceps and triceps, at 250 Hz.
-    pub emg: [[f64; 2]; 5],
+    /// Raw EMG (mV), biceps and triceps, at 250 Hz: the first `emg_count` (at most
+    /// [`TICK_EMG_CAPACITY`]).
+    pub emg: [[f64; 2]; TICK_EMG_CAPACITY],
+    /// Joint angle (rad) and filtered velocity (rad/s) measured with each EMG sample: a state
+    /// recorded at a sample takes these, in whichever tick its batch came.
+    pub emg_motion: [[f64; 2]; TICK_EMG_CAPACITY],
     pub emg_count: usize,
-    /// Joint angle (rad) and the device's filtered velocity (rad/s) at the last EMG sample.
+    /// Joint angle (rad) and the device's filtered velocity (rad/s): the newest measured.
     pub angle: f64,
     pub velocity: f64,
     /// Pressure in the muscle at the end of the tick (MPa).
     pub pressure: f64,
+}
+
+impl TickSample {
+    /// No EMG yet; the arm at `angle` (rad) moving at `velocity` (rad/s), the muscle at
+    /// `pressure` (MPa).
+    pub fn at(angle: f64, velocity: f64, pressure: f64) -> Self {
+        let none = [[0.0; 2]; TICK_EMG_CAPACITY];
+        Self { emg: none, emg_motion: none, emg_count: 0, angle, velocity, pressure }
+    }
+
+    /// Appends an EMG sample and the angle and velocity measured with it (beyond the capacity
+    /// it is counted, not kept).
+    pub fn push_emg(&mut self, raw: [f64; 2], motion: [f64; 2]) {
+        if self.emg_count < TICK_EMG_CAPACITY {
+            self.emg[self.emg_count] = raw;
+            self.emg_motion[self.emg_count] = motion;
+        }
+        self.emg_count += 1;
+    }
+
+    /// The EMG samples the tick carried, in order.
+    pub fn emg_samples(&self) -> &[[f64; 2]] {
+        &self.emg[..self.emg_count.min(TICK_EMG_CAPACITY)]
+    }
 }
 
 /// The firmware's last stage before the valve: its own clamp and a fine slew at the
@@ -395,29 +427,20 @@ impl TrialPlant {
 
     /// What the device reads before the first tick: the arm at rest, no EMG yet.
     pub fn at_rest(&self) -> TickSample {
-        TickSample {
-            emg: [[0.0; 2]; 5],
-            emg_count: 0,
-            angle: self.q,
-            velocity: self.qd_measured,
-            pressure: self.pam.pressure,
-        }
+        TickSample::at(self.q, self.qd_measured, self.pam.pressure)
     }
 
     /// Advances one 20 ms tick with the valve driven toward `valve` (MPa; `vent` opens the
     /// dump valve): the samples the device measures meanwhile.
     pub fn tick(&mut self, valve: f64, vent: bool) -> Result<TickSample> {
-        let mut out = TickSample { emg: [[0.0; 2]; 5], emg_count: 0, angle: self.q, velocity: 0.0, pressure: 0.0 };
+        let mut out = TickSample::at(self.q, 0.0, 0.0);
         for _ in 0..tick_steps(&self.p) {
             if vent {
                 self.valve.vent();
             }
             let cmd = if vent { 0.0 } else { self.valve.step(valve) };
             if let Some(raw) = self.step(cmd)? {
-                if out.emg_count < out.emg.len() {
-                    out.emg[out.emg_count] = raw;
-                }
-                out.emg_count += 1;
+                out.push_emg(raw, [self.q, self.qd_measured]);
                 out.angle = self.q;
                 out.velocity = self.qd_measured;
             }
