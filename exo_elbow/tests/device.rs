@@ -149,8 +149,18 @@ fn trials_on_the_emulator_equal_the_simulators_within_the_wire_quantisation() {
     assert_eq!(t.link.refused(), 0);
 }
 
-#[test]
-fn a_learning_session_on_the_emulator_gives_the_simulators_trials_and_strategy() {
+/// One short session on the simulator and the same on the emulator.
+struct SessionPair {
+    trials_sim: Vec<Trajectory>,
+    trials_dev: Vec<Trajectory>,
+    /// The learned strategies' mean biceps and triceps %MVC on the training task.
+    pct_sim: (f64, f64),
+    pct_dev: (f64, f64),
+}
+
+/// The same short learning session (two exploration trials, two learned) with seed `seed` on
+/// the simulator and on the in-process emulator.
+fn session_pair(seed: u64) -> SessionPair {
     let config = ScenarioConfig::bundled("weights")
         .unwrap()
         .change(|c| {
@@ -160,10 +170,11 @@ fn a_learning_session_on_the_emulator_gives_the_simulators_trials_and_strategy()
             c.sessions = 1;
             c.familiarization_trials = 2;
             c.test_repetitions = 2;
+            c.seed = seed;
         })
         .unwrap();
     let method = Method::SingleTask(0);
-    let root = std::env::temp_dir().join(format!("mtpilco-device-session-{}", std::process::id()));
+    let root = std::env::temp_dir().join(format!("mtpilco-device-session-{}-{seed}", std::process::id()));
     let _ = std::fs::remove_dir_all(&root);
     let (dir_sim, dir_dev) = (root.join("sim"), root.join("device"));
     let on_sim = learn_session(&config, &method, 0, Some(&dir_sim), &mut Silent).unwrap();
@@ -176,7 +187,8 @@ fn a_learning_session_on_the_emulator_gives_the_simulators_trials_and_strategy()
         incomplete_dir: Some(dir_dev.clone()),
         recovery: Default::default(),
     };
-    let on_device = learn_session_on(&config, &method, 0, Some(&dir_dev), &mut Silent, Some(binding)).unwrap();
+    let on_device = learn_session_on(&config, &method, 0, Some(&dir_dev), &mut Silent, Some(binding))
+        .unwrap_or_else(|e| panic!("seed {seed}: the session on the emulator: {e}"));
 
     let trials = |dir: &std::path::Path| -> Vec<Trajectory> {
         let mut files: Vec<_> = std::fs::read_dir(dir.join("trials"))
@@ -188,11 +200,6 @@ fn a_learning_session_on_the_emulator_gives_the_simulators_trials_and_strategy()
         files.iter().map(|p| serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()).collect()
     };
     let (a, b) = (trials(&dir_sim), trials(&dir_dev));
-    assert_eq!(a.len(), 4);
-    assert_eq!(a.len(), b.len());
-    for (k, (x, y)) in a.iter().zip(&b).enumerate() {
-        assert_within_quantisation(x, y, &format!("session trial {k}"));
-    }
     // The learned strategies meet the same simulated user on the training task.
     let spec = &config.train[0];
     let pct = |policy: &dyn mtpilco_core::policy::LearnablePolicy| {
@@ -202,10 +209,43 @@ fn a_learning_session_on_the_emulator_gives_the_simulators_trials_and_strategy()
         (t.biceps_pct.iter().sum::<f64>() / n, t.triceps_pct.iter().sum::<f64>() / n)
     };
     let (s, d) = (pct(on_sim.policy.as_ref()), pct(on_device.policy.as_ref()));
-    eprintln!(
-        "learned on the simulator: biceps {:.2} / triceps {:.2} %MVC; on the emulator {:.2} / {:.2}",
-        s.0, s.1, d.0, d.1
-    );
-    assert!((s.0 - d.0).abs() <= 1.0 && (s.1 - d.1).abs() <= 1.0);
     std::fs::remove_dir_all(&root).unwrap();
+    SessionPair { trials_sim: a, trials_dev: b, pct_sim: s, pct_dev: d }
+}
+
+/// The session code is the simulator's on a device. Exploration meets the same user through
+/// the wire for every seed, within the wire's quantisation. What is learned from it is the
+/// same only as far as learning is insensitive to that quantisation, and it is not: on the
+/// bundled seed (1) the learned trials agree within it too and the strategies' %MVC to the
+/// hundredth, but over seeds 1–8 the learned trials agreed within it on 2 (1, 5) and differed
+/// by 1.2–21° and 15–180 kPa on the others, the strategies' %MVC within 1 on 6 (the GP's
+/// log-hyperparameters on the two data sets differ by up to 6·10⁻⁴ with either training
+/// method, and policy optimization amplifies that). Seed 3 also ends a trial 32.6° from the start:
+/// the next trial waits for the arm to come back instead of meeting a jump.
+#[test]
+fn a_learning_session_on_the_emulator_explores_as_the_simulator_and_on_the_bundled_seed_learns_the_same() {
+    for seed in [1, 2, 3] {
+        let SessionPair { trials_sim: a, trials_dev: b, pct_sim: s, pct_dev: d } = session_pair(seed);
+        assert_eq!(a.len(), 4);
+        assert_eq!(a.len(), b.len());
+        for (k, (x, y)) in a.iter().zip(&b).enumerate().take(2) {
+            assert_within_quantisation(x, y, &format!("seed {seed}, session trial {k}"));
+        }
+        let (dx, du) = differences(&a[3], &b[3]);
+        eprintln!(
+            "seed {seed}: last learned trial apart by {:.4}° and {du:.1e} MPa; strategies: biceps {:.2} / triceps {:.2} \
+             %MVC learned on the simulator, {:.2} / {:.2} on the emulator",
+            dx[0].to_degrees(),
+            s.0,
+            s.1,
+            d.0,
+            d.1
+        );
+        if seed == 1 {
+            for (k, (x, y)) in a.iter().zip(&b).enumerate().skip(2) {
+                assert_within_quantisation(x, y, &format!("seed {seed}, session trial {k}"));
+            }
+            assert!((s.0 - d.0).abs() <= 1.0 && (s.1 - d.1).abs() <= 1.0);
+        }
+    }
 }

@@ -378,3 +378,29 @@ fn batches_that_come_late_keep_every_state_of_the_trial() {
     assert_eq!((trial.controls.len(), trial.states.len()), (10, 11));
     assert_eq!(trial.states[..3], on_time.states[..3], "before the loss");
 }
+
+/// A trial that ends with the arm far from the start: the emulated wearer brings it back as an
+/// arm moves, the next trial waits for it at rest there, and no encoder check sees a jump. A
+/// start the arm never reaches stops the session before anything is armed, saying where it is.
+#[test]
+fn the_next_trial_waits_for_the_arm_at_rest_at_the_start() {
+    let (mut system, driver) = setup(FaultPlan::default());
+    let start = system.start_angle.unwrap();
+    // Pressure held after the motion's turn keeps the arm up at the trial's end.
+    let mut lift = |k: usize, _: &DVector<f64>| DVector::from_element(1, if k < 5 { 0.1 } else { 0.45 });
+    let first = system.run_trial(&mut lift, 10, &mut StdRng::seed_from_u64(2)).unwrap();
+    let end = first.states.last().unwrap()[0];
+    assert!((end - start).abs() > 0.5, "the first trial ended {:.1}° from the start", (end - start).to_degrees());
+    let before = driver.lock().unwrap().now();
+    let second = system.run_trial(&mut lift, 10, &mut StdRng::seed_from_u64(3)).unwrap();
+    assert_eq!(second.controls.len(), 10);
+    assert!((second.states[0][0] - start).abs() < 0.01, "the second trial starts at {}", second.states[0][0]);
+    let waited = system.last_trial_started_at.unwrap() - before;
+    // Without the wait, two ticks of reading the link and the arm's catch-up: 0.1 s.
+    assert!(waited >= 0.5, "started {waited:.2} s after the last trial: the arm had no time to come back");
+
+    system.start_angle = Some(start + 1.0);
+    let e = system.run_trial(&mut lift, 10, &mut StdRng::seed_from_u64(4)).unwrap_err().to_string();
+    assert!(e.contains("trial 3 of task 2.5 kg") && e.contains("not at rest at the start posture"), "{e}");
+    assert_ne!(driver.lock().unwrap().supervisor_state(), SupervisorState::Active);
+}

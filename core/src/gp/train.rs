@@ -32,10 +32,11 @@ impl Default for TrainOptions {
 }
 
 /// The optimizer of GP training. `lbfgs-newton` reaches the same optimum several times
-/// faster; `lbfgs` stays the default because its fixed budget makes the trained
-/// hyperparameters a smooth function of the data, which keeps a session on the emulator and
-/// on the simulator (data that differ by the wire's quantisation) together — a stop that
-/// depends on the data does not. The figures are in the book's performance section.
+/// faster; `lbfgs` stays the default because every bundled experiment's figures were measured
+/// with it. (Its fixed budget was also thought to keep a session on the emulator and on the
+/// simulator together: on data that differ by the wire's quantisation, the log-hyperparameters
+/// it trains differ by up to 6·10⁻⁴, as `lbfgs-newton`'s do, and the learned trials agreed on
+/// 2 of 8 seeds.) The figures are in the book's performance section.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum TrainMethod {

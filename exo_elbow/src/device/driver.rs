@@ -123,6 +123,13 @@ const SYNC_PERIOD: f64 = 1.0;
 /// Seconds between reconnection attempts.
 const RECONNECT_RETRY: f64 = 0.2;
 
+/// How far from the start posture a trial may begin (rad; 5°): the simulator's trials begin
+/// exactly there, and the model's initial state distribution is theirs.
+pub const POSTURE_TOLERANCE: f64 = 5.0 * std::f64::consts::PI / 180.0;
+
+/// Below this speed (rad/s; 6°/s) the arm is at rest.
+pub const REST_SPEED: f64 = 0.1;
+
 /// EMG samples the driver holds for the host at most: the newest second.
 const EMG_BACKLOG: usize = 250;
 
@@ -915,6 +922,26 @@ impl Driver {
             }
         }
         Ok(())
+    }
+
+    /// Idles until the arm rests at `start` (rad): within [`POSTURE_TOLERANCE`] of it and
+    /// slower than [`REST_SPEED`] for five ticks in a row. After `within` seconds (or a lost
+    /// link) it gives up and answers where the arm is (rad, rad/s).
+    pub fn await_rest_at(&mut self, start: f64, within: f64) -> Result<std::result::Result<(), (f64, f64)>> {
+        let until = self.transport.now() + within;
+        let mut settled = 0;
+        loop {
+            let s = self.device_tick(false).sample;
+            let at_rest = (s.angle - start).abs() <= POSTURE_TOLERANCE && s.velocity.abs() <= REST_SPEED;
+            settled = if at_rest { settled + 1 } else { 0 };
+            if settled >= 5 {
+                return Ok(Ok(()));
+            }
+            if self.transport.now() >= until || self.link_lost.is_some() {
+                return Ok(Err((s.angle, s.velocity)));
+            }
+            self.idle_tick()?;
+        }
     }
 
     /// The operator's clear: the device's latched faults and the supervisor's. A self-test is

@@ -17,6 +17,10 @@ use std::collections::VecDeque;
 /// Device tick (µs).
 pub const TICK_US: u64 = 20_000;
 
+/// Seconds the emulated wearer takes to bring the arm back to the start after a trial (the
+/// simulator's trials all start there at rest; the time between them is not modelled).
+pub const RETURN_S: f64 = 1.0;
+
 /// The noise of the device's own sensors (the EMG's is the simulated user's), as standard
 /// deviations per reading.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -42,6 +46,9 @@ pub struct EmulatedUser {
     trial: Option<(TrialPlant, usize)>,
     mvc: VecDeque<[f64; 2]>,
     rest: PamState,
+    /// The arm on its way back to the start after a trial: where it ended (rad) and the ticks
+    /// since.
+    returning: Option<(f64, usize)>,
     rng: StdRng,
     /// The device's sensors' own noise, from a stream of its own.
     pub noise: SensorNoise,
@@ -61,6 +68,7 @@ impl EmulatedUser {
             trial: None,
             mvc: VecDeque::new(),
             rest: PamState::vented(delay),
+            returning: None,
             rng: StdRng::seed_from_u64(seed ^ 0x7265_7374),
             noise: SensorNoise::default(),
             noise_rng: StdRng::seed_from_u64(seed ^ 0x6e6f_6973),
@@ -75,15 +83,34 @@ impl EmulatedUser {
 
     fn finish_trial(&mut self) {
         if let Some((plant, _)) = self.trial.take() {
+            self.returning = Some((plant.at_rest().angle, 0));
             plant.finish(&mut self.sim, vec![], vec![]);
         }
     }
 
+    /// The arm at rest between trials (rad, rad/s): after a trial the wearer brings it back to
+    /// the start in [`RETURN_S`] along a minimum-jerk path (peak speed 1.9 × the distance per
+    /// second), as an arm moves, not at once — an encoder check sees every tick of it.
+    fn rest_motion(&mut self) -> (f64, f64) {
+        let start = self.sim.params.reference.start_rad;
+        let Some((from, ticks)) = &mut self.returning else { return (start, 0.0) };
+        *ticks += 1;
+        let tau = (*ticks as f64 * TICK / RETURN_S).min(1.0);
+        let s = tau.powi(3) * (10.0 - 15.0 * tau + 6.0 * tau * tau);
+        let ds = 30.0 * tau * tau * (1.0 - tau).powi(2) / RETURN_S;
+        let motion = (*from + (start - *from) * s, (start - *from) * ds);
+        if tau >= 1.0 {
+            self.returning = None;
+        }
+        motion
+    }
+
     fn rest_tick(&mut self, target: f64, vent: bool) -> TickSample {
+        let (angle, velocity) = self.rest_motion();
         let p = &self.sim.params;
         let steps = (TICK / p.dt_sim).round() as usize;
         let stride = steps / 5;
-        let mut out = TickSample::at(p.reference.start_rad, 0.0, 0.0);
+        let mut out = TickSample::at(angle, velocity, 0.0);
         let calibration: Vec<[f64; 2]> = (0..5).filter_map(|_| self.mvc.pop_front()).collect();
         for k in 0..steps {
             self.rest.step(&p.pam, if vent { 0.0 } else { target.clamp(0.0, p.safety.pressure_limit) }, p.dt_sim);
@@ -99,7 +126,7 @@ impl EmulatedUser {
                         })
                     }
                 };
-                out.push_emg(raw, [out.angle, 0.0]);
+                out.push_emg(raw, [angle, velocity]);
             }
         }
         out.pressure = self.rest.pressure;
@@ -154,6 +181,7 @@ impl Plant for EmulatedUser {
                 self.sim.task = task;
                 match self.sim.begin_trial(m.steps as usize, m.noise_seed) {
                     Ok(plant) => {
+                        self.returning = None;
                         let ticks = plant.pre_roll_ticks() + plant.trial_ticks();
                         self.trial = Some((plant, ticks));
                     }

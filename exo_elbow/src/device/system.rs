@@ -72,8 +72,13 @@ pub struct DeviceSystem {
     pub recovery: Recovery,
     /// When the last trial's first tick came (host clock, s).
     pub last_trial_started_at: Option<f64>,
+    /// The start posture (rad) a trial waits for, the arm at rest there (none: no wait).
+    pub start_angle: Option<f64>,
     trials: u32,
 }
+
+/// Seconds a trial waits for the arm to come to rest at the start posture.
+pub const REST_WITHIN: f64 = 10.0;
 
 impl DeviceSystem {
     pub fn new(
@@ -92,6 +97,7 @@ impl DeviceSystem {
             incomplete_dir: None,
             recovery: Recovery::default(),
             last_trial_started_at: None,
+            start_angle: Some(crate::user::params::Reference::default().start_rad),
             trials: 0,
         }
     }
@@ -126,6 +132,23 @@ impl DeviceSystem {
                 });
             }
             driver.clear()?;
+        }
+        // A trial starts from the start posture at rest, as the simulator's do (and as the
+        // model's initial state distribution says): the wearer brings the arm back first.
+        if let Some(start) = self.start_angle
+            && let Err((angle, velocity)) = driver.await_rest_at(start, REST_WITHIN)?
+        {
+            return Err(Error::Invalid {
+                what: what(),
+                reason: format!(
+                    "the arm is not at rest at the start posture after {REST_WITHIN} s: at {:.1}°, {:.1}°/s \
+                     (start {:.1}°, within {:.0}°)",
+                    angle.to_degrees(),
+                    velocity.to_degrees(),
+                    start.to_degrees(),
+                    crate::device::driver::POSTURE_TOLERANCE.to_degrees()
+                ),
+            });
         }
         Ok(())
     }

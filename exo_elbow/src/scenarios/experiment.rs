@@ -290,6 +290,7 @@ impl Problem for ExoProblem {
                         previous,
                     );
                     system.incomplete_dir = d.incomplete_dir.clone();
+                    system.start_angle = Some(self.scenario.user_params()?.reference.start_rad);
                     system.recovery = d.recovery.clone();
                     return Ok(LearningTask::new(spec.name.clone(), eta, Box::new(system)));
                 }
