@@ -35,8 +35,9 @@ impl Default for TrainOptions {
 /// faster; `lbfgs` stays the default because every bundled experiment's figures were measured
 /// with it. (Its fixed budget was also thought to keep a session on the emulator and on the
 /// simulator together: on data that differ by the wire's quantisation, the log-hyperparameters
-/// it trains differ by up to 6·10⁻⁴, as `lbfgs-newton`'s do, and the learned trials agreed on
-/// 2 of 8 seeds.) The figures are in the book's performance section.
+/// it trains differ by up to 6·10⁻⁴, as `lbfgs-newton`'s do; over 8 seeds the learned
+/// strategies' %MVC agreed within 1 on 6 with it, on 3 with `lbfgs-newton`.) The figures are
+/// in the book's performance section.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum TrainMethod {
