@@ -161,6 +161,10 @@ pub enum Exo {
         /// As for `exo learn`: how long a trial waits for a lost link to come back (s).
         #[arg(long, default_value_t = DEFAULT_RECONNECT_S)]
         reconnect_within: f64,
+        /// The wearer (a user preset or a user TOML file): its reference's start posture is
+        /// where every trial waits for the arm, and its range bounds the task.
+        #[arg(long, default_value = "default")]
+        user: String,
     },
     /// Measures the host–device loop at 50 Hz for a while (armed, a constant low pressure):
     /// round trip, tick period, sensor age, command to apply, with p50 / p99 / max.
@@ -351,11 +355,21 @@ pub fn run(cmd: Exo) -> Result<()> {
             super::exo_device_cli::emulate(&link, load_user(&user)?, faults.as_deref(), seed, seconds)
         }
         Exo::Selftest { device, out } => super::exo_device_cli::selftest(&device, out.as_deref()),
-        Exo::Run { device, strategy, task: StrategyTask { eta, load, amplitude }, trials, out, reconnect_within } => {
+        Exo::Run {
+            device,
+            strategy,
+            task: StrategyTask { eta, load, amplitude },
+            trials,
+            out,
+            reconnect_within,
+            user,
+        } => {
+            let user = load_user(&user)?;
             let task = mtpilco_exo_elbow::ExoTask { load_kg: load, amplitude_rad: amplitude };
-            task.validate(&ExoParams::default(), "--load/--amplitude")?;
+            task.validate(&user, "--load/--amplitude")?;
             let recovery = super::exo_device_cli::recovery(false, reconnect_within)?;
-            super::exo_device_cli::run(&device, &strategy, eta, task, trials, &out, recovery)
+            let on = super::exo_device_cli::RunOn { eta, task, start_angle: user.reference.start_rad };
+            super::exo_device_cli::run(&device, &strategy, on, trials, &out, recovery)
         }
         Exo::Timing { device, seconds, pressure, out } => {
             if !(seconds.is_finite() && seconds > 0.0) {

@@ -136,16 +136,17 @@ pub fn recovery(learn_from_incomplete: bool, reconnect_within: f64) -> Result<Re
     Ok(Recovery { learn_from_incomplete, reconnect_within, operator: Some(Arc::new(TerminalOperator)) })
 }
 
+/// What a strategy runs on: its η, the task, and the start posture (rad) every trial waits
+/// for.
+pub struct RunOn {
+    pub eta: f64,
+    pub task: ExoTask,
+    pub start_angle: f64,
+}
+
 /// Runs a learned strategy on the device for `trials` trials (each on disk as it ends).
-pub fn run(
-    device: &str,
-    strategy: &Path,
-    eta: f64,
-    task: ExoTask,
-    trials: usize,
-    out: &Path,
-    recovery: Recovery,
-) -> Result<()> {
+pub fn run(device: &str, strategy: &Path, on: RunOn, trials: usize, out: &Path, recovery: Recovery) -> Result<()> {
+    let RunOn { eta, task, start_angle } = on;
     if !(eta.is_finite() && eta > 0.0) {
         bail!("--eta {eta}: must be a positive number");
     }
@@ -158,6 +159,7 @@ pub fn run(
     let mvc = mvc_of(&mut d, out, 0)?;
     let driver: SharedDriver = Arc::new(Mutex::new(d));
     let mut system = DeviceSystem::new(driver.clone(), "run", task, mvc, false);
+    system.start_angle = Some(start_angle);
     system.incomplete_dir = Some(out.join("device"));
     system.recovery = recovery;
     let mut rng = rand::rngs::StdRng::seed_from_u64(rand::random());
@@ -180,6 +182,8 @@ pub fn timing(device: &str, seconds: f64, pressure: f64, out: &Path) -> Result<(
     let driver: SharedDriver = Arc::new(Mutex::new(d));
     let task = ExoTask { load_kg: 1.0, amplitude_rad: 2.0 * std::f64::consts::PI / 3.0 };
     let mut system = DeviceSystem::new(driver.clone(), "timing", task, [1.0, 1.0], false);
+    // The loop is measured, not a wearer's trials: no wait for the start posture.
+    system.start_angle = None;
     system.incomplete_dir = Some(out.join("device"));
     let mut rng = rand::rngs::StdRng::seed_from_u64(1);
     let steps = 50;
