@@ -7,7 +7,7 @@
 //! ask the supervisor for it.
 
 use crate::emg::monitor::{EmgMonitor, EmgProblem};
-use crate::user::sim::TICK_EMG_CAPACITY;
+use crate::user::sim::{TICK_EMG_CAPACITY, emg_prefix};
 use serde::{Deserialize, Serialize};
 
 /// The paper's absolute pressure limit (MPa); no configuration can raise it.
@@ -585,7 +585,7 @@ impl SafetySupervisor {
                 return Some(Fault::RangeOfMotion { angle: s.angle });
             }
             for (channel, monitor) in self.emg.iter_mut().enumerate() {
-                for sample in &s.emg[..s.emg_count.min(TICK_EMG_CAPACITY)] {
+                for sample in emg_prefix(&s.emg, s.emg_count) {
                     if let Some(problem) = monitor.push(sample[channel])
                         && watching
                     {

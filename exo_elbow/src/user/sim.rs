@@ -328,8 +328,13 @@ impl TickSample {
 
     /// The EMG samples the tick carried, in order.
     pub fn emg_samples(&self) -> &[[f64; 2]] {
-        &self.emg[..self.emg_count.min(TICK_EMG_CAPACITY)]
+        emg_prefix(&self.emg, self.emg_count)
     }
+}
+
+/// The first `count` of a tick's EMG slots (all of them beyond the capacity).
+pub fn emg_prefix(emg: &[[f64; 2]; TICK_EMG_CAPACITY], count: usize) -> &[[f64; 2]] {
+    &emg[..count.min(TICK_EMG_CAPACITY)]
 }
 
 /// The firmware's last stage before the valve: its own clamp and a fine slew at the
