@@ -213,39 +213,41 @@ fn session_pair(seed: u64) -> SessionPair {
     SessionPair { trials_sim: a, trials_dev: b, pct_sim: s, pct_dev: d }
 }
 
-/// The session code is the simulator's on a device. Exploration meets the same user through
-/// the wire for every seed, within the wire's quantisation. What is learned from it is the
-/// same only as far as learning is insensitive to that quantisation, and it is not: on the
-/// bundled seed (1) the learned trials agree within it too and the strategies' %MVC to the
-/// hundredth, but over seeds 1–8 the learned trials agreed within it on 2 (1, 5) and differed
-/// by 1.2–21° and 15–180 kPa on the others, the strategies' %MVC within 1 on 6 (the GP's
-/// log-hyperparameters on the two data sets differ by up to 6·10⁻⁴ with either training
-/// method, and policy optimization amplifies that). Seed 3 also ends a trial 32.6° from the start:
-/// the next trial waits for the arm to come back instead of meeting a jump.
+/// The session code is the simulator's on a device, and the simulator reads its sensors at the
+/// wire's resolution and does the task as a trial's mark carries it (1 g, 1 µrad): a learning
+/// session on the emulator is then the simulator's, every trial value for value and the
+/// learned strategy the same, on every seed. (Before the task went through the mark's
+/// resolution, one EMG sample in a trial fell on the other side of a nanovolt, and policy
+/// optimization made the learned trials of seeds 2–8 differ by 0.6–5.9°.)
 #[test]
-fn a_learning_session_on_the_emulator_explores_as_the_simulator_and_on_the_bundled_seed_learns_the_same() {
-    for seed in [1, 2, 3] {
+fn a_learning_session_on_the_emulator_is_the_simulators_value_for_value() {
+    for seed in 1..=8 {
         let SessionPair { trials_sim: a, trials_dev: b, pct_sim: s, pct_dev: d } = session_pair(seed);
         assert_eq!(a.len(), 4);
         assert_eq!(a.len(), b.len());
-        for (k, (x, y)) in a.iter().zip(&b).enumerate().take(2) {
-            assert_within_quantisation(x, y, &format!("seed {seed}, session trial {k}"));
+        for (k, (x, y)) in a.iter().zip(&b).enumerate() {
+            assert_eq!(x, y, "seed {seed}, session trial {k}: differences {:?}", differences(x, y));
         }
-        let (dx, du) = differences(&a[3], &b[3]);
-        eprintln!(
-            "seed {seed}: last learned trial apart by {:.4}° and {du:.1e} MPa; strategies: biceps {:.2} / triceps {:.2} \
-             %MVC learned on the simulator, {:.2} / {:.2} on the emulator",
-            dx[0].to_degrees(),
-            s.0,
-            s.1,
-            d.0,
-            d.1
-        );
-        if seed == 1 {
-            for (k, (x, y)) in a.iter().zip(&b).enumerate().skip(2) {
-                assert_within_quantisation(x, y, &format!("seed {seed}, session trial {k}"));
-            }
-            assert!((s.0 - d.0).abs() <= 1.0 && (s.1 - d.1).abs() <= 1.0);
-        }
+        assert!((s.0 - d.0).abs() <= 0.1 && (s.1 - d.1).abs() <= 0.1, "seed {seed}: {s:?} against {d:?}");
     }
+}
+
+/// A device that reports a cap below the host's (its muscle's rating) lowers the host's own
+/// supervisor to it: the host never commands what the device would clamp, and a 0.8 MPa
+/// request reaches the valve at the device's cap.
+#[test]
+fn the_host_holds_the_cap_the_device_reports() {
+    use mtpilco_core::error::Validate;
+    use mtpilco_exo_elbow::device::host::TickDevice;
+    let mut p = (*ExoParams::preset("default").unwrap()).clone();
+    p.safety.pressure_limit = 0.5;
+    let mut d = emulated(&p.checked().unwrap(), FaultPlan::default());
+    assert_eq!(d.supervisor().limits().pressure_cap, 0.5);
+    let task = ExoTask { load_kg: 2.5, amplitude_rad: 2.0 * std::f64::consts::PI / 3.0 };
+    let mvc = d.calibrate_mvc(1).unwrap();
+    let mut device = DeviceSystem::new(Arc::new(Mutex::new(d)), "2.5 kg", task, mvc, false);
+    let mut max = |_: usize, _: &DVector<f64>| DVector::from_element(1, 0.8);
+    let t = device.run_trial(&mut max, 10, &mut StdRng::seed_from_u64(1)).unwrap();
+    assert!(t.controls.iter().all(|u| u[0] <= 0.5 + 1e-12), "{:?}", t.controls);
+    assert!(t.controls.iter().any(|u| u[0] > 0.49), "{:?}", t.controls);
 }

@@ -17,12 +17,17 @@ use rand::rngs::StdRng;
 use std::sync::{Arc, Mutex};
 
 fn setup(plan: FaultPlan) -> (DeviceSystem, Arc<Mutex<Driver>>) {
-    let emulator = Emulator::new(ExoParams::preset("default").unwrap(), plan, 3).unwrap();
+    setup_on(plan, "default", 2.5)
+}
+
+/// [`setup`] with the user preset `user` and `load_kg` in the hand.
+fn setup_on(plan: FaultPlan, user: &str, load_kg: f64) -> (DeviceSystem, Arc<Mutex<Driver>>) {
+    let emulator = Emulator::new(ExoParams::preset(user).unwrap(), plan, 3).unwrap();
     let config = DriverConfig { pings: 10, ..DriverConfig::default() };
     let driver = Driver::connect(Box::new(InProcess::new(emulator)), config, 0xABCD_0001).unwrap();
     let shared = Arc::new(Mutex::new(driver));
-    let task = ExoTask { load_kg: 2.5, amplitude_rad: 2.0 * std::f64::consts::PI / 3.0 };
-    (DeviceSystem::new(shared.clone(), "2.5 kg", task, [0.3, 0.3], false), shared)
+    let task = ExoTask { load_kg, amplitude_rad: 2.0 * std::f64::consts::PI / 3.0 };
+    (DeviceSystem::new(shared.clone(), &format!("{load_kg} kg"), task, [0.3, 0.3], false), shared)
 }
 
 /// What a case expects.
@@ -384,10 +389,11 @@ fn batches_that_come_late_keep_every_state_of_the_trial() {
 /// start the arm never reaches stops the session before anything is armed, saying where it is.
 #[test]
 fn the_next_trial_waits_for_the_arm_at_rest_at_the_start() {
-    let (mut system, driver) = setup(FaultPlan::default());
+    // A weak wearer with a light load, and the pressure limit held after the motion's turn,
+    // keep the arm up at the trial's end.
+    let (mut system, driver) = setup_on(FaultPlan::default(), "weak", 0.5);
     let start = system.start_angle.unwrap();
-    // Pressure held after the motion's turn keeps the arm up at the trial's end.
-    let mut lift = |k: usize, _: &DVector<f64>| DVector::from_element(1, if k < 5 { 0.1 } else { 0.45 });
+    let mut lift = |k: usize, _: &DVector<f64>| DVector::from_element(1, if k < 5 { 0.1 } else { 0.6 });
     let first = system.run_trial(&mut lift, 10, &mut StdRng::seed_from_u64(2)).unwrap();
     let end = first.states.last().unwrap()[0];
     assert!((end - start).abs() > 0.5, "the first trial ended {:.1}° from the start", (end - start).to_degrees());
@@ -401,6 +407,6 @@ fn the_next_trial_waits_for_the_arm_at_rest_at_the_start() {
 
     system.start_angle = Some(start + 1.0);
     let e = system.run_trial(&mut lift, 10, &mut StdRng::seed_from_u64(4)).unwrap_err().to_string();
-    assert!(e.contains("trial 3 of task 2.5 kg") && e.contains("not at rest at the start posture"), "{e}");
+    assert!(e.contains("trial 3 of task 0.5 kg") && e.contains("not at rest at the start posture"), "{e}");
     assert_ne!(driver.lock().unwrap().supervisor_state(), SupervisorState::Active);
 }

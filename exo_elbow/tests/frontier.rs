@@ -41,7 +41,10 @@ fn searches_keep_the_cap_and_the_triceps_bound() {
     // A bound between the two: the search gives up biceps relief to stay below it.
     let bound = 0.5 * (biceps.triceps_pct + unassisted.triceps_pct);
     let bounded = best_schedule(&c, &spec, 0, cap, Aim::BicepsWithTricepsBelow(bound), budget).unwrap();
-    assert!(bounded.triceps_pct < bound, "{} ≥ {bound}", bounded.triceps_pct);
+    // The search holds the bound on its own noise (held out from the table's, whose figure
+    // it reports and may exceed the bound by that noise).
+    let searched = measure(&c, &spec, 0, bounded.schedule.clone(), Noise::HeldOut).unwrap();
+    assert!(searched.triceps_pct < bound, "{} ≥ {bound}", searched.triceps_pct);
     assert!(bounded.biceps_pct > biceps.biceps_pct && bounded.biceps_pct < unassisted.biceps_pct);
     let e = best_schedule(&c, &spec, 0, 0.0, Aim::Cost, budget).unwrap_err().to_string();
     assert!(e.contains("2.5 kg") && e.contains("cap"), "{e}");

@@ -81,14 +81,16 @@ fn no_policy_output_leaves_the_safety_limits() {
         assert!(log.pressure.iter().all(|p| *p >= 0.0));
         log.pressure.iter().cloned().fold(0.0, f64::max)
     };
-    // Out of range but pressures: clamped to [0, 0.8 MPa], the trial goes on.
+    // Out of range but pressures (within 10× the limit): clamped to [0, the limit], the trial
+    // goes on.
+    let limit = ExoParams::preset("default").unwrap().safety.pressure_limit;
     let mut s = sim();
-    let wild = [3.0, -5.0, 0.79, 2.0, -0.1, 0.8, 7.9, 0.0, 1.0, 0.5];
+    let wild = [3.0, -5.0, limit - 0.01, 2.0, -0.1, limit, 9.9 * limit, 0.0, 1.0, 0.5];
     let mut c = |k: usize, _: &DVector<f64>| DVector::from_element(1, wild[k % wild.len()]);
     s.run_trial(&mut c, 10, &mut StdRng::seed_from_u64(1)).unwrap();
     let max = max_pressure(&s);
-    assert!(max <= 0.8 + 1e-12, "pressure reached {max}");
-    assert!(max > 0.7, "the supervisor still passes commands within the limits: {max}");
+    assert!(max <= limit + 1e-12, "pressure reached {max}");
+    assert!(max > limit - 0.1, "the supervisor still passes commands within the limits: {max}");
     // Not pressures at all: the supervisor stops the trial, naming the output, and the
     // pressure it had reached still never left the limits.
     for garbage in [f64::NAN, f64::INFINITY, -1e9, 1e9] {
@@ -96,7 +98,7 @@ fn no_policy_output_leaves_the_safety_limits() {
         let mut c = |k: usize, _: &DVector<f64>| DVector::from_element(1, if k == 3 { garbage } else { 0.6 });
         let e = s.run_trial(&mut c, 10, &mut StdRng::seed_from_u64(1)).unwrap_err().to_string();
         assert!(e.contains("policy output") && e.contains("0.60 s"), "{garbage}: {e}");
-        assert!(max_pressure(&s) <= 0.8 + 1e-12);
+        assert!(max_pressure(&s) <= limit + 1e-12);
     }
 }
 
@@ -143,4 +145,37 @@ fn bad_user_parameters_are_refused_by_field() {
     let weak = ExoParams::from_toml("[muscles]\nstrength = 0.6\n", "u.toml").unwrap();
     assert_eq!(weak, ExoParams::preset("weak").unwrap());
     assert!(ExoParams::preset("sprinter").unwrap_err().to_string().contains("sprinter"));
+}
+
+/// A drawn subject is the same for the same K, differs between K, round-trips through its
+/// user file, and a bad K is refused by name.
+#[test]
+fn subjects_are_drawn_reproducibly_and_written_as_user_files() {
+    let (a, b) = (ExoParams::preset("subject-3").unwrap(), ExoParams::subject(3).unwrap());
+    assert_eq!(*a, *b);
+    assert_ne!(*a, *ExoParams::subject(4).unwrap());
+    let text = toml::to_string(&*a).unwrap();
+    assert_eq!(*ExoParams::from_toml(&text, "subject-3.toml").unwrap(), *a);
+    for bad in ["subject-0", "subject-x"] {
+        let e = ExoParams::preset(bad).unwrap_err().to_string();
+        assert!(e.contains(bad) && e.contains("subject-K"), "{e}");
+    }
+    // Strength varies about 1 across subjects (model notes: N(1, 0.2)).
+    let s: Vec<f64> = (1..=40).map(|k| ExoParams::subject(k).unwrap().muscles.strength).collect();
+    let mean = s.iter().sum::<f64>() / s.len() as f64;
+    assert!((0.85..=1.15).contains(&mean) && s.iter().any(|x| *x < 0.85) && s.iter().any(|x| *x > 1.15), "{s:?}");
+}
+
+/// A user file or a scenario's `[user_params]` that sets a replaced field is refused with the
+/// fields to write instead.
+#[test]
+fn a_replaced_user_field_is_refused_naming_its_successor() {
+    let e = ExoParams::from_toml("[controller]\nerror_cocontraction = 0.1\n", "old.toml").unwrap_err().to_string();
+    assert!(e.contains("old.toml") && e.contains("error_cocontraction") && e.contains("v_rule_stretch"), "{e}");
+    let scenario = format!(
+        "{}\n[user_params.controller]\nerror_cocontraction = 0.1\n",
+        mtpilco_exo_elbow::scenarios::scenario::BUNDLED[0].1
+    );
+    let e = mtpilco_exo_elbow::ScenarioConfig::from_toml(&scenario, "w.toml").unwrap_err().to_string();
+    assert!(e.contains("w.toml") && e.contains("user_params") && e.contains("v_rule_decay"), "{e}");
 }

@@ -246,7 +246,7 @@ fn folder_config(folder: &Path) -> Result<Checked<ScenarioConfig>> {
 }
 
 fn load_user(user: &str) -> Result<Checked<ExoParams>> {
-    if mtpilco_exo_elbow::user::params::PRESETS.contains(&user) {
+    if mtpilco_exo_elbow::user::params::PRESETS.contains(&user) || user.starts_with("subject-") {
         return Ok(ExoParams::preset(user)?);
     }
     let path = Path::new(user);

@@ -242,6 +242,9 @@ impl Driver {
         let info =
             DeviceInfo { fw_version, fw_hash, device_id, boot_id, hw_p_cap: protocol::pressure_from_wire(hw_p_cap) };
         self.device = Some(info.clone());
+        // The host's supervisor holds the device's own cap too (the configured cap is lowered
+        // to it in `configure`).
+        self.supervisor.lower_pressure_cap(info.hw_p_cap);
         self.configure()?;
         Ok(info)
     }
@@ -968,8 +971,8 @@ impl Driver {
             kind,
             trial,
             steps,
-            load_g: (load_kg * 1000.0).round().clamp(0.0, u16::MAX as f64) as u16,
-            amplitude_urad: (amplitude_rad * 1e6).round().clamp(0.0, u32::MAX as f64) as u32,
+            load_g: protocol::load_to_wire(load_kg),
+            amplitude_urad: protocol::amplitude_to_wire(amplitude_rad),
             noise_seed: seed,
         })
     }

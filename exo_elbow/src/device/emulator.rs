@@ -4,7 +4,7 @@
 
 use super::faults::{FaultPlan, Faulty, Injector};
 use super::firmware::{Firmware, Mark, Plant};
-use super::protocol::mark;
+use super::protocol::{self, mark};
 use crate::device::pam::PamState;
 use crate::user::params::ExoParams;
 use crate::user::sim::{ExoSim, ExoTask, TICK, TickSample, TrialPlant, isometric_emg};
@@ -173,7 +173,10 @@ impl Plant for EmulatedUser {
         match m.kind {
             mark::TRIAL_START => {
                 self.finish_trial();
-                let task = ExoTask { load_kg: m.load_g as f64 / 1000.0, amplitude_rad: m.amplitude_urad as f64 * 1e-6 };
+                let task = ExoTask {
+                    load_kg: protocol::load_from_wire(m.load_g),
+                    amplitude_rad: protocol::amplitude_from_wire(m.amplitude_urad),
+                };
                 if let Err(e) = task.validate(&self.sim.params, "mark") {
                     self.complaints.push(format!("trial {}: {e}", m.trial));
                     return;

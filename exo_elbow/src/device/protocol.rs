@@ -47,6 +47,23 @@ pub fn emg_from_wire(w: i32) -> f64 {
     w as f64 * 1e-6
 }
 
+/// A trial mark's load (kg) in wire units (g), rounded and saturated at the u16 range.
+pub fn load_to_wire(kg: f64) -> u16 {
+    if kg.is_nan() { 0 } else { (kg * 1000.0).round().clamp(0.0, u16::MAX as f64) as u16 }
+}
+/// Wire load (g) to kg.
+pub fn load_from_wire(w: u16) -> f64 {
+    w as f64 / 1000.0
+}
+/// A trial mark's amplitude (rad) in wire units (µrad), rounded and saturated at the u32 range.
+pub fn amplitude_to_wire(rad: f64) -> u32 {
+    if rad.is_nan() { 0 } else { (rad * 1e6).round().clamp(0.0, u32::MAX as f64) as u32 }
+}
+/// Wire amplitude (µrad) to rad.
+pub fn amplitude_from_wire(w: u32) -> f64 {
+    w as f64 * 1e-6
+}
+
 /// What the host asks the device to hold to (echoed back in `ConfigAck`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub struct DeviceConfig {

@@ -428,6 +428,14 @@ impl SafetySupervisor {
     pub fn limits(&self) -> &SafetyLimits {
         &self.limits
     }
+
+    /// Lowers the pressure cap to `cap` MPa, never raises it: the cap a device reports for its
+    /// own muscle and regulator, so that the host never commands what the device would clamp.
+    pub fn lower_pressure_cap(&mut self, cap: f64) {
+        if cap.is_finite() && cap >= 0.0 && cap < self.limits.pressure_cap {
+            self.limits.pressure_cap = cap;
+        }
+    }
     pub fn state(&self) -> SupervisorState {
         self.state
     }

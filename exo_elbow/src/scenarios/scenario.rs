@@ -188,6 +188,12 @@ impl ScenarioConfig {
 
     /// Parses and validates a config; errors name the field.
     pub fn from_toml(text: &str, origin: &str) -> Result<Checked<Self>> {
+        let table: toml::Table =
+            toml::from_str(text).map_err(|e| Error::Invalid { what: origin.to_string(), reason: e.to_string() })?;
+        if let Some(toml::Value::Table(user)) = table.get("user_params") {
+            crate::user::params::refuse_renamed_fields(user, &format!("{origin}: user_params"))?;
+        }
+        // Parsed again as the config, so that an error keeps its line and column.
         let c: Self =
             toml::from_str(text).map_err(|e| Error::Invalid { what: origin.to_string(), reason: e.to_string() })?;
         c.checked()

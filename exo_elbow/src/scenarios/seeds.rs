@@ -71,7 +71,9 @@ pub fn seed_folder(out: &Path, seed: u64) -> PathBuf {
 }
 
 /// Runs `config` with seeds `first, first + 1, …` (`count` of them, two at a time: one per
-/// core), each into its own folder, then summarizes. `progress` hears one line per seed.
+/// core), each into its own folder, then summarizes. Seed k is the k-th subject drawn about
+/// the scenario's user ([`crate::user::params::ExoParams::drawn`]; its `[user_params]` in the
+/// folder's config, and as `user.toml`). `progress` hears one line per seed.
 pub fn reproduce_seeds(
     config: &Checked<ScenarioConfig>,
     first: u64,
@@ -85,8 +87,18 @@ pub fn reproduce_seeds(
     let results: Vec<Results> = seeds
         .par_iter()
         .map(|&seed| {
-            let c = config.clone().change(|c| c.seed = seed)?;
-            let r = reproduce(&c, &seed_folder(out, seed), &mut |_| {})?;
+            let subject = config.user_params()?.drawn(seed)?;
+            let c = config.clone().change(|c| {
+                c.seed = seed;
+                c.user_params = Some(subject);
+            })?;
+            let folder = seed_folder(out, seed);
+            std::fs::create_dir_all(&folder)
+                .map_err(|e| Error::Invalid { what: folder.display().to_string(), reason: e.to_string() })?;
+            let user = toml::to_string(&*c.user_params()?)
+                .map_err(|e| Error::Invalid { what: "simulated user".into(), reason: e.to_string() })?;
+            crate::reports::report::write_text(&folder.join("user.toml"), &user)?;
+            let r = reproduce(&c, &folder, &mut |_| {})?;
             progress(&format!("seed {seed}: done in {:.0} s", r.wall_s));
             Ok(r)
         })

@@ -4,6 +4,7 @@
 
 pub mod params;
 pub mod physiology;
+pub mod probes;
 pub mod reference;
 pub mod sim;
 pub mod validation;

@@ -80,6 +80,16 @@ pub struct Muscles {
     pub em_delay: f64,
     /// Shape factor A of the EMG–activation curve (−3 < A < 0; Lloyd & Besier).
     pub emg_shape: f64,
+    /// Short-range stiffness κ (per rad): each muscle's force is scaled by
+    /// clip(1 ∓ κ(e + ζ ė), 0, y), e = q − q_plan, the sign making it resist a stretch, so
+    /// the arm's undelayed stiffness is κ(τ_b + τ_t) and grows with co-activation (Hogan
+    /// 1984; Burdet et al. 2001). Model notes §3.1: κ ≈ 3–5.
+    pub short_range_stiffness: f64,
+    /// ζ (s): the matching damping, as a time constant of the stiffness.
+    pub short_range_damping: f64,
+    /// y: the largest factor a stretch can raise a muscle's force by (short-range yield,
+    /// Rack & Westbury 1974); the factor falls to 0 when the muscle is shortened by 1/κ.
+    pub short_range_yield: f64,
 }
 
 /// The user's tracking controller and its trial-to-trial adaptation.
@@ -97,13 +107,42 @@ pub struct UserController {
     pub reflex_kp: f64,
     pub reflex_kd: f64,
     pub reflex_delay: f64,
+    /// The share of an unexpected assistance torque (felt less expected, at the reflex delay)
+    /// the reflexes take off the muscles' command: the unloading reflex, by which the agonist
+    /// falls silent when a load is taken from it, and the load-compensating long-latency
+    /// response (Lee & Tatton 1975; Pruszynski & Scott 2012) — felt through the cuff and the
+    /// muscles' own force, not through the visual error.
+    pub reflex_load_gain: f64,
     /// Baseline co-contraction (fraction of maximal excitation).
     pub cocontraction: f64,
-    /// Extra co-contraction per N·m of assistance the user did not expect (per extensor
-    /// peak torque): unpredictable assistance costs effort.
+    /// Extra co-contraction per unit of the assistance's unpredictability: unpredictable
+    /// assistance costs effort (model notes §3.3). The unpredictability sums every change of
+    /// the unexpected torque (felt less expected, per extensor peak torque) and fades with
+    /// `surprise_time_constant`, so a held push surprises once, at its onset, and white-noise
+    /// pressures all along: people co-contract against unpredictable perturbations and not
+    /// against steady ones (Takahashi, Scheidt & Reinkensmeyer 2001; Franklin et al. 2003).
     pub surprise_cocontraction: f64,
-    /// Extra co-contraction per rad of RMS tracking error in the previous trial.
-    pub error_cocontraction: f64,
+    /// How long a change of the assistance keeps the user co-contracted (s).
+    pub surprise_time_constant: f64,
+    /// How late the user's own plan of the motion runs behind the reference shown (s): the
+    /// intended trajectory the muscles' short-range impedance holds is the reference this
+    /// much earlier.
+    pub plan_lag: f64,
+    /// The V-shaped rule of model notes §3.1 (Franklin et al. 2008), per muscle k and phase t
+    /// of the trial, after each trial: Δe_k(t) ← [Δe_k(t) + α[ε_k(t)]⁺ − β[ε_k(t)]⁻ − γ]⁺,
+    /// ε_k the stretch of muscle k against the plan (rad), Δe_k the excitation the user adds
+    /// to that phase's command. An error either way raises co-contraction (α > β), its sign
+    /// shifts the reciprocal activation, γ sheds what is not needed.
+    pub v_rule_stretch: f64,
+    /// β of the V-rule (per rad of shortening).
+    pub v_rule_shortening: f64,
+    /// γ of the V-rule (excitation per trial).
+    pub v_rule_decay: f64,
+    /// The share of the V-rule's added excitation kept from one trial to the next (before the
+    /// trial's own update): the retention factor of error-based adaptation (Emken et al.
+    /// 2007's x ← f·x + g·e), so that co-contraction bought on first meeting is shed as the
+    /// internal model of the assistance forms.
+    pub v_rule_retention: f64,
     /// How much of the difference between the felt and the expected assistance the user
     /// adopts after trials whose assistance was consistent: τ̂ ← τ̂ + r·(τ_felt − τ̂) with
     /// r = `assist_rate` · m, m the consistency memory (below), fed by each trial's
@@ -245,6 +284,15 @@ impl Default for Muscles {
             tau_deact: 0.050,
             em_delay: 0.04,
             emg_shape: -1.5,
+            // Model notes §3.1's correction: κ = 4 /rad and yield 1.3. The notes' "matching
+            // damping" as 0.03 s of the stiffness (the force–velocity curve adds 0.05 s): with
+            // 0.1 s the damping alone drove a stretched muscle to its yield within a 5 N·m
+            // step, and the stiffness the step implied fell to 0.55 of κ(τ_b + τ_t) (the
+            // default user, unloaded arm); with 0.03 s it is 0.92 and 1.10 (co-contraction
+            // 0.04 and 0.2).
+            short_range_stiffness: 4.0,
+            short_range_damping: 0.03,
+            short_range_yield: 1.3,
         }
     }
 }
@@ -269,15 +317,38 @@ impl Default for UserController {
             reflex_kp: 20.0,
             reflex_kd: 4.0,
             reflex_delay: 0.04,
+            // Not in the notes: with the muscles' stiffness the arm barely moves under an
+            // unexpected +0.1 MPa, so the position reflexes barely lower the biceps (0.3–0.6
+            // %MVC in x_3, x_4 with the unpredictability's co-contraction at 0.3; target ≥ 2);
+            // a load reflex taking 0.4 of the unexpected torque off the command lowers it by
+            // 2.7–5.1 %MVC and cuts the exploration's median tracking error from 21–25 % to
+            // 12–14 % (0.3 and 0.6 measured too: 2.9–5.5 and 4.6–8.0 %MVC).
+            reflex_load_gain: 0.4,
             cocontraction: 0.04,
-            // §3.3's extra co-contraction for unexpected assistance; 0.2 and more made an
-            // unexpected +0.1 MPa push raise the biceps (target: lower by ≥ 2 %MVC).
-            surprise_cocontraction: 0.1,
-            // A simpler form of §3.1's V-shaped rule (error raises co-contraction, which
-            // decays): 0.1 per rad of RMS error, 0.3 of it kept per trial (0.2 / 0.5 before:
-            // a strategy's first meetings then cost for 5–6 trials, against Lenzi et al.'s
-            // near-instant adaptation).
-            error_cocontraction: 0.1,
+            // §3.3 makes the extra co-contraction ∝ |τ_pam − τ̂_assist|; that raised the
+            // biceps under a steady unexpected push (against the target: lower by ≥ 2 %MVC)
+            // whatever the gain that held the exploration's errors (0.5: 14–15 % median, the
+            // push's biceps 1.8–3.6 %MVC higher). Driven by the changes of the unexpected
+            // torque instead, 0.2 with a 1 s memory: exploration within 12–14 % median (20
+            // subjects, weights), the push's biceps lower by 2.7–5.1.
+            surprise_cocontraction: 0.2,
+            surprise_time_constant: 1.0,
+            // Not in the notes. With the short-range stiffness the default user tracked within
+            // 1.1 % unassisted (target 4–10 %, the paper's errors 7.5–7.8 %): the stiffness
+            // holds the arm on its plan. A person tracking a target on a monitor runs a little
+            // behind it; 25 ms gives 4.4–4.9 % (default user) and 5.1–7.0 % median over 20
+            // subjects, 30 ms put the whole-demand assistance above the 10 % bound (10.2 %).
+            plan_lag: 0.025,
+            // §3.1's V-rule constants.
+            v_rule_stretch: 0.5,
+            v_rule_shortening: 0.25,
+            v_rule_decay: 0.005,
+            // Not in the notes: with the notes' γ alone (0.005 a trial) the triceps excitation
+            // bought in a strategy's first meetings (0.17–0.26) stayed while the internal model
+            // formed, the arm then lagged and the V-rule raised the biceps too: 1.5× the
+            // demand ended at triceps activation 0.88 and errors of 9 % after ten trials. Half
+            // kept per trial (Emken et al.'s forgetting): 3.9 %, activation 0.63.
+            v_rule_retention: 0.5,
             // §3.2's correction: the rate depends on consistency. 0.7 is the fast end of the
             // notes' forgetting range (f = 0.3). ρ between consecutive trials, measured on the
             // default user over 100 sessions of the bundled exploration: 2.5 kg p5 0.074 /
@@ -310,18 +381,20 @@ impl Default for Pam {
             k: 1.45,
             dead_pressure: 0.03,
             // Calibrated to the paper's settings (book: "Calibration"), not to any learning
-            // result: model notes §9 put the muscle on a 3 cm pulley with L0 = 0.35 m, which
-            // gives ≈ 18 N·m near extension at 0.3 MPa but ≈ 6 N·m at the top of the 2π/3
-            // motion, where 2.5 kg needs 12–14 N·m, so u_max bound mid-motion on every task
-            // and random exploratory pressures near extension threw the arm (tracking errors
-            // of 20–40 %). A lever mount (cable from 0.28 m up the upper-arm frame to 0.065 m
-            // along the forearm link) with a 0.5 m muscle (routed off the arm, as the group's
-            // Bowden-cable exoskeletons do) delivers at 0.3 MPa at least the torque the η = 1
-            // task (2.5 kg) needs in every control period (3.9 vs 3.7 N·m in the first,
-            // 15.2 vs 12.1 at the top, 22.8 vs 12.2 mid-motion) and at most 3.9 N·m near
-            // extension; the contraction stays below 0.24 over the range of motion.
-            rest_length_m: 0.5,
-            mount: Mount::Lever,
+            // result. Model notes §9: a 3 cm pulley, L0 = 0.35 m, gives ≈ 6 N·m at the top of
+            // the 2π/3 motion at 0.3 MPa, where 2.5 kg needs 12–14 N·m. The same pulley with a
+            // 0.7 m muscle (routed off the arm through a Bowden cable, as the group's
+            // exoskeletons do; contraction ≤ 0.12 over the range of motion) delivers at 0.3 MPa
+            // the torque the η = 1 task needs in every control period (12.3 against 12.1 N·m
+            // at the top, 18.8 against 3.7 near extension). A lever mount (cable from 0.28 m up
+            // the upper-arm frame to 0.065 m along the forearm link, L0 = 0.5 m) delivered it
+            // too with little torque near extension, but its torque rises with flexion there
+            // (dτ/dq = +33 to +89 N·m/rad at 0.3–0.75 MPa), more than the arm's stiffness: a
+            // leading arm was pushed further, and 1.5× the demand needed triceps excitation
+            // 0.75–0.9 in the descent (no person could follow it). The pulley's torque falls
+            // with flexion (−4 N·m/rad at 0.3 MPa near extension).
+            rest_length_m: 0.7,
+            mount: Mount::Pulley,
             pulley_radius_m: 0.03,
             lever_upper_m: 0.28,
             lever_forearm_m: 0.065,
@@ -338,7 +411,9 @@ impl Default for Pam {
 
 impl Default for Safety {
     fn default() -> Self {
-        Self { pressure_limit: 0.8, slew_limit: 8.0 }
+        // The DMSP-20's rated 0.6 MPa (model notes §4.1), below the paper's 0.8 MPa software
+        // limit: η·u_max of the paper's heaviest task (5 kg, η = 2) is 0.6.
+        Self { pressure_limit: 0.6, slew_limit: 8.0 }
     }
 }
 
@@ -348,8 +423,30 @@ impl Default for Reference {
     }
 }
 
-/// The bundled simulated users.
-pub const PRESETS: [&str; 4] = ["default", "weak", "strong", "slow-feedback"];
+/// The bundled simulated users; `subject-K` (K = 1, 2, …) names the K-th subject drawn from
+/// the population ([`ExoParams::subject`]).
+pub const PRESETS: [&str; 5] = ["default", "weak", "strong", "slow-feedback", "subject-K"];
+
+/// Fields of the user file that were renamed or replaced: (old, what to write instead).
+pub const RENAMED_FIELDS: [(&str, &str); 1] = [(
+    "controller.error_cocontraction",
+    "controller.v_rule_stretch, controller.v_rule_shortening and controller.v_rule_decay (the V-shaped rule)",
+)];
+
+/// Refuses a user table (`[user_params]` of a scenario, or a user file) that sets a field under
+/// its old name, naming the field to use instead.
+pub fn refuse_renamed_fields(table: &toml::Table, origin: &str) -> Result<()> {
+    for (old, new) in RENAMED_FIELDS {
+        let (section, field) = old.split_once('.').expect("renamed fields are section.field");
+        if table.get(section).and_then(|t| t.get(field)).is_some() {
+            return Err(Error::Invalid {
+                what: format!("{origin}: {old}"),
+                reason: format!("this field was replaced; use {new}"),
+            });
+        }
+    }
+    Ok(())
+}
 
 impl ExoParams {
     /// The host supervisor's limits for this exoskeleton: the pressure limit and slew set
@@ -379,6 +476,15 @@ impl ExoParams {
                 p.controller.kp = 14.0;
                 p.controller.kd = 1.0;
             }
+            other if other.starts_with("subject-") => {
+                let k = other["subject-".len()..].parse::<u64>().ok().filter(|k| *k >= 1).ok_or_else(|| {
+                    Error::Invalid {
+                        what: "user preset".into(),
+                        reason: format!("`{other}`: a drawn subject is subject-K with K a whole number ≥ 1"),
+                    }
+                })?;
+                return Self::subject(k);
+            }
             other => {
                 return Err(Error::Invalid {
                     what: "user preset".into(),
@@ -391,8 +497,65 @@ impl ExoParams {
 
     /// A user from a TOML file's text (fields absent from it keep their defaults), validated.
     pub fn from_toml(text: &str, origin: &str) -> Result<Checked<Self>> {
+        let table: toml::Table = toml::from_str(text)
+            .map_err(|e| Error::Invalid { what: format!("user file {origin}"), reason: e.to_string() })?;
+        refuse_renamed_fields(&table, &format!("user file {origin}"))?;
+        // Parsed again as the user, so that an error keeps its line and column.
         let p: Self = toml::from_str(text)
             .map_err(|e| Error::Invalid { what: format!("user file {origin}"), reason: e.to_string() })?;
+        p.checked()
+    }
+
+    /// The K-th subject drawn from the population about the default user ([`ExoParams::drawn`]).
+    pub fn subject(k: u64) -> Result<Checked<Self>> {
+        Self::default().drawn(k)
+    }
+
+    /// The K-th subject drawn from the population about this user (K ≥ 1; the same K, the same
+    /// draw): its values varied within the model notes' ranges, one draw per subject from its
+    /// own seed. Strength N(1, 0.2) (§2.2); body mass N(75, 10) kg and forearm length ±5 %
+    /// scale the forearm's mass, centre of mass, inertia and the load's radius (§1.1);
+    /// visual delay 0.11–0.15 s, reflex delay 0.03–0.05 s (§3.1); activation 10–15 ms,
+    /// deactivation 40–60 ms, electromechanical delay 30–60 ms, EMG shape −2.5…−0.5 (§2.4–2.5);
+    /// motor noise CV 3–7 %, EMG floor 1–2 %, drift 5–15 % (§2.6); short-range stiffness 3–5
+    /// (§3.1); baseline co-contraction 0.03–0.05 (§2.5); the plan's lag and the adaptation
+    /// rates ±30 % about the default's.
+    pub fn drawn(&self, k: u64) -> Result<Checked<Self>> {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(0x5ab_1ec7 ^ k.wrapping_mul(0x9e37_79b9_7f4a_7c15));
+        let normal = |mean: f64, sd: f64, lo: f64, hi: f64, rng: &mut rand::rngs::StdRng| {
+            (mean + sd * mtpilco_core::system::standard_normal(rng)).clamp(lo, hi)
+        };
+        let mut p = self.clone();
+        let d = self;
+        p.muscles.strength = d.muscles.strength * normal(1.0, 0.2, 0.5, 1.6, &mut rng);
+        let mass = normal(75.0, 10.0, 50.0, 105.0, &mut rng) / 75.0;
+        let length = normal(1.0, 0.05, 0.85, 1.15, &mut rng);
+        p.body.forearm_mass_kg = d.body.forearm_mass_kg * mass;
+        p.body.forearm_com_m = d.body.forearm_com_m * length;
+        p.body.forearm_inertia = d.body.forearm_inertia * mass * length * length;
+        p.body.load_radius_m = d.body.load_radius_m * length;
+        // Each value about this user's by a factor whose range, on the default user, spans the
+        // model notes' range (written after each).
+        let mut about = |base: f64, lo: f64, hi: f64| base * rng.random_range(lo..=hi);
+        let (c, dc) = (&mut p.controller, &d.controller);
+        c.visual_delay = about(dc.visual_delay, 0.85, 1.15); // 0.11–0.15 s
+        c.reflex_delay = about(dc.reflex_delay, 0.75, 1.25); // 0.03–0.05 s
+        c.cocontraction = about(dc.cocontraction, 0.75, 1.25); // 0.03–0.05
+        c.motor_noise = about(dc.motor_noise, 0.6, 1.4); // CV 3–7 %
+        c.plan_lag = about(dc.plan_lag, 0.7, 1.3);
+        c.assist_rate = about(dc.assist_rate, 0.7, 1.3).min(1.0);
+        let v_rule = about(1.0, 0.7, 1.3);
+        c.v_rule_stretch = dc.v_rule_stretch * v_rule;
+        c.v_rule_shortening = dc.v_rule_shortening * v_rule;
+        let (m, dm) = (&mut p.muscles, &d.muscles);
+        m.tau_act = about(dm.tau_act, 2.0 / 3.0, 1.0); // 10–15 ms
+        m.tau_deact = about(dm.tau_deact, 0.8, 1.2); // 40–60 ms
+        m.em_delay = about(dm.em_delay, 0.75, 1.5); // 30–60 ms
+        m.emg_shape = about(dm.emg_shape, 1.0 / 3.0, 5.0 / 3.0).clamp(-3.0, -1e-3); // −2.5…−0.5
+        m.short_range_stiffness = about(dm.short_range_stiffness, 0.75, 1.25); // 3–5 /rad
+        p.emg.floor = about(d.emg.floor, 2.0 / 3.0, 4.0 / 3.0); // 1–2 % of MVC
+        p.emg.drift = about(d.emg.drift, 0.5, 1.5); // 5–15 %
         p.checked()
     }
 
@@ -433,6 +596,7 @@ impl ExoParams {
             ("controller.reflex_kp", c.reflex_kp, 0.0, 500.0),
             ("controller.reflex_kd", c.reflex_kd, 0.0, 50.0),
             ("controller.reflex_delay", c.reflex_delay, 0.0, 0.2),
+            ("controller.reflex_load_gain", c.reflex_load_gain, 0.0, 1.0),
             ("controller.cocontraction", c.cocontraction, 0.0, 0.5),
             ("controller.assist_rate", c.assist_rate, 0.0, 1.0),
             ("controller.assist_consistency", c.assist_consistency, 1e-3, 10.0),
@@ -461,7 +625,15 @@ impl ExoParams {
             ("reference.rise_s", self.reference.rise_s, 0.2, 5.0),
             ("reference.start_rad", self.reference.start_rad, b.q_min, b.q_max),
             ("controller.surprise_cocontraction", c.surprise_cocontraction, 0.0, 5.0),
-            ("controller.error_cocontraction", c.error_cocontraction, 0.0, 5.0),
+            ("controller.surprise_time_constant", c.surprise_time_constant, 0.01, 10.0),
+            ("controller.plan_lag", c.plan_lag, 0.0, 0.2),
+            ("controller.v_rule_stretch", c.v_rule_stretch, 0.0, 5.0),
+            ("controller.v_rule_shortening", c.v_rule_shortening, 0.0, 5.0),
+            ("controller.v_rule_decay", c.v_rule_decay, 0.0, 0.5),
+            ("controller.v_rule_retention", c.v_rule_retention, 0.0, 1.0),
+            ("muscles.short_range_stiffness", m.short_range_stiffness, 0.0, 20.0),
+            ("muscles.short_range_damping", m.short_range_damping, 0.0, 1.0),
+            ("muscles.short_range_yield", m.short_range_yield, 1.0, 3.0),
         ]
     }
 }

@@ -38,6 +38,16 @@ pub fn capacities(m: &Muscles, q: f64, qdot: f64) -> (f64, f64) {
     (flex, ext)
 }
 
+/// The short-range impedance factors of the flexors' and the extensors' force when the arm is
+/// `error` rad (and `error_rate` rad/s) ahead of the plan in flexion: a muscle stretched by
+/// the error pulls harder, up to the yield, one shortened by it pulls less, down to nothing.
+/// Each factor multiplies that muscle's own active force, so resisting a push takes the
+/// activation of the muscle that resists it.
+pub fn impedance_factors(m: &Muscles, error: f64, error_rate: f64) -> (f64, f64) {
+    let x = m.short_range_stiffness * (error + m.short_range_damping * error_rate);
+    ((1.0 - x).clamp(0.0, m.short_range_yield), (1.0 + x).clamp(0.0, m.short_range_yield))
+}
+
 /// One step of first-order activation dynamics (Thelen): faster activation than deactivation,
 /// both depending on the current activation.
 pub fn activation_step(m: &Muscles, a: f64, e: f64, dt: f64) -> f64 {
@@ -73,6 +83,23 @@ mod tests {
             let back = ((m.emg_shape * u).exp() - 1.0) / (m.emg_shape.exp() - 1.0);
             assert!((back - a).abs() < 1e-12);
         }
+    }
+
+    #[test]
+    fn a_stretch_resists_through_the_stretched_muscle_only() {
+        let m = Muscles::default();
+        for error in [-1.0, -0.2, -0.01, 0.0, 0.01, 0.2, 1.0] {
+            for rate in [-3.0, 0.0, 3.0] {
+                let (b, t) = impedance_factors(&m, error, rate);
+                // Factors within [0, yield]: a muscle's torque is zero without its activation,
+                // so extending against a push always takes the triceps.
+                assert!((0.0..=m.short_range_yield).contains(&b) && (0.0..=m.short_range_yield).contains(&t));
+            }
+        }
+        // Ahead in flexion: the triceps is stretched and pulls harder, the biceps less.
+        let (b, t) = impedance_factors(&m, 0.02, 0.0);
+        assert!(t > 1.0 && b < 1.0 && ((t - 1.0) - m.short_range_stiffness * 0.02).abs() < 1e-12);
+        assert_eq!(impedance_factors(&m, 0.0, 0.0), (1.0, 1.0));
     }
 
     #[test]

@@ -9,7 +9,7 @@ use crate::device::pam::{self, PamState};
 use crate::device::supervisor::{ArmPermit, SafetySupervisor};
 use crate::emg::{Butterworth2, EMG_RATE_HZ, mvc_from_recording};
 use crate::user::params::{ExoParams, in_range};
-use crate::user::physiology::{activation_step, capacities, emg_amplitude, passive_torque};
+use crate::user::physiology::{activation_step, capacities, emg_amplitude, impedance_factors, passive_torque};
 use crate::user::reference::{reference, shown_excursion};
 use mtpilco_core::Result;
 use mtpilco_core::error::Checked;
@@ -54,6 +54,16 @@ impl ExoTask {
         G * q.sin() * moment
     }
 
+    /// The task as a trial's mark carries it to a device (1 g, 1 µrad): what the simulated
+    /// user does, on the simulator as on the emulated device.
+    pub fn as_marked(&self) -> Self {
+        use crate::device::protocol::{amplitude_from_wire, amplitude_to_wire, load_from_wire, load_to_wire};
+        Self {
+            load_kg: load_from_wire(load_to_wire(self.load_kg)),
+            amplitude_rad: amplitude_from_wire(amplitude_to_wire(self.amplitude_rad)),
+        }
+    }
+
     /// Refuses loads and amplitudes the simulated user cannot do.
     pub fn validate(&self, params: &ExoParams, what: &str) -> Result<()> {
         in_range(&format!("{what}.load_kg"), self.load_kg, 0.0, 10.0)?;
@@ -73,6 +83,15 @@ pub struct TrialLog {
     /// Filtered envelopes (fraction of MVC).
     pub biceps: Vec<f64>,
     pub triceps: Vec<f64>,
+    /// Muscle activations [biceps, triceps] (0–1).
+    #[serde(default)]
+    pub activation: Vec<[f64; 2]>,
+    /// The muscles' active torques [flexors, extensors] (N·m, both ≥ 0).
+    #[serde(default)]
+    pub muscle_torque: Vec<[f64; 2]>,
+    /// The torque the experimenter's probe applied (N·m, flexing positive).
+    #[serde(default)]
+    pub probe_torque: Vec<f64>,
 }
 
 impl TrialLog {
@@ -88,8 +107,11 @@ impl TrialLog {
 pub struct UserMemory {
     /// Expected assistance torque at each integration step of a trial (N·m).
     pub assist: Vec<f64>,
-    /// Extra co-contraction from the tracking error of recent trials.
-    pub cocontraction: f64,
+    /// The excitation the user adds to each muscle's command at each integration step of a
+    /// trial, [biceps, triceps]: the V-rule's memory of where the arm was stretched (see
+    /// [`crate::user::params::UserController::v_rule_stretch`]).
+    #[serde(default)]
+    pub excitation: Vec<[f64; 2]>,
     /// The assistance torque felt in the last trial, at each integration step (N·m): what the
     /// next trial's assistance is compared with to judge its consistency.
     #[serde(default)]
@@ -102,6 +124,15 @@ pub struct UserMemory {
     /// [`crate::user::params::UserController::assist_memory`].
     #[serde(default)]
     pub consistency: f64,
+}
+
+impl UserMemory {
+    /// The V-rule's added excitation, both muscles, averaged over the trial: the co-contraction
+    /// the user carries into the next trial.
+    pub fn added_excitation(&self) -> f64 {
+        let n = self.excitation.len().max(1) as f64;
+        self.excitation.iter().map(|e| e[0] + e[1]).sum::<f64>() / n
+    }
 }
 
 /// User + exoskeleton simulator for one task.
@@ -117,6 +148,8 @@ pub struct ExoSim {
     /// EMG of a period barely responds to that period's pressure (EMG filter and reflex lags),
     /// so a dynamics model needs the last command to see what pressure does.
     pub previous_control_in_state: bool,
+    /// A torque pulse applied to the arm in every trial (validation probes only).
+    pub step_probe: Option<TorquePulse>,
 }
 
 /// Integration steps per EMG sample.
@@ -135,7 +168,15 @@ impl ExoSim {
         let params = params.into_inner();
         task.validate(&params, "task")?;
         let mvc = calibrate_mvc(&params, calibration_seed)?;
-        Ok(Self { params, task, mvc, memory: UserMemory::default(), last_log: None, previous_control_in_state: false })
+        Ok(Self {
+            params,
+            task,
+            mvc,
+            memory: UserMemory::default(),
+            last_log: None,
+            previous_control_in_state: false,
+            step_probe: None,
+        })
     }
 
     /// The excursion of the reference shown for this task (rad).
@@ -179,7 +220,11 @@ fn calibrate_mvc(params: &ExoParams, seed: u64) -> Result<[f64; 2]> {
     let window = (CONTROL_PERIOD * EMG_RATE_HZ).round() as usize;
     let mut out = [0.0; 2];
     for value in &mut out {
-        let raw = isometric_emg(params, &|_| 1.0, 3.0, 0.0, &mut rng);
+        // Read at the wire's resolution (1 nV), as a device reports it.
+        let raw: Vec<f64> = isometric_emg(params, &|_| 1.0, 3.0, 0.0, &mut rng)
+            .into_iter()
+            .map(|x| crate::device::protocol::emg_from_wire(crate::device::protocol::emg_to_wire(x)))
+            .collect();
         *value = mvc_from_recording(&raw, EMG_RATE_HZ, window)?;
     }
     Ok(out)
@@ -260,6 +305,10 @@ pub struct TrialPlant {
     task: ExoTask,
     /// The user's expected assistance at each integration step (N·m), as carried in.
     expected: Vec<f64>,
+    /// The V-rule's added excitations at each integration step, as carried in.
+    added: Vec<[f64; 2]>,
+    /// The biceps' stretch against the plan, q_plan − q, at each integration step (rad).
+    stretch: Vec<f64>,
     rng: StdRng,
     /// Integration step since the start of the pre-roll.
     i: usize,
@@ -280,11 +329,31 @@ pub struct TrialPlant {
     valve: ValveStage,
     velocity_filter: Butterworth2,
     qd_measured: f64,
+    /// A torque pulse an experimenter applies to the arm (validation only; none in trials).
+    pub probe: Option<TorquePulse>,
+    /// The unexpected assistance torque felt at the last step (N·m) and how much it has
+    /// changed lately (see [`crate::user::params::UserController::surprise_time_constant`]).
+    last_unexpected: f64,
+    unpredictability: f64,
     drift: [f64; 2],
     noise: [f64; 2],
     observed_assist: Vec<f64>,
-    sq_err: f64,
     log: TrialLog,
+}
+
+/// A torque pulse on the forearm: `torque` N·m (flexing positive) from `start` s into the
+/// trial for `duration` s, the perturbation by which stiffness is measured.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TorquePulse {
+    pub start: f64,
+    pub duration: f64,
+    pub torque: f64,
+}
+
+impl TorquePulse {
+    fn torque_at(&self, t: f64) -> f64 {
+        if t >= self.start && t < self.start + self.duration { self.torque } else { 0.0 }
+    }
 }
 
 /// EMG samples one tick can carry: its own five, and as many again that came late with it (a
@@ -380,16 +449,20 @@ impl ExoSim {
         if self.memory.assist.len() != n_trial {
             self.memory.assist.resize(n_trial, 0.0);
         }
+        if self.memory.excitation.len() != n_trial {
+            self.memory.excitation.resize(n_trial, [0.0; 2]);
+        }
         let mut rng = StdRng::seed_from_u64(noise_seed);
         let start = p.reference.start_rad;
-        let c0 = p.controller.cocontraction + self.memory.cocontraction;
+        let c0 = p.controller.cocontraction;
         let act = [c0, c0];
         let (d_vis, d_ref) = (delay_steps(p.controller.visual_delay, dt), delay_steps(p.controller.reflex_delay, dt));
         let mut velocity_filter = Butterworth2::low_pass(p.exo.velocity_cutoff_hz, 1.0 / dt);
         velocity_filter.settle(0.0);
         let drift = [standard_normal(&mut rng), standard_normal(&mut rng)];
+        let task = self.task.as_marked();
         Ok(TrialPlant {
-            inertia: self.inertia(),
+            inertia: task.inertia(&p),
             n_pre: delay_steps(PRE_ROLL, dt),
             n_trial,
             stride,
@@ -406,15 +479,19 @@ impl ExoSim {
             valve: ValveStage::new(p.safety.pressure_limit, p.safety.slew_limit, dt),
             velocity_filter,
             qd_measured: 0.0,
+            probe: self.step_probe,
+            last_unexpected: 0.0,
+            unpredictability: 0.0,
             drift,
             noise: [0.0; 2],
             observed_assist: vec![0.0; n_trial],
-            sq_err: 0.0,
+            stretch: vec![0.0; n_trial],
+            added: self.memory.excitation.clone(),
             log: TrialLog::default(),
             i: 0,
             rng,
             p,
-            task: self.task,
+            task,
             expected: self.memory.assist.clone(),
         })
     }
@@ -470,16 +547,21 @@ impl TrialPlant {
         }
         let t = if in_trial { k as f64 * dt } else { -1.0 };
         let (qr, qdr, _) = reference(&p.reference, self.task.amplitude_rad, t);
-        // The feedforward is planned ahead by the neuromechanical delay.
-        let lead = if in_trial { t + p.controller.anticipation } else { t };
+        // The user's plan runs `plan_lag` behind the reference; the feedforward is planned
+        // ahead of it by the neuromechanical delay.
+        let plan = if in_trial { t - p.controller.plan_lag } else { t };
+        let (qp, qdp, _) = reference(&p.reference, self.task.amplitude_rad, plan);
+        let lead = if in_trial { plan + p.controller.anticipation } else { t };
         let (qf, qdf, qddf) = reference(&p.reference, self.task.amplitude_rad, lead);
         let lead_k = (k + self.d_lead).min(self.n_trial - 1);
-        let expected = if in_trial { self.expected[lead_k] } else { 0.0 };
+        let (expected, added) = if in_trial { (self.expected[lead_k], self.added[lead_k]) } else { (0.0, [0.0; 2]) };
 
         // The user's command: internal model of arm, load and expected assistance, plus
         // delayed visual and reflex feedback, allocated to the two muscle groups.
         let vis = self.hist.ago(self.d_vis);
         let refl = self.hist.ago(self.d_ref);
+        // The assistance the user expected when the torque the reflexes now feel was applied.
+        let expected_felt = if in_trial && k >= self.d_ref { self.expected[k - self.d_ref] } else { 0.0 };
         let tau_ff = self.inertia * qddf + p.body.damping * qdf + self.task.gravity(p, qf)
             - passive_torque(&p.body, qf)
             + p.exo.coulomb * (qdf / 0.05).tanh()
@@ -488,17 +570,24 @@ impl TrialPlant {
             + p.controller.kp * (vis[2] - vis[0])
             + p.controller.kd * (vis[3] - vis[1])
             + p.controller.reflex_kp * (refl[2] - refl[0])
-            + p.controller.reflex_kd * (refl[3] - refl[1]);
+            + p.controller.reflex_kd * (refl[3] - refl[1])
+            - p.controller.reflex_load_gain * (refl[4] - expected_felt);
         let (cap_b, cap_t) = capacities(&p.muscles, qf, qdf);
-        let surprise = (refl[4] - expected).abs() / (p.muscles.strength * p.muscles.extensor_max_torque);
+        // How unpredictable the assistance has been lately: every change of the unexpected
+        // torque adds to it (per extensor peak torque), and it fades.
+        let unexpected = refl[4] - expected_felt;
+        let change = (unexpected - self.last_unexpected).abs() / (p.muscles.strength * p.muscles.extensor_max_torque);
+        self.last_unexpected = unexpected;
+        self.unpredictability = self.unpredictability * (-dt / p.controller.surprise_time_constant).exp() + change;
+        let surprise = self.unpredictability;
         let c = self.c0 + p.controller.surprise_cocontraction * surprise;
         let net = tau_des - c * (cap_b - cap_t);
         if i.is_multiple_of(self.stride) {
             self.noise = [standard_normal(&mut self.rng), standard_normal(&mut self.rng)];
         }
         let cv = p.controller.motor_noise;
-        let e_b = ((c + net.max(0.0) / cap_b.max(1e-6)) * (1.0 + cv * self.noise[0])).clamp(0.0, 1.0);
-        let e_t = ((c + (-net).max(0.0) / cap_t.max(1e-6)) * (1.0 + cv * self.noise[1])).clamp(0.0, 1.0);
+        let e_b = ((c + added[0] + net.max(0.0) / cap_b.max(1e-6)) * (1.0 + cv * self.noise[0])).clamp(0.0, 1.0);
+        let e_t = ((c + added[1] + (-net).max(0.0) / cap_t.max(1e-6)) * (1.0 + cv * self.noise[1])).clamp(0.0, 1.0);
         self.act =
             [activation_step(&p.muscles, self.act[0], e_b, dt), activation_step(&p.muscles, self.act[1], e_t, dt)];
         self.act_hist.pop_front();
@@ -512,10 +601,11 @@ impl TrialPlant {
 
         // Mechanics (semi-implicit Euler).
         let (cap_b_now, cap_t_now) = capacities(&p.muscles, q, qd);
-        let (tau_b, tau_t) = (force_act[0] * cap_b_now, force_act[1] * cap_t_now);
+        let (imp_b, imp_t) = impedance_factors(&p.muscles, q - qp, qd - qdp);
+        let (tau_b, tau_t) = (force_act[0] * cap_b_now * imp_b, force_act[1] * cap_t_now * imp_t);
         // Every active torque comes from an activation, so it shows in the EMG: the arm's
-        // undelayed impedance is the muscles' force–velocity curve, its delayed one the
-        // reflexes and the visual loop.
+        // undelayed impedance is each muscle's short-range stiffness and its force–velocity
+        // curve, its delayed one the reflexes and the visual loop.
         let tau_h = tau_b - tau_t + passive_torque(&p.body, q);
         let limit = if q < p.body.q_min {
             p.body.limit_stiffness * (p.body.q_min - q) - p.body.limit_damping * qd
@@ -524,17 +614,20 @@ impl TrialPlant {
         } else {
             0.0
         };
-        let qdd =
-            (tau_h + tau_pam - self.task.gravity(p, q) - p.body.damping * qd - p.exo.coulomb * (qd / 0.05).tanh()
-                + limit)
-                / self.inertia;
+        let probe = self.probe.map_or(0.0, |pr| pr.torque_at(t));
+        let qdd = (tau_h + tau_pam + probe
+            - self.task.gravity(p, q)
+            - p.body.damping * qd
+            - p.exo.coulomb * (qd / 0.05).tanh()
+            + limit)
+            / self.inertia;
         self.qd += qdd * dt;
         self.q += self.qd * dt;
         self.hist.push([self.q, self.qd, qr, qdr, tau_pam]);
         self.qd_measured = self.velocity_filter.step(self.qd);
         if in_trial {
             self.observed_assist[k] = tau_pam;
-            self.sq_err += (self.q - qr).powi(2);
+            self.stretch[k] = qp - self.q;
         }
         if !(self.q.is_finite() && self.qd.is_finite()) {
             return Err(mtpilco_core::Error::NotFinite { what: format!("exo simulation at t = {t:.3} s") });
@@ -553,6 +646,9 @@ impl TrialPlant {
             self.log.q_ref.push(qr);
             self.log.pressure.push(self.pam.pressure);
             self.log.pam_torque.push(tau_pam);
+            self.log.activation.push(self.act);
+            self.log.muscle_torque.push([tau_b, tau_t]);
+            self.log.probe_torque.push(probe);
         }
         Ok(Some(raw))
     }
@@ -573,10 +669,16 @@ impl TrialPlant {
         }
         memory.last_felt = self.observed_assist;
         memory.last_rate = rate;
-        let rms = (self.sq_err / self.n_trial.max(1) as f64).sqrt();
-        // 0.3 of the carried co-contraction is kept per trial (0.5 before: a strategy's first
-        // meetings then cost for 5–6 trials; see `UserController::error_cocontraction`).
-        memory.cocontraction = 0.3 * memory.cocontraction + p.controller.error_cocontraction * rms;
+        let c = &p.controller;
+        for (added, &stretch) in memory.excitation.iter_mut().zip(&self.stretch) {
+            // The biceps is stretched by `stretch`, the triceps by its opposite.
+            for (e, eps) in added.iter_mut().zip([stretch, -stretch]) {
+                *e = (c.v_rule_retention * *e + c.v_rule_stretch * eps.max(0.0)
+                    - c.v_rule_shortening * (-eps).max(0.0)
+                    - c.v_rule_decay)
+                    .max(0.0);
+            }
+        }
         let mut log = self.log;
         log.biceps = biceps;
         log.triceps = triceps;

@@ -6,12 +6,12 @@
 //! it to its target and `mtpilco exo validate` prints them all.
 
 use crate::device::pam;
-use crate::device::supervisor::ABSOLUTE_PRESSURE_CAP;
 use crate::emg::{EMG_RATE_HZ, EmgPipeline};
 use crate::scenarios::experiment::InitialPressures;
 use crate::scenarios::scenario::{ScenarioConfig, TaskSpec};
 use crate::user::params::ExoParams;
 use crate::user::physiology::emg_amplitude;
+use crate::user::probes::{self, STEPS, Schedule, demand, demand_schedule};
 use crate::user::reference::reference;
 use crate::user::sim::{CONTROL_PERIOD, ExoSim, ExoTask, isometric_emg};
 use mtpilco_core::Result;
@@ -22,9 +22,6 @@ use nalgebra::{DMatrix, DVector};
 use rand::SeedableRng;
 use rand::rngs::StdRng;
 use serde::Serialize;
-
-/// Steps of every trial of the paper (2 s).
-const STEPS: usize = 10;
 
 fn run(sim: &mut ExoSim, ctrl: &mut dyn Controller, rng: &mut StdRng) -> Result<Trajectory> {
     sim.run_trial(ctrl, STEPS, rng)
@@ -97,7 +94,7 @@ pub fn expectation_weight(
         let e = &config.exploration;
         for trial in 0..config.initial_trials {
             let expected = expectation_per_period(&sim);
-            let carried = sim.memory.cocontraction;
+            let carried = sim.memory.added_excitation();
             let mut explore = InitialPressures {
                 amplitude: task.eta * e.amplitude,
                 sd: e.sd,
@@ -150,16 +147,8 @@ pub fn expectation_weight(
 /// pressure that carries `fraction` of the torque the reference needs in the middle of that
 /// period (the calibration's demand), within [0, `cap`]. The same schedule every trial.
 pub fn demand_share(params: &ExoParams, task: ExoTask, fraction: f64, cap: f64) -> impl Controller + use<> {
-    let schedule: Vec<f64> = calibration(params, task, 1.0 + params.pam.dead_pressure)
-        .iter()
-        .map(|r| {
-            let per_mpa = r.deliverable;
-            let u =
-                if per_mpa > 1e-9 { params.pam.dead_pressure + fraction * r.demand.max(0.0) / per_mpa } else { 0.0 };
-            u.clamp(0.0, cap)
-        })
-        .collect();
-    move |k: usize, _: &DVector<f64>| DVector::from_element(1, schedule[k.min(schedule.len() - 1)])
+    Schedule { name: format!("{fraction} of the demand"), pressures: demand_schedule(params, task, fraction, cap) }
+        .controller()
 }
 
 /// EMG cost saved on each of `trials` consecutive trials of one strategy met by a fresh user,
@@ -244,9 +233,7 @@ pub fn unassisted_tracking_error(
 /// by [`demand_share`] (`fraction` of the demand, within [0, `cap`] MPa) trial after trial,
 /// over the scenario's test repetitions after its familiarization trials. With all of the
 /// demand (under the task's cap η·u_max) good assistance keeps the error within the
-/// unassisted band (model notes §3.4); with [`over_assistance`] the user fights it with the
-/// triceps and still tracks, as the paper's subjects did under every strategy (max errors
-/// 7.5 % and 7.8 %, single-task strategies on the tasks they over-assist included).
+/// unassisted band (model notes §3.4).
 pub fn assisted_tracking_error(
     config: &ScenarioConfig,
     task: &TaskSpec,
@@ -338,18 +325,6 @@ pub fn unexpected_push(params: &Checked<ExoParams>, task: ExoTask, step: f64, us
     Ok(drop)
 }
 
-/// The assistance of the over-assistance probe: in every period twice the pressure that
-/// carries the whole demand, within the 0.8 MPa cap. Shaped like the demand, as a strategy
-/// trained on a heavier task is; the probe before the safety supervisor wrapped the
-/// simulator, a constant twice the cap held from rest, threw the arm up at 7–10 rad/s at
-/// first meeting.
-pub fn over_assistance(params: &ExoParams, task: ExoTask) -> impl Controller + use<> {
-    demand_share(params, task, OVER_ASSISTANCE, ABSOLUTE_PRESSURE_CAP)
-}
-
-/// The over-assistance probe's share of the demand.
-pub const OVER_ASSISTANCE: f64 = 2.0;
-
 /// Mean biceps and triceps %MVC over the trial, adapted user (trials 2–4 of one strategy).
 pub fn effort_with(
     params: &Checked<ExoParams>,
@@ -388,20 +363,208 @@ pub fn calibration(params: &ExoParams, task: ExoTask, pressure: f64) -> Vec<Cali
     (0..STEPS)
         .map(|k| {
             let t = (k as f64 + 0.5) * CONTROL_PERIOD;
-            let (q, qd, qdd) = reference(&params.reference, task.amplitude_rad, t);
-            let demand = task.inertia(params) * qdd + params.body.damping * qd + task.gravity(params, q)
-                - crate::user::physiology::passive_torque(&params.body, q);
+            let q = reference(&params.reference, task.amplitude_rad, t).0;
             CalibrationRow {
                 t,
                 q_ref: q,
-                demand,
+                demand: demand(params, task, t),
                 deliverable: pam::torque(&params.pam, &params.body, pressure, q, 0.0),
             }
         })
         .collect()
 }
 
-/// Every validation figure of `config`'s training tasks, and the calibration table, as text.
+/// Subjects the population figures are taken over.
+pub const SUBJECTS: u64 = 20;
+
+/// The subjects 1 … `n` drawn about `user`.
+pub fn subjects(user: &ExoParams, n: u64) -> Result<Vec<Checked<ExoParams>>> {
+    (1..=n).map(|k| user.drawn(k)).collect()
+}
+
+/// The `q`-quantile (0–1) of `v` by the nearest rank.
+pub fn quantile(v: &[f64], q: f64) -> f64 {
+    let mut v = v.to_vec();
+    v.sort_by(f64::total_cmp);
+    v[((v.len() - 1) as f64 * q).round() as usize]
+}
+
+/// The median of `v`.
+pub fn median(v: &[f64]) -> f64 {
+    quantile(v, 0.5)
+}
+
+/// Coefficient of variation (sample sd over mean).
+pub fn coefficient_of_variation(v: &[f64]) -> f64 {
+    let n = v.len() as f64;
+    let m = v.iter().sum::<f64>() / n;
+    (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0)).sqrt() / m
+}
+
+/// The population's figures on a training task: each subject's unassisted largest tracking
+/// error (over 3 trials), unassisted biceps %MVC (adapted, trials 2–4), and the largest
+/// tracking errors of its exploratory trials.
+#[derive(Clone, Debug, Serialize)]
+pub struct PopulationTask {
+    pub unassisted_error_pct: Vec<f64>,
+    pub unassisted_biceps_pct: Vec<f64>,
+    pub exploration_error_pct: Vec<f64>,
+}
+
+/// [`PopulationTask`] over `subjects` on `task`.
+pub fn population_task(
+    config: &ScenarioConfig,
+    task: &TaskSpec,
+    subjects: &[Checked<ExoParams>],
+) -> Result<PopulationTask> {
+    let mut out =
+        PopulationTask { unassisted_error_pct: vec![], unassisted_biceps_pct: vec![], exploration_error_pct: vec![] };
+    for (k, p) in subjects.iter().enumerate() {
+        out.unassisted_error_pct.extend(unassisted_tracking_error(p, task.exo_task(), 1, 3)?);
+        out.unassisted_biceps_pct.push(effort_with(p, task.exo_task(), &mut constant(0.0), 3)?.0);
+        out.exploration_error_pct.extend(probes::exploration_errors(config, p, task, k as u64 + 1)?);
+    }
+    Ok(out)
+}
+
+/// One over-assisting probe over the subjects: the triceps excitation each needs on the
+/// reference, each adapted subject's figures, and each naive subject's first ten meetings.
+#[derive(Clone, Debug, Serialize)]
+pub struct PopulationProbe {
+    pub task: String,
+    pub probe: String,
+    pub needed_excitation: Vec<f64>,
+    pub adapted: Vec<probes::Adapted>,
+    pub first_meetings: Vec<probes::FirstMeetings>,
+}
+
+/// Trials of a naive subject's first meetings with a probe.
+pub const MEETINGS: usize = 10;
+
+/// Every over-assisting probe of `config` over `subjects` (each subject's own schedule).
+pub fn population_probes(config: &ScenarioConfig, subjects: &[Checked<ExoParams>]) -> Result<Vec<PopulationProbe>> {
+    let names = probes::over_assisting_probes(config, &ExoParams::default());
+    names
+        .iter()
+        .enumerate()
+        .map(|(i, (task, schedule))| {
+            let mut out = PopulationProbe {
+                task: task.name.clone(),
+                probe: schedule.name.clone(),
+                needed_excitation: vec![],
+                adapted: vec![],
+                first_meetings: vec![],
+            };
+            for (k, p) in subjects.iter().enumerate() {
+                let (task, schedule) = probes::over_assisting_probes(config, p).swap_remove(i);
+                out.needed_excitation.push(probes::needed_triceps_excitation(p, task.exo_task(), &schedule).0);
+                out.adapted.push(probes::adapted(config, p, &task, &schedule, k as u64 + 1)?);
+                out.first_meetings.push(probes::first_meetings(p, &task, &schedule, MEETINGS, k as u64 + 1)?);
+            }
+            Ok(out)
+        })
+        .collect()
+}
+
+/// The torque step over the subjects on the unloaded arm of `task` (forearm and exoskeleton
+/// only), at baseline co-contraction 0.04 and 0.2: (low, high) per subject.
+pub fn population_stiffness(
+    task: &TaskSpec,
+    subjects: &[Checked<ExoParams>],
+) -> Result<Vec<(probes::Stiffness, probes::Stiffness)>> {
+    let unloaded = ExoTask { load_kg: 0.0, ..task.exo_task() };
+    subjects
+        .iter()
+        .map(|p| Ok((probes::torque_step(p, unloaded, 0.04, 5.0)?, probes::torque_step(p, unloaded, 0.2, 5.0)?)))
+        .collect()
+}
+
+/// The population's figures as text.
+pub fn population_report(config: &ScenarioConfig, n: u64) -> Result<String> {
+    use std::fmt::Write as _;
+    let subjects = subjects(&*config.user_params()?, n)?;
+    let range = |v: &[f64]| format!("median {:.1}, {:.1}–{:.1}", median(v), quantile(v, 0.0), quantile(v, 1.0));
+    let mut s = format!("\nover {n} subjects drawn about the scenario's user\n");
+    for t in &config.train {
+        let f = population_task(config, t, &subjects)?;
+        let _ = writeln!(s, "\n{} (η = {})", t.name, t.eta);
+        let _ = writeln!(
+            s,
+            "  unassisted max tracking error (% of the shown excursion): {}",
+            range(&f.unassisted_error_pct)
+        );
+        let _ = writeln!(
+            s,
+            "  unassisted biceps %MVC: {}; coefficient of variation {:.0} %",
+            range(&f.unassisted_biceps_pct),
+            100.0 * coefficient_of_variation(&f.unassisted_biceps_pct)
+        );
+        let e = &f.exploration_error_pct;
+        let _ = writeln!(
+            s,
+            "  exploration, max tracking error of each initial trial (%): median {:.1}, 90th percentile {:.1}, worst {:.1}",
+            median(e),
+            quantile(e, 0.9),
+            quantile(e, 1.0)
+        );
+    }
+    for p in population_probes(config, &subjects)? {
+        let _ = writeln!(s, "\nprobe: {} (on {})", p.probe, p.task);
+        let _ = writeln!(
+            s,
+            "  triceps excitation needed on the reference: {} (feasible ≤ {})",
+            range(&p.needed_excitation),
+            probes::FEASIBLE_EXCITATION
+        );
+        let pick = |f: &dyn Fn(&probes::Adapted) -> f64| p.adapted.iter().map(f).collect::<Vec<_>>();
+        let _ = writeln!(
+            s,
+            "  adapted: max tracking error {}; triceps over unassisted {} %MVC; biceps over unassisted {} %MVC; \
+             largest triceps activation {}",
+            range(&pick(&|a| a.max_error_pct)),
+            range(&pick(&|a| a.triceps_pct - a.unassisted_triceps_pct)),
+            range(&pick(&|a| a.biceps_pct - a.unassisted_biceps_pct)),
+            range(&pick(&|a| a.max_triceps_activation)),
+        );
+        let per_trial = |f: &dyn Fn(&probes::FirstMeetings, usize) -> f64| -> String {
+            (0..MEETINGS)
+                .map(|i| {
+                    let v: Vec<f64> = p.first_meetings.iter().map(|m| f(m, i)).collect();
+                    format!("{:.1}/{:.1}", median(&v), quantile(&v, 1.0))
+                })
+                .collect::<Vec<_>>()
+                .join(" ")
+        };
+        let _ = writeln!(
+            s,
+            "  naive subject, max tracking error per trial (median/worst): {}",
+            per_trial(&|m, i| m.max_error_pct[i])
+        );
+        let _ = writeln!(
+            s,
+            "  naive subject, co-contraction above its adapted level per trial (%MVC, median/worst): {}",
+            per_trial(&|m, i| m.cocontraction_pct[i] - m.adapted_cocontraction())
+        );
+    }
+    if let Some(t) = config.train.first() {
+        let steps = population_stiffness(t, &subjects)?;
+        let ratio =
+            |f: &dyn Fn(&(probes::Stiffness, probes::Stiffness)) -> f64| steps.iter().map(f).collect::<Vec<_>>();
+        let _ = writeln!(
+            s,
+            "\n5 N·m step of 0.2 s at the top of {} (unloaded): measured over κ(τ_b + τ_t) at co-contraction 0.04 {}, at 0.2 {}; \
+             stiffness at 0.2 over 0.04 {}",
+            t.name,
+            range(&ratio(&|(lo, _)| lo.measured / lo.predicted)),
+            range(&ratio(&|(_, hi)| hi.measured / hi.predicted)),
+            range(&ratio(&|(lo, hi)| hi.measured / lo.measured)),
+        );
+    }
+    Ok(s)
+}
+
+/// Every validation figure of `config`'s training tasks, and the calibration table, as text:
+/// the scenario's user, then the population of drawn subjects.
 pub fn report(config: &Checked<ScenarioConfig>) -> Result<String> {
     use std::fmt::Write as _;
     let p = config.user_params()?;
@@ -412,7 +575,6 @@ pub fn report(config: &Checked<ScenarioConfig>) -> Result<String> {
         let track = unassisted_tracking_error(&p, t.exo_task(), 10, 3)?;
         let push = unexpected_push(&p, t.exo_task(), 0.1, 20)?;
         let (b0, t0) = effort_with(&p, t.exo_task(), &mut constant(0.0), 3)?;
-        let (b1, t1) = effort_with(&p, t.exo_task(), &mut over_assistance(&p, t.exo_task()), 3)?;
         let _ = writeln!(s, "\n{} (η = {})", t.name, t.eta);
         let _ = writeln!(
             s,
@@ -439,18 +601,14 @@ pub fn report(config: &Checked<ScenarioConfig>) -> Result<String> {
         let fmt = |e: Vec<f64>| e.iter().map(|x| format!("{x:.1}")).collect::<Vec<_>>().join(" ");
         let _ = writeln!(
             s,
-            "  max tracking error after {} familiarization trials, assisted by the whole demand: {}; by twice it: {}",
+            "  max tracking error after {} familiarization trials, assisted by the whole demand: {}",
             config.familiarization_trials,
             fmt(assisted_tracking_error(config, t, 10, 1.0, t.eta * config.u_max)?),
-            fmt(assisted_tracking_error(config, t, 10, OVER_ASSISTANCE, ABSOLUTE_PRESSURE_CAP)?)
         );
         let push: Vec<String> = push.iter().map(|x| format!("{x:.1}")).collect();
         let _ =
             writeln!(s, "  +0.1 MPa unexpected in periods 1–4: biceps lower by {} %MVC in x_2..x_5", push.join(" / "));
-        let _ = writeln!(
-            s,
-            "  adapted user, biceps/triceps %MVC: {b0:.1}/{t0:.1} without, {b1:.1}/{t1:.1} with twice the demand's pressure"
-        );
+        let _ = writeln!(s, "  adapted user without assistance, biceps/triceps %MVC: {b0:.1}/{t0:.1}");
         let _ = writeln!(
             s,
             "  calibration at η·u_max = {:.2} MPa: period, q_ref, demand, deliverable (N·m)",
@@ -470,6 +628,7 @@ pub fn report(config: &Checked<ScenarioConfig>) -> Result<String> {
         "half-rise delay of the processed envelope after an excitation step: {:.3} s",
         envelope_delay(&p, 0.3)
     );
+    s.push_str(&population_report(config, SUBJECTS)?);
     Ok(s)
 }
 
