@@ -410,3 +410,18 @@ fn the_next_trial_waits_for_the_arm_at_rest_at_the_start() {
     assert!(e.contains("trial 3 of task 0.5 kg") && e.contains("not at rest at the start posture"), "{e}");
     assert_ne!(driver.lock().unwrap().supervisor_state(), SupervisorState::Active);
 }
+
+/// A self-test right after a trial that ended at the cap (what `exo run` meets when it connects
+/// the moment a learning session has ended) waits for the muscle to exhaust before it judges
+/// the sensors at rest, and passes.
+#[test]
+fn a_self_test_waits_for_a_just_vented_muscle() {
+    let (mut system, driver) = setup(FaultPlan::default());
+    let mut high = |_: usize, _: &DVector<f64>| DVector::from_element(1, 0.6);
+    system.run_trial(&mut high, 10, &mut StdRng::seed_from_u64(2)).unwrap();
+    let mut d = driver.lock().unwrap();
+    let report = d.self_test().unwrap();
+    let rest = report.checks.iter().find(|c| c.name == "sensors at rest").unwrap();
+    assert!(report.passed, "{:?}", report.checks);
+    assert!(rest.passed, "{rest:?}");
+}

@@ -21,6 +21,9 @@ use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
 use std::io::Write;
 
+/// The most a vented muscle may read (MPa): the self-test's check of the sensors at rest.
+const VENTED_PRESSURE: f64 = 0.02;
+
 /// How the host drives a device.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -670,7 +673,16 @@ impl Driver {
         };
         let watchdog_on = self.latest.as_ref().is_some_and(|(b, _)| b.status & status::WATCHDOG_ENABLED != 0);
         check("device watchdog enabled", watchdog_on, format!("{} ms", self.device_config.watchdog_ms));
-        // Sensors at rest.
+        // Sensors at rest. A muscle vented a moment before (a session that just ended) is still
+        // exhausting, for about half a second from the cap: wait for it, up to 2 s, before
+        // asking (a muscle that does not vent still fails the check).
+        let until = self.transport.now() + 2.0;
+        while self.transport.now() < until
+            && self.link_lost.is_none()
+            && self.latest.as_ref().is_some_and(|(b, _)| protocol::pressure_from_wire(b.p_measured) > VENTED_PRESSURE)
+        {
+            self.idle_tick()?;
+        }
         self.send(Message::SelfTest { kind: selftest::SENSORS_AT_REST })?;
         match self.await_reply(0.5, |m| matches!(m, Message::SelfTestResult { kind: selftest::SENSORS_AT_REST, .. })) {
             Ok(Message::SelfTestResult { values, .. }) => {
@@ -678,8 +690,10 @@ impl Driver {
                 let q = protocol::angle_from_wire(values[1]);
                 let (b, t) = (protocol::emg_from_wire(values[2]), protocol::emg_from_wire(values[3]));
                 let l = self.supervisor.limits();
-                let ok =
-                    p <= 0.02 && q >= l.rom_min && q <= l.rom_max && [b, t].iter().all(|r| (0.001..0.5).contains(r));
+                let ok = p <= VENTED_PRESSURE
+                    && q >= l.rom_min
+                    && q <= l.rom_max
+                    && [b, t].iter().all(|r| (0.001..0.5).contains(r));
                 check(
                     "sensors at rest",
                     ok,
