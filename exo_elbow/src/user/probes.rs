@@ -12,9 +12,9 @@ use crate::user::params::ExoParams;
 use crate::user::physiology::{capacities, passive_torque};
 use crate::user::reference::reference;
 use crate::user::sim::{CONTROL_PERIOD, ExoSim, ExoTask, TorquePulse, TrialLog, ValveStage};
+use mtpilco_core::Result;
 use mtpilco_core::error::{Checked, Validate};
 use mtpilco_core::system::{Controller, System};
-use mtpilco_core::{Error, Result};
 use nalgebra::DVector;
 use rand::SeedableRng;
 use rand::rngs::StdRng;
@@ -153,20 +153,6 @@ pub fn within_reach(params: &ExoParams, task: ExoTask, mut schedule: Schedule) -
         }
     }
     schedule
-}
-
-/// Refuses a schedule no person could follow on `task` (see [`FEASIBLE_EXCITATION`]).
-pub fn check_feasible(params: &ExoParams, task: &TaskSpec, schedule: &Schedule) -> Result<f64> {
-    let (need, _) = needed_triceps_excitation(params, task.exo_task(), schedule);
-    if need > FEASIBLE_EXCITATION {
-        return Err(Error::Invalid {
-            what: format!("probe `{}` on {}", schedule.name, task.name),
-            reason: format!(
-                "needs triceps excitation {need:.2} on the reference (more than {FEASIBLE_EXCITATION}): no person could track it"
-            ),
-        });
-    }
-    Ok(need)
 }
 
 /// Mean biceps and triceps %MVC of a trial (states x_1 … x_T).

@@ -330,7 +330,7 @@ pub struct TrialPlant {
     velocity_filter: Butterworth2,
     qd_measured: f64,
     /// A torque pulse an experimenter applies to the arm (validation only; none in trials).
-    pub probe: Option<TorquePulse>,
+    probe: Option<TorquePulse>,
     /// The unexpected assistance torque felt at the last step (N·m) and how much it has
     /// changed lately (see [`crate::user::params::UserController::surprise_time_constant`]).
     last_unexpected: f64,

@@ -143,9 +143,9 @@ pub fn expectation_weight(
     })
 }
 
-/// A consistent, helpful strategy for the adaptation figures: in each control period the
-/// pressure that carries `fraction` of the torque the reference needs in the middle of that
-/// period (the calibration's demand), within [0, `cap`]. The same schedule every trial.
+/// A consistent, helpful strategy for the adaptation figures: [`demand_schedule`] (in each
+/// control period the pressure that carries `fraction` of the demand where it arrives), within
+/// [0, `cap`]. The same schedule every trial.
 pub fn demand_share(params: &ExoParams, task: ExoTask, fraction: f64, cap: f64) -> impl Controller + use<> {
     Schedule { name: format!("{fraction} of the demand"), pressures: demand_schedule(params, task, fraction, cap) }
         .controller()
@@ -389,7 +389,7 @@ pub fn quantile(v: &[f64], q: f64) -> f64 {
     v[((v.len() - 1) as f64 * q).round() as usize]
 }
 
-/// The median of `v`.
+/// The median of `v` (the upper one of an even count, a value of `v`).
 pub fn median(v: &[f64]) -> f64 {
     quantile(v, 0.5)
 }
@@ -443,27 +443,25 @@ pub const MEETINGS: usize = 10;
 
 /// Every over-assisting probe of `config` over `subjects` (each subject's own schedule).
 pub fn population_probes(config: &ScenarioConfig, subjects: &[Checked<ExoParams>]) -> Result<Vec<PopulationProbe>> {
-    let names = probes::over_assisting_probes(config, &ExoParams::default());
-    names
-        .iter()
-        .enumerate()
-        .map(|(i, (task, schedule))| {
-            let mut out = PopulationProbe {
-                task: task.name.clone(),
-                probe: schedule.name.clone(),
-                needed_excitation: vec![],
-                adapted: vec![],
-                first_meetings: vec![],
-            };
-            for (k, p) in subjects.iter().enumerate() {
-                let (task, schedule) = probes::over_assisting_probes(config, p).swap_remove(i);
-                out.needed_excitation.push(probes::needed_triceps_excitation(p, task.exo_task(), &schedule).0);
-                out.adapted.push(probes::adapted(config, p, &task, &schedule, k as u64 + 1)?);
-                out.first_meetings.push(probes::first_meetings(p, &task, &schedule, MEETINGS, k as u64 + 1)?);
+    let mut out: Vec<PopulationProbe> = vec![];
+    for (k, p) in subjects.iter().enumerate() {
+        for (i, (task, schedule)) in probes::over_assisting_probes(config, p).into_iter().enumerate() {
+            if i == out.len() {
+                out.push(PopulationProbe {
+                    task: task.name.clone(),
+                    probe: schedule.name.clone(),
+                    needed_excitation: vec![],
+                    adapted: vec![],
+                    first_meetings: vec![],
+                });
             }
-            Ok(out)
-        })
-        .collect()
+            let o = &mut out[i];
+            o.needed_excitation.push(probes::needed_triceps_excitation(p, task.exo_task(), &schedule).0);
+            o.adapted.push(probes::adapted(config, p, &task, &schedule, k as u64 + 1)?);
+            o.first_meetings.push(probes::first_meetings(p, &task, &schedule, MEETINGS, k as u64 + 1)?);
+        }
+    }
+    Ok(out)
 }
 
 /// The torque step over the subjects on the unloaded arm of `task` (forearm and exoskeleton
