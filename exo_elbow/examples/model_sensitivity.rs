@@ -5,7 +5,7 @@
 //! `cargo run --release -p mtpilco-exo-elbow --example model_sensitivity -- [weights|trajectories|file.toml] [sessions] [--short]`
 use mtpilco_core::learn::observer::Silent;
 use mtpilco_exo_elbow::scenarios::experiment::session_experiment;
-use mtpilco_exo_elbow::user::validation::control_sensitivity;
+use mtpilco_exo_elbow::scenarios::sensitivity::control_sensitivity;
 use mtpilco_exo_elbow::{Method, ScenarioConfig};
 
 fn main() -> mtpilco_core::Result<()> {

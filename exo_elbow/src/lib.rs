@@ -6,15 +6,24 @@
 
 pub mod device;
 pub mod emg;
+pub mod host;
 pub mod reports;
+pub mod safety;
 pub mod scenarios;
+pub mod trial;
 pub mod user;
+pub mod validation;
+pub mod wire;
 
-pub use reports::report::{Results, reproduce};
 pub use scenarios::experiment::{Strategy, emg_cost, exo_layout};
+pub use scenarios::reproduce::reproduce;
+pub use scenarios::results::Results;
 pub use scenarios::scenario::{Method, ScenarioConfig};
+pub use trial::CONTROL_PERIOD;
+pub use trial::task::ExoTask;
 pub use user::params::ExoParams;
-pub use user::sim::{CONTROL_PERIOD, ExoSim, ExoTask, TrialLog};
+pub use user::plant::TrialLog;
+pub use user::sim::ExoSim;
 
 /// The elbow-exoskeleton plugin.
 pub struct ExoPlugin;

@@ -5,12 +5,12 @@
 use mtpilco_core::error::Checked;
 use mtpilco_core::learn::observer::Silent;
 use mtpilco_core::system::{System, Trajectory};
-use mtpilco_exo_elbow::device::driver::{Driver, DriverConfig};
 use mtpilco_exo_elbow::device::emulator::Emulator;
 use mtpilco_exo_elbow::device::faults::FaultPlan;
-use mtpilco_exo_elbow::device::supervisor::SupervisorState;
-use mtpilco_exo_elbow::device::system::DeviceSystem;
-use mtpilco_exo_elbow::device::transport::InProcess;
+use mtpilco_exo_elbow::device::in_process::InProcess;
+use mtpilco_exo_elbow::host::driver::{Driver, DriverConfig};
+use mtpilco_exo_elbow::host::system::DeviceSystem;
+use mtpilco_exo_elbow::safety::supervisor::SupervisorState;
 use mtpilco_exo_elbow::scenarios::experiment::{
     DeviceBinding, InitialPressures, learn_session, learn_session_on, test_on_task,
 };
@@ -46,14 +46,14 @@ fn a_connected_device_is_inactive_and_a_passed_self_test_arms_it() {
     // A host quiet for longer than the watchdog (busy between trials) finds the watchdog
     // latched on the vented device: the arm runs the self-test again instead of refusing.
     d.pause(0.3).unwrap();
-    assert_eq!(d.device_faults(), mtpilco_exo_elbow::device::protocol::fault::WATCHDOG);
+    assert_eq!(d.device_faults(), mtpilco_exo_elbow::wire::protocol::fault::WATCHDOG);
     d.arm().unwrap();
     assert_eq!(d.supervisor_state(), SupervisorState::Active);
     d.disarm().unwrap();
     // The same before a self-test (a busy host between connecting and the self-test): its
     // watchdog proof times the latch it causes, not the one already there.
     d.pause(0.3).unwrap();
-    assert_eq!(d.device_faults(), mtpilco_exo_elbow::device::protocol::fault::WATCHDOG);
+    assert_eq!(d.device_faults(), mtpilco_exo_elbow::wire::protocol::fault::WATCHDOG);
     let report = d.self_test().unwrap();
     let proof = report.checks.iter().find(|c| c.name == "watchdog proof").unwrap();
     assert!(report.passed, "{}: {}", proof.name, proof.detail);
@@ -238,7 +238,7 @@ fn a_learning_session_on_the_emulator_is_the_simulators_value_for_value() {
 #[test]
 fn the_host_holds_the_cap_the_device_reports() {
     use mtpilco_core::error::Validate;
-    use mtpilco_exo_elbow::device::host::TickDevice;
+    use mtpilco_exo_elbow::host::trial_loop::TickDevice;
     let mut p = (*ExoParams::preset("default").unwrap()).clone();
     p.safety.pressure_limit = 0.5;
     let mut d = emulated(&p.checked().unwrap(), FaultPlan::default());

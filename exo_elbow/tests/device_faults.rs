@@ -4,12 +4,12 @@
 //! counted, and leave the trial intact.
 
 use mtpilco_core::system::System;
-use mtpilco_exo_elbow::device::driver::{Driver, DriverConfig};
 use mtpilco_exo_elbow::device::emulator::Emulator;
 use mtpilco_exo_elbow::device::faults::{FaultKind, FaultPlan, PlannedFault};
-use mtpilco_exo_elbow::device::supervisor::SupervisorState;
-use mtpilco_exo_elbow::device::system::{DeviceSystem, Operator};
-use mtpilco_exo_elbow::device::transport::InProcess;
+use mtpilco_exo_elbow::device::in_process::InProcess;
+use mtpilco_exo_elbow::host::driver::{Driver, DriverConfig};
+use mtpilco_exo_elbow::host::system::{DeviceSystem, Operator};
+use mtpilco_exo_elbow::safety::supervisor::SupervisorState;
 use mtpilco_exo_elbow::{ExoParams, ExoTask};
 use nalgebra::DVector;
 use rand::SeedableRng;
@@ -87,7 +87,7 @@ fn case_with(pressure: fn(usize) -> f64, fault: FaultKind, value: f64, p: f64, e
         }
     }
     // Whatever happened, no pressure is left on.
-    assert_ne!(d.supervisor_state(), mtpilco_exo_elbow::device::supervisor::SupervisorState::Active);
+    assert_ne!(d.supervisor_state(), mtpilco_exo_elbow::safety::supervisor::SupervisorState::Active);
 }
 
 #[test]
@@ -205,7 +205,7 @@ fn an_interrupted_trial_is_learned_from_only_when_the_session_says_so() {
     assert!(next.as_ref().is_err_and(|e| e.to_string().contains("operator clears")), "{next:?}");
     assert_ne!(
         driver.lock().unwrap().supervisor_state(),
-        mtpilco_exo_elbow::device::supervisor::SupervisorState::Active
+        mtpilco_exo_elbow::safety::supervisor::SupervisorState::Active
     );
     // An operator who clears it: a self-test, an arm, and the trial runs.
     let operator = Arc::new(Clearing::default());

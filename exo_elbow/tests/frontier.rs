@@ -3,9 +3,9 @@
 
 use mtpilco_core::error::Checked;
 use mtpilco_exo_elbow::ScenarioConfig;
-use mtpilco_exo_elbow::reports::report::{MethodResult, Results};
 use mtpilco_exo_elbow::scenarios::experiment::{Strategy, task_sim, test_seed, test_strategy};
 use mtpilco_exo_elbow::scenarios::frontier::{Aim, Noise, SearchBudget, best_schedule, frontier, measure};
+use mtpilco_exo_elbow::scenarios::results::{MethodResult, Results};
 
 fn small() -> Checked<ScenarioConfig> {
     ScenarioConfig::bundled("weights").unwrap().change(|c| c.test_repetitions = 2).unwrap()

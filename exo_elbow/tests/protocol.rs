@@ -2,8 +2,8 @@
 //! apply no corrupted, repeated, reordered or foreign command over a million mangled frames,
 //! count every one, and resynchronise after garbage and oversize frames.
 
-use mtpilco_exo_elbow::device::gate::SequenceGate;
-use mtpilco_exo_elbow::device::protocol::{
+use mtpilco_exo_elbow::safety::gate::SequenceGate;
+use mtpilco_exo_elbow::wire::protocol::{
     self, BATCH_SAMPLES, Decoder, DeviceConfig, Frame, FrameError, MAX_WIRE, Message, SensorBatch,
 };
 use proptest::prelude::*;
@@ -134,7 +134,7 @@ fn an_oversize_frame_is_refused_and_the_stream_resynchronises_at_the_next_frame(
     let mut body = vec![1u8; protocol::MAX_BODY + 10];
     body[0] = protocol::VERSION;
     let mut enc = vec![0u8; protocol::MAX_BODY + 20];
-    let n = mtpilco_exo_elbow::device::cobs::encode(&body, &mut enc).unwrap();
+    let n = mtpilco_exo_elbow::wire::cobs::encode(&body, &mut enc).unwrap();
     enc.truncate(n);
     enc.push(0);
     assert_eq!(decode_all(&enc), vec![Err(FrameError::Oversize)]);
@@ -145,10 +145,10 @@ fn a_wrong_version_length_or_type_is_named() {
     let frame = Frame { session: 1, seq: 1, message: Message::Hello { nonce: 3 } };
     let mut body = [0u8; protocol::MAX_BODY];
     let bytes = wire(&frame);
-    let n = mtpilco_exo_elbow::device::cobs::decode(&bytes[..bytes.len() - 1], &mut body).unwrap();
+    let n = mtpilco_exo_elbow::wire::cobs::decode(&bytes[..bytes.len() - 1], &mut body).unwrap();
     let reseal = |mut b: Vec<u8>| {
         let l = b.len();
-        let crc = mtpilco_exo_elbow::device::crc32c::crc32c(&b[..l - 4]);
+        let crc = mtpilco_exo_elbow::wire::crc32c::crc32c(&b[..l - 4]);
         b[l - 4..].copy_from_slice(&crc.to_le_bytes());
         protocol::parse_body(&b)
     };

@@ -61,7 +61,7 @@ fn an_evaluated_task_parameter_that_is_not_a_number_is_refused_by_name() {
             amplitude_rad: 2.0,
             eta,
         };
-        let e = mtpilco_exo_elbow::reports::report::evaluate(
+        let e = mtpilco_exo_elbow::scenarios::reproduce::evaluate(
             &config,
             &strategy,
             &task,
@@ -227,7 +227,7 @@ fn a_refused_reproduce_leaves_no_config_beside_results_it_did_not_make() {
     let session = out.join("multi-task").join("session-0");
     std::fs::create_dir_all(&session).unwrap();
     std::fs::write(session.join("experiment.toml"), "[problem]\ntype = \"other\"\n").unwrap();
-    let e = mtpilco_exo_elbow::reports::report::reproduce(&small(), &out, &mut |_| {}).unwrap_err().to_string();
+    let e = mtpilco_exo_elbow::scenarios::reproduce::reproduce(&small(), &out, &mut |_| {}).unwrap_err().to_string();
     assert!(e.contains("holds another experiment"), "{e}");
     assert!(!out.join("config.toml").exists(), "a config was written beside another experiment's sessions");
     std::fs::remove_dir_all(&out).ok();

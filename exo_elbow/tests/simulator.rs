@@ -53,7 +53,7 @@ fn unassisted_biceps_effort_rises_with_the_load_and_tracking_is_accurate() {
 
 #[test]
 fn helpful_assistance_lowers_biceps_and_over_assistance_raises_triceps() {
-    use mtpilco_exo_elbow::user::validation::demand_share;
+    use mtpilco_exo_elbow::validation::demand_share;
     let p = ExoParams::default();
     let task = |load| ExoTask { load_kg: load, amplitude_rad: AMPLITUDE };
     let with = |load: f64, strategy_load: f64, fraction: f64, cap: f64| {

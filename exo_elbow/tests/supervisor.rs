@@ -2,11 +2,12 @@
 //! stalls stop the muscle, a fault holds until clear + self-test + arm, and every fault class
 //! gets its reaction within its deadline.
 
-use mtpilco_exo_elbow::device::supervisor::{
-    ArmPermit, Fault, LinkHealth, PolicyTarget, Refusal, SafetyLimits, SafetySupervisor, SensorReading,
-    SupervisorState, TickInput, Verdict,
+use mtpilco_exo_elbow::safety::supervisor::{
+    ArmPermit, Fault, LinkHealth, PolicyTarget, Refusal, SafetySupervisor, SensorReading, SupervisorState, TickInput,
+    Verdict,
 };
-use mtpilco_exo_elbow::user::sim::TICK_EMG_CAPACITY;
+use mtpilco_exo_elbow::trial::TICK_EMG_CAPACITY;
+use mtpilco_exo_elbow::trial::limits::SafetyLimits;
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 

@@ -4,7 +4,7 @@
 
 use mtpilco_core::error::Checked;
 use mtpilco_exo_elbow::ScenarioConfig;
-use mtpilco_exo_elbow::user::validation::*;
+use mtpilco_exo_elbow::validation::*;
 
 fn scenarios() -> Vec<Checked<ScenarioConfig>> {
     ["weights", "trajectories"].map(|n| ScenarioConfig::bundled(n).unwrap()).to_vec()
@@ -97,12 +97,12 @@ fn adapted_subjects_resist_over_assistance_with_the_triceps_and_keep_tracking() 
             let who = format!("{} {}", c.name, p.probe);
             for (k, need) in p.needed_excitation.iter().enumerate() {
                 assert!(
-                    *need <= mtpilco_exo_elbow::user::probes::FEASIBLE_EXCITATION,
+                    *need <= mtpilco_exo_elbow::validation::probes::FEASIBLE_EXCITATION,
                     "{who} subject {}: {need}",
                     k + 1
                 );
             }
-            let pick = |f: &dyn Fn(&mtpilco_exo_elbow::user::probes::Adapted) -> f64| {
+            let pick = |f: &dyn Fn(&mtpilco_exo_elbow::validation::probes::Adapted) -> f64| {
                 p.adapted.iter().map(f).collect::<Vec<_>>()
             };
             let error = pick(&|a| a.max_error_pct);
@@ -127,9 +127,10 @@ fn a_naive_subject_stiffens_first_and_adapts_within_a_few_trials() {
     let subjects = subjects(&mtpilco_exo_elbow::ExoParams::default(), SUBJECTS).unwrap();
     for c in scenarios() {
         for p in population_probes(&c, &subjects).unwrap() {
-            let per_trial = |i: usize, f: &dyn Fn(&mtpilco_exo_elbow::user::probes::FirstMeetings, usize) -> f64| {
-                median(&p.first_meetings.iter().map(|m| f(m, i)).collect::<Vec<_>>())
-            };
+            let per_trial =
+                |i: usize, f: &dyn Fn(&mtpilco_exo_elbow::validation::probes::FirstMeetings, usize) -> f64| {
+                    median(&p.first_meetings.iter().map(|m| f(m, i)).collect::<Vec<_>>())
+                };
             let error: Vec<f64> = (0..MEETINGS).map(|i| per_trial(i, &|m, i| m.max_error_pct[i])).collect();
             let who = format!("{} {}: median errors {error:?}", c.name, p.probe);
             assert!(error[0] <= 30.0 && error[1] <= 15.0, "{who}");
@@ -195,9 +196,9 @@ fn the_drawn_subjects_spread_like_people_and_track_unassisted() {
 fn co_contraction_stiffens_the_arm_without_delay() {
     let c = ScenarioConfig::bundled("weights").unwrap();
     let p = c.user_params().unwrap();
-    let arm = mtpilco_exo_elbow::user::sim::ExoTask { load_kg: 0.0, ..c.train[0].exo_task() };
-    let lo = mtpilco_exo_elbow::user::probes::torque_step(&p, arm, 0.04, 5.0).unwrap();
-    let hi = mtpilco_exo_elbow::user::probes::torque_step(&p, arm, 0.2, 5.0).unwrap();
+    let arm = mtpilco_exo_elbow::trial::task::ExoTask { load_kg: 0.0, ..c.train[0].exo_task() };
+    let lo = mtpilco_exo_elbow::validation::probes::torque_step(&p, arm, 0.04, 5.0).unwrap();
+    let hi = mtpilco_exo_elbow::validation::probes::torque_step(&p, arm, 0.2, 5.0).unwrap();
     for s in [&lo, &hi] {
         assert!((s.measured / s.predicted - 1.0).abs() <= 0.2, "{s:?}");
     }

@@ -3,8 +3,8 @@
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use mtpilco_exo_elbow::device::gate::SequenceGate;
-use mtpilco_exo_elbow::device::protocol::{Decoder, MAX_WIRE, encode};
+use mtpilco_exo_elbow::safety::gate::SequenceGate;
+use mtpilco_exo_elbow::wire::protocol::{Decoder, MAX_WIRE, encode};
 
 fuzz_target!(|data: &[u8]| {
     let mut decoder = Decoder::default();

@@ -7,6 +7,7 @@ use mtpilco_core::learn::task::file_safe;
 use mtpilco_exo_elbow::reports::report::{self, write_outputs};
 use mtpilco_exo_elbow::scenarios::experiment::Strategy;
 use mtpilco_exo_elbow::scenarios::frontier;
+use mtpilco_exo_elbow::scenarios::reproduce;
 use mtpilco_exo_elbow::scenarios::scenario::TaskSpec;
 use mtpilco_exo_elbow::{ExoParams, ScenarioConfig};
 use std::path::{Path, PathBuf};
@@ -297,7 +298,7 @@ fn learn(config: &Checked<ScenarioConfig>, desc: SessionFile, out: &Path, device
             let names: Vec<String> = config.methods().iter().map(|m| m.name(config)).collect();
             format!("--method {method_name}: not a learned method of this scenario ({})", names.join(", "))
         })?;
-    mtpilco_exo_elbow::reports::report::claim_folder(config, out)?;
+    mtpilco_exo_elbow::scenarios::reproduce::claim_folder(config, out)?;
     let file = out.join("session.json");
     if let Ok(text) = std::fs::read_to_string(&file) {
         let old: SessionFile = serde_json::from_str(&text).with_context(|| format!("{}", file.display()))?;
@@ -381,7 +382,7 @@ pub fn run(cmd: Exo) -> Result<()> {
             super::exo_device_cli::timing(&device, seconds, pressure, &out)
         }
         Exo::Validate { scenario, config } => {
-            print!("{}", mtpilco_exo_elbow::user::validation::report(&read_config(config, &scenario)?)?);
+            print!("{}", mtpilco_exo_elbow::validation::report(&read_config(config, &scenario)?)?);
             Ok(())
         }
         Exo::Reproduce { scenario, config, out, quiet, json, seeds, first_seed } => {
@@ -410,7 +411,7 @@ pub fn run(cmd: Exo) -> Result<()> {
             }
             let bar = super::session_cli::progress_bar(config.methods().len() as u64, "methods", quiet || json);
             bar.set_message(format!("learning {} sessions per method", config.sessions));
-            let results = report::reproduce(&config, &out, &mut |line| {
+            let results = reproduce::reproduce(&config, &out, &mut |line| {
                 bar.inc(1);
                 bar.println(line);
             })?;
@@ -438,7 +439,7 @@ pub fn run(cmd: Exo) -> Result<()> {
                 amplitude_rad: amplitude,
                 eta,
             };
-            let results = report::evaluate(&config, &strategy, &task, params, &user)?;
+            let results = reproduce::evaluate(&config, &strategy, &task, params, &user)?;
             if let Some(out) = &out {
                 std::fs::create_dir_all(out)?;
                 write_outputs(&results, out)?;

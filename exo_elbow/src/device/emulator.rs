@@ -2,12 +2,15 @@
 //! speaking the protocol's bytes. Time is given to it (virtual in tests, the wall clock behind
 //! a pseudo-terminal or a UDP socket), so the same seed gives the same bytes.
 
-use super::faults::{FaultPlan, Faulty, Injector};
-use super::firmware::{Firmware, Mark, Plant};
-use super::protocol::{self, mark};
-use crate::device::pam::PamState;
+use crate::device::faults::{FaultPlan, Faulty, Injector};
+use crate::device::firmware::{Firmware, Mark, Plant};
+use crate::trial::task::ExoTask;
+use crate::trial::{TICK, TickSample};
+use crate::user::pam::PamState;
 use crate::user::params::ExoParams;
-use crate::user::sim::{ExoSim, ExoTask, TICK, TickSample, TrialPlant, isometric_emg};
+use crate::user::plant::TrialPlant;
+use crate::user::sim::{ExoSim, isometric_emg};
+use crate::wire::protocol::{self, mark};
 use mtpilco_core::Result;
 use mtpilco_core::error::Checked;
 use rand::SeedableRng;

@@ -11,8 +11,8 @@
 //! value = 0.2        # size, where a fault has one (MPa, s, rad)
 //! ```
 
-use super::firmware::{Firmware, Mark, Plant};
-use crate::user::sim::TickSample;
+use crate::device::firmware::{Firmware, Mark, Plant};
+use crate::trial::TickSample;
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
@@ -269,7 +269,7 @@ impl Injector {
 
 /// Re-encodes a frame with another session id (what a device of another session would send).
 fn with_session(wire: &[u8], session: u32) -> Option<Vec<u8>> {
-    use super::protocol::{Decoder, MAX_WIRE, encode};
+    use crate::wire::protocol::{Decoder, MAX_WIRE, encode};
     let mut d = Decoder::default();
     let mut frame = None;
     d.feed(wire, |r| frame = r.ok());
@@ -326,7 +326,7 @@ impl<P: Plant> Plant for Faulty<P> {
             (true, _) => *self.valve.get_or_insert(target),
             (false, Some(lag)) => {
                 let previous = self.valve.unwrap_or(target);
-                let r = (-crate::user::sim::TICK / lag.max(1e-3)).exp();
+                let r = (-crate::trial::TICK / lag.max(1e-3)).exp();
                 *self.valve.insert(r * previous + (1.0 - r) * target)
             }
             (false, None) => *self.valve.insert(target),

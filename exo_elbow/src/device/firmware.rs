@@ -7,11 +7,11 @@
 //! The firmware is a deterministic function of the frames it receives, the time, and its
 //! plant: the emulator feeds it from a transport, a test from a vector.
 
-use super::gate::SequenceGate;
-use super::protocol::{
+use crate::safety::gate::SequenceGate;
+use crate::trial::TickSample;
+use crate::wire::protocol::{
     self, BATCH_SAMPLES, Decoder, DeviceConfig, Frame, MAX_WIRE, Message, SensorBatch, fault, selftest, status,
 };
-use crate::user::sim::TickSample;
 
 /// The firmware version the emulator reports.
 pub const FW_VERSION: u16 = 1;
@@ -98,7 +98,7 @@ pub struct Firmware<P: Plant> {
 
 /// CRC-32C of the emulator's identity: the firmware hash it reports.
 pub fn emulator_fw_hash() -> u32 {
-    super::crc32c::crc32c(b"mtpilco device emulator, firmware rules v1")
+    crate::wire::crc32c::crc32c(b"mtpilco device emulator, firmware rules v1")
 }
 
 impl<P: Plant> Firmware<P> {
@@ -146,7 +146,7 @@ impl<P: Plant> Firmware<P> {
     }
 
     /// Frames the decoder or the gate refused, and what it accepted.
-    pub fn counters(&self) -> super::gate::LinkCounters {
+    pub fn counters(&self) -> crate::safety::gate::LinkCounters {
         self.gate.counters
     }
 

@@ -2,7 +2,7 @@
 //! path) or UDP on the loopback. Its events (boot, armed, watchdog, faults) go to standard
 //! error with their time, so a test can see how fast it vented.
 
-use super::emulator::Emulator;
+use crate::device::emulator::Emulator;
 use std::io::{self, ErrorKind, Read, Write};
 use std::time::{Duration, Instant};
 
@@ -62,7 +62,7 @@ impl ServeLink {
             }
             Self::Udp { socket, peer, clock } => {
                 let deadline = clock.elapsed().as_secs_f64() + timeout.as_secs_f64();
-                match super::transport::recv_datagram(socket, buf, *clock, deadline)? {
+                match crate::host::transport::recv_datagram(socket, buf, *clock, deadline)? {
                     Some((n, from)) => {
                         *peer = Some(from);
                         Ok(n)

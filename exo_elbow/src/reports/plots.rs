@@ -2,8 +2,8 @@
 //! paper's Fig. 5/6, and per-trial plots of the arm, the pressure and the EMG of a strategy on
 //! a task.
 
-use crate::reports::report::Results;
 use crate::scenarios::experiment::TaskTest;
+use crate::scenarios::results::Results;
 use mtpilco_core::output::plot::{COLORS, Draw, FONT, legend};
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -112,20 +112,20 @@ pub fn trial_panels<DB: DrawingBackend>(
     root.fill(&WHITE).map_err(s)?;
     let t_end = test.logs.iter().flat_map(|l| l.t.last().copied()).fold(0.2, f64::max);
     let panels = root.split_evenly((3, 1));
-    type Series<'a> = Vec<(&'a str, RGBColor, Box<dyn Fn(&crate::user::sim::TrialLog) -> Vec<f64> + 'a>)>;
+    type Series<'a> = Vec<(&'a str, RGBColor, Box<dyn Fn(&crate::user::plant::TrialLog) -> Vec<f64> + 'a>)>;
     let rows: [(&str, &str, Series); 3] = [
         (
             "joint angle",
             "rad",
             vec![
-                ("q", COLORS[0], Box::new(|l: &crate::user::sim::TrialLog| l.q.clone())),
-                ("reference", BLACK, Box::new(|l: &crate::user::sim::TrialLog| l.q_ref.clone())),
+                ("q", COLORS[0], Box::new(|l: &crate::user::plant::TrialLog| l.q.clone())),
+                ("reference", BLACK, Box::new(|l: &crate::user::plant::TrialLog| l.q_ref.clone())),
             ],
         ),
         (
             "PAM pressure",
             "MPa",
-            vec![("pressure", COLORS[2], Box::new(|l: &crate::user::sim::TrialLog| l.pressure.clone()))],
+            vec![("pressure", COLORS[2], Box::new(|l: &crate::user::plant::TrialLog| l.pressure.clone()))],
         ),
         (
             "EMG envelope",
@@ -134,12 +134,12 @@ pub fn trial_panels<DB: DrawingBackend>(
                 (
                     "biceps",
                     COLORS[1],
-                    Box::new(|l: &crate::user::sim::TrialLog| l.biceps.iter().map(|v| 100.0 * v).collect()),
+                    Box::new(|l: &crate::user::plant::TrialLog| l.biceps.iter().map(|v| 100.0 * v).collect()),
                 ),
                 (
                     "triceps",
                     COLORS[4],
-                    Box::new(|l: &crate::user::sim::TrialLog| l.triceps.iter().map(|v| 100.0 * v).collect()),
+                    Box::new(|l: &crate::user::plant::TrialLog| l.triceps.iter().map(|v| 100.0 * v).collect()),
                 ),
             ],
         ),

@@ -3,7 +3,8 @@
 //! every strategy on every task.
 
 use crate::scenarios::scenario::{Method, ScenarioConfig, TaskSpec};
-use crate::user::sim::{CONTROL_PERIOD, ExoSim};
+use crate::trial::CONTROL_PERIOD;
+use crate::user::sim::ExoSim;
 use mtpilco_core::cost::SaturatingCost;
 use mtpilco_core::error::{Checked, Validate};
 use mtpilco_core::learn::checkpoint::Checkpoint;
@@ -196,12 +197,12 @@ pub fn task_sim(config: &ScenarioConfig, task: &TaskSpec) -> Result<ExoSim> {
 /// one exoskeleton) and the MVC values recorded on it.
 #[derive(Clone)]
 pub struct DeviceBinding {
-    pub driver: crate::device::system::SharedDriver,
+    pub driver: crate::host::system::SharedDriver,
     pub mvc: [f64; 2],
     /// Where trials the supervisor interrupts are kept.
     pub incomplete_dir: Option<PathBuf>,
     /// Faults and lost links: learn from incomplete trials, reconnect, who clears.
-    pub recovery: crate::device::system::Recovery,
+    pub recovery: crate::host::system::Recovery,
 }
 
 impl std::fmt::Debug for DeviceBinding {
@@ -282,7 +283,7 @@ impl Problem for ExoProblem {
                 let eta = DVector::from_element(1, eta);
                 let previous = self.scenario.model_previous_pressure;
                 if let Some(d) = &self.device {
-                    let mut system = crate::device::system::DeviceSystem::new(
+                    let mut system = crate::host::system::DeviceSystem::new(
                         d.driver.clone(),
                         &spec.name,
                         spec.exo_task(),
@@ -375,7 +376,7 @@ pub struct SessionOutcome {
 pub struct TaskSensitivity {
     pub task: String,
     #[serde(flatten)]
-    pub response: crate::user::validation::ControlSensitivity,
+    pub response: crate::scenarios::sensitivity::ControlSensitivity,
 }
 
 /// One learning session of a method. With `dir`, it is durable (the generic runner: the
@@ -446,7 +447,7 @@ pub fn learn_session_on(
             reason: format!("task {} is not a training task", task.name),
         })?;
         if let Some(gp) = task.model.as_ref().and_then(|m| m.as_gp()) {
-            let response = crate::user::validation::control_sensitivity(config, spec, gp, learner.layout(), 0.1)?;
+            let response = crate::scenarios::sensitivity::control_sensitivity(config, spec, gp, learner.layout(), 0.1)?;
             sensitivity.push(TaskSensitivity { task: task.name.clone(), response });
         }
     }
@@ -493,7 +494,7 @@ pub struct TaskTest {
     pub costs: Vec<f64>,
     /// The repetitions' trajectories and fine logs (for plots).
     pub trials: Vec<Trajectory>,
-    pub logs: Vec<crate::user::sim::TrialLog>,
+    pub logs: Vec<crate::user::plant::TrialLog>,
 }
 
 /// Runs `familiarization` unrecorded trials and then `repetitions` test trials of a strategy

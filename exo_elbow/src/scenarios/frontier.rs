@@ -6,8 +6,8 @@
 //! More assistance lowers the biceps and raises the triceps (arm de-weighting), so a strategy
 //! that wins both cells of a task has to dominate the others, not merely assist more or less.
 
-use crate::reports::report::Results;
 use crate::scenarios::experiment::{TaskTest, task_sim, test_controller, test_seed};
+use crate::scenarios::results::Results;
 use crate::scenarios::scenario::{ScenarioConfig, TaskSpec};
 use crate::user::sim::ExoSim;
 use mtpilco_core::{Error, Result};
@@ -196,7 +196,7 @@ pub struct TaskFrontier {
 /// parallel, and compares them with the learned strategies.
 pub fn frontier(config: &ScenarioConfig, results: &Results, budget: SearchBudget) -> Result<Vec<TaskFrontier>> {
     use rayon::prelude::*;
-    let comparisons = crate::reports::report::compare_multitask(results)?;
+    let comparisons = crate::scenarios::results::compare_multitask(results)?;
     let tasks = config.all_tasks();
     let limit = config.user_params()?.safety.pressure_limit;
     let mut jobs = vec![];

@@ -2,8 +2,8 @@
 //! parameters, the learning budgets, and the methods compared (multi-task, single-task on
 //! each training task, no assistance).
 
+use crate::trial::task::ExoTask;
 use crate::user::params::{ExoParams, in_range, invalid};
-use crate::user::sim::ExoTask;
 use mtpilco_core::error::{Checked, Validate};
 use mtpilco_core::optim::{CheckedOptimizer, Lbfgs, checked_optimizer};
 use mtpilco_core::{Error, Result};

@@ -3,7 +3,9 @@
 //! muscle) cell and per task's EMG cost, the mean over seeds and in how many seeds each
 //! learned method is lowest; per seed, what the paper's comparison gives.
 
-use crate::reports::report::{MethodResult, Results, Stat, TaskResult, compare_multitask, reproduce, write_json};
+use crate::reports::report::write_json;
+use crate::scenarios::reproduce::reproduce;
+use crate::scenarios::results::{MethodResult, Results, Stat, TaskResult, compare_multitask};
 use crate::scenarios::scenario::ScenarioConfig;
 use mtpilco_core::error::Checked;
 use mtpilco_core::{Error, Result};

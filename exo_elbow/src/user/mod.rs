@@ -1,10 +1,11 @@
-//! The simulated user: body, muscles and tracking controller (`physiology`, `params` with its
-//! presets), the reference on the monitor, the user and arm stepped tick by tick (`sim`), and
-//! the user's validation against targets fixed before any learning ran.
+//! The simulated user and the exoskeleton it wears: body, muscles and tracking controller
+//! (`physiology`, `params` with its presets), the pneumatic muscle's physics (`pam`), the user
+//! and arm stepped tick by tick (`sim`), and that plant as a device the host loop drives
+//! (`simulated_device`).
 
+pub mod pam;
 pub mod params;
 pub mod physiology;
-pub mod probes;
-pub mod reference;
+pub mod plant;
 pub mod sim;
-pub mod validation;
+pub mod simulated_device;

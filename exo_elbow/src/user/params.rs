@@ -10,6 +10,7 @@
 //! Tracking errors are reported relative to the excursion actually shown, so they are the same
 //! percentages whatever the gain.
 
+use crate::trial::reference::Reference;
 use mtpilco_core::error::{Checked, Validate};
 use mtpilco_core::{Error, Result};
 use serde::{Deserialize, Serialize};
@@ -219,18 +220,6 @@ pub struct Safety {
     pub slew_limit: f64,
 }
 
-/// The reference shown on the monitor.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct Reference {
-    /// Joint angle at the start and end of a trial (rad).
-    pub start_rad: f64,
-    /// Joint excursion per rad of task amplitude.
-    pub display_gain: f64,
-    /// Rise time of the min-jerk excursion (s); the return takes as long.
-    pub rise_s: f64,
-}
-
 impl Default for ExoParams {
     fn default() -> Self {
         Self {
@@ -417,12 +406,6 @@ impl Default for Safety {
     }
 }
 
-impl Default for Reference {
-    fn default() -> Self {
-        Self { start_rad: 0.1, display_gain: 0.8, rise_s: 1.0 }
-    }
-}
-
 /// The bundled simulated users; `subject-K` (K = 1, 2, …) names the K-th subject drawn from
 /// the population ([`ExoParams::subject`]).
 pub const PRESETS: [&str; 5] = ["default", "weak", "strong", "slow-feedback", "subject-K"];
@@ -451,13 +434,13 @@ pub fn refuse_renamed_fields(table: &toml::Table, origin: &str) -> Result<()> {
 impl ExoParams {
     /// The host supervisor's limits for this exoskeleton: the pressure limit and slew set
     /// here, everything else at the supervisor's defaults (which no setting can loosen).
-    pub fn supervisor_limits(&self) -> Result<crate::device::supervisor::SafetyLimits> {
-        let limits = crate::device::supervisor::SafetyLimits {
+    pub fn supervisor_limits(&self) -> Result<crate::trial::limits::SafetyLimits> {
+        let limits = crate::trial::limits::SafetyLimits {
             pressure_cap: self.safety.pressure_limit,
             slew: self.safety.slew_limit,
             ..Default::default()
         };
-        limits.lowered(crate::device::supervisor::ABSOLUTE_PRESSURE_CAP).map_err(|e| Error::Invalid {
+        limits.lowered(crate::trial::limits::ABSOLUTE_PRESSURE_CAP).map_err(|e| Error::Invalid {
             what: format!("user_params.safety.{}", e.field),
             reason: format!("{}: {}", e.value, e.reason),
         })

@@ -4,13 +4,19 @@
 //! that adapts from trial to trial, one PAM behind the safety supervisor, and surface EMG
 //! through the paper's processing chain. State every control period: x = [q, q̇, E_b, E_t].
 
-use crate::device::host::{SimulatedDevice, host_trial};
-use crate::device::pam::{self, PamState};
-use crate::device::supervisor::{ArmPermit, SafetySupervisor};
 use crate::emg::{Butterworth2, EMG_RATE_HZ, mvc_from_recording};
-use crate::user::params::{ExoParams, in_range};
-use crate::user::physiology::{activation_step, capacities, emg_amplitude, impedance_factors, passive_torque};
-use crate::user::reference::{reference, shown_excursion};
+use crate::host::trial_loop::host_trial;
+use crate::safety::supervisor::{ArmPermit, SafetySupervisor};
+use crate::trial::reference::shown_excursion;
+use crate::trial::task::ExoTask;
+use crate::trial::{CONTROL_PERIOD, PRE_ROLL};
+use crate::user::pam::PamState;
+use crate::user::params::ExoParams;
+use crate::user::physiology::activation_step;
+use crate::user::plant::{
+    History, TorquePulse, TrialLog, TrialPlant, ValveStage, delay_steps, emg_sample, emg_stride, ou_step, tick_steps,
+};
+use crate::user::simulated_device::SimulatedDevice;
 use mtpilco_core::Result;
 use mtpilco_core::error::Checked;
 use mtpilco_core::system::{Controller, System, Trajectory, standard_normal};
@@ -18,89 +24,6 @@ use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
-
-/// Gravitational acceleration (m/s²).
-const G: f64 = 9.81;
-/// Control period of the assistive strategy (s).
-pub const CONTROL_PERIOD: f64 = 0.2;
-/// Rest before each trial, so that the EMG filters start settled (s).
-const PRE_ROLL: f64 = 1.0;
-/// The device's tick: one sensor batch and one valve command (s).
-pub const TICK: f64 = 0.02;
-
-/// Ticks of rest before every trial.
-pub fn pre_roll_ticks() -> usize {
-    (PRE_ROLL / TICK).round() as usize
-}
-
-/// What a trial asks of the user: the load in the hand and the amplitude of the reference.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct ExoTask {
-    pub load_kg: f64,
-    pub amplitude_rad: f64,
-}
-
-impl ExoTask {
-    /// Moment of inertia of forearm, exo link and load about the elbow (kg·m²).
-    pub fn inertia(&self, p: &ExoParams) -> f64 {
-        p.body.forearm_inertia + p.exo.inertia + self.load_kg * p.body.load_radius_m.powi(2)
-    }
-
-    /// Gravity torque (N·m) at angle q.
-    pub fn gravity(&self, p: &ExoParams, q: f64) -> f64 {
-        let moment = p.body.forearm_mass_kg * p.body.forearm_com_m
-            + p.exo.mass_kg * p.exo.com_m
-            + self.load_kg * p.body.load_radius_m;
-        G * q.sin() * moment
-    }
-
-    /// The task as a trial's mark carries it to a device (1 g, 1 µrad): what the simulated
-    /// user does, on the simulator as on the emulated device.
-    pub fn as_marked(&self) -> Self {
-        use crate::device::protocol::{amplitude_from_wire, amplitude_to_wire, load_from_wire, load_to_wire};
-        Self {
-            load_kg: load_from_wire(load_to_wire(self.load_kg)),
-            amplitude_rad: amplitude_from_wire(amplitude_to_wire(self.amplitude_rad)),
-        }
-    }
-
-    /// Refuses loads and amplitudes the simulated user cannot do.
-    pub fn validate(&self, params: &ExoParams, what: &str) -> Result<()> {
-        in_range(&format!("{what}.load_kg"), self.load_kg, 0.0, 10.0)?;
-        let top = params.body.q_max - params.reference.start_rad;
-        in_range(&format!("{what}.amplitude_rad"), self.amplitude_rad, 0.05, top / params.reference.display_gain)
-    }
-}
-
-/// The fine-grained record of the last trial (every EMG sample, 4 ms) for plots and reports.
-#[derive(Clone, Debug, Default, Serialize, Deserialize)]
-pub struct TrialLog {
-    pub t: Vec<f64>,
-    pub q: Vec<f64>,
-    pub q_ref: Vec<f64>,
-    pub pressure: Vec<f64>,
-    pub pam_torque: Vec<f64>,
-    /// Filtered envelopes (fraction of MVC).
-    pub biceps: Vec<f64>,
-    pub triceps: Vec<f64>,
-    /// Muscle activations [biceps, triceps] (0–1).
-    #[serde(default)]
-    pub activation: Vec<[f64; 2]>,
-    /// The muscles' active torques [flexors, extensors] (N·m, both ≥ 0).
-    #[serde(default)]
-    pub muscle_torque: Vec<[f64; 2]>,
-    /// The torque the experimenter's probe applied (N·m, flexing positive).
-    #[serde(default)]
-    pub probe_torque: Vec<f64>,
-}
-
-impl TrialLog {
-    /// Largest |q − q_ref| during the trial as a percentage of the shown excursion.
-    pub fn max_tracking_error_pct(&self, excursion: f64) -> f64 {
-        let e = self.q.iter().zip(&self.q_ref).map(|(q, r)| (q - r).abs()).fold(0.0, f64::max);
-        100.0 * e / excursion
-    }
-}
 
 /// What the user carries from one trial to the next.
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
@@ -150,15 +73,6 @@ pub struct ExoSim {
     pub previous_control_in_state: bool,
     /// A torque pulse applied to the arm in every trial (validation probes only).
     pub step_probe: Option<TorquePulse>,
-}
-
-/// Integration steps per EMG sample.
-fn emg_stride(params: &ExoParams) -> usize {
-    ((1.0 / EMG_RATE_HZ) / params.dt_sim).round().max(1.0) as usize
-}
-
-fn delay_steps(seconds: f64, dt: f64) -> usize {
-    (seconds / dt).round() as usize
 }
 
 impl ExoSim {
@@ -223,7 +137,7 @@ fn calibrate_mvc(params: &ExoParams, seed: u64) -> Result<[f64; 2]> {
         // Read at the wire's resolution (1 nV), as a device reports it.
         let raw: Vec<f64> = isometric_emg(params, &|_| 1.0, 3.0, 0.0, &mut rng)
             .into_iter()
-            .map(|x| crate::device::protocol::emg_from_wire(crate::device::protocol::emg_to_wire(x)))
+            .map(|x| crate::wire::protocol::emg_from_wire(crate::wire::protocol::emg_to_wire(x)))
             .collect();
         *value = mvc_from_recording(&raw, EMG_RATE_HZ, window)?;
     }
@@ -260,178 +174,6 @@ pub fn isometric_emg(
     raw
 }
 
-/// An Ornstein–Uhlenbeck step of unit stationary variance.
-fn ou_step(x: f64, tau: f64, dt: f64, rng: &mut StdRng) -> f64 {
-    let r = (-dt / tau).exp();
-    r * x + (1.0 - r * r).sqrt() * standard_normal(rng)
-}
-
-/// One raw surface-EMG sample: an amplitude-modulated Gaussian carrier with drift, plus the
-/// amplifier's noise floor.
-fn emg_sample(params: &ExoParams, activation: f64, drift: f64, rng: &mut StdRng) -> f64 {
-    let sigma = emg_amplitude(&params.muscles, activation) * (1.0 + params.emg.drift * drift).max(0.0);
-    sigma * standard_normal(rng) + params.emg.floor * standard_normal(rng)
-}
-
-/// Past values at integration-step resolution, for delayed feedback.
-struct History {
-    buf: VecDeque<[f64; 5]>,
-}
-
-impl History {
-    fn new(len: usize, rest: [f64; 5]) -> Self {
-        Self { buf: VecDeque::from(vec![rest; len + 1]) }
-    }
-    fn push(&mut self, v: [f64; 5]) {
-        self.buf.pop_front();
-        self.buf.push_back(v);
-    }
-    /// The value `steps` integration steps ago.
-    fn ago(&self, steps: usize) -> [f64; 5] {
-        self.buf[self.buf.len() - 1 - steps.min(self.buf.len() - 1)]
-    }
-}
-
-/// Integration steps per 20 ms device tick.
-fn tick_steps(params: &ExoParams) -> usize {
-    delay_steps(TICK, params.dt_sim)
-}
-
-/// One trial of the simulated user, arm and muscle, stepped one 20 ms device tick at a time:
-/// what a device would measure, given the valve target it is sent. The simulator's host loop
-/// and the device emulator both drive it, so a trial on either is the same physics.
-pub struct TrialPlant {
-    p: ExoParams,
-    task: ExoTask,
-    /// The user's expected assistance at each integration step (N·m), as carried in.
-    expected: Vec<f64>,
-    /// The V-rule's added excitations at each integration step, as carried in.
-    added: Vec<[f64; 2]>,
-    /// The biceps' stretch against the plan, q_plan − q, at each integration step (rad).
-    stretch: Vec<f64>,
-    rng: StdRng,
-    /// Integration step since the start of the pre-roll.
-    i: usize,
-    n_pre: usize,
-    n_trial: usize,
-    stride: usize,
-    d_vis: usize,
-    d_ref: usize,
-    d_lead: usize,
-    inertia: f64,
-    q: f64,
-    qd: f64,
-    c0: f64,
-    act: [f64; 2],
-    act_hist: VecDeque<[f64; 2]>,
-    hist: History,
-    pam: PamState,
-    valve: ValveStage,
-    velocity_filter: Butterworth2,
-    qd_measured: f64,
-    /// A torque pulse an experimenter applies to the arm (validation only; none in trials).
-    probe: Option<TorquePulse>,
-    /// The unexpected assistance torque felt at the last step (N·m) and how much it has
-    /// changed lately (see [`crate::user::params::UserController::surprise_time_constant`]).
-    last_unexpected: f64,
-    unpredictability: f64,
-    drift: [f64; 2],
-    noise: [f64; 2],
-    observed_assist: Vec<f64>,
-    log: TrialLog,
-}
-
-/// A torque pulse on the forearm: `torque` N·m (flexing positive) from `start` s into the
-/// trial for `duration` s, the perturbation by which stiffness is measured.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct TorquePulse {
-    pub start: f64,
-    pub duration: f64,
-    pub torque: f64,
-}
-
-impl TorquePulse {
-    fn torque_at(&self, t: f64) -> f64 {
-        if t >= self.start && t < self.start + self.duration { self.torque } else { 0.0 }
-    }
-}
-
-/// EMG samples one tick can carry: its own five, and as many again that came late with it (a
-/// backlog from a late batch is then taken up at the next tick, not carried to the trial's end).
-pub const TICK_EMG_CAPACITY: usize = 10;
-
-/// What the device measures over one tick.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct TickSample {
-    /// Raw EMG (mV), biceps and triceps, at 250 Hz: the first `emg_count` (at most
-    /// [`TICK_EMG_CAPACITY`]).
-    pub emg: [[f64; 2]; TICK_EMG_CAPACITY],
-    /// Joint angle (rad) and filtered velocity (rad/s) measured with each EMG sample: a state
-    /// recorded at a sample takes these, in whichever tick its batch came.
-    pub emg_motion: [[f64; 2]; TICK_EMG_CAPACITY],
-    pub emg_count: usize,
-    /// Joint angle (rad) and the device's filtered velocity (rad/s): the newest measured.
-    pub angle: f64,
-    pub velocity: f64,
-    /// Pressure in the muscle at the end of the tick (MPa).
-    pub pressure: f64,
-}
-
-impl TickSample {
-    /// No EMG yet; the arm at `angle` (rad) moving at `velocity` (rad/s), the muscle at
-    /// `pressure` (MPa).
-    pub fn at(angle: f64, velocity: f64, pressure: f64) -> Self {
-        let none = [[0.0; 2]; TICK_EMG_CAPACITY];
-        Self { emg: none, emg_motion: none, emg_count: 0, angle, velocity, pressure }
-    }
-
-    /// Appends an EMG sample and the angle and velocity measured with it (beyond the capacity
-    /// it is counted, not kept).
-    pub fn push_emg(&mut self, raw: [f64; 2], motion: [f64; 2]) {
-        if self.emg_count < TICK_EMG_CAPACITY {
-            self.emg[self.emg_count] = raw;
-            self.emg_motion[self.emg_count] = motion;
-        }
-        self.emg_count += 1;
-    }
-
-    /// The EMG samples the tick carried, in order.
-    pub fn emg_samples(&self) -> &[[f64; 2]] {
-        emg_prefix(&self.emg, self.emg_count)
-    }
-}
-
-/// The first `count` of a tick's EMG slots (all of them beyond the capacity).
-pub fn emg_prefix(emg: &[[f64; 2]; TICK_EMG_CAPACITY], count: usize) -> &[[f64; 2]] {
-    &emg[..count.min(TICK_EMG_CAPACITY)]
-}
-
-/// The firmware's last stage before the valve: its own clamp and a fine slew at the
-/// integration rate, so a coarse 50 Hz target reaches the valve as a ramp.
-#[derive(Clone, Debug)]
-pub struct ValveStage {
-    cap: f64,
-    max_step: f64,
-    last: f64,
-}
-
-impl ValveStage {
-    /// Clamp at `cap` (MPa), slew `slew` (MPa/s), for steps of `dt` (s).
-    pub fn new(cap: f64, slew: f64, dt: f64) -> Self {
-        Self { cap, max_step: slew * dt, last: 0.0 }
-    }
-    /// The valve set point this step for the target `target` (0 for anything not a number).
-    pub fn step(&mut self, target: f64) -> f64 {
-        let t = if target.is_finite() { target.clamp(0.0, self.cap) } else { 0.0 };
-        self.last = t.clamp(self.last - self.max_step, self.last + self.max_step);
-        self.last
-    }
-    /// Vents at once (the dump valve).
-    pub fn vent(&mut self) {
-        self.last = 0.0;
-    }
-}
-
 impl ExoSim {
     /// Starts a trial of `steps` control periods whose noise comes from `noise_seed`: the plant
     /// first runs `PRE_ROLL` seconds at rest ([`TrialPlant::pre_roll_ticks`]), then the trial.
@@ -439,7 +181,7 @@ impl ExoSim {
         let p = self.params.clone();
         let dt = p.dt_sim;
         let stride = emg_stride(&p);
-        if !tick_steps(&p).is_multiple_of(stride) || tick_steps(&p) / stride != crate::device::protocol::BATCH_SAMPLES {
+        if !tick_steps(&p).is_multiple_of(stride) || tick_steps(&p) / stride != crate::wire::protocol::BATCH_SAMPLES {
             return Err(mtpilco_core::Error::Invalid {
                 what: "user_params.dt_sim".into(),
                 reason: format!("{dt} s does not give 5 EMG samples of 4 ms per 20 ms tick"),
@@ -497,162 +239,8 @@ impl ExoSim {
     }
 }
 
+/// The end of a trial belongs to the user: what it carries to the next one.
 impl TrialPlant {
-    /// Ticks of rest before the trial proper.
-    pub fn pre_roll_ticks(&self) -> usize {
-        self.n_pre / tick_steps(&self.p)
-    }
-    /// Ticks of the trial proper.
-    pub fn trial_ticks(&self) -> usize {
-        self.n_trial / tick_steps(&self.p)
-    }
-
-    /// What the device reads before the first tick: the arm at rest, no EMG yet.
-    pub fn at_rest(&self) -> TickSample {
-        TickSample::at(self.q, self.qd_measured, self.pam.pressure)
-    }
-
-    /// Advances one 20 ms tick with the valve driven toward `valve` (MPa; `vent` opens the
-    /// dump valve): the samples the device measures meanwhile.
-    pub fn tick(&mut self, valve: f64, vent: bool) -> Result<TickSample> {
-        let mut out = TickSample::at(self.q, 0.0, 0.0);
-        for _ in 0..tick_steps(&self.p) {
-            if vent {
-                self.valve.vent();
-            }
-            let cmd = if vent { 0.0 } else { self.valve.step(valve) };
-            if let Some(raw) = self.step(cmd)? {
-                out.push_emg(raw, [self.q, self.qd_measured]);
-                out.angle = self.q;
-                out.velocity = self.qd_measured;
-            }
-        }
-        out.pressure = self.pam.pressure;
-        Ok(out)
-    }
-
-    /// One integration step with valve set point `cmd`; the raw EMG when a sample is taken.
-    fn step(&mut self, cmd: f64) -> Result<Option<[f64; 2]>> {
-        let p = &self.p;
-        let dt = p.dt_sim;
-        let i = self.i;
-        self.i += 1;
-        let in_trial = i >= self.n_pre;
-        let k = i.saturating_sub(self.n_pre);
-        if in_trial && k >= self.n_trial {
-            return Err(mtpilco_core::Error::Invalid {
-                what: "exo simulation".into(),
-                reason: "ticked past the end of the trial".into(),
-            });
-        }
-        let t = if in_trial { k as f64 * dt } else { -1.0 };
-        let (qr, qdr, _) = reference(&p.reference, self.task.amplitude_rad, t);
-        // The user's plan runs `plan_lag` behind the reference; the feedforward is planned
-        // ahead of it by the neuromechanical delay.
-        let plan = if in_trial { t - p.controller.plan_lag } else { t };
-        let (qp, qdp, _) = reference(&p.reference, self.task.amplitude_rad, plan);
-        let lead = if in_trial { plan + p.controller.anticipation } else { t };
-        let (qf, qdf, qddf) = reference(&p.reference, self.task.amplitude_rad, lead);
-        let lead_k = (k + self.d_lead).min(self.n_trial - 1);
-        let (expected, added) = if in_trial { (self.expected[lead_k], self.added[lead_k]) } else { (0.0, [0.0; 2]) };
-
-        // The user's command: internal model of arm, load and expected assistance, plus
-        // delayed visual and reflex feedback, allocated to the two muscle groups.
-        let vis = self.hist.ago(self.d_vis);
-        let refl = self.hist.ago(self.d_ref);
-        // The assistance the user expected when the torque the reflexes now feel was applied.
-        let expected_felt = if in_trial && k >= self.d_ref { self.expected[k - self.d_ref] } else { 0.0 };
-        let tau_ff = self.inertia * qddf + p.body.damping * qdf + self.task.gravity(p, qf)
-            - passive_torque(&p.body, qf)
-            + p.exo.coulomb * (qdf / 0.05).tanh()
-            - expected;
-        let tau_des = tau_ff
-            + p.controller.kp * (vis[2] - vis[0])
-            + p.controller.kd * (vis[3] - vis[1])
-            + p.controller.reflex_kp * (refl[2] - refl[0])
-            + p.controller.reflex_kd * (refl[3] - refl[1])
-            - p.controller.reflex_load_gain * (refl[4] - expected_felt);
-        let (cap_b, cap_t) = capacities(&p.muscles, qf, qdf);
-        // How unpredictable the assistance has been lately: every change of the unexpected
-        // torque adds to it (per extensor peak torque), and it fades.
-        let unexpected = refl[4] - expected_felt;
-        let change = (unexpected - self.last_unexpected).abs() / (p.muscles.strength * p.muscles.extensor_max_torque);
-        self.last_unexpected = unexpected;
-        self.unpredictability = self.unpredictability * (-dt / p.controller.surprise_time_constant).exp() + change;
-        let surprise = self.unpredictability;
-        let c = self.c0 + p.controller.surprise_cocontraction * surprise;
-        let net = tau_des - c * (cap_b - cap_t);
-        if i.is_multiple_of(self.stride) {
-            self.noise = [standard_normal(&mut self.rng), standard_normal(&mut self.rng)];
-        }
-        let cv = p.controller.motor_noise;
-        let e_b = ((c + added[0] + net.max(0.0) / cap_b.max(1e-6)) * (1.0 + cv * self.noise[0])).clamp(0.0, 1.0);
-        let e_t = ((c + added[1] + (-net).max(0.0) / cap_t.max(1e-6)) * (1.0 + cv * self.noise[1])).clamp(0.0, 1.0);
-        self.act =
-            [activation_step(&p.muscles, self.act[0], e_b, dt), activation_step(&p.muscles, self.act[1], e_t, dt)];
-        self.act_hist.pop_front();
-        self.act_hist.push_back(self.act);
-        let force_act = self.act_hist[0];
-
-        // The exoskeleton's muscle.
-        self.pam.step(&p.pam, cmd, dt);
-        let (q, qd) = (self.q, self.qd);
-        let tau_pam = pam::torque(&p.pam, &p.body, self.pam.pressure, q, qd);
-
-        // Mechanics (semi-implicit Euler).
-        let (cap_b_now, cap_t_now) = capacities(&p.muscles, q, qd);
-        let (imp_b, imp_t) = impedance_factors(&p.muscles, q - qp, qd - qdp);
-        let (tau_b, tau_t) = (force_act[0] * cap_b_now * imp_b, force_act[1] * cap_t_now * imp_t);
-        // Every active torque comes from an activation, so it shows in the EMG: the arm's
-        // undelayed impedance is each muscle's short-range stiffness and its force–velocity
-        // curve, its delayed one the reflexes and the visual loop.
-        let tau_h = tau_b - tau_t + passive_torque(&p.body, q);
-        let limit = if q < p.body.q_min {
-            p.body.limit_stiffness * (p.body.q_min - q) - p.body.limit_damping * qd
-        } else if q > p.body.q_max {
-            -p.body.limit_stiffness * (q - p.body.q_max) - p.body.limit_damping * qd
-        } else {
-            0.0
-        };
-        let probe = self.probe.map_or(0.0, |pr| pr.torque_at(t));
-        let qdd = (tau_h + tau_pam + probe
-            - self.task.gravity(p, q)
-            - p.body.damping * qd
-            - p.exo.coulomb * (qd / 0.05).tanh()
-            + limit)
-            / self.inertia;
-        self.qd += qdd * dt;
-        self.q += self.qd * dt;
-        self.hist.push([self.q, self.qd, qr, qdr, tau_pam]);
-        self.qd_measured = self.velocity_filter.step(self.qd);
-        if in_trial {
-            self.observed_assist[k] = tau_pam;
-            self.stretch[k] = qp - self.q;
-        }
-        if !(self.q.is_finite() && self.qd.is_finite()) {
-            return Err(mtpilco_core::Error::NotFinite { what: format!("exo simulation at t = {t:.3} s") });
-        }
-        if !i.is_multiple_of(self.stride) {
-            return Ok(None);
-        }
-        let mut raw = [0.0; 2];
-        for (m, r) in raw.iter_mut().enumerate() {
-            self.drift[m] = ou_step(self.drift[m], p.emg.drift_tau, self.stride as f64 * dt, &mut self.rng);
-            *r = emg_sample(p, self.act[m], self.drift[m], &mut self.rng);
-        }
-        if in_trial {
-            self.log.t.push(t);
-            self.log.q.push(self.q);
-            self.log.q_ref.push(qr);
-            self.log.pressure.push(self.pam.pressure);
-            self.log.pam_torque.push(tau_pam);
-            self.log.activation.push(self.act);
-            self.log.muscle_torque.push([tau_b, tau_t]);
-            self.log.probe_torque.push(probe);
-        }
-        Ok(Some(raw))
-    }
-
     /// Ends the trial: the user adapts, and the simulator keeps the fine log, with the
     /// envelopes the host computed (`biceps`, `triceps`, one per EMG sample of the trial).
     pub fn finish(self, sim: &mut ExoSim, biceps: Vec<f64>, triceps: Vec<f64>) {

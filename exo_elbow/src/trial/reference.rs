@@ -1,7 +1,25 @@
 //! The bell-shaped reference on the monitor: a minimum-jerk excursion up by the displayed
 //! amplitude and back, then a hold (model notes §5).
 
-use crate::user::params::Reference;
+use serde::{Deserialize, Serialize};
+
+/// The reference shown on the monitor.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Reference {
+    /// Joint angle at the start and end of a trial (rad).
+    pub start_rad: f64,
+    /// Joint excursion per rad of task amplitude.
+    pub display_gain: f64,
+    /// Rise time of the min-jerk excursion (s); the return takes as long.
+    pub rise_s: f64,
+}
+
+impl Default for Reference {
+    fn default() -> Self {
+        Self { start_rad: 0.1, display_gain: 0.8, rise_s: 1.0 }
+    }
+}
 
 /// Reference angle, velocity and acceleration at time t (s) for task amplitude `amplitude`.
 pub fn reference(r: &Reference, amplitude: f64, t: f64) -> (f64, f64, f64) {

@@ -2,7 +2,7 @@
 //! (serial-number arithmetic, so the wrap at 2³² is seamless). Duplicates, reordered frames and
 //! other sessions are refused and counted, never applied twice.
 
-use super::protocol::{Frame, FrameError};
+use crate::wire::protocol::{Frame, FrameError};
 use serde::{Deserialize, Serialize};
 
 /// Counters of a receiving side, written with every session.

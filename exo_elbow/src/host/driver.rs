@@ -3,19 +3,18 @@
 //! against absolute deadlines that feeds the device watchdog with a command every tick, and
 //! the sensor stream turned into what the supervisor and the EMG chain read.
 
-use super::clock::ClockSync;
-use super::gate::{LinkCounters, SequenceGate};
-use super::protocol::{
+use crate::emg::{EMG_RATE_HZ, mvc_from_recording};
+use crate::host::clock::ClockSync;
+use crate::host::timing::Timing;
+use crate::host::transport::Transport;
+use crate::host::trial_loop::{DeviceTick, TickDevice};
+use crate::safety::gate::{LinkCounters, SequenceGate};
+use crate::safety::supervisor::{ArmPermit, LinkHealth, SafetySupervisor, SupervisorState, TickInput, ValveCommand};
+use crate::trial::limits::SafetyLimits;
+use crate::trial::{TICK, TICK_EMG_CAPACITY, TickSample};
+use crate::wire::protocol::{
     self, BATCH_SAMPLES, Decoder, DeviceConfig, Frame, MAX_WIRE, Message, SensorBatch, fault, mark, selftest, status,
 };
-use super::supervisor::{
-    ArmPermit, LinkHealth, SafetyLimits, SafetySupervisor, SupervisorState, TickInput, ValveCommand,
-};
-use super::timing::Timing;
-use super::transport::Transport;
-use crate::device::host::{DeviceTick, TickDevice};
-use crate::emg::{EMG_RATE_HZ, mvc_from_recording};
-use crate::user::sim::{TICK, TICK_EMG_CAPACITY, TickSample};
 use mtpilco_core::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
@@ -47,7 +46,7 @@ impl Default for DriverConfig {
     fn default() -> Self {
         Self {
             limits: SafetyLimits::default(),
-            muscle_rating: super::supervisor::ABSOLUTE_PRESSURE_CAP,
+            muscle_rating: crate::trial::limits::ABSOLUTE_PRESSURE_CAP,
             watchdog_ms: 100,
             ttl_ms: 60,
             firmware_hashes: vec![],
@@ -174,13 +173,15 @@ impl Driver {
             what: format!("driver.{}", e.field),
             reason: format!("{}: {}", e.value, e.reason),
         })?;
-        if !(super::firmware::WATCHDOG_MIN_MS..=super::firmware::WATCHDOG_MAX_MS).contains(&config.watchdog_ms) {
+        if !(crate::device::firmware::WATCHDOG_MIN_MS..=crate::device::firmware::WATCHDOG_MAX_MS)
+            .contains(&config.watchdog_ms)
+        {
             return Err(Error::Invalid {
                 what: "driver.watchdog_ms".into(),
                 reason: format!(
                     "{} ms: the device watchdog must be on, at least twice the 20 ms command period and at most {} ms",
                     config.watchdog_ms,
-                    super::firmware::WATCHDOG_MAX_MS
+                    crate::device::firmware::WATCHDOG_MAX_MS
                 ),
             });
         }
@@ -439,7 +440,7 @@ impl Driver {
             return;
         }
         if let Err(e) = self.rx.admit(&frame) {
-            if let super::gate::GateRefusal::StaleSession { got, .. } = e
+            if let crate::safety::gate::GateRefusal::StaleSession { got, .. } = e
                 && got != self.session
                 && self.supervisor.state() == SupervisorState::Active
                 && self.rx.counters.stale_session > 2
@@ -554,7 +555,7 @@ impl Driver {
         Ok(v.command)
     }
 
-    fn tick_input(&mut self, policy: Option<super::supervisor::PolicyTarget>) -> TickInput {
+    fn tick_input(&mut self, policy: Option<crate::safety::supervisor::PolicyTarget>) -> TickInput {
         let now = self.transport.now();
         while self.lost_at.front().is_some_and(|&t| now - t > 1.0) {
             self.lost_at.pop_front();
@@ -734,7 +735,7 @@ impl Driver {
             }
         }
         self.timing.round_trip.extend(&rtt);
-        let p99 = super::timing::percentile(&rtt, 0.99);
+        let p99 = crate::host::timing::percentile(&rtt, 0.99);
         let all = rtt.len() == self.config.pings;
         check(
             "link round trip",
@@ -1010,7 +1011,7 @@ impl Driver {
         if recorded.len() < 2 * n {
             return Err(link_error("MVC calibration", format!("{} of {} samples arrived", recorded.len(), 2 * n)));
         }
-        let window = (crate::user::sim::CONTROL_PERIOD * EMG_RATE_HZ).round() as usize;
+        let window = (crate::trial::CONTROL_PERIOD * EMG_RATE_HZ).round() as usize;
         let biceps: Vec<f64> = recorded[..n].iter().map(|s| s[0]).collect();
         let triceps: Vec<f64> = recorded[n..2 * n].iter().map(|s| s[1]).collect();
         Ok([mvc_from_recording(&biceps, EMG_RATE_HZ, window)?, mvc_from_recording(&triceps, EMG_RATE_HZ, window)?])
@@ -1028,7 +1029,7 @@ impl TickDevice for Driver {
         self.transport.now()
     }
     fn pre_roll_ticks(&self) -> usize {
-        crate::user::sim::pre_roll_ticks()
+        crate::trial::pre_roll_ticks()
     }
     fn latest(&self) -> DeviceTick {
         self.device_tick(false)

@@ -3,10 +3,11 @@
 //! the trial, the host loop, disarm; every trial's samples go to disk as they arrive, and a
 //! trial a fault interrupts is kept, marked incomplete.
 
-use super::driver::Driver;
-use super::protocol::mark;
-use crate::device::host::host_trial;
-use crate::user::sim::{CONTROL_PERIOD, ExoTask};
+use crate::host::driver::Driver;
+use crate::host::trial_loop::host_trial;
+use crate::trial::CONTROL_PERIOD;
+use crate::trial::task::ExoTask;
+use crate::wire::protocol::mark;
 use mtpilco_core::system::{Controller, System, Trajectory};
 use mtpilco_core::{Error, Result};
 use rand::Rng;
@@ -97,7 +98,7 @@ impl DeviceSystem {
             incomplete_dir: None,
             recovery: Recovery::default(),
             last_trial_started_at: None,
-            start_angle: Some(crate::user::params::Reference::default().start_rad),
+            start_angle: Some(crate::trial::reference::Reference::default().start_rad),
             trials: 0,
         }
     }
@@ -110,7 +111,7 @@ impl DeviceSystem {
     fn recover(&self, driver: &mut Driver, trial: u32) -> Result<()> {
         let what = || format!("device before trial {trial} of task {}", self.name);
         // A host busy between trials learns how the link is from a couple of ticks.
-        driver.idle(2.0 * crate::user::sim::TICK)?;
+        driver.idle(2.0 * crate::trial::TICK)?;
         if let Some(why) = driver.link_lost() {
             if self.recovery.reconnect_within <= 0.0 {
                 return Err(Error::Invalid {
@@ -146,7 +147,7 @@ impl DeviceSystem {
                     angle.to_degrees(),
                     velocity.to_degrees(),
                     start.to_degrees(),
-                    crate::device::driver::POSTURE_TOLERANCE.to_degrees()
+                    crate::host::driver::POSTURE_TOLERANCE.to_degrees()
                 ),
             });
         }

@@ -11,7 +11,7 @@ pub struct Timing {
     /// Host tick to host tick.
     pub tick_period: Vec<f64>,
     /// Age of the newest sensor batch when a decision is made: from the device's stamp on the
-    /// host's clock ([`super::clock::ClockSync`]), from its arrival until a TIME_SYNC came back.
+    /// host's clock ([`crate::host::clock::ClockSync`]), from its arrival until a TIME_SYNC came back.
     pub sensor_age: Vec<f64>,
     /// A batch sampled at the device → received by the host (one way, through the clock fit).
     #[serde(default)]
@@ -79,11 +79,11 @@ pub struct TimingSummary {
     pub missed_policy_deadlines: u64,
     pub reconnects: u64,
     pub clock_drift_ppm: Option<f64>,
-    pub link: super::gate::LinkCounters,
+    pub link: crate::safety::gate::LinkCounters,
 }
 
 impl Timing {
-    pub fn summary(&self, link: super::gate::LinkCounters) -> TimingSummary {
+    pub fn summary(&self, link: crate::safety::gate::LinkCounters) -> TimingSummary {
         TimingSummary {
             round_trip: spread(&self.round_trip),
             tick_period: spread(&self.tick_period),

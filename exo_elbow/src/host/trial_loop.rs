@@ -3,11 +3,11 @@
 //! sensors, the device answers with a sensor batch, the EMG chain turns the samples into the
 //! paper's envelopes, and every 0.2 s the policy is asked for the next pressure.
 
-use crate::device::supervisor::{
+use crate::emg::{EMG_RATE_HZ, EmgPipeline};
+use crate::safety::supervisor::{
     Fault, LinkHealth, PolicyTarget, SafetySupervisor, SensorReading, TickInput, ValveCommand,
 };
-use crate::emg::{EMG_RATE_HZ, EmgPipeline};
-use crate::user::sim::{CONTROL_PERIOD, TICK, TickSample, TrialPlant};
+use crate::trial::{CONTROL_PERIOD, TICK, TickSample};
 use mtpilco_core::Result;
 use mtpilco_core::system::{Controller, Trajectory};
 use nalgebra::DVector;
@@ -39,55 +39,6 @@ pub trait TickDevice {
     fn exchange(&mut self, command: ValveCommand) -> Result<DeviceTick>;
     /// The policy took `seconds` (wall clock) to answer at a period's first tick.
     fn policy_answered(&mut self, _seconds: f64) {}
-}
-
-/// The simulated plant as a device: no wire, no latency.
-pub struct SimulatedDevice<'a> {
-    pub plant: &'a mut TrialPlant,
-    pub supervisor: SafetySupervisor,
-    pub now: f64,
-}
-
-/// What a device reports of a tick's measurements, as the host decodes them: angle and
-/// velocity in 0.01° (/s), pressure in 0.1 kPa, each EMG sample in nV, and one angle and
-/// velocity per batch (the newest), which every EMG sample of the batch carries.
-pub fn as_reported(s: &TickSample) -> TickSample {
-    use crate::device::protocol::{
-        angle_from_wire, angle_to_wire, emg_from_wire, emg_to_wire, pressure_from_wire, pressure_to_wire,
-    };
-    let angle = angle_from_wire(angle_to_wire(s.angle));
-    let velocity = angle_from_wire(angle_to_wire(s.velocity));
-    let mut out = TickSample::at(angle, velocity, pressure_from_wire(pressure_to_wire(s.pressure)));
-    for raw in s.emg_samples() {
-        out.push_emg(raw.map(|x| emg_from_wire(emg_to_wire(x))), [angle, velocity]);
-    }
-    out.emg_count = s.emg_count;
-    out
-}
-
-impl TickDevice for SimulatedDevice<'_> {
-    fn now(&self) -> f64 {
-        self.now
-    }
-    fn pre_roll_ticks(&self) -> usize {
-        self.plant.pre_roll_ticks()
-    }
-    fn supervisor(&mut self) -> &mut SafetySupervisor {
-        &mut self.supervisor
-    }
-    fn latest(&self) -> DeviceTick {
-        let sample = as_reported(&self.plant.at_rest());
-        DeviceTick { sample, received_at: self.now, device_faults: 0, link: LinkHealth::default(), late: false }
-    }
-    fn exchange(&mut self, command: ValveCommand) -> Result<DeviceTick> {
-        // The valve's set point and the sensors have the wire's resolution here too, so that
-        // a session on the simulator is the same session on an emulated device, bit for bit.
-        let set_point =
-            crate::device::protocol::pressure_from_wire(crate::device::protocol::pressure_to_wire(command.mpa()));
-        let sample = as_reported(&self.plant.tick(set_point, command.vent())?);
-        self.now += TICK;
-        Ok(DeviceTick { sample, received_at: self.now, device_faults: 0, link: LinkHealth::default(), late: false })
-    }
 }
 
 /// A trial as the host recorded it.
@@ -250,9 +201,11 @@ impl DeviceTick {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::device::supervisor::ArmPermit;
+    use crate::safety::supervisor::ArmPermit;
+    use crate::trial::task::ExoTask;
     use crate::user::params::ExoParams;
-    use crate::user::sim::{ExoSim, ExoTask};
+    use crate::user::sim::ExoSim;
+    use crate::user::simulated_device::SimulatedDevice;
 
     /// The simulated plant, where one EMG sample of the 31st tick of the motion never comes
     /// (when `lossy`), and nothing comes after the motion.

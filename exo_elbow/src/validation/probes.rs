@@ -4,14 +4,17 @@
 //! Each probe returns its figures; the validation tests hold them to their targets and
 //! `mtpilco exo validate` prints them over the drawn subjects.
 
-use crate::device::pam::{self, PamState};
 use crate::emg::EMG_RATE_HZ;
 use crate::scenarios::experiment::InitialPressures;
 use crate::scenarios::scenario::{ScenarioConfig, TaskSpec};
+use crate::trial::{CONTROL_PERIOD, STEPS};
+use crate::trial::reference::reference;
+use crate::trial::task::ExoTask;
+use crate::user::pam::{self, PamState};
 use crate::user::params::ExoParams;
 use crate::user::physiology::{capacities, passive_torque};
-use crate::user::reference::reference;
-use crate::user::sim::{CONTROL_PERIOD, ExoSim, ExoTask, TorquePulse, TrialLog, ValveStage};
+use crate::user::plant::{TorquePulse, TrialLog, ValveStage};
+use crate::user::sim::ExoSim;
 use mtpilco_core::Result;
 use mtpilco_core::error::{Checked, Validate};
 use mtpilco_core::system::{Controller, System};
@@ -19,9 +22,6 @@ use nalgebra::DVector;
 use rand::SeedableRng;
 use rand::rngs::StdRng;
 use serde::Serialize;
-
-/// Steps of every trial of the paper (2 s).
-pub const STEPS: usize = 10;
 
 /// Triceps excitation a schedule may need on the reference before a probe uses it: a person
 /// can hold 0.6 of maximal excitation through a 2 s motion; more is a strength test.

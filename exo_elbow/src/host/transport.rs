@@ -1,9 +1,8 @@
-//! How the host's bytes reach a device: in process with a virtual clock (deterministic and
-//! instant, the default for tests), a serial port (a real device, or the emulator behind a
-//! pseudo-terminal), or UDP on the loopback. CAN or EtherCAT adapters would implement the
+//! How the host's bytes reach a device: a serial port (a real device, or the emulator behind a
+//! pseudo-terminal) or UDP on the loopback; the emulator in this process, deterministic and
+//! instant, is `device::in_process`. CAN or EtherCAT adapters would implement the
 //! same trait.
 
-use super::emulator::Emulator;
 use std::collections::VecDeque;
 use std::io::{self, ErrorKind};
 use std::time::{Duration, Instant};
@@ -58,80 +57,6 @@ pub fn recv_datagram(
 fn sleep_until(now: f64, deadline: f64) {
     if deadline > now {
         std::thread::sleep(Duration::from_secs_f64(deadline - now));
-    }
-}
-
-/// The emulator in this process, on a virtual clock that jumps to the next event.
-pub struct InProcess {
-    pub emulator: Emulator,
-    now_us: u64,
-    inbox: VecDeque<u8>,
-}
-
-impl InProcess {
-    pub fn new(emulator: Emulator) -> Self {
-        let mut link = Self { emulator, now_us: 0, inbox: VecDeque::new() };
-        let boot = link.emulator.take_output();
-        link.inbox.extend(boot);
-        link
-    }
-}
-
-impl Transport for InProcess {
-    fn now(&self) -> f64 {
-        self.now_us as f64 * 1e-6
-    }
-    fn send(&mut self, bytes: &[u8]) -> io::Result<()> {
-        if self.emulator.unplugged(self.now_us) {
-            return Err(io::Error::new(ErrorKind::BrokenPipe, "emulated device unplugged"));
-        }
-        self.emulator.receive(bytes, self.now_us);
-        let out = self.emulator.take_output();
-        self.inbox.extend(out);
-        Ok(())
-    }
-    fn recv_until(&mut self, buf: &mut [u8], deadline: f64) -> io::Result<usize> {
-        let deadline_us = (deadline * 1e6).round().max(0.0) as u64;
-        loop {
-            if !self.inbox.is_empty() {
-                let n = buf.len().min(self.inbox.len());
-                for (b, x) in buf.iter_mut().zip(self.inbox.drain(..n)) {
-                    *b = x;
-                }
-                return Ok(n);
-            }
-            if self.emulator.unplugged(self.now_us) {
-                return Err(io::Error::new(ErrorKind::UnexpectedEof, "emulated device unplugged"));
-            }
-            let next = self.emulator.next_event_us();
-            if next > deadline_us {
-                self.now_us = self.now_us.max(deadline_us);
-                return Ok(0);
-            }
-            self.now_us = self.now_us.max(next);
-            self.emulator.advance_to(self.now_us);
-            let out = self.emulator.take_output();
-            self.inbox.extend(out);
-        }
-    }
-    fn describe(&self) -> String {
-        "in-process emulator (virtual clock)".into()
-    }
-    fn reopen(&mut self) -> io::Result<()> {
-        if self.emulator.unplugged(self.now_us) {
-            return Err(io::Error::new(ErrorKind::NotConnected, "emulated device still unplugged"));
-        }
-        self.inbox.clear();
-        Ok(())
-    }
-    fn wait_until(&mut self, deadline: f64) {
-        // The device runs on meanwhile (its watchdog, its ticks); what it sends is lost.
-        let deadline_us = (deadline * 1e6).round().max(0.0) as u64;
-        while self.now_us < deadline_us {
-            self.now_us = self.emulator.next_event_us().clamp(self.now_us + 1, deadline_us);
-            self.emulator.advance_to(self.now_us);
-            self.emulator.take_output();
-        }
     }
 }
 

@@ -6,8 +6,8 @@
 //! Units on the wire: pressure in 0.1 kPa (u16), angle in 0.01° (i32), angular velocity in
 //! 0.01°/s (i32), EMG in nV (i32), times in µs (u64).
 
-use super::cobs;
-use super::crc32c::crc32c;
+use crate::wire::cobs;
+use crate::wire::crc32c::crc32c;
 
 /// The protocol version this host and the emulator speak.
 pub const VERSION: u8 = 1;
