@@ -10,16 +10,12 @@
 use crate::safety::gate::SequenceGate;
 use crate::trial::TickSample;
 use crate::wire::protocol::{
-    self, BATCH_SAMPLES, Decoder, DeviceConfig, Frame, MAX_WIRE, Message, SensorBatch, fault, selftest, status,
+    self, BATCH_SAMPLES, Decoder, DeviceConfig, Frame, MAX_WIRE, Message, SensorBatch, WATCHDOG_MAX_MS,
+    WATCHDOG_MIN_MS, fault, selftest, status,
 };
 
 /// The firmware version the emulator reports.
 pub const FW_VERSION: u16 = 1;
-/// The largest watchdog a configuration may set (ms), and the smallest: twice the command
-/// period, so one late command never trips it.
-pub const WATCHDOG_MAX_MS: u16 = 100;
-pub const WATCHDOG_MIN_MS: u16 = 40;
-
 /// What a firmware drives: the muscle, the arm and the sensors, one 20 ms tick at a time.
 pub trait Plant {
     /// One tick with the valve driven toward `target` (MPa), or vented.

@@ -1,6 +1,9 @@
 //! Running a scenario: learning sessions of each method on the simulated user (every trial
 //! written to disk as it ends), the choice of the best session, and the test repetitions of
 //! every strategy on every task.
+//!
+//! Over 600 lines: the exoskeleton's learning problem (layout, cost, policy, exploration) and
+//! the learning and testing of a strategy on it share one task and simulator set-up.
 
 use crate::scenarios::scenario::{Method, ScenarioConfig, TaskSpec};
 use crate::trial::CONTROL_PERIOD;

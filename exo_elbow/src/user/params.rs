@@ -9,6 +9,9 @@
 //! every paper amplitude (7π/12 … 11π/12) then stays within [q_min, q_max] = [0, 2.5] rad.
 //! Tracking errors are reported relative to the excursion actually shown, so they are the same
 //! percentages whatever the gain.
+//!
+//! Over 600 lines: every parameter of the simulated user with its default, its range and the
+//! reason for each departure from the model notes, where the value is set.
 
 use crate::trial::reference::Reference;
 use mtpilco_core::error::{Checked, Validate};

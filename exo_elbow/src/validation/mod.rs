@@ -4,6 +4,8 @@
 //! fast a consistent strategy is adopted, tracking accuracy, EMG noise and lag, the answer to
 //! an unexpected push, and over-assistance. Each function returns the figure; the tests hold
 //! it to its target and `mtpilco exo validate` prints them all.
+//!
+//! Over 600 lines: one figure per target, each short; `exo validate` prints them in this order.
 
 pub mod probes;
 

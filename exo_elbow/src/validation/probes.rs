@@ -7,9 +7,9 @@
 use crate::emg::EMG_RATE_HZ;
 use crate::scenarios::experiment::InitialPressures;
 use crate::scenarios::scenario::{ScenarioConfig, TaskSpec};
-use crate::trial::{CONTROL_PERIOD, STEPS};
 use crate::trial::reference::reference;
 use crate::trial::task::ExoTask;
+use crate::trial::{CONTROL_PERIOD, STEPS};
 use crate::user::pam::{self, PamState};
 use crate::user::params::ExoParams;
 use crate::user::physiology::{capacities, passive_torque};

@@ -5,9 +5,17 @@
 //! `seq` u32 · payload (`len` bytes, fixed per type) · CRC-32C of everything before it (u32).
 //! Units on the wire: pressure in 0.1 kPa (u16), angle in 0.01° (i32), angular velocity in
 //! 0.01°/s (i32), EMG in nV (i32), times in µs (u64).
+//!
+//! Over 600 lines: the whole wire format, every message's layout and every unit, kept in one
+//! file so that an independent implementation reads one specification.
 
 use crate::wire::cobs;
 use crate::wire::crc32c::crc32c;
+
+/// The largest watchdog a configuration may set (ms), and the smallest: twice the command
+/// period, so one late command never trips it.
+pub const WATCHDOG_MAX_MS: u16 = 100;
+pub const WATCHDOG_MIN_MS: u16 = 40;
 
 /// The protocol version this host and the emulator speak.
 pub const VERSION: u8 = 1;

@@ -2,6 +2,10 @@
 //! operator clear, re-arm only after a passed self-test, bumpless ramp-in), the 50 Hz fast loop
 //! against absolute deadlines that feeds the device watchdog with a command every tick, and
 //! the sensor stream turned into what the supervisor and the EMG chain read.
+//!
+//! Over 600 lines: the session's life cycle is one state machine (connect,
+//! configure, arm, disarm, clear, reconnect), read best in one place; the self-test and the
+//! tick exchange are in their own files.
 
 use crate::emg::{EMG_RATE_HZ, mvc_from_recording};
 use crate::host::clock::ClockSync;
@@ -20,8 +24,11 @@ use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
 use std::io::Write;
 
-/// The most a vented muscle may read (MPa): the self-test's check of the sensors at rest.
-const VENTED_PRESSURE: f64 = 0.02;
+mod exchange;
+mod self_test;
+
+use exchange::{CATCH_UP_TICKS, QueuedSample};
+pub use self_test::{Check, SelfTestReport};
 
 /// How the host drives a device.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -65,27 +72,6 @@ pub struct DeviceInfo {
     pub boot_id: u32,
     /// The device's hardware pressure cap (MPa).
     pub hw_p_cap: f64,
-}
-
-/// One check of the self-test.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Check {
-    pub name: String,
-    pub passed: bool,
-    pub detail: String,
-}
-
-/// The self-test's report, logged with every session.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct SelfTestReport {
-    pub passed: bool,
-    pub checks: Vec<Check>,
-    pub device: Option<DeviceInfo>,
-    pub config_crc: u32,
-    pub software: String,
-    /// Host time when it finished (s).
-    pub at: f64,
-    pub permit: ArmPermit,
 }
 
 /// The driver of one device.
@@ -132,33 +118,9 @@ pub const POSTURE_TOLERANCE: f64 = 5.0 * std::f64::consts::PI / 180.0;
 /// Below this speed (rad/s; 6°/s) the arm is at rest.
 pub const REST_SPEED: f64 = 0.1;
 
-/// EMG samples the driver holds for the host at most: the newest second.
-const EMG_BACKLOG: usize = 250;
-
-/// An EMG sample waiting for the host, with the motion its batch reported: a state recorded at
-/// that sample takes the angle measured with it, however late the batch came.
-#[derive(Clone, Copy, Debug)]
-struct QueuedSample {
-    /// Biceps, triceps (mV).
-    emg: [f64; 2],
-    /// Angle (rad), velocity (rad/s).
-    motion: [f64; 2],
-}
-
-/// Sample `k` of a batch.
-fn batch_sample(b: &SensorBatch, k: usize) -> QueuedSample {
-    QueuedSample {
-        emg: [protocol::emg_from_wire(b.emg_biceps[k]), protocol::emg_from_wire(b.emg_triceps[k])],
-        motion: [protocol::angle_from_wire(b.angle), protocol::angle_from_wire(b.velocity)],
-    }
-}
-
 fn link_error(what: &str, e: impl std::fmt::Display) -> Error {
     Error::Invalid { what: format!("device link: {what}"), reason: e.to_string() }
 }
-
-/// Ticks an arm first runs, reading what queued while the host was quiet (60 ms).
-const CATCH_UP_TICKS: usize = 3;
 
 /// Only the watchdog latched, on a disarmed and vented device: what a quiet host causes.
 fn quiet_latch(faults: u32, device_status: u16) -> bool {
@@ -173,7 +135,7 @@ impl Driver {
             what: format!("driver.{}", e.field),
             reason: format!("{}: {}", e.value, e.reason),
         })?;
-        if !(crate::device::firmware::WATCHDOG_MIN_MS..=crate::device::firmware::WATCHDOG_MAX_MS)
+        if !(crate::wire::protocol::WATCHDOG_MIN_MS..=crate::wire::protocol::WATCHDOG_MAX_MS)
             .contains(&config.watchdog_ms)
         {
             return Err(Error::Invalid {
@@ -181,7 +143,7 @@ impl Driver {
                 reason: format!(
                     "{} ms: the device watchdog must be on, at least twice the 20 ms command period and at most {} ms",
                     config.watchdog_ms,
-                    crate::device::firmware::WATCHDOG_MAX_MS
+                    crate::wire::protocol::WATCHDOG_MAX_MS
                 ),
             });
         }
@@ -464,64 +426,6 @@ impl Driver {
         }
     }
 
-    fn on_batch(&mut self, b: SensorBatch, now: f64) {
-        if let Some(expected) = self.expected_counter {
-            let ahead = b.sample_counter.wrapping_sub(expected) as i32;
-            if ahead > 0 {
-                for _ in 0..(ahead as usize).div_ceil(BATCH_SAMPLES) {
-                    self.lost_at.push_back(now);
-                }
-                // The samples keep their time: the lost ones' places are held by the last
-                // batch's, repeated (the envelope hardly tells 20 ms repeated; without them every
-                // later window, and the trial's last state, would end a batch late).
-                if let Some((last, _)) = &self.latest {
-                    let held: Vec<QueuedSample> = (0..BATCH_SAMPLES).map(|k| batch_sample(last, k)).collect();
-                    self.samples.extend(held.iter().cycle().take((ahead as usize).min(EMG_BACKLOG)));
-                }
-            }
-        }
-        self.expected_counter = Some(b.sample_counter.wrapping_add(BATCH_SAMPLES as u32));
-        self.samples.extend((0..BATCH_SAMPLES).map(|k| batch_sample(&b, k)));
-        // Never let a backlog grow without bound: keep the newest second.
-        while self.samples.len() > EMG_BACKLOG {
-            self.samples.pop_front();
-        }
-        if b.last_cmd_id != self.last_applied_id {
-            self.last_applied_id = b.last_cmd_id;
-            if let Some(&(_, at)) = self.sent_at.iter().find(|(id, _)| *id == b.last_cmd_id) {
-                self.timing.command_to_apply.push(now - at);
-            }
-        }
-        if let Some((_, prev)) = self.latest {
-            self.timing.batch_interval.push(now - prev);
-        }
-        if let Some(sampled) = self.clock.to_host(b.device_time_us) {
-            self.timing.device_to_host.push(now - sampled);
-        }
-        if let Some(w) = &mut self.log {
-            let emg: Vec<String> = b.emg_biceps.iter().chain(&b.emg_triceps).map(|v| v.to_string()).collect();
-            let line = writeln!(
-                w,
-                "{now:.6},{},{},{},{},{},{},{},{},{},{}",
-                b.sample_counter,
-                b.device_time_us,
-                b.angle,
-                b.velocity,
-                b.p_measured,
-                b.p_applied,
-                b.last_cmd_id,
-                b.status,
-                b.faults,
-                emg.join(",")
-            )
-            .and_then(|_| w.flush());
-            if let Err(e) = line {
-                self.link_lost.get_or_insert(format!("cannot write the batch log: {e}"));
-            }
-        }
-        self.latest = Some((b, now));
-    }
-
     /// Waits up to `seconds` for a reply `want`, ticking (and feeding the watchdog) meanwhile.
     fn await_reply(&mut self, seconds: f64, want: impl Fn(&Message) -> bool) -> Result<Message> {
         self.await_reply_at(seconds, want).map(|r| r.0)
@@ -544,285 +448,6 @@ impl Driver {
                 ));
             }
             self.idle_tick()?;
-        }
-    }
-
-    /// One tick with the supervisor deciding (no policy): vented or ramping down.
-    fn idle_tick(&mut self) -> Result<ValveCommand> {
-        let input = self.tick_input(None);
-        let v = self.supervisor.tick(&input);
-        self.exchange_inner(v.command)?;
-        Ok(v.command)
-    }
-
-    fn tick_input(&mut self, policy: Option<crate::safety::supervisor::PolicyTarget>) -> TickInput {
-        let now = self.transport.now();
-        while self.lost_at.front().is_some_and(|&t| now - t > 1.0) {
-            self.lost_at.pop_front();
-        }
-        let tick = self.device_tick(false);
-        TickInput { now, policy, sensors: Some(tick.reading()), link: tick.link.clone(), late: tick.late }
-    }
-
-    /// Sends `command` (or nothing while the watchdog proof starves the device) and waits
-    /// until the next absolute tick deadline, reading what arrives.
-    fn exchange_inner(&mut self, command: ValveCommand) -> Result<bool> {
-        if self.feeding {
-            self.cmd_id = self.cmd_id.wrapping_add(1);
-            let now = self.transport.now();
-            let p_target = if command.vent() { 0 } else { protocol::pressure_to_wire(command.mpa()) };
-            let msg = Message::Command {
-                cmd_id: self.cmd_id,
-                p_target,
-                ttl_ms: self.config.ttl_ms,
-                host_time_us: (now * 1e6) as u64,
-            };
-            self.send(msg)?;
-            self.sent_at.push_back((self.cmd_id, now));
-            while self.sent_at.len() > 64 {
-                self.sent_at.pop_front();
-            }
-        }
-        let start = self.transport.now();
-        if self.feeding && start - self.last_sync >= SYNC_PERIOD {
-            self.last_sync = start;
-            self.send_time_sync((start * 1e6) as u64, false)?;
-        }
-        // Absolute deadlines: a late tick does not push the schedule back.
-        self.next_tick += TICK;
-        if self.next_tick < start - 5.0 * TICK {
-            self.next_tick = start + TICK;
-        }
-        let late = start > self.next_tick;
-        self.pump(self.next_tick);
-        if self.link_lost.is_some() {
-            // A gone link answers at once: the tick still takes its time.
-            self.transport.wait_until(self.next_tick);
-        }
-        let end = self.transport.now();
-        self.timing.tick_period.push(end - self.timing.last_tick_end.unwrap_or(end - TICK));
-        self.timing.last_tick_end = Some(end);
-        if late {
-            self.timing.overruns += 1;
-        }
-        Ok(late)
-    }
-
-    fn device_tick(&self, late: bool) -> DeviceTick {
-        let mut sample = TickSample::at(0.0, 0.0, 0.0);
-        let (mut received_at, mut faults) = (f64::NEG_INFINITY, 0);
-        if let Some((b, at)) = &self.latest {
-            sample.angle = protocol::angle_from_wire(b.angle);
-            sample.velocity = protocol::angle_from_wire(b.velocity);
-            sample.pressure = protocol::pressure_from_wire(b.p_measured);
-            received_at = *at;
-            faults = b.faults;
-            if b.status & status::ESTOP != 0 {
-                faults |= fault::ESTOP;
-            }
-        }
-        DeviceTick {
-            sample,
-            received_at,
-            device_faults: faults,
-            link: LinkHealth { lost: self.link_lost.clone(), lost_last_second: self.lost_at.len() as u32 },
-            late,
-        }
-    }
-
-    /// The self-test before arming: handshake, configuration read back, sensors at rest, a
-    /// watchdog proof, a clamp test and the link's round trip. Its permit arms the supervisor.
-    pub fn self_test(&mut self) -> Result<SelfTestReport> {
-        let mut checks = vec![];
-        let mut check =
-            |name: &str, passed: bool, detail: String| checks.push(Check { name: name.into(), passed, detail });
-        // Handshake and identity.
-        let info = self.device.clone();
-        match &info {
-            Some(i) => {
-                let known = self.config.firmware_hashes.is_empty() || self.config.firmware_hashes.contains(&i.fw_hash);
-                check(
-                    "handshake",
-                    i.fw_version == protocol::VERSION as u16 && known,
-                    format!(
-                        "firmware v{} hash {:08x}{}, device {:08x}, boot {:08x}, hardware cap {:.3} MPa",
-                        i.fw_version,
-                        i.fw_hash,
-                        if self.config.firmware_hashes.is_empty() {
-                            " (no list of accepted hashes configured)"
-                        } else {
-                            ""
-                        },
-                        i.device_id,
-                        i.boot_id,
-                        i.hw_p_cap
-                    ),
-                );
-            }
-            None => check("handshake", false, "no HELLO_ACK".into()),
-        }
-        // The configuration read back again.
-        let config = match self.configure() {
-            Ok(()) => {
-                check("configuration read back", true, format!("{:?}", self.device_config));
-                true
-            }
-            Err(e) => {
-                check("configuration read back", false, e.to_string());
-                false
-            }
-        };
-        let watchdog_on = self.latest.as_ref().is_some_and(|(b, _)| b.status & status::WATCHDOG_ENABLED != 0);
-        check("device watchdog enabled", watchdog_on, format!("{} ms", self.device_config.watchdog_ms));
-        // Sensors at rest. A muscle vented a moment before (a session that just ended) is still
-        // exhausting, for about half a second from the cap: wait for it, up to 2 s, before
-        // asking (a muscle that does not vent still fails the check).
-        let until = self.transport.now() + 2.0;
-        while self.transport.now() < until
-            && self.link_lost.is_none()
-            && self.latest.as_ref().is_some_and(|(b, _)| protocol::pressure_from_wire(b.p_measured) > VENTED_PRESSURE)
-        {
-            self.idle_tick()?;
-        }
-        self.send(Message::SelfTest { kind: selftest::SENSORS_AT_REST })?;
-        match self.await_reply(0.5, |m| matches!(m, Message::SelfTestResult { kind: selftest::SENSORS_AT_REST, .. })) {
-            Ok(Message::SelfTestResult { values, .. }) => {
-                let p = protocol::pressure_from_wire(values[0].clamp(0, u16::MAX as i32) as u16);
-                let q = protocol::angle_from_wire(values[1]);
-                let (b, t) = (protocol::emg_from_wire(values[2]), protocol::emg_from_wire(values[3]));
-                let l = self.supervisor.limits();
-                let ok = p <= VENTED_PRESSURE
-                    && q >= l.rom_min
-                    && q <= l.rom_max
-                    && [b, t].iter().all(|r| (0.001..0.5).contains(r));
-                check(
-                    "sensors at rest",
-                    ok,
-                    format!("vented pressure {p:.4} MPa, angle {:.2}°, EMG RMS {:.4} / {:.4} mV", q.to_degrees(), b, t),
-                );
-            }
-            Ok(_) => unreachable!(),
-            Err(e) => check("sensors at rest", false, e.to_string()),
-        }
-        // Watchdog proof: stop feeding it; the device must latch it within 100 ± 20 ms (one
-        // 20 ms batch of granularity more) and vent.
-        let proof = self.watchdog_proof();
-        check("watchdog proof", proof.is_ok(), proof.unwrap_or_else(|e| e));
-        // Clamp test.
-        self.send(Message::SelfTest { kind: selftest::CLAMP })?;
-        match self.await_reply(0.5, |m| matches!(m, Message::SelfTestResult { kind: selftest::CLAMP, .. })) {
-            Ok(Message::SelfTestResult { values, pass, .. }) => {
-                let cap = self.device_config.p_cap as i32;
-                check(
-                    "clamp",
-                    pass && values[0] <= cap,
-                    format!("asked {} (0.1 kPa), the device would apply {}; cap {cap}", u16::MAX, values[0]),
-                );
-            }
-            Ok(_) => unreachable!(),
-            Err(e) => check("clamp", false, e.to_string()),
-        }
-        // Link round trip.
-        let mut rtt = vec![];
-        for k in 0..self.config.pings {
-            let t1 = (self.transport.now() * 1e6) as u64 ^ k as u64;
-            let sent = self.transport.now();
-            self.send_time_sync(t1, true)?;
-            if let Ok((_, at)) =
-                self.await_reply_at(0.2, |m| matches!(m, Message::TimeSyncReply { t1: r, .. } if *r == t1))
-            {
-                rtt.push(at - sent);
-            }
-        }
-        self.timing.round_trip.extend(&rtt);
-        let p99 = crate::host::timing::percentile(&rtt, 0.99);
-        let all = rtt.len() == self.config.pings;
-        check(
-            "link round trip",
-            all && p99 <= self.config.max_round_trip,
-            format!(
-                "{} of {} pings answered, p99 {:.3} ms (limit {:.1} ms)",
-                rtt.len(),
-                self.config.pings,
-                p99 * 1e3,
-                self.config.max_round_trip * 1e3
-            ),
-        );
-        let faults = self.latest.as_ref().map(|(b, _)| b.faults).unwrap_or(u32::MAX);
-        checks.push(Check {
-            name: "no latched device faults".into(),
-            passed: faults == 0,
-            detail: format!("fault bits 0x{faults:08x}"),
-        });
-        let passed = config && checks.iter().all(|c| c.passed);
-        let permit = ArmPermit { passed, config_crc: self.device_config.crc(), epoch: self.supervisor.epoch() };
-        self.permit = Some(permit.clone());
-        Ok(SelfTestReport {
-            passed,
-            checks,
-            device: self.device.clone(),
-            config_crc: self.device_config.crc(),
-            software: format!("mtpilco {}", env!("CARGO_PKG_VERSION")),
-            at: self.transport.now(),
-            permit,
-        })
-    }
-
-    /// Clears a watchdog fault the host caused itself (by starving the device on purpose, or
-    /// by going quiet while disarmed) and waits until the device reports it clear.
-    fn clear_own_watchdog_fault(&mut self) -> std::result::Result<(), String> {
-        self.send(Message::ClearFault { mask: fault::WATCHDOG }).map_err(|e| e.to_string())?;
-        let mut cleared = false;
-        for _ in 0..10 {
-            self.idle_tick().map_err(|e| e.to_string())?;
-            if self.latest.as_ref().is_some_and(|(b, _)| b.faults & fault::WATCHDOG == 0) {
-                cleared = true;
-                break;
-            }
-        }
-        self.replies.retain(|(m, _)| !matches!(m, Message::Fault { code: fault::WATCHDOG, .. }));
-        if cleared { Ok(()) } else { Err("the device did not clear its watchdog fault within 200 ms".into()) }
-    }
-
-    fn watchdog_proof(&mut self) -> std::result::Result<String, String> {
-        // Feed it, reading the batches queued meanwhile. A watchdog already latched on the
-        // vented, disarmed device is the host's own doing (descheduled for longer than the
-        // watchdog before the proof, on a busy machine): cleared, so that the proof times the
-        // latch it causes, not that one. Then starve it.
-        for _ in 0..CATCH_UP_TICKS {
-            self.idle_tick().map_err(|e| e.to_string())?;
-        }
-        if self.latest.as_ref().is_some_and(|(b, _)| quiet_latch(b.faults, b.status)) {
-            self.clear_own_watchdog_fault()?;
-        }
-        let last_command = self.sent_at.back().map(|s| s.1).unwrap_or(self.transport.now());
-        self.feeding = false;
-        let mut seen = None;
-        let until = last_command + 0.3;
-        while self.transport.now() < until {
-            if let Err(e) = self.idle_tick() {
-                self.feeding = true;
-                return Err(e.to_string());
-            }
-            let tripped = self.latest.as_ref().is_some_and(|(b, _)| b.faults & fault::WATCHDOG != 0);
-            if tripped {
-                seen = Some(self.latest.as_ref().map(|l| l.1).unwrap_or(0.0) - last_command);
-                break;
-            }
-        }
-        self.feeding = true;
-        let vented = self.latest.as_ref().is_some_and(|(b, _)| b.status & status::VENTED != 0 && b.p_applied == 0);
-        // The watchdog fault is ours: clear it.
-        self.clear_own_watchdog_fault()?;
-        match seen {
-            Some(dt) if (0.080..=0.140).contains(&dt) && vented => {
-                Ok(format!("latched {:.0} ms after the last command, vented", dt * 1e3))
-            }
-            Some(dt) => Err(format!(
-                "latched {:.0} ms after the last command (expected 100 ± 20 ms + one batch), vented: {vented}",
-                dt * 1e3
-            )),
-            None => Err("the device did not latch its watchdog within 300 ms without commands".into()),
         }
     }
 
@@ -1021,41 +646,5 @@ impl Driver {
     /// what follows (call right after a trial's mark).
     pub fn align(&mut self) {
         self.samples.clear();
-    }
-}
-
-impl TickDevice for Driver {
-    fn now(&self) -> f64 {
-        self.transport.now()
-    }
-    fn pre_roll_ticks(&self) -> usize {
-        crate::trial::pre_roll_ticks()
-    }
-    fn latest(&self) -> DeviceTick {
-        self.device_tick(false)
-    }
-    fn supervisor(&mut self) -> &mut SafetySupervisor {
-        &mut self.supervisor
-    }
-    fn policy_answered(&mut self, seconds: f64) {
-        self.timing.policy_time.push(seconds);
-        // The command of this tick is due before the tick's deadline.
-        if self.transport.now() > self.next_tick + TICK {
-            self.timing.missed_policy_deadlines += 1;
-        }
-    }
-    fn exchange(&mut self, command: ValveCommand) -> Result<DeviceTick> {
-        let late = self.exchange_inner(command)?;
-        let mut t = self.device_tick(late);
-        // All that came, up to what a tick carries: a late batch's samples are taken up now.
-        let n = self.samples.len().min(TICK_EMG_CAPACITY);
-        for s in self.samples.drain(..n) {
-            t.sample.push_emg(s.emg, s.motion);
-        }
-        if let Some((b, at)) = &self.latest {
-            let sampled = self.clock.to_host(b.device_time_us).unwrap_or(*at);
-            self.timing.sensor_age.push(self.transport.now() - sampled);
-        }
-        Ok(t)
     }
 }
