@@ -20,7 +20,7 @@ use std::sync::{Arc, Mutex};
 pub type SharedDriver = Arc<Mutex<Driver>>;
 
 /// A trial the supervisor stopped: kept on disk, learned from only when the session says so
-/// ([`DeviceSystem::learn_from_incomplete`]).
+/// ([`Recovery::learn_from_incomplete`]).
 #[derive(Clone, Debug, Serialize)]
 pub struct IncompleteTrial {
     pub task: String,

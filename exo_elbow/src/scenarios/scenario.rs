@@ -296,7 +296,7 @@ pub enum Method {
 }
 
 impl Method {
-    /// The name in reports: "multi-task", "single-task <task>", "no-assistance".
+    /// The name in reports: "multi-task", "single-task `<task>`", "no-assistance".
     pub fn name(&self, config: &ScenarioConfig) -> String {
         match self {
             Method::MultiTask => "multi-task".into(),

@@ -1,8 +1,8 @@
-//! The simulated user + exoskeleton as a [`System`]: rigid elbow and exo link with the
-//! hand-held load, the user's two muscle groups driven by a tracking controller (internal
-//! model with the expected assistance, delayed visual and reflex feedback, co-contraction)
-//! that adapts from trial to trial, one PAM behind the safety supervisor, and surface EMG
-//! through the paper's processing chain. State every control period: x = [q, q̇, E_b, E_t].
+//! The simulated user + exoskeleton as a [`System`]: each trial's plant ([`TrialPlant`], the
+//! body, muscles, tracking controller and PAM stepped tick by tick) run through the host loop
+//! behind the safety supervisor, the MVC calibration, and what the user carries from trial to
+//! trial (the expected assistance, adopted as it proves consistent, and the V-rule's added
+//! excitation). State every control period: x = [q, q̇, E_b, E_t].
 
 use crate::emg::{Butterworth2, EMG_RATE_HZ, mvc_from_recording};
 use crate::host::trial_loop::host_trial;
