@@ -13,7 +13,7 @@ use mtpilco_core::policy::{
     TaskInput, TaskOffset, TaskParametrization,
 };
 use mtpilco_core::rollout::objective::{Setting, TaskModel, multitask_value};
-use mtpilco_core::rollout::propagate::{GaussianState, StateLayout, propagate_step};
+use mtpilco_core::rollout::propagate::{GaussianState, ModelContext, StateLayout, context_values, propagate_step};
 use mtpilco_core::rollout::reference::{RawGp, RawPolicy, augmented_cost, policy_moments, step, value};
 use nalgebra::{DMatrix, DVector};
 use num_dual::Dual64;
@@ -515,6 +515,7 @@ fn bounded_linear_policy_derivatives() {
     }
 }
 
+#[derive(Clone)]
 struct StepCase {
     layout: StateLayout,
     dynamics: GpPosterior,
@@ -531,6 +532,8 @@ enum Layout {
     Angles,
     /// State entry 2 holds the previous control (not predicted by the GP).
     ControlCopy,
+    /// The model also takes the task parameter and the step (one model the tasks share).
+    Context,
 }
 
 fn step_case(rng: &mut StdRng, variant: Layout) -> StepCase {
@@ -542,6 +545,7 @@ fn step_case(rng: &mut StdRng, variant: Layout) -> StepCase {
             dynamics_inputs: vec![0, 1, 2, 3, 4],
             differences: vec![0, 1],
             control_copies: vec![],
+            context: vec![],
         },
         Layout::Plain => StateLayout {
             angles: vec![],
@@ -549,6 +553,7 @@ fn step_case(rng: &mut StdRng, variant: Layout) -> StepCase {
             dynamics_inputs: vec![0, 1, 2],
             differences: vec![0, 2],
             control_copies: vec![],
+            context: vec![],
         },
         Layout::ControlCopy => StateLayout {
             angles: vec![],
@@ -556,10 +561,19 @@ fn step_case(rng: &mut StdRng, variant: Layout) -> StepCase {
             dynamics_inputs: vec![0, 1, 2],
             differences: vec![0, 1],
             control_copies: vec![2],
+            context: vec![],
+        },
+        Layout::Context => StateLayout {
+            angles: vec![],
+            policy_inputs: vec![0, 1, 2],
+            dynamics_inputs: vec![0, 1, 2],
+            differences: vec![0, 1, 2],
+            control_copies: vec![],
+            context: vec![ModelContext::Task, ModelContext::Step],
         },
     };
     let f = 1;
-    let din = layout.dynamics_inputs.len() + f;
+    let din = layout.dynamics_inputs.len() + f + context_values(&layout, &[1.0], 0).len();
     let c = gp_case(rng, 14, din, layout.predicted(d0).len());
     let raw_dyn = RawGp { inputs: c.x.clone(), targets: c.y.clone() * 0.3, loghyp: c.h.clone() };
     let dynamics = GpPosterior::new(c.x, &raw_dyn.targets, c.h, Variant::Full, "dynamics").unwrap();
@@ -572,7 +586,7 @@ fn step_case(rng: &mut StdRng, variant: Layout) -> StepCase {
 #[test]
 fn propagation_step_derivatives() {
     let mut rng = StdRng::seed_from_u64(7);
-    for variant in [Layout::Plain, Layout::Angles, Layout::ControlCopy] {
+    for variant in [Layout::Plain, Layout::Angles, Layout::ControlCopy, Layout::Context] {
         let c = step_case(&mut rng, variant);
         let d = c.m.len();
         let theta = c.policy.params();
@@ -587,7 +601,9 @@ fn propagation_step_derivatives() {
         }
         let eta = DVector::from_element(1, 1.3);
         let control = |m: &DVector<f64>, s: &DMatrix<f64>| EtaScaling.moments(&c.policy, &eta, m, s, true);
-        let next = propagate_step(&x, &c.layout, &c.dynamics, &control).unwrap();
+        // At step 2 of a task with η = 1.3 (the context's values where the layout has one).
+        let context = context_values(&c.layout, eta.as_slice(), 2);
+        let next = propagate_step(&x, &c.layout, &c.dynamics, &control, &context).unwrap();
         for _ in 0..3 {
             let dm = rvec(&mut rng, d, 1.0);
             let ds = rsym(&mut rng, d, 1.0);
@@ -603,6 +619,7 @@ fn propagation_step_derivatives() {
                 &raw_policy(&c.policy, &theta, &dth, 1.3),
                 &dual_v(&c.m, &dm),
                 &dual_m(&c.s, &ds),
+                &context,
             )
             .unwrap();
             let mut v = dm.as_slice().to_vec();
@@ -623,9 +640,10 @@ fn propagation_step_derivatives() {
 #[test]
 fn long_term_cost_and_multitask_gradient() {
     let mut rng = StdRng::seed_from_u64(8);
-    for variant in [Layout::Plain, Layout::Angles, Layout::ControlCopy] {
+    for variant in [Layout::Plain, Layout::Angles, Layout::ControlCopy, Layout::Context] {
         let c = step_case(&mut rng, variant);
-        let c2 = step_case(&mut rng, variant);
+        // With the task among the model's inputs, both tasks run on one shared model.
+        let c2 = if matches!(variant, Layout::Context) { c.clone() } else { step_case(&mut rng, variant) };
         let d = c.m.len();
         let cost = SaturatingCost::new(
             DMatrix::from_diagonal(&DVector::from_vec(vec![0.5, 1.0, 2.0])),
@@ -660,8 +678,8 @@ fn long_term_cost_and_multitask_gradient() {
                     targets: sc.raw_dyn.targets.map(Dual64::from),
                     loghyp: sc.raw_dyn.loghyp.map(Dual64::from),
                 };
-                let jk =
-                    value(&c.layout, &raw_dyn, &raw_policy(&c.policy, &theta, &dth, eta), &w, &z, &m0, &s0, 4).unwrap();
+                let raw = raw_policy(&c.policy, &theta, &dth, eta);
+                let jk = value(&c.layout, &raw_dyn, &raw, &w, &z, &m0, &s0, 4, &[eta]).unwrap();
                 assert!((jk.re - per[k].value).abs() < 1e-11 * jk.re.abs(), "task value vs reference");
                 assert_close(&format!("task {k} dJ/dθ ({variant:?})"), &[per[k].gradient.dot(&dth)], &[jk.eps]);
                 total += jk * 0.5;
@@ -716,7 +734,7 @@ fn multitask_gradient_with_task_inputs_and_task_costs() {
             };
             let raw = raw_task_policy(&policy, &theta, &dth, &[targets[k]]);
             let (wk, zk) = (costs[k].w.map(Dual64::from), costs[k].z.map(Dual64::from));
-            let jk = value(&c.layout, &raw_dyn, &raw, &wk, &zk, &m0, &s0, 4).unwrap();
+            let jk = value(&c.layout, &raw_dyn, &raw, &wk, &zk, &m0, &s0, 4, &[targets[k]]).unwrap();
             assert!((jk.re - per[k].value).abs() < 1e-11 * jk.re.abs(), "task {k} value vs reference");
             assert_close(&format!("task {k} dJ/dθ (task input, own cost)"), &[per[k].gradient.dot(&dth)], &[jk.eps]);
             total += jk * 0.5;

@@ -121,7 +121,13 @@ fn newtons_method_reaches_the_optimum_lbfgs_reaches() {
     use mtpilco_core::gp::TrainMethod;
     for seed in [21, 22, 23] {
         let (x, y) = data(80, 0.05, seed);
-        let lbfgs = GpModel::fit(x.clone(), &y, &TrainOptions::default(), "lbfgs").unwrap();
+        let lbfgs = GpModel::fit(
+            x.clone(),
+            &y,
+            &TrainOptions { method: TrainMethod::Lbfgs, ..TrainOptions::default() },
+            "lbfgs",
+        )
+        .unwrap();
         let opts = TrainOptions { method: TrainMethod::LbfgsNewton, ..TrainOptions::default() };
         let newton = GpModel::fit(x.clone(), &y, &opts, "newton").unwrap();
         let std = DVector::from_fn(2, |k, _| {

@@ -54,7 +54,7 @@ fn main() -> mtpilco_core::Result<()> {
                 let rest: Vec<Trajectory> =
                     trials.iter().enumerate().filter(|(k, _)| *k != held).map(|(_, t)| t.clone()).collect();
                 for (layout, score) in layouts.iter().zip(scores.iter_mut()) {
-                    let (x, y) = training_set(layout, &rest)?;
+                    let (x, y) = training_set(layout, &rest, task.eta.as_slice())?;
                     let model = learner.settings().model.fit(x, &y, None, &task.name)?;
                     let gp = model.as_gp().expect("a GP model");
                     let mut rng = StdRng::seed_from_u64(0x6361_6c69 ^ (s * 100 + held) as u64);

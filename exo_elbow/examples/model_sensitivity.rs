@@ -27,7 +27,7 @@ fn main() -> mtpilco_core::Result<()> {
             for task in learner.tasks() {
                 let spec = c.train.iter().find(|t| t.name == task.name).expect("a training task");
                 let model = task.model.as_ref().and_then(|m| m.as_gp()).expect("a GP model was fitted");
-                let r = control_sensitivity(&c, spec, model, learner.layout(), 0.1)?;
+                let r = control_sensitivity(&c, spec, model, learner.layout(), task.eta.as_slice(), 0.1)?;
                 println!(
                     "{} {s}, {}: {:+.2} / {:+.2}, {:.2}",
                     method.name(&c),

@@ -96,7 +96,7 @@ fn with_emg_levels_the_model_learns_the_envelopes_themselves_and_the_change_of_t
     let (learner, _) =
         mtpilco_core::learn::experiment::learner(&exp, cost.as_ref(), par.as_ref(), None, &mut Silent).unwrap();
     let trials = &learner.tasks()[0].trials;
-    let (_, y) = mtpilco_core::model::data::training_set(&layout, trials).unwrap();
+    let (_, y) = mtpilco_core::model::data::training_set(&layout, trials, &[]).unwrap();
     let next = &trials[0].states[1];
     let now = &trials[0].states[0];
     assert_eq!((y[(0, 0)], y[(0, 2)], y[(0, 3)]), (next[0] - now[0], next[2], next[3]));

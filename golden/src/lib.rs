@@ -248,6 +248,7 @@ fn layout(plant: &Value) -> Result<StateLayout> {
         dynamics_inputs: indices(plant, "dyni")?,
         differences: indices(plant, "difi")?,
         control_copies: vec![],
+        context: vec![],
     })
 }
 
@@ -423,7 +424,7 @@ fn run_propagated(r: &mut FileReport, name: &str, i: &Value, o: &Value) -> Resul
     }
     let eta = DVector::from_element(1, 1.0);
     let control = |m: &DVector<f64>, s: &DMatrix<f64>| EtaScaling.moments(&policy, &eta, m, s, true);
-    let next = propagate_step(&x, &lay, &dynamics, &control)?;
+    let next = propagate_step(&x, &lay, &dynamics, &control, &[])?;
     let vtol = if paper { PAPER_VALUE } else { COMPONENT };
     r.cmp(name, "Mnext", next.mean.as_slice(), vecf(o, "Mnext")?.as_slice(), vtol);
     r.cmp(name, "Snext", &flat(&next.cov), &flat(&mat(o, "Snext")?), vtol);

@@ -182,6 +182,7 @@ pub fn markdown() -> Result<String> {
         &[
             ("session.fresh_restarts", "integer", "`0`", "0", "100"),
             ("session.horizon_schedule", "table `{ start, step, grow_below }`", "absent", "—", "—"),
+            ("session.model_context", "array of `\"task\"`, `\"step\"`", "`[]`", "—", "—"),
         ],
     );
 
@@ -233,7 +234,16 @@ pub fn markdown() -> Result<String> {
     }
     let ranges = closed(weights.ranges().into_iter().map(|(k, _, lo, hi)| (k.to_string(), lo, hi)));
     table(&mut out, "", Some(&scenario), &ranges, "weights");
-    optional(&mut out, &[("extra_methods", "array of `\"eta-informed\"`", "`[]`", "—", "—")]);
+    optional(
+        &mut out,
+        &[(
+            "extra_methods",
+            "array of `\"eta-informed\"`, `\"shared-eta-model\"`, `\"phase-input\"`",
+            "`[]`",
+            "—",
+            "—",
+        )],
+    );
 
     let user = ExoParams::default();
     out.push_str(

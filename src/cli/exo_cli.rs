@@ -56,6 +56,10 @@ pub enum Exo {
         /// The first seed (default: the scenario's).
         #[arg(long)]
         first_seed: Option<u64>,
+        /// Also every method beyond the paper, as extra rows after the paper's (η-informed,
+        /// shared η-model, phase input), besides any the scenario names.
+        #[arg(long)]
+        extra_rows: bool,
     },
     /// Prints the simulated user's validation figures on a scenario's training tasks
     /// (exploration regression, familiarization, tracking, EMG noise and lag, an unexpected
@@ -385,10 +389,19 @@ pub fn run(cmd: Exo) -> Result<()> {
             print!("{}", mtpilco_exo_elbow::validation::report(&read_config(config, &scenario)?)?);
             Ok(())
         }
-        Exo::Reproduce { scenario, config, out, quiet, json, seeds, first_seed } => {
+        Exo::Reproduce { scenario, config, out, quiet, json, seeds, first_seed, extra_rows } => {
             let mut config = read_config(config, &scenario)?;
             if seeds == 0 {
                 bail!("--seeds: must be at least 1");
+            }
+            if extra_rows {
+                config = config.change(|c| {
+                    for e in mtpilco_exo_elbow::scenarios::scenario::ExtraMethod::ALL {
+                        if !c.extra_methods.contains(&e) {
+                            c.extra_methods.push(e);
+                        }
+                    }
+                })?;
             }
             if let Some(s) = first_seed {
                 config = config.change(|c| c.seed = s)?;

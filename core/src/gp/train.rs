@@ -27,25 +27,21 @@ pub struct TrainOptions {
 
 impl Default for TrainOptions {
     fn default() -> Self {
-        Self { max_iters: 150, snr: 1000.0, ls: 100.0, noise_floor: 1e-4, method: TrainMethod::Lbfgs }
+        Self { max_iters: 150, snr: 1000.0, ls: 100.0, noise_floor: 1e-4, method: TrainMethod::LbfgsNewton }
     }
 }
 
-/// The optimizer of GP training. `lbfgs-newton` reaches the same optimum several times
-/// faster; `lbfgs` stays the default because every bundled experiment's figures were measured
-/// with it. (Its fixed budget was also thought to keep a session on the emulator and on the
-/// simulator together: on data that differ by the wire's quantisation, the log-hyperparameters
-/// it trains differ by up to 6·10⁻⁴, as `lbfgs-newton`'s do; over 8 seeds the learned
-/// strategies' %MVC agreed within 1 on 6 with it, on 3 with `lbfgs-newton`.) The figures are
-/// in the book's performance section.
+/// The optimizer of GP training. `lbfgs-newton`, the default, reaches the optimum `lbfgs`
+/// reaches several times faster (58–90 ms against 475–832 ms on `bench_pieces`' data); `lbfgs`
+/// runs the original's fixed budget. The figures are in the book's performance section.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum TrainMethod {
     /// L-BFGS for all `max_iters` iterations (the original's optimizer runs a fixed budget).
-    #[default]
     Lbfgs,
     /// L-BFGS until an iteration gains less than 10⁻¹⁰ of |NLML| + 1, then Newton's method
     /// (analytic Hessian) to the optimum.
+    #[default]
     LbfgsNewton,
 }
 

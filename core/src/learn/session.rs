@@ -186,7 +186,7 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
     #[allow(clippy::too_many_arguments)]
     pub fn new(
         settings: LearningSettings,
-        layout: StateLayout,
+        mut layout: StateLayout,
         cost: &'a dyn Cost,
         parametrization: &'a dyn TaskParametrization,
         policy: P,
@@ -197,6 +197,9 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
         // The budgets were checked when the settings were made (a `Checked` session).
         check_tasks(&tasks, cost)?;
         check_dim("learning session: start mean m0 vs the cost's state", cost.state_dim(), m0.len())?;
+        if !settings.session.model_context.is_empty() {
+            layout.context = settings.session.model_context.clone();
+        }
         let rng = phase_rng(settings.session.seed, 0);
         let warm_start = vec![None; tasks.len()];
         let horizon = settings.session.horizon_schedule.as_ref().map_or(settings.session.horizon, |h| h.start);
@@ -282,7 +285,11 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
     pub fn fit_models(&mut self, observer: &mut dyn Observer) -> Result<()> {
         if self.settings.session.shared_model {
             // Each task's transitions, stacked: no copy of the trials.
-            let sets = self.tasks.iter().map(|t| training_set(&self.layout, &t.trials)).collect::<Result<Vec<_>>>()?;
+            let sets = self
+                .tasks
+                .iter()
+                .map(|t| training_set(&self.layout, &t.trials, t.eta.as_slice()))
+                .collect::<Result<Vec<_>>>()?;
             let x = DMatrix::from_rows(&sets.iter().flat_map(|(x, _)| x.row_iter()).collect::<Vec<_>>());
             let y = DMatrix::from_rows(&sets.iter().flat_map(|(_, y)| y.row_iter()).collect::<Vec<_>>());
             let previous =
@@ -296,7 +303,7 @@ impl<'a, P: Policy + Clone> Learner<'a, P> {
             return Ok(());
         }
         for (task, warm) in self.tasks.iter_mut().zip(&self.warm_start) {
-            let (x, y) = training_set(&self.layout, &task.trials)?;
+            let (x, y) = training_set(&self.layout, &task.trials, task.eta.as_slice())?;
             let previous = task.model.as_ref().and_then(|m| m.warm_start()).or_else(|| warm.clone());
             let name = format!("task {} dynamics", task.name);
             let model = self.settings.model.fit(x, &y, previous.as_ref(), &name)?;

@@ -105,6 +105,12 @@ pub struct SessionConfig {
     /// where one model per task (the paper: different loads) would learn the same thing apart.
     #[serde(default)]
     pub shared_model: bool,
+    /// Inputs of the dynamics model beyond the state and the controls, known exactly at every
+    /// step: `"task"` (the task parameter η; with `shared_model`, one model of all tasks that
+    /// knows which it predicts) and `"step"` (the step index, a trial's phase). Empty: the
+    /// problem's layout decides.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub model_context: Vec<crate::rollout::propagate::ModelContext>,
 }
 
 impl Default for SessionConfig {
@@ -120,6 +126,7 @@ impl Default for SessionConfig {
             fresh_restarts: 0,
             seed: 1,
             shared_model: false,
+            model_context: vec![],
         }
     }
 }

@@ -2,7 +2,7 @@
 //! propagation uses.
 
 use crate::error::{Error, Result, check_dim};
-use crate::rollout::propagate::StateLayout;
+use crate::rollout::propagate::{StateLayout, context_values};
 use crate::system::Trajectory;
 use nalgebra::{DMatrix, DVector};
 
@@ -25,17 +25,18 @@ pub fn policy_input(layout: &StateLayout, x: &DVector<f64>) -> DVector<f64> {
     DVector::from_iterator(layout.policy_inputs.len(), layout.policy_inputs.iter().map(|&i| z[i]))
 }
 
-/// GP inputs [augmented state (dynamics entries); u] and targets (x_{t+1} − x_t on the
+/// GP inputs [augmented state (dynamics entries); u; context] and targets (x_{t+1} − x_t on the
 /// difference entries, x_{t+1} elsewhere; none for control copies) of every transition of
-/// `trials`. A trial with a
-/// non-finite value or the wrong dimensions is refused, naming the trial.
-pub fn training_set(layout: &StateLayout, trials: &[Trajectory]) -> Result<(DMatrix<f64>, DMatrix<f64>)> {
+/// `trials` of a task with parameter `eta` (what the layout's context inputs read). A trial
+/// with a non-finite value or the wrong dimensions is refused, naming the trial.
+pub fn training_set(layout: &StateLayout, trials: &[Trajectory], eta: &[f64]) -> Result<(DMatrix<f64>, DMatrix<f64>)> {
     let Some(first) = trials.first() else {
         return Err(Error::Invalid { what: "training set".into(), reason: "no trials".into() });
     };
     let d = first.states.first().map_or(0, |s| s.len());
     let f = first.controls.first().map_or(0, |u| u.len());
-    let din = layout.dynamics_inputs.len() + f;
+    let nc = context_values(layout, eta, 0).len();
+    let din = layout.dynamics_inputs.len() + f + nc;
     let rows: usize = trials.iter().map(|t| t.steps()).sum();
     let mut inputs = DMatrix::zeros(rows, din);
     let predicted = layout.predicted(d);
@@ -58,6 +59,9 @@ pub fn training_set(layout: &StateLayout, trials: &[Trajectory]) -> Result<(DMat
             for c in 0..f {
                 inputs[(r, layout.dynamics_inputs.len() + c)] = u[c];
             }
+            for (c, v) in context_values(layout, eta, t).into_iter().enumerate() {
+                inputs[(r, layout.dynamics_inputs.len() + f + c)] = v;
+            }
             for (o, &i) in predicted.iter().enumerate() {
                 targets[(r, o)] = if layout.differences.contains(&i) { next[i] - x[i] } else { next[i] };
             }
@@ -70,6 +74,7 @@ pub fn training_set(layout: &StateLayout, trials: &[Trajectory]) -> Result<(DMat
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::rollout::propagate::ModelContext;
 
     #[test]
     fn control_copies_are_inputs_but_not_targets() {
@@ -80,16 +85,23 @@ mod tests {
             dynamics_inputs: vec![0, 1],
             differences: vec![0],
             control_copies: vec![1],
+            context: vec![],
         };
         let trial = Trajectory {
             states: vec![vec![0.0, 0.0], vec![0.5, 2.0], vec![1.5, -1.0]],
             controls: vec![vec![2.0], vec![-1.0]],
             dt: 0.1,
         };
-        let (x, y) = training_set(&layout, &[trial]).unwrap();
+        let (x, y) = training_set(&layout, std::slice::from_ref(&trial), &[]).unwrap();
         assert_eq!(x.shape(), (2, 3));
         assert_eq!(y.shape(), (2, 1));
         assert_eq!(x.row(1).iter().copied().collect::<Vec<_>>(), vec![0.5, 2.0, -1.0]);
         assert_eq!(y.column(0).iter().copied().collect::<Vec<_>>(), vec![0.5, 1.0]);
+        // The task parameter and the step follow the controls; the targets do not change.
+        let with = StateLayout { context: vec![ModelContext::Task, ModelContext::Step], ..layout };
+        let (xc, yc) = training_set(&with, &[trial], &[1.5]).unwrap();
+        assert_eq!(xc.row(1).iter().copied().collect::<Vec<_>>(), vec![0.5, 2.0, -1.0, 1.5, 1.0]);
+        assert_eq!(xc.row(0).iter().copied().collect::<Vec<_>>(), vec![0.0, 0.0, 2.0, 1.5, 0.0]);
+        assert_eq!(yc, y);
     }
 }

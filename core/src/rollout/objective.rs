@@ -8,7 +8,7 @@ use crate::error::{Error, Result, check_dim};
 use crate::math::moments::{Moments, ParamJacobians, VjpPoint};
 use crate::model::DynamicsModel;
 use crate::policy::{Policy, TaskParametrization};
-use crate::rollout::propagate::{GaussianState, StateLayout, propagate_step};
+use crate::rollout::propagate::{GaussianState, StateLayout, context_values, propagate_step};
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 use std::cell::RefCell;
@@ -143,8 +143,9 @@ pub fn task_value(setting: &Setting, task: &TaskModel, policy: &dyn Policy, grad
                 x.tcov[(d + a, a)] = 1.0;
             }
         }
-        let next =
-            propagate_step(&x, setting.layout, task.dynamics, &control).map_err(|e| at_step(e, &task.name, t + 1))?;
+        let context = context_values(setting.layout, task.eta.as_slice(), t);
+        let next = propagate_step(&x, setting.layout, task.dynamics, &control, &context)
+            .map_err(|e| at_step(e, &task.name, t + 1))?;
         if let Some(i) = next.mean.iter().chain(next.cov.iter()).position(|v| !v.is_finite()) {
             return Err(Error::NotFinite {
                 what: format!("task {}: predicted state moment {i} at step {}", task.name, t + 1),

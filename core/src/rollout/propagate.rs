@@ -2,7 +2,9 @@
 //! dynamics model, with exact moment matching of every cross-covariance (the original's
 //! `propagated`), and tangents carried forward.
 //!
-//! The step works on a joint Gaussian over [x; trig(x_angles); u; Δ] built stage by stage.
+//! The step works on a joint Gaussian over [x; trig(x_angles); u; c; Δ] built stage by stage,
+//! c the model's context inputs (the task parameter, the step): known exactly, so entries of
+//! zero variance that the step carries unchanged into the model's input.
 //! Tangents are derivatives of every joint entry w.r.t. K free variables (the caller decides
 //! what they are: the policy parameters θ for a rollout, or [m, s, θ] to test one step); the
 //! policy's own parameter derivatives go to the last P of those columns.
@@ -34,6 +36,35 @@ pub struct StateLayout {
     /// entries, in order.
     #[serde(default)]
     pub control_copies: Vec<usize>,
+    /// Inputs of the dynamics model beyond the state and the controls, appended after the
+    /// controls in this order: known exactly at every step, so they carry no variance and no
+    /// derivative. With the task parameter among them, one model shared by the tasks knows
+    /// which task it predicts (Deisenroth, Englert, Peters & Fox 2014).
+    #[serde(default)]
+    pub context: Vec<ModelContext>,
+}
+
+/// A deterministic input of the dynamics model.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ModelContext {
+    /// Every entry of the task parameter η, in order.
+    Task,
+    /// The step index t of x_t (0 at the start of a trial): the phase of a trial whose
+    /// reference is the same function of time in every trial.
+    Step,
+}
+
+/// The context inputs of the model at step `t` of a task with parameter `eta`.
+pub fn context_values(layout: &StateLayout, eta: &[f64], t: usize) -> Vec<f64> {
+    let mut v = vec![];
+    for c in &layout.context {
+        match c {
+            ModelContext::Task => v.extend_from_slice(eta),
+            ModelContext::Step => v.push(t as f64),
+        }
+    }
+    v
 }
 
 impl StateLayout {
@@ -47,6 +78,7 @@ impl StateLayout {
             dynamics_inputs: all.clone(),
             differences: all,
             control_copies: vec![],
+            context: vec![],
         }
     }
 
@@ -200,12 +232,14 @@ pub fn augment_gaussian(x: &GaussianState, angles: &[usize]) -> Result<GaussianS
 pub type ControlMoments<'a> = dyn Fn(&DVector<f64>, &DMatrix<f64>) -> Result<MomentsWithJacobians> + 'a;
 
 /// Predicts x_{t+1} from x_t. `control` returns the control moments (with Jacobians w.r.t. its
-/// input and the policy parameters) at the policy input.
+/// input and the policy parameters) at the policy input; `context` holds the model's context
+/// inputs at this step ([`context_values`]; empty for a layout without).
 pub fn propagate_step(
     x: &GaussianState,
     layout: &StateLayout,
     dynamics: &dyn DynamicsModel,
     control: &ControlMoments,
+    context: &[f64],
 ) -> Result<GaussianState> {
     let d0 = x.mean.len();
     let na = layout.angles.len();
@@ -219,12 +253,14 @@ pub fn propagate_step(
     let trig = angle_outputs(&layout.angles);
     let state_idx: Vec<usize> = (0..d0).collect();
 
-    let f = dynamics.input_dim().checked_sub(layout.dynamics_inputs.len()).ok_or_else(|| Error::Dimension {
-        what: "propagation: dynamics model inputs (selected state entries + controls)".into(),
-        expected: layout.dynamics_inputs.len() + 1,
+    let nc = context.len();
+    let f = dynamics.input_dim().checked_sub(layout.dynamics_inputs.len() + nc).ok_or_else(|| Error::Dimension {
+        what: "propagation: dynamics model inputs (selected state entries + controls + context)".into(),
+        expected: layout.dynamics_inputs.len() + nc + 1,
         got: dynamics.input_dim(),
     })?;
     let d2 = d1 + f;
+    let d3 = d2 + nc;
     check_index("propagation: policy input", &layout.policy_inputs, d1)?;
     check_index("propagation: dynamics input", &layout.dynamics_inputs, d1)?;
     check_index("propagation: angle", &layout.angles, d0)?;
@@ -235,7 +271,7 @@ pub fn propagate_step(
             reason: format!("{} copies of {f} controls", layout.control_copies.len()),
         });
     }
-    let mut joint = Joint::new(x, d2 + d0);
+    let mut joint = Joint::new(x, d3 + d0);
     if na > 0 {
         joint.append(x, &state_idx, &trig_moments_jac(&x.mean, &x.cov, &trig));
     }
@@ -244,7 +280,10 @@ pub fn propagate_step(
     let u = control(&policy_in.mean, &policy_in.cov)?;
     check_dim("propagation: policy controls (dynamics inputs beyond the state entries)", f, u.moments.mean.len())?;
     joint.append(&policy_in, &layout.policy_inputs, &u);
-    let dyn_idx: Vec<usize> = layout.dynamics_inputs.iter().copied().chain(d1..d2).collect();
+    // The context: exact values, zero (co)variances and tangents (the joint starts at zero).
+    joint.mean.rows_mut(d2, nc).copy_from_slice(context);
+    joint.len += nc;
+    let dyn_idx: Vec<usize> = layout.dynamics_inputs.iter().copied().chain(d1..d3).collect();
     let dyn_in = joint.subset(&dyn_idx);
     let delta = dynamics.moments(&dyn_in.mean, &dyn_in.cov)?;
     check_dim("propagation: dynamics outputs", predicted.len(), delta.moments.mean.len())?;
@@ -257,7 +296,7 @@ pub fn propagate_step(
             if let Some(j) = layout.control_copies.iter().position(|&c| c == i) {
                 vec![d1 + j]
             } else {
-                let o = d2 + predicted.iter().position(|&p| p == i).expect("a predicted entry");
+                let o = d3 + predicted.iter().position(|&p| p == i).expect("a predicted entry");
                 if layout.differences.contains(&i) { vec![i, o] } else { vec![o] }
             }
         })

@@ -73,21 +73,24 @@ fn sub<T: Scalar>(m: &DVector<T>, s: &DMatrix<T>, idx: &[usize]) -> (DVector<T>,
     )
 }
 
-/// One step x_t ~ N(m, s) → x_{t+1}, as [`crate::rollout::propagate::propagate_step`] computes it.
+/// One step x_t ~ N(m, s) → x_{t+1}, as [`crate::rollout::propagate::propagate_step`] computes it,
+/// with the model's context inputs `context` at this step.
 pub fn step<T: Scalar>(
     layout: &StateLayout,
     dynamics: &RawGp<T>,
     policy: &RawPolicy<T>,
     m: &DVector<T>,
     s: &DMatrix<T>,
+    context: &[f64],
 ) -> Result<(DVector<T>, DMatrix<T>)> {
     let d0 = m.len();
     let na = layout.angles.len();
     let d1 = d0 + 2 * na;
     let f = policy.u_max.len();
     let d2 = d1 + f;
+    let dc = d2 + context.len();
     let predicted = layout.predicted(d0);
-    let d3 = d2 + predicted.len();
+    let d3 = dc + predicted.len();
     let trig = angle_outputs(&layout.angles);
     let state_idx: Vec<usize> = (0..d0).collect();
 
@@ -103,7 +106,11 @@ pub fn step<T: Scalar>(
     let (pm, ps) = sub(&mj, &sj, &layout.policy_inputs);
     let u = policy_moments(policy, &pm, &ps)?;
     append(&mut mj, &mut sj, &mut len, &layout.policy_inputs, &u);
-    let dyn_idx: Vec<usize> = layout.dynamics_inputs.iter().copied().chain(d1..d2).collect();
+    for (k, v) in context.iter().enumerate() {
+        mj[d2 + k] = c(*v);
+    }
+    len += context.len();
+    let dyn_idx: Vec<usize> = layout.dynamics_inputs.iter().copied().chain(d1..dc).collect();
     let (dm, ds) = sub(&mj, &sj, &dyn_idx);
     let delta = uncertain_moments(&dynamics.inputs, &dynamics.targets, &dynamics.loghyp, &dm, &ds, Variant::Full)?;
     append(&mut mj, &mut sj, &mut len, &dyn_idx, &delta);
@@ -115,7 +122,7 @@ pub fn step<T: Scalar>(
             continue;
         }
         let o = predicted.iter().position(|&p| p == i).expect("a predicted entry");
-        pmat[(i, d2 + o)] = T::one();
+        pmat[(i, dc + o)] = T::one();
         if layout.differences.contains(&i) {
             pmat[(i, i)] = T::one();
         }
@@ -124,7 +131,8 @@ pub fn step<T: Scalar>(
     Ok((&pmat * &mj, (&next_s + next_s.transpose()) * c::<T>(0.5)))
 }
 
-/// Σ_{t=1..H} E[c(x_t)] with the saturating cost (W, z), from x_0 ~ N(m0, s0).
+/// Σ_{t=1..H} E[c(x_t)] with the saturating cost (W, z), from x_0 ~ N(m0, s0), on a task with
+/// parameter `eta` (what the layout's context inputs read).
 #[allow(clippy::too_many_arguments)]
 pub fn value<T: Scalar>(
     layout: &StateLayout,
@@ -135,11 +143,13 @@ pub fn value<T: Scalar>(
     m0: &DVector<T>,
     s0: &DMatrix<T>,
     horizon: usize,
+    eta: &[f64],
 ) -> Result<T> {
     let (mut m, mut s) = (m0.clone(), s0.clone());
     let mut j = T::zero();
-    for _ in 0..horizon {
-        (m, s) = step(layout, dynamics, policy, &m, &s)?;
+    for t in 0..horizon {
+        let context = crate::rollout::propagate::context_values(layout, eta, t);
+        (m, s) = step(layout, dynamics, policy, &m, &s, &context)?;
         let cm = saturating_moments(w, z, &m, &s).ok_or_else(|| Error::Singular { what: "saturating cost".into() })?;
         j += cm.mean;
     }

@@ -8,10 +8,15 @@ use mtpilco_core::output::plot::{COLORS, Draw, FONT, legend};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
+/// A whisker of the %MVC bars: (method, task, muscle 0 biceps / 1 triceps) → (low, high).
+pub type Whisker<'a> = dyn Fn(&str, &str, usize) -> (f64, f64) + 'a;
+
 /// The charts this module draws.
 pub enum Chart<'a> {
-    /// The grouped %MVC bars of a scenario.
+    /// The grouped %MVC bars of a scenario (whiskers ±1 sd).
     MvcBars(&'a Results),
+    /// Means over subjects as grouped %MVC bars, with the whiskers given and what they are.
+    MvcMeans(&'a Results, &'a Whisker<'a>, &'a str),
     /// The test repetitions of one strategy on one task, with a title.
     Trials(&'a str, &'a TaskTest),
 }
@@ -19,14 +24,30 @@ pub enum Chart<'a> {
 impl Draw for Chart<'_> {
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> std::result::Result<(), String> {
         match self {
-            Chart::MvcBars(r) => mvc_bars(root, r),
+            Chart::MvcBars(r) => {
+                let sd = |m: &str, t: &str, muscle: usize| {
+                    let st = r.methods.iter().find(|x| x.name == m).and_then(|x| x.tasks.iter().find(|x| x.name == t));
+                    st.map_or((f64::NAN, f64::NAN), |t| {
+                        let st = if muscle == 0 { t.biceps_mvc } else { t.triceps_mvc };
+                        (st.mean - st.sd, st.mean + st.sd)
+                    })
+                };
+                mvc_bars(root, r, &sd, "mean ± sd")
+            }
+            Chart::MvcMeans(r, whisker, what) => mvc_bars(root, r, whisker, what),
             Chart::Trials(title, test) => trial_panels(root, title, test),
         }
     }
 }
 
-/// The grouped %MVC bar chart of a scenario (biceps above, triceps below, ±1 sd whiskers).
-pub fn mvc_bars<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, r: &Results) -> std::result::Result<(), String> {
+/// The grouped %MVC bar chart of a scenario (biceps above, triceps below), with `whisker`'s
+/// range on each bar, named `what` in the captions.
+pub fn mvc_bars<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    r: &Results,
+    whisker: &Whisker<'_>,
+    what: &str,
+) -> std::result::Result<(), String> {
     let s = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
     root.fill(&WHITE).map_err(s)?;
     let Some(first) = r.methods.first() else { return Ok(()) };
@@ -38,14 +59,20 @@ pub fn mvc_bars<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, r: &Results) 
         .methods
         .iter()
         .flat_map(|m| {
-            m.tasks.iter().flat_map(|t| [t.biceps_mvc.mean + t.biceps_mvc.sd, t.triceps_mvc.mean + t.triceps_mvc.sd])
+            m.tasks.iter().flat_map(|t| {
+                [
+                    t.biceps_mvc.mean.max(whisker(&m.name, &t.name, 0).1),
+                    t.triceps_mvc.mean.max(whisker(&m.name, &t.name, 1).1),
+                ]
+            })
         })
+        .filter(|v| v.is_finite())
         .fold(1.0, f64::max)
         * 1.15;
     let panels = root.split_evenly((2, 1));
-    for (panel, muscle) in panels.iter().zip(["biceps", "triceps"]) {
+    for (mk, (panel, muscle)) in panels.iter().zip(["biceps", "triceps"]).enumerate() {
         let mut chart = ChartBuilder::on(panel)
-            .caption(format!("{} — {muscle} %MVC (mean ± sd)", r.scenario), (FONT, 18))
+            .caption(format!("{} — {muscle} %MVC ({what})", r.scenario), (FONT, 18))
             .margin(10)
             .x_label_area_size(30)
             .y_label_area_size(45)
@@ -71,13 +98,13 @@ pub fn mvc_bars<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, r: &Results) 
         for (mi, m) in r.methods.iter().enumerate() {
             let color = COLORS[mi % COLORS.len()];
             let width = 0.8 / n_methods;
-            let bars: Vec<(f64, f64, f64)> = m
+            let bars: Vec<(f64, f64, (f64, f64))> = m
                 .tasks
                 .iter()
                 .enumerate()
                 .map(|(ti, t)| {
-                    let st = if muscle == "biceps" { t.biceps_mvc } else { t.triceps_mvc };
-                    (ti as f64 + 0.1 + mi as f64 * width, st.mean, st.sd)
+                    let st = if mk == 0 { t.biceps_mvc } else { t.triceps_mvc };
+                    (ti as f64 + 0.1 + mi as f64 * width, st.mean, whisker(&m.name, &t.name, mk))
                 })
                 .collect();
             chart
@@ -90,9 +117,9 @@ pub fn mvc_bars<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, r: &Results) 
                 .label(m.name.clone())
                 .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], color.filled()));
             chart
-                .draw_series(bars.iter().map(|&(x, mean, sd)| {
+                .draw_series(bars.iter().filter(|b| b.2.0.is_finite() && b.2.1.is_finite()).map(|&(x, _, (lo, hi))| {
                     let c = x + 0.45 * width;
-                    PathElement::new(vec![(c, (mean - sd).max(0.0)), (c, mean + sd)], BLACK)
+                    PathElement::new(vec![(c, lo.max(0.0)), (c, hi)], BLACK)
                 }))
                 .map_err(s)?;
         }

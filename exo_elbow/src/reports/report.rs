@@ -111,10 +111,12 @@ pub fn table(r: &Results) -> String {
             c.len()
         );
     }
+    // The names' column, as wide as the longest name (28 at least, as the grids).
+    let w = r.methods.iter().map(|m| m.name.chars().count() + 2).chain([28]).max().unwrap_or(28);
     s.push_str("\nmax tracking error (% of amplitude), interaction (s)\n");
     for m in &r.methods {
         let worst = m.tasks.iter().map(|t| t.max_tracking_error_pct).fold(0.0, f64::max);
-        let _ = writeln!(s, "{:<28}{:>8.1}{:>8.0}", m.name, worst, m.interaction_s);
+        let _ = writeln!(s, "{:<w$}{:>8.1}{:>8.0}", m.name, worst, m.interaction_s);
     }
     let models: Vec<String> = r
         .methods
@@ -128,7 +130,7 @@ pub fn table(r: &Results) -> String {
                     session.iter().map(|t| format!("{:.2}", t.response.ratio())).collect::<Vec<_>>().join("/")
                 })
                 .collect();
-            format!("{:<28}{}", m.name, per.join("  "))
+            format!("{:<w$}{}", m.name, per.join("  "))
         })
         .collect();
     if !models.is_empty() {

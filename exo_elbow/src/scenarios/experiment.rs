@@ -48,6 +48,7 @@ pub fn exo_layout() -> StateLayout {
         dynamics_inputs: vec![0, 1, 2, 3],
         differences: vec![0, 1, 2, 3],
         control_copies: vec![],
+        context: vec![],
     }
 }
 
@@ -188,6 +189,8 @@ fn method_tag(method: &Method) -> u64 {
         Method::SingleTask(k) => 2 + *k as u64,
         Method::NoAssistance => 1000,
         Method::MultiTaskEtaInformed => 1001,
+        Method::MultiTaskSharedEtaModel => 1002,
+        Method::MultiTaskPhaseInput => 1003,
     }
 }
 
@@ -349,7 +352,8 @@ pub fn session_experiment_on(
             restart_noise: 0.1,
             fresh_restarts: config.fresh_restarts,
             seed: derived_seed(config.seed, method_tag(method), session as u64),
-            shared_model: false,
+            shared_model: method.models().0,
+            model_context: method.models().1,
         }
         .checked()?,
         optimizer: config.optimizer.clone(),
@@ -450,7 +454,14 @@ pub fn learn_session_on(
             reason: format!("task {} is not a training task", task.name),
         })?;
         if let Some(gp) = task.model.as_ref().and_then(|m| m.as_gp()) {
-            let response = crate::scenarios::sensitivity::control_sensitivity(config, spec, gp, learner.layout(), 0.1)?;
+            let response = crate::scenarios::sensitivity::control_sensitivity(
+                config,
+                spec,
+                gp,
+                learner.layout(),
+                task.eta.as_slice(),
+                0.1,
+            )?;
             sensitivity.push(TaskSensitivity { task: task.name.clone(), response });
         }
     }

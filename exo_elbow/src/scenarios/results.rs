@@ -2,6 +2,7 @@
 //! interaction and wall time, and the paper's comparison of the multi-task strategy with the
 //! other learned strategies.
 
+use crate::scenarios::scenario::{MULTI_TASK, is_paper_learned};
 use mtpilco_core::{Error, Result};
 use serde::{Deserialize, Serialize};
 
@@ -93,10 +94,9 @@ pub fn compare_multitask(results: &Results) -> Result<Vec<Comparison>> {
     let multi = results
         .methods
         .iter()
-        .find(|m| m.name == "multi-task")
+        .find(|m| m.name == MULTI_TASK)
         .ok_or_else(|| lacks("has no method multi-task".into()))?;
-    let others: Vec<_> =
-        results.methods.iter().filter(|m| m.name != "multi-task" && m.name != "no-assistance").collect();
+    let others: Vec<_> = results.methods.iter().filter(|m| m.name != MULTI_TASK && is_paper_learned(&m.name)).collect();
     if others.is_empty() {
         return Err(lacks("has no learned strategy besides multi-task".into()));
     }

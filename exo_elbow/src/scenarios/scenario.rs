@@ -6,6 +6,7 @@ use crate::trial::task::ExoTask;
 use crate::user::params::{ExoParams, in_range, invalid};
 use mtpilco_core::error::{Checked, Validate};
 use mtpilco_core::optim::{CheckedOptimizer, Lbfgs, checked_optimizer};
+use mtpilco_core::rollout::propagate::ModelContext;
 use mtpilco_core::{Error, Result};
 use serde::{Deserialize, Serialize};
 
@@ -130,6 +131,18 @@ pub enum ExtraMethod {
     /// The multi-task strategy with η also among the base policy's inputs:
     /// u = η·π̄([x; η]) (η-scaled and η-informed).
     EtaInformed,
+    /// The multi-task strategy learned on one dynamics model of all training tasks' data, η
+    /// one of its inputs (Deisenroth, Englert, Peters & Fox 2014), instead of one model per
+    /// task.
+    SharedEtaModel,
+    /// The multi-task strategy whose dynamics models also take the step index, the phase of
+    /// the reference every trial shows.
+    PhaseInput,
+}
+
+impl ExtraMethod {
+    /// Every method beyond the paper, in the order of their rows.
+    pub const ALL: [ExtraMethod; 3] = [ExtraMethod::EtaInformed, ExtraMethod::SharedEtaModel, ExtraMethod::PhaseInput];
 }
 
 fn default_user() -> String {
@@ -241,6 +254,8 @@ impl ScenarioConfig {
         m.push(Method::NoAssistance);
         m.extend(self.extra_methods.iter().map(|e| match e {
             ExtraMethod::EtaInformed => Method::MultiTaskEtaInformed,
+            ExtraMethod::SharedEtaModel => Method::MultiTaskSharedEtaModel,
+            ExtraMethod::PhaseInput => Method::MultiTaskPhaseInput,
         }));
         m
     }
@@ -293,23 +308,45 @@ pub enum Method {
     NoAssistance,
     /// Beyond the paper: the multi-task strategy with η also a policy input.
     MultiTaskEtaInformed,
+    /// Beyond the paper: the multi-task strategy on one dynamics model of all tasks, η among
+    /// its inputs.
+    MultiTaskSharedEtaModel,
+    /// Beyond the paper: the multi-task strategy with the step index among its models' inputs.
+    MultiTaskPhaseInput,
+}
+
+/// The names of the methods every report sorts by: the paper's method, its baseline, and the
+/// mark of a method beyond the paper (reported beside the paper's, counted apart).
+pub const MULTI_TASK: &str = "multi-task";
+pub const NO_ASSISTANCE: &str = "no-assistance";
+pub const BEYOND_THE_PAPER: &str = "(beyond the paper)";
+
+/// Whether `method` is one of the paper's learned strategies (multi-task or single-task), the
+/// ones the paper's comparison is made among.
+pub fn is_paper_learned(method: &str) -> bool {
+    method != NO_ASSISTANCE && !method.ends_with(BEYOND_THE_PAPER)
 }
 
 impl Method {
     /// The name in reports: "multi-task", "single-task `<task>`", "no-assistance".
     pub fn name(&self, config: &ScenarioConfig) -> String {
         match self {
-            Method::MultiTask => "multi-task".into(),
+            Method::MultiTask => MULTI_TASK.into(),
             Method::SingleTask(k) => format!("single-task {}", config.train[*k].name),
-            Method::NoAssistance => "no-assistance".into(),
-            Method::MultiTaskEtaInformed => "multi-task eta-informed (beyond the paper)".into(),
+            Method::NoAssistance => NO_ASSISTANCE.into(),
+            Method::MultiTaskEtaInformed => format!("multi-task eta-informed {BEYOND_THE_PAPER}"),
+            Method::MultiTaskSharedEtaModel => format!("multi-task shared η-model {BEYOND_THE_PAPER}"),
+            Method::MultiTaskPhaseInput => format!("multi-task phase input {BEYOND_THE_PAPER}"),
         }
     }
 
     /// The training tasks it learns on.
     pub fn training_tasks(&self, config: &ScenarioConfig) -> Vec<usize> {
         match self {
-            Method::MultiTask | Method::MultiTaskEtaInformed => (0..config.train.len()).collect(),
+            Method::MultiTask
+            | Method::MultiTaskEtaInformed
+            | Method::MultiTaskSharedEtaModel
+            | Method::MultiTaskPhaseInput => (0..config.train.len()).collect(),
             Method::SingleTask(k) => vec![*k],
             Method::NoAssistance => vec![],
         }
@@ -320,10 +357,23 @@ impl Method {
         *self == Method::MultiTaskEtaInformed
     }
 
+    /// Whether its tasks share one dynamics model, and the inputs its models take beyond the
+    /// state and the pressure.
+    pub fn models(&self) -> (bool, Vec<ModelContext>) {
+        match self {
+            Method::MultiTaskSharedEtaModel => (true, vec![ModelContext::Task]),
+            Method::MultiTaskPhaseInput => (false, vec![ModelContext::Step]),
+            _ => (false, vec![]),
+        }
+    }
+
     /// The task parameter the strategy is given on a task.
     pub fn eta(&self, task: &TaskSpec) -> f64 {
         match self {
-            Method::MultiTask | Method::MultiTaskEtaInformed => task.eta,
+            Method::MultiTask
+            | Method::MultiTaskEtaInformed
+            | Method::MultiTaskSharedEtaModel
+            | Method::MultiTaskPhaseInput => task.eta,
             Method::SingleTask(_) | Method::NoAssistance => 1.0,
         }
     }

@@ -5,7 +5,7 @@ use crate::scenarios::scenario::{ScenarioConfig, TaskSpec};
 use crate::trial::STEPS;
 use crate::user::sim::ExoSim;
 use mtpilco_core::Result;
-use mtpilco_core::rollout::propagate::StateLayout;
+use mtpilco_core::rollout::propagate::{StateLayout, context_values};
 use mtpilco_core::system::{System, Trajectory};
 use nalgebra::DVector;
 use rand::SeedableRng;
@@ -32,12 +32,14 @@ impl ControlSensitivity {
 /// next two steps when the pressure of step k alone is `du` MPa instead of 0: by the
 /// simulator (the same noise with and without), and by `model` (its predicted means, two
 /// steps, the model state's previous pressure following the control when the scenario keeps
-/// it, each entry a change or a level as `layout` says). Both averaged over the steps.
+/// it, each entry a change or a level as `layout` says, the layout's context inputs read from
+/// the task parameter `eta` and the step). Both averaged over the steps.
 pub fn control_sensitivity(
     config: &ScenarioConfig,
     task: &TaskSpec,
     model: &mtpilco_core::gp::GpPosterior,
     layout: &StateLayout,
+    eta: &[f64],
     du: f64,
 ) -> Result<ControlSensitivity> {
     let params = config.user_params()?;
@@ -50,10 +52,11 @@ pub fn control_sensitivity(
     };
     let base = trial(None)?;
     // Two model steps from x_k with controls (u_k, 0): the predicted E_b at k + 2.
-    let predict = |x: &[f64], u: f64| -> f64 {
-        let step = |x: &[f64], u: f64| -> Vec<f64> {
+    let predict = |x: &[f64], u: f64, k: usize| -> f64 {
+        let step = |x: &[f64], u: f64, t: usize| -> Vec<f64> {
             let mut input = x.to_vec();
             input.push(u);
+            input.extend(context_values(layout, eta, t));
             let (m, _) = model.predict(&DVector::from_vec(input));
             let mut next: Vec<f64> =
                 (0..4).map(|d| if layout.differences.contains(&d) { x[d] + m[d] } else { m[d] }).collect();
@@ -62,13 +65,13 @@ pub fn control_sensitivity(
             }
             next
         };
-        step(&step(x, u), 0.0)[2]
+        step(&step(x, u, k), 0.0, k + 1)[2]
     };
     let (mut m, mut s) = (0.0, 0.0);
     let steps = STEPS - 1;
     for k in 0..steps {
         let x = &base.states[k];
-        m += 100.0 * (predict(x, du) - predict(x, 0.0)) / steps as f64;
+        m += 100.0 * (predict(x, du, k) - predict(x, 0.0, k)) / steps as f64;
         let on = trial(Some(k))?;
         let end = (k + 2).min(STEPS);
         s += 100.0 * (on.states[end][2] - base.states[end][2]) / steps as f64;

@@ -44,6 +44,7 @@ pub fn pendulum_layout() -> StateLayout {
         dynamics_inputs: vec![1, 2, 3],
         differences: vec![0, 1],
         control_copies: vec![],
+        context: vec![],
     }
 }
 

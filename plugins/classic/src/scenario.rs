@@ -87,6 +87,7 @@ pub fn swingup_layout() -> StateLayout {
         dynamics_inputs: vec![0, 1, 2, 4, 5],
         differences: vec![0, 1, 2, 3],
         control_copies: vec![],
+        context: vec![],
     }
 }
 

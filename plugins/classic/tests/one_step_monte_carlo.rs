@@ -30,8 +30,8 @@ fn check(
 ) {
     let eta = DVector::from_element(1, 1.0);
     let control = |mm: &DVector<f64>, ss: &DMatrix<f64>| EtaScaling.moments(policy, &eta, mm, ss, false);
-    let next =
-        propagate_step(&GaussianState::fixed(m.clone(), s.clone(), 0), layout, &model.posterior, &control).unwrap();
+    let next = propagate_step(&GaussianState::fixed(m.clone(), s.clone(), 0), layout, &model.posterior, &control, &[])
+        .unwrap();
     let d = m.len();
     let chol = s.clone().cholesky().unwrap().l();
     let mut rng = StdRng::seed_from_u64(77);
@@ -105,7 +105,7 @@ fn cart_pole_step_agrees_with_monte_carlo() {
     let sc = CartPoleScenario::new(4, 0.0).unwrap();
     let mut system = sc.system.clone();
     let trials = random_trials(&mut system, 10.0, 2, 40, 5);
-    let (x, y) = training_set(&sc.layout, &trials).unwrap();
+    let (x, y) = training_set(&sc.layout, &trials, &[]).unwrap();
     let model = GpModel::fit(x, &y, &TrainOptions::default(), "cart-pole").unwrap();
     check(&sc.layout, &model, &sc.policy, &sc.m0, &sc.s0, "cart-pole", 0.1);
     // With a linear policy [x, u] is exactly Gaussian: then every moment must agree to
@@ -122,7 +122,7 @@ fn pendulum_step_agrees_with_monte_carlo() {
     let mut p = Pendulum::default();
     let layout = mtpilco_classic::pendulum_layout();
     let trials = random_trials(&mut p, 2.5, 3, 30, 9);
-    let (x, y) = training_set(&layout, &trials).unwrap();
+    let (x, y) = training_set(&layout, &trials, &[]).unwrap();
     let model = GpModel::fit(x, &y, &TrainOptions::default(), "pendulum").unwrap();
     let mut rng = StdRng::seed_from_u64(3);
     let policy = RbfPolicy::new(RbfPolicyData {
