@@ -61,18 +61,24 @@ pub fn csv(r: &Results) -> String {
 }
 
 /// One block of a table: a title over the task columns (unseen ones starred), then a row
-/// per method with its cells; the first column is as wide as the longest method name.
+/// per method with its cells; the first column is as wide as the longest method name (a
+/// longer title gets a line of its own), the others 16 or as wide as their longest cell.
 pub fn grid(s: &mut String, title: &str, tasks: &[(String, bool)], rows: &[(String, Vec<String>)]) {
     let width = rows.iter().map(|(m, _)| m.chars().count() + 2).chain([28]).max().unwrap_or(28);
-    let _ = write!(s, "\n{title:<width$}");
+    let cell = rows.iter().flat_map(|(_, c)| c.iter().map(|c| c.chars().count() + 2)).chain([16]).max().unwrap_or(16);
+    if title.chars().count() < width {
+        let _ = write!(s, "\n{title:<width$}");
+    } else {
+        let _ = write!(s, "\n{title}\n{:width$}", "");
+    }
     for (t, training) in tasks {
-        let _ = write!(s, "{:>16}", format!("{t}{}", if *training { "" } else { "*" }));
+        let _ = write!(s, "{:>cell$}", format!("{t}{}", if *training { "" } else { "*" }));
     }
     s.push('\n');
     for (m, cells) in rows {
         let _ = write!(s, "{m:<width$}");
         for c in cells {
-            let _ = write!(s, "{c:>16}");
+            let _ = write!(s, "{c:>cell$}");
         }
         s.push('\n');
     }
