@@ -357,6 +357,17 @@ pub fn means(s: &Summary) -> Results {
     }
 }
 
+/// The distinct items, in the order they first appear.
+fn first_seen<T: PartialEq>(items: impl Iterator<Item = T>) -> Vec<T> {
+    let mut v = vec![];
+    for x in items {
+        if !v.contains(&x) {
+            v.push(x);
+        }
+    }
+    v
+}
+
 /// The printed summary.
 pub fn table(s: &Summary) -> String {
     let mut out = format!(
@@ -366,24 +377,15 @@ pub fn table(s: &Summary) -> String {
         s.seeds.iter().map(u64::to_string).collect::<Vec<_>>().join(", "),
         s.wall_s
     );
-    let tasks: Vec<(String, bool)> = {
-        let mut v: Vec<(String, bool)> = vec![];
-        for c in &s.cells {
-            if !v.iter().any(|(t, _)| *t == c.task) {
-                v.push((c.task.clone(), c.training));
-            }
-        }
-        v
-    };
-    let methods: Vec<String> = {
-        let mut v: Vec<String> = vec![];
-        for c in &s.cells {
-            if !v.contains(&c.method) {
-                v.push(c.method.clone());
-            }
-        }
-        v
-    };
+    // Each task with the training flag of its first cell (the multi-task strategy's).
+    let tasks: Vec<(String, bool)> = first_seen(s.cells.iter().map(|c| c.task.clone()))
+        .into_iter()
+        .map(|t| {
+            let training = s.cells.iter().find(|c| c.task == t).is_some_and(|c| c.training);
+            (t, training)
+        })
+        .collect();
+    let methods = first_seen(s.cells.iter().map(|c| c.method.clone()));
     let block = |out: &mut String, title: &str, cell: &dyn Fn(&CellSummary) -> String| {
         let rows: Vec<(String, Vec<String>)> = methods
             .iter()
@@ -410,15 +412,7 @@ pub fn table(s: &Summary) -> String {
         "\non the means over subjects: multi-task lowest of the paper's learned strategies in {} of {} %MVC cells ({} of {} on unseen tasks), lowest EMG cost on {} of {} tasks",
         m.multi_cells, m.cells, m.multi_unseen_cells, m.unseen_cells, m.multi_cost_tasks, m.tasks
     );
-    let others: Vec<String> = {
-        let mut v: Vec<String> = vec![];
-        for p in &s.paired {
-            if !v.contains(&p.other) {
-                v.push(p.other.clone());
-            }
-        }
-        v
-    };
+    let others = first_seen(s.paired.iter().map(|p| p.other.clone()));
     for figure in ["biceps %MVC", "triceps %MVC", "EMG cost"] {
         let rows: Vec<(String, Vec<String>)> = others
             .iter()
