@@ -39,6 +39,9 @@ pub struct CellSummary {
     pub cost_lowest: usize,
     /// Largest tracking error over the seeds (% of the amplitude).
     pub max_tracking_error_pct: f64,
+    /// Mean over the seeds of each seed's largest tracking error (% of the amplitude).
+    #[serde(default)]
+    pub mean_max_tracking_error_pct: f64,
 }
 
 /// What the paper's comparison gives in one seed.
@@ -226,6 +229,10 @@ pub fn summarize(scenario: &str, results: &[Results], wall_s: f64) -> Result<Sum
                 triceps_lowest: count(|x| x.triceps_mvc.mean)?,
                 cost_lowest: count(|x| x.mean_cost)?,
                 max_tracking_error_pct: per.iter().map(|x| x.max_tracking_error_pct).fold(0.0, f64::max),
+                mean_max_tracking_error_pct: Stat::of(
+                    &per.iter().map(|x| x.max_tracking_error_pct).collect::<Vec<_>>(),
+                )
+                .mean,
             });
         }
     }
@@ -405,7 +412,9 @@ pub fn table(s: &Summary) -> String {
     block(&mut out, "biceps %MVC", &|c| mvc(c.biceps_mvc, c.biceps_interval, c.biceps_lowest, &c.method));
     block(&mut out, "triceps %MVC", &|c| mvc(c.triceps_mvc, c.triceps_interval, c.triceps_lowest, &c.method));
     block(&mut out, "EMG cost per repetition", &|c| format!("{:.3}{}", c.cost.mean, n(c.cost_lowest, &c.method)));
-    block(&mut out, "max tracking error %", &|c| format!("{:.1}", c.max_tracking_error_pct));
+    block(&mut out, "max tracking error %: mean over subjects (worst subject)", &|c| {
+        format!("{:.1} ({:.1})", c.mean_max_tracking_error_pct, c.max_tracking_error_pct)
+    });
     let m = &s.on_means;
     let _ = writeln!(
         out,
