@@ -122,7 +122,9 @@ fn sensor_and_pneumatic_faults_stop_within_their_deadlines() {
     // so nothing on the host sees it (the wiring check before a session must).
     case(FaultKind::ChannelSwap, 0.0, 1.0, Expect::Unseen);
     case(FaultKind::EncoderJump, 0.6, 1.0, Expect::Stop("encoder", 0.04));
-    case(FaultKind::EncoderSign, 0.0, 1.0, Expect::Stop("range of motion", 0.04));
+    // A sign flip jumps the reading by twice the angle: the device's own encoder check
+    // latches it in the same tick the host's range-of-motion check would see it.
+    case(FaultKind::EncoderSign, 0.0, 1.0, Expect::Stop("encoder", 0.04));
     // 0.3 s of one reading once the expected pressure has moved 0.1 MPa from it (here within
     // the first control period after the onset).
     case(FaultKind::PressureStuck, 0.0, 1.0, Expect::Stop("measured pressure stuck", 0.6));

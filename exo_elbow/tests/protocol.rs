@@ -23,7 +23,7 @@ fn message(kind: u8, v: [u64; 8]) -> Message {
         ttl_ms: w16(4),
         slew_kpa_s: w16(5),
     };
-    match kind % 16 {
+    match kind % 18 {
         0 => Message::Hello { nonce: w32(0) },
         1 => Message::Config(config),
         2 => Message::Arm { config_crc: w32(1) },
@@ -48,6 +48,7 @@ fn message(kind: u8, v: [u64; 8]) -> Message {
             hw_p_cap: w16(3),
             boot_id: w32(4),
             fw_hash: w32(5),
+            session: w32(6),
         },
         11 => Message::ConfigAck { config, config_crc: w32(7) },
         12 => {
@@ -75,7 +76,9 @@ fn message(kind: u8, v: [u64; 8]) -> Message {
             pass: v[1] & 1 == 1,
             values: [w32(2) as i32, w32(3) as i32, w32(4) as i32, w32(5) as i32],
         },
-        _ => Message::TimeSyncReply { t1: v[0], t2: v[1], t3: v[2] },
+        15 => Message::TimeSyncReply { t1: v[0], t2: v[1], t3: v[2] },
+        16 => Message::Close,
+        _ => Message::Ack { kind: v[0] as u8, seq: w32(1), result: v[2] as u8, detail: w32(3) },
     }
 }
 
@@ -96,7 +99,7 @@ proptest! {
     #![proptest_config(ProptestConfig::with_cases(4000))]
 
     #[test]
-    fn every_message_survives_encode_and_decode(kind in 0u8..16, v in any::<[u64; 8]>(), session in any::<u32>(), seq in any::<u32>()) {
+    fn every_message_survives_encode_and_decode(kind in 0u8..18, v in any::<[u64; 8]>(), session in any::<u32>(), seq in any::<u32>()) {
         let frame = Frame { session, seq, message: message(kind, v) };
         let bytes = wire(&frame);
         prop_assert!(bytes.len() <= MAX_WIRE);

@@ -268,6 +268,16 @@ impl Emulator {
         self.firmware.read_at_us = None;
     }
 
+    /// One datagram from the host arriving at `now_us` (read at `late_now_us` if the emulator
+    /// woke late): whole frames only.
+    pub fn receive_datagram(&mut self, bytes: &[u8], now_us: u64, late_now_us: Option<u64>) {
+        self.firmware.read_at_us = late_now_us;
+        if let Some(bytes) = self.injector.to_device(bytes, now_us) {
+            self.firmware.receive_datagram(&bytes, now_us);
+        }
+        self.firmware.read_at_us = None;
+    }
+
     /// Runs every tick that ends at or before `now_us`.
     pub fn advance_to(&mut self, now_us: u64) {
         loop {

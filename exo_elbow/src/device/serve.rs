@@ -10,7 +10,9 @@ use std::time::{Duration, Instant};
 pub enum ServeLink {
     /// A pseudo-terminal pair: the emulator keeps the master, a host opens the slave's path.
     Pty { master: serialport::TTYPort, path: String },
-    /// A UDP socket; the emulator answers the address it last heard from.
+    /// A UDP socket, bound to the peer whose HELLO opened the session: while that session
+    /// is live, datagrams from any other peer are dropped and counted; the device answers
+    /// only its peer.
     Udp { socket: std::net::UdpSocket, peer: Option<std::net::SocketAddr>, clock: Instant },
 }
 
@@ -43,32 +45,28 @@ impl ServeLink {
         }
     }
 
-    fn read(&mut self, buf: &mut [u8], timeout: Duration) -> io::Result<usize> {
+    /// Reads what arrives within `timeout`: its length, and over UDP the datagram's sender.
+    fn read(&mut self, buf: &mut [u8], timeout: Duration) -> io::Result<(usize, Option<std::net::SocketAddr>)> {
         match self {
             Self::Pty { master, .. } => {
                 use serialport::SerialPort;
                 let timeout = timeout.max(Duration::from_micros(100));
                 master.set_timeout(timeout).map_err(io::Error::other)?;
                 match master.read(buf) {
-                    Ok(n) => Ok(n),
-                    Err(e) if matches!(e.kind(), ErrorKind::TimedOut | ErrorKind::WouldBlock) => Ok(0),
+                    Ok(n) => Ok((n, None)),
+                    Err(e) if matches!(e.kind(), ErrorKind::TimedOut | ErrorKind::WouldBlock) => Ok((0, None)),
                     // No host on the other end (EIO): wait as a device would.
                     Err(e) if host_gone(&e) => {
                         std::thread::sleep(timeout);
-                        Ok(0)
+                        Ok((0, None))
                     }
                     Err(e) => Err(e),
                 }
             }
-            Self::Udp { socket, peer, clock } => {
+            Self::Udp { socket, clock, .. } => {
                 let deadline = clock.elapsed().as_secs_f64() + timeout.as_secs_f64();
-                match crate::host::transport::recv_datagram(socket, buf, *clock, deadline)? {
-                    Some((n, from)) => {
-                        *peer = Some(from);
-                        Ok(n)
-                    }
-                    None => Ok(0),
-                }
+                Ok(crate::host::transport::recv_datagram(socket, buf, *clock, deadline)?
+                    .map_or((0, None), |(n, from)| (n, Some(from))))
             }
         }
     }
@@ -96,6 +94,36 @@ impl ServeLink {
     }
 }
 
+/// Hands what arrived from `from` to the emulator at `at_us` (`late_now_us`: the time it was
+/// read, if the emulator woke late): over UDP only from the live session's peer, and the peer
+/// of an accepted HELLO becomes the session's.
+fn deliver(
+    emulator: &mut Emulator,
+    link: &mut ServeLink,
+    bytes: &[u8],
+    from: Option<std::net::SocketAddr>,
+    at_us: u64,
+    late_now_us: Option<u64>,
+) {
+    if let (ServeLink::Udp { peer, .. }, Some(from)) = (&mut *link, from) {
+        if peer.is_some_and(|p| p != from) && emulator.firmware.session_live(at_us) {
+            emulator.firmware.count_foreign_peer();
+            return;
+        }
+        let before = emulator.firmware.session();
+        emulator.receive_datagram(bytes, at_us, late_now_us);
+        let after = emulator.firmware.session();
+        if after != 0 && after != before {
+            *peer = Some(from);
+        }
+        return;
+    }
+    match late_now_us {
+        Some(now) => emulator.receive_late(bytes, at_us, now),
+        None => emulator.receive(bytes, at_us),
+    }
+}
+
 /// Whether an I/O error on the pseudo-terminal's master only says no host has the slave open
 /// (EIO, or a broken pipe).
 fn host_gone(e: &io::Error) -> bool {
@@ -119,10 +147,10 @@ pub fn serve(mut emulator: Emulator, mut link: ServeLink, seconds: Option<f64>) 
             // before the event that is due, as a device's UART would have taken them, so they
             // are taken at its time before it runs; else a late wake-up latches the watchdog
             // on a host that fed it (seen as rare arm refusals in tests/device_kill.rs).
-            let n = link.read(&mut buf, Duration::ZERO)?;
+            let (n, from) = link.read(&mut buf, Duration::ZERO)?;
             if n > 0 {
                 received_at = received_at.max(next.as_micros() as u64);
-                emulator.receive_late(&buf[..n], received_at, now.as_micros() as u64);
+                deliver(&mut emulator, &mut link, &buf[..n], from, received_at, Some(now.as_micros() as u64));
             }
             emulator.advance_to(now.as_micros() as u64);
             let out = emulator.take_output();
@@ -134,11 +162,11 @@ pub fn serve(mut emulator: Emulator, mut link: ServeLink, seconds: Option<f64>) 
             }
             continue;
         }
-        let n = link.read(&mut buf, next - now)?;
+        let (n, from) = link.read(&mut buf, next - now)?;
         if n > 0 {
             let at = start.elapsed().as_micros() as u64;
             received_at = at;
-            emulator.receive(&buf[..n], at);
+            deliver(&mut emulator, &mut link, &buf[..n], from, at, None);
             let out = emulator.take_output();
             link.write(&out)?;
             for e in emulator.firmware.take_events() {

@@ -7,6 +7,7 @@ use serde::{Deserialize, Serialize};
 
 /// Counters of a receiving side, written with every session.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default)]
 pub struct LinkCounters {
     pub accepted: u64,
     pub oversize: u64,
@@ -19,6 +20,13 @@ pub struct LinkCounters {
     pub duplicate_or_old: u64,
     /// Frames skipped by sequence gaps (sent by the other side, never received).
     pub gaps: u64,
+    /// HELLOs a device refused because a session was live (a duplicate, a replay, a second
+    /// host).
+    pub hello_refused: u64,
+    /// COMMANDs of the session a device refused: a ttl of 0, or a host time stale or ahead.
+    pub command_refused: u64,
+    /// Datagrams from a peer that is not the live session's, dropped unread (UDP).
+    pub foreign_peer: u64,
 }
 
 impl LinkCounters {
@@ -44,6 +52,9 @@ impl LinkCounters {
             + self.payload
             + self.stale_session
             + self.duplicate_or_old
+            + self.hello_refused
+            + self.command_refused
+            + self.foreign_peer
     }
 }
 
@@ -67,6 +78,12 @@ impl SequenceGate {
     pub fn open(&mut self, session: u32) {
         self.session = Some(session);
         self.last = None;
+    }
+
+    /// Accepts frames of `session` newer than `seq` from now on (the frame that opened it).
+    pub fn open_after(&mut self, session: u32, seq: u32) {
+        self.session = Some(session);
+        self.last = Some(seq);
     }
 
     /// Forgets the session (frames are refused until [`SequenceGate::open`]).

@@ -104,7 +104,9 @@ impl std::fmt::Display for Fault {
             Fault::Encoder { why } => write!(f, "encoder: {why}"),
             Fault::Emg { channel, why } => write!(f, "EMG channel {channel}: {why}"),
             Fault::LateTicks { count } => write!(f, "{count} late control ticks in a row"),
-            Fault::Device { bits } => write!(f, "device reports fault bits 0x{bits:08x}"),
+            Fault::Device { bits } => {
+                write!(f, "device reports fault bits 0x{bits:08x} ({})", crate::wire::protocol::fault::names(*bits))
+            }
         }
     }
 }

@@ -1,4 +1,4 @@
-//! The device protocol, version 1: fixed little-endian payloads in a versioned, checked frame,
+//! The device protocol, version 2: fixed little-endian payloads in a versioned, checked frame,
 //! so that a firmware can be written from the tables in the book's hardware chapter alone.
 //!
 //! Wire frame = COBS(body) · 0x00. Body = `ver` u8 · `type` u8 · `len` u16 · `session` u32 ·
@@ -17,8 +17,19 @@ use crate::wire::crc32c::crc32c;
 pub const WATCHDOG_MAX_MS: u16 = 100;
 pub const WATCHDOG_MIN_MS: u16 = 40;
 
-/// The protocol version this host and the emulator speak.
-pub const VERSION: u8 = 1;
+/// The protocol version this host and the emulator speak. Version 2: the device chooses the
+/// session (a recorded HELLO yields a new one), HELLO_ACK names it, ACK answers every
+/// state-changing request, CLOSE ends a session.
+pub const VERSION: u8 = 2;
+
+/// How long a session stays live after its last accepted frame (ms): while live, a HELLO from
+/// anyone is refused, so neither a duplicate nor a replay nor a second host can take over.
+pub const SESSION_HOLD_MS: u16 = 500;
+
+/// How far ahead of the device's estimate of host time a COMMAND's `host_time_us` may be (µs)
+/// once the clock is synced: the estimate's own error (drift over the sync window, jitter of
+/// the fastest ping) stays well below it.
+pub const FUTURE_TOLERANCE_US: u64 = 5_000;
 /// Header bytes before the payload.
 pub const HEADER_LEN: usize = 12;
 /// The largest payload a frame may carry.
@@ -82,9 +93,10 @@ pub struct DeviceConfig {
     pub rom_max: i32,
     /// Communication watchdog: no valid command for this long → vent and latch (ms).
     pub watchdog_ms: u16,
-    /// A command older than this on arrival is not applied (ms).
+    /// The longest a command is applied after its arrival (ms); a COMMAND's own `ttl_ms`
+    /// may shorten it.
     pub ttl_ms: u16,
-    /// Largest rise of the applied pressure (kPa/s).
+    /// Largest change of the applied set-point, up or down (kPa/s); venting is immediate.
     pub slew_kpa_s: u16,
 }
 
@@ -151,17 +163,48 @@ pub mod status {
     pub const TRIAL_RUNNING: u16 = 1 << 7;
 }
 
-/// Fault bits, latched on the device until a `ClearFault` whose cause is gone.
+/// Fault bits, latched on the device until a `ClearFault` whose cause is gone; each latch
+/// vents at once and sends one FAULT whose `detail` is given here.
 pub mod fault {
+    /// No accepted COMMAND for `watchdog_ms` since CONFIG (detail: ms since the last one).
     pub const WATCHDOG: u32 = 1 << 0;
+    /// The E-stop is pressed (detail: 0); its cause is present while it stays pressed.
     pub const ESTOP: u32 = 1 << 1;
+    /// Measured pressure above the configured cap + 0.05 MPa (detail: measured, 0.1 kPa).
     pub const OVER_PRESSURE: u32 = 1 << 2;
+    /// The encoder reports an error, or two readings 20 ms apart differ by more than
+    /// [`super::ENCODER_JUMP_CDEG`] (detail: the jump in 0.01°, u32::MAX for an error).
     pub const ENCODER: u32 = 1 << 3;
+    /// Armed with the joint outside [`rom_min`, `rom_max`] (detail: the angle, 0.01°, i32).
     pub const RANGE_OF_MOTION: u32 = 1 << 4;
+    /// Armed, the measured pressure more than 0.1 MPa below the applied set-point for
+    /// [`super::SUPPLY_MS`] (detail: measured, 0.1 kPa).
     pub const SUPPLY: u32 = 1 << 5;
+    /// The device restarted other than from power-on (brown-out, its own watchdog); latched
+    /// from the boot (detail: the boot id before).
     pub const RESET: u32 = 1 << 6;
+    /// The stored configuration no longer matches its CRC (detail: the CRC recomputed); the
+    /// configuration is dropped.
     pub const CONFIG: u32 = 1 << 7;
+
+    /// The chapter's names of the bits set in `bits`, comma-separated.
+    pub fn names(bits: u32) -> String {
+        const NAMES: [&str; 8] =
+            ["watchdog", "E-stop", "over-pressure", "encoder", "range of motion", "supply", "reset", "configuration"];
+        let mut out: Vec<String> =
+            NAMES.iter().enumerate().filter(|(i, _)| bits & (1 << i) != 0).map(|(_, n)| n.to_string()).collect();
+        if bits >> 8 != 0 {
+            out.push(format!("unknown 0x{:x}", bits & !0xff));
+        }
+        out.join(", ")
+    }
 }
+
+/// An encoder jump the device calls a fault (0.01°; 0.5 rad): no arm moves that far in 20 ms.
+pub const ENCODER_JUMP_CDEG: i32 = 2865;
+/// How long the set-point may stay unreached before SUPPLY latches (ms): longer than the
+/// valve's step response and the host's own check (0.3 s), so the host sees it first.
+pub const SUPPLY_MS: u16 = 500;
 
 /// Self-test kinds.
 pub mod selftest {
@@ -172,6 +215,33 @@ pub mod selftest {
     pub const CLAMP: u8 = 2;
 }
 
+/// What an ACK's `result` (and a refused request) says: 0 done, else why not.
+pub mod refusal {
+    pub const DONE: u8 = 0;
+    /// CONFIG: `p_cap` is 0 or above the device's `hw_p_cap` (detail: the device's cap).
+    pub const CAP: u8 = 1;
+    /// CONFIG: `rom_min` ≥ `rom_max` (detail: 0).
+    pub const ROM: u8 = 2;
+    /// CONFIG: `watchdog_ms` outside [40, 100] (detail: the bounds, min · max << 16).
+    pub const WATCHDOG: u8 = 3;
+    /// CONFIG: `ttl_ms` 0 or not below `watchdog_ms` (detail: `watchdog_ms`).
+    pub const TTL: u8 = 4;
+    /// CONFIG: `slew` 0 (detail: 0).
+    pub const SLEW: u8 = 5;
+    /// ARM: no configuration accepted in this session.
+    pub const NOT_CONFIGURED: u8 = 16;
+    /// ARM: `config_crc` is not the stored configuration's (detail: the stored CRC).
+    pub const CONFIG_CRC: u8 = 17;
+    /// ARM: a fault is latched (detail: the fault bits).
+    pub const FAULT_LATCHED: u8 = 18;
+    /// ARM: no TIME_SYNC yet in this session, so command times cannot be checked.
+    pub const NOT_SYNCED: u8 = 19;
+    /// ARM: the joint is outside the configured range of motion (detail: angle, 0.01°, as i32).
+    pub const OUTSIDE_ROM: u8 = 20;
+    /// CLEAR_FAULT: some requested bits stay latched, their cause present (detail: those bits).
+    pub const CAUSE_PRESENT: u8 = 21;
+}
+
 /// Marks in a session (the emulator's simulated user reads them; a firmware echoes them).
 pub mod mark {
     pub const TRIAL_START: u8 = 1;
@@ -180,7 +250,7 @@ pub mod mark {
     pub const MVC: u8 = 3;
 }
 
-/// Every message of protocol v1.
+/// Every message of protocol v2.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Message {
     // Host → device.
@@ -198,6 +268,9 @@ pub enum Message {
         host_time_us: u64,
     },
     Disarm,
+    /// Ends the session: the device vents, forgets the configuration and the session, and a
+    /// HELLO is taken at once.
+    Close,
     ClearFault {
         mask: u32,
     },
@@ -223,7 +296,7 @@ pub enum Message {
         boot_id: u32,
         fw_hash: u32,
     },
-    /// The device's identity (also after a BOOT the host missed).
+    /// The device's identity (also after a BOOT the host missed) and the session it chose.
     HelloAck {
         nonce: u32,
         fw_version: u16,
@@ -231,6 +304,15 @@ pub enum Message {
         hw_p_cap: u16,
         boot_id: u32,
         fw_hash: u32,
+        session: u32,
+    },
+    /// The answer to CONFIG (when refused), ARM, DISARM, CLEAR_FAULT and CLOSE: the request's
+    /// type and sequence number, [`refusal`] code and detail.
+    Ack {
+        kind: u8,
+        seq: u32,
+        result: u8,
+        detail: u32,
     },
     ConfigAck {
         config: DeviceConfig,
@@ -262,6 +344,7 @@ impl Message {
             Message::Arm { .. } => 0x03,
             Message::Command { .. } => 0x04,
             Message::Disarm => 0x05,
+            Message::Close => 0x0a,
             Message::ClearFault { .. } => 0x06,
             Message::SelfTest { .. } => 0x07,
             Message::TimeSync { .. } => 0x08,
@@ -273,6 +356,7 @@ impl Message {
             Message::Fault { .. } => 0x85,
             Message::SelfTestResult { .. } => 0x86,
             Message::TimeSyncReply { .. } => 0x87,
+            Message::Ack { .. } => 0x88,
         }
     }
 
@@ -288,13 +372,15 @@ impl Message {
             0x07 => 1,
             0x08 => 8,
             0x09 => 21,
+            0x0a => 0,
             0x81 => 8,
-            0x82 => 20,
+            0x82 => 24,
             0x83 => 20,
             0x84 => 4 + 8 + 40 + 8 + 4 + 4 + 2 + 4,
             0x85 => 8,
             0x86 => 18,
             0x87 => 24,
+            0x88 => 10,
             _ => return None,
         })
     }
@@ -310,7 +396,7 @@ impl Message {
                 w.u16(ttl_ms);
                 w.u64(host_time_us);
             }
-            Message::Disarm => {}
+            Message::Disarm | Message::Close => {}
             Message::ClearFault { mask } => w.u32(mask),
             Message::SelfTest { kind } => w.u8(kind),
             Message::TimeSync { t1 } => w.u64(t1),
@@ -326,13 +412,20 @@ impl Message {
                 w.u32(boot_id);
                 w.u32(fw_hash);
             }
-            Message::HelloAck { nonce, fw_version, device_id, hw_p_cap, boot_id, fw_hash } => {
+            Message::HelloAck { nonce, fw_version, device_id, hw_p_cap, boot_id, fw_hash, session } => {
                 w.u32(nonce);
                 w.u16(fw_version);
                 w.u32(device_id);
                 w.u16(hw_p_cap);
                 w.u32(boot_id);
                 w.u32(fw_hash);
+                w.u32(session);
+            }
+            Message::Ack { kind, seq, result, detail } => {
+                w.u8(kind);
+                w.u32(seq);
+                w.u8(result);
+                w.u32(detail);
             }
             Message::ConfigAck { config, config_crc } => {
                 config.write(w);
@@ -375,6 +468,7 @@ impl Message {
             0x03 => Message::Arm { config_crc: r.u32() },
             0x04 => Message::Command { cmd_id: r.u32(), p_target: r.u16(), ttl_ms: r.u16(), host_time_us: r.u64() },
             0x05 => Message::Disarm,
+            0x0a => Message::Close,
             0x06 => Message::ClearFault { mask: r.u32() },
             0x07 => Message::SelfTest { kind: r.u8() },
             0x08 => Message::TimeSync { t1: r.u64() },
@@ -394,6 +488,7 @@ impl Message {
                 hw_p_cap: r.u16(),
                 boot_id: r.u32(),
                 fw_hash: r.u32(),
+                session: r.u32(),
             },
             0x83 => Message::ConfigAck { config: DeviceConfig::read(r), config_crc: r.u32() },
             0x84 => {
@@ -429,6 +524,7 @@ impl Message {
                 Message::SelfTestResult { kind, pass, values }
             }
             0x87 => Message::TimeSyncReply { t1: r.u64(), t2: r.u64(), t3: r.u64() },
+            0x88 => Message::Ack { kind: r.u8(), seq: r.u32(), result: r.u8(), detail: r.u32() },
             _ => return None,
         })
     }
@@ -574,6 +670,15 @@ impl Decoder {
             Err(cobs::CobsError::TooLong) => Err(FrameError::Oversize),
             Err(cobs::CobsError::Malformed) => Err(FrameError::Framing),
         })
+    }
+
+    /// Drops a frame begun but not ended (a datagram's end: frames never span datagrams);
+    /// whether there was one.
+    pub fn reset(&mut self) -> bool {
+        let partial = self.len > 0 || self.overflow;
+        self.len = 0;
+        self.overflow = false;
+        partial
     }
 
     /// Feeds a chunk, handing every completed frame (or its error) to `out`.

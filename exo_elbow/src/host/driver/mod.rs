@@ -17,7 +17,8 @@ use crate::safety::supervisor::{ArmPermit, LinkHealth, SafetySupervisor, Supervi
 use crate::trial::limits::SafetyLimits;
 use crate::trial::{TICK, TICK_EMG_CAPACITY, TickSample};
 use crate::wire::protocol::{
-    self, BATCH_SAMPLES, Decoder, DeviceConfig, Frame, MAX_WIRE, Message, SensorBatch, fault, mark, selftest, status,
+    self, BATCH_SAMPLES, Decoder, DeviceConfig, Frame, MAX_WIRE, Message, SensorBatch, fault, mark, refusal, selftest,
+    status,
 };
 use mtpilco_core::{Error, Result};
 use serde::{Deserialize, Serialize};
@@ -79,7 +80,11 @@ pub struct Driver {
     transport: Box<dyn Transport>,
     decoder: Decoder,
     rx: SequenceGate,
+    /// The session the device chose (0 until its HELLO_ACK), and the state the HELLO nonces
+    /// are drawn from.
     session: u32,
+    nonce_state: u32,
+    hello_nonces: Vec<u32>,
     tx_seq: u32,
     supervisor: SafetySupervisor,
     config: DriverConfig,
@@ -108,6 +113,11 @@ pub struct Driver {
 /// Seconds between the fast loop's TIME_SYNC exchanges.
 const SYNC_PERIOD: f64 = 1.0;
 
+/// How long a handshake repeats its HELLO (s), and how often: a device refuses HELLOs for
+/// half a second after the last frame of a session a host left without CLOSE.
+const HELLO_WITHIN: f64 = 2.0;
+const HELLO_RETRY: f64 = 0.1;
+
 /// Seconds between reconnection attempts.
 const RECONNECT_RETRY: f64 = 0.2;
 
@@ -117,6 +127,25 @@ pub const POSTURE_TOLERANCE: f64 = 5.0 * std::f64::consts::PI / 180.0;
 
 /// Below this speed (rad/s; 6°/s) the arm is at rest.
 pub const REST_SPEED: f64 = 0.1;
+
+/// What an ACK's refusal code says, for an error message.
+pub fn refusal_name(code: u8) -> &'static str {
+    match code {
+        refusal::DONE => "done",
+        refusal::CAP => "p_cap is 0 or above the device's cap",
+        refusal::ROM => "rom_min is not below rom_max",
+        refusal::WATCHDOG => "watchdog_ms outside [40, 100]",
+        refusal::TTL => "ttl_ms is 0 or not below watchdog_ms",
+        refusal::SLEW => "slew is 0",
+        refusal::NOT_CONFIGURED => "not configured",
+        refusal::CONFIG_CRC => "config_crc is not the stored configuration's",
+        refusal::FAULT_LATCHED => "a fault is latched",
+        refusal::NOT_SYNCED => "no TIME_SYNC yet in this session",
+        refusal::OUTSIDE_ROM => "the joint is outside the range of motion",
+        refusal::CAUSE_PRESENT => "the cause of a latched fault is present",
+        _ => "an unknown refusal code",
+    }
+}
 
 fn link_error(what: &str, e: impl std::fmt::Display) -> Error {
     Error::Invalid { what: format!("device link: {what}"), reason: e.to_string() }
@@ -128,9 +157,10 @@ fn quiet_latch(faults: u32, device_status: u16) -> bool {
 }
 
 impl Driver {
-    /// Connects: a new session (HELLO with a fresh session id), the device's identity, and its
-    /// configuration sent and read back. The device is then inactive: streaming, vented.
-    pub fn connect(transport: Box<dyn Transport>, config: DriverConfig, session: u32) -> Result<Self> {
+    /// Connects: a new session (HELLO with a fresh nonce drawn from `nonce_seed`; the device
+    /// chooses the session), the device's identity, and its configuration sent and read back.
+    /// The device is then inactive: streaming, vented.
+    pub fn connect(transport: Box<dyn Transport>, config: DriverConfig, nonce_seed: u32) -> Result<Self> {
         let limits = config.limits.lowered(config.muscle_rating).map_err(|e| Error::Invalid {
             what: format!("driver.{}", e.field),
             reason: format!("{}: {}", e.value, e.reason),
@@ -169,7 +199,9 @@ impl Driver {
             transport,
             decoder: Decoder::default(),
             rx: SequenceGate::default(),
-            session,
+            session: 0,
+            nonce_state: nonce_seed | 1,
+            hello_nonces: vec![],
             tx_seq: 0,
             supervisor: SafetySupervisor::new(limits, EMG_RATE_HZ),
             config,
@@ -197,13 +229,46 @@ impl Driver {
         Ok(d)
     }
 
-    /// HELLO with this session's id, the device's identity, and the configuration sent and
-    /// read back.
+    /// A fresh HELLO nonce (xorshift32, never 0).
+    fn next_nonce(&mut self) -> u32 {
+        let mut x = self.nonce_state;
+        x ^= x << 13;
+        x ^= x >> 17;
+        x ^= x << 5;
+        self.nonce_state = x;
+        x
+    }
+
+    /// HELLO until the device answers (it refuses one while an earlier session is still live,
+    /// up to [`protocol::SESSION_HOLD_MS`] after that session's last frame), the session the
+    /// device chose, its identity, and the configuration sent and read back.
     fn handshake(&mut self) -> Result<DeviceInfo> {
-        self.rx.open(self.session);
-        let nonce = self.session.rotate_left(13) ^ 0x5eed_1234;
-        self.send(Message::Hello { nonce })?;
-        let ack = self.await_reply(1.0, |m| matches!(m, Message::HelloAck { nonce: n, .. } if *n == nonce))?;
+        self.session = 0;
+        self.rx.close();
+        self.hello_nonces.clear();
+        let until = self.transport.now() + HELLO_WITHIN;
+        let ack = loop {
+            let nonce = self.next_nonce();
+            self.hello_nonces.push(nonce);
+            self.session = 0;
+            self.send(Message::Hello { nonce })?;
+            let wait = HELLO_RETRY.min((until - self.transport.now()).max(0.0));
+            match self.await_reply(wait, |m| matches!(m, Message::HelloAck { .. })) {
+                Ok(ack) => break ack,
+                Err(e) if self.link_lost.is_none() && self.transport.now() < until => drop(e),
+                Err(_) if self.link_lost.is_none() => {
+                    return Err(link_error(
+                        "handshake",
+                        format!(
+                            "no HELLO_ACK within {HELLO_WITHIN} s from {}: no device there, or another host's session is live on it",
+                            self.transport.describe()
+                        ),
+                    ));
+                }
+                Err(e) => return Err(e),
+            }
+        };
+        self.hello_nonces.clear();
         let Message::HelloAck { fw_version, device_id, hw_p_cap, boot_id, fw_hash, .. } = ack else { unreachable!() };
         let info =
             DeviceInfo { fw_version, fw_hash, device_id, boot_id, hw_p_cap: protocol::pressure_from_wire(hw_p_cap) };
@@ -253,7 +318,7 @@ impl Driver {
         self.rx = SequenceGate::default();
         self.rx.counters = counters;
         self.decoder = Decoder::default();
-        self.session = self.session.wrapping_add(1) | 1;
+        self.session = 0;
         self.tx_seq = 0;
         self.latest = None;
         self.samples.clear();
@@ -296,7 +361,14 @@ impl Driver {
         }
         let sent = self.device_config;
         self.send(Message::Config(sent))?;
-        let reply = self.await_reply(0.5, |m| matches!(m, Message::ConfigAck { .. }))?;
+        let reply =
+            self.await_reply(0.5, |m| matches!(m, Message::ConfigAck { .. } | Message::Ack { kind: 0x02, .. }))?;
+        if let Message::Ack { result, detail, .. } = reply {
+            return Err(Error::Invalid {
+                what: "device configuration".into(),
+                reason: format!("refused {sent:?}: {} (detail {detail})", refusal_name(result)),
+            });
+        }
         let Message::ConfigAck { config, config_crc } = reply else { unreachable!() };
         if config != sent || config_crc != sent.crc() {
             return Err(Error::Invalid {
@@ -401,6 +473,19 @@ impl Driver {
             }
             return;
         }
+        if let Message::HelloAck { nonce, session, .. } = frame.message {
+            // The answer to one of this handshake's HELLOs opens the session the device chose;
+            // any other (a stale or foreign one) is refused and counted.
+            if self.session == 0 && session != 0 && frame.session == session && self.hello_nonces.contains(&nonce) {
+                self.session = session;
+                self.rx.open_after(session, frame.seq);
+                self.rx.counters.accepted += 1;
+                self.replies.push_back((frame.message, now));
+            } else {
+                self.rx.counters.stale_session += 1;
+            }
+            return;
+        }
         if let Err(e) = self.rx.admit(&frame) {
             if let crate::safety::gate::GateRefusal::StaleSession { got, .. } = e
                 && got != self.session
@@ -477,7 +562,7 @@ impl Driver {
                 .activate(&permit)
                 .map_err(|r| Error::Invalid { what: "arm".into(), reason: r.to_string() })?;
             // Faults reported before this arm are the self-test's, already handled.
-            self.replies.retain(|(m, _)| !matches!(m, Message::Fault { .. }));
+            self.replies.retain(|(m, _)| !matches!(m, Message::Fault { .. } | Message::Ack { kind: 0x03, .. }));
             self.send(Message::Arm { config_crc: self.device_config.crc() })?;
             for _ in 0..5 {
                 self.idle_tick()?;
@@ -486,7 +571,14 @@ impl Driver {
                 }
             }
             self.supervisor.deactivate();
+            // The device's ACK says why it refused; a FAULT says what latched meanwhile.
             let refusal = self.replies.iter().find_map(|(m, _)| match m {
+                Message::Ack { kind: 0x03, result, detail, .. } if *result != refusal::DONE => {
+                    Some((refusal_name(*result), *detail))
+                }
+                _ => None,
+            });
+            let latched = self.replies.iter().find_map(|(m, _)| match m {
                 Message::Fault { code, detail } => Some((*code, *detail)),
                 _ => None,
             });
@@ -494,7 +586,8 @@ impl Driver {
             // vents on the latch). Once active, the supervisor latched what the stale link
             // showed; no pressure was applied, and the self-test run again checks sensors,
             // clamp and link before the one more attempt.
-            let refused_by_watchdog = refusal.is_some_and(|(code, _)| code == fault::WATCHDOG);
+            let refused_by_watchdog = latched.is_some_and(|(code, _)| code == fault::WATCHDOG)
+                || refusal.is_some_and(|(_, detail)| detail == fault::WATCHDOG);
             if attempt == 0 && refused_by_watchdog {
                 self.supervisor.clear();
                 self.recover_quiet_latch()?;
@@ -502,7 +595,11 @@ impl Driver {
             }
             let supervisor =
                 self.supervisor.latched().map(|f| format!("; the supervisor latched {f:?}")).unwrap_or_default();
-            let why = refusal.map(|(code, detail)| format!("device fault 0x{code:x} (detail {detail}){supervisor}"));
+            let why = refusal
+                .map(|(name, detail)| format!("the device refused: {name} (detail {detail}){supervisor}"))
+                .or_else(|| {
+                    latched.map(|(code, detail)| format!("device fault 0x{code:x} (detail {detail}){supervisor}"))
+                });
             return Err(Error::Invalid {
                 what: "arm".into(),
                 reason: why.unwrap_or_else(|| "the device did not report armed".into()),
@@ -597,6 +694,20 @@ impl Driver {
         Ok(())
     }
 
+    /// Ends the session: the device vents and forgets it, so the next host's HELLO is taken at
+    /// once (without it the device waits out [`protocol::SESSION_HOLD_MS`]). Also on drop.
+    pub fn close(&mut self) -> Result<()> {
+        if self.session == 0 || self.link_lost.is_some() {
+            return Ok(());
+        }
+        self.supervisor.deactivate();
+        self.send(Message::Close)?;
+        let closed = self.await_reply(0.2, |m| matches!(m, Message::Ack { kind: 0x0a, .. }));
+        self.session = 0;
+        self.rx.close();
+        closed.map(drop)
+    }
+
     /// Sends a session mark.
     pub fn mark(
         &mut self,
@@ -646,5 +757,15 @@ impl Driver {
     /// what follows (call right after a trial's mark).
     pub fn align(&mut self) {
         self.samples.clear();
+    }
+}
+
+impl Drop for Driver {
+    /// A driver that goes out of scope ends its session (best effort: a link already gone
+    /// leaves the device to its watchdog and the session hold).
+    fn drop(&mut self) {
+        if self.session != 0 && self.link_lost.is_none() {
+            let _ = self.send(Message::Close);
+        }
     }
 }

@@ -122,8 +122,11 @@ impl Driver {
         }
         // Link round trip.
         let mut rtt = vec![];
-        for k in 0..self.config.pings {
-            let t1 = (self.transport.now() * 1e6) as u64 ^ k as u64;
+        let mut last_t1 = 0;
+        for _ in 0..self.config.pings {
+            // The host's time, as the device's estimate of it reads every t1; made distinct.
+            let t1 = ((self.transport.now() * 1e6) as u64).max(last_t1 + 1);
+            last_t1 = t1;
             let sent = self.transport.now();
             self.send_time_sync(t1, true)?;
             if let Ok((_, at)) =
