@@ -155,9 +155,12 @@ fn a_wrong_version_length_or_type_is_named() {
         b[l - 4..].copy_from_slice(&crc.to_le_bytes());
         protocol::parse_body(&b)
     };
-    let mut v2 = body[..n].to_vec();
-    v2[0] = 2;
-    assert_eq!(reseal(v2), Err(FrameError::Version(2)));
+    let mut v3 = body[..n].to_vec();
+    v3[0] = 3;
+    assert_eq!(reseal(v3), Err(FrameError::Version(3)));
+    let mut v1 = body[..n].to_vec();
+    v1[0] = 1;
+    assert_eq!(reseal(v1), Err(FrameError::Version(1)));
     let mut unknown = body[..n].to_vec();
     unknown[1] = 0x40;
     assert_eq!(reseal(unknown), Err(FrameError::Payload(0x40)));

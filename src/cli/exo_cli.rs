@@ -97,6 +97,10 @@ pub enum Exo {
         /// batches, self-test reports, incomplete trials and timing under `<out>/device/`.
         #[arg(long)]
         device: Option<String>,
+        /// The driver's settings (TOML: muscle_rating, limits, firmware_hashes, watchdog_ms,
+        /// ttl_ms, ...); checked, and written into the session folder as device/driver.toml.
+        #[arg(long)]
+        device_config: Option<PathBuf>,
         /// Learn from the periods of a trial the supervisor interrupted (it is kept under
         /// `<out>/device/` as incomplete either way); without it the session stops at the
         /// fault. The next trial still needs the fault cleared, a self-test and an arm.
@@ -115,6 +119,9 @@ pub enum Exo {
         /// The device the session was learning on, if it was.
         #[arg(long)]
         device: Option<String>,
+        /// The driver's settings (default: the session's own device/driver.toml).
+        #[arg(long)]
+        device_config: Option<PathBuf>,
     },
     /// Serves an emulated exoskeleton: the firmware's rules (boots vented, 100 ms watchdog,
     /// command time-to-live, its own clamp, latched faults) around the simulated user and
@@ -136,6 +143,31 @@ pub enum Exo {
         /// Stop after this many seconds.
         #[arg(long)]
         seconds: Option<f64>,
+        /// Break one rule of the protocol on purpose (a conformance suite's check must then
+        /// fail), e.g. peer-binding, ttl-one-tick, hello-while-live.
+        #[arg(long, value_parser = super::exo_device_cli::parse_broken)]
+        broken: Option<mtpilco_exo_elbow::device::firmware::Broken>,
+    },
+    /// Checks every rule of the hardware chapter on a device (sessions, replay, sequence,
+    /// TTL, host time, cap, slew, range of motion, watchdog, CONFIG validity, ARM checks,
+    /// each fault bit, each malformed-frame kind, UDP peer binding) and prints a table, pass
+    /// or fail per rule with the figure measured. Nobody may wear the device: it is armed and
+    /// pressurised. Fails when a rule fails.
+    Conformance {
+        /// A serial path, udp:HOST:PORT, or in-process (the emulator in this process, every
+        /// fault's cause injected).
+        #[arg(long)]
+        device: String,
+        /// Ask the operator at the terminal to bring about the physical causes (E-stop,
+        /// encoder, supply, over-pressure, reset); without it those rules are not run.
+        #[arg(long)]
+        operator: bool,
+        /// With --device in-process: the emulator breaks this rule.
+        #[arg(long, value_parser = super::exo_device_cli::parse_broken)]
+        broken: Option<mtpilco_exo_elbow::device::firmware::Broken>,
+        /// Also write the report as JSON here.
+        #[arg(long)]
+        json: Option<PathBuf>,
     },
     /// Runs the self-test on a device and prints its report (handshake, configuration read
     /// back, sensors at rest, watchdog proof, clamp, link round trip).
@@ -146,6 +178,10 @@ pub enum Exo {
         /// Also write selftest.json here.
         #[arg(long)]
         out: Option<PathBuf>,
+        /// The driver's settings (TOML: muscle_rating, limits, firmware_hashes, watchdog_ms,
+        /// ttl_ms, ...); checked.
+        #[arg(long)]
+        device_config: Option<PathBuf>,
     },
     /// Runs a learned strategy (a strategy.json of `exo learn`, or `<method>.strategy.json`
     /// of `exo reproduce`) on a device, without learning.
@@ -170,6 +206,10 @@ pub enum Exo {
         /// where every trial waits for the arm, and its range bounds the task.
         #[arg(long, default_value = "default")]
         user: String,
+        /// The driver's settings (TOML: muscle_rating, limits, firmware_hashes, watchdog_ms,
+        /// ttl_ms, ...); checked, and written into the session folder as device/driver.toml.
+        #[arg(long)]
+        device_config: Option<PathBuf>,
     },
     /// Measures the host–device loop at 50 Hz for a while (armed, a constant low pressure):
     /// round trip, tick period, sensor age, command to apply, with p50 / p99 / max.
@@ -186,6 +226,10 @@ pub enum Exo {
         /// Output folder (timing.json and the sensor batches).
         #[arg(long)]
         out: PathBuf,
+        /// The driver's settings (TOML: muscle_rating, limits, firmware_hashes, watchdog_ms,
+        /// ttl_ms, ...); checked, and written into the session folder as device/driver.toml.
+        #[arg(long)]
+        device_config: Option<PathBuf>,
     },
     /// Runs a learned strategy (from a `reproduce` output folder) on any task and any
     /// simulated user, without learning.
@@ -292,7 +336,12 @@ fn default_reconnect() -> f64 {
     DEFAULT_RECONNECT_S
 }
 
-fn learn(config: &Checked<ScenarioConfig>, desc: SessionFile, out: &Path, device: Option<&str>) -> Result<()> {
+fn learn(
+    config: &Checked<ScenarioConfig>,
+    desc: SessionFile,
+    out: &Path,
+    device: Option<&super::exo_device_cli::DeviceSpec>,
+) -> Result<()> {
     let (method_name, session) = (desc.method.as_str(), desc.session);
     let method = config
         .methods()
@@ -342,24 +391,47 @@ fn learn(config: &Checked<ScenarioConfig>, desc: SessionFile, out: &Path, device
 
 pub fn run(cmd: Exo) -> Result<()> {
     match cmd {
-        Exo::Learn { scenario, config, method, session, out, device, learn_from_incomplete, reconnect_within } => {
+        Exo::Learn {
+            scenario,
+            config,
+            method,
+            session,
+            out,
+            device,
+            device_config,
+            learn_from_incomplete,
+            reconnect_within,
+        } => {
             let desc = SessionFile { method, session, learn_from_incomplete, reconnect_within };
-            learn(&read_config(config, &scenario)?, desc, &out, device.as_deref())
+            let device = device
+                .map(|d| super::exo_device_cli::DeviceSpec::new(d, device_config.as_deref(), None))
+                .transpose()?;
+            learn(&read_config(config, &scenario)?, desc, &out, device.as_ref())
         }
-        Exo::Resume { dir, device } => {
+        Exo::Resume { dir, device, device_config } => {
             let text = std::fs::read_to_string(dir.join("session.json"))
                 .with_context(|| format!("{}: not a folder of `mtpilco exo learn`", dir.display()))?;
             let desc: SessionFile = serde_json::from_str(&text)?;
             let config = read_config(Some(dir.join("config.toml")), "")?;
-            learn(&config, desc, &dir, device.as_deref())
+            let stored = super::exo_device_cli::driver_file(&dir);
+            let device = device
+                .map(|d| super::exo_device_cli::DeviceSpec::new(d, device_config.as_deref(), Some(&stored)))
+                .transpose()?;
+            learn(&config, desc, &dir, device.as_ref())
         }
-        Exo::Emulate { link, user, faults, seed, seconds } => {
+        Exo::Conformance { device, operator, broken, json } => {
+            super::exo_device_cli::conformance(&device, operator, broken, json.as_deref())
+        }
+        Exo::Emulate { link, user, faults, seed, seconds, broken } => {
             if let Some(s) = seconds.filter(|s| !(s.is_finite() && *s > 0.0)) {
                 bail!("--seconds {s}: must be a positive number");
             }
-            super::exo_device_cli::emulate(&link, load_user(&user)?, faults.as_deref(), seed, seconds)
+            super::exo_device_cli::emulate(&link, load_user(&user)?, faults.as_deref(), seed, seconds, broken)
         }
-        Exo::Selftest { device, out } => super::exo_device_cli::selftest(&device, out.as_deref()),
+        Exo::Selftest { device, out, device_config } => {
+            let device = super::exo_device_cli::DeviceSpec::new(device, device_config.as_deref(), None)?;
+            super::exo_device_cli::selftest(&device, out.as_deref())
+        }
         Exo::Run {
             device,
             strategy,
@@ -368,7 +440,9 @@ pub fn run(cmd: Exo) -> Result<()> {
             out,
             reconnect_within,
             user,
+            device_config,
         } => {
+            let device = super::exo_device_cli::DeviceSpec::new(device, device_config.as_deref(), None)?;
             let user = load_user(&user)?;
             let task = mtpilco_exo_elbow::ExoTask { load_kg: load, amplitude_rad: amplitude };
             task.validate(&user, "--load/--amplitude")?;
@@ -376,7 +450,8 @@ pub fn run(cmd: Exo) -> Result<()> {
             let on = super::exo_device_cli::RunOn { eta, task, start_angle: user.reference.start_rad };
             super::exo_device_cli::run(&device, &strategy, on, trials, &out, recovery)
         }
-        Exo::Timing { device, seconds, pressure, out } => {
+        Exo::Timing { device, seconds, pressure, out, device_config } => {
+            let device = super::exo_device_cli::DeviceSpec::new(device, device_config.as_deref(), None)?;
             if !(seconds.is_finite() && seconds > 0.0) {
                 bail!("--seconds {seconds}: must be a positive number");
             }

@@ -7,7 +7,9 @@ use mtpilco_core::output::persist::write_durably;
 use mtpilco_core::system::System;
 use mtpilco_exo_elbow::device::emulator::Emulator;
 use mtpilco_exo_elbow::device::faults::FaultPlan;
+use mtpilco_exo_elbow::device::firmware::Broken;
 use mtpilco_exo_elbow::device::serve::{ServeLink, serve};
+use mtpilco_exo_elbow::host::conformance;
 use mtpilco_exo_elbow::host::driver::{Driver, DriverConfig, SelfTestReport};
 use mtpilco_exo_elbow::host::system::{DeviceSystem, Operator, Recovery, SharedDriver};
 use mtpilco_exo_elbow::host::transport;
@@ -24,6 +26,7 @@ pub fn emulate(
     faults: Option<&Path>,
     seed: u64,
     seconds: Option<f64>,
+    broken: Option<Broken>,
 ) -> Result<()> {
     let plan = match faults {
         Some(p) => {
@@ -31,7 +34,13 @@ pub fn emulate(
         }
         None => FaultPlan::default(),
     };
-    let emulator = Emulator::new(params, plan, seed)?;
+    let mut emulator = Emulator::new(params, plan, seed)?;
+    // A fresh boot id at every start, as a device's must be: the sessions it chooses then
+    // differ from those of any earlier run (the noise and faults stay the seed's).
+    emulator.firmware.power_on(rand::random::<u32>() | 1);
+    if let Some(b) = broken {
+        emulator = emulator.with_broken(b);
+    }
     let link = if link == "pty" {
         ServeLink::pty().context("creating a pseudo-terminal")?
     } else if let Some(addr) = link.strip_prefix("udp:") {
@@ -43,14 +52,44 @@ pub fn emulate(
     println!("{}", link.device());
     use std::io::Write;
     std::io::stdout().flush()?;
-    serve(emulator, link, seconds).context("serving the emulated device")
+    serve(emulator, link, seconds).context("serving the emulated device")?;
+    Ok(())
 }
 
-/// Connects to `device` with the default driver settings.
-pub fn connect(device: &str) -> Result<Driver> {
-    let link = transport::open(device).with_context(|| format!("opening {device}"))?;
-    let session = rand::random::<u32>() | 1;
-    Ok(Driver::connect(link, DriverConfig::default(), session)?)
+/// A device and how the host drives it.
+pub struct DeviceSpec {
+    /// A serial path or udp:HOST:PORT.
+    pub link: String,
+    /// The driver's settings (`--device-config`, or the defaults).
+    pub driver: DriverConfig,
+}
+
+impl DeviceSpec {
+    /// `link` driven with the settings of `config` (a `--device-config` TOML file), else
+    /// `fallback`'s if that file exists (a session folder's own), else the defaults.
+    pub fn new(link: String, config: Option<&Path>, fallback: Option<&Path>) -> Result<Self> {
+        let file = config.or(fallback.filter(|f| f.exists()));
+        let driver = match file {
+            Some(f) => {
+                let text = std::fs::read_to_string(f).with_context(|| format!("reading {}", f.display()))?;
+                DriverConfig::from_toml(&text).with_context(|| format!("{}", f.display()))?
+            }
+            None => DriverConfig::default(),
+        };
+        Ok(Self { link, driver })
+    }
+}
+
+/// Where a session folder keeps the driver settings it ran with.
+pub fn driver_file(out: &Path) -> std::path::PathBuf {
+    out.join("device").join("driver.toml")
+}
+
+/// Connects to the device with its driver settings.
+pub fn connect(device: &DeviceSpec) -> Result<Driver> {
+    let link = transport::open(&device.link).with_context(|| format!("opening {}", device.link))?;
+    let nonce_seed = rand::random::<u32>() | 1;
+    Ok(Driver::connect(link, device.driver.clone(), nonce_seed)?)
 }
 
 fn print_report(r: &SelfTestReport) {
@@ -61,7 +100,7 @@ fn print_report(r: &SelfTestReport) {
 }
 
 /// Runs the self-test and prints its report; an error when it fails.
-pub fn selftest(device: &str, out: Option<&Path>) -> Result<()> {
+pub fn selftest(device: &DeviceSpec, out: Option<&Path>) -> Result<()> {
     let mut d = connect(device)?;
     let r = d.self_test()?;
     print_report(&r);
@@ -69,7 +108,7 @@ pub fn selftest(device: &str, out: Option<&Path>) -> Result<()> {
         write_durably(&out.join("selftest.json"), serde_json::to_string_pretty(&r)?.as_bytes())?;
     }
     if !r.passed {
-        bail!("self-test failed on {device}");
+        bail!("self-test failed on {}", device.link);
     }
     Ok(())
 }
@@ -85,10 +124,12 @@ fn mvc_of(driver: &mut Driver, out: &Path, seed: u64) -> Result<[f64; 2]> {
     Ok(mvc)
 }
 
-fn prepare(device: &str, out: &Path) -> Result<Driver> {
+fn prepare(device: &DeviceSpec, out: &Path) -> Result<Driver> {
     let mut d = connect(device)?;
     let dir = out.join("device");
     std::fs::create_dir_all(&dir)?;
+    // The settings this folder ran with, beside its MVC (a resumed session reads them back).
+    write_durably(&driver_file(out), toml::to_string(&device.driver)?.as_bytes())?;
     let n = std::fs::read_dir(&dir)?
         .filter(|e| e.as_ref().is_ok_and(|e| e.file_name().to_string_lossy().starts_with("sensors-")))
         .count();
@@ -97,7 +138,7 @@ fn prepare(device: &str, out: &Path) -> Result<Driver> {
     print_report(&r);
     write_durably(&dir.join(format!("selftest-{n:03}.json")), serde_json::to_string_pretty(&r)?.as_bytes())?;
     if !r.passed {
-        bail!("self-test failed on {device}: not arming");
+        bail!("self-test failed on {}: not arming", device.link);
     }
     Ok(d)
 }
@@ -145,7 +186,14 @@ pub struct RunOn {
 }
 
 /// Runs a learned strategy on the device for `trials` trials (each on disk as it ends).
-pub fn run(device: &str, strategy: &Path, on: RunOn, trials: usize, out: &Path, recovery: Recovery) -> Result<()> {
+pub fn run(
+    device: &DeviceSpec,
+    strategy: &Path,
+    on: RunOn,
+    trials: usize,
+    out: &Path,
+    recovery: Recovery,
+) -> Result<()> {
     let RunOn { eta, task, start_angle } = on;
     if !(eta.is_finite() && eta > 0.0) {
         bail!("--eta {eta}: must be a positive number");
@@ -177,7 +225,7 @@ pub fn run(device: &str, strategy: &Path, on: RunOn, trials: usize, out: &Path, 
 
 /// Measures the loop's timing for `seconds` at 50 Hz: armed, a constant `pressure` from a
 /// 5 Hz policy, trial after trial (10 s each).
-pub fn timing(device: &str, seconds: f64, pressure: f64, out: &Path) -> Result<()> {
+pub fn timing(device: &DeviceSpec, seconds: f64, pressure: f64, out: &Path) -> Result<()> {
     let d = prepare(device, out)?;
     let driver: SharedDriver = Arc::new(Mutex::new(d));
     let task = ExoTask { load_kg: 1.0, amplitude_rad: 2.0 * std::f64::consts::PI / 3.0 };
@@ -193,13 +241,13 @@ pub fn timing(device: &str, seconds: f64, pressure: f64, out: &Path) -> Result<(
     for k in 0..trials {
         system.run_trial(&mut ctrl, steps, &mut rng).with_context(|| format!("timing trial {k}"))?;
     }
-    println!("{:.0} s on {device}", start.elapsed().as_secs_f64());
+    println!("{:.0} s on {}", start.elapsed().as_secs_f64(), device.link);
     print!("{}", write_timing(&driver, out)?);
     Ok(())
 }
 
 /// `exo learn --device`: the session on a device (the MVC recorded once per folder).
-pub fn binding(device: &str, out: &Path, seed: u64, recovery: Recovery) -> Result<DeviceBinding> {
+pub fn binding(device: &DeviceSpec, out: &Path, seed: u64, recovery: Recovery) -> Result<DeviceBinding> {
     let mut d = prepare(device, out)?;
     let mvc = mvc_of(&mut d, out, seed)?;
     Ok(DeviceBinding { driver: Arc::new(Mutex::new(d)), mvc, incomplete_dir: Some(out.join("device")), recovery })
@@ -209,4 +257,46 @@ pub fn binding(device: &str, out: &Path, seed: u64, recovery: Recovery) -> Resul
 pub fn finish(binding: &DeviceBinding, out: &Path) -> Result<()> {
     eprint!("{}", write_timing(&binding.driver, out)?);
     Ok(())
+}
+
+/// `exo conformance`: every rule of the hardware chapter against the device (`in-process`: the
+/// emulator in this process, every fault's cause injected), the table printed, the report
+/// written to `json` if asked. An error when a rule fails.
+pub fn conformance(device: &str, operator: bool, broken: Option<Broken>, json: Option<&Path>) -> Result<()> {
+    let report = if device == "in-process" {
+        let mut emulator = Emulator::new(ExoParams::preset("default")?, FaultPlan::default(), 1)?;
+        if let Some(b) = broken {
+            emulator = emulator.with_broken(b);
+        }
+        let mut link = mtpilco_exo_elbow::device::in_process::InProcess::new(emulator);
+        conformance::run(&mut link, "in-process emulator")
+    } else {
+        if broken.is_some() {
+            bail!("--broken: only with --device in-process (give it to `exo emulate` otherwise)");
+        }
+        let transport = transport::open(device).with_context(|| format!("opening {device}"))?;
+        let udp = device
+            .strip_prefix("udp:")
+            .map(|a| a.parse())
+            .transpose()
+            .with_context(|| format!("{device}: not udp:IP:PORT"))?;
+        let mut link = conformance::OnLink { transport, operator, udp };
+        eprintln!("conformance of {device}: nobody may wear the device, it will be armed and pressurised");
+        conformance::run(&mut link, device)
+    };
+    print!("{}", report.table());
+    if let Some(path) = json {
+        write_durably(path, serde_json::to_string_pretty(&report)?.as_bytes())?;
+    }
+    if !report.passed() {
+        bail!("{} of {} rules failed: {}", report.failed().len(), report.results.len(), report.failed().join(", "));
+    }
+    Ok(())
+}
+
+/// A broken rule's name as `--broken` takes it (kebab-case, as in the conformance table).
+pub fn parse_broken(name: &str) -> std::result::Result<Broken, String> {
+    serde_json::from_value(serde_json::Value::String(name.into())).map_err(|_| {
+        format!("{name}: not a rule the emulator can break (e.g. hello-while-live, ttl-one-tick, slew, peer-binding)")
+    })
 }

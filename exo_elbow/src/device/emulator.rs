@@ -3,7 +3,7 @@
 //! a pseudo-terminal or a UDP socket), so the same seed gives the same bytes.
 
 use crate::device::faults::{FaultPlan, Faulty, Injector};
-use crate::device::firmware::{Firmware, Mark, Plant};
+use crate::device::firmware::{Broken, Defects, Firmware, Mark, Plant};
 use crate::trial::task::ExoTask;
 use crate::trial::{TICK, TickSample};
 use crate::user::pam::PamState;
@@ -241,6 +241,18 @@ impl Emulator {
     /// to the wire's resolution, as the simulator's are).
     pub fn with_sensor_noise(mut self, noise: SensorNoise) -> Self {
         self.firmware.plant.inner.noise = noise;
+        self
+    }
+
+    /// Holds a defect from now on, whatever the fault plan says (`f` edits the held set).
+    pub fn force(&mut self, f: impl Fn(&mut Defects)) {
+        f(&mut self.injector.forced);
+        f(&mut self.firmware.defects);
+    }
+
+    /// This emulator breaking one rule of the protocol (for the conformance suite's tests).
+    pub fn with_broken(mut self, rule: Broken) -> Self {
+        self.force(|d| d.broken = Some(rule));
         self
     }
 

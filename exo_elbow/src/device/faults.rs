@@ -130,6 +130,9 @@ pub struct Injector {
     delayed: VecDeque<(u64, Vec<u8>)>,
     held: Option<Vec<u8>>,
     resets_done: usize,
+    /// Defects held whatever the plan says (a conformance test's causes, a broken rule); the
+    /// plan's own add to them at every tick.
+    pub forced: crate::device::firmware::Defects,
 }
 
 impl Injector {
@@ -140,6 +143,7 @@ impl Injector {
             delayed: VecDeque::new(),
             held: None,
             resets_done: 0,
+            forced: Default::default(),
         }
     }
 
@@ -162,10 +166,15 @@ impl Injector {
             let id = fw.boot_id().wrapping_add(1);
             fw.reset(id);
         }
-        fw.defects.watchdog_disabled = self.plan.active(FaultKind::WatchdogDisabled, now_us).is_some();
-        fw.defects.clamp_missing = self.plan.active(FaultKind::ClampMissing, now_us).is_some();
-        fw.defects.estop = self.plan.active(FaultKind::Estop, now_us).is_some();
-        fw.defects.clock_ppm = self.plan.active(FaultKind::ClockDrift, now_us).map_or(0.0, |f| f.value);
+        let forced = self.forced;
+        let planned = |k| self.plan.active(k, now_us).is_some();
+        fw.defects = crate::device::firmware::Defects {
+            watchdog_disabled: forced.watchdog_disabled || planned(FaultKind::WatchdogDisabled),
+            clamp_missing: forced.clamp_missing || planned(FaultKind::ClampMissing),
+            estop: forced.estop || planned(FaultKind::Estop),
+            clock_ppm: self.plan.active(FaultKind::ClockDrift, now_us).map_or(forced.clock_ppm, |f| f.value),
+            ..forced
+        };
         let sensor = |k| self.plan.active(k, now_us).map(|f| f.value);
         fw.plant.now_us = now_us;
         fw.plant.active = SensorFaults {

@@ -86,7 +86,7 @@ pub enum Broken {
     WatchdogLate,
     /// Every CONFIG is accepted.
     ConfigValidity,
-    /// ARM, DISARM, CLEAR_FAULT and CLOSE are not acknowledged.
+    /// ARM, DISARM, CLEAR_FAULT and CLOSE that succeed are not acknowledged (refusals are).
     Ack,
     /// ARM is taken without a TIME_SYNC or with another configuration's CRC.
     ArmChecks,
@@ -106,6 +106,17 @@ pub enum Broken {
     FaultConfig,
     /// Frames with a bad CRC are applied.
     Crc,
+    /// The version byte is not checked.
+    Version,
+    /// A payload is read at its type's length whatever `len` and the bytes say.
+    Length,
+    /// The type is read from its low four bits, so unknown types alias known ones.
+    UnknownType,
+    /// After a malformed frame the next good one is dropped too.
+    Resync,
+    /// Over UDP every datagram, from any peer, is taken, and the device answers whoever sent
+    /// last.
+    PeerBinding,
 }
 
 /// The device's own microsecond clock: true time from boot at the device's rate, a line that
@@ -303,7 +314,7 @@ impl<P: Plant> Firmware<P> {
     }
 
     fn ack(&mut self, frame: &Frame, result: u8, detail: u32) {
-        if !self.breaks(Broken::Ack) || matches!(frame.message, Message::Config(_)) {
+        if !self.breaks(Broken::Ack) || result != refusal::DONE {
             self.send(Message::Ack { kind: frame.message.kind(), seq: frame.seq, result, detail });
         }
     }
@@ -328,18 +339,22 @@ impl<P: Plant> Firmware<P> {
     /// Bytes from the host, received at device time `now_us` (a serial stream: a frame may
     /// come in pieces).
     pub fn receive(&mut self, bytes: &[u8], now_us: u64) {
+        let mut results = Vec::new();
+        self.decoder.feed(bytes, |r| results.push(r));
         let mut frames = Vec::new();
-        let mut errors = Vec::new();
-        let crc_ignored = self.breaks(Broken::Crc);
-        self.decoder.feed(bytes, |r| match r {
-            Ok(f) => frames.push(f),
-            Err(e) => errors.push(e),
-        });
-        for e in errors {
-            self.gate.counters.count_error(e);
+        let mut skip_next = false;
+        for r in results {
+            match r {
+                Ok(f) if !skip_next => frames.push(f),
+                Ok(_) => skip_next = false,
+                Err(e) => {
+                    self.gate.counters.count_error(e);
+                    skip_next = self.breaks(Broken::Resync);
+                }
+            }
         }
-        if crc_ignored {
-            frames.extend(frames_ignoring_crc(bytes));
+        if let Some(b) = self.defects.broken {
+            frames.extend(lenient_frames(bytes, b));
         }
         for frame in frames {
             self.handle(frame, now_us);
@@ -788,7 +803,20 @@ impl<P: Plant> Firmware<P> {
     /// knowingly.
     pub fn reset(&mut self, boot_id: u32) {
         let before = self.boot_id;
+        self.power_on(boot_id);
+        if !self.breaks(Broken::FaultReset) {
+            self.latch(fault::RESET, before);
+        }
+    }
+
+    /// The device powered on afresh as boot `boot_id`: vented, unconfigured, a new `Boot`, its
+    /// session nonces drawn anew. A device's boot id must differ at every boot (a counter kept
+    /// in non-volatile memory, or a hardware random number), or a session recorded in an
+    /// earlier boot could be chosen again.
+    pub fn power_on(&mut self, boot_id: u32) {
         self.boot_id = boot_id;
+        self.nonce_state = (boot_id as u64) << 32 | self.device_id as u64 | 1;
+        self.hellos = 0;
         self.session = 0;
         self.tx_seq = 0;
         self.gate.close();
@@ -800,11 +828,8 @@ impl<P: Plant> Firmware<P> {
         self.last_accepted_at = None;
         self.last_angle = None;
         self.host_clock = HostClock::default();
-        self.events.push(format!("reset: boot {boot_id:08x}, vented"));
+        self.events.push(format!("boot {boot_id:08x}: vented"));
         self.send(Message::Boot { boot_id, fw_hash: emulator_fw_hash() });
-        if !self.breaks(Broken::FaultReset) {
-            self.latch(fault::RESET, before);
-        }
     }
 
     /// Flips a bit of the stored configuration, as a memory fault would: the device's own
@@ -828,23 +853,49 @@ const SUPPLY_SHORTFALL: f64 = 0.1;
 /// The device's tick (µs).
 const TICK_US: u64 = 20_000;
 
-/// The frames in `bytes` as a device that skips the CRC check would read them (the
-/// [`Broken::Crc`] mode): a body whose CRC fails is parsed anyway.
-fn frames_ignoring_crc(bytes: &[u8]) -> Vec<Frame> {
+/// The frames a device broken as `broken` reads from `bytes` where a correct one refuses them
+/// (whole frames only: a broken mode is for the conformance suite's own tests).
+fn lenient_frames(bytes: &[u8], broken: Broken) -> Vec<Frame> {
     let mut frames = vec![];
     for chunk in bytes.split(|&b| b == 0) {
         let mut body = [0u8; protocol::MAX_BODY];
         let Ok(n) = crate::wire::cobs::decode(chunk, &mut body) else { continue };
-        if n < protocol::HEADER_LEN + 4 {
+        if n < protocol::HEADER_LEN + 4 || protocol::parse_body(&body[..n]).is_ok() {
             continue;
         }
-        let data = &mut body[..n];
-        let crc = crate::wire::crc32c::crc32c(&data[..n - 4]);
-        if data[n - 4..] == crc.to_le_bytes() {
+        let crc_good = |b: &[u8]| crate::wire::crc32c::crc32c(&b[..b.len() - 4]).to_le_bytes() == b[b.len() - 4..];
+        let mut fixed = body[..n].to_vec();
+        let repaired = match broken {
+            Broken::Crc => true,
+            Broken::Version if crc_good(&fixed) => {
+                fixed[0] = protocol::VERSION;
+                true
+            }
+            Broken::UnknownType if crc_good(&fixed) && Message::payload_len(fixed[1]).is_none() => {
+                fixed[1] &= 0x0f;
+                true
+            }
+            Broken::Length if crc_good(&fixed) => match Message::payload_len(fixed[1]) {
+                Some(len) => {
+                    let mut payload = fixed[protocol::HEADER_LEN..n - 4].to_vec();
+                    payload.resize(len, 0);
+                    fixed.truncate(protocol::HEADER_LEN);
+                    fixed[2..4].copy_from_slice(&(len as u16).to_le_bytes());
+                    fixed.extend(payload);
+                    fixed.extend([0; 4]);
+                    true
+                }
+                None => false,
+            },
+            _ => false,
+        };
+        if !repaired {
             continue;
         }
-        data[n - 4..].copy_from_slice(&crc.to_le_bytes());
-        if let Ok(f) = protocol::parse_body(data) {
+        let end = fixed.len() - 4;
+        let crc = crate::wire::crc32c::crc32c(&fixed[..end]);
+        fixed[end..].copy_from_slice(&crc.to_le_bytes());
+        if let Ok(f) = protocol::parse_body(&fixed) {
             frames.push(f);
         }
     }

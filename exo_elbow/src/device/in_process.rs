@@ -79,3 +79,39 @@ impl Transport for InProcess {
         }
     }
 }
+
+/// The pressure (MPa) the in-process device reads for an over-pressure: 0.1 MPa above the
+/// conformance suite's configured cap (0.3 MPa) and still below the emulator's hardware cap
+/// (0.6 MPa) + 0.05, so a device that judges against the hardware cap misses it.
+const OVER_PRESSURE_READING: f64 = 0.4;
+
+impl crate::host::conformance::DeviceLink for InProcess {
+    fn transport(&mut self) -> &mut dyn Transport {
+        self
+    }
+    fn now(&self) -> f64 {
+        Transport::now(self)
+    }
+
+    /// Every cause the suite asks for, injected into the emulator.
+    fn cause(&mut self, bit: u32, present: bool) -> Result<(), String> {
+        use crate::wire::protocol::fault;
+        match bit {
+            fault::ESTOP => self.emulator.force(|d| d.estop = present),
+            fault::ENCODER => self.emulator.force(|d| d.encoder_error = present),
+            fault::OVER_PRESSURE => {
+                self.emulator.force(|d| d.measured_pressure = present.then_some(OVER_PRESSURE_READING))
+            }
+            fault::SUPPLY => self.emulator.force(|d| d.measured_pressure = present.then_some(0.0)),
+            fault::RESET if present => {
+                let id = self.emulator.firmware.boot_id().wrapping_add(1);
+                self.emulator.firmware.reset(id);
+            }
+            fault::CONFIG if present => self.emulator.firmware.corrupt_config(),
+            // The emulated wearer follows the trial mark out of the range; gone by themselves.
+            fault::RANGE_OF_MOTION | fault::RESET | fault::CONFIG => {}
+            other => return Err(format!("no cause for fault bit 0x{other:x}")),
+        }
+        Ok(())
+    }
+}

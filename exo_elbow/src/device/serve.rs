@@ -106,7 +106,11 @@ fn deliver(
     late_now_us: Option<u64>,
 ) {
     if let (ServeLink::Udp { peer, .. }, Some(from)) = (&mut *link, from) {
-        if peer.is_some_and(|p| p != from) && emulator.firmware.session_live(at_us) {
+        let bound = emulator.firmware.defects.broken != Some(crate::device::firmware::Broken::PeerBinding);
+        if !bound {
+            *peer = Some(from);
+        }
+        if bound && peer.is_some_and(|p| p != from) && emulator.firmware.session_live(at_us) {
             emulator.firmware.count_foreign_peer();
             return;
         }
@@ -131,7 +135,12 @@ fn host_gone(e: &io::Error) -> bool {
 }
 
 /// Serves `emulator` on `link` until `seconds` pass (forever with `None`), logging its events.
-pub fn serve(mut emulator: Emulator, mut link: ServeLink, seconds: Option<f64>) -> io::Result<()> {
+/// At the end (after `seconds`) it logs and returns what the device's receiver counted.
+pub fn serve(
+    mut emulator: Emulator,
+    mut link: ServeLink,
+    seconds: Option<f64>,
+) -> io::Result<crate::safety::gate::LinkCounters> {
     let start = Instant::now();
     let mut buf = [0u8; 4096];
     let mut log = io::stderr();
@@ -139,7 +148,9 @@ pub fn serve(mut emulator: Emulator, mut link: ServeLink, seconds: Option<f64>) 
     loop {
         let now = start.elapsed();
         if seconds.is_some_and(|s| now.as_secs_f64() >= s) {
-            return Ok(());
+            let counters = emulator.firmware.counters();
+            writeln!(log, "t={:.4} device counters {counters:?}", now.as_secs_f64())?;
+            return Ok(counters);
         }
         let next = Duration::from_micros(emulator.next_event_us());
         if now >= next {

@@ -117,6 +117,12 @@ impl Driver {
                 host_time_us: (now * 1e6) as u64,
             };
             self.send(msg)?;
+            // The device slews a falling target as a rising one; a vent is at once.
+            if command.vent()
+                && self.latest.as_ref().is_some_and(|(b, _)| b.status & status::ARMED != 0 && b.p_applied > 0)
+            {
+                self.send(Message::Disarm)?;
+            }
             self.sent_at.push_back((self.cmd_id, now));
             while self.sent_at.len() > 64 {
                 self.sent_at.pop_front();

@@ -64,6 +64,53 @@ impl Default for DriverConfig {
     }
 }
 
+impl DriverConfig {
+    /// Reads a driver configuration (TOML, the fields of [`DriverConfig`]; what is left out
+    /// keeps its default) and checks it, naming the field that is wrong.
+    pub fn from_toml(text: &str) -> Result<Self> {
+        let config: DriverConfig =
+            toml::from_str(text).map_err(|e| Error::Invalid { what: "device config".into(), reason: e.to_string() })?;
+        config.checked_limits()?;
+        Ok(config)
+    }
+
+    /// The supervisor's limits this configuration gives (lowered to the muscle's rating), or
+    /// what is wrong with it.
+    pub fn checked_limits(&self) -> Result<SafetyLimits> {
+        let bad = |field: &str, reason: String| Error::Invalid { what: format!("device config: {field}"), reason };
+        if !(self.muscle_rating.is_finite() && self.muscle_rating > 0.0) {
+            return Err(bad("muscle_rating", format!("{}: must be a positive pressure (MPa)", self.muscle_rating)));
+        }
+        let limits = self
+            .limits
+            .lowered(self.muscle_rating)
+            .map_err(|e| bad(&format!("limits.{}", e.field), format!("{}: {}", e.value, e.reason)))?;
+        if !(protocol::WATCHDOG_MIN_MS..=protocol::WATCHDOG_MAX_MS).contains(&self.watchdog_ms) {
+            return Err(bad(
+                "watchdog_ms",
+                format!(
+                    "{} ms: the device watchdog must be on, at least twice the 20 ms command period and at most {} ms",
+                    self.watchdog_ms,
+                    protocol::WATCHDOG_MAX_MS
+                ),
+            ));
+        }
+        if self.ttl_ms == 0 || self.ttl_ms >= self.watchdog_ms {
+            return Err(bad(
+                "ttl_ms",
+                format!("{} ms: must be positive and below the watchdog ({} ms)", self.ttl_ms, self.watchdog_ms),
+            ));
+        }
+        if !(self.max_round_trip.is_finite() && self.max_round_trip > 0.0 && self.max_round_trip <= 0.1) {
+            return Err(bad("max_round_trip", format!("{} s: must be within (0, 0.1] s", self.max_round_trip)));
+        }
+        if !(1..=10_000).contains(&self.pings) {
+            return Err(bad("pings", format!("{}: must be within [1, 10000]", self.pings)));
+        }
+        Ok(limits)
+    }
+}
+
 /// What the device said about itself.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct DeviceInfo {
@@ -161,31 +208,7 @@ impl Driver {
     /// chooses the session), the device's identity, and its configuration sent and read back.
     /// The device is then inactive: streaming, vented.
     pub fn connect(transport: Box<dyn Transport>, config: DriverConfig, nonce_seed: u32) -> Result<Self> {
-        let limits = config.limits.lowered(config.muscle_rating).map_err(|e| Error::Invalid {
-            what: format!("driver.{}", e.field),
-            reason: format!("{}: {}", e.value, e.reason),
-        })?;
-        if !(crate::wire::protocol::WATCHDOG_MIN_MS..=crate::wire::protocol::WATCHDOG_MAX_MS)
-            .contains(&config.watchdog_ms)
-        {
-            return Err(Error::Invalid {
-                what: "driver.watchdog_ms".into(),
-                reason: format!(
-                    "{} ms: the device watchdog must be on, at least twice the 20 ms command period and at most {} ms",
-                    config.watchdog_ms,
-                    crate::wire::protocol::WATCHDOG_MAX_MS
-                ),
-            });
-        }
-        if config.ttl_ms == 0 || config.ttl_ms >= config.watchdog_ms {
-            return Err(Error::Invalid {
-                what: "driver.ttl_ms".into(),
-                reason: format!(
-                    "{} ms: must be positive and below the watchdog ({} ms)",
-                    config.ttl_ms, config.watchdog_ms
-                ),
-            });
-        }
+        let limits = config.checked_limits()?;
         let device_config = DeviceConfig {
             p_cap: protocol::pressure_to_wire(limits.pressure_cap),
             rom_min: protocol::angle_to_wire(limits.rom_min),
