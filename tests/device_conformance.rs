@@ -128,7 +128,8 @@ fn a_device_config_is_taken_kept_with_the_session_and_refused_by_field() {
     ] {
         let file = dir.join("bad.toml");
         std::fs::write(&file, body).unwrap();
-        let out = mtpilco(&["exo", "selftest", "--device", "udp:127.0.0.1:9", "--device-config", file.to_str().unwrap()]);
+        let out =
+            mtpilco(&["exo", "selftest", "--device", "udp:127.0.0.1:9", "--device-config", file.to_str().unwrap()]);
         assert!(!out.status.success());
         assert!(text(&out).contains(named), "{body}: {}", text(&out));
     }

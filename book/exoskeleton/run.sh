@@ -110,3 +110,19 @@ ls lab/s1 > "$out/lab-session-files.txt"
 cargo run --release -- exo run --device /dev/pts/3 lab/s1/strategy.json --eta 1.2 --load 3.0 --trials 5 --out lab/run
 cargo run --release -- exo timing --device /dev/pts/3 --seconds 600 --out lab/timing
 # ANCHOR_END: device-run
+cp "$root/book/listings/device-config.toml" device.toml
+{
+# ANCHOR: device-config
+cargo run --release -- exo selftest --device /dev/pts/3 --device-config device.toml
+# ANCHOR_END: device-config
+} | tee "$out/selftest-device-config.txt"
+{
+# ANCHOR: conformance
+cargo run --release -- exo conformance --device /dev/pts/3
+# ANCHOR_END: conformance
+} | tee "$out/conformance.txt"
+{
+# ANCHOR: conformance-in-process
+cargo run --release -- exo conformance --device in-process
+# ANCHOR_END: conformance-in-process
+} | tee "$out/conformance-in-process.txt"
