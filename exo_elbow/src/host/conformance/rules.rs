@@ -754,7 +754,7 @@ fn to_wire(body: &mut [u8], fix_crc: bool) -> Vec<u8> {
 /// Sends each spoiled COMMAND (0.25 MPa, ids from 0x0bad_0100) between valid ones (0.05 MPa):
 /// how many of them were applied.
 /// What a malformed row does to a COMMAND's body: the bytes it puts on the wire.
-type Spoil = fn(Vec<u8>) -> Vec<u8>;
+type Spoil = Box<dyn Fn(Vec<u8>) -> Vec<u8>>;
 
 fn malformed(p: &mut Probe, spoil: &[Spoil]) -> Step<(usize, usize)> {
     p.open_armed(base)?;
@@ -781,98 +781,77 @@ fn malformed_report((taken, kinds): (usize, usize), what: &str) -> Verdict {
 
 fn malformed_crc(p: &mut Probe) -> Step<Verdict> {
     let spoil: [Spoil; 3] = [
-        |mut b| {
+        Box::new(|mut b: Vec<u8>| {
             b[14] ^= 0x01;
             to_wire(&mut b, false)
-        },
-        |mut b| {
+        }),
+        Box::new(|mut b: Vec<u8>| {
             b[12] ^= 0x80;
             b[20] ^= 0x04;
             to_wire(&mut b, false)
-        },
-        |mut b| {
+        }),
+        Box::new(|mut b: Vec<u8>| {
             let n = b.len();
             b[n - 1] ^= 0x10;
             to_wire(&mut b, false)
-        },
+        }),
     ];
     Ok(malformed_report(malformed(p, &spoil)?, "COMMANDs with flipped bits (CRC left)"))
 }
 
+/// Each of `values` written at header byte `at` of a COMMAND, its CRC made good again.
+fn malformed_header_byte(p: &mut Probe, at: usize, values: &[u8]) -> Step<(usize, usize)> {
+    let spoil: Vec<Spoil> =
+        values.iter().map(|&v| Box::new(move |mut b: Vec<u8>| reseal_with(&mut b, at, v)) as Spoil).collect();
+    malformed(p, &spoil)
+}
+
+/// `body` with byte `at` set to `value`, on the wire with a good CRC.
+fn reseal_with(body: &mut [u8], at: usize, value: u8) -> Vec<u8> {
+    body[at] = value;
+    to_wire(body, true)
+}
+
 fn malformed_version(p: &mut Probe) -> Step<Verdict> {
-    let spoil: [Spoil; 4] = [
-        |mut b| {
-            b[0] = 0;
-            to_wire(&mut b, true)
-        },
-        |mut b| {
-            b[0] = 1;
-            to_wire(&mut b, true)
-        },
-        |mut b| {
-            b[0] = 3;
-            to_wire(&mut b, true)
-        },
-        |mut b| {
-            b[0] = 255;
-            to_wire(&mut b, true)
-        },
-    ];
-    Ok(malformed_report(malformed(p, &spoil)?, "COMMANDs of versions 0, 1, 3, 255 (CRC good)"))
+    let got = malformed_header_byte(p, 0, &[0, 1, 3, 255])?;
+    Ok(malformed_report(got, "COMMANDs of versions 0, 1, 3, 255 (CRC good)"))
 }
 
 fn malformed_length(p: &mut Probe) -> Step<Verdict> {
     let spoil: [Spoil; 4] = [
         // len says 15 for 16 payload bytes.
-        |mut b| {
+        Box::new(|mut b: Vec<u8>| {
             b[2] = 15;
             to_wire(&mut b, true)
-        },
+        }),
         // A payload of 12 bytes, len 12: not a COMMAND's length.
-        |b| {
+        Box::new(|b: Vec<u8>| {
             let mut c = [&b[..12], &b[12..24]].concat();
             c[2] = 12;
             c.extend_from_slice(&[0; 4]);
             to_wire(&mut c, true)
-        },
+        }),
         // A payload of 20 bytes, len 20.
-        |b| {
+        Box::new(|b: Vec<u8>| {
             let mut c = [&b[..28], &[0x7f; 4][..]].concat();
             c[2] = 20;
             c.extend_from_slice(&[0; 4]);
             to_wire(&mut c, true)
-        },
+        }),
         // Cut short on the wire.
-        |mut b| {
+        Box::new(|mut b: Vec<u8>| {
             let mut w = to_wire(&mut b, false);
             w.truncate(w.len() - 6);
             w.push(0);
             w
-        },
+        }),
     ];
     Ok(malformed_report(malformed(p, &spoil)?, "COMMANDs with len off, a payload of 12 or 20 bytes, cut short"))
 }
 
 fn malformed_type(p: &mut Probe) -> Step<Verdict> {
-    let spoil: [Spoil; 4] = [
-        |mut b| {
-            b[1] = 0x0b;
-            to_wire(&mut b, true)
-        },
-        |mut b| {
-            b[1] = 0x14;
-            to_wire(&mut b, true)
-        },
-        |mut b| {
-            b[1] = 0x44;
-            to_wire(&mut b, true)
-        },
-        |mut b| {
-            b[1] = 0x7f;
-            to_wire(&mut b, true)
-        },
-    ];
-    Ok(malformed_report(malformed(p, &spoil)?, "COMMAND payloads under types 0x0b, 0x14, 0x44, 0x7f"))
+    let got = malformed_header_byte(p, 1, &[0x0b, 0x14, 0x44, 0x7f])?;
+    Ok(malformed_report(got, "COMMAND payloads under types 0x0b, 0x14, 0x44, 0x7f"))
 }
 
 fn malformed_framing(p: &mut Probe) -> Step<Verdict> {
