@@ -1,6 +1,7 @@
 //! Every TOML listing of the book is a file under `book/listings/`, and this test parses each
 //! one where it belongs: the experiment fragments merged into the bundled cart-pole experiment,
-//! the fault plan as a fault plan (the dynamic-reach problem is parsed by
+//! the fault plan as a fault plan, the sweep as a sweep, the device config as a driver
+//! config (the dynamic-reach problem is parsed by
 //! `tests/dynamic_plugin.rs`, which builds its library).
 
 use mtpilco::core::learn::experiment::Experiment;
@@ -65,4 +66,13 @@ fn the_model_listing_is_what_a_default_session_writes_back() {
 fn the_fault_plan_listing_is_a_fault_plan() {
     let plan = mtpilco_exo_elbow::device::faults::FaultPlan::from_toml(&listing("fault-plan.toml")).unwrap();
     assert_eq!(plan.fault.len(), 1);
+}
+
+#[test]
+fn the_sweep_listing_is_a_sweep_of_eighty_runs_and_the_device_config_a_driver_config() {
+    let sweep =
+        mtpilco_exo_elbow::scenarios::sweep::SweepFile::from_toml(&listing("sweep.toml"), "sweep.toml").unwrap();
+    assert_eq!(sweep.scenarios.len() * sweep.variants().len() * sweep.subjects, 80);
+    let driver = mtpilco_exo_elbow::host::driver::DriverConfig::from_toml(&listing("device-config.toml")).unwrap();
+    assert_eq!(driver.watchdog_ms, 80);
 }

@@ -126,3 +126,18 @@ cargo run --release -- exo conformance --device /dev/pts/3
 cargo run --release -- exo conformance --device in-process
 # ANCHOR_END: conformance-in-process
 } | tee "$out/conformance-in-process.txt"
+
+# The sweeps chapter: a plan and its batch scripts (nothing submitted). Paths below the
+# scratch folder are shown as the chapter's /home/lab.
+cp "$root/book/listings/sweep.toml" sweep.toml
+{
+# ANCHOR: sweep-plan
+cargo run --release -- sweep plan sweep.toml --out study
+# ANCHOR_END: sweep-plan
+} | sed "s|$work|/home/lab|g" | tee "$out/sweep-plan.txt"
+{
+# ANCHOR: sweep-dry-run
+cargo run --release -- sweep run study --slurm --partition short --time 02:00:00 --cpus-per-task 2 --max-parallel 40 --dry-run
+# ANCHOR_END: sweep-dry-run
+} | sed -e "s|$work|/home/lab|g" -e "s|$bin|/home/lab/mtpilco/target/release/mtpilco|g" | tee "$out/sweep-dry-run.txt"
+head -3 study/sweep.json | sed "s|$work|/home/lab|g" | cut -c1-400 > "$out/sweep-json-head.txt"

@@ -245,6 +245,20 @@ pub fn markdown() -> Result<String> {
         )],
     );
 
+    out.push_str(
+        "\n## Sweep files (`mtpilco sweep plan FILE`)\n\n\
+         A sweep is scenarios × variants × subjects, one run each (`mtpilco sweep`):\n\n\
+         | key | type | default | meaning |\n\
+         |---|---|---|---|\n\
+         | `scenarios` | array of strings | required | bundled scenario names (`weights`, `trajectories`) or scenario files (`.toml`) |\n\
+         | `subjects` | integer | 0 | how many drawn subjects: seeds `first_subject` … `first_subject + subjects − 1`, seed k on subject k as in `exo reproduce --seeds` |\n\
+         | `first_subject` | integer | each scenario's `seed` | the first subject's seed |\n\
+         | `subject_files` | array of paths | `[]` | user files (as `--user FILE` takes them) instead of drawn subjects, one run each; give these or `subjects` |\n\
+         | `extra_rows` | bool | `false` | the methods beyond the paper too (`--extra-rows`) |\n\
+         | `short` | bool | `false` | every scenario cut to the CI budgets (one session, two initial trials, one learning trial, ten basis functions, two test repetitions) |\n\
+         | `[variants]` | table of arrays | none | a scenario key (dotted for nested tables) → the values it takes; the runs cover the cross product, each variant checked as a scenario |\n",
+    );
+
     let user = ExoParams::default();
     out.push_str(
         "\n## The simulated user (`[user_params]` of a scenario, or `--user FILE`)\n\n\

@@ -33,6 +33,7 @@ mod exo_device_cli;
 mod scaling;
 mod session_cli;
 mod session_plots;
+mod sweep_cli;
 
 #[derive(Subcommand)]
 enum Command {
@@ -95,6 +96,12 @@ enum Command {
     Exo {
         #[command(subcommand)]
         what: exo_cli::Exo,
+    },
+    /// Sweeps of the exoskeleton experiments: scenarios × variants × subjects as independent
+    /// runs, on this machine or as a Slurm job array, merged back into summaries.
+    Sweep {
+        #[command(subcommand)]
+        what: sweep_cli::Sweep,
     },
     /// Benchmarks.
     Bench {
@@ -498,6 +505,7 @@ pub fn main(registry: crate::core::plugin::registry::Registry) -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Exo { what } => exo_cli::run(what),
+        Command::Sweep { what } => sweep_cli::run(what),
         Command::Learn { config, out, quiet, json } => session_cli::learn(&config, &registry, &out, quiet, json),
         Command::Resume { session, quiet, json } => session_cli::resume(&session, quiet, json),
         Command::Evaluate { session, task, eta, repetitions, json } => {

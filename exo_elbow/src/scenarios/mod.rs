@@ -2,7 +2,7 @@
 //! and testing strategies (`experiment`), what a fitted model knows of the pressure
 //! (`sensitivity`), a whole scenario run (`reproduce`) and its results as data (`results`),
 //! independent seeds (`seeds`), and the best open-loop schedules any assistance could reach
-//! (`frontier`).
+//! (`frontier`); sweeps of many runs on this machine or a Slurm cluster, merged back (`sweep`).
 
 pub mod experiment;
 pub mod frontier;
@@ -11,3 +11,4 @@ pub mod results;
 pub mod scenario;
 pub mod seeds;
 pub mod sensitivity;
+pub mod sweep;

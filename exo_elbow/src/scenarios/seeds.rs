@@ -157,13 +157,19 @@ pub fn reproduce_seeds(
         })
         .collect::<Result<_>>()?;
     let s = summarize(&config.name, &results, t0.elapsed().as_secs_f64())?;
-    write_json(&out.join("summary.json"), &s)?;
-    crate::reports::report::write_text(&out.join("summary.txt"), &table(&s))?;
+    write_summary(out, &s)?;
+    Ok(s)
+}
+
+/// Writes a summary into `out`: `summary.json`, `summary.txt` and the chart of the means.
+pub fn write_summary(out: &Path, s: &Summary) -> Result<()> {
+    write_json(&out.join("summary.json"), s)?;
+    crate::reports::report::write_text(&out.join("summary.txt"), &table(s))?;
     mtpilco_core::output::plot::svg_and_png(
         &out.join("summary_bars"),
         (1100, 850),
         &crate::reports::plots::Chart::MvcMeans(
-            &means(&s),
+            &means(s),
             &|method: &str, task: &str, muscle: usize| {
                 s.cells
                     .iter()
@@ -173,7 +179,7 @@ pub fn reproduce_seeds(
             "mean over subjects, 90 % bootstrap interval",
         ),
     )?;
-    Ok(s)
+    Ok(())
 }
 
 /// The summary of finished seeds (every one with the same methods and tasks).
