@@ -4,19 +4,10 @@
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
+use std::process::{Child, Command, Stdio};
 
-fn bin() -> &'static str {
-    env!("CARGO_BIN_EXE_mtpilco")
-}
-
-fn mtpilco(args: &[&str]) -> Output {
-    Command::new(bin()).args(args).output().unwrap()
-}
-
-fn text(o: &Output) -> String {
-    format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
-}
+mod common;
+use common::{bin, mtpilco, text};
 
 /// `exo emulate` on a UDP port of its choosing (with `extra` arguments): the child and where to
 /// connect.

@@ -61,3 +61,18 @@ pub fn build_plugin() -> PathBuf {
     let file = format!("{}mtpilco_dynamic_example{}", std::env::consts::DLL_PREFIX, std::env::consts::DLL_SUFFIX);
     target.join("release").join(file)
 }
+
+/// The built `mtpilco`.
+pub fn bin() -> &'static str {
+    env!("CARGO_BIN_EXE_mtpilco")
+}
+
+/// `mtpilco ARGS`, run to its end.
+pub fn mtpilco(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(bin()).args(args).output().unwrap()
+}
+
+/// What a command printed, standard output then standard error.
+pub fn text(o: &std::process::Output) -> String {
+    format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
+}
