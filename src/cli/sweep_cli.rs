@@ -190,8 +190,31 @@ fn todo(plan: &Plan, failed_only: bool) -> Vec<usize> {
         .collect()
 }
 
+/// Refuses to start while this sweep's Slurm array is still queued or running, or another
+/// `sweep run --local` is at work on it: two workers on one run folder would corrupt it.
+fn refuse_if_busy(plan: &Plan) -> Result<()> {
+    let jobs = plan.dir.join("slurm").join("jobs.json");
+    if let Ok(text) = std::fs::read_to_string(&jobs) {
+        let j: serde_json::Value = serde_json::from_str(&text)?;
+        let array = j["array"].as_str().unwrap_or_default().to_string();
+        if !array.is_empty() && queue(&array).is_ok_and(|q| !q.is_empty()) {
+            bail!("the sweep's job array {array} is still in Slurm's queue: wait for it (sweep status) or scancel it");
+        }
+    }
+    let lock = plan.dir.join("local.pid");
+    if let Ok(pid) = std::fs::read_to_string(&lock)
+        && Path::new("/proc").join(pid.trim()).exists()
+        && pid.trim() != std::process::id().to_string()
+    {
+        bail!("`sweep run --local` (process {}) is at work on {}", pid.trim(), plan.dir.display());
+    }
+    Ok(())
+}
+
 fn run_local(dir: &Path, jobs: Option<usize>, failed_only: bool) -> Result<()> {
     let plan = sweep::read_plan(dir)?;
+    refuse_if_busy(&plan)?;
+    std::fs::write(plan.dir.join("local.pid"), std::process::id().to_string())?;
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let jobs = jobs.unwrap_or(cores).max(1);
     let todo = todo(&plan, failed_only);
@@ -217,6 +240,7 @@ fn run_local(dir: &Path, jobs: Option<usize>, failed_only: bool) -> Result<()> {
         }
     });
     let failures = failures.into_inner().expect("failures");
+    std::fs::remove_file(plan.dir.join("local.pid")).ok();
     if !failures.is_empty() {
         bail!("{} runs failed: {}", failures.len(), failures.join("; "));
     }
@@ -271,6 +295,9 @@ fn quoted(s: &str) -> String {
 
 fn run_slurm(dir: &Path, o: &SlurmOptions) -> Result<()> {
     let plan = sweep::read_plan(dir)?;
+    if !o.dry_run {
+        refuse_if_busy(&plan)?;
+    }
     let indices = todo(&plan, o.failed);
     if indices.is_empty() {
         println!("every run is done; merging");
