@@ -92,6 +92,24 @@ fn a_local_sweep_merges_to_the_summary_of_exo_reproduce_seeds() {
     }
     let status = mtpilco(&["sweep", "status", s.to_str().unwrap()]);
     assert!(text(&status).contains("4 runs: 4 done, 0 failed"), "{}", text(&status));
+    // A run made by another plan, or by another version of mtpilco: the merge names it.
+    let plan: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(s.join("sweep.json")).unwrap()).unwrap();
+    let done = s.join(plan["runs"][2]["folder"].as_str().unwrap()).join("run-done.json");
+    let original = std::fs::read_to_string(&done).unwrap();
+    for (field, value, named) in
+        [("plan", "deadbeef", "was made by plan deadbeef"), ("version", "0.0.1", "was made by mtpilco 0.0.1")]
+    {
+        let mut mark: serde_json::Value = serde_json::from_str(&original).unwrap();
+        mark[field] = value.into();
+        std::fs::write(&done, mark.to_string()).unwrap();
+        let out = mtpilco(&["sweep", "merge", s.to_str().unwrap()]);
+        assert!(
+            !out.status.success() && text(&out).contains("run 2 (") && text(&out).contains(named),
+            "{}",
+            text(&out)
+        );
+    }
     std::fs::remove_dir_all(&dir).ok();
 }
 
