@@ -140,4 +140,4 @@ cargo run --release -- sweep plan sweep.toml --out study
 cargo run --release -- sweep run study --slurm --partition short --time 02:00:00 --cpus-per-task 2 --max-parallel 40 --dry-run
 # ANCHOR_END: sweep-dry-run
 } | sed -e "s|$work|/home/lab|g" -e "s|$bin|/home/lab/mtpilco/target/release/mtpilco|g" | tee "$out/sweep-dry-run.txt"
-head -3 study/sweep.json | sed "s|$work|/home/lab|g" | cut -c1-400 > "$out/sweep-json-head.txt"
+head -3 study/sweep.json | sed -e "s|$work|/home/lab|g" -e "s|$bin|/home/lab/mtpilco/target/release/mtpilco|g" | cut -c1-400 > "$out/sweep-json-head.txt"
