@@ -427,3 +427,16 @@ fn a_self_test_waits_for_a_just_vented_muscle() {
     assert!(report.passed, "{:?}", report.checks);
     assert!(rest.passed, "{rest:?}");
 }
+
+/// The self-test's watchdog proof times the configured watchdog, not the default: a lab's
+/// 40 ms watchdog (and 30 ms command life) passes it.
+#[test]
+fn the_self_test_proves_a_configured_watchdog_of_40_ms() {
+    let emulator = Emulator::new(ExoParams::preset("default").unwrap(), FaultPlan::default(), 3).unwrap();
+    let config = DriverConfig { pings: 10, watchdog_ms: 40, ttl_ms: 30, ..DriverConfig::default() };
+    let mut driver = Driver::connect(Box::new(InProcess::new(emulator)), config, 7).unwrap();
+    let report = driver.self_test().unwrap();
+    let proof = report.checks.iter().find(|c| c.name == "watchdog proof").unwrap();
+    assert!(report.passed, "{report:?}");
+    eprintln!("watchdog proof: {}", proof.detail);
+}

@@ -215,13 +215,16 @@ impl Driver {
         let vented = self.latest.as_ref().is_some_and(|(b, _)| b.status & status::VENTED != 0 && b.p_applied == 0);
         // The watchdog fault is ours: clear it.
         self.clear_own_watchdog_fault()?;
+        // The configured watchdog ± 20 ms, plus one 20 ms batch to see it (80–140 ms at 100).
+        let w = self.device_config.watchdog_ms as f64 * 1e-3;
         match seen {
-            Some(dt) if (0.080..=0.140).contains(&dt) && vented => {
+            Some(dt) if (w - 0.020..=w + 0.040).contains(&dt) && vented => {
                 Ok(format!("latched {:.0} ms after the last command, vented", dt * 1e3))
             }
             Some(dt) => Err(format!(
-                "latched {:.0} ms after the last command (expected 100 ± 20 ms + one batch), vented: {vented}",
-                dt * 1e3
+                "latched {:.0} ms after the last command (expected {:.0} ± 20 ms + one batch), vented: {vented}",
+                dt * 1e3,
+                w * 1e3
             )),
             None => Err("the device did not latch its watchdog within 300 ms without commands".into()),
         }
