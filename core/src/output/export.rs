@@ -20,12 +20,17 @@ fn matrix(rows: &[Vec<f64>], what: &str) -> Result<Array2<f64>> {
         .map_err(|e| Error::Invalid { what: what.into(), reason: e.to_string() })
 }
 
-/// Writes `<stem>_states.npy` ((T+1)×D) and `<stem>_controls.npy` (T×F) in `dir`.
+/// Writes `<stem>_states.npy` ((T+1)×D) and `<stem>_controls.npy` (T×F) in `dir`, each
+/// durably (a temporary beside it, synced, renamed): a process killed mid-write leaves the old
+/// file or none, never a truncated one.
 pub fn write_trial_npy(dir: &Path, stem: &str, trial: &Trajectory) -> Result<()> {
     std::fs::create_dir_all(dir).map_err(|e| io(dir, e))?;
     for (name, rows) in [("states", &trial.states), ("controls", &trial.controls)] {
         let path = dir.join(format!("{stem}_{name}.npy"));
-        write_npy(&path, &matrix(rows, name)?).map_err(|e| io(&path, e))?;
+        let m = matrix(rows, name)?;
+        crate::output::persist::write_durably_with(&path, &mut |tmp| {
+            write_npy(tmp, &m).map_err(std::io::Error::other)
+        })?;
     }
     Ok(())
 }
