@@ -2,26 +2,15 @@
 //! `exo emulate` (correct, and breaking the peer binding), and `--device-config`: a lab's
 //! driver settings taken, kept in the session folder, and refused by field when wrong.
 
-use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::Child;
 
 mod common;
-use common::{bin, mtpilco, text};
+use common::{mtpilco, text};
 
-/// `exo emulate` on a UDP port of its choosing (with `extra` arguments): the child and where to
-/// connect.
+/// `exo emulate` on a UDP port of its choosing (with `extra` arguments).
 fn emulate(extra: &[&str]) -> (Child, String) {
-    let mut child = Command::new(bin())
-        .args(["exo", "emulate", "--link", "udp:127.0.0.1:0", "--seconds", "60"])
-        .args(extra)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut device = String::new();
-    BufReader::new(child.stdout.take().unwrap()).read_line(&mut device).unwrap();
-    (child, device.trim().to_string())
+    common::udp_emulator(60, extra)
 }
 
 fn listing() -> PathBuf {

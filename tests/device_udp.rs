@@ -4,23 +4,17 @@
 //! offsets a receive timeout rounded to the kernel's tick gave (+220 to +440 ppm, 12–16 ms).
 //! The bounds are loose (a loaded CI machine), the figures of a quiet one are in the book.
 
-use std::io::{BufRead, BufReader};
-use std::process::{Command, Stdio};
+mod common;
+
+use std::process::Command;
 
 #[test]
 fn a_host_over_udp_fits_the_devices_clock_and_measures_one_way_times() {
-    let bin = env!("CARGO_BIN_EXE_mtpilco");
+    let bin = common::bin();
     let dir = std::env::temp_dir().join(format!("mtpilco-udp-{}", std::process::id()));
-    let mut emulator = Command::new(bin)
-        .args(["exo", "emulate", "--link", "udp:127.0.0.1:0", "--seconds", "30"])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut device = String::new();
-    BufReader::new(emulator.stdout.take().unwrap()).read_line(&mut device).unwrap();
+    let (mut emulator, device) = common::udp_emulator(30, &[]);
     let out = Command::new(bin)
-        .args(["exo", "timing", "--device", device.trim(), "--seconds", "5", "--out"])
+        .args(["exo", "timing", "--device", &device, "--seconds", "5", "--out"])
         .arg(&dir)
         .output()
         .unwrap();

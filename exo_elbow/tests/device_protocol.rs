@@ -32,10 +32,10 @@ fn quiet_since(p: &Probe, from: usize) -> bool {
 #[test]
 fn a_replayed_session_applies_nothing_and_every_frame_of_it_is_refused_and_counted() {
     let mut link = link();
-    let (replayed, counted) = {
+    {
         let mut p = Probe::new(&mut link);
         p.record();
-        let c = p.open_armed(config).unwrap();
+        p.open_armed(config).unwrap();
         let from = p.stream(0.3, 60, |_| 0.1).unwrap();
         assert!(p.batches_since(from).iter().any(|(_, b)| b.p_applied == 1000), "the recorded session applied 0.1 MPa");
         let recording = p.take_recording();
@@ -56,10 +56,7 @@ fn a_replayed_session_applies_nothing_and_every_frame_of_it_is_refused_and_count
             opened.iter().all(|&s| s != recorded && s != 0),
             "the replayed HELLO reopened {recorded:08x}: {opened:08x?}"
         );
-        let _ = c;
-        (recording, ())
-    };
-    let _ = (replayed, counted);
+    }
     let counters = link.emulator.firmware.counters();
     // Every CONFIG, CLEAR, TIME_SYNC, ARM and COMMAND of the recording is another session's now.
     assert!(counters.stale_session >= 20, "{counters:?}");

@@ -76,3 +76,19 @@ pub fn mtpilco(args: &[&str]) -> std::process::Output {
 pub fn text(o: &std::process::Output) -> String {
     format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
 }
+
+/// `mtpilco exo emulate` on a UDP port of its choosing for `seconds`, with `extra` arguments:
+/// the child and the device to connect to (the line it prints).
+pub fn udp_emulator(seconds: u32, extra: &[&str]) -> (std::process::Child, String) {
+    use std::io::BufRead;
+    let mut child = std::process::Command::new(bin())
+        .args(["exo", "emulate", "--link", "udp:127.0.0.1:0", "--seconds", &seconds.to_string()])
+        .args(extra)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut device = String::new();
+    std::io::BufReader::new(child.stdout.take().unwrap()).read_line(&mut device).unwrap();
+    (child, device.trim().to_string())
+}

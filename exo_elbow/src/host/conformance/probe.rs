@@ -321,11 +321,6 @@ impl<'a> Probe<'a> {
         Ok(())
     }
 
-    /// Whether the ACK says done.
-    pub fn done(ack: Option<(u8, u32)>) -> bool {
-        ack.is_some_and(|a| a.0 == refusal::DONE)
-    }
-
     /// [`Probe::clear`] until it takes or `seconds` pass (an operator removing a cause by hand
     /// takes a moment), the watchdog fed meanwhile.
     pub fn clear_within(&mut self, bits: u32, seconds: f64) -> Step<bool> {

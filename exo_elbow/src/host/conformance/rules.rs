@@ -209,11 +209,10 @@ fn await_fault(p: &mut Probe, bit: u32, seconds: f64, target: f64) -> Step<Optio
 fn session_replay(p: &mut Probe) -> Step<Verdict> {
     p.close()?;
     p.record();
-    let config = p.open_armed(base)?;
+    p.open_armed(base)?;
     let recorded_session = p.session;
     p.stream(0.2, 60, |_| 0.1)?;
     let recording = p.take_recording();
-    let _ = config;
     p.close()?;
     p.pump(0.05)?;
     let from = p.inbox.len();
@@ -350,8 +349,7 @@ fn applied_for(p: &mut Probe, ttl_ms: u16) -> Step<Option<f64>> {
 fn ttl(p: &mut Probe) -> Step<Verdict> {
     let config = p.open_armed(base)?;
     let long = applied_for(p, config.ttl_ms)?;
-    let config = p.open_armed(base)?;
-    let _ = config;
+    p.open_armed(base)?;
     let short = applied_for(p, 30)?;
     let within = |got: Option<f64>, life: f64| got.is_some_and(|g| g <= life + 2.0 && g >= life - 22.0);
     let show = |g: Option<f64>| g.map_or("never".into(), |g| format!("{g:.1} ms"));
@@ -492,9 +490,7 @@ fn range_of_motion(p: &mut Probe) -> Step<Verdict> {
 
 fn watchdog_start(p: &mut Probe) -> Step<Verdict> {
     let (_, configured_at) = p.open(base)?;
-    let from = p.inbox.len();
     let fired = p.wait_for(0.3, |f| matches!(f.message, Message::Fault { code, .. } if code & fault::WATCHDOG != 0))?;
-    let _ = from;
     Ok(match fired {
         Some(r) => Verdict::Pass(format!(
             "disarmed, no COMMAND after CONFIG: latched {:.0} ms after it",
@@ -712,8 +708,9 @@ fn fault_reset(p: &mut Probe) -> Step<Verdict> {
     }
     let boot = p.wait_for(10.0, |f| matches!(f.message, Message::Boot { .. }))?;
     let _ = p.link.cause(fault::RESET, false);
-    let Some(boot) = boot else { return Ok(Verdict::Fail("no BOOT within 10 s of the reset".into())) };
-    let _ = boot;
+    if boot.is_none() {
+        return Ok(Verdict::Fail("no BOOT within 10 s of the reset".into()));
+    }
     p.session = 0;
     p.hello()?;
     p.pump(0.05)?;
