@@ -5,6 +5,7 @@
 //! assistive strategy, and the two scenarios of Hamaya et al. (ICRA 2017).
 
 pub mod device;
+pub mod display;
 pub mod emg;
 pub mod host;
 pub mod reports;

@@ -184,7 +184,7 @@ fn session_pair(seed: u64) -> SessionPair {
     let binding = DeviceBinding {
         driver: Arc::new(Mutex::new(driver)),
         mvc,
-        incomplete_dir: Some(dir_dev.clone()),
+        trial_dir: Some(dir_dev.clone()),
         recovery: Default::default(),
     };
     let on_device = learn_session_on(&config, &method, 0, Some(&dir_dev), &mut Silent, Some(binding))

@@ -8,7 +8,7 @@ use mtpilco_exo_elbow::device::emulator::Emulator;
 use mtpilco_exo_elbow::device::faults::{FaultKind, FaultPlan, PlannedFault};
 use mtpilco_exo_elbow::device::in_process::InProcess;
 use mtpilco_exo_elbow::host::driver::{Driver, DriverConfig};
-use mtpilco_exo_elbow::host::system::{DeviceSystem, Operator};
+use mtpilco_exo_elbow::host::system::{Decision, DeviceSystem, Operator};
 use mtpilco_exo_elbow::safety::supervisor::SupervisorState;
 use mtpilco_exo_elbow::{ExoParams, ExoTask};
 use nalgebra::DVector;
@@ -164,7 +164,7 @@ fn a_device_without_watchdog_or_clamp_fails_its_self_test() {
 fn a_policy_that_outputs_nan_is_stopped_and_the_trial_kept_incomplete() {
     let (mut system, _) = setup(FaultPlan::default());
     let dir = std::env::temp_dir().join(format!("mtpilco-incomplete-{}", std::process::id()));
-    system.incomplete_dir = Some(dir.clone());
+    system.trial_dir = Some(dir.clone());
     let mut ctrl = |k: usize, _: &DVector<f64>| DVector::from_element(1, if k == 4 { f64::NAN } else { 0.2 });
     let e = system.run_trial(&mut ctrl, 10, &mut StdRng::seed_from_u64(2)).unwrap_err().to_string();
     assert!(e.contains("policy output NaN") && e.contains("kept in"), "{e}");
@@ -193,7 +193,7 @@ fn a_policy_that_panics_is_stopped_like_garbage_output_and_nothing_is_left_armed
 fn an_interrupted_trial_is_learned_from_only_when_the_session_says_so() {
     let (mut system, driver) = setup(FaultPlan::default());
     let dir = std::env::temp_dir().join(format!("mtpilco-incomplete-learn-{}", std::process::id()));
-    system.incomplete_dir = Some(dir.clone());
+    system.trial_dir = Some(dir.clone());
     system.recovery.learn_from_incomplete = true;
     let mut ctrl = |k: usize, _: &DVector<f64>| DVector::from_element(1, if k == 4 { f64::NAN } else { 0.2 });
     let trial = system.run_trial(&mut ctrl, 10, &mut StdRng::seed_from_u64(2)).unwrap();
@@ -229,9 +229,9 @@ impl Clearing {
 }
 
 impl Operator for Clearing {
-    fn clear(&self, fault: &str) -> bool {
+    fn decide(&self, fault: &str) -> Decision {
         self.0.lock().unwrap().push(fault.to_string());
-        true
+        Decision::Clear
     }
 }
 

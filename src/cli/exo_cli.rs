@@ -1,5 +1,6 @@
 //! `mtpilco exo …`: the elbow-exoskeleton experiments on the simulated user.
 
+use super::exo_display_cli::{DisplayArgs, ProgressObserver, Watching};
 use anyhow::{Context, Result, bail};
 use clap::Subcommand;
 use mtpilco_core::error::Checked;
@@ -111,6 +112,8 @@ pub enum Exo {
         /// by the operator at the terminal; then the self-test runs before the next arm.
         #[arg(long, default_value_t = DEFAULT_RECONNECT_S)]
         reconnect_within: f64,
+        #[command(flatten)]
+        display: DisplayArgs,
     },
     /// Continues a session of `exo learn` from its folder.
     Resume {
@@ -122,6 +125,24 @@ pub enum Exo {
         /// The driver's settings (default: the session's own device/driver.toml).
         #[arg(long)]
         device_config: Option<PathBuf>,
+        #[command(flatten)]
+        display: DisplayArgs,
+    },
+    /// Plays a device session folder back on the operator's console (and the subject's
+    /// monitor) from its journals, at its recorded pace or faster, from when the first page
+    /// opens; actions are refused.
+    Replay {
+        /// A session folder of `exo learn --device`, `exo run` or `exo timing`.
+        dir: PathBuf,
+        /// Serve the pages on ADDR (default 127.0.0.1 and a free port; printed on standard error).
+        #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "127.0.0.1:0", default_value = "127.0.0.1:0")]
+        display: String,
+        /// Playback speed (1: as recorded).
+        #[arg(long, default_value_t = 1.0)]
+        speed: f64,
+        /// Serve the pages this long after the end (s; default: until interrupted).
+        #[arg(long)]
+        hold: Option<f64>,
     },
     /// Serves an emulated exoskeleton: the firmware's rules (boots vented, 100 ms watchdog,
     /// command time-to-live, its own clamp, latched faults) around the simulated user and
@@ -182,6 +203,8 @@ pub enum Exo {
         /// ttl_ms, ...); checked.
         #[arg(long)]
         device_config: Option<PathBuf>,
+        #[command(flatten)]
+        display: DisplayArgs,
     },
     /// Runs a learned strategy (a strategy.json of `exo learn`, or `<method>.strategy.json`
     /// of `exo reproduce`) on a device, without learning.
@@ -210,6 +233,8 @@ pub enum Exo {
         /// ttl_ms, ...); checked, and written into the session folder as device/driver.toml.
         #[arg(long)]
         device_config: Option<PathBuf>,
+        #[command(flatten)]
+        display: DisplayArgs,
     },
     /// Measures the host–device loop at 50 Hz for a while (armed, a constant low pressure):
     /// round trip, tick period, sensor age, command to apply, with p50 / p99 / max.
@@ -341,6 +366,7 @@ fn learn(
     desc: SessionFile,
     out: &Path,
     device: Option<&super::exo_device_cli::DeviceSpec>,
+    display: &DisplayArgs,
 ) -> Result<()> {
     let (method_name, session) = (desc.method.as_str(), desc.session);
     let method = config
@@ -360,19 +386,34 @@ fn learn(
         }
     }
     mtpilco_core::output::persist::write_durably(&file, serde_json::to_string(&desc)?.as_bytes())?;
-    let recovery = super::exo_device_cli::recovery(desc.learn_from_incomplete, desc.reconnect_within)?;
-    let binding = device.map(|d| super::exo_device_cli::binding(d, out, config.seed, recovery)).transpose()?;
-    let outcome = mtpilco_exo_elbow::scenarios::experiment::learn_session_on(
-        config,
-        &method,
-        session,
-        Some(out),
-        &mut mtpilco_core::learn::observer::Silent,
-        binding.clone(),
-    )?;
-    if let Some(b) = &binding {
-        super::exo_device_cli::finish(b, out)?;
+    if device.is_none() && display.display.is_some() {
+        bail!("--display: only with --device (the pages show a session on a device)");
     }
+    let watching = Watching::new(display)?;
+    let recovery = super::exo_device_cli::recovery(desc.learn_from_incomplete, desc.reconnect_within, &watching)?;
+    let reference = config.user_params()?.reference.clone();
+    let learned = (|| {
+        let binding = device
+            .map(|d| super::exo_device_cli::binding(d, out, config.seed, (recovery, &watching), &reference))
+            .transpose()?;
+        let mut progress = ProgressObserver::new(&watching, config, session, out)?;
+        let outcome = mtpilco_exo_elbow::scenarios::experiment::learn_session_on(
+            config,
+            &method,
+            session,
+            Some(out),
+            &mut progress,
+            binding.clone(),
+        )?;
+        if let Some(b) = &binding {
+            super::exo_device_cli::finish(b, out, &watching)?;
+        }
+        anyhow::Ok(outcome)
+    })();
+    if device.is_some() {
+        watching.end(&learned);
+    }
+    let outcome = learned?;
     let (cost, seconds) = (outcome.accumulated_cost, outcome.interaction_s);
     let strategy = Strategy {
         method: method_name.to_string(),
@@ -401,14 +442,16 @@ pub fn run(cmd: Exo) -> Result<()> {
             device_config,
             learn_from_incomplete,
             reconnect_within,
+            display,
         } => {
             let desc = SessionFile { method, session, learn_from_incomplete, reconnect_within };
             let device = device
                 .map(|d| super::exo_device_cli::DeviceSpec::new(d, device_config.as_deref(), None))
                 .transpose()?;
-            learn(&read_config(config, &scenario)?, desc, &out, device.as_ref())
+            learn(&read_config(config, &scenario)?, desc, &out, device.as_ref(), &display)
         }
-        Exo::Resume { dir, device, device_config } => {
+        Exo::Replay { dir, display, speed, hold } => super::exo_display_cli::replay(&dir, &display, speed, hold),
+        Exo::Resume { dir, device, device_config, display } => {
             let text = std::fs::read_to_string(dir.join("session.json"))
                 .with_context(|| format!("{}: not a folder of `mtpilco exo learn`", dir.display()))?;
             let desc: SessionFile = serde_json::from_str(&text)?;
@@ -417,7 +460,7 @@ pub fn run(cmd: Exo) -> Result<()> {
             let device = device
                 .map(|d| super::exo_device_cli::DeviceSpec::new(d, device_config.as_deref(), Some(&stored)))
                 .transpose()?;
-            learn(&config, desc, &dir, device.as_ref())
+            learn(&config, desc, &dir, device.as_ref(), &display)
         }
         Exo::Conformance { device, operator, broken, json } => {
             super::exo_device_cli::conformance(&device, operator, broken, json.as_deref())
@@ -428,9 +471,9 @@ pub fn run(cmd: Exo) -> Result<()> {
             }
             super::exo_device_cli::emulate(&link, load_user(&user)?, faults.as_deref(), seed, seconds, broken)
         }
-        Exo::Selftest { device, out, device_config } => {
+        Exo::Selftest { device, out, device_config, display } => {
             let device = super::exo_device_cli::DeviceSpec::new(device, device_config.as_deref(), None)?;
-            super::exo_device_cli::selftest(&device, out.as_deref())
+            super::exo_device_cli::selftest(&device, out.as_deref(), &Watching::new(&display)?)
         }
         Exo::Run {
             device,
@@ -441,14 +484,16 @@ pub fn run(cmd: Exo) -> Result<()> {
             reconnect_within,
             user,
             device_config,
+            display,
         } => {
             let device = super::exo_device_cli::DeviceSpec::new(device, device_config.as_deref(), None)?;
             let user = load_user(&user)?;
             let task = mtpilco_exo_elbow::ExoTask { load_kg: load, amplitude_rad: amplitude };
             task.validate(&user, "--load/--amplitude")?;
-            let recovery = super::exo_device_cli::recovery(false, reconnect_within)?;
-            let on = super::exo_device_cli::RunOn { eta, task, start_angle: user.reference.start_rad };
-            super::exo_device_cli::run(&device, &strategy, on, trials, &out, recovery)
+            let watching = Watching::new(&display)?;
+            let recovery = super::exo_device_cli::recovery(false, reconnect_within, &watching)?;
+            let on = super::exo_device_cli::RunOn { eta, task, reference: user.reference.clone() };
+            super::exo_device_cli::run(&device, &strategy, on, trials, &out, (recovery, &watching))
         }
         Exo::Timing { device, seconds, pressure, out, device_config } => {
             let device = super::exo_device_cli::DeviceSpec::new(device, device_config.as_deref(), None)?;
@@ -458,7 +503,7 @@ pub fn run(cmd: Exo) -> Result<()> {
             if !(0.0..=0.8).contains(&pressure) {
                 bail!("--pressure {pressure}: must be within [0, 0.8] MPa");
             }
-            super::exo_device_cli::timing(&device, seconds, pressure, &out)
+            super::exo_device_cli::timing(&device, seconds, pressure, &out, &Watching::new(&DisplayArgs::default())?)
         }
         Exo::Validate { scenario, config } => {
             print!("{}", mtpilco_exo_elbow::validation::report(&read_config(config, &scenario)?)?);

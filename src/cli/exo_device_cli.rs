@@ -11,13 +11,17 @@ use mtpilco_exo_elbow::device::firmware::Broken;
 use mtpilco_exo_elbow::device::serve::{ServeLink, serve};
 use mtpilco_exo_elbow::host::conformance;
 use mtpilco_exo_elbow::host::driver::{Driver, DriverConfig, SelfTestReport};
-use mtpilco_exo_elbow::host::system::{DeviceSystem, Operator, Recovery, SharedDriver};
+use mtpilco_exo_elbow::host::system::{Decision, DeviceSystem, Operator, Recovery, SharedDriver};
+use mtpilco_exo_elbow::host::telemetry::Progress;
 use mtpilco_exo_elbow::host::transport;
 use mtpilco_exo_elbow::scenarios::experiment::{DeviceBinding, Strategy};
+use mtpilco_exo_elbow::trial::reference::Reference;
 use mtpilco_exo_elbow::{ExoParams, ExoTask};
 use rand::SeedableRng;
 use std::path::Path;
 use std::sync::{Arc, Mutex};
+
+pub use super::exo_display_cli::Watching;
 
 /// Serves an emulated device until killed (or `seconds`).
 pub fn emulate(
@@ -99,21 +103,34 @@ fn print_report(r: &SelfTestReport) {
     println!("self-test {}", if r.passed { "passed" } else { "FAILED" });
 }
 
-/// Runs the self-test and prints its report; an error when it fails.
-pub fn selftest(device: &DeviceSpec, out: Option<&Path>) -> Result<()> {
-    let mut d = connect(device)?;
-    let r = d.self_test()?;
-    print_report(&r);
-    if let Some(out) = out {
-        write_durably(&out.join("selftest.json"), serde_json::to_string_pretty(&r)?.as_bytes())?;
-    }
-    if !r.passed {
-        bail!("self-test failed on {}", device.link);
-    }
-    Ok(())
+/// Runs the self-test and prints its report; an error when it fails. Watched, the pages show
+/// it as it runs (journaled to `out/device/` with an `out`).
+pub fn selftest(device: &DeviceSpec, out: Option<&Path>, watching: &Watching) -> Result<()> {
+    let outcome = (|| {
+        let mut d = connect(device)?;
+        let journal = out.map(|o| o.join("device").join("journal-selftest.jsonl"));
+        if let Some(j) = &journal {
+            std::fs::create_dir_all(j.parent().expect("a folder"))?;
+        }
+        let folder = out.unwrap_or(Path::new("."));
+        watching.attach(&mut d, journal.as_deref(), ("selftest", folder, &Reference::default()))?;
+        let r = d.self_test()?;
+        print_report(&r);
+        if let Some(out) = out {
+            let path = out.join("selftest.json");
+            write_durably(&path, serde_json::to_string_pretty(&r)?.as_bytes())?;
+            watching.file(&path, "self-test report");
+        }
+        if !r.passed {
+            bail!("self-test failed on {}", device.link);
+        }
+        Ok(())
+    })();
+    watching.end(&outcome);
+    outcome
 }
 
-fn mvc_of(driver: &mut Driver, out: &Path, seed: u64) -> Result<[f64; 2]> {
+fn mvc_of(driver: &mut Driver, out: &Path, seed: u64, watching: &Watching) -> Result<[f64; 2]> {
     let file = out.join("device").join("mvc.json");
     if let Ok(text) = std::fs::read_to_string(&file) {
         return serde_json::from_str(&text).with_context(|| format!("{}", file.display()));
@@ -121,10 +138,19 @@ fn mvc_of(driver: &mut Driver, out: &Path, seed: u64) -> Result<[f64; 2]> {
     eprintln!("MVC calibration: 3 s of maximal biceps, then 3 s of maximal triceps contraction");
     let mvc = driver.calibrate_mvc(seed)?;
     write_durably(&file, serde_json::to_string(&mvc)?.as_bytes())?;
+    watching.file(&file, "MVC calibration");
     Ok(mvc)
 }
 
-fn prepare(device: &DeviceSpec, out: &Path) -> Result<Driver> {
+/// Connects, watched from now on (the journal beside the sensor batches), with the session's
+/// settings written and a passed self-test.
+fn prepare(
+    device: &DeviceSpec,
+    out: &Path,
+    watching: &Watching,
+    command: &str,
+    reference: &Reference,
+) -> Result<Driver> {
     let mut d = connect(device)?;
     let dir = out.join("device");
     std::fs::create_dir_all(&dir)?;
@@ -134,67 +160,79 @@ fn prepare(device: &DeviceSpec, out: &Path) -> Result<Driver> {
         .filter(|e| e.as_ref().is_ok_and(|e| e.file_name().to_string_lossy().starts_with("sensors-")))
         .count();
     d.log_batches_to(&dir.join(format!("sensors-{n:03}.csv")))?;
+    watching.attach(&mut d, Some(&dir.join(format!("journal-{n:03}.jsonl"))), (command, out, reference))?;
     let r = d.self_test()?;
     print_report(&r);
-    write_durably(&dir.join(format!("selftest-{n:03}.json")), serde_json::to_string_pretty(&r)?.as_bytes())?;
+    let report = dir.join(format!("selftest-{n:03}.json"));
+    write_durably(&report, serde_json::to_string_pretty(&r)?.as_bytes())?;
+    watching.file(&report, "self-test report");
     if !r.passed {
         bail!("self-test failed on {}: not arming", device.link);
     }
     Ok(d)
 }
 
-fn write_timing(driver: &SharedDriver, out: &Path) -> Result<String> {
+fn write_timing(driver: &SharedDriver, out: &Path, watching: &Watching) -> Result<String> {
     let d = driver.lock().map_err(|_| anyhow::anyhow!("the driver's thread panicked"))?;
     let t = d.timing.summary(d.counters());
-    write_durably(&out.join("device").join("timing.json"), serde_json::to_string_pretty(&t)?.as_bytes())?;
+    let path = out.join("device").join("timing.json");
+    write_durably(&path, serde_json::to_string_pretty(&t)?.as_bytes())?;
+    watching.file(&path, "timing");
     Ok(t.to_string())
 }
 
 /// The operator at the terminal: told the fault on standard error, answers on standard input.
 /// Without a terminal there is nobody to check the wearer, so nothing is cleared.
-struct TerminalOperator;
+pub struct TerminalOperator;
 
 impl Operator for TerminalOperator {
-    fn clear(&self, fault: &str) -> bool {
+    fn decide(&self, fault: &str) -> Decision {
         use std::io::IsTerminal;
         eprintln!("fault latched: {fault}");
         if !std::io::stdin().is_terminal() {
             eprintln!("no operator at a terminal to clear it");
-            return false;
+            return Decision::Stop;
         }
         eprint!("check the wearer and the device, then type `clear` (anything else stops the session): ");
         let mut line = String::new();
-        std::io::stdin().read_line(&mut line).is_ok() && line.trim() == "clear"
+        if std::io::stdin().read_line(&mut line).is_ok() && line.trim() == "clear" {
+            Decision::Clear
+        } else {
+            Decision::Stop
+        }
     }
 }
 
 /// What a device session does with faults and lost links (`--learn-from-incomplete`,
-/// `--reconnect-within`), the operator being at the terminal.
-pub fn recovery(learn_from_incomplete: bool, reconnect_within: f64) -> Result<Recovery> {
+/// `--reconnect-within`), the operator being `watching`'s (the console's, or the terminal's).
+pub fn recovery(learn_from_incomplete: bool, reconnect_within: f64, watching: &Watching) -> Result<Recovery> {
     if !(reconnect_within.is_finite() && (0.0..=3600.0).contains(&reconnect_within)) {
         bail!("--reconnect-within {reconnect_within}: must be within [0, 3600] s");
     }
-    Ok(Recovery { learn_from_incomplete, reconnect_within, operator: Some(Arc::new(TerminalOperator)) })
+    Ok(Recovery { learn_from_incomplete, reconnect_within, operator: Some(watching.operator()) })
 }
 
-/// What a strategy runs on: its η, the task, and the start posture (rad) every trial waits
-/// for.
+/// What a strategy runs on: its η, the task, and the reference the wearer is shown (its start
+/// posture is where every trial waits for the arm).
 pub struct RunOn {
     pub eta: f64,
     pub task: ExoTask,
-    pub start_angle: f64,
+    pub reference: Reference,
 }
 
-/// Runs a learned strategy on the device for `trials` trials (each on disk as it ends).
+/// Runs a learned strategy on the device for `trials` trials, each kept as
+/// `trial-run-NNN.json` (or `incomplete-run-NNN.json`) the moment it ends. A trial a fault
+/// stops is kept and the next one waits for the operator's clear; the operator's stop ends the
+/// run.
 pub fn run(
     device: &DeviceSpec,
     strategy: &Path,
     on: RunOn,
     trials: usize,
     out: &Path,
-    recovery: Recovery,
+    (recovery, watching): (Recovery, &Watching),
 ) -> Result<()> {
-    let RunOn { eta, task, start_angle } = on;
+    let RunOn { eta, task, reference } = on;
     if !(eta.is_finite() && eta > 0.0) {
         bail!("--eta {eta}: must be a positive number");
     }
@@ -203,36 +241,49 @@ pub fn run(
     )
     .with_context(|| format!("{}", strategy.display()))?;
     mtpilco_exo_elbow::scenarios::experiment::check_strategy(&s)?;
-    let mut d = prepare(device, out)?;
-    let mvc = mvc_of(&mut d, out, 0)?;
-    let driver: SharedDriver = Arc::new(Mutex::new(d));
-    let mut system = DeviceSystem::new(driver.clone(), "run", task, mvc, false);
-    system.start_angle = Some(start_angle);
-    system.incomplete_dir = Some(out.join("device"));
-    system.recovery = recovery;
-    let mut rng = rand::rngs::StdRng::seed_from_u64(rand::random());
-    let mut ctrl = s.controller(eta);
-    for k in 0..trials {
-        let trial = system.run_trial(&mut ctrl, 10, &mut rng)?;
-        let n = trial.states.len().saturating_sub(1).max(1) as f64;
-        let (b, t) = trial.states[1..].iter().fold((0.0, 0.0), |(b, t), x| (b + x[2], t + x[3]));
-        write_durably(&out.join(format!("trial-{k:03}.json")), serde_json::to_string(&trial)?.as_bytes())?;
-        println!("trial {k}: biceps {:.1} %MVC, triceps {:.1} %MVC", 100.0 * b / n, 100.0 * t / n);
-    }
-    print!("{}", write_timing(&driver, out)?);
-    Ok(())
+    let outcome = (|| {
+        let mut d = prepare(device, out, watching, "run", &reference)?;
+        let mvc = mvc_of(&mut d, out, 0, watching)?;
+        let driver: SharedDriver = Arc::new(Mutex::new(d));
+        let mut system = DeviceSystem::new(driver.clone(), "run", task, mvc, false);
+        system.start_angle = Some(reference.start_rad);
+        system.reference = reference.clone();
+        system.countdown = watching.countdown();
+        system.trial_dir = Some(out.to_path_buf());
+        system.recovery = recovery;
+        let mut rng = rand::rngs::StdRng::seed_from_u64(rand::random());
+        let mut ctrl = s.controller(eta);
+        let ran = (|| -> Result<()> {
+            for k in 0..trials {
+                watching.progress(Progress { task: "run".into(), trial: k + 1, trials, ..Progress::default() });
+                let trial = system.run_device_trial(&mut ctrl, 10, &mut rng)?;
+                let n = trial.trajectory.states.len().saturating_sub(1).max(1) as f64;
+                let (b, t) = trial.trajectory.states[1..].iter().fold((0.0, 0.0), |(b, t), x| (b + x[2], t + x[3]));
+                let end = trial.fault.as_ref().map(|f| format!(", stopped: {f}")).unwrap_or_default();
+                println!("trial {}: biceps {:.1} %MVC, triceps {:.1} %MVC{end}", k + 1, 100.0 * b / n, 100.0 * t / n);
+                if watching.operator().stopping() {
+                    bail!("stopped by the operator after trial {}", k + 1);
+                }
+            }
+            Ok(())
+        })();
+        print!("{}", write_timing(&driver, out, watching)?);
+        ran
+    })();
+    watching.end(&outcome);
+    outcome
 }
 
 /// Measures the loop's timing for `seconds` at 50 Hz: armed, a constant `pressure` from a
 /// 5 Hz policy, trial after trial (10 s each).
-pub fn timing(device: &DeviceSpec, seconds: f64, pressure: f64, out: &Path) -> Result<()> {
-    let d = prepare(device, out)?;
+pub fn timing(device: &DeviceSpec, seconds: f64, pressure: f64, out: &Path, watching: &Watching) -> Result<()> {
+    let d = prepare(device, out, watching, "timing", &Reference::default())?;
     let driver: SharedDriver = Arc::new(Mutex::new(d));
     let task = ExoTask { load_kg: 1.0, amplitude_rad: 2.0 * std::f64::consts::PI / 3.0 };
     let mut system = DeviceSystem::new(driver.clone(), "timing", task, [1.0, 1.0], false);
     // The loop is measured, not a wearer's trials: no wait for the start posture.
     system.start_angle = None;
-    system.incomplete_dir = Some(out.join("device"));
+    system.trial_dir = Some(out.join("device"));
     let mut rng = rand::rngs::StdRng::seed_from_u64(1);
     let steps = 50;
     let trials = (seconds / (steps as f64 * 0.2)).ceil().max(1.0) as usize;
@@ -242,20 +293,32 @@ pub fn timing(device: &DeviceSpec, seconds: f64, pressure: f64, out: &Path) -> R
         system.run_trial(&mut ctrl, steps, &mut rng).with_context(|| format!("timing trial {k}"))?;
     }
     println!("{:.0} s on {}", start.elapsed().as_secs_f64(), device.link);
-    print!("{}", write_timing(&driver, out)?);
+    print!("{}", write_timing(&driver, out, watching)?);
     Ok(())
 }
 
 /// `exo learn --device`: the session on a device (the MVC recorded once per folder).
-pub fn binding(device: &DeviceSpec, out: &Path, seed: u64, recovery: Recovery) -> Result<DeviceBinding> {
-    let mut d = prepare(device, out)?;
-    let mvc = mvc_of(&mut d, out, seed)?;
-    Ok(DeviceBinding { driver: Arc::new(Mutex::new(d)), mvc, incomplete_dir: Some(out.join("device")), recovery })
+pub fn binding(
+    device: &DeviceSpec,
+    out: &Path,
+    seed: u64,
+    (recovery, watching): (Recovery, &Watching),
+    reference: &Reference,
+) -> Result<DeviceBinding> {
+    let mut d = prepare(device, out, watching, "learn", reference)?;
+    let mvc = mvc_of(&mut d, out, seed, watching)?;
+    Ok(DeviceBinding {
+        driver: Arc::new(Mutex::new(d)),
+        mvc,
+        trial_dir: Some(out.join("device")),
+        recovery,
+        countdown: watching.countdown(),
+    })
 }
 
 /// Writes the timing of a device session.
-pub fn finish(binding: &DeviceBinding, out: &Path) -> Result<()> {
-    eprint!("{}", write_timing(&binding.driver, out)?);
+pub fn finish(binding: &DeviceBinding, out: &Path, watching: &Watching) -> Result<()> {
+    eprint!("{}", write_timing(&binding.driver, out, watching)?);
     Ok(())
 }
 

@@ -30,6 +30,7 @@ mod cli_reference;
 mod config_reference;
 mod exo_cli;
 mod exo_device_cli;
+mod exo_display_cli;
 mod scaling;
 mod session_cli;
 mod session_plots;

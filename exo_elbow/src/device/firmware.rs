@@ -523,6 +523,13 @@ impl<P: Plant> Firmware<P> {
                 self.send(Message::TimeSyncReply { t1, t2: stamp, t3: stamp })
             }
             Message::Mark { kind, trial, steps, load_g, amplitude_urad, noise_seed } => {
+                let name = match kind {
+                    crate::wire::protocol::mark::TRIAL_START => "trial-start",
+                    crate::wire::protocol::mark::TRIAL_END => "trial-end",
+                    crate::wire::protocol::mark::MVC => "mvc",
+                    _ => "unknown",
+                };
+                self.events.push(format!("mark {name} {trial}"));
                 self.plant.mark(&Mark { kind, trial, steps, load_g, amplitude_urad, noise_seed });
             }
             // Device-to-host messages sent to a device are ignored.

@@ -14,7 +14,8 @@ const CLIPPED_FRACTION: f64 = 0.05;
 const MAINS_FRACTION: f64 = 0.5;
 
 /// What is wrong with a block.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum EmgProblem {
     FlatLine,
     Clipping,
@@ -27,12 +28,13 @@ pub enum EmgProblem {
 pub struct EmgMonitor {
     rate: f64,
     block: Vec<f64>,
+    last: Option<EmgProblem>,
 }
 
 impl EmgMonitor {
     pub fn new(rate: f64) -> Self {
         let n = (0.5 * rate).round().max(8.0) as usize;
-        Self { rate, block: Vec::with_capacity(n) }
+        Self { rate, block: Vec::with_capacity(n), last: None }
     }
 
     /// A fresh monitor at the same rate.
@@ -44,7 +46,8 @@ impl EmgMonitor {
     pub fn push(&mut self, sample: f64) -> Option<EmgProblem> {
         if !sample.is_finite() {
             self.block.clear();
-            return Some(EmgProblem::NotFinite);
+            self.last = Some(EmgProblem::NotFinite);
+            return self.last;
         }
         self.block.push(sample);
         if self.block.len() < self.block.capacity() {
@@ -52,7 +55,13 @@ impl EmgMonitor {
         }
         let problem = self.judge();
         self.block.clear();
+        self.last = problem;
         problem
+    }
+
+    /// The judgement of the last complete block (None: fine, or none complete yet).
+    pub fn last_problem(&self) -> Option<EmgProblem> {
+        self.last
     }
 
     fn judge(&self) -> Option<EmgProblem> {

@@ -39,6 +39,13 @@ pub trait TickDevice {
     fn exchange(&mut self, command: ValveCommand) -> Result<DeviceTick>;
     /// The policy took `seconds` (wall clock) to answer at a period's first tick.
     fn policy_answered(&mut self, _seconds: f64) {}
+    /// What the trial loop knows of the coming tick (for whoever watches the session).
+    fn note(&mut self, _note: crate::host::driver::TickNote) {}
+    /// Before the supervisor decides a tick: an operator's stop latches it (the fault, the tick
+    /// it latches).
+    fn heed_operator(&mut self) -> Option<Fault> {
+        None
+    }
 }
 
 /// A trial as the host recorded it.
@@ -125,6 +132,7 @@ pub fn host_trial(
             device.policy_answered(asked.elapsed().as_secs_f64());
             policy = Some(PolicyTarget { mpa: answer.ok().flatten().unwrap_or(f64::NAN), at: now });
         }
+        let stopped = device.heed_operator();
         let input = TickInput {
             now,
             policy,
@@ -133,7 +141,7 @@ pub fn host_trial(
             late: last.as_ref().is_some_and(|t| t.late),
         };
         let verdict = device.supervisor().tick(&input);
-        if let Some(f) = verdict.fault {
+        if let Some(f) = verdict.fault.or(stopped) {
             out.interrupted = Some(f);
             out.stopped_at = k as f64 * TICK;
         }
@@ -149,6 +157,12 @@ pub fn host_trial(
             out.trajectory.controls.truncate(out.trajectory.states.len().saturating_sub(1));
             return Ok(out);
         }
+        let env = pipe.envelope();
+        device.note(crate::host::driver::TickNote {
+            trial_time: (j as f64 - pre as f64) * TICK,
+            commanded: policy.filter(|_| in_trial).map(|p| p.mpa),
+            emg_pct: [100.0 * env[0], 100.0 * env[1]],
+        });
         let tick = device.exchange(verdict.command)?;
         let s = &tick.sample;
         if j == 0 {

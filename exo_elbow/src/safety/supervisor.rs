@@ -52,20 +52,53 @@ pub enum SupervisorState {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case", tag = "fault")]
 pub enum Fault {
-    PolicyOutput { value: f64 },
-    PolicyStall { seconds: f64 },
-    StaleSensors { age: f64 },
-    LossySensors { lost: u32 },
-    LinkLost { why: String },
-    RangeOfMotion { angle: f64 },
-    Velocity { velocity: f64 },
-    PressureMismatch { measured: f64, expected: f64 },
-    PressureSensor { measured: f64, expected_change: f64 },
-    RegulatorFailure { measured: f64 },
-    Encoder { why: String },
-    Emg { channel: usize, why: String },
-    LateTicks { count: u32 },
-    Device { bits: u32 },
+    PolicyOutput {
+        value: f64,
+    },
+    PolicyStall {
+        seconds: f64,
+    },
+    StaleSensors {
+        age: f64,
+    },
+    LossySensors {
+        lost: u32,
+    },
+    LinkLost {
+        why: String,
+    },
+    RangeOfMotion {
+        angle: f64,
+    },
+    Velocity {
+        velocity: f64,
+    },
+    PressureMismatch {
+        measured: f64,
+        expected: f64,
+    },
+    PressureSensor {
+        measured: f64,
+        expected_change: f64,
+    },
+    RegulatorFailure {
+        measured: f64,
+    },
+    Encoder {
+        why: String,
+    },
+    Emg {
+        channel: usize,
+        why: String,
+    },
+    LateTicks {
+        count: u32,
+    },
+    Device {
+        bits: u32,
+    },
+    /// The operator stopped the session (the console's stop): vented at once, as a hard fault.
+    OperatorStop,
 }
 
 impl Fault {
@@ -77,6 +110,7 @@ impl Fault {
                 | Fault::RangeOfMotion { .. }
                 | Fault::RegulatorFailure { .. }
                 | Fault::Device { .. }
+                | Fault::OperatorStop
         )
     }
 }
@@ -107,6 +141,7 @@ impl std::fmt::Display for Fault {
             Fault::Device { bits } => {
                 write!(f, "device reports fault bits 0x{bits:08x} ({})", crate::wire::protocol::fault::names(*bits))
             }
+            Fault::OperatorStop => write!(f, "stopped by the operator"),
         }
     }
 }
@@ -264,6 +299,17 @@ impl SafetySupervisor {
     /// The fault that is latched, if any.
     pub fn latched(&self) -> Option<&Fault> {
         self.latched.as_ref()
+    }
+    /// What each EMG channel's monitor judged of its last complete 0.5 s block (None: fine,
+    /// or no block yet), watched or not: the operator sees a bad electrode before arming.
+    pub fn emg_quality(&self) -> [Option<EmgProblem>; 2] {
+        [self.emg[0].last_problem(), self.emg[1].last_problem()]
+    }
+
+    /// The operator's stop: latched at once, vented (the same path as the supervisor's own
+    /// hard faults), cleared only as they are.
+    pub fn operator_stop(&mut self) {
+        self.raise(Fault::OperatorStop);
     }
     /// The fault epoch: it changes at every fault and clear, voiding earlier self-tests.
     pub fn epoch(&self) -> u64 {

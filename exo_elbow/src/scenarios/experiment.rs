@@ -206,9 +206,11 @@ pub struct DeviceBinding {
     pub driver: crate::host::system::SharedDriver,
     pub mvc: [f64; 2],
     /// Where trials the supervisor interrupts are kept.
-    pub incomplete_dir: Option<PathBuf>,
+    pub trial_dir: Option<PathBuf>,
     /// Faults and lost links: learn from incomplete trials, reconnect, who clears.
     pub recovery: crate::host::system::Recovery,
+    /// Seconds of "get ready" the subject is shown before each trial arms (0: none).
+    pub countdown: f64,
 }
 
 impl std::fmt::Debug for DeviceBinding {
@@ -296,8 +298,10 @@ impl Problem for ExoProblem {
                         d.mvc,
                         previous,
                     );
-                    system.incomplete_dir = d.incomplete_dir.clone();
-                    system.start_angle = Some(self.scenario.user_params()?.reference.start_rad);
+                    system.trial_dir = d.trial_dir.clone();
+                    system.reference = self.scenario.user_params()?.reference.clone();
+                    system.start_angle = Some(system.reference.start_rad);
+                    system.countdown = d.countdown;
                     system.recovery = d.recovery.clone();
                     return Ok(LearningTask::new(spec.name.clone(), eta, Box::new(system)));
                 }

@@ -88,6 +88,7 @@ impl Driver {
 
     /// One tick with the supervisor deciding (no policy): vented or ramping down.
     pub(super) fn idle_tick(&mut self) -> Result<ValveCommand> {
+        self.heed_operator();
         let input = self.tick_input(None);
         let v = self.supervisor.tick(&input);
         self.exchange_inner(v.command)?;
@@ -150,6 +151,7 @@ impl Driver {
         if late {
             self.timing.overruns += 1;
         }
+        self.publish_tick(late, if command.vent() { 0.0 } else { command.mpa() });
         Ok(late)
     }
 
@@ -195,6 +197,12 @@ impl TickDevice for Driver {
         if self.transport.now() > self.next_tick + TICK {
             self.timing.missed_policy_deadlines += 1;
         }
+    }
+    fn note(&mut self, note: TickNote) {
+        self.note_tick(note);
+    }
+    fn heed_operator(&mut self) -> Option<crate::safety::supervisor::Fault> {
+        Driver::heed_operator(self)
     }
     fn exchange(&mut self, command: ValveCommand) -> Result<DeviceTick> {
         let late = self.exchange_inner(command)?;

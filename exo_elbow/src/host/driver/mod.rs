@@ -26,9 +26,11 @@ use std::collections::VecDeque;
 use std::io::Write;
 
 mod exchange;
+mod publish;
 mod self_test;
 
 use exchange::{CATCH_UP_TICKS, QueuedSample};
+pub use publish::{TickNote, TrialView};
 pub use self_test::{Check, SelfTestReport};
 
 /// How the host drives a device.
@@ -155,6 +157,8 @@ pub struct Driver {
     /// TIME_SYNCs in flight: t1, when sent, and whether someone awaits the reply.
     syncs_sent: VecDeque<(u64, f64, bool)>,
     last_sync: f64,
+    /// What the session shows as it runs, and who may stop it (none: nobody watches).
+    watch: publish::Watch,
 }
 
 /// Seconds between the fast loop's TIME_SYNC exchanges.
@@ -247,6 +251,7 @@ impl Driver {
             clock: ClockSync::default(),
             syncs_sent: VecDeque::new(),
             last_sync: f64::NEG_INFINITY,
+            watch: publish::Watch::default(),
         };
         d.handshake()?;
         Ok(d)
@@ -413,6 +418,14 @@ impl Driver {
         Ok(())
     }
 
+    /// The limits the supervisor holds (the configured ones, lowered to the device's cap).
+    pub fn supervisor_limits(&self) -> SafetyLimits {
+        *self.supervisor.limits()
+    }
+    /// The device's communication watchdog as configured (ms).
+    pub fn watchdog_ms(&self) -> u16 {
+        self.config.watchdog_ms
+    }
     pub fn supervisor_state(&self) -> SupervisorState {
         self.supervisor.state()
     }
@@ -709,9 +722,18 @@ impl Driver {
 
     /// The operator's clear: the device's latched faults and the supervisor's. A self-test is
     /// needed before the next arm.
+    /// Refused while the device still reports a fault bit after its CLEAR_FAULT: its cause is
+    /// present (a pressed e-stop, a joint outside the range), and nothing is cleared.
     pub fn clear(&mut self) -> Result<()> {
         self.send(Message::ClearFault { mask: u32::MAX })?;
         self.idle(0.1)?;
+        let bits = self.device_tick(false).device_faults;
+        if bits != 0 {
+            return Err(Error::Invalid {
+                what: "clear".into(),
+                reason: format!("the device still reports {} (0x{bits:08x}): its cause is present", fault::names(bits)),
+            });
+        }
         self.supervisor.clear();
         self.permit = None;
         Ok(())
