@@ -1,7 +1,8 @@
 //! The subject's monitor and the operator's console in a real browser: headless Chromium
-//! through WebDriver (Debian's `chromium` and `chromium-driver`; `MTPILCO_WEBDRIVER` names a
-//! running WebDriver, else `chromedriver` is started here), against `exo run --display` on the
-//! UDP emulator, and against `exo replay` of the bundled recorded session.
+//! through WebDriver (Debian's `chromium` and `chromium-driver`, which `.ci/browser-up`
+//! installs and starts; `MTPILCO_WEBDRIVER` names another WebDriver), against
+//! `exo run --display` on the UDP emulator, and against `exo replay` of the bundled recorded
+//! session.
 //!
 //! With `MTPILCO_BOOK_SCREENSHOTS=DIR` the pictures of both views are written there (the book's
 //! build does so for the hardware chapter).
@@ -30,10 +31,14 @@ impl Drop for Killed {
     }
 }
 
-/// The WebDriver to use: `MTPILCO_WEBDRIVER`, or a chromedriver started on a free port.
+/// The WebDriver to use: `MTPILCO_WEBDRIVER`, the one `.ci/browser-up` starts on port 9515,
+/// or a chromedriver started here on a free port.
 fn webdriver() -> (String, Option<Killed>) {
     if let Ok(url) = std::env::var("MTPILCO_WEBDRIVER") {
         return (url, None);
+    }
+    if std::net::TcpStream::connect(("127.0.0.1", 9515)).is_ok() {
+        return ("http://127.0.0.1:9515".into(), None);
     }
     let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
     let child = Command::new("chromedriver")
@@ -41,7 +46,7 @@ fn webdriver() -> (String, Option<Killed>) {
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
-        .expect("chromedriver (Debian's chromium-driver) must be installed: .ci/run installs it");
+        .expect("chromedriver is missing: run .ci/browser-up (root; Debian's chromium and chromium-driver)");
     let url = format!("http://127.0.0.1:{port}");
     let until = Instant::now() + Duration::from_secs(20);
     while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
@@ -355,19 +360,25 @@ async fn the_pages_follow_a_session_on_the_emulator_and_the_console_acts_on_it()
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-#[tokio::test(flavor = "current_thread")]
-async fn a_replay_of_the_bundled_session_shows_its_trial_files() {
-    let session = recorded();
+/// `exo replay` of `session` at `speed`, serving 3 s after its end: the child, what it says,
+/// and the operator's page.
+fn replay_of(session: &Path, speed: &str) -> (Killed, Arc<Mutex<String>>, String) {
     let mut replay = Command::new(common::bin())
         .args(["exo", "replay"])
-        .arg(&session)
-        .args(["--speed", "4", "--hold", "3"])
+        .arg(session)
+        .args(["--speed", speed, "--hold", "3"])
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
     let (log, _, operator_url) = pages_of(&mut replay);
-    let replay = Killed(replay);
+    (Killed(replay), log, operator_url)
+}
+
+#[tokio::test(flavor = "current_thread")]
+async fn a_replay_of_the_bundled_session_shows_its_trial_files() {
+    let session = recorded();
+    let (replay, log, operator_url) = replay_of(&session, "4");
     let (wd, _driver) = webdriver();
     let page = browser(&wd).await;
     page.goto(&operator_url).await.unwrap();
@@ -412,17 +423,7 @@ async fn a_replay_of_the_bundled_session_shows_its_trial_files() {
 
 #[test]
 fn actions_need_the_consoles_token() {
-    let session = recorded();
-    let mut replay = Command::new(common::bin())
-        .args(["exo", "replay"])
-        .arg(&session)
-        .args(["--speed", "50", "--hold", "2"])
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let (_log, _, operator_url) = pages_of(&mut replay);
-    let _replay = Killed(replay);
+    let (_replay, _log, operator_url) = replay_of(&recorded(), "50");
     let addr = operator_url.trim_start_matches("http://").split('/').next().unwrap().to_string();
     let mut s = std::net::TcpStream::connect(&addr).unwrap();
     write!(s, "POST /action/stop HTTP/1.1\r\nHost: {addr}\r\nContent-Length: 0\r\nConnection: close\r\n\r\n").unwrap();

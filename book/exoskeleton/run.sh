@@ -110,6 +110,9 @@ ls lab/s1 > "$out/lab-session-files.txt"
 cargo run --release -- exo run --device /dev/pts/3 lab/s1/strategy.json --eta 1.2 --load 3.0 --trials 5 --out lab/run
 cargo run --release -- exo timing --device /dev/pts/3 --seconds 600 --out lab/timing
 # ANCHOR_END: device-run
+# ANCHOR: display
+cargo run --release -- exo run --device /dev/pts/3 lab/s1/strategy.json --eta 1.2 --load 3.0 --trials 5 --out lab/console --display
+# ANCHOR_END: display
 cp "$root/book/listings/device-config.toml" device.toml
 {
 # ANCHOR: device-config

@@ -186,6 +186,7 @@ fn session_pair(seed: u64) -> SessionPair {
         mvc,
         trial_dir: Some(dir_dev.clone()),
         recovery: Default::default(),
+        countdown: 0.0,
     };
     let on_device = learn_session_on(&config, &method, 0, Some(&dir_dev), &mut Silent, Some(binding))
         .unwrap_or_else(|e| panic!("seed {seed}: the session on the emulator: {e}"));

@@ -5,7 +5,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
 /// Each room and the rooms it may import (ARCHITECTURE.md, "The exoskeleton plugin").
-const ROOMS: [(&str, &[&str]); 10] = [
+const ROOMS: [(&str, &[&str]); 11] = [
     ("wire", &[]),
     ("emg", &[]),
     ("trial", &["wire"]),
@@ -13,6 +13,7 @@ const ROOMS: [(&str, &[&str]); 10] = [
     ("host", &["wire", "emg", "trial", "safety"]),
     ("user", &["wire", "emg", "trial", "safety", "host"]),
     ("device", &["wire", "emg", "trial", "safety", "host", "user"]),
+    ("display", &["host"]),
     ("scenarios", &["wire", "emg", "trial", "safety", "host", "user", "device", "reports"]),
     ("validation", &["wire", "emg", "trial", "safety", "host", "user", "device", "scenarios"]),
     ("reports", &["trial", "user", "scenarios"]),

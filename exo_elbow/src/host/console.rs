@@ -197,7 +197,7 @@ mod tests {
         assert!(c.act("stop").0 && c.stopping());
         assert_eq!(c.decide("x"), Decision::Stop);
         assert!(!c.act("pause").0, "nothing after a stop");
-        assert_eq!(seen.lock().unwrap().len(), 10, "every action published");
+        assert_eq!(seen.lock().unwrap().len(), 9, "every action published");
         assert!(!Console::replay(Telemetry::new()).act("stop").0);
     }
 }

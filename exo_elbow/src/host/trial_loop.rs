@@ -25,6 +25,17 @@ pub struct DeviceTick {
     pub late: bool,
 }
 
+/// What the host's trial loop adds to a tick's event (for whoever watches the session).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TickNote {
+    /// Seconds from the reference's start (negative in the pre-roll).
+    pub trial_time: f64,
+    /// The policy's latest wish (MPa).
+    pub commanded: Option<f64>,
+    /// The filtered envelopes (% MVC).
+    pub emg_pct: [f64; 2],
+}
+
 /// Something that takes a valve command per tick and answers with what it measured.
 pub trait TickDevice {
     /// Host time now (s).
@@ -40,7 +51,7 @@ pub trait TickDevice {
     /// The policy took `seconds` (wall clock) to answer at a period's first tick.
     fn policy_answered(&mut self, _seconds: f64) {}
     /// What the trial loop knows of the coming tick (for whoever watches the session).
-    fn note(&mut self, _note: crate::host::driver::TickNote) {}
+    fn note(&mut self, _note: TickNote) {}
     /// Before the supervisor decides a tick: an operator's stop latches it (the fault, the tick
     /// it latches).
     fn heed_operator(&mut self) -> Option<Fault> {
@@ -158,7 +169,7 @@ pub fn host_trial(
             return Ok(out);
         }
         let env = pipe.envelope();
-        device.note(crate::host::driver::TickNote {
+        device.note(TickNote {
             trial_time: (j as f64 - pre as f64) * TICK,
             commanded: policy.filter(|_| in_trial).map(|p| p.mpa),
             emg_pct: [100.0 * env[0], 100.0 * env[1]],

@@ -35,7 +35,8 @@ function armPoint(cx, cy, r, deg) {
   return [cx + r * Math.cos(a), cy - r * Math.sin(a)];
 }
 
-// A rolling plot of the last `seconds` of some series on a canvas.
+// A rolling plot of the last `seconds` of some series on a canvas (`grow`: its top grows to
+// fit the data).
 class Trace {
   constructor(canvas, series, range, seconds) {
     this.canvas = canvas; this.series = series; this.range = range; this.seconds = seconds;
@@ -52,6 +53,10 @@ class Trace {
     g.clearRect(0, 0, w, h);
     if (!this.points.length) return;
     let [lo, hi] = this.range;
+    if (this.grow) {
+      // Grows to fit what it shows (an EMG envelope can reach far above its usual range).
+      for (const [, v] of this.points) for (const value of v) if (value > hi / 1.1) hi = 1.1 * value;
+    }
     const t1 = this.points[this.points.length - 1][0], t0 = t1 - this.seconds;
     const x = (t) => (t - t0) / this.seconds * w;
     const y = (v) => h - (v - lo) / (hi - lo) * h;

@@ -198,7 +198,7 @@ impl TickDevice for Driver {
             self.timing.missed_policy_deadlines += 1;
         }
     }
-    fn note(&mut self, note: TickNote) {
+    fn note(&mut self, note: crate::host::trial_loop::TickNote) {
         self.note_tick(note);
     }
     fn heed_operator(&mut self) -> Option<crate::safety::supervisor::Fault> {

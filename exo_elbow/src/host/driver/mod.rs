@@ -30,7 +30,7 @@ mod publish;
 mod self_test;
 
 use exchange::{CATCH_UP_TICKS, QueuedSample};
-pub use publish::{TickNote, TrialView};
+pub use publish::TrialView;
 pub use self_test::{Check, SelfTestReport};
 
 /// How the host drives a device.

@@ -5,6 +5,7 @@
 use super::*;
 use crate::host::console::Operator;
 use crate::host::telemetry::{Event, FaultEvent, Phase, PhaseEvent, Telemetry, TickEvent, wall_ms};
+use crate::host::trial_loop::TickNote;
 use crate::trial::reference::{Reference, reference};
 use std::sync::Arc;
 
@@ -16,17 +17,6 @@ pub(super) struct Watch {
     note: Option<TickNote>,
     trial: Option<TrialView>,
     published_fault: Option<String>,
-}
-
-/// What the host's trial loop adds to a tick's event.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct TickNote {
-    /// Seconds from the reference's start (negative in the pre-roll).
-    pub trial_time: f64,
-    /// The policy's latest wish (MPa).
-    pub commanded: Option<f64>,
-    /// The filtered envelopes (% MVC).
-    pub emg_pct: [f64; 2],
 }
 
 /// The trial the ticks belong to: what the subject's reference is.
@@ -113,8 +103,7 @@ impl Driver {
             _ => None,
         };
         if let (Some(v), Some(t)) = (&self.watch.trial, trial_time)
-            && t >= 0.0
-            && t < TICK - 1e-9
+            && (0.0..TICK - 1e-9).contains(&t)
         {
             self.publish_phase(Phase::Go, &v.task.clone(), v.trial, Some(0.0));
         }
