@@ -89,9 +89,32 @@ fn one_paragraph(s: &str) -> String {
     s.split_whitespace().collect::<Vec<_>>().join(" ")
 }
 
-/// Prose for Markdown: `<out>` in a help text is a placeholder, not an HTML tag.
+/// Prose for Markdown: `<out>` in a help text is a placeholder, not an HTML tag. Inside a
+/// code span (between backticks) Markdown shows `<` as it is, so it is left alone there.
 fn text(s: &str) -> String {
-    one_paragraph(s).replace('<', "&lt;").replace('>', "&gt;")
+    let mut out = String::new();
+    for (k, part) in one_paragraph(s).split('`').enumerate() {
+        if k > 0 {
+            out.push('`');
+        }
+        if k % 2 == 1 {
+            out.push_str(part);
+        } else {
+            out.push_str(&part.replace('<', "&lt;").replace('>', "&gt;"));
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn placeholders_are_escaped_in_prose_and_left_in_code_spans() {
+        assert_eq!(
+            super::text("in <session>/plots, or `<method>.strategy.json`"),
+            "in &lt;session&gt;/plots, or `<method>.strategy.json`"
+        );
+    }
 }
 
 fn cell(s: &str) -> String {

@@ -147,7 +147,8 @@ enum Bench {
         json: bool,
     },
     /// Multi-task cart-pole: learns one policy for several target cart positions (the target
-    /// is a policy input) and, with the same budget, one policy per test target alone; prints
+    /// reaches it as an offset of the cart position by default, or as an input: `--target-as`)
+    /// and, with the same budget, one policy per test target alone; prints
     /// the real cost of each on the test targets (targets the multi-task policy never saw).
     CartpoleTargets(TargetsBench),
     /// Times J(θ) + dJ/dθ on every case of a golden `value.json` or `value_multitask.json`

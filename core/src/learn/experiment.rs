@@ -57,7 +57,7 @@ pub trait Problem: Send + Sync + std::fmt::Debug {
         let mut tasks = self.tasks()?;
         let n = tasks.len();
         if k >= n {
-            return Err(field("--task", format!("the experiment has {n} tasks, not {}", k + 1)));
+            return Err(field("--task", task_out_of_range(k, n)));
         }
         let mut task = tasks.swap_remove(k);
         task.eta = eta.clone();
@@ -136,6 +136,15 @@ fn field(path: &str, reason: String) -> Error {
     Error::Invalid { what: path.to_string(), reason }
 }
 
+/// Why task index `k` (counted from 0, as `--task` takes it) is not one of `n` tasks.
+fn task_out_of_range(k: usize, n: usize) -> String {
+    match n {
+        0 => format!("{k}: the experiment has no tasks"),
+        1 => format!("{k}: the experiment has one task, --task 0"),
+        _ => format!("{k}: the experiment has {n} tasks, --task 0 to {}", n - 1),
+    }
+}
+
 impl Experiment {
     /// Parses and validates an experiment; errors name the file and the field.
     pub fn from_toml(text: &str, origin: &str) -> Result<Self> {
@@ -210,7 +219,15 @@ impl Experiment {
 /// its key. Finds the key by parsing without each key in turn: the key whose removal turns the
 /// error into a missing field (or no error) is the culprit.
 fn with_problem_field(text: &str, reason: String) -> String {
-    // A missing field names itself; removing any other key would then look like the culprit.
+    blame_field(text, reason, |t| toml::from_str::<Experiment>(t).map(drop).map_err(|e| e.to_string()))
+}
+
+/// Names the key of a component table that `reason` (the error `parse` gave for `text`) is
+/// about, when it can be told: a key whose removal makes the text parse (it has a default, and
+/// its value was the fault), else the one required key whose value the reason quotes. Otherwise
+/// the reason as it is: blaming a key that merely cannot be left out would mislead.
+fn blame_field(text: &str, reason: String, parse: impl Fn(&str) -> std::result::Result<(), String>) -> String {
+    // A missing field names itself.
     if reason.contains("missing field") {
         return reason;
     }
@@ -220,21 +237,78 @@ fn with_problem_field(text: &str, reason: String) -> String {
         if entries.keys().any(|k| reason.contains(&format!("`{k}`"))) {
             return reason;
         }
-        for key in entries.keys().filter(|k| *k != "type") {
+        let mut quoted = vec![];
+        for (key, value) in entries.iter().filter(|(k, _)| *k != "type") {
             let mut trial = doc.clone();
             if let Some(t) = trial.get_mut(table).and_then(|p| p.as_table_mut()) {
                 t.remove(key);
             }
-            let culprit = match toml::from_str::<Experiment>(&trial.to_string()) {
-                Ok(_) => true,
-                Err(e) => e.to_string().contains(&format!("missing field `{key}`")),
-            };
-            if culprit {
-                return format!("{table}.{key}: {reason}");
+            match parse(&trial.to_string()) {
+                Ok(()) => return format!("{table}.{key}: {reason}"),
+                Err(e) if e.contains(&format!("missing field `{key}`")) => {
+                    // As an error message prints it: a float as Rust writes it (-2, not -2.0).
+                    let shown = match value {
+                        toml::Value::String(s) => s.clone(),
+                        toml::Value::Float(v) => format!("{v}"),
+                        other => other.to_string(),
+                    };
+                    if reason.contains(&shown) {
+                        quoted.push(key);
+                    }
+                }
+                Err(_) => {}
             }
+        }
+        if let [key] = quoted[..] {
+            return format!("{table}.{key}: {reason}");
         }
     }
     reason
+}
+
+#[cfg(test)]
+mod message_tests {
+    use super::{blame_field, task_out_of_range};
+
+    #[test]
+    fn a_task_out_of_range_is_named_as_typed_with_the_range_there_is() {
+        assert_eq!(task_out_of_range(3, 1), "3: the experiment has one task, --task 0");
+        assert_eq!(task_out_of_range(4, 4), "4: the experiment has 4 tasks, --task 0 to 3");
+    }
+
+    /// A problem of two required fields, `basis_functions` and `stiffness`, the second within
+    /// [0, 10000], and an optional `damping` within [0, 1].
+    fn parse(text: &str) -> Result<(), String> {
+        let doc: toml::Table = text.parse().map_err(|e: toml::de::Error| e.to_string())?;
+        let p = doc["problem"].as_table().unwrap();
+        for key in ["basis_functions", "stiffness"] {
+            if !p.contains_key(key) {
+                return Err(format!("missing field `{key}`"));
+            }
+        }
+        let stiffness = p["stiffness"].as_float().or_else(|| p["stiffness"].as_integer().map(|i| i as f64)).unwrap();
+        if !(0.0..=10000.0).contains(&stiffness) {
+            return Err(format!("must be within [0, 10000], got {stiffness}"));
+        }
+        if p.get("damping").and_then(|d| d.as_float()).is_some_and(|d| !(0.0..=1.0).contains(&d)) {
+            return Err("must be within [0, 1], got 3".into());
+        }
+        Ok(())
+    }
+
+    #[test]
+    fn the_key_at_fault_is_named_and_no_other() {
+        let text = "[problem]\ntype = \"spring\"\nbasis_functions = 20\nstiffness = -2\n";
+        let blamed = blame_field(text, parse(text).unwrap_err(), parse);
+        assert_eq!(blamed, "problem.stiffness: must be within [0, 10000], got -2", "{blamed}");
+        // An optional key at fault: removing it makes the text parse.
+        let text = "[problem]\ntype = \"spring\"\nbasis_functions = 20\nstiffness = 2.0\ndamping = 3.0\n";
+        let blamed = blame_field(text, parse(text).unwrap_err(), parse);
+        assert!(blamed.starts_with("problem.damping: "), "{blamed}");
+        // When the reason quotes no key's value, no key is blamed.
+        let text = "[problem]\ntype = \"spring\"\nbasis_functions = 20\nstiffness = 2.0\n";
+        assert_eq!(blame_field(text, "something else".into(), parse), "something else");
+    }
 }
 
 /// What a durable run wrote, for reports.
@@ -451,9 +525,7 @@ pub fn evaluate(
     let par = exp.parametrization()?;
     let layout = exp.problem.layout();
     let tasks = exp.problem.tasks()?;
-    let own = tasks
-        .get(k)
-        .ok_or_else(|| field("--task", format!("the experiment has {} tasks, not {}", tasks.len(), k + 1)))?;
+    let own = tasks.get(k).ok_or_else(|| field("--task", task_out_of_range(k, tasks.len())))?;
     if let Some(e) = eta {
         check_dim(&format!("--eta (task parameters of task {})", own.name), own.eta.len(), e.len())?;
         if let Some(v) = e.iter().find(|v| !v.is_finite()) {

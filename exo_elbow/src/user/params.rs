@@ -1,5 +1,5 @@
 //! Parameters of the simulated user and exoskeleton (values and sources:
-//! `exo-sim-model.md` §9 of the design notes), user presets, and their validation.
+//! `exo_elbow/exo-sim-model.md` §9, the simulator's design notes), user presets, and their validation.
 //!
 //! Angle convention: q is the elbow flexion angle of the exoskeleton joint in rad, 0 = forearm
 //! hanging (full extension), gravity acting with the upper arm vertical. The reference on the

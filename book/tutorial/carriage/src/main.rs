@@ -80,7 +80,7 @@ struct CarriageProblem {
     friction: f64,
     /// Largest force per kg of load (N/kg).
     force_per_kg: f64,
-    /// Standard deviations of the height and velocity sensors (m, m/s).
+    /// Standard deviations of the position and velocity sensors (m, m/s).
     sensor_sd: [f64; 2],
     basis_functions: usize,
 }

@@ -28,11 +28,12 @@ function remember(list, item) {
   if (list.length > SHOWN_MAX) list.splice(0, list.length - SHOWN_MAX);
 }
 
-// The joint's geometry on screen: the elbow at (cx, cy), the forearm at the joint angle from
-// the horizontal (0 = extended to the right, flexion lifts it counter-clockwise).
+// The joint's geometry on screen, the simulator's: seen from the side with the wearer facing
+// right, the elbow at (cx, cy), the upper arm hanging, the forearm at the flexion angle from
+// hanging straight down (0°), lifted forward and up as the elbow flexes.
 function armPoint(cx, cy, r, deg) {
   const a = deg * Math.PI / 180;
-  return [cx + r * Math.cos(a), cy - r * Math.sin(a)];
+  return [cx + r * Math.sin(a), cy + r * Math.cos(a)];
 }
 
 // A rolling plot of the last `seconds` of some series on a canvas (`grow`: its top grows to
