@@ -106,6 +106,10 @@ fn text(s: &str) -> String {
     out
 }
 
+fn cell(s: &str) -> String {
+    text(s).replace('|', "\\|")
+}
+
 #[cfg(test)]
 mod tests {
     #[test]
@@ -115,8 +119,4 @@ mod tests {
             "in &lt;session&gt;/plots, or `<method>.strategy.json`"
         );
     }
-}
-
-fn cell(s: &str) -> String {
-    text(s).replace('|', "\\|")
 }
