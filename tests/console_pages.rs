@@ -303,13 +303,20 @@ async fn the_pages_follow_a_session_on_the_emulator_and_the_console_acts_on_it()
     }
     assert!(compared as f64 > 0.95 * shown.len() as f64, "{compared} of {} cursor samples found", shown.len());
 
-    // The countdown precedes every trial.
+    // The countdown precedes every trial (a trial the injected fault stopped in its pre-roll
+    // never reached go, and is kept as incomplete).
+    let mut went = 0;
     for trial in 1..=3u64 {
         let first_go = shown.iter().position(|s| s["trial"] == trial && s["phase"] == "go");
-        let Some(go) = first_go else { panic!("trial {trial}: the subject never saw go") };
-        let ready = shown[..go].iter().filter(|s| s["trial"] == trial && s["phase"] == "get-ready").count();
+        let before = first_go.unwrap_or(shown.len());
+        let ready = shown[..before].iter().filter(|s| s["trial"] == trial && s["phase"] == "get-ready").count();
         assert!(ready >= 50, "trial {trial}: {ready} ticks of get-ready before go (1.5 s + the pre-roll is 125)");
+        match first_go {
+            Some(_) => went += 1,
+            None => assert!(out.join(format!("incomplete-run-{trial:03}.json")).exists(), "trial {trial} never went"),
+        }
     }
+    assert!(went >= 2, "{went} trials reached go");
 
     // The fault the plan injected, with its cause, on the operator's page within 200 ms.
     let latched = events.iter().find(|e| e["type"] == "fault").expect("a fault in the journal");

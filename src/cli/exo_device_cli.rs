@@ -257,10 +257,21 @@ pub fn run(
             for k in 0..trials {
                 watching.progress(Progress { task: "run".into(), trial: k + 1, trials, ..Progress::default() });
                 let trial = system.run_device_trial(&mut ctrl, 10, &mut rng)?;
-                let n = trial.trajectory.states.len().saturating_sub(1).max(1) as f64;
-                let (b, t) = trial.trajectory.states[1..].iter().fold((0.0, 0.0), |(b, t), x| (b + x[2], t + x[3]));
+                // A trial a fault stopped before its first period ended has no state after x_0.
+                let after = trial.trajectory.states.get(1..).unwrap_or_default();
                 let end = trial.fault.as_ref().map(|f| format!(", stopped: {f}")).unwrap_or_default();
-                println!("trial {}: biceps {:.1} %MVC, triceps {:.1} %MVC{end}", k + 1, 100.0 * b / n, 100.0 * t / n);
+                if after.is_empty() {
+                    println!("trial {}: no period ended{end}", k + 1);
+                } else {
+                    let n = after.len() as f64;
+                    let (b, t) = after.iter().fold((0.0, 0.0), |(b, t), x| (b + x[2], t + x[3]));
+                    println!(
+                        "trial {}: biceps {:.1} %MVC, triceps {:.1} %MVC{end}",
+                        k + 1,
+                        100.0 * b / n,
+                        100.0 * t / n
+                    );
+                }
                 if watching.operator().stopping() {
                     bail!("stopped by the operator after trial {}", k + 1);
                 }

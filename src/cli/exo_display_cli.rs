@@ -165,7 +165,10 @@ impl Observer for ProgressObserver<'_> {
         trial: &mtpilco_core::system::Trajectory,
     ) -> mtpilco_core::Result<()> {
         if index >= self.initial_trials {
-            self.real += trial.states[1..]
+            self.real += trial
+                .states
+                .get(1..)
+                .unwrap_or_default()
                 .iter()
                 .map(|x| self.cost.instant(&nalgebra::DVector::from_column_slice(x)))
                 .sum::<f64>();
