@@ -87,6 +87,6 @@ fn short_session(target_as: &str) {
     let err = evaluate(&exp, &policy, 0, Some(&DVector::from_element(1, f64::NAN)), 1, 3).unwrap_err().to_string();
     assert!(err.contains("--eta") && err.contains("NaN"), "{err}");
     let err = evaluate(&exp, &policy, 5, Some(&eta), 1, 3).unwrap_err().to_string();
-    assert!(err.contains("--task") && err.contains("2 tasks, not 6"), "{err}");
+    assert!(err.contains("--task") && err.contains("5: the experiment has 2 tasks, --task 0 to 1"), "{err}");
     std::fs::remove_dir_all(&root).ok();
 }

@@ -198,6 +198,7 @@ async fn the_pages_follow_a_session_on_the_emulator_and_the_console_acts_on_it()
 
     let until = Instant::now() + Duration::from_secs(140);
     let (mut cleared, mut stop_wall, mut shots) = (false, None::<f64>, [false, false]);
+    let (mut paused, mut resumed) = (false, false);
     loop {
         assert!(Instant::now() < until, "the session did not end; it said:\n{}", log.lock().unwrap());
         if run.0.try_wait().unwrap().is_some() {
@@ -221,6 +222,15 @@ async fn the_pages_follow_a_session_on_the_emulator_and_the_console_acts_on_it()
             save_screenshot(&subject, "console-subject.png", &dir).await;
             save_screenshot(&operator, "console-operator.png", &dir).await;
             shots[0] = true;
+            // The operator marks this trial disturbed and pauses before the next one.
+            eval(&operator, "document.getElementById('disturbed').click(); return null;").await;
+            eval(&operator, "document.getElementById('pause').click(); return null;").await;
+            paused = true;
+        }
+        if phase == "paused" && paused && !resumed {
+            tokio::time::sleep(Duration::from_millis(500)).await;
+            eval(&operator, "document.getElementById('resume').click(); return null;").await;
+            resumed = true;
         }
         if phase == "go" && trial == 3 && stop_wall.is_none() {
             tokio::time::sleep(Duration::from_millis(700)).await;
@@ -356,6 +366,18 @@ async fn the_pages_follow_a_session_on_the_emulator_and_the_console_acts_on_it()
         let page = &view["trials"][format!("run#{trial}")]["states"];
         assert_eq!(page, states, "trial {trial}: the page's states against {}", file.display());
         assert_eq!(record["late_ticks"], 0, "trial {trial} had late ticks with a page that stopped reading");
+    }
+    assert!(resumed, "the session never held for the pause");
+    let pauses: Vec<&Value> = events.iter().filter(|e| e["type"] == "phase" && e["phase"] == "paused").collect();
+    assert_eq!(pauses.len(), 1, "one pause, before trial 3");
+    assert_eq!(pauses[0]["trial"], 3);
+    for trial in 1..=3u32 {
+        let file = ["trial", "incomplete"]
+            .map(|k| out.join(format!("{k}-run-{trial:03}.json")))
+            .into_iter()
+            .find(|f| f.exists());
+        let record: Value = serde_json::from_str(&std::fs::read_to_string(file.unwrap()).unwrap()).unwrap();
+        assert_eq!(record["disturbed"], trial == 2, "trial {trial}'s disturbed flag");
     }
     let last: Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("incomplete-run-003.json")).unwrap()).unwrap();
