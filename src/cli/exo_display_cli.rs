@@ -14,7 +14,7 @@ use std::sync::Arc;
 /// `--display [ADDR]` and `--countdown`.
 #[derive(clap::Args, Clone, Debug, Default)]
 pub struct DisplayArgs {
-    /// Serve the subject's monitor and the operator's console from this session, on ADDR
+    /// Serve the subject's monitor and the operator's console from this command, on ADDR
     /// (default 127.0.0.1 and a free port; both addresses are printed on standard error). The
     /// console's clear replaces the terminal's; the page is never needed for safety.
     #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "127.0.0.1:0")]

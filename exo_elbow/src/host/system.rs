@@ -125,6 +125,11 @@ fn stopped(what: String) -> Error {
     Error::Invalid { what, reason: "stopped by the operator".into() }
 }
 
+/// The error of a session whose latched `fault` nobody cleared.
+fn not_cleared(what: String, fault: &str) -> Error {
+    Error::Invalid { what, reason: format!("fault latched ({fault}); nothing is armed until an operator clears it") }
+}
+
 impl DeviceSystem {
     /// Before a trial: a lost link is reconnected (within [`Recovery::reconnect_within`]), an
     /// operator's pause is waited out, a latched fault is cleared if the operator says so, and
@@ -161,10 +166,7 @@ impl DeviceSystem {
         }
         if let Some(fault) = driver.latched_fault() {
             driver.publish_phase(Phase::Fault, &self.name, trial, None);
-            let refused = || Error::Invalid {
-                what: what(),
-                reason: format!("fault latched ({fault}); nothing is armed until an operator clears it"),
-            };
+            let refused = || not_cleared(what(), &fault);
             let Some(op) = operator else { return Err(refused()) };
             op.awaiting_clear(Some(&fault));
             let outcome = loop {
@@ -267,10 +269,7 @@ impl DeviceSystem {
                 Err(e) if driver.latched_fault().is_none() => return Err(e),
                 _ if operator.is_none() => {
                     let fault = driver.latched_fault().unwrap_or_default();
-                    return Err(Error::Invalid {
-                        what: format!("device before trial {trial} of task {}", self.name),
-                        reason: format!("fault latched ({fault}); nothing is armed until an operator clears it"),
-                    });
+                    return Err(not_cleared(format!("device before trial {trial} of task {}", self.name), &fault));
                 }
                 _ => {}
             }
