@@ -21,6 +21,14 @@ fn the_session_folder_is_what_the_reference_page_says() {
     run_durable(&exp, &dir, &mut Silent).unwrap();
     let plot = std::process::Command::new(env!("CARGO_BIN_EXE_mtpilco")).arg("plot").arg(&dir).output().unwrap();
     assert!(plot.status.success(), "{}", String::from_utf8_lossy(&plot.stderr));
+    // `plot` names every file it wrote: each figure as SVG and as PNG.
+    let named: Vec<String> = String::from_utf8_lossy(&plot.stdout).lines().map(str::to_string).collect();
+    for ext in ["svg", "png"] {
+        assert!(named.iter().any(|f| f.ends_with(&format!("costs.{ext}"))), "{named:?}");
+    }
+    let on_disk = std::fs::read_dir(dir.join("plots")).unwrap().count();
+    assert_eq!(named.len(), on_disk, "{named:?}");
+    assert!(named.iter().all(|f| Path::new(f).exists()), "{named:?}");
 
     let checkpoint = json(&dir.join("checkpoint.json"));
     let task = checkpoint["tasks"][0]["name"].as_str().unwrap().to_string();

@@ -77,7 +77,11 @@ enum Command {
         /// Real trials of the policy.
         #[arg(long, default_value_t = 5)]
         repetitions: usize,
-        /// One JSON line instead of the sentence.
+        /// Keep every trial in this folder the moment it ends (JSON, CSV and .npy), with the
+        /// summary as evaluation.json.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// One JSON line instead of the lines per trial.
         #[arg(long)]
         json: bool,
     },
@@ -510,8 +514,8 @@ pub fn main(registry: crate::core::plugin::registry::Registry) -> Result<()> {
         Command::Sweep { what } => sweep_cli::run(what),
         Command::Learn { config, out, quiet, json } => session_cli::learn(&config, &registry, &out, quiet, json),
         Command::Resume { session, quiet, json } => session_cli::resume(&session, quiet, json),
-        Command::Evaluate { session, task, eta, repetitions, json } => {
-            session_cli::evaluate(&session, task, eta, repetitions, json)
+        Command::Evaluate { session, task, eta, repetitions, out, json } => {
+            session_cli::evaluate(&session, task, eta, repetitions, out.as_deref(), json)
         }
         Command::Plot { session } => {
             for p in session_cli::plot(&session)? {

@@ -3,7 +3,7 @@
 use super::session_plots::{CostChart, PredictionChart};
 use crate::core::learn::checkpoint::Checkpoint;
 use crate::core::learn::experiment::{self, Experiment, POLICY_FILE};
-use crate::core::learn::observer::{Observer, Silent};
+use crate::core::learn::observer::{Observer, Silent, TrialWriter};
 use crate::core::optim::Minimum;
 use crate::core::output::plot::svg_and_png;
 use crate::core::plugin::registry::Registry;
@@ -104,31 +104,109 @@ pub fn resume(dir: &Path, quiet: bool, json: bool) -> Result<()> {
     run(&experiment::read_experiment(dir)?, dir, quiet, json)
 }
 
-pub fn evaluate(dir: &Path, task: usize, eta: Option<Vec<f64>>, repetitions: usize, json: bool) -> Result<()> {
+/// Hears the evaluation's trials: keeps the task's name and, with a folder, each trial on
+/// disk the moment it ends.
+struct EvaluationTrials {
+    task: String,
+    writer: Option<TrialWriter>,
+}
+
+impl Observer for EvaluationTrials {
+    fn trial_done(&mut self, task: &str, index: usize, trial: &Trajectory) -> crate::core::Result<()> {
+        self.task = task.to_string();
+        self.writer.as_mut().map_or(Ok(()), |w| w.trial_done(task, index, trial))
+    }
+}
+
+/// What `mtpilco evaluate` reports: per trial its real cost and the state it ended in (the
+/// last recorded state, as the sensors saw it), so that reaching a target can be read off.
+#[derive(serde::Serialize)]
+struct Evaluation {
+    task: usize,
+    name: String,
+    eta: Vec<f64>,
+    costs: Vec<f64>,
+    mean_cost: f64,
+    final_states: Vec<Vec<f64>>,
+    final_state_mean: Vec<f64>,
+    final_state_sd: Vec<f64>,
+}
+
+impl Evaluation {
+    fn of(task: usize, name: String, eta: Vec<f64>, runs: &[(Trajectory, f64)]) -> Self {
+        let costs: Vec<f64> = runs.iter().map(|r| r.1).collect();
+        let final_states: Vec<Vec<f64>> = runs.iter().filter_map(|r| r.0.states.last().cloned()).collect();
+        let n = final_states.len().max(1) as f64;
+        let d = final_states.first().map_or(0, Vec::len);
+        let final_state_mean: Vec<f64> = (0..d).map(|i| final_states.iter().map(|x| x[i]).sum::<f64>() / n).collect();
+        let final_state_sd = (0..d)
+            .map(|i| {
+                let var = final_states.iter().map(|x| (x[i] - final_state_mean[i]).powi(2)).sum::<f64>();
+                (var / (n - 1.0).max(1.0)).sqrt()
+            })
+            .collect();
+        let mean_cost = costs.iter().sum::<f64>() / costs.len().max(1) as f64;
+        Self { task, name, eta, costs, mean_cost, final_states, final_state_mean, final_state_sd }
+    }
+
+    fn print(&self) {
+        println!("task {} ({}, η {:?}): {} trials", self.task, self.name, self.eta, self.costs.len());
+        for (i, (c, x)) in self.costs.iter().zip(&self.final_states).enumerate() {
+            println!("  trial {i}: real cost {c:.4}, final state {x:.4?}");
+        }
+        println!(
+            "mean real cost {:.4}; final state mean {:.4?}, sd {:.4?}",
+            self.mean_cost, self.final_state_mean, self.final_state_sd
+        );
+    }
+}
+
+pub fn evaluate(
+    dir: &Path,
+    task: usize,
+    eta: Option<Vec<f64>>,
+    repetitions: usize,
+    out: Option<&Path>,
+    json: bool,
+) -> Result<()> {
     let exp = experiment::read_experiment(dir)?;
     let policy = load_policy(dir)?;
     let eta = eta.map(DVector::from_vec);
-    let runs = experiment::evaluate(&exp, &policy, task, eta.as_ref(), repetitions, exp.session.seed ^ 0xe7a1)?;
-    let costs: Vec<f64> = runs.iter().map(|r| r.1).collect();
-    let mean = costs.iter().sum::<f64>() / costs.len().max(1) as f64;
+    let writer = out.map(|dir| TrialWriter { dir: dir.to_path_buf(), export: true });
+    let mut trials = EvaluationTrials { task: String::new(), writer };
+    let seed = exp.session.seed ^ 0xe7a1;
+    let runs = experiment::evaluate(&exp, &policy, task, eta.as_ref(), repetitions, seed, &mut trials)?;
+    let own_eta = || exp.problem.tasks().map(|t| t.get(task).map(|t| t.eta.as_slice().to_vec()).unwrap_or_default());
+    let eta = match eta {
+        Some(e) => e.as_slice().to_vec(),
+        None => own_eta()?,
+    };
+    let report = Evaluation::of(task, trials.task, eta, &runs);
+    if let Some(out) = out {
+        let text = serde_json::to_string_pretty(&report)?;
+        crate::core::output::persist::write_durably(&out.join("evaluation.json"), text.as_bytes())?;
+    }
     if json {
-        println!(
-            "{}",
-            serde_json::json!({"task": task, "eta": eta.map(|e| e.as_slice().to_vec()), "costs": costs, "mean_cost": mean})
-        );
+        println!("{}", serde_json::to_string(&report)?);
     } else {
-        println!("task {task}: real cost per trial {costs:.4?}, mean {mean:.4}");
+        report.print();
     }
     Ok(())
 }
 
+/// The two files [`svg_and_png`] writes for `stem`.
+fn both_files(stem: &Path) -> [PathBuf; 2] {
+    ["svg", "png"].map(|ext| PathBuf::from(format!("{}.{ext}", stem.display())))
+}
+
+/// Plots a session into `<dir>/plots`; returns every file written (each figure as SVG and PNG).
 pub fn plot(dir: &Path) -> Result<Vec<PathBuf>> {
     let exp = experiment::read_experiment(dir)?;
     let log = experiment::read_log(dir)?;
     let out = dir.join("plots");
     let mut written = vec![];
     svg_and_png(&out.join("costs"), (800, 500), &CostChart(&log))?;
-    written.push(out.join("costs.svg"));
+    written.extend(both_files(&out.join("costs")));
     let checkpoint = Checkpoint::load(dir)?.context("the session has no checkpoint yet")?;
     let cost = exp.cost()?;
     let par = exp.parametrization()?;
@@ -142,7 +220,7 @@ pub fn plot(dir: &Path) -> Result<Vec<PathBuf>> {
         let chart =
             PredictionChart { title: format!("task {}: prediction vs last trial", task.name), prediction, trial };
         svg_and_png(&stem, (900, 220 * trial.states[0].len() as u32), &chart)?;
-        written.push(PathBuf::from(format!("{}.svg", stem.display())));
+        written.extend(both_files(&stem));
     }
     Ok(written)
 }

@@ -8,7 +8,8 @@ use crate::core::system::Trajectory;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-/// Real cost of each iteration's trial(s) and the predicted cost of its policy.
+/// Real cost of each iteration's trial(s) and the predicted cost of its policy, at the
+/// iteration's number as the CLI's progress and `iterations.jsonl` give it (from 0).
 pub struct CostChart<'a>(pub &'a [IterationLog]);
 
 impl Draw for CostChart<'_> {
@@ -18,26 +19,28 @@ impl Draw for CostChart<'_> {
         let logs = self.0;
         let real: Vec<(f64, f64)> = logs
             .iter()
-            .map(|l| (l.iteration as f64 + 1.0, l.trial_costs.iter().sum::<f64>() / l.trial_costs.len().max(1) as f64))
+            .map(|l| (l.iteration as f64, l.trial_costs.iter().sum::<f64>() / l.trial_costs.len().max(1) as f64))
             .collect();
         // An iteration whose optimization could not start has no prediction (NaN).
         let predicted: Vec<(f64, f64)> = logs
             .iter()
             .filter(|l| l.predicted_cost.is_finite())
-            .map(|l| (l.iteration as f64 + 1.0, l.predicted_cost))
+            .map(|l| (l.iteration as f64, l.predicted_cost))
             .collect();
         let top = real.iter().chain(&predicted).map(|p| p.1).fold(1e-3, f64::max) * 1.1;
+        let last = logs.iter().map(|l| l.iteration as f64).fold(0.0, f64::max);
         let mut chart = ChartBuilder::on(root)
             .caption("cost per iteration", (FONT, 18))
             .margin(10)
             .x_label_area_size(35)
             .y_label_area_size(50)
-            .build_cartesian_2d(0.5..(logs.len() as f64 + 0.5), 0.0..top)
+            .build_cartesian_2d(-0.5..(last + 0.5), 0.0..top)
             .map_err(s)?;
         chart
             .configure_mesh()
             .x_labels(logs.len().min(20))
-            .x_label_formatter(&|x| format!("{x:.0}"))
+            // Iterations are whole numbers: a tick between two is left unlabelled.
+            .x_label_formatter(&|x| if x.fract().abs() < 1e-9 { format!("{x:.0}") } else { String::new() })
             .x_desc("iteration")
             .y_desc("long-term cost")
             .label_style((FONT, 13))

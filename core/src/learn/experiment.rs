@@ -512,6 +512,7 @@ pub fn read_experiment(dir: &Path) -> Result<Experiment> {
 
 /// Runs `repetitions` real trials of the learned policy on task `k` of the experiment with
 /// task parameter `eta` (the task's own when `None`); returns the trials and their real costs.
+/// `observer` hears of each trial the moment it ends (a writer keeps it on disk).
 pub fn evaluate(
     exp: &Experiment,
     policy: &dyn Policy,
@@ -519,6 +520,7 @@ pub fn evaluate(
     eta: Option<&DVector<f64>>,
     repetitions: usize,
     seed: u64,
+    observer: &mut dyn Observer,
 ) -> Result<Vec<(crate::system::Trajectory, f64)>> {
     use rand::SeedableRng;
     let shared = exp.cost()?;
@@ -537,10 +539,11 @@ pub fn evaluate(
     let cost = task.cost.take().unwrap_or(shared);
     let mut rng = StdRng::seed_from_u64(seed);
     (0..repetitions)
-        .map(|_| {
+        .map(|i| {
             let mut ctrl =
                 |_: usize, x: &DVector<f64>| par.act(policy, &eta, &crate::model::data::policy_input(&layout, x));
             let tr = task.system.run_trial(&mut ctrl, exp.session.trial_steps, &mut rng)?;
+            observer.trial_done(&task.name, i, &tr)?;
             let c = tr.states[1..].iter().map(|x| cost.instant(&DVector::from_column_slice(x))).sum();
             Ok((tr, c))
         })
