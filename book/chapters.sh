@@ -47,6 +47,33 @@ cargo() { # the chapters' cargo commands; `run --release -- ARGS` in the short m
 }
 
 cd "$work"
+# The first-run chapter. The clone is of this checkout, and its cargo commands run in the
+# checkout (the `cargo` function above), whose build the clone's would be; `cargo install`
+# installs into the scratch folder instead of ~/.cargo.
+repository="$root"
+export CARGO_INSTALL_ROOT="$work/cargo-home"
+export PATH="$CARGO_INSTALL_ROOT/bin:$PATH"
+# ANCHOR: first-run-build
+git clone "$repository" mtpilco
+cd mtpilco
+cargo build --release
+# ANCHOR_END: first-run-build
+ln -s "$root/target" target
+{
+# ANCHOR: first-run-call
+cargo run --release -- --version          # build if needed, then run
+target/release/mtpilco --version          # the binary itself
+cargo install --path . --locked           # mtpilco on the PATH
+mtpilco --version
+mtpilco list
+# ANCHOR_END: first-run-call
+} > "$work/first-run.txt"
+grep '^mtpilco ' "$work/first-run.txt" | head -1 > "$gen/first-run-version.txt"
+sed -n '/^plugins:/,$p' "$work/first-run.txt" > "$gen/first-run-list.txt"
+# ANCHOR: first-run-doc
+cargo doc --release --no-deps --workspace
+# ANCHOR_END: first-run-doc
+cd "$work"
 short=0
 # ANCHOR: quick-start
 # the paper's "different weights" experiment on the simulated user (about a minute after the build)
@@ -67,6 +94,16 @@ cargo run --release -- resume runs/cp                    # after a crash: contin
 cargo run --release -- evaluate runs/cp --repetitions 5  # real trials of the learned policy
 cargo run --release -- plot runs/cp                      # runs/cp/plots/*.svg and *.png
 # ANCHOR_END: experiments
+{
+# ANCHOR: troubleshoot
+cargo run --release -- learn cartpole --out runs/why --json     # one JSON line per iteration
+cargo run --release -- plot runs/why                            # costs.svg, prediction-<task>.svg
+cargo run --release -- evaluate runs/why --out runs/why/evaluation   # where every trial ends
+tail -n 1 runs/why/iterations.jsonl                             # the last iteration, as kept
+# ANCHOR_END: troubleshoot
+} > "$work/troubleshoot.txt"
+grep '^{"iteration"' "$work/troubleshoot.txt" | head -1 > "$gen/troubleshoot-learn.txt"
+sed -n '/^task /,/^mean real cost/p' "$work/troubleshoot.txt" > "$gen/troubleshoot-evaluate.txt"
 # ANCHOR: pendulum
 cargo run --release -- learn pendulum --out runs/p
 cargo run --release -- plot runs/p

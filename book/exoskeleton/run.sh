@@ -102,6 +102,11 @@ done
 cargo run --release -- exo selftest --device /dev/pts/3
 # ANCHOR_END: selftest
 } | tee "$out/selftest.txt"
+cp "$root/book/listings/no-assistance.strategy.json" .
+# ANCHOR: familiarization
+cargo run --release -- exo run --device /dev/pts/3 no-assistance.strategy.json --eta 1 --load 2.5 --trials 3 --out lab/practice
+# ANCHOR_END: familiarization
+ls lab/practice > "$out/practice-files.txt"
 # ANCHOR: device-learn
 cargo run --release -- exo learn --device /dev/pts/3 --scenario weights --method "single-task 2.5 kg" --out lab/s1
 # ANCHOR_END: device-learn

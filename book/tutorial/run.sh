@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # Follows the book's robot tutorial (book/src/tutorial.md) in a fresh folder, command by
 # command, and keeps what each printed in book/src/tutorial-output/ (the chapter includes it).
-# Two departures from a reader's session, both about this machine rather than the steps: the
-# clone is at this checkout instead of ../mtpilco, and the build reuses the checkout's target
-# folder (CARGO_TARGET_DIR) instead of building every dependency again.
+# Departures from a reader's session, about this machine rather than the steps: the clone is at
+# this checkout instead of ../mtpilco, the build reuses the checkout's target folder
+# (CARGO_TARGET_DIR) instead of building every dependency again, and on the rig the operator's
+# Enter before each trial comes from `yes`.
 set -euo pipefail
 root="$(cd "$(dirname "$0")/../.." && pwd)"
 out="$root/book/src/tutorial-output"
@@ -19,7 +20,8 @@ cd carriage
 # ANCHOR_END: new
 sed "s#path = \"../mtpilco\"#path = \"$root\"#" "$root/book/tutorial/carriage/Cargo.toml" > Cargo.toml
 cp "$root/book/tutorial/carriage/src/main.rs" src/main.rs
-cp "$root/book/tutorial/carriage/carriage.toml" carriage.toml
+cp "$root/book/tutorial/carriage/src/rig.rs" src/rig.rs
+cp "$root/book/tutorial/carriage/carriage.toml" "$root/book/tutorial/carriage/carriage-rig.toml" .
 # The reader copies ../mtpilco/Cargo.lock (the versions mtpilco is tested with).
 cp "$root/Cargo.lock" .
 run() { # the command, its output kept as $1.txt
@@ -35,3 +37,14 @@ run evaluate-train cargo run --release --quiet -- evaluate session --task 1 --re
 run evaluate cargo run --release --quiet -- evaluate session --task 0 --eta 1.5 --repetitions 3
 run evaluate-heavy cargo run --release --quiet -- evaluate session --task 0 --eta 3 --repetitions 3
 cp session/plots/*.svg session/plots/*.png "$out/"
+# The chapter on your own robot on hardware: the carriage on its (simulated) rig in real time.
+# The operator's Enter before each trial is pressed by `yes`.
+at_the_rig() { # as run, with the operator's Enter for every trial
+  local name="$1"; shift
+  echo "\$ $*" > "$out/$name.txt"
+  { yes "" || true; } | "$@" | tee -a "$out/$name.txt"
+}
+run rig-test cargo test --release --quiet
+at_the_rig rig-learn cargo run --release --quiet -- learn carriage-rig.toml --out rig-session
+at_the_rig rig-evaluate cargo run --release --quiet -- evaluate rig-session --task 1 --repetitions 3 --out rig-evaluation
+ls rig-session/trials > "$out/rig-trials.txt"

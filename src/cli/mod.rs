@@ -1,6 +1,6 @@
 //! The `mtpilco` command line, as a library function: the `mtpilco` binary runs it with the
 //! bundled plugins, and a robot crate's own binary runs it with its plugins added
-//! (`mtpilco::cli::main(registry)`), so every subcommand knows the robot's types.
+//! (`mtpilco::cli::run(registry)`), so every subcommand knows the robot's types.
 
 use crate::core::learn::exploration::Exploration;
 use crate::core::learn::observer::Silent;
@@ -502,6 +502,19 @@ fn bench_cartpole_targets(
         r.multi_interaction_s, r.single_interaction_s, r.wall_s
     );
     Ok(())
+}
+
+/// A binary's whole `main`: [`main`], with a failed command printed as its error and the chain
+/// of causes, never a backtrace (an error of the user's, a config field say, is not a crash,
+/// whatever `RUST_BACKTRACE` says), and exit status 1.
+pub fn run(registry: crate::core::plugin::registry::Registry) -> std::process::ExitCode {
+    match main(registry) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("Error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
 }
 
 /// Parses the process's arguments and runs the subcommand; `registry` is what `list` shows and

@@ -3,6 +3,8 @@
 //! that runs mtpilco's command line with this plugin added, so every subcommand (`learn`,
 //! `plot`, `evaluate`, `list`) knows the `carriage` problem.
 
+mod rig;
+
 // ANCHOR: system
 use mtpilco::core::cost::{Cost, SaturatingCost};
 use mtpilco::core::error::{counts_in_range, in_range};
@@ -83,15 +85,23 @@ struct CarriageProblem {
     /// Standard deviations of the position and velocity sensors (m, m/s).
     sensor_sd: [f64; 2],
     basis_functions: usize,
+    /// The carriage on a rig in real time instead of the simulator (the chapter on your own
+    /// robot on hardware).
+    #[serde(default)]
+    rig: Option<rig::RigSettings>,
 }
 
 impl CarriageProblem {
-    fn carriage(&self, mass: f64) -> Carriage {
-        Carriage { mass, friction: self.friction, force_limit: self.force_per_kg * mass, sensor_sd: self.sensor_sd }
+    fn carriage(&self, mass: f64) -> Box<dyn System> {
+        let force_limit = self.force_per_kg * mass;
+        match &self.rig {
+            None => Box::new(Carriage { mass, friction: self.friction, force_limit, sensor_sd: self.sensor_sd }),
+            Some(settings) => Box::new(self.on_rig(mass, settings.clone())),
+        }
     }
     fn task(&self, mass: f64) -> LearningTask {
         let eta = DVector::from_element(1, mass / self.reference_load);
-        LearningTask::new(format!("{mass} kg"), eta, Box::new(self.carriage(mass)))
+        LearningTask::new(format!("{mass} kg"), eta, self.carriage(mass))
     }
 }
 
@@ -156,6 +166,26 @@ impl Problem for CarriageProblem {
 }
 // ANCHOR_END: problem
 
+// ANCHOR: on-rig
+impl CarriageProblem {
+    /// The task's carriage on a rig. Here the rig is simulated in real time; a lab's driver
+    /// of its own rig goes where `SimulatedRig` is.
+    fn on_rig(&self, mass: f64, settings: rig::RigSettings) -> rig::RigSystem {
+        let rig = rig::SimulatedRig {
+            mass,
+            friction: self.friction,
+            sensor_sd: self.sensor_sd,
+            state: [0.0, 0.0],
+            force: 0.0,
+            last: None,
+            noise: StdRng::seed_from_u64(mass.to_bits()),
+        };
+        let supervisor = rig::Supervisor { force_limit: self.force_per_kg * mass, mass, period: DT, settings };
+        rig::RigSystem { rig: Box::new(rig), supervisor, task: format!("{mass} kg"), dt: DT, trials: 0 }
+    }
+}
+// ANCHOR_END: on-rig
+
 // ANCHOR: plugin
 /// What `mtpilco list` shows of this crate.
 struct CarriagePlugin;
@@ -174,14 +204,18 @@ impl mtpilco::core::plugin::registry::Plugin for CarriagePlugin {
         &[("carriage", "carriage and load on a rail [x, ẋ], force within ±force_per_kg·load, dt 0.1 s")]
     }
     fn configs(&self) -> &'static [(&'static str, &'static str)] {
-        &[("carriage", include_str!("../carriage.toml"))]
+        &[("carriage", include_str!("../carriage.toml")), ("carriage-rig", include_str!("../carriage-rig.toml"))]
     }
 }
 
-/// mtpilco's command line, with the bundled plugins and this one.
-fn main() -> anyhow::Result<()> {
+/// mtpilco's command line, with the bundled plugins and this one. A failed command prints its
+/// error and exits 1.
+fn main() -> std::process::ExitCode {
     let mut registry = mtpilco::registry();
-    registry.register(&CarriagePlugin)?;
-    mtpilco::cli::main(registry)
+    if let Err(e) = registry.register(&CarriagePlugin) {
+        eprintln!("Error: {e}");
+        return std::process::ExitCode::FAILURE;
+    }
+    mtpilco::cli::run(registry)
 }
 // ANCHOR_END: plugin
