@@ -70,6 +70,7 @@ mtpilco list
 } > "$work/first-run.txt"
 grep '^mtpilco ' "$work/first-run.txt" | head -1 > "$gen/first-run-version.txt"
 sed -n '/^plugins:/,$p' "$work/first-run.txt" > "$gen/first-run-list.txt"
+sed -n '/^registered components:/,$p' "$work/first-run.txt" > "$gen/registered-components.txt"
 # ANCHOR: first-run-doc
 cargo doc --release --no-deps --workspace
 # ANCHOR_END: first-run-doc
@@ -81,6 +82,8 @@ cargo run --release -- exo reproduce --scenario weights --out results/weights
 # ANCHOR_END: quick-start
 cp results/weights/mvc_bars.svg "$gen/weights-mvc_bars.svg"
 cp results/weights/plots/multi-task--2.5_kg.svg "$gen/weights-multi-task-2.5kg.svg"
+cp results/weights/plots/multi-task--5.0_kg.svg "$gen/weights-multi-task-5kg.svg"
+cp results/weights/table.txt "$gen/weights-table.txt"
 # ANCHOR: concepts
 cargo run --release -- learn pendulum --out runs/pendulum
 cargo run --release -- plot runs/pendulum     # runs/pendulum/plots/costs.svg, prediction-*.svg
@@ -126,6 +129,11 @@ cargo run --release -- list --load ./libspring_mass.so
 cargo run --release -- learn plugins/c_example/spring-mass.toml --out runs/spring-mass
 cargo run --release -- plot runs/spring-mass
 # ANCHOR_END: c-learn
+{
+# ANCHOR: components
+cargo run --release --example custom_optimizer
+# ANCHOR_END: components
+} > "$gen/custom-optimizer.txt"
 # ANCHOR: bench
 cargo run --release -- bench objective tests/golden/value.json          # J + dJ/dθ, one task
 cargo run --release -- bench objective tests/golden/value_multitask.json # two tasks

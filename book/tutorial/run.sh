@@ -37,6 +37,27 @@ run evaluate-train cargo run --release --quiet -- evaluate session --task 1 --re
 run evaluate cargo run --release --quiet -- evaluate session --task 0 --eta 1.5 --repetitions 3
 run evaluate-heavy cargo run --release --quiet -- evaluate session --task 0 --eta 3 --repetitions 3
 cp session/plots/*.svg session/plots/*.png "$out/"
+# Seeds 1-6 of the same config: the chapter's table of where each session's policy ends, on a
+# training load, between the training loads and beyond them.
+for seed in 1 2 3 4 5 6; do
+  sed "s/^seed = .*/seed = $seed/" carriage.toml > "seed-$seed.toml"
+  cargo run --release --quiet -- learn "seed-$seed.toml" --out "seed-$seed" --quiet
+  for eta in 2 1.5 3; do
+    cargo run --release --quiet -- evaluate "seed-$seed" --task 0 --eta "$eta" --repetitions 3 --json > "seed-$seed/eval-$eta.json"
+  done
+done
+python3 - > "$out/seeds.txt" <<'TABLE'
+import json
+print(f"{'seed':>4}  {'last iteration':>14}  " + "  ".join(f"{f'{e} kg: cost, final x':>26}" for e in ("2", "1.5", "3")))
+for seed in range(1, 7):
+    last = [json.loads(l) for l in open(f"seed-{seed}/iterations.jsonl")][-1]
+    row = f"{seed:>4}  {sum(last['trial_costs']) / len(last['trial_costs']):>14.2f}"
+    for eta in ("2", "1.5", "3"):
+        e = json.load(open(f"seed-{seed}/eval-{eta}.json"))
+        xs = [x[0] for x in e["final_states"]]
+        row += f"  {e['mean_cost']:>8.2f}, {min(xs):+.2f} to {max(xs):+.2f} m"
+    print(row)
+TABLE
 # The chapter on your own robot on hardware: the carriage on its (simulated) rig in real time.
 # The operator's Enter before each trial is pressed by `yes`.
 at_the_rig() { # as run, with the operator's Enter for every trial

@@ -1,9 +1,9 @@
 //! Charts of a scenario (drawn through `mtpilco_core::output::plot`): grouped %MVC bars like the
-//! paper's Fig. 5/6, and per-trial plots of the arm, the pressure and the EMG of a strategy on
+//! paper's Fig. 5/6 with the EMG cost beneath, and per-trial plots of the arm, the pressure and the EMG of a strategy on
 //! a task.
 
 use crate::scenarios::experiment::TaskTest;
-use crate::scenarios::results::Results;
+use crate::scenarios::results::{Results, TaskResult};
 use mtpilco_core::output::plot::{COLORS, Draw, FONT, legend};
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -13,7 +13,7 @@ pub type Whisker<'a> = dyn Fn(&str, &str, usize) -> (f64, f64) + 'a;
 
 /// The charts this module draws.
 pub enum Chart<'a> {
-    /// The grouped %MVC bars of a scenario (whiskers ±1 sd).
+    /// The grouped %MVC bars of a scenario (whiskers ±1 sd) and its EMG costs.
     MvcBars(&'a Results),
     /// Means over subjects as grouped %MVC bars, with the whiskers given and what they are.
     MvcMeans(&'a Results, &'a Whisker<'a>, &'a str),
@@ -40,8 +40,9 @@ impl Draw for Chart<'_> {
     }
 }
 
-/// The grouped %MVC bar chart of a scenario (biceps above, triceps below), with `whisker`'s
-/// range on each bar, named `what` in the captions.
+/// The grouped bar charts of a scenario: biceps %MVC, triceps %MVC (with `whisker`'s range on
+/// each bar, named `what` in the captions) and the EMG cost the strategies minimized. Tasks no
+/// learned strategy trained on are starred, as in the table.
 pub fn mvc_bars<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     r: &Results,
@@ -51,11 +52,16 @@ pub fn mvc_bars<DB: DrawingBackend>(
     let s = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
     root.fill(&WHITE).map_err(s)?;
     let Some(first) = r.methods.first() else { return Ok(()) };
-    let tasks: Vec<String> =
-        first.tasks.iter().map(|t| format!("{}{}", t.name, if t.training { " (train)" } else { "" })).collect();
-    let n_tasks = tasks.len() as f64;
-    let n_methods = r.methods.len() as f64;
-    let top = r
+    let tasks: Vec<String> = first
+        .tasks
+        .iter()
+        .enumerate()
+        .map(|(i, t)| {
+            let trained = r.methods.iter().any(|m| m.tasks.get(i).is_some_and(|t| t.training));
+            format!("{}{}", t.name, if trained { " (train)" } else { "*" })
+        })
+        .collect();
+    let mvc_top = r
         .methods
         .iter()
         .flat_map(|m| {
@@ -69,63 +75,104 @@ pub fn mvc_bars<DB: DrawingBackend>(
         .filter(|v| v.is_finite())
         .fold(1.0, f64::max)
         * 1.15;
-    let panels = root.split_evenly((2, 1));
-    for (mk, (panel, muscle)) in panels.iter().zip(["biceps", "triceps"]).enumerate() {
-        let mut chart = ChartBuilder::on(panel)
-            .caption(format!("{} — {muscle} %MVC ({what})", r.scenario), (FONT, 18))
-            .margin(10)
-            .x_label_area_size(30)
-            .y_label_area_size(45)
-            .build_cartesian_2d(0.0..n_tasks, 0.0..top)
-            .map_err(s)?;
-        let names = tasks.clone();
-        chart
-            .configure_mesh()
-            .disable_x_mesh()
-            .x_labels(2 * tasks.len() + 1)
-            .x_label_formatter(&move |x| {
-                let i = x.floor();
-                if (x - i - 0.5).abs() < 1e-6 && (i as usize) < names.len() {
-                    names[i as usize].clone()
-                } else {
-                    String::new()
-                }
-            })
-            .y_desc("%MVC")
-            .label_style((FONT, 13))
-            .draw()
-            .map_err(s)?;
-        for (mi, m) in r.methods.iter().enumerate() {
-            let color = COLORS[mi % COLORS.len()];
-            let width = 0.8 / n_methods;
-            let bars: Vec<(f64, f64, (f64, f64))> = m
-                .tasks
-                .iter()
-                .enumerate()
-                .map(|(ti, t)| {
-                    let st = if mk == 0 { t.biceps_mvc } else { t.triceps_mvc };
-                    (ti as f64 + 0.1 + mi as f64 * width, st.mean, whisker(&m.name, &t.name, mk))
-                })
-                .collect();
-            chart
-                .draw_series(
-                    bars.iter().map(|&(x, mean, _)| {
-                        Rectangle::new([(x, 0.0), (x + 0.9 * width, mean.max(0.0))], color.filled())
-                    }),
-                )
-                .map_err(s)?
-                .label(m.name.clone())
-                .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], color.filled()));
-            chart
-                .draw_series(bars.iter().filter(|b| b.2.0.is_finite() && b.2.1.is_finite()).map(|&(x, _, (lo, hi))| {
-                    let c = x + 0.45 * width;
-                    PathElement::new(vec![(c, lo.max(0.0)), (c, hi)], BLACK)
-                }))
-                .map_err(s)?;
-        }
-        legend(&mut chart, SeriesLabelPosition::UpperLeft, 13)?;
+    let cost_top = r
+        .methods
+        .iter()
+        .flat_map(|m| m.tasks.iter().map(|t| t.mean_cost))
+        .filter(|v| v.is_finite())
+        .fold(1e-3, f64::max)
+        * 1.15;
+    let no_whisker = |_: &str, _: &str| (f64::NAN, f64::NAN);
+    let panels = root.split_evenly((3, 1));
+    let rows: [(String, &str, f64, Box<dyn Fn(&TaskResult) -> f64>, Box<dyn Fn(&str, &str) -> (f64, f64) + '_>); 3] = [
+        (
+            format!("{} — biceps %MVC ({what}); * unseen", r.scenario),
+            "%MVC",
+            mvc_top,
+            Box::new(|t| t.biceps_mvc.mean),
+            Box::new(|m, t| whisker(m, t, 0)),
+        ),
+        (
+            format!("{} — triceps %MVC ({what})", r.scenario),
+            "%MVC",
+            mvc_top,
+            Box::new(|t| t.triceps_mvc.mean),
+            Box::new(|m, t| whisker(m, t, 1)),
+        ),
+        (
+            format!("{} — EMG cost per repetition, the quantity minimized", r.scenario),
+            "cost",
+            cost_top,
+            Box::new(|t| t.mean_cost),
+            Box::new(no_whisker),
+        ),
+    ];
+    for (panel, (caption, unit, top, value, whisker)) in panels.iter().zip(rows) {
+        bar_panel(panel, r, &tasks, (&caption, unit, top), value.as_ref(), whisker.as_ref())?;
     }
     Ok(())
+}
+
+/// One panel of grouped bars: per task, one bar per method of `value`, with `whisker`'s range.
+fn bar_panel<DB: DrawingBackend>(
+    panel: &DrawingArea<DB, Shift>,
+    r: &Results,
+    tasks: &[String],
+    (caption, unit, top): (&str, &str, f64),
+    value: &dyn Fn(&TaskResult) -> f64,
+    whisker: &dyn Fn(&str, &str) -> (f64, f64),
+) -> std::result::Result<(), String> {
+    let s = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
+    let n_methods = r.methods.len() as f64;
+    let mut chart = ChartBuilder::on(panel)
+        .caption(caption, (FONT, 17))
+        .margin(10)
+        .x_label_area_size(30)
+        .y_label_area_size(50)
+        .build_cartesian_2d(0.0..tasks.len() as f64, 0.0..top)
+        .map_err(s)?;
+    let names = tasks.to_vec();
+    chart
+        .configure_mesh()
+        .disable_x_mesh()
+        .x_labels(2 * tasks.len() + 1)
+        .x_label_formatter(&move |x| {
+            let i = x.floor();
+            if (x - i - 0.5).abs() < 1e-6 && (i as usize) < names.len() {
+                names[i as usize].clone()
+            } else {
+                String::new()
+            }
+        })
+        .y_desc(unit)
+        .label_style((FONT, 13))
+        .draw()
+        .map_err(s)?;
+    for (mi, m) in r.methods.iter().enumerate() {
+        let color = COLORS[mi % COLORS.len()];
+        let width = 0.8 / n_methods;
+        let bars: Vec<(f64, f64, (f64, f64))> = m
+            .tasks
+            .iter()
+            .enumerate()
+            .map(|(ti, t)| (ti as f64 + 0.1 + mi as f64 * width, value(t), whisker(&m.name, &t.name)))
+            .collect();
+        chart
+            .draw_series(
+                bars.iter()
+                    .map(|&(x, mean, _)| Rectangle::new([(x, 0.0), (x + 0.9 * width, mean.max(0.0))], color.filled())),
+            )
+            .map_err(s)?
+            .label(m.name.clone())
+            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], color.filled()));
+        chart
+            .draw_series(bars.iter().filter(|b| b.2.0.is_finite() && b.2.1.is_finite()).map(|&(x, _, (lo, hi))| {
+                let c = x + 0.45 * width;
+                PathElement::new(vec![(c, lo.max(0.0)), (c, hi)], BLACK)
+            }))
+            .map_err(s)?;
+    }
+    legend(&mut chart, SeriesLabelPosition::UpperLeft, 13)
 }
 
 /// The test repetitions of one strategy on one task: joint angle against the reference, the
@@ -179,7 +226,8 @@ pub fn trial_panels<DB: DrawingBackend>(
         let mut chart = ChartBuilder::on(panel)
             .caption(caption, (FONT, 16))
             .margin(8)
-            .x_label_area_size(25)
+            // Room for the tick labels and, below them, the axis name.
+            .x_label_area_size(38)
             .y_label_area_size(45)
             .build_cartesian_2d(0.0..t_end, lo..hi)
             .map_err(s)?;

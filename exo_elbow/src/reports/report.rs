@@ -29,7 +29,7 @@ pub fn write_outputs(results: &Results, out: &Path) -> Result<()> {
     write_text(&out.join("table.txt"), &table(results))?;
     mtpilco_core::output::plot::svg_and_png(
         &out.join("mvc_bars"),
-        (1100, 850),
+        (1100, 1200),
         &crate::reports::plots::Chart::MvcBars(results),
     )
 }

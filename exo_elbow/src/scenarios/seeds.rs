@@ -167,7 +167,7 @@ pub fn write_summary(out: &Path, s: &Summary) -> Result<()> {
     crate::reports::report::write_text(&out.join("summary.txt"), &table(s))?;
     mtpilco_core::output::plot::svg_and_png(
         &out.join("summary_bars"),
-        (1100, 850),
+        (1100, 1200),
         &crate::reports::plots::Chart::MvcMeans(
             &means(s),
             &|method: &str, task: &str, muscle: usize| {
