@@ -84,7 +84,7 @@ pub fn mvc_bars<DB: DrawingBackend>(
         * 1.15;
     let no_whisker = |_: &str, _: &str| (f64::NAN, f64::NAN);
     let panels = root.split_evenly((3, 1));
-    let rows: [(String, &str, f64, Box<dyn Fn(&TaskResult) -> f64>, Box<dyn Fn(&str, &str) -> (f64, f64) + '_>); 3] = [
+    let rows: [BarPanel; 3] = [
         (
             format!("{} — biceps %MVC ({what}); * unseen", r.scenario),
             "%MVC",
@@ -112,6 +112,10 @@ pub fn mvc_bars<DB: DrawingBackend>(
     }
     Ok(())
 }
+
+/// A panel of the bar chart: its caption, y axis name and top, each bar's value and whisker.
+type BarPanel<'a> =
+    (String, &'static str, f64, Box<dyn Fn(&TaskResult) -> f64>, Box<dyn Fn(&str, &str) -> (f64, f64) + 'a>);
 
 /// One panel of grouped bars: per task, one bar per method of `value`, with `whisker`'s range.
 fn bar_panel<DB: DrawingBackend>(
