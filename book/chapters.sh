@@ -90,6 +90,14 @@ cargo run --release -- plot runs/pendulum     # runs/pendulum/plots/costs.svg, p
 # ANCHOR_END: concepts
 cp runs/pendulum/plots/costs.svg "$gen/pendulum-costs.svg"
 cp runs/pendulum/plots/prediction-pendulum.svg "$gen/pendulum-prediction.svg"
+# The concepts chapter's table of the same session, from its iterations.jsonl.
+python3 - runs/pendulum/iterations.jsonl > "$gen/pendulum-iterations.txt" <<'TABLE'
+import json, sys
+print("iteration  predicted  real")
+for line in open(sys.argv[1]):
+    it = json.loads(line)
+    print(f"{it['iteration']:>9}  {it['predicted_cost']:>9.1f}  {it['trial_costs'][0]:>4.1f}")
+TABLE
 short=1
 # ANCHOR: experiments
 cargo run --release -- learn cartpole --out runs/cp      # a bundled name or a file
@@ -134,6 +142,11 @@ cargo run --release -- plot runs/spring-mass
 cargo run --release --example custom_optimizer
 # ANCHOR_END: components
 } > "$gen/custom-optimizer.txt"
+{
+# ANCHOR: custom-model
+cargo run --release --example custom_model
+# ANCHOR_END: custom-model
+} > "$gen/custom-model.txt"
 # ANCHOR: bench
 cargo run --release -- bench objective tests/golden/value.json          # J + dJ/dθ, one task
 cargo run --release -- bench objective tests/golden/value_multitask.json # two tasks

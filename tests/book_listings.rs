@@ -1,7 +1,7 @@
 //! Every TOML listing of the book is a file under `book/listings/`, and this test parses each
 //! one where it belongs: the experiment fragments merged into the bundled cart-pole experiment,
 //! the fault plan as a fault plan, the sweep as a sweep, the device config as a driver
-//! config (the dynamic-reach problem is parsed by
+//! config, the practice strategy as a strategy (the dynamic-reach problem is parsed by
 //! `tests/dynamic_plugin.rs`, which builds its library).
 
 use mtpilco::core::learn::experiment::Experiment;
@@ -75,4 +75,17 @@ fn the_sweep_listing_is_a_sweep_of_eighty_runs_and_the_device_config_a_driver_co
     assert_eq!(sweep.scenarios.len() * sweep.variants().len() * sweep.subjects, 80);
     let driver = mtpilco_exo_elbow::host::driver::DriverConfig::from_toml(&listing("device-config.toml")).unwrap();
     assert_eq!(driver.watchdog_ms, 80);
+}
+
+/// The lab procedure's practice strategy is a strategy `exo run` takes, and it commands no
+/// pressure whatever the state and the task parameter.
+#[test]
+fn the_no_assistance_strategy_is_a_strategy_that_assists_nowhere() {
+    use mtpilco_exo_elbow::scenarios::experiment::{Strategy, check_strategy};
+    let strategy: Strategy = serde_json::from_str(&listing("no-assistance.strategy.json")).unwrap();
+    check_strategy(&strategy).unwrap();
+    let x = nalgebra::DVector::from_vec(vec![1.0, -0.5, 0.3, 0.1]);
+    for eta in [0.5, 1.0, 2.0] {
+        assert_eq!(strategy.act(eta, &x), 0.0);
+    }
 }

@@ -85,6 +85,19 @@ fn examples(table: &str, name: &str) -> Result<Vec<(&'static str, toml::Table)>>
     Ok(found)
 }
 
+/// What a component table's heading says beyond its types: for `[cost]`, the state it is built for.
+fn table_note(table: &str) -> &'static str {
+    match table {
+        "cost" => {
+            "\nA `[cost]` table is built once, for the raw state of the first task (D entries, never \
+             the sin/cos-augmented state; every task's state has the same size), and scores every \
+             task in place of the problem's cost. Its vectors have D entries, plus two for each \
+             entry its own `angles` lists (the sine and cosine the saturating cost appends).\n"
+        }
+        _ => "",
+    }
+}
+
 /// A table per registered type of the component trait `T`, `[table]` in a file.
 fn components<T: ?Sized>(out: &mut String, table: &str) -> Result<()>
 where
@@ -92,6 +105,7 @@ where
 {
     let names = registered::<T>();
     let _ = write!(out, "\n### `[{table}]`\n\nTypes this build registers: {}.\n", names.join(", "));
+    out.push_str(table_note(table));
     let parse = |t: &toml::Table| -> std::result::Result<toml::Table, String> {
         let component: Box<T> = toml::Value::Table(t.clone()).try_into().map_err(|e: toml::de::Error| e.to_string())?;
         match toml::Value::try_from(&component) {

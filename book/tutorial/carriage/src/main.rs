@@ -3,7 +3,9 @@
 //! that runs mtpilco's command line with this plugin added, so every subcommand (`learn`,
 //! `plot`, `evaluate`, `list`) knows the `carriage` problem.
 
+mod cost;
 mod rig;
+mod scaling;
 
 // ANCHOR: system
 use mtpilco::core::cost::{Cost, SaturatingCost};

@@ -85,7 +85,11 @@ impl Supervisor {
     pub fn fault(&self, state: [f64; 2], age: Duration) -> Option<String> {
         let s = &self.settings;
         if age.as_secs_f64() > s.stale_after {
-            return Some(format!("the measurement is {:.0} ms old (limit {:.0} ms)", age.as_secs_f64() * 1e3, s.stale_after * 1e3));
+            return Some(format!(
+                "the measurement is {:.0} ms old (limit {:.0} ms)",
+                age.as_secs_f64() * 1e3,
+                s.stale_after * 1e3
+            ));
         }
         if !(s.travel[0]..=s.travel[1]).contains(&state[0]) {
             return Some(format!("x = {:.3} m is outside the travel [{}, {}] m", state[0], s.travel[0], s.travel[1]));
@@ -140,7 +144,8 @@ impl RigSystem {
             if started.elapsed().as_secs_f64() > s.home_timeout {
                 return Err(self.stop(format!("not back at rest at 0 within {} s (x = {:.3} m)", s.home_timeout, x[0])));
             }
-            let force = (-20.0 * x[0] - 12.0 * x[1]).clamp(-0.5 * self.supervisor.force_limit, 0.5 * self.supervisor.force_limit);
+            let force = (-20.0 * x[0] - 12.0 * x[1])
+                .clamp(-0.5 * self.supervisor.force_limit, 0.5 * self.supervisor.force_limit);
             self.rig.command(self.supervisor.clamp(force, x))?;
             std::thread::sleep(Duration::from_millis(20));
         }
@@ -162,7 +167,10 @@ impl System for RigSystem {
     /// e-stop or a supervisor's fault stops the trial (the motor released, the session told).
     fn run_trial(&mut self, controller: &mut dyn Controller, steps: usize, _rng: &mut StdRng) -> Result<Trajectory> {
         if self.supervisor.settings.prompt {
-            eprintln!("trial {} of {}: put {} on the carriage, clear the rail, then press Enter", self.trials, self.task, self.task);
+            eprintln!(
+                "trial {} of {}: put {} on the carriage, clear the rail, then press Enter",
+                self.trials, self.task, self.task
+            );
             std::io::stdin().read_line(&mut String::new()).map_err(|e| self.stop(format!("no operator: {e}")))?;
         }
         self.home()?;
