@@ -53,6 +53,14 @@ cd "$work"
 repository="$root"
 export CARGO_INSTALL_ROOT="$work/cargo-home"
 export PATH="$CARGO_INSTALL_ROOT/bin:$PATH"
+{
+# ANCHOR: first-run-check
+rustc --version       # 1.89 or newer
+cargo --version
+git --version
+cc --version          # for the chapter on a system in C
+# ANCHOR_END: first-run-check
+} > /dev/null
 # ANCHOR: first-run-build
 git clone "$repository" mtpilco
 cd mtpilco
@@ -65,6 +73,7 @@ cargo run --release -- --version          # build if needed, then run
 target/release/mtpilco --version          # the binary itself
 cargo install --path . --locked           # mtpilco on the PATH
 mtpilco --version
+mtpilco --help
 mtpilco list
 # ANCHOR_END: first-run-call
 } > "$work/first-run.txt"

@@ -111,10 +111,17 @@ ls lab/practice > "$out/practice-files.txt"
 cargo run --release -- exo learn --device /dev/pts/3 --scenario weights --method "single-task 2.5 kg" --out lab/s1
 # ANCHOR_END: device-learn
 ls lab/s1 > "$out/lab-session-files.txt"
+# ANCHOR: device-resume
+cargo run --release -- exo resume --device /dev/pts/3 lab/s1
+# ANCHOR_END: device-resume
+{
 # ANCHOR: device-run
 cargo run --release -- exo run --device /dev/pts/3 lab/s1/strategy.json --eta 1.2 --load 3.0 --trials 5 --out lab/run
 cargo run --release -- exo timing --device /dev/pts/3 --seconds 600 --out lab/timing
 # ANCHOR_END: device-run
+} | tee "$work/device-run.txt"
+# exo timing's report: from the last "(ms)" header (exo run prints its own before it).
+awk '/^\(ms\)/ { report = "" } { report = report $0 "\n" } END { printf "%s", report }' "$work/device-run.txt" > "$out/timing.txt"
 # ANCHOR: display
 cargo run --release -- exo run --device /dev/pts/3 lab/s1/strategy.json --eta 1.2 --load 3.0 --trials 5 --out lab/console --display
 # ANCHOR_END: display

@@ -80,5 +80,6 @@ at_the_rig() { # as run, with the operator's Enter for every trial
 }
 run tests cargo test --release --quiet
 at_the_rig rig-learn cargo run --release --quiet -- learn carriage-rig.toml --out rig-session
+at_the_rig rig-resume cargo run --release --quiet -- resume rig-session
 at_the_rig rig-evaluate cargo run --release --quiet -- evaluate rig-session --task 1 --repetitions 3 --out rig-evaluation
 ls rig-session/trials > "$out/rig-trials.txt"
