@@ -41,6 +41,9 @@ pub struct RigSettings {
     pub home_timeout: f64,
     /// Ask the operator to put the task's load on the carriage before each trial (Enter goes on).
     pub prompt: bool,
+    /// Where a stopped trial's periods are kept (none: not kept).
+    #[serde(default)]
+    pub keep_incomplete_in: Option<std::path::PathBuf>,
 }
 
 /// The supervisor: every force the motor gets passes here, whatever the policy computed, and
@@ -164,7 +167,8 @@ impl System for RigSystem {
     }
     /// Home, then one control period after another on the wall clock: read, check, ask the
     /// policy, clamp, command; home again. A period missed by more than half of itself, the
-    /// e-stop or a supervisor's fault stops the trial (the motor released, the session told).
+    /// e-stop, a supervisor's fault or a failed link stops the trial: the motor released, the
+    /// periods that ended kept on disk (with `keep_incomplete_in`), the session told.
     fn run_trial(&mut self, controller: &mut dyn Controller, steps: usize, _rng: &mut StdRng) -> Result<Trajectory> {
         if self.supervisor.settings.prompt {
             eprintln!(
@@ -173,10 +177,25 @@ impl System for RigSystem {
             );
             std::io::stdin().read_line(&mut String::new()).map_err(|e| self.stop(format!("no operator: {e}")))?;
         }
-        self.home()?;
+        let mut trial = Trajectory { states: vec![], controls: vec![], dt: self.dt };
+        // Back to rest at the start after the periods too: a carriage left moving would coast
+        // while the session fits its models.
+        let ran = self.home().and_then(|()| self.periods(controller, steps, &mut trial)).and_then(|()| self.home());
+        self.rig.release();
+        self.trials += 1;
+        match ran {
+            Ok(()) => Ok(trial),
+            Err(fault) if trial.states.is_empty() => Err(fault),
+            Err(fault) => Err(self.keep_incomplete(&trial, fault)),
+        }
+    }
+}
+
+impl RigSystem {
+    /// The trial's periods on wall-clock deadlines, into `trial` as they end.
+    fn periods(&mut self, controller: &mut dyn Controller, steps: usize, trial: &mut Trajectory) -> Result<()> {
         let period = Duration::from_secs_f64(self.dt);
         let start = Instant::now();
-        let (mut states, mut controls) = (vec![], vec![]);
         for k in 0..=steps {
             let deadline = start + period * k as u32;
             if let Some(wait) = deadline.checked_duration_since(Instant::now()) {
@@ -186,20 +205,35 @@ impl System for RigSystem {
             }
             let (x, age) = self.rig.read()?;
             self.check(x, age)?;
-            states.push(x.to_vec());
+            trial.states.push(x.to_vec());
             if k == steps {
-                break;
+                return Ok(());
             }
             let u = self.supervisor.clamp(controller.control(k, &DVector::from_column_slice(&x))[0], x);
             self.rig.command(u)?;
-            controls.push(vec![u]);
+            trial.controls.push(vec![u]);
         }
-        // Back to rest at the start before the motor is released: a carriage left moving would
-        // coast while the session fits its models.
-        self.home()?;
-        self.rig.release();
-        self.trials += 1;
-        Ok(Trajectory { states, controls, dt: self.dt })
+        Ok(())
+    }
+
+    /// Writes the periods of a stopped trial, with why it stopped, to the first free
+    /// `<keep_incomplete_in>/incomplete-<task>-NNN.json` (never over an earlier one, whatever
+    /// session wrote it); returns the fault to report (with the file's failure added when it
+    /// could not be written).
+    fn keep_incomplete(&self, trial: &Trajectory, fault: Error) -> Error {
+        let Some(dir) = &self.supervisor.settings.keep_incomplete_in else { return fault };
+        let record = serde_json::json!({
+            "task": self.task, "trial": self.trials - 1, "fault": fault.to_string(), "trajectory": trial,
+        });
+        let name = |n: usize| dir.join(format!("incomplete-{}-{n:03}.json", self.task.replace(' ', "_")));
+        let path = (0..).map(name).find(|p| !p.exists()).expect("a free name");
+        let written = std::fs::create_dir_all(dir)
+            .map_err(|e| Error::Invalid { what: dir.display().to_string(), reason: e.to_string() })
+            .and_then(|()| mtpilco::core::output::persist::write_durably(&path, record.to_string().as_bytes()));
+        match written {
+            Ok(()) => fault,
+            Err(e) => Error::Invalid { what: fault.to_string(), reason: format!("and its periods were not kept: {e}") },
+        }
     }
 }
 // ANCHOR_END: rig
@@ -265,6 +299,7 @@ mod tests {
             home_tolerance: [0.01, 0.05],
             home_timeout: 5.0,
             prompt: false,
+            keep_incomplete_in: None,
         };
         Supervisor { force_limit: 5.0, mass: 1.0, period: 0.1, settings }
     }
@@ -297,6 +332,69 @@ mod tests {
         assert_eq!(s.clamp(5.0, [0.0, 1.4]), 0.0);
         assert_eq!(s.clamp(2.0, [0.0, 1.4]), 2.0, "1.6 m/s at most: allowed");
         assert_eq!(s.clamp(-5.0, [0.0, 1.4]), -5.0, "slowing down is always allowed");
+    }
+
+    /// A rig whose e-stop is pressed from its `after`-th read on; `force` is the force the
+    /// motor holds, for the test to see.
+    struct PressedAfter {
+        rig: SimulatedRig,
+        reads: usize,
+        after: usize,
+        force: std::sync::Arc<std::sync::Mutex<f64>>,
+    }
+
+    impl Rig for PressedAfter {
+        fn read(&mut self) -> Result<([f64; 2], Duration)> {
+            self.reads += 1;
+            self.rig.read()
+        }
+        fn command(&mut self, force: f64) -> Result<()> {
+            *self.force.lock().unwrap() = force;
+            self.rig.command(force)
+        }
+        fn release(&mut self) {
+            *self.force.lock().unwrap() = 0.0;
+            self.rig.release()
+        }
+        fn stop_pressed(&mut self) -> bool {
+            self.reads >= self.after
+        }
+    }
+
+    #[test]
+    fn a_stopped_trial_releases_the_motor_and_keeps_its_periods_beside_earlier_ones() {
+        use rand::SeedableRng;
+        let dir = std::env::temp_dir().join(format!("carriage-rig-incomplete-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("incomplete-1_kg-000.json"), "an earlier session's").unwrap();
+        let mut supervisor = supervisor();
+        supervisor.settings.keep_incomplete_in = Some(dir.clone());
+        let simulated = SimulatedRig {
+            mass: 1.0,
+            friction: 1.0,
+            sensor_sd: [0.0, 0.0],
+            state: [0.0, 0.0],
+            force: 0.0,
+            last: None,
+            noise: StdRng::seed_from_u64(1),
+        };
+        // Homing at rest takes 16 reads (300 ms at 20 ms); the e-stop comes 5 periods in.
+        let force = std::sync::Arc::new(std::sync::Mutex::new(0.0));
+        let rig = PressedAfter { rig: simulated, reads: 0, after: 16 + 5, force: force.clone() };
+        let mut system = RigSystem { rig: Box::new(rig), supervisor, task: "1 kg".into(), dt: 0.02, trials: 0 };
+        let mut push = |_: usize, _: &DVector<f64>| DVector::from_element(1, 1.0);
+        let err = system.run_trial(&mut push, 30, &mut StdRng::seed_from_u64(0)).unwrap_err().to_string();
+        assert!(err.contains("e-stop"), "{err}");
+        assert_eq!(*force.lock().unwrap(), 0.0, "the motor released");
+        let earlier = std::fs::read_to_string(dir.join("incomplete-1_kg-000.json")).unwrap();
+        assert_eq!(earlier, "an earlier session's");
+        let text = std::fs::read_to_string(dir.join("incomplete-1_kg-001.json")).unwrap();
+        let record: serde_json::Value = serde_json::from_str(&text).unwrap();
+        let states = record["trajectory"]["states"].as_array().unwrap().len();
+        assert!((1..31).contains(&states), "{states} states kept");
+        assert!(record["fault"].as_str().unwrap().contains("e-stop"));
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]
