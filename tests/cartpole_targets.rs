@@ -74,13 +74,13 @@ fn short_session(target_as: &str) {
     }
     // The unseen target's own cost scores the evaluation, not a training task's.
     let eta = DVector::from_element(1, 0.25);
-    let runs = evaluate(&exp, &policy, 0, Some(&eta), 2, 3, &mut Silent).unwrap();
+    let runs = evaluate(&exp, &policy, 0, Some(&eta), 2, 3, &mut Silent).unwrap().runs;
     for (trial, cost) in &runs {
         assert!((cost - trial_cost(trial, 0.25).unwrap()).abs() < 1e-12);
         assert!((cost - trial_cost(trial, -0.5).unwrap()).abs() > 1e-6);
     }
     // The target changes what the policy does.
-    let other = evaluate(&exp, &policy, 0, Some(&DVector::from_element(1, -0.25)), 1, 3, &mut Silent).unwrap();
+    let other = evaluate(&exp, &policy, 0, Some(&DVector::from_element(1, -0.25)), 1, 3, &mut Silent).unwrap().runs;
     assert_ne!(other[0].0.controls, runs[0].0.controls);
     let err = evaluate(&exp, &policy, 0, Some(&DVector::from_vec(vec![0.1, 0.2])), 1, 3, &mut Silent)
         .unwrap_err()

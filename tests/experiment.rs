@@ -277,7 +277,7 @@ fn a_linear_policy_and_another_optimizer_run_a_whole_experiment_from_toml() {
     let back = mtpilco::core::policy::policy_from_json(json).unwrap();
     assert_eq!(back.params(), policy.params());
     // Evaluated from the folder as `mtpilco evaluate` does; its controls keep the bounds.
-    let runs = mtpilco::core::learn::experiment::evaluate(&exp, &back, 0, None, 2, 3, &mut Silent).unwrap();
+    let runs = mtpilco::core::learn::experiment::evaluate(&exp, &back, 0, None, 2, 3, &mut Silent).unwrap().runs;
     for (trial, cost) in &runs {
         assert!(cost.is_finite() && trial.controls.iter().flatten().all(|u| u.abs() <= 10.0));
     }

@@ -12,6 +12,7 @@
 use crate::cost::Cost;
 use crate::error::{Error, Result};
 use crate::math::moments::Moments;
+use crate::math::stats::mean_and_variance;
 use crate::policy::Policy;
 use nalgebra::{DMatrix, DVector};
 use num_dual::Dual64;
@@ -21,13 +22,6 @@ use rand::{Rng, SeedableRng};
 /// Largest relative difference between an analytic and a dual-number derivative that passes:
 /// the two differ by rounding only (the project's own checks see 1e-12 to 1e-10).
 pub const TOLERANCE: f64 = 1e-8;
-
-/// The mean and the (unbiased) variance of at least two values.
-fn mean_and_variance(values: &[f64]) -> (f64, f64) {
-    let n = values.len() as f64;
-    let mean = values.iter().sum::<f64>() / n;
-    (mean, values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0))
-}
 
 /// Refuses `analytic` unless it equals `dual` within [`TOLERANCE`] relative to the larger of
 /// 1 and the dual derivative's size; the error names `what` and the worst entry.

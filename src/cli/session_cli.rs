@@ -4,6 +4,7 @@ use super::session_plots::{CostChart, PredictionChart};
 use crate::core::learn::checkpoint::Checkpoint;
 use crate::core::learn::experiment::{self, Experiment, POLICY_FILE};
 use crate::core::learn::observer::{Observer, Silent, TrialWriter};
+use crate::core::math::stats::mean_and_variance;
 use crate::core::optim::Minimum;
 use crate::core::output::plot::svg_and_png;
 use crate::core::plugin::registry::Registry;
@@ -104,24 +105,10 @@ pub fn resume(dir: &Path, quiet: bool, json: bool) -> Result<()> {
     run(&experiment::read_experiment(dir)?, dir, quiet, json)
 }
 
-/// Hears the evaluation's trials: keeps the task's name and, with a folder, each trial on
-/// disk the moment it ends.
-struct EvaluationTrials {
-    task: String,
-    writer: Option<TrialWriter>,
-}
-
-impl Observer for EvaluationTrials {
-    fn trial_done(&mut self, task: &str, index: usize, trial: &Trajectory) -> crate::core::Result<()> {
-        self.task = task.to_string();
-        self.writer.as_mut().map_or(Ok(()), |w| w.trial_done(task, index, trial))
-    }
-}
-
 /// What `mtpilco evaluate` reports: per trial its real cost and the state it ended in (the
 /// last recorded state, as the sensors saw it), so that reaching a target can be read off.
 #[derive(serde::Serialize)]
-struct Evaluation {
+struct EvaluationReport {
     task: usize,
     name: String,
     eta: Vec<f64>,
@@ -132,21 +119,23 @@ struct Evaluation {
     final_state_sd: Vec<f64>,
 }
 
-impl Evaluation {
-    fn of(task: usize, name: String, eta: Vec<f64>, runs: &[(Trajectory, f64)]) -> Self {
-        let costs: Vec<f64> = runs.iter().map(|r| r.1).collect();
-        let final_states: Vec<Vec<f64>> = runs.iter().filter_map(|r| r.0.states.last().cloned()).collect();
-        let n = final_states.len().max(1) as f64;
+impl EvaluationReport {
+    fn of(task: usize, evaluation: experiment::Evaluation) -> Self {
+        let costs: Vec<f64> = evaluation.runs.iter().map(|r| r.1).collect();
+        let final_states: Vec<Vec<f64>> = evaluation.runs.iter().filter_map(|r| r.0.states.last().cloned()).collect();
         let d = final_states.first().map_or(0, Vec::len);
-        let final_state_mean: Vec<f64> = (0..d).map(|i| final_states.iter().map(|x| x[i]).sum::<f64>() / n).collect();
-        let final_state_sd = (0..d)
-            .map(|i| {
-                let var = final_states.iter().map(|x| (x[i] - final_state_mean[i]).powi(2)).sum::<f64>();
-                (var / (n - 1.0).max(1.0)).sqrt()
-            })
-            .collect();
-        let mean_cost = costs.iter().sum::<f64>() / costs.len().max(1) as f64;
-        Self { task, name, eta, costs, mean_cost, final_states, final_state_mean, final_state_sd }
+        let entry = |i: usize| mean_and_variance(&final_states.iter().map(|x| x[i]).collect::<Vec<_>>());
+        let (final_state_mean, final_state_sd) = (0..d).map(entry).map(|(m, v)| (m, v.sqrt())).unzip();
+        Self {
+            task,
+            name: evaluation.task,
+            eta: evaluation.eta.as_slice().to_vec(),
+            mean_cost: costs.iter().sum::<f64>() / costs.len().max(1) as f64,
+            costs,
+            final_states,
+            final_state_mean,
+            final_state_sd,
+        }
     }
 
     fn print(&self) {
@@ -172,16 +161,13 @@ pub fn evaluate(
     let exp = experiment::read_experiment(dir)?;
     let policy = load_policy(dir)?;
     let eta = eta.map(DVector::from_vec);
-    let writer = out.map(|dir| TrialWriter { dir: dir.to_path_buf(), export: true });
-    let mut trials = EvaluationTrials { task: String::new(), writer };
-    let seed = exp.session.seed ^ 0xe7a1;
-    let runs = experiment::evaluate(&exp, &policy, task, eta.as_ref(), repetitions, seed, &mut trials)?;
-    let own_eta = || exp.problem.tasks().map(|t| t.get(task).map(|t| t.eta.as_slice().to_vec()).unwrap_or_default());
-    let eta = match eta {
-        Some(e) => e.as_slice().to_vec(),
-        None => own_eta()?,
+    let mut observer: Box<dyn Observer> = match out {
+        Some(dir) => Box::new(TrialWriter { dir: dir.to_path_buf(), export: true }),
+        None => Box::new(Silent),
     };
-    let report = Evaluation::of(task, trials.task, eta, &runs);
+    let seed = exp.session.seed ^ 0xe7a1;
+    let evaluation = experiment::evaluate(&exp, &policy, task, eta.as_ref(), repetitions, seed, observer.as_mut())?;
+    let report = EvaluationReport::of(task, evaluation);
     if let Some(out) = out {
         let text = serde_json::to_string_pretty(&report)?;
         crate::core::output::persist::write_durably(&out.join("evaluation.json"), text.as_bytes())?;

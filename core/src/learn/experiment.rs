@@ -510,6 +510,14 @@ pub fn read_experiment(dir: &Path) -> Result<Experiment> {
     Experiment::from_toml(&text, &path.display().to_string())
 }
 
+/// What [`evaluate`] ran: the task's name and task parameter, and each trial with its real cost.
+#[derive(Debug)]
+pub struct Evaluation {
+    pub task: String,
+    pub eta: DVector<f64>,
+    pub runs: Vec<(crate::system::Trajectory, f64)>,
+}
+
 /// Runs `repetitions` real trials of the learned policy on task `k` of the experiment with
 /// task parameter `eta` (the task's own when `None`); returns the trials and their real costs.
 /// `observer` hears of each trial the moment it ends (a writer keeps it on disk).
@@ -521,7 +529,7 @@ pub fn evaluate(
     repetitions: usize,
     seed: u64,
     observer: &mut dyn Observer,
-) -> Result<Vec<(crate::system::Trajectory, f64)>> {
+) -> Result<Evaluation> {
     use rand::SeedableRng;
     let shared = exp.cost()?;
     let par = exp.parametrization()?;
@@ -538,7 +546,7 @@ pub fn evaluate(
     let eta = task.eta.clone();
     let cost = task.cost.take().unwrap_or(shared);
     let mut rng = StdRng::seed_from_u64(seed);
-    (0..repetitions)
+    let runs = (0..repetitions)
         .map(|i| {
             let mut ctrl =
                 |_: usize, x: &DVector<f64>| par.act(policy, &eta, &crate::model::data::policy_input(&layout, x));
@@ -547,5 +555,6 @@ pub fn evaluate(
             let c = tr.states[1..].iter().map(|x| cost.instant(&DVector::from_column_slice(x))).sum();
             Ok((tr, c))
         })
-        .collect()
+        .collect::<Result<_>>()?;
+    Ok(Evaluation { task: task.name, eta, runs })
 }

@@ -13,6 +13,13 @@ pub fn median(v: &mut [f64]) -> f64 {
     }
 }
 
+/// The mean and the unbiased variance of `v` (0 for one value; NaN for none).
+pub fn mean_and_variance(v: &[f64]) -> (f64, f64) {
+    let n = v.len() as f64;
+    let mean = v.iter().sum::<f64>() / n;
+    (mean, v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0))
+}
+
 /// The `level` (e.g. 0.9) percentile-bootstrap interval of the mean of `v`: the means of
 /// `resamples` resamplings of `v` with replacement, drawn from `seed`, cut at (1 ∓ level)/2
 /// (linear interpolation between order statistics). The same inputs give the same interval.

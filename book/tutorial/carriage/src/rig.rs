@@ -225,7 +225,8 @@ impl RigSystem {
         let record = serde_json::json!({
             "task": self.task, "trial": self.trials - 1, "fault": fault.to_string(), "trajectory": trial,
         });
-        let name = |n: usize| dir.join(format!("incomplete-{}-{n:03}.json", self.task.replace(' ', "_")));
+        let stem = mtpilco::core::learn::task::file_safe(&self.task);
+        let name = |n: usize| dir.join(format!("incomplete-{stem}-{n:03}.json"));
         let path = (0..).map(name).find(|p| !p.exists()).expect("a free name");
         let written = std::fs::create_dir_all(dir)
             .map_err(|e| Error::Invalid { what: dir.display().to_string(), reason: e.to_string() })
