@@ -9,14 +9,7 @@ use mtpilco::core::system::System;
 use nalgebra::DVector;
 use std::path::PathBuf;
 
-/// The target triple of this build, for the `cc` crate outside a build script.
-fn target() -> String {
-    match std::env::consts::OS {
-        "linux" => format!("{}-unknown-linux-gnu", std::env::consts::ARCH),
-        "macos" => format!("{}-apple-darwin", std::env::consts::ARCH),
-        other => panic!("this test compiles a shared library with the C compiler; no recipe for {other}"),
-    }
-}
+mod common;
 
 /// Compiles the C plugin into `target/c-plugin-test/`, returning the library's path.
 fn build_c_plugin() -> PathBuf {
@@ -30,17 +23,9 @@ fn build_c_plugin_with(name: &str, defines: &[&str]) -> PathBuf {
     std::fs::create_dir_all(&out).unwrap();
     let source = root.join("plugins").join("c_example").join("spring_mass.c");
     let lib = out.join(format!("{}{name}{}", std::env::consts::DLL_PREFIX, std::env::consts::DLL_SUFFIX));
-    let compiler = cc::Build::new()
-        .target(&target())
-        .host(&target())
-        .opt_level(2)
-        .cargo_metadata(false)
-        .warnings(true)
-        .get_compiler();
     let shared = if std::env::consts::OS == "macos" { "-dynamiclib" } else { "-shared" };
-    let status = compiler
-        .to_command()
-        .args([shared, "-fPIC", "-Wall", "-Werror"])
+    let status = common::c_compiler()
+        .args([shared, "-fPIC"])
         .args(defines)
         .arg("-o")
         .arg(&lib)

@@ -62,6 +62,21 @@ pub fn build_plugin() -> PathBuf {
     target.join("release").join(file)
 }
 
+/// The C compiler the `cc` crate finds for this build's target (outside a build script, it
+/// must be told the target), with `-O2` and warnings as errors.
+pub fn c_compiler() -> std::process::Command {
+    let target = match std::env::consts::OS {
+        "linux" => format!("{}-unknown-linux-gnu", std::env::consts::ARCH),
+        "macos" => format!("{}-apple-darwin", std::env::consts::ARCH),
+        other => panic!("these tests compile C with the system's compiler; no recipe for {other}"),
+    };
+    let tool =
+        cc::Build::new().target(&target).host(&target).opt_level(2).cargo_metadata(false).warnings(true).get_compiler();
+    let mut command = tool.to_command();
+    command.args(["-Wall", "-Werror"]);
+    command
+}
+
 /// The built `mtpilco`.
 pub fn bin() -> &'static str {
     env!("CARGO_BIN_EXE_mtpilco")
