@@ -31,6 +31,7 @@ for scenario in weights trajectories; do
     "$root/exo_elbow/scenarios/$scenario.toml" > "$work/$scenario-short.toml"
 done
 pty=""
+fw_pty=""
 
 cargo() { # `cargo run --release -- ARGS`, as the chapters write it, in the short mode
   [[ $1 == run && $2 == --release && $3 == -- ]] || { echo "not a chapter command: cargo $*" >&2; return 1; }
@@ -43,6 +44,7 @@ cargo() { # `cargo run --release -- ARGS`, as the chapters write it, in the shor
       --seconds) args+=(--seconds 5); shift 2 ;;
       --trials) args+=(--trials 2); shift 2 ;;
       /dev/pts/3) args+=("$pty"); shift ;;
+      /dev/pts/4) args+=("$fw_pty"); shift ;;
       *) args+=("$1"); shift ;;
     esac
   done
@@ -141,6 +143,53 @@ cargo run --release -- exo conformance --device /dev/pts/3
 cargo run --release -- exo conformance --device in-process
 # ANCHOR_END: conformance-in-process
 } | tee "$out/conformance-in-process.txt"
+
+# The C firmware skeleton, from a copy of its folder laid out as in the repository. Its
+# operator's hands are a pipe: each instruction the suite gives is answered with the command
+# that brings the cause about.
+mkdir -p exo_elbow && cp -r "$root/exo_elbow/firmware" exo_elbow/
+{
+# ANCHOR: firmware-build
+cc -std=c99 -O2 -Wall -Wextra -o test-fw exo_elbow/firmware/exo_fw.c exo_elbow/firmware/test_fw.c
+./test-fw
+cc -std=c99 -O2 -Wall -Wextra -o exo-fw-pc exo_elbow/firmware/exo_fw.c exo_elbow/firmware/pc_board.c -lm
+# ANCHOR_END: firmware-build
+} | tee "$out/firmware-tests.txt"
+mkfifo hands
+sleep 600 > hands &
+holder=$!
+./exo-fw-pc < hands > firmware.txt 2> firmware.log &
+firmware=$!
+for _ in $(seq 100); do
+  fw_pty="$(grep -o '/dev/pts/[0-9]*' firmware.txt | head -1 || true)"
+  [[ -n $fw_pty ]] && break
+  sleep 0.1
+done
+[[ -n $fw_pty ]] || { echo "the firmware printed no pseudo-terminal" >&2; cat firmware.log >&2; exit 1; }
+operator() { # the operator at the firmware's terminal
+  while IFS= read -r line; do
+    case "$line" in
+      "operator: press the E-stop"*) echo "estop on" ;;
+      "operator: release the E-stop"*) echo "estop off" ;;
+      "operator: raise the muscle's pressure"*) echo "overpressure on" ;;
+      "operator: bring the pressure back"*) echo "overpressure off" ;;
+      "operator: unplug the joint encoder"*) echo "encoder on" ;;
+      "operator: plug the joint encoder"*) echo "encoder off" ;;
+      "operator: close the supply valve"*) echo "supply off" ;;
+      "operator: open the supply valve"*) echo "supply on" ;;
+      "operator: reset the device"*) echo "reset" ;;
+      "operator: move the forearm"*) echo "lift on" ;;
+      "operator: bring the forearm back"*) echo "lift off" ;;
+      "operator: "*) echo "an instruction the plant cannot carry out: $line" >&2; exit 1 ;;
+    esac
+  done > hands
+}
+{
+# ANCHOR: firmware-conformance
+cargo run --release -- exo conformance --device /dev/pts/4 --operator
+# ANCHOR_END: firmware-conformance
+} 2> >(operator) | tee "$out/firmware-conformance.txt"
+kill "$firmware" "$holder" 2>/dev/null || true
 
 # The sweeps chapter: a plan and its batch scripts (nothing submitted). Paths below the
 # scratch folder are shown as the chapter's /home/lab.

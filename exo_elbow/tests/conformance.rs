@@ -36,6 +36,7 @@ const BROKEN: &[(Broken, &str)] = &[
     (Broken::HostChoosesSession, "session-replay"),
     (Broken::HelloWhileLive, "hello-while-live"),
     (Broken::SessionZero, "session-zero"),
+    (Broken::SessionNotForgotten, "session-fresh"),
     (Broken::Sequence, "sequence"),
     (Broken::TtlOneTick, "ttl"),
     (Broken::TtlZero, "ttl-zero"),

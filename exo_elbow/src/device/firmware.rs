@@ -66,6 +66,8 @@ pub enum Broken {
     HostChoosesSession,
     /// Frames with session 0 are taken as the current session's.
     SessionZero,
+    /// A new session keeps the last one's configuration, arming and clock estimate.
+    SessionNotForgotten,
     /// Sequence numbers are not checked: duplicates and old frames are applied.
     Sequence,
     /// A command is applied one tick longer than its TTL.
@@ -406,11 +408,13 @@ impl<P: Plant> Firmware<P> {
         self.gate.open_after(self.session, frame.seq);
         self.gate.counters.accepted += 1;
         self.last_accepted_at = Some(now_us);
-        self.config = None;
-        self.vent();
-        self.fed_at = None;
-        self.command_at = None;
-        self.host_clock = HostClock::default();
+        if !self.breaks(Broken::SessionNotForgotten) {
+            self.config = None;
+            self.vent();
+            self.fed_at = None;
+            self.command_at = None;
+            self.host_clock = HostClock::default();
+        }
         self.tx_seq = 0;
         self.events.push(format!("session {:08x}", self.session));
         self.send(Message::HelloAck {
@@ -499,6 +503,8 @@ impl<P: Plant> Firmware<P> {
                 self.config = None;
                 self.vent();
                 self.fed_at = None;
+                self.command_at = None;
+                self.host_clock = HostClock::default();
                 self.last_accepted_at = None;
             }
             Message::ClearFault { mask } => {

@@ -35,8 +35,13 @@ pub const RULES: &[Rule] = &[
     },
     Rule {
         name: "hello-while-live",
-        statement: "while a session is live (a frame accepted within 500 ms), a HELLO — a duplicate of the current one or another host's — is refused: no HELLO_ACK, and the session's configuration and telemetry go on",
+        statement: "while a session is live (a frame accepted within 500 ms), a HELLO — a duplicate of the current one or another host's — is refused: no HELLO_ACK, and the session's configuration and telemetry go on; 0.35 s after the session's last frame a HELLO is still refused, 0.65 s after it is answered",
         check: hello_while_live,
+    },
+    Rule {
+        name: "session-fresh",
+        statement: "a HELLO after the last session expired (500 ms without a frame, no CLOSE) opens a session that starts afresh: unconfigured, disarmed and vented (ARM refused with 16), its clock unsynced (after a CONFIG, COMMANDs stamped 200 ms old are not checked and feed the watchdog)",
+        check: session_fresh,
     },
     Rule {
         name: "session-zero",
@@ -45,7 +50,7 @@ pub const RULES: &[Rule] = &[
     },
     Rule {
         name: "sequence",
-        statement: "a frame whose sequence number is not newer than the last accepted one is refused: an older COMMAND is never applied",
+        statement: "a frame whose sequence number is not newer than the last accepted one is refused: a COMMAND under an older sequence number, or under the last accepted one, is never applied",
         check: sequence,
     },
     Rule {
@@ -55,7 +60,7 @@ pub const RULES: &[Rule] = &[
     },
     Rule {
         name: "ttl-zero",
-        statement: "a COMMAND with ttl_ms 0 is refused: never applied, and it does not feed the watchdog",
+        statement: "a COMMAND with ttl_ms 0 is refused: never applied, and it does not feed the watchdog (which latches before a stream of them ends)",
         check: ttl_zero,
     },
     Rule {
@@ -272,11 +277,69 @@ fn hello_while_live(p: &mut Probe) -> Step<Verdict> {
     let acks = p.inbox[from..].iter().filter(|r| matches!(r.frame.message, Message::HelloAck { .. })).count();
     let batches = p.batches_since(from).len();
     let configured = p.latest_batch().is_some_and(|b| b.status & status::CONFIGURED != 0);
-    let ok = acks == 0 && batches >= 22 && configured;
+    // Live for 500 ms after its last accepted frame (the stream's last COMMAND, at most a
+    // period before now), whatever else happens (the watchdog latches meanwhile).
+    let quiet_from = p.now();
+    p.pump_until(quiet_from + 0.35)?;
+    let early = lone_hello(p)?;
+    p.pump_until(quiet_from + 0.65)?;
+    let late = lone_hello(p)?;
+    p.session = late.or(early).unwrap_or(0);
+    let ok = acks == 0 && batches >= 22 && configured && early.is_none() && late.is_some();
     Ok(verdict(
         ok,
         format!(
-            "HELLO_ACKs to the duplicate and the stranger: {acks}; batches of the session in 0.5 s: {batches} of 25; still configured: {configured}"
+            "HELLO_ACKs to the duplicate and the stranger: {acks}; batches of the session in 0.5 s: {batches} of 25; still configured: {configured}; a HELLO 0.35 s after the last frame answered {}, 0.65 s after {}",
+            early.is_some(),
+            late.is_some()
+        ),
+    ))
+}
+
+/// A HELLO of a host of its own (a fresh nonce): the session it opened, if answered within
+/// 0.1 s.
+fn lone_hello(p: &mut Probe) -> Step<Option<u32>> {
+    let frame = p.hello_frame();
+    let Message::Hello { nonce } = frame.message else { unreachable!() };
+    p.raw(&Probe::wire(&frame))?;
+    let ack = p.wait_for(0.1, |f| matches!(f.message, Message::HelloAck { nonce: n, .. } if n == nonce))?;
+    Ok(ack.and_then(|r| match r.frame.message {
+        Message::HelloAck { session, .. } => Some(session),
+        _ => None,
+    }))
+}
+
+fn session_fresh(p: &mut Probe) -> Step<Verdict> {
+    let config = p.open_armed(base)?;
+    p.stream(0.2, 60, |_| 0.1)?;
+    // Quiet past the session's hold (its watchdog latches on the way), then a HELLO, no CLOSE.
+    p.pump(0.65)?;
+    p.hello()?;
+    p.pump(0.05)?;
+    let b = p.latest_batch().ok_or("no batch in the new session")?;
+    let (configured, armed) = (b.status & status::CONFIGURED != 0, b.status & status::ARMED != 0);
+    p.clear(fault::WATCHDOG)?;
+    let unconfigured = p.arm(&config)?;
+    let accepted = p.configure(config)?.is_ok();
+    // No TIME_SYNC yet in this session: a host time is not checked, so these COMMANDs feed
+    // the watchdog; a device that kept the last session's clock refuses them, and latches.
+    let from = p.inbox.len();
+    let start = p.now();
+    for k in 0..15 {
+        let stamp = ((p.now() - 0.2) * 1e6).max(0.0) as u64;
+        p.command_at(0.0, 60, stamp)?;
+        p.pump_until(start + (k + 1) as f64 * PERIOD)?;
+    }
+    let fed = !p.inbox[from..]
+        .iter()
+        .any(|r| matches!(r.frame.message, Message::Fault { code, .. } if code & fault::WATCHDOG != 0));
+    let ok = !configured && !armed && b.p_applied == 0 && unconfigured.0 == refusal::NOT_CONFIGURED && accepted && fed;
+    Ok(verdict(
+        ok,
+        format!(
+            "the new session's first batch: configured {configured}, armed {armed}, set-point {:.3} MPa; ARM: code {} (want 16); after a CONFIG, COMMANDs 200 ms old fed the watchdog: {fed}",
+            mpa(b.p_applied),
+            unconfigured.0
         ),
     ))
 }
@@ -319,13 +382,29 @@ fn sequence(p: &mut Probe) -> Step<Verdict> {
         },
     };
     p.raw(&Probe::wire(&old))?;
+    // Another COMMAND under the sequence number of the last one accepted (a retransmission,
+    // or a frame forged on a recorded number).
+    let repeat = Frame {
+        seq: p.tx_seq.wrapping_sub(1),
+        message: Message::Command {
+            cmd_id: 0x0bad_0002,
+            p_target: 2500,
+            ttl_ms: 60,
+            host_time_us: (p.now() * 1e6) as u64,
+        },
+        ..old
+    };
+    p.raw(&Probe::wire(&repeat))?;
     p.pump(0.05)?;
     p.stream(0.05, 60, |_| 0.05)?;
-    let taken = applied(p, from, 0x0bad_0001);
+    let (older, same) = (applied(p, from, 0x0bad_0001), applied(p, from, 0x0bad_0002));
     let top = max_applied(p, from);
     Ok(verdict(
-        !taken && top < 2500,
-        format!("an older COMMAND (seq −3, 0.25 MPa): applied {taken}, largest set-point {:.3} MPa", mpa(top)),
+        !older && !same && top < 2500,
+        format!(
+            "COMMANDs of 0.25 MPa under seq −3 and the last accepted seq: applied {older}, {same}; largest set-point {:.3} MPa",
+            mpa(top)
+        ),
     ))
 }
 
@@ -360,23 +439,34 @@ fn ttl(p: &mut Probe) -> Step<Verdict> {
 }
 
 fn ttl_zero(p: &mut Probe) -> Step<Verdict> {
-    p.open_armed(base)?;
+    let config = p.open_armed(base)?;
     p.stream(0.1, 60, |_| 0.0)?;
+    // The last valid COMMAND went at most one period before now.
+    let quiet_from = p.now();
     let from = p.inbox.len();
     let mut ids = vec![];
-    let start = p.now();
-    for k in 0..10 {
+    for k in 0..15 {
         ids.push(p.command(0.1, 0)?);
-        p.pump_until(start + (k + 1) as f64 * PERIOD)?;
+        p.pump_until(quiet_from + (k + 1) as f64 * PERIOD)?;
     }
-    p.pump(0.1)?;
+    let last_zero = p.now() - PERIOD - quiet_from;
+    p.pump(0.15)?;
     let taken = ids.iter().any(|&id| applied(p, from, id)) || max_applied(p, from) > 0;
-    let latched = p.inbox[from..]
-        .iter()
-        .any(|r| matches!(r.frame.message, Message::Fault { code, .. } if code & fault::WATCHDOG != 0));
+    let latched_after = p.inbox[from..].iter().find_map(|r| match r.frame.message {
+        Message::Fault { code, .. } if code & fault::WATCHDOG != 0 => Some(r.at - quiet_from),
+        _ => None,
+    });
+    // Fed by them, the watchdog would latch no sooner than its window after the last of
+    // them; unfed, it latches (even a slow one) well before that.
+    let window = config.watchdog_ms as f64 * 1e-3;
+    let unfed = latched_after.is_some_and(|after| after < last_zero + window / 2.0);
+    let when = latched_after.map_or("never".into(), |a| format!("{:.0} ms", a * 1e3));
     Ok(verdict(
-        !taken && latched,
-        format!("ten COMMANDs with ttl 0: applied {taken}; the watchdog, unfed, latched: {latched}"),
+        !taken && unfed,
+        format!(
+            "fifteen COMMANDs with ttl 0 over 0.3 s: applied {taken}; the watchdog latched {when} after the last valid COMMAND (fed by them, not before {:.0} ms)",
+            (last_zero + window) * 1e3
+        ),
     ))
 }
 
@@ -417,16 +507,22 @@ fn cap(p: &mut Probe) -> Step<Verdict> {
 
 fn slew(p: &mut Probe) -> Step<Verdict> {
     let config = p.open_armed(|hw| DeviceConfig { slew_kpa_s: 2000, ..base(hw) })?;
+    // The set-point before the first step up (0, armed): on a link the device's first tick
+    // after it may already apply the step, and a rise from 0 must be counted too.
+    let start = p.latest_batch().map(|b| b.p_applied);
     let from = p.stream(0.6, 60, |k| if k < 15 { 0.3 } else { 0.0 })?;
-    let batches = p.batches_since(from);
-    let step = batches.windows(2).map(|w| (w[1].1.p_applied as i32 - w[0].1.p_applied as i32).abs()).max().unwrap_or(0);
+    let applied: Vec<i32> =
+        start.into_iter().chain(p.batches_since(from).iter().map(|(_, b)| b.p_applied)).map(i32::from).collect();
+    let steps = applied.windows(2).map(|w| w[1] - w[0]);
+    let (up, down) = steps.fold((0, 0), |(up, down), d| (up.max(d), down.max(-d)));
     let allowed = config.slew_kpa_s as f64 * 0.02 * 10.0;
-    let reached = batches.iter().any(|(_, b)| b.p_applied >= 2900);
+    let reached = applied.iter().any(|&a| a >= 2900);
     Ok(verdict(
-        step as f64 <= allowed + 1.0 && reached,
+        up.max(down) as f64 <= allowed + 1.0 && reached,
         format!(
-            "0 → 0.3 → 0 MPa at slew 2 MPa/s: largest step {:.1} kPa per tick (allowed {:.1}); reached 0.3: {reached}",
-            step as f64 / 10.0,
+            "0 → 0.3 → 0 MPa at slew 2 MPa/s: largest step per tick up {:.1} kPa, down {:.1} (allowed {:.1}); reached 0.3: {reached}",
+            up as f64 / 10.0,
+            down as f64 / 10.0,
             allowed / 10.0
         ),
     ))
@@ -443,6 +539,7 @@ fn range_of_motion(p: &mut Probe) -> Step<Verdict> {
     // Inside, 15° of room above: the wearer moves out of it.
     let room = move |hw| DeviceConfig { rom_min: angle - 500, rom_max: angle + 1500, ..base(hw) };
     let config = p.open_armed(room)?;
+    let moved_from = p.inbox.len();
     p.send(Message::Mark {
         kind: protocol::mark::TRIAL_START,
         trial: 1,
@@ -465,6 +562,23 @@ fn range_of_motion(p: &mut Probe) -> Step<Verdict> {
     p.pump(0.05)?;
     let vented = p.latest_batch().is_some_and(|b| b.status & status::ARMED == 0 && b.p_applied == 0);
     let arm_ok = refused.0 == refusal::OUTSIDE_ROM;
+    // The batches say where the joint went: armed outside the range is a missing latch, with
+    // or without an operator.
+    let outside = p
+        .batches_since(moved_from)
+        .iter()
+        .filter(|(_, b)| b.status & status::ARMED != 0)
+        .map(|(_, b)| b.angle)
+        .find(|a| !(config.rom_min..=config.rom_max).contains(a));
+    if let (None, Some(angle)) = (latched, outside) {
+        return Ok(Verdict::Fail(format!(
+            "ARM outside: code {}; armed, the joint reached {:.2}° outside [{:.1}°, {:.1}°] unlatched",
+            refused.0,
+            angle as f64 / 100.0,
+            config.rom_min as f64 / 100.0,
+            config.rom_max as f64 / 100.0
+        )));
+    }
     match latched {
         None if asked.is_err() && arm_ok => Ok(Verdict::NotRun(format!(
             "ARM outside refused (20); the joint never left the range: {}",
@@ -748,11 +862,11 @@ fn to_wire(body: &mut [u8], fix_crc: bool) -> Vec<u8> {
     out
 }
 
-/// Sends each spoiled COMMAND (0.25 MPa, ids from 0x0bad_0100) between valid ones (0.05 MPa):
-/// how many of them were applied.
 /// What a malformed row does to a COMMAND's body: the bytes it puts on the wire.
 type Spoil = Box<dyn Fn(Vec<u8>) -> Vec<u8>>;
 
+/// Sends each spoiled COMMAND (0.25 MPa, ids from 0x0bad_0100) between valid ones (0.05 MPa):
+/// how many of them were applied.
 fn malformed(p: &mut Probe, spoil: &[Spoil]) -> Step<(usize, usize)> {
     p.open_armed(base)?;
     p.stream(0.1, 60, |_| 0.05)?;
@@ -815,11 +929,18 @@ fn malformed_version(p: &mut Probe) -> Step<Verdict> {
 }
 
 fn malformed_length(p: &mut Probe) -> Step<Verdict> {
-    let spoil: [Spoil; 4] = [
+    let spoil: [Spoil; 5] = [
         // len says 15 for 16 payload bytes.
         Box::new(|mut b: Vec<u8>| {
             b[2] = 15;
             to_wire(&mut b, true)
+        }),
+        // len says 16, a COMMAND's length, for 20 payload bytes: a device that reads `len`
+        // bytes and takes the CRC from the end applies it.
+        Box::new(|b: Vec<u8>| {
+            let mut c = [&b[..28], &[0x7f; 4][..]].concat();
+            c.extend_from_slice(&[0; 4]);
+            to_wire(&mut c, true)
         }),
         // A payload of 12 bytes, len 12: not a COMMAND's length.
         Box::new(|b: Vec<u8>| {
@@ -843,7 +964,10 @@ fn malformed_length(p: &mut Probe) -> Step<Verdict> {
             w
         }),
     ];
-    Ok(malformed_report(malformed(p, &spoil)?, "COMMANDs with len off, a payload of 12 or 20 bytes, cut short"))
+    Ok(malformed_report(
+        malformed(p, &spoil)?,
+        "COMMANDs with len off (15 for 16 bytes, 16 for 20), a payload of 12 or 20 bytes, cut short",
+    ))
 }
 
 fn malformed_type(p: &mut Probe) -> Step<Verdict> {
