@@ -21,10 +21,10 @@ fn listing() -> PathBuf {
 fn the_suite_passes_on_the_in_process_emulator_and_names_the_rule_a_broken_one_breaks() {
     let ok = mtpilco(&["exo", "conformance", "--device", "in-process"]);
     assert!(ok.status.success(), "{}", text(&ok));
-    assert!(text(&ok).contains("28 rules: 27 pass, 0 fail, 0 not run, 1 not applicable"), "{}", text(&ok));
+    assert!(text(&ok).contains("29 rules: 28 pass, 0 fail, 0 not run, 1 not applicable"), "{}", text(&ok));
     let broken = mtpilco(&["exo", "conformance", "--device", "in-process", "--broken", "slew"]);
     assert!(!broken.status.success());
-    assert!(text(&broken).contains("1 of 28 rules failed: slew"), "{}", text(&broken));
+    assert!(text(&broken).contains("1 of 29 rules failed: slew"), "{}", text(&broken));
     let unknown = mtpilco(&["exo", "conformance", "--device", "in-process", "--broken", "sleww"]);
     assert!(text(&unknown).contains("sleww: not a rule the emulator can break"), "{}", text(&unknown));
 }
@@ -53,7 +53,7 @@ fn over_udp_the_link_rules_pass_and_a_device_that_answers_any_peer_fails_exactly
     bad.kill().ok();
     bad.wait().ok();
     assert!(!out.status.success());
-    assert!(text(&out).contains("1 of 28 rules failed: udp-peer"), "{}", text(&out));
+    assert!(text(&out).contains("1 of 29 rules failed: udp-peer"), "{}", text(&out));
     std::fs::remove_dir_all(&dir).ok();
 }
 

@@ -408,21 +408,26 @@ fn sequence(p: &mut Probe) -> Step<Verdict> {
     ))
 }
 
-/// How long after it arrived a command was applied (ms), from the device's own batch times.
-fn applied_for(p: &mut Probe, ttl_ms: u16) -> Step<Option<f64>> {
+/// How long after it arrived a command was applied (ms), from the device's own batch times:
+/// the shortest and the longest it can have been, since the command arrived between the
+/// moment before it was written and the moment after (a host descheduled in between must not
+/// look like a device that over-applies).
+fn applied_for(p: &mut Probe, ttl_ms: u16) -> Step<Option<(f64, f64)>> {
     p.stream(0.1, 60, |_| 0.0)?;
-    let sent = p.now();
+    let before = p.now();
     let from = p.inbox.len();
     let id = p.command(0.1, ttl_ms)?;
+    let after = p.now();
     p.pump(0.09)?;
-    let arrival = p.device_time(sent).ok_or("no clock estimate")?;
+    let earliest = p.device_time(before).ok_or("no clock estimate")?;
+    let latest = p.device_time(after).ok_or("no clock estimate")?;
     let last = p
         .batches_since(from)
         .iter()
         .filter(|(_, b)| b.last_cmd_id == id && b.p_applied >= 900)
         .map(|(_, b)| b.device_time_us as f64)
         .fold(None, |m: Option<f64>, t| Some(m.map_or(t, |m| m.max(t))));
-    Ok(last.map(|t| (t - arrival) * 1e-3))
+    Ok(last.map(|t| ((t - latest) * 1e-3, (t - earliest) * 1e-3)))
 }
 
 fn ttl(p: &mut Probe) -> Step<Verdict> {
@@ -430,8 +435,13 @@ fn ttl(p: &mut Probe) -> Step<Verdict> {
     let long = applied_for(p, config.ttl_ms)?;
     p.open_armed(base)?;
     let short = applied_for(p, 30)?;
-    let within = |got: Option<f64>, life: f64| got.is_some_and(|g| g <= life + 2.0 && g >= life - 22.0);
-    let show = |g: Option<f64>| g.map_or("never".into(), |g| format!("{g:.1} ms"));
+    // At most its life after arrival, and not less than a tick short of it.
+    let within = |got: Option<(f64, f64)>, life: f64| got.is_some_and(|(lo, hi)| lo <= life + 2.0 && hi >= life - 22.0);
+    let show = |g: Option<(f64, f64)>| match g {
+        None => "never".into(),
+        Some((lo, hi)) if hi - lo < 0.1 => format!("{lo:.1} ms"),
+        Some((lo, hi)) => format!("{lo:.1}–{hi:.1} ms"),
+    };
     Ok(verdict(
         within(long, 60.0) && within(short, 30.0),
         format!("applied until {} after arrival (life 60 ms), {} (COMMAND ttl 30 ms)", show(long), show(short)),
