@@ -45,9 +45,9 @@ fn build(name: &str, core: &Path, main_source: &str, extra: &[&str]) -> PathBuf 
 
 /// The PC build around `core`, compiled as `name` (each test its own file), started on
 /// `link_args`: the child and where to connect (its first line). A mutant may leave a
-/// parameter unused: its warnings are not errors.
+/// parameter unused: its warnings are silenced.
 fn start_device(name: &str, core: &Path, link_args: &[&str]) -> (Child, String) {
-    let lenient = if core == self::core() { "-Werror" } else { "-Wno-error" };
+    let lenient = if core == self::core() { "-Werror" } else { "-w" };
     let exe = build(name, core, "pc_board.c", &["-lm", lenient]);
     let mut child = Command::new(exe)
         .args(link_args)

@@ -215,7 +215,8 @@ static uint32_t next_session(exo_fw *fw, uint32_t host_nonce) {
     put32(b + 8, host_nonce);
     put64(b + 12, device_nonce);
     uint32_t s = exo_crc32c(b, sizeof b);
-    return (s == 0 || s == fw->session) ? ((s + 2) | 1u) : s;
+    bool before = s == fw->session || s == fw->closed_session;
+    return (s == 0 || before) ? ((s + 2) | 1u) : s;
 }
 
 /* Forgets the session's configuration, arming, command and clock estimate. */
@@ -504,6 +505,7 @@ static void handle_body(exo_fw *fw, const uint8_t *body, size_t n, uint64_t now_
         break;
     case T_CLOSE:
         ack(fw, type, seq, R_DONE, 0);
+        fw->closed_session = fw->session;
         fw->session = 0;
         fw->live_at_valid = false;
         forget_session_state(fw);

@@ -111,6 +111,7 @@ typedef struct {
     /* The session (0: none), the HELLOs taken since boot, the last accepted sequence number
      * and when a frame of the session was last accepted. */
     uint32_t session, hellos, last_seq, tx_seq;
+    uint32_t closed_session; /* the one CLOSE ended, never chosen next */
     bool live_at_valid;
     uint64_t live_at_us;
     uint64_t nonce_state;

@@ -181,6 +181,8 @@ pub struct Firmware<P: Plant> {
     /// The session (0: none), the HELLOs taken since boot, and when the session's last
     /// frame was accepted (its liveness).
     session: u32,
+    /// The session CLOSE ended: like the live one, never chosen next.
+    closed_session: u32,
     hellos: u32,
     last_accepted_at: Option<u64>,
     nonce_state: u64,
@@ -231,6 +233,7 @@ impl<P: Plant> Firmware<P> {
             decoder: Decoder::default(),
             gate: SequenceGate::default(),
             session: 0,
+            closed_session: 0,
             hellos: 0,
             last_accepted_at: None,
             nonce_state: (boot_id as u64) << 32 | device_id as u64 | 1,
@@ -390,7 +393,7 @@ impl<P: Plant> Firmware<P> {
         bytes[8..12].copy_from_slice(&nonce.to_le_bytes());
         bytes[12..].copy_from_slice(&device_nonce.to_le_bytes());
         let s = crate::wire::crc32c::crc32c(&bytes);
-        if s == 0 || s == self.session { s.wrapping_add(2) | 1 } else { s }
+        if s == 0 || s == self.session || s == self.closed_session { s.wrapping_add(2) | 1 } else { s }
     }
 
     fn hello(&mut self, frame: &Frame, nonce: u32, now_us: u64) {
@@ -498,6 +501,7 @@ impl<P: Plant> Firmware<P> {
             Message::Close => {
                 self.ack(&frame, refusal::DONE, 0);
                 self.events.push(format!("session {:08x} closed", self.session));
+                self.closed_session = self.session;
                 self.session = 0;
                 self.gate.close();
                 self.config = None;
