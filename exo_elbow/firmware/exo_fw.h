@@ -151,7 +151,8 @@ typedef struct {
 
 /*
  * Boots the firmware: vented, unconfigured, sends BOOT. `boot_id` must differ at every boot
- * (a counter in non-volatile memory, or a hardware random number). `reset_before` is the
+ * and never be 0 (a counter in non-volatile memory, or a hardware random number, with its low
+ * bit set). `reset_before` is the
  * previous boot's id when this boot follows a reset other than power-on (a brown-out, the
  * chip's own watchdog), 0 after a power-on: RESET is then latched.
  */
