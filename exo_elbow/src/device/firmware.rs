@@ -412,11 +412,7 @@ impl<P: Plant> Firmware<P> {
         self.gate.counters.accepted += 1;
         self.last_accepted_at = Some(now_us);
         if !self.breaks(Broken::SessionNotForgotten) {
-            self.config = None;
-            self.vent();
-            self.fed_at = None;
-            self.command_at = None;
-            self.host_clock = HostClock::default();
+            self.forget_session();
         }
         self.tx_seq = 0;
         self.events.push(format!("session {:08x}", self.session));
@@ -429,6 +425,16 @@ impl<P: Plant> Firmware<P> {
             fw_hash: emulator_fw_hash(),
             session: self.session,
         });
+    }
+
+    /// What a session held, forgotten when it ends (CLOSE) or another begins: configuration,
+    /// arming, the command in force and the host-clock estimate; the device is vented.
+    fn forget_session(&mut self) {
+        self.config = None;
+        self.vent();
+        self.fed_at = None;
+        self.command_at = None;
+        self.host_clock = HostClock::default();
     }
 
     fn admit(&mut self, frame: &Frame) -> bool {
@@ -504,11 +510,7 @@ impl<P: Plant> Firmware<P> {
                 self.closed_session = self.session;
                 self.session = 0;
                 self.gate.close();
-                self.config = None;
-                self.vent();
-                self.fed_at = None;
-                self.command_at = None;
-                self.host_clock = HostClock::default();
+                self.forget_session();
                 self.last_accepted_at = None;
             }
             Message::ClearFault { mask } => {

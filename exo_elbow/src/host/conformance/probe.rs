@@ -175,13 +175,7 @@ impl<'a> Probe<'a> {
     pub fn hello(&mut self) -> Step<u32> {
         let until = self.now() + 2.0;
         while self.now() < until {
-            let frame = self.hello_frame();
-            let Message::Hello { nonce } = frame.message else { unreachable!() };
-            self.raw(&Self::wire(&frame))?;
-            let ack = self.wait_for(0.1, |f| matches!(f.message, Message::HelloAck { nonce: n, .. } if n == nonce))?;
-            if let Some(r) = ack
-                && let Message::HelloAck { session, hw_p_cap, .. } = r.frame.message
-            {
+            if let Some((session, hw_p_cap)) = self.hello_once()? {
                 self.session = session;
                 self.hw_p_cap = hw_p_cap;
                 self.offset_us = None;
@@ -189,6 +183,19 @@ impl<'a> Probe<'a> {
             }
         }
         Err("no HELLO_ACK within 2 s".into())
+    }
+
+    /// One HELLO with a fresh nonce: the session and `hw_p_cap` of its HELLO_ACK, if one came
+    /// within 0.1 s (the probe's own session is left at 0).
+    pub fn hello_once(&mut self) -> Step<Option<(u32, u16)>> {
+        let frame = self.hello_frame();
+        let Message::Hello { nonce } = frame.message else { unreachable!() };
+        self.raw(&Self::wire(&frame))?;
+        let ack = self.wait_for(0.1, |f| matches!(f.message, Message::HelloAck { nonce: n, .. } if n == nonce))?;
+        Ok(ack.and_then(|r| match r.frame.message {
+            Message::HelloAck { session, hw_p_cap, .. } => Some((session, hw_p_cap)),
+            _ => None,
+        }))
     }
 
     /// Waits for the ACK of the request sent as `seq` (of type `kind`): its result and detail.

@@ -281,9 +281,9 @@ fn hello_while_live(p: &mut Probe) -> Step<Verdict> {
     // period before now), whatever else happens (the watchdog latches meanwhile).
     let quiet_from = p.now();
     p.pump_until(quiet_from + 0.35)?;
-    let early = lone_hello(p)?;
+    let early = p.hello_once()?.map(|(session, _)| session);
     p.pump_until(quiet_from + 0.65)?;
-    let late = lone_hello(p)?;
+    let late = p.hello_once()?.map(|(session, _)| session);
     p.session = late.or(early).unwrap_or(0);
     let ok = acks == 0 && batches >= 22 && configured && early.is_none() && late.is_some();
     Ok(verdict(
@@ -294,19 +294,6 @@ fn hello_while_live(p: &mut Probe) -> Step<Verdict> {
             late.is_some()
         ),
     ))
-}
-
-/// A HELLO of a host of its own (a fresh nonce): the session it opened, if answered within
-/// 0.1 s.
-fn lone_hello(p: &mut Probe) -> Step<Option<u32>> {
-    let frame = p.hello_frame();
-    let Message::Hello { nonce } = frame.message else { unreachable!() };
-    p.raw(&Probe::wire(&frame))?;
-    let ack = p.wait_for(0.1, |f| matches!(f.message, Message::HelloAck { nonce: n, .. } if n == nonce))?;
-    Ok(ack.and_then(|r| match r.frame.message {
-        Message::HelloAck { session, .. } => Some(session),
-        _ => None,
-    }))
 }
 
 fn session_fresh(p: &mut Probe) -> Step<Verdict> {
